@@ -1,0 +1,417 @@
+"""The grasping station: ARMAR-6 at a table with one object, its head camera and wrist sensor.
+
+`build_station(config)` makes one Diagram in a fixed, readable order: the
+plant (discrete, SAP family, hydroelastic with fallback) with the robot, the
+hand, the table and the object; the arm's PD drives inside the plant with
+gravity compensation; the hand's tendon driver; the wrist force-torque
+sensor; the head RGB-D camera (VTK, headless) and its world-frame point
+cloud; Meshcat when asked. World frame: table top at z = 0, the robot faces +x.
+
+Exported ports:
+    inputs:  arm.position_command (8), hand.motor_command (2: fingers, thumb closure 0..1)
+    outputs: arm.position_measured (8), arm.velocity_estimated (8),
+             hand.joint_positions (14), hand.tendon_tension (5),
+             wrist.force_torque (6: torque then force that the hand exerts on the arm,
+                                 expressed in the palm frame; sampled, one step late),
+             camera.rgb_image, camera.depth_image, camera.label_image, camera.pose,
+             camera.point_cloud (world frame, NaN where no return),
+             object.state (13), plant.state, plant.body_poses, plant.contact_results,
+             scene_graph.query_object
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (
+    ClippingRange, CollisionFilterDeclaration, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
+    MeshcatVisualizer, MeshcatVisualizerParams, ProximityProperties, RenderCameraCore,
+    RenderEngineVtkParams, Role, Box, AddCompliantHydroelasticProperties, AddContactMaterial,
+)
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import (
+    AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig,
+)
+from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
+from pydrake.perception import BaseField, DepthImageToPointCloud
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Demultiplexer, MatrixGain
+from pydrake.systems.sensors import CameraInfo, PixelType, RgbdSensor
+from scipy.optimize import minimize
+
+from systems.hand_driver import HandDriver, HandDriverParams
+from vhgrasp import armar6
+from vhgrasp.config import load_yaml_overrides
+from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
+from vhgrasp.robot import RobotPlacement, add_armar6
+
+
+@dataclass
+class TableConfig:
+    """A fixed table; its top is the world's z = 0.
+
+    Args:
+        size: x, y, z extents (m).
+        centre_xy: the top's centre in the world (m).
+        hydroelastic_modulus: compliant-hydroelastic modulus of the top (Pa).
+        friction: Coulomb friction coefficient (static = dynamic).
+    """
+
+    size: tuple[float, float, float] = (0.8, 1.2, 0.05)
+    centre_xy: tuple[float, float] = (0.75, -0.15)
+    hydroelastic_modulus: float = 1.0e7
+    friction: float = 0.8
+
+
+@dataclass
+class HeadCameraConfig:
+    """The PrimeSense-class RGB-D camera in ARMAR-6's head.
+
+    Args:
+        width, height: image size (pixels).
+        horizontal_fov_deg: horizontal field of view (degrees).
+        depth_range: valid depth (m); outside it the depth image holds no return.
+        look_at: world point the head turns to centre (neck yaw and pitch are solved
+            for it within their limits); None keeps RobotPlacement's neck angles.
+    """
+
+    width: int = 640
+    height: int = 480
+    horizontal_fov_deg: float = 58.0
+    depth_range: tuple[float, float] = (0.35, 3.5)
+    look_at: tuple[float, float, float] | None = (0.66, -0.20, 0.03)
+
+    @property
+    def vertical_fov(self) -> float:
+        focal = (self.width / 2) / np.tan(np.radians(self.horizontal_fov_deg) / 2)
+        return float(2 * np.arctan((self.height / 2) / focal))
+
+
+@dataclass
+class StationConfig:
+    """Everything that makes one station; `StationConfig.from_yaml(path)` overrides any field.
+
+    Args:
+        time_step: plant step (s); the hand driver and camera work at this rate too.
+        contact_model: MultibodyPlantConfig contact model.
+        discrete_contact_approximation: SAP family ("lagged", "sap", "similar").
+        robot: where the robot stands and how it holds torso and head.
+        table, camera: see their dataclasses.
+        object_name: an object of the library (procedural names, or names in `objects_dir`).
+        objects_dir: a folder with index.csv (the format of shared/objects), or None.
+        object_seed: None for the canonical object; an int for a random stable pose, yaw and scale.
+        object_xy, object_yaw: where the object rests on the table (m, rad).
+        object_density: kg/m^3 for its mass and inertia.
+        arm_kp, arm_kd: PD gains of each arm joint (N m/rad, N m s/rad).
+        held_kp, held_kd: PD gains that hold torso and neck.
+        hand: the tendon transmission.
+        meshcat: add a Meshcat visualizer (see build_station's meshcat argument).
+    """
+
+    time_step: float = 1e-3
+    contact_model: str = "hydroelastic_with_fallback"
+    discrete_contact_approximation: str = "lagged"
+    robot: RobotPlacement = field(default_factory=RobotPlacement)
+    table: TableConfig = field(default_factory=TableConfig)
+    camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)
+    object_name: str | None = DEFAULT_OBJECT
+    objects_dir: str | None = None
+    object_seed: int | None = None
+    object_xy: tuple[float, float] = (0.66, -0.20)
+    object_yaw: float = 0.0
+    object_density: float = 500.0
+    arm_kp: float = 4000.0
+    arm_kd: float = 120.0
+    held_kp: float = 1.0e5
+    held_kd: float = 2.0e3
+    hand: HandDriverParams = field(default_factory=HandDriverParams)
+    meshcat: bool = False
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "StationConfig":
+        return load_yaml_overrides(cls(), path)
+
+
+class WristForceTorqueSensor(LeafSystem):
+    """The F/T sensor at the palm weld: wrench of the hand on the arm, in the palm frame.
+
+    Drake reports the reaction on the weld's child (the palm) from its parent
+    (t8); the sensor reads the opposite, what the hand pushes on the arm, so a
+    hand at rest reads its own weight. Output [torque (3), force (3)].
+    """
+
+    def __init__(self, plant, weld_joint_index: int):
+        super().__init__()
+        self._index = int(weld_joint_index)
+        self.DeclareAbstractInputPort("reaction_forces", plant.get_reaction_forces_output_port().Allocate())
+        self.DeclareVectorOutputPort("force_torque", 6, self._calc)
+
+    def _calc(self, context, output):
+        F_palm = self.get_input_port(0).Eval(context)[self._index]
+        output.SetFromVector(-np.concatenate([F_palm.rotational(), F_palm.translational()]))
+
+
+class GravityCompensation(LeafSystem):
+    """Feed-forward torques that cancel gravity on the robot's actuated joints."""
+
+    def __init__(self, plant, robot_instance):
+        super().__init__()
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._nx = plant.num_multibody_states()
+        actuators = [plant.get_joint_actuator(i) for i in plant.GetJointActuatorIndices(robot_instance)]
+        self._dof = np.array([a.joint().velocity_start() for a in actuators])
+        self.DeclareVectorInputPort("plant_state", self._nx)
+        self.DeclareVectorOutputPort("actuation", len(actuators), self._calc)
+
+    def _calc(self, context, output):
+        self._plant.SetPositionsAndVelocities(self._plant_context, self.get_input_port(0).Eval(context))
+        tau_g = self._plant.CalcGravityGeneralizedForces(self._plant_context)
+        output.SetFromVector(-tau_g[self._dof])
+
+
+class RobotDesiredState(LeafSystem):
+    """Arm position command -> desired state of all PD actuators (arm, then torso and neck held)."""
+
+    def __init__(self, held_positions: np.ndarray):
+        super().__init__()
+        self._held = np.asarray(held_positions, float)
+        self.DeclareVectorInputPort("arm_position", len(armar6.ARM_JOINT_NAMES))
+        n = len(armar6.ARM_JOINT_NAMES) + len(self._held)
+        self.DeclareVectorOutputPort("desired_state", 2 * n, self._calc)
+
+    def _calc(self, context, output):
+        q = np.concatenate([self.get_input_port(0).Eval(context), self._held])
+        output.SetFromVector(np.concatenate([q, np.zeros_like(q)]))
+
+
+@dataclass
+class Station:
+    """The built station: its Diagram and handles to what is inside."""
+
+    config: StationConfig
+    diagram: object
+    plant: object
+    scene_graph: object
+    robot: object
+    hand: object
+    object_body: object | None
+    grasp_object: GraspObject | None
+    X_WO_initial: RigidTransform | None
+    meshcat: object | None
+    visualizer: object | None
+    hand_driver: HandDriver
+
+    def plant_context(self, diagram_context):
+        return self.plant.GetMyContextFromRoot(diagram_context)
+
+    def arm_positions(self, diagram_context) -> np.ndarray:
+        return self.diagram.GetOutputPort("arm.position_measured").Eval(diagram_context)
+
+    def object_pose(self, diagram_context) -> RigidTransform:
+        return self.plant.EvalBodyPoseInWorld(self.plant_context(diagram_context), self.object_body)
+
+    def object_mesh_in_world(self, diagram_context):
+        """The true object surface at its current pose (trimesh, world frame)."""
+        return self.grasp_object.mesh.copy().apply_transform(self.object_pose(diagram_context).GetAsMatrix4())
+
+    def frame_pose(self, diagram_context, frame_name: str) -> RigidTransform:
+        return self.plant.GetFrameByName(frame_name).CalcPoseInWorld(self.plant_context(diagram_context))
+
+
+def _camera_look_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:
+    """Neck yaw and pitch (within limits) that point the camera's optical axis at `target`."""
+    yaw_joint, pitch_joint = plant.GetJointByName("neck_yaw", robot), plant.GetJointByName("neck_pitch", robot)
+    camera = plant.GetFrameByName("DepthCamera", robot)
+
+    def misalignment(angles):
+        yaw_joint.set_angle(plant_context, angles[0])
+        pitch_joint.set_angle(plant_context, angles[1])
+        X = camera.CalcPoseInWorld(plant_context)
+        direction = target - X.translation()
+        return -float(X.rotation().matrix()[:, 2] @ (direction / np.linalg.norm(direction)))
+
+    bounds = [(armar6.NECK_YAW_LIMIT * -1, armar6.NECK_YAW_LIMIT),
+              (-armar6.NECK_PITCH_LIMIT, armar6.NECK_PITCH_LIMIT)]
+    best = min((minimize(misalignment, x0, bounds=bounds, method="L-BFGS-B") for x0 in
+                ([0.0, 0.0], [-0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [0.5, 0.5])), key=lambda r: r.fun)
+    return float(best.x[0]), float(best.x[1])
+
+
+def _add_table(plant, config: TableConfig):
+    sx, sy, sz = config.size
+    X_WT = RigidTransform([config.centre_xy[0], config.centre_xy[1], -sz / 2])
+    table = plant.AddRigidBody("table", plant.AddModelInstance("table"),
+                               SpatialInertia(20.0, np.zeros(3), UnitInertia.SolidBox(sx, sy, sz)))
+    plant.WeldFrames(plant.world_frame(), table.body_frame(), X_WT)
+    props = ProximityProperties()
+    AddCompliantHydroelasticProperties(0.05, config.hydroelastic_modulus, props)
+    AddContactMaterial(dissipation=5.0, friction=CoulombFriction(config.friction, config.friction),
+                       properties=props)
+    plant.RegisterCollisionGeometry(table, RigidTransform(), Box(sx, sy, sz), "table_collision", props)
+    plant.RegisterVisualGeometry(table, RigidTransform(), Box(sx, sy, sz), "table_visual",
+                                 np.array([0.62, 0.48, 0.32, 1.0]))
+    return table
+
+
+def _instance_indices(plant, instance, joint_names, kind: str) -> np.ndarray:
+    """Where each named joint sits in the model instance's position (or velocity) vector."""
+    n = plant.num_positions() if kind == "q" else plant.num_velocities()
+    select = plant.GetPositionsFromArray if kind == "q" else plant.GetVelocitiesFromArray
+    order = list(select(instance, np.arange(n, dtype=float)).astype(int))
+    starts = [plant.GetJointByName(name, instance).position_start() if kind == "q"
+              else plant.GetJointByName(name, instance).velocity_start() for name in joint_names]
+    return np.array([order.index(s) for s in starts])
+
+
+def build_station(config: StationConfig | None = None, meshcat=None, object_library: ObjectLibrary | None = None,
+                  grasp_object: GraspObject | None = None) -> Station:
+    """Builds the station Diagram.
+
+    Args:
+        config: the station's parameters.
+        meshcat: a pydrake Meshcat to draw into; if None and config.meshcat, one is started.
+        object_library: where `config.object_name` is looked up (default: the procedural
+            set plus `config.objects_dir`).
+        grasp_object: an already loaded object, used instead of `config.object_name`.
+    """
+    config = config or StationConfig()
+    builder = DiagramBuilder()
+
+    # 1. Plant and scene graph.
+    plant_config = MultibodyPlantConfig(time_step=config.time_step, contact_model=config.contact_model,
+                                        discrete_contact_approximation=config.discrete_contact_approximation)
+    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
+    plant.set_name("plant")
+    scene_graph.set_name("scene_graph")
+    instances = add_armar6(plant, config.robot)
+    robot, hand = instances.robot, instances.hand
+    _add_table(plant, config.table)
+
+    # 2. The object, resting on the table.
+    object_body, X_WO = None, None
+    if grasp_object is None and config.object_name is not None:
+        library = object_library or ObjectLibrary(config.objects_dir)
+        grasp_object = library.load(config.object_name, seed=config.object_seed)
+    if grasp_object is not None:
+        object_body = add_object_to_plant(plant, grasp_object, density=config.object_density, name="object")
+        X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw)
+        plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
+
+    # 3. Drives: PD inside the plant for every robot actuator, torque for the hand.
+    for name in armar6.ARM_JOINT_NAMES + armar6.HELD_JOINT_NAMES:
+        arm = name in armar6.ARM_JOINT_NAMES
+        plant.GetJointActuatorByName(f"{name}_motor", robot).set_controller_gains(
+            PdControllerGains(p=config.arm_kp if arm else config.held_kp,
+                              d=config.arm_kd if arm else config.held_kd))
+
+    # The robot never collides with itself (the finger limits keep the fist apart).
+    robot_geometries = plant.CollectRegisteredGeometries(
+        [plant.get_body(i) for i in plant.GetBodyIndices(robot) + plant.GetBodyIndices(hand)])
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(robot_geometries))
+    plant.Finalize()
+    # Actuation and desired-state vectors are ordered by actuator; the driver
+    # and RobotDesiredState assume the URDF's order, so check it.
+    for instance, expected in ((robot, armar6.ARM_JOINT_NAMES + armar6.HELD_JOINT_NAMES),
+                               (hand, armar6.HAND_JOINT_NAMES)):
+        found = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices(instance)]
+        if found != expected:
+            raise RuntimeError(f"unexpected actuator order {found}; regenerate the models with "
+                               "`python -m vhgrasp.armar6`")
+
+    # The head: solve the neck angles that centre the look-at point.
+    held = np.array([config.robot.torso_height, config.robot.neck_yaw, config.robot.neck_pitch])
+    if config.camera.look_at is not None:
+        probe = plant.CreateDefaultContext()
+        plant.GetJointByName("torso", robot).set_translation(probe, config.robot.torso_height)
+        held[1:] = _camera_look_at(plant, probe, robot, np.asarray(config.camera.look_at, float))
+    for name, value in zip(armar6.HELD_JOINT_NAMES, held):
+        plant.GetJointByName(name, robot).set_default_positions([value])
+
+    desired = builder.AddNamedSystem("arm_desired_state", RobotDesiredState(held))
+    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(robot))
+    builder.ExportInput(desired.get_input_port(), "arm.position_command")
+    gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(plant, robot))
+    builder.Connect(plant.get_state_output_port(), gravity.get_input_port())
+    builder.Connect(gravity.get_output_port(), plant.get_actuation_input_port(robot))
+
+    arm_q = _instance_indices(plant, robot, armar6.ARM_JOINT_NAMES, "q")
+    arm_v = _instance_indices(plant, robot, armar6.ARM_JOINT_NAMES, "v")
+    nq_robot, nv_robot = plant.num_positions(robot), plant.num_velocities(robot)
+    select_q = np.zeros((8, nq_robot + nv_robot))
+    select_q[np.arange(8), arm_q] = 1.0
+    select_v = np.zeros((8, nq_robot + nv_robot))
+    select_v[np.arange(8), nq_robot + arm_v] = 1.0
+    arm_position = builder.AddNamedSystem("arm_position_measured", MatrixGain(select_q))
+    arm_velocity = builder.AddNamedSystem("arm_velocity_estimated", MatrixGain(select_v))
+    for system, port in ((arm_position, "arm.position_measured"), (arm_velocity, "arm.velocity_estimated")):
+        builder.Connect(plant.get_state_output_port(robot), system.get_input_port())
+        builder.ExportOutput(system.get_output_port(), port)
+
+    hand_q = _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "q")
+    hand_v = plant.num_positions(hand) + _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "v")
+    driver = builder.AddNamedSystem("hand_driver", HandDriver(
+        config.hand, num_state=plant.num_positions(hand) + plant.num_velocities(hand),
+        position_indices=hand_q, velocity_indices=hand_v))
+    builder.Connect(plant.get_state_output_port(hand), driver.GetInputPort("hand_state"))
+    builder.Connect(driver.GetOutputPort("joint_torques"), plant.get_actuation_input_port(hand))
+    motors = builder.AddNamedSystem("hand_motor_split", Demultiplexer(2, 1))
+    builder.Connect(motors.get_output_port(0), driver.GetInputPort("finger_motor"))
+    builder.Connect(motors.get_output_port(1), driver.GetInputPort("thumb_motor"))
+    builder.ExportInput(motors.get_input_port(), "hand.motor_command")
+    builder.ExportOutput(driver.GetOutputPort("tendon_tension"), "hand.tendon_tension")
+    select_hand = np.zeros((14, plant.num_positions(hand) + plant.num_velocities(hand)))
+    select_hand[np.arange(14), hand_q] = 1.0
+    hand_position = builder.AddNamedSystem("hand_joint_positions", MatrixGain(select_hand))
+    builder.Connect(plant.get_state_output_port(hand), hand_position.get_input_port())
+    builder.ExportOutput(hand_position.get_output_port(), "hand.joint_positions")
+
+    # 4. The wrist force-torque sensor at the palm weld.
+    wrist = builder.AddNamedSystem("wrist_force_torque", WristForceTorqueSensor(plant, instances.palm_weld.index()))
+    builder.Connect(plant.get_reaction_forces_output_port(), wrist.get_input_port())
+    builder.ExportOutput(wrist.get_output_port(), "wrist.force_torque")
+
+    # 5. The head camera and its world-frame point cloud.
+    cam = config.camera
+    scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
+    core = RenderCameraCore("vtk", CameraInfo(cam.width, cam.height, cam.vertical_fov),
+                            ClippingRange(0.05, 6.0), RigidTransform())
+    camera_body = plant.GetBodyByName("DepthCamera", robot)
+    sensor = builder.AddNamedSystem("head_camera", RgbdSensor(
+        plant.GetBodyFrameIdOrThrow(camera_body.index()), RigidTransform(),
+        ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*cam.depth_range))))
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    to_cloud = builder.AddNamedSystem("depth_to_point_cloud", DepthImageToPointCloud(
+        sensor.default_depth_render_camera().core().intrinsics(), PixelType.kDepth32F, 1.0, BaseField.kXYZs))
+    builder.Connect(sensor.depth_image_32F_output_port(), to_cloud.depth_image_input_port())
+    builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
+    builder.ExportOutput(sensor.color_image_output_port(), "camera.rgb_image")
+    builder.ExportOutput(sensor.depth_image_32F_output_port(), "camera.depth_image")
+    builder.ExportOutput(sensor.label_image_output_port(), "camera.label_image")
+    builder.ExportOutput(sensor.body_pose_in_world_output_port(), "camera.pose")
+    builder.ExportOutput(to_cloud.point_cloud_output_port(), "camera.point_cloud")
+
+    # 6. Plain plant and scene outputs for controllers, tests and evaluation.
+    if object_body is not None:
+        builder.ExportOutput(plant.get_state_output_port(object_body.model_instance()), "object.state")
+    builder.ExportOutput(plant.get_state_output_port(), "plant.state")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "plant.body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "plant.contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "scene_graph.query_object")
+
+    # 7. Visualisation.
+    visualizer = None
+    if meshcat is None and config.meshcat:
+        from pydrake.geometry import StartMeshcat
+        meshcat = StartMeshcat()
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return Station(config=config, diagram=diagram, plant=plant, scene_graph=scene_graph, robot=robot, hand=hand,
+                   object_body=object_body, grasp_object=grasp_object, X_WO_initial=X_WO, meshcat=meshcat,
+                   visualizer=visualizer, hand_driver=driver)

@@ -1,0 +1,152 @@
+"""Loading ARMAR-6 into a MultibodyPlant, and its arm's kinematics.
+
+`add_armar6` is the one place the robot is put into a plant: the station and
+the kinematic helpers (inverse kinematics, reachability) both call it, so
+they agree on where the robot stands and how its head looks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.solvers import Solve
+
+from vhgrasp import armar6
+from vhgrasp.paths import PACKAGE_XML
+
+
+@dataclass
+class RobotPlacement:
+    """Where ARMAR-6 stands relative to the table (world frame: table top at z = 0).
+
+    Args:
+        base_xyz: the platform origin in the world; its z is minus the table height.
+        base_yaw: rotation of the platform about z (0: the robot faces +x).
+        torso_height: torso joint value (m), -0.365 .. 0; lower brings the camera and
+            shoulders closer to the table.
+        neck_yaw, neck_pitch: head joint values (rad). `look_at` in the station can
+            override them so that the camera centres a point.
+        arm_home: the arm's joint values at the start (rad, in ARM_JOINT_NAMES order).
+    """
+
+    base_xyz: tuple[float, float, float] = (0.0, 0.0, -0.80)
+    base_yaw: float = 0.0
+    torso_height: float = -0.30
+    neck_yaw: float = -0.55
+    neck_pitch: float = 0.80
+    arm_home: tuple[float, ...] = (0.0, 0.2, 0.6, 0.0, 1.6, 0.0, 0.0, 0.0)
+
+    @property
+    def X_WBase(self) -> RigidTransform:
+        return RigidTransform(RollPitchYaw(0.0, 0.0, self.base_yaw), self.base_xyz)
+
+    def body_positions(self) -> dict[str, float]:
+        """Fixed values of the non-arm joints that the station holds with PD."""
+        return {"torso": self.torso_height, "neck_yaw": self.neck_yaw, "neck_pitch": self.neck_pitch}
+
+
+@dataclass
+class Armar6Instances:
+    robot: object
+    hand: object
+    palm_weld: object  # the weld joint t8 -> palm: the wrist force-torque sensor
+
+
+def make_parser(plant: MultibodyPlant) -> Parser:
+    parser = Parser(plant)
+    parser.package_map().AddPackageXml(str(PACKAGE_XML))
+    return parser
+
+
+def add_armar6(plant: MultibodyPlant, placement: RobotPlacement, parser: Parser | None = None) -> Armar6Instances:
+    """Adds the robot (welded at its base) and the hand (welded to link t8)."""
+    parser = parser or make_parser(plant)
+    robot = parser.AddModelsFromUrl(armar6.ROBOT_URL)[0]
+    hand = parser.AddModelsFromUrl(armar6.HAND_URL)[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("world_base", robot), placement.X_WBase)
+    palm_weld = plant.WeldFrames(
+        plant.GetFrameByName("t8", robot), plant.GetFrameByName("palm", hand),
+        RigidTransform(RollPitchYaw(armar6.PALM_IN_T8_RPY), armar6.PALM_IN_T8_XYZ))
+    for name, value in placement.body_positions().items():
+        joint = plant.GetJointByName(name, robot)
+        joint.set_default_positions([value])
+    for name, value in zip(armar6.ARM_JOINT_NAMES, placement.arm_home):
+        plant.GetJointByName(name, robot).set_default_positions([value])
+    return Armar6Instances(robot, hand, palm_weld)
+
+
+def arm_joint_limits(plant: MultibodyPlant, robot) -> tuple[np.ndarray, np.ndarray]:
+    joints = [plant.GetJointByName(n, robot) for n in armar6.ARM_JOINT_NAMES]
+    return (np.array([j.position_lower_limits()[0] for j in joints]),
+            np.array([j.position_upper_limits()[0] for j in joints]))
+
+
+@dataclass
+class IkResult:
+    success: bool
+    q_arm: np.ndarray
+    position_error: float
+    angle_error: float
+
+
+@dataclass
+class ArmKinematics:
+    """Forward and inverse kinematics of the right arm with the hand, robot alone.
+
+    The plant holds only the robot and the hand (no table, no object), with the
+    torso and head fixed at `placement`; decision variables of the IK are the
+    eight arm joints.
+    """
+
+    placement: RobotPlacement = field(default_factory=RobotPlacement)
+
+    def __post_init__(self):
+        self.plant = MultibodyPlant(0.0)
+        self.instances = add_armar6(self.plant, self.placement)
+        self.plant.Finalize()
+        self.context = self.plant.CreateDefaultContext()
+        self._arm_q_index = np.array([self.plant.GetJointByName(n, self.instances.robot).position_start()
+                                      for n in armar6.ARM_JOINT_NAMES])
+        self.lower, self.upper = arm_joint_limits(self.plant, self.instances.robot)
+        self.gcp = self.plant.GetFrameByName("gcp", self.instances.hand)
+        self.palm = self.plant.GetFrameByName("palm", self.instances.hand)
+
+    def set_arm(self, q_arm) -> None:
+        q = self.plant.GetPositions(self.context)
+        q[self._arm_q_index] = q_arm
+        self.plant.SetPositions(self.context, q)
+
+    def frame_pose(self, q_arm, frame: str = "gcp") -> RigidTransform:
+        self.set_arm(q_arm)
+        return self.plant.GetFrameByName(frame).CalcPoseInWorld(self.context)
+
+    def solve(self, X_WG: RigidTransform, q_seed=None, frame: str = "gcp",
+              position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2) -> IkResult:
+        """Arm joints that put `frame` at X_WG, within the tolerances, or success False."""
+        frame_G = self.plant.GetFrameByName(frame)
+        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
+        q = ik.q()
+        q_now = self.plant.GetPositions(self.context)
+        others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
+        if len(others):
+            ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
+        ik.AddPositionConstraint(frame_G, [0, 0, 0], self.plant.world_frame(),
+                                 X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
+        ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
+                                    X_WG.rotation(), angle_tolerance)
+        seed = q_now.copy()
+        seed[self._arm_q_index] = self.placement.arm_home if q_seed is None else q_seed
+        ik.prog().AddQuadraticErrorCost(np.eye(len(self._arm_q_index)) * 1e-3, seed[self._arm_q_index],
+                                        q[self._arm_q_index])
+        result = Solve(ik.prog(), seed)
+        q_sol = result.GetSolution(q)[self._arm_q_index]
+        X = self.frame_pose(q_sol, frame)
+        pos_err = float(np.linalg.norm(X.translation() - X_WG.translation()))
+        ang_err = float(X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle())
+        ok = bool(result.is_success() and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance)
+        return IkResult(ok, q_sol, pos_err, ang_err)
