@@ -543,8 +543,12 @@ def mass_properties(mesh: trimesh.Trimesh, density: float = 500.0) -> tuple[floa
         raise ObjectError(f"mass_properties: density must be positive, got {density}")
     if mesh is None or len(mesh.faces) == 0:
         raise ObjectError("mass_properties: mesh is empty (no triangles)")
-    solid = mesh if mesh.is_watertight else mesh.convex_hull
-    props = trimesh.triangles.mass_properties(solid.triangles, density=density)
+    try:
+        solid = mesh if mesh.is_watertight else mesh.convex_hull
+    except Exception as exc:  # qhull fails on flat point sets
+        raise ObjectError(f"mass_properties: open mesh without volume (its convex hull fails: {exc})") from exc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        props = trimesh.triangles.mass_properties(solid.triangles, density=density)
     mass = float(props.mass)
     if not (np.isfinite(mass) and mass > 0.0):
         raise ObjectError(f"mass_properties: mesh encloses no positive volume (volume {float(props.volume):.3g} "
@@ -563,7 +567,8 @@ def _mesh_digest(mesh: trimesh.Trimesh) -> str:
 def obj_path(obj: GraspObject) -> Path:
     """The object's mesh as an .obj file in `paths.cache_dir()/meshes` (Drake's Mesh reads
     .obj, not .ply). The name carries a hash of the vertices and faces, so a file is
-    written once per distinct mesh and reused; writing goes through a temporary file and
+    written once per distinct mesh and reused (with vertex normals: Drake's VTK renderer
+    refuses an OBJ without them); writing goes through a temporary file and
     os.replace, so a concurrent reader never sees half a file."""
     folder = paths.cache_dir() / "meshes"
     folder.mkdir(parents=True, exist_ok=True)
@@ -571,7 +576,7 @@ def obj_path(obj: GraspObject) -> Path:
     target = folder / f"{safe_name}-{_mesh_digest(obj.mesh)}.obj"
     if target.is_file():
         return target
-    text = trimesh.exchange.obj.export_obj(obj.mesh, include_normals=False, include_color=False,
+    text = trimesh.exchange.obj.export_obj(obj.mesh, include_normals=True, include_color=False,
                                            include_texture=False, digits=9)
     fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{safe_name}-", suffix=".obj.tmp")
     try:
