@@ -174,3 +174,53 @@ def render_point_cloud(
     xyz = origin[None, :] + depth[:, None] * dirs
     xyz[~valid] = np.nan
     return xyz.T.astype(np.float32)
+
+
+def ellipsoid_mesh(semi_axes, centre=(0.0, 0.0, 0.0), subdivisions: int = 4) -> trimesh.Trimesh:
+    """An ellipsoid with the given semi-axes [m] centred at `centre` (a scaled icosphere)."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    mesh.apply_scale(np.asarray(semi_axes, dtype=float))
+    mesh.apply_translation(np.asarray(centre, dtype=float))
+    return mesh
+
+
+def visible_surface_samples(
+    mesh: trimesh.Trimesh,
+    camera_position,
+    n: int,
+    noise: float = 0.0,
+    seed: int = 0,
+    check_occlusion: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """n surface points of `mesh` seen from `camera_position`, with true outward normals.
+
+    Points are sampled evenly over the surface; a point is visible when its
+    face normal faces the camera and (with `check_occlusion`) the ray from the
+    camera meets the mesh first at that point. Gaussian noise of std `noise`
+    [m] is added to the positions (normals stay exact).
+
+    Raises:
+        ValueError: fewer than n visible samples.
+    """
+    camera_position = np.asarray(camera_position, dtype=float).reshape(3)
+    rng = np.random.default_rng(seed)
+    points, faces = trimesh.sample.sample_surface_even(mesh, 20 * n, seed=seed)
+    normals = mesh.face_normals[faces]
+    visible = np.einsum("ij,ij->i", normals, camera_position - points) > 0
+    points, normals = points[visible], normals[visible]
+    if check_occlusion and len(points):
+        directions = points - camera_position
+        distance = np.linalg.norm(directions, axis=1)
+        locations, ray_index, _ = mesh.ray.intersects_location(
+            np.tile(camera_position, (len(points), 1)),
+            directions / distance[:, None],
+            multiple_hits=False,
+        )
+        first_hit = np.full(len(points), np.inf)
+        first_hit[ray_index] = np.linalg.norm(locations - camera_position, axis=1)
+        unoccluded = first_hit >= distance - 1e-6
+        points, normals = points[unoccluded], normals[unoccluded]
+    if len(points) < n:
+        raise ValueError(f"only {len(points)} visible samples, asked for {n}")
+    chosen = rng.choice(len(points), size=n, replace=False)
+    return points[chosen] + rng.normal(0.0, noise, (n, 3)), normals[chosen]

@@ -36,7 +36,6 @@ cov(grad f(x), f(y)) = psi d; cov(grad f(x), grad f(y)) = -(psi I + chi d d^T).
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 from dataclasses import dataclass, field
 
@@ -561,7 +560,3 @@ class Gpis:
             f"gradients={r.n_gradient_observations}, scale={self.scale:.4f} m)"
         )
 
-
-def with_config(config: GpisConfig, **changes) -> GpisConfig:
-    """A copy of `config` with some fields changed."""
-    return dataclasses.replace(config, **changes)

@@ -1,0 +1,52 @@
+"""S1 as a Drake LeafSystem: point cloud in, `ObservedSurface` out.
+
+Ports:
+    input  camera.point_cloud  (abstract pydrake.perception.PointCloud, world
+                                frame, as DepthImageToPointCloud outputs it)
+    input  camera.position     (vector, 3; optional: p_WC of the camera; when
+                                unconnected the constructor's value is used)
+    output observed_surface    (abstract vhgrasp.perception.ObservedSurface)
+
+The output is computed on demand (and cached by Drake until the inputs
+change); a `PerceptionError` ("no object found") raised by S1 propagates out
+of the output evaluation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.perception import PointCloud
+from pydrake.systems.framework import LeafSystem
+
+from vhgrasp.perception import ObservedSurface, PerceptionParams, observe_surface
+
+
+class PerceptionSystem(LeafSystem):
+    """Wraps `vhgrasp.perception.observe_surface`.
+
+    Args:
+        camera_position: p_WC used when the `camera.position` port is unconnected.
+        params: S1 parameters.
+    """
+
+    def __init__(self, camera_position=(0.0, 0.0, 1.0), params: PerceptionParams = PerceptionParams()):
+        super().__init__()
+        self._camera_position = np.asarray(camera_position, dtype=float).reshape(3)
+        self._params = params
+        self._cloud_port = self.DeclareAbstractInputPort(
+            "camera.point_cloud", AbstractValue.Make(PointCloud())
+        )
+        self._camera_port = self.DeclareVectorInputPort("camera.position", 3)
+        empty = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), self._camera_position)
+        self.DeclareAbstractOutputPort(
+            "observed_surface", lambda: AbstractValue.Make(empty), self._calc_observed_surface
+        )
+
+    def _calc_observed_surface(self, context, output):
+        cloud = self._cloud_port.Eval(context)
+        if self._camera_port.HasValue(context):
+            camera_position = self._camera_port.Eval(context)
+        else:
+            camera_position = self._camera_position
+        output.set_value(observe_surface(cloud, camera_position, self._params))

@@ -1,0 +1,193 @@
+"""S2 tactile exploration: where to touch next (a simplified next-best-touch).
+
+The paper (section IV, S2) chooses several points on the object's unseen sides
+with a simplified form of its cost-aware next-best-touch. Here:
+
+1. Candidates: points spread evenly over the current GPIS mean surface, with
+   outward normals n = -grad f / |grad f|. A touch is a straight fingertip
+   approach along -n from a start point `standoff` outside the surface.
+2. Feasibility: on the unseen side (the normal faces away from the camera),
+   the contact above the table by a margin, the approach not pointing up
+   from under the table, the start above the table.
+3. Score: the information gain of a noisy f = 0 observation at the candidate,
+   0.5 log(1 + var / contact_noise^2), minus `motion_cost_weight` times the
+   distance from the previous start point (the first from `home_position`).
+4. Greedy sequence: after each choice the GPIS is conditioned on a
+   hypothetical contact at the expected point, so the next touch goes where
+   the model is still uncertain.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from vhgrasp.gpis import Gpis
+from vhgrasp.perception import farthest_point_sampling
+
+
+@dataclass
+class ExplorationParams:
+    """Parameters of `plan_touches`.
+
+    Args:
+        mesh_resolution: grid points per axis of the GPIS mesh that candidates
+            are sampled from.
+        n_candidates: candidate contacts, spread evenly on that mesh.
+        standoff: distance of the approach start outside the surface [m].
+        table_z: height of the supporting plane [m].
+        min_contact_height: a contact must lie this far above the table [m].
+        min_start_height: an approach must start this far above the table [m].
+        max_upward_direction: largest allowed z of the unit approach direction
+            (a positive z approaches from below).
+        unseen_only: keep only candidates whose normal faces away from the camera.
+        motion_cost_weight: score units (nats of information gain) per metre
+            of fingertip travel between touch starts.
+        seed: sampling seed.
+    """
+
+    mesh_resolution: int = 40
+    n_candidates: int = 400
+    standoff: float = 0.05
+    table_z: float = 0.0
+    min_contact_height: float = 0.01
+    min_start_height: float = 0.01
+    max_upward_direction: float = 0.3
+    unseen_only: bool = True
+    motion_cost_weight: float = 1.0
+    seed: int = 0
+
+
+@dataclass
+class TouchCandidate:
+    """A straight fingertip approach: from `start` along unit `direction`.
+
+    expected_contact: where the GPIS mean surface predicts the contact [m].
+    score: information gain minus weighted motion cost (higher is better).
+    variance: GPIS variance at the expected contact when it was chosen.
+    motion_cost: travel from the previous start [m].
+    """
+
+    start: np.ndarray
+    direction: np.ndarray
+    expected_contact: np.ndarray
+    score: float
+    variance: float = float("nan")
+    motion_cost: float = float("nan")
+
+
+def touch_candidates(
+    gpis: Gpis, camera_position, params: ExplorationParams = ExplorationParams()
+) -> tuple[np.ndarray, np.ndarray]:
+    """Feasible candidate contacts (C, 3) on the GPIS mean surface and their outward normals."""
+    camera_position = np.asarray(camera_position, dtype=float).reshape(3)
+    mesh = gpis.surface_mesh(params.mesh_resolution)
+    samples, _ = trimesh.sample.sample_surface(
+        mesh, 10 * params.n_candidates, seed=params.seed
+    )
+    points = samples[farthest_point_sampling(samples, params.n_candidates)]
+    gradient = gpis.gradient(points)
+    length = np.linalg.norm(gradient, axis=1)
+    ok = length > 1e-12
+    points, normals = points[ok], -gradient[ok] / length[ok, None]
+
+    direction = -normals
+    start = points + params.standoff * normals
+    feasible = (
+        (points[:, 2] > params.table_z + params.min_contact_height)
+        & (start[:, 2] > params.table_z + params.min_start_height)
+        & (direction[:, 2] <= params.max_upward_direction)
+    )
+    if params.unseen_only:
+        feasible &= np.einsum("ij,ij->i", normals, camera_position - points) < 0
+    return points[feasible], normals[feasible]
+
+
+def plan_touches(
+    gpis: Gpis,
+    camera_position,
+    n: int,
+    params: ExplorationParams = ExplorationParams(),
+    home_position=None,
+) -> list[TouchCandidate]:
+    """The next `n` touches (0 <= n), chosen greedily by cost-aware information gain.
+
+    Args:
+        gpis: the current shape estimate.
+        camera_position: p_WC; touches go to the side the camera did not see.
+        n: number of touches (0 gives an empty list).
+        params: see `ExplorationParams`.
+        home_position: where the fingertip starts; default: `standoff` above
+            the top centre of the observed points.
+
+    Raises:
+        ValueError: n < 0, or fewer feasible candidates than n.
+    """
+    if n < 0:
+        raise ValueError(f"number of touches must be >= 0, got {n}")
+    if n == 0:
+        return []
+    points, normals = touch_candidates(gpis, camera_position, params)
+    if len(points) < n:
+        raise ValueError(
+            f"only {len(points)} feasible touch candidates for {n} touches; lower "
+            "ExplorationParams.min_contact_height or set unseen_only=False"
+        )
+    observed = gpis.observed_points
+    if home_position is None:
+        home_position = np.array(
+            [*observed[:, :2].mean(axis=0), observed[:, 2].max() + params.standoff]
+        )
+    reference = np.asarray(home_position, dtype=float).reshape(3)
+    starts = points + params.standoff * normals
+    noise_var = gpis.config.contact_noise**2
+
+    touches: list[TouchCandidate] = []
+    available = np.ones(len(points), dtype=bool)
+    model = gpis
+    for _ in range(n):
+        variance = model.variance(points)
+        gain = 0.5 * np.log1p(variance / noise_var)
+        cost = np.linalg.norm(starts - reference, axis=1)
+        score = np.where(available, gain - params.motion_cost_weight * cost, -np.inf)
+        best = int(np.argmax(score))
+        touches.append(
+            TouchCandidate(
+                start=starts[best].copy(),
+                direction=-normals[best].copy(),
+                expected_contact=points[best].copy(),
+                score=float(score[best]),
+                variance=float(variance[best]),
+                motion_cost=float(cost[best]),
+            )
+        )
+        available[best] = False
+        reference = starts[best]
+        model = model.add_contact(points[best])  # hypothetical contact
+    return touches
+
+
+def simulate_touch(
+    mesh: trimesh.Trimesh, touch: TouchCandidate, max_travel: float | None = None
+) -> np.ndarray | None:
+    """Where a fingertip moving from `touch.start` along `touch.direction` first meets `mesh`.
+
+    Stands in for the force-triggered touch until the closed-loop controller
+    exists. Returns the (3,) contact point, or None when the ray misses, the
+    hit is farther than `max_travel` [m], or the start already lies inside a
+    watertight `mesh` (the finger would have hit the object on the way there).
+    """
+    if mesh.is_watertight and mesh.contains(touch.start.reshape(1, 3))[0]:
+        return None
+    locations, _, _ = mesh.ray.intersects_location(
+        touch.start.reshape(1, 3), touch.direction.reshape(1, 3), multiple_hits=True
+    )
+    if len(locations) == 0:
+        return None
+    distance = np.linalg.norm(locations - touch.start, axis=1)
+    nearest = int(np.argmin(distance))
+    if max_travel is not None and distance[nearest] > max_travel:
+        return None
+    return locations[nearest]
