@@ -1,0 +1,232 @@
+"""S3 GPIS: kernel derivatives, recovery of known shapes, uncertainty, bad input."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from vhgrasp.exploration import plan_touches, simulate_touch
+from vhgrasp.geometry import (
+    chamfer_distance,
+    ellipsoid_mesh,
+    fibonacci_sphere,
+    visible_surface_samples,
+)
+from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning, GpisError
+
+CENTRE = np.array([0.4, -0.1, 0.08])
+
+
+def sphere_data(n=100, radius=0.05, noise=0.0, seed=0):
+    directions = fibonacci_sphere(n)
+    rng = np.random.default_rng(seed)
+    return CENTRE + radius * directions + rng.normal(0, noise, (n, 3)), directions
+
+
+@pytest.fixture(scope="module")
+def sphere_gpis():
+    points, normals = sphere_data(noise=0.0005)
+    return Gpis.fit(points, normals)
+
+
+@pytest.fixture(scope="module")
+def front_view_ellipsoid():
+    """An ellipsoid seen by a camera on -x only: 100 noisy points of its front."""
+    truth = ellipsoid_mesh((0.06, 0.04, 0.03), (0.0, 0.0, 0.10))
+    camera = np.array([-0.5, 0.0, 0.10])
+    points, normals = visible_surface_samples(truth, camera, 100, noise=0.001, seed=3)
+    return truth, camera, Gpis.fit(points, normals)
+
+
+@pytest.mark.parametrize("kernel", ["thin_plate", "squared_exponential"])
+def test_gradient_matches_finite_differences_of_mean(kernel):
+    points, normals = sphere_data()
+    gpis = Gpis.fit(points, normals, contacts=[CENTRE + [0, 0, 0.05]], config=GpisConfig(kernel=kernel))
+    x = CENTRE + np.random.default_rng(1).normal(0, 0.03, (6, 3))
+    eps = 1e-6
+    numeric = np.stack(
+        [(gpis.mean(x + eps * e) - gpis.mean(x - eps * e)) / (2 * eps) for e in np.eye(3)], axis=1
+    )
+    np.testing.assert_allclose(gpis.gradient(x), numeric, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("kernel", ["thin_plate", "squared_exponential"])
+def test_joint_covariance_blocks_are_kernel_derivatives(kernel):
+    """cov(f, grad f) and cov(grad f, grad f) equal finite differences of k(x, y)."""
+    points, normals = sphere_data(n=8)
+    gpis = Gpis.fit(points, normals, config=GpisConfig(kernel=kernel))
+    rng = np.random.default_rng(2)
+    V, G = rng.normal(0, 0.7, (2, 3)), rng.normal(0, 0.7, (2, 3))
+    K = gpis._train_covariance(V, G)
+    phi = gpis._kernel.phi
+    k = lambda x, y: phi(np.linalg.norm(x - y))  # noqa: E731
+    eps = 1e-5
+    E = np.eye(3)
+    for i in range(2):
+        for j in range(2):
+            # cov(f(v_i), d f(g_j) / d y_b)
+            for b in range(3):
+                numeric = (k(V[i], G[j] + eps * E[b]) - k(V[i], G[j] - eps * E[b])) / (2 * eps)
+                assert K[i, 2 + 3 * j + b] == pytest.approx(numeric, rel=1e-5, abs=1e-6)
+            # cov(d f(g_i)/d x_a, d f(g_j)/d y_b)
+            for a in range(3):
+                for b in range(3):
+                    numeric = (
+                        k(G[i] + eps * E[a], G[j] + eps * E[b])
+                        - k(G[i] + eps * E[a], G[j] - eps * E[b])
+                        - k(G[i] - eps * E[a], G[j] + eps * E[b])
+                        + k(G[i] - eps * E[a], G[j] - eps * E[b])
+                    ) / (4 * eps * eps)
+                    assert K[2 + 3 * i + a, 2 + 3 * j + b] == pytest.approx(numeric, rel=1e-4, abs=1e-3)
+
+
+def test_sign_convention_inside_positive_gradient_inward(sphere_gpis):
+    points, normals = sphere_data()
+    assert sphere_gpis.mean([CENTRE])[0] > 0.2  # inside
+    assert np.all(sphere_gpis.mean(CENTRE + 0.15 * fibonacci_sphere(10)) < -0.5)  # far outside
+    assert np.max(np.abs(sphere_gpis.mean(points))) < 0.05  # f = 0 on the data
+    gradient = sphere_gpis.gradient(points)
+    cosine = np.einsum("ij,ij->i", -gradient / np.linalg.norm(gradient, axis=1, keepdims=True), normals)
+    assert np.min(cosine) > 0.99  # -grad f is the outward normal
+
+
+def test_fully_observed_sphere_radius_error_below_2mm(sphere_gpis):
+    mesh = sphere_gpis.surface_mesh(resolution=64)
+    assert mesh.is_watertight and mesh.volume > 0
+    radius = np.linalg.norm(mesh.vertices - CENTRE, axis=1)
+    assert abs(radius.mean() - 0.05) < 0.002
+    assert np.percentile(np.abs(radius - 0.05), 95) < 0.002
+
+
+def test_fully_observed_box_volume_within_10_percent():
+    extents = np.array([0.10, 0.06, 0.04])
+    box = trimesh.creation.box(extents=extents)
+    box.apply_translation(CENTRE)
+    samples, faces = trimesh.sample.sample_surface_even(box, 3000, seed=0)
+    from vhgrasp.perception import farthest_point_sampling
+
+    chosen = farthest_point_sampling(samples, 100)
+    gpis = Gpis.fit(samples[chosen], box.face_normals[faces[chosen]])
+    mesh = gpis.surface_mesh(resolution=64)
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(np.prod(extents), rel=0.10)
+
+
+def test_squared_exponential_sphere_is_recovered_too():
+    points, normals = sphere_data()
+    mesh = Gpis.fit(points, normals, config=GpisConfig(kernel="squared_exponential")).surface_mesh(48)
+    radius = np.linalg.norm(mesh.vertices - CENTRE, axis=1)
+    assert abs(radius.mean() - 0.05) < 0.002
+
+
+def test_front_view_ellipsoid_back_is_more_uncertain_than_front(front_view_ellipsoid):
+    truth, camera, gpis = front_view_ellipsoid
+    on_truth = truth.vertices
+    outward = truth.vertex_normals
+    facing = np.einsum("ij,ij->i", outward, camera - on_truth)
+    front, back = on_truth[facing > 0.3 * np.abs(facing).max()], on_truth[facing < -0.3 * np.abs(facing).max()]
+    assert np.min(gpis.variance(back)) > np.max(gpis.variance(front))
+
+
+def test_one_touch_on_the_back_lowers_chamfer_by_20_percent(front_view_ellipsoid):
+    truth, camera, gpis = front_view_ellipsoid
+    (touch,) = plan_touches(gpis, camera, 1)
+    assert touch.expected_contact[0] > 0.0  # on the back half (camera looks along +x)
+    contact = simulate_touch(truth, touch)
+    assert contact is not None
+    before = chamfer_distance(gpis.surface_mesh(48), truth)
+    after = chamfer_distance(gpis.add_contact(contact).surface_mesh(48), truth)
+    assert after <= 0.8 * before
+
+
+def test_add_contacts_returns_new_model_and_keeps_the_old(sphere_gpis):
+    top = CENTRE + [0, 0, 0.06]
+    touched = sphere_gpis.add_contacts([top])
+    assert len(sphere_gpis.contact_points) == 0
+    np.testing.assert_allclose(touched.contact_points, [top])
+    assert abs(touched.mean([top])[0]) < 0.05
+    assert touched.variance([top])[0] < 0.1 * sphere_gpis.variance([top])[0]
+    assert len(touched.add_contact(CENTRE + [0, 0.06, 0]).contact_points) == 2
+
+
+def test_variance_is_small_at_data_and_large_far_away(sphere_gpis):
+    points, _ = sphere_data()
+    far = CENTRE + 0.12 * fibonacci_sphere(5)
+    assert np.max(sphere_gpis.variance(points)) < 1e-3
+    assert np.min(sphere_gpis.variance(far)) > 100 * np.max(sphere_gpis.variance(points))
+
+
+def test_chunked_evaluation_equals_single_block():
+    points, normals = sphere_data()
+    x = CENTRE + np.random.default_rng(4).normal(0, 0.05, (50, 3))
+    small = Gpis.fit(points, normals, config=GpisConfig(chunk_size=7))
+    large = Gpis.fit(points, normals, config=GpisConfig(chunk_size=10000))
+    np.testing.assert_allclose(small.mean(x), large.mean(x), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(small.variance(x), large.variance(x), rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(small.gradient(x), large.gradient(x), rtol=1e-10, atol=1e-10)
+
+
+def test_sample_grid_matches_mean_at_grid_points(sphere_gpis):
+    grid = sphere_gpis.sample_grid(resolution=(5, 6, 7))
+    assert grid.values.shape == (5, 6, 7)
+    np.testing.assert_allclose(grid.points()[0], sphere_gpis.bounds[0])
+    np.testing.assert_allclose(grid.points()[-1], sphere_gpis.bounds[1])
+    np.testing.assert_allclose(grid.values.ravel(), sphere_gpis.mean(grid.points()))
+
+
+def test_too_few_points_is_a_clear_error():
+    with pytest.raises(GpisError, match="at least 4"):
+        Gpis.fit(CENTRE + np.eye(3) * 0.01, np.eye(3))
+
+
+def test_duplicated_points_are_merged_and_reported():
+    points, normals = sphere_data(n=30)
+    with pytest.warns(GpisDataWarning, match="duplicated"):
+        gpis = Gpis.fit(np.vstack([points, points[:5]]), np.vstack([normals, normals[:5]]))
+    assert gpis.report.duplicate_surface_points_removed == 5
+    assert len(gpis.surface_points) == 30
+    with pytest.warns(GpisDataWarning, match="contacts"):
+        touched = gpis.add_contacts(points[:2])
+    assert len(touched.contact_points) == 0
+
+
+def test_bad_normals_are_dropped_and_reported():
+    points, normals = sphere_data(n=30)
+    normals = normals.copy()
+    normals[3] = np.nan
+    normals[7] = 0.0
+    with pytest.warns(GpisDataWarning, match="2 non-finite or zero normals"):
+        gpis = Gpis.fit(points, normals)
+    assert gpis.report.invalid_normals_dropped == 2
+    assert gpis.report.n_gradient_observations == 28
+    assert abs(gpis.mean(points[[3, 7]])).max() < 0.05  # the points still count
+
+
+@pytest.mark.parametrize(
+    "surface, normals, match",
+    [
+        (np.full((10, 3), np.nan), None, "non-finite"),
+        (np.zeros((10, 2)), None, r"shape \(N, 3\)"),
+        (np.zeros((10, 3)) + np.arange(10)[:, None], np.zeros((9, 3)), "normals must have the shape"),
+    ],
+)
+def test_malformed_input_is_a_clear_error(surface, normals, match):
+    with pytest.raises(GpisError, match=match):
+        Gpis.fit(surface, normals)
+
+
+def test_unknown_kernel_and_bad_queries_are_clear_errors(sphere_gpis):
+    points, normals = sphere_data(n=10)
+    with pytest.raises(GpisError, match="unknown kernel"):
+        Gpis.fit(points, normals, config=GpisConfig(kernel="matern"))
+    with pytest.raises(GpisError, match="NaN"):
+        sphere_gpis.mean([[np.nan, 0, 0]])
+    with pytest.raises(GpisError, match="no inside"):
+        sphere_gpis.surface_mesh(8, bounds=[[1, 1, 1], [2, 2, 2]])
+
+
+def test_chamfer_distance_of_known_shapes():
+    a = CENTRE + 0.05 * fibonacci_sphere(2000)
+    assert chamfer_distance(a, a) == 0.0
+    b = CENTRE + 0.06 * fibonacci_sphere(2000)
+    assert chamfer_distance(a, b) == pytest.approx(0.01, abs=1e-3)
+    assert chamfer_distance(a, b) == pytest.approx(chamfer_distance(b, a))
