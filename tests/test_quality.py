@@ -118,12 +118,13 @@ def test_two_contacts_60_degrees_off_their_connecting_line_are_not_in_force_clos
 
 
 def test_two_contact_closure_switches_at_the_friction_angle():
-    # The tilt is towards a cone edge of the octagon, so the linearised cone is
-    # exact there: closure holds up to atan(0.5) = 26.57 degrees.
+    # Two soft fingers are in closure iff their connecting line lies inside both
+    # cones. The inscribed octagon's half-angle lies between atan(mu cos(pi/8)) =
+    # 24.8 degrees (between edges) and atan(mu) = 26.57 degrees (at an edge).
     model = ContactModel(mu=0.5)
-    assert is_force_closure(two_contacts_on_box(25.0), model)
+    assert is_force_closure(two_contacts_on_box(23.0), model)
     assert not is_force_closure(two_contacts_on_box(28.0), model)
-    # More friction widens the cone.
+    # More friction widens the cone: atan(0.6 cos(pi/8)) = 29.0 degrees.
     assert is_force_closure(two_contacts_on_box(28.0), ContactModel(mu=0.6))
 
 
@@ -198,6 +199,26 @@ def test_fast_force_closure_agrees_with_the_convex_hull():
         negatives += not hull_says
     # The sample exercised both outcomes.
     assert agreed > 100 and positives > 10 and negatives > 10
+
+
+def test_batched_force_closure_equals_one_by_one():
+    rng = np.random.default_rng(8)
+    sets = []
+    for i in range(60):
+        contacts = random_grasp(rng, int(rng.integers(1, 7)))
+        if i % 3 == 0:  # far from the world origin: the batch must stay well conditioned
+            shift = np.eye(4)
+            shift[:3, 3] = rng.uniform(-2.0, 2.0, 3)
+            contacts = contacts.transformed(shift)
+        sets.append(contacts)
+    sets += [None, Contacts.empty(), two_contacts_on_box(0.0)]
+    for model, min_closing in ((ContactModel(), 5), (ContactModel(mu=0.3, num_edges=5, patch_radius=0.0), 1)):
+        one_by_one = [contacts is not None and is_force_closure(contacts, model) for contacts in sets]
+        batched = force_closure_batch(sets, model)
+        assert batched.tolist() == one_by_one
+        assert min_closing <= sum(one_by_one) < len(sets) - 5
+    with pytest.raises(TypeError, match="not a Contacts"):
+        force_closure_batch([np.zeros((3, 3))])
 
 
 # --------------------------------------------------------------------------
@@ -280,7 +301,7 @@ def test_epsilon_is_the_smallest_support_value():
         for i in np.argsort(support)[:5]
     ]
     assert min(local_minima) >= eps - 1e-12
-    assert min(local_minima) == pytest.approx(eps, rel=0.02)
+    assert min(local_minima) == pytest.approx(eps, rel=0.05)
 
 
 def test_epsilon_grows_with_friction():

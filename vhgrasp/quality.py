@@ -107,7 +107,7 @@ SUCCESS_THRESHOLD = 0.8
 # Relative tolerances of the force-closure test. The wrench coordinates are
 # O(1) (unit normal forces, torques divided by L), so these are far above
 # round-off and far below any physically meaningful margin.
-_RANK_RTOL = 1e-9
+_RANK_RTOL = 1e-6  # smallest / largest singular value of a full-rank set
 _NNLS_RTOL = 1e-9
 
 
@@ -252,15 +252,41 @@ class ContactModel:
 
 
 def tangent_bases(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit tangents (t1, t2), each (K, 3), with (t1, t2, n) right-handed."""
+    """Two unit tangents (t1, t2), each (K, 3), with (t1, t2, n) right-handed.
+
+    ``normals`` must be unit vectors (K, 3). Uses the branch-free orthonormal
+    basis of Duff et al., "Building an Orthonormal Basis, Revisited" (JCGT
+    2017): elementwise arithmetic only, continuous except across n_z = 0's
+    sign flip, and exact to round-off for every direction.
+    """
     n = np.asarray(normals, dtype=float)
-    # Cross with the world axis least aligned with n: never near-parallel.
-    helper = np.zeros_like(n)
-    helper[np.arange(len(n)), np.argmin(np.abs(n), axis=1)] = 1.0
-    t1 = np.cross(helper, n)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(n, t1)
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.where(z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    t1 = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=1)
+    t2 = np.stack([b, sign + y * y * a, -y], axis=1)
     return t1, t2
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (broadcasting); several times faster than np.cross on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _unit_circle(num_edges: int) -> tuple[np.ndarray, np.ndarray]:
+    angles = 2.0 * np.pi * np.arange(num_edges) / num_edges
+    return np.cos(angles), np.sin(angles)
+
+
+def _cone_edges(unit_normals: np.ndarray, mu: float, num_edges: int) -> np.ndarray:
+    """`friction_cone_edges` without validation, for unit normals."""
+    t1, t2 = tangent_bases(unit_normals)
+    cos, sin = _unit_circle(num_edges)
+    circle = cos[None, :, None] * t1[:, None, :] + sin[None, :, None] * t2[:, None, :]
+    return unit_normals[:, None, :] + mu * circle
 
 
 def friction_cone_edges(normals, mu: float = 0.5, num_edges: int = 8) -> np.ndarray:
@@ -276,11 +302,7 @@ def friction_cone_edges(normals, mu: float = 0.5, num_edges: int = 8) -> np.ndar
     lengths = np.linalg.norm(n, axis=1, keepdims=True)
     if np.any(lengths < 1e-12):
         raise InvalidContactsError("normals must be non-zero vectors")
-    n = n / lengths
-    t1, t2 = tangent_bases(n)
-    angles = 2.0 * np.pi * np.arange(num_edges) / num_edges
-    circle = np.cos(angles)[None, :, None] * t1[:, None, :] + np.sin(angles)[None, :, None] * t2[:, None, :]
-    return n[:, None, :] + mu * circle
+    return _cone_edges(n / lengths, float(mu), int(num_edges))
 
 
 def _reference_and_length(
@@ -302,6 +324,34 @@ def _reference_and_length(
                 f"characteristic_length must be a positive length [m], got {characteristic_length!r}"
             )
     return reference, length
+
+
+def _wrenches(points, unit_normals, reference, length, model: ContactModel) -> np.ndarray:
+    """Primitive wrenches (K, m + t, 6) of contacts; ``reference`` (3,) or (K, 3), ``length``
+    a scalar or (K,), per contact so that many contact sets can be built at once."""
+    n = unit_normals
+    length = np.asarray(length, dtype=float)
+    inverse_length = (1.0 / length)[..., None] if length.ndim else 1.0 / float(length)
+    num_torsion = 2 if model.torsional_friction > 0 else 0
+    # Edge k is n + mu (cos_k t1 + sin_k t2); its torque arm x edge expands the
+    # same way, so three (K, 3) cross products serve all edges.
+    t1, t2 = tangent_bases(n)
+    arms = points - reference
+    arm_n = _cross(arms, n) * inverse_length
+    arm_t1 = _cross(arms, t1) * inverse_length
+    arm_t2 = _cross(arms, t2) * inverse_length
+    cos, sin = _unit_circle(model.num_edges)
+    cos, sin = model.mu * cos[None, :, None], model.mu * sin[None, :, None]
+    m = model.num_edges
+    wrenches = np.empty((len(points), m + num_torsion, 6))
+    wrenches[:, :m, :3] = n[:, None, :] + cos * t1[:, None, :] + sin * t2[:, None, :]
+    wrenches[:, :m, 3:] = arm_n[:, None, :] + cos * arm_t1[:, None, :] + sin * arm_t2[:, None, :]
+    if num_torsion:
+        spin = model.torsional_friction * n * inverse_length
+        wrenches[:, m:, :3] = n[:, None, :]
+        wrenches[:, m, 3:] = arm_n + spin
+        wrenches[:, m + 1, 3:] = arm_n - spin
+    return wrenches
 
 
 def primitive_wrenches(
@@ -329,26 +379,9 @@ def primitive_wrenches(
     if not isinstance(contacts, Contacts):
         raise TypeError(f"contacts must be a Contacts, got {type(contacts).__name__}")
     reference, length = _reference_and_length(contacts, reference_point, characteristic_length)
-    num_torsion = 2 if model.torsional_friction > 0 else 0
     if len(contacts) == 0:
         return np.zeros((0, 6))
-    edges = friction_cone_edges(contacts.normals, model.mu, model.num_edges)  # (K, m, 3)
-    arms = (contacts.points - reference)[:, None, :]
-    torques = np.cross(arms, edges) / length
-    wrenches = np.concatenate([edges, torques], axis=2)  # (K, m, 6)
-    if num_torsion:
-        n = contacts.normals
-        moment_arm_torque = np.cross(arms[:, 0, :], n) / length
-        spin = model.torsional_friction / length * n
-        torsion = np.stack(
-            [
-                np.concatenate([n, moment_arm_torque + spin], axis=1),
-                np.concatenate([n, moment_arm_torque - spin], axis=1),
-            ],
-            axis=1,
-        )  # (K, 2, 6)
-        wrenches = np.concatenate([wrenches, torsion], axis=1)
-    return wrenches.reshape(-1, 6)
+    return _wrenches(contacts.points, contacts.normals, reference, length, model).reshape(-1, 6)
 
 
 # --------------------------------------------------------------------------
@@ -381,35 +414,54 @@ class GraspWrenchSpace:
     reason: str = ""
 
 
+def _rank_from_gram(gram: np.ndarray) -> np.ndarray:
+    """Numerical rank(s) from 6x6 Gram matrices W^T W, (..., 6, 6) -> (...,).
+
+    Cheaper than an SVD of the N x 6 set, and batches. The eigenvalues are the
+    squared singular values; round-off in forming the Gram matrix puts exactly
+    degenerate directions near sqrt(machine eps) ~ 1e-8 relative singular
+    value, safely below the 1e-6 threshold.
+    """
+    eigenvalues = np.linalg.eigvalsh(gram)
+    largest = np.maximum(eigenvalues[..., -1:], 1e-300)
+    return np.sum(eigenvalues > (_RANK_RTOL**2) * largest, axis=-1)
+
+
 def _wrench_rank(wrenches: np.ndarray) -> int:
     if len(wrenches) == 0:
         return 0
-    singular = np.linalg.svd(wrenches, compute_uv=False)
-    return int(np.sum(singular > _RANK_RTOL * max(singular[0], 1e-300)))
+    return int(_rank_from_gram(wrenches.T @ wrenches))
 
 
-def _positively_spans(wrenches: np.ndarray) -> tuple[bool, int, str]:
-    """The fast force-closure test on rows of ``wrenches`` (see the module docstring)."""
-    if len(wrenches) < 7:
-        return False, _wrench_rank(wrenches), (
-            f"only {len(wrenches)} primitive wrenches; at least 7 are needed to enclose "
-            "the origin in 6D"
-        )
-    rank = _wrench_rank(wrenches)
-    if rank < 6:
-        return False, rank, (
-            f"the primitive wrenches span only {rank} of 6 dimensions (for example two "
-            "hard point contacts cannot resist a spin about their connecting line)"
-        )
+_TOO_FEW = "only {} primitive wrenches; at least 7 are needed to enclose the origin in 6D"
+_LOW_RANK = (
+    "the primitive wrenches span only {} of 6 dimensions (for example two hard point "
+    "contacts cannot resist a spin about their connecting line)"
+)
+_ONE_SIDED = (
+    "the primitive wrenches lie on one side of a hyperplane through the origin: some "
+    "external wrench cannot be resisted"
+)
+
+
+def _zero_has_positive_combination(wrenches: np.ndarray) -> bool:
+    """Some strictly positive combination of the rows is zero (one NNLS, module docstring)."""
     columns = wrenches.T
     target = -columns.sum(axis=1)
     _, residual = nnls(columns, target)
     scale = 1.0 + np.linalg.norm(target) + np.abs(columns).max()
-    if residual > _NNLS_RTOL * scale:
-        return False, rank, (
-            "the primitive wrenches lie on one side of a hyperplane through the origin: "
-            "some external wrench cannot be resisted"
-        )
+    return bool(residual <= _NNLS_RTOL * scale)
+
+
+def _positively_spans(wrenches: np.ndarray) -> tuple[bool, int, str]:
+    """The fast force-closure test on rows of ``wrenches``: (closure, rank, reason)."""
+    rank = _wrench_rank(wrenches)
+    if len(wrenches) < 7:
+        return False, rank, _TOO_FEW.format(len(wrenches))
+    if rank < 6:
+        return False, rank, _LOW_RANK.format(rank)
+    if not _zero_has_positive_combination(wrenches):
+        return False, rank, _ONE_SIDED
     return True, rank, ""
 
 
@@ -429,11 +481,43 @@ def force_closure_batch(
     contact_sets: Sequence[Contacts | None],
     model: ContactModel = ContactModel(),
 ) -> np.ndarray:
-    """`is_force_closure` for many contact sets (None counts as no contact): (B,) bool."""
-    return np.array(
-        [False if contacts is None else is_force_closure(contacts, model) for contacts in contact_sets],
-        dtype=bool,
-    )
+    """`is_force_closure` for many contact sets at once: (B,) bool.
+
+    None (an invalid pose) and empty sets are not in force closure. The
+    wrenches of all sets are built in one vectorised pass (torques about each
+    set's centroid, scaled by its radius, which keeps the rank test well
+    conditioned wherever the sets lie) and the ranks come from one batched
+    eigenvalue call; only the NNLS runs per set.
+    """
+    closures = np.zeros(len(contact_sets), dtype=bool)
+    indices = [i for i, contacts in enumerate(contact_sets) if contacts is not None and len(contacts)]
+    for i in indices:
+        if not isinstance(contact_sets[i], Contacts):
+            raise TypeError(f"contact set {i} is a {type(contact_sets[i]).__name__}, not a Contacts")
+    if not indices:
+        return closures
+    sets = [contact_sets[i] for i in indices]
+    counts = np.array([len(contacts) for contacts in sets])
+    points = np.concatenate([contacts.points for contacts in sets])
+    normals = np.concatenate([contacts.normals for contacts in sets])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    centroids = np.add.reduceat(points, starts, axis=0) / counts[:, None]
+    reference = np.repeat(centroids, counts, axis=0)
+    radii = np.linalg.norm(points - reference, axis=1)
+    set_radius = np.maximum.reduceat(radii, starts)
+    set_radius = np.where(set_radius > 1e-9, set_radius, 1.0)
+    wrenches = _wrenches(points, normals, reference, np.repeat(set_radius, counts), model)
+    per_contact = wrenches.shape[1]
+    wrenches = wrenches.reshape(-1, 6)
+    gram_per_contact = np.einsum("kgi,kgj->kij", wrenches.reshape(-1, per_contact, 6), wrenches.reshape(-1, per_contact, 6))
+    ranks = _rank_from_gram(np.add.reduceat(gram_per_contact, starts, axis=0))
+    row_starts = starts * per_contact
+    for set_index, (index, count) in enumerate(zip(indices, counts)):
+        if ranks[set_index] < 6 or count * per_contact < 7:
+            continue
+        rows = wrenches[row_starts[set_index] : row_starts[set_index] + count * per_contact]
+        closures[index] = _zero_has_positive_combination(rows)
+    return closures
 
 
 def grasp_wrench_space(
