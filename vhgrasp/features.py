@@ -1,0 +1,540 @@
+"""S6 input: the grasp-aligned voxel grid and the pose code (paper section V, Fig. 3).
+
+For a grasp hypothesis with hand pose X_WG (frame G of the hand in world W) the
+network sees
+
+* a cubic lattice of `grid_size`^3 voxel centres, `side` metres across, centred
+  at the origin of G and aligned with G's axes (so the hand always sits in the
+  centre and the grid turns with the hand). Voxel (i, j, k) lies at
+  p_G = ((i, j, k) - (n - 1) / 2) * side / n, i along G's x axis, j along y,
+  k along z; at each centre two channels are observed:
+
+  - ``"isp"``: the Implicit Surface Potential of the GPIS (f > 0 inside,
+    f = 0 on the surface, f < 0 outside, about -1 far away);
+  - ``"observed_distance"``: the Euclidean distance from the voxel centre to
+    the closest *observed* surface point (camera and touch), which tells the
+    network where the estimate is backed by data and where it is a guess.
+
+* the pose code: the top three rows of the grasp pose relative to the object
+  centre, ``[R_WG | p_WG - p_WO]`` flattened row by row (12 values). The
+  rotation is expressed in *world* axes (so "from above" stays "from above",
+  which matters for a table-top grasp) and the translation is the world-frame
+  vector from the object centre O to the hand origin, in metres.
+
+Evaluating a GP afresh at 32^3 points for each of ~100 hypotheses (3.3 million
+points) takes tens of seconds on a CPU, so :class:`FeatureExtractor` samples
+the ISP and the distance field once per scene on a world-aligned cache lattice
+around the object and then builds the grids of all hypotheses at once by
+trilinear interpolation (``torch.nn.functional.grid_sample``, measured faster
+than ``scipy.ndimage.map_coordinates`` here; both are available, see
+``benchmarks/bench_scorer.py``). Outside the cache the ISP takes its far-field
+value (-1) and the distance its clip value, which is exact for the distance
+because the cache reaches at least `distance_clip` beyond every observed point.
+
+The returned grids are the network input, already normalised: the ISP is
+scaled by `isp_scale` and clipped to [-isp_clip, isp_clip]; the distance is
+clipped at `distance_clip` and divided by it, so it lies in [0, 1].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy import ndimage
+from scipy.interpolate import make_interp_spline
+from scipy.spatial import cKDTree
+
+CHANNEL_ISP = "isp"
+CHANNEL_OBSERVED_DISTANCE = "observed_distance"
+KNOWN_CHANNELS = (CHANNEL_ISP, CHANNEL_OBSERVED_DISTANCE)
+POSE_CODE_SIZE = 12
+
+
+class FeatureError(ValueError):
+    """Bad input to the feature computation (shapes, NaNs, settings)."""
+
+
+class ImplicitSurface(Protocol):
+    """What the features need of a GPIS: its mean ISP at query points."""
+
+    def mean(self, points: np.ndarray) -> np.ndarray:  # (M, 3) -> (M,)
+        ...
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Settings of the voxel-grid features; a checkpoint carries them.
+
+    Args:
+        grid_size: voxels per edge of the grasp-aligned grid (paper: 32).
+        side: edge length of the grid in metres (paper: 0.30 m).
+        channels: which features, in order, per voxel centre; names from
+            ``KNOWN_CHANNELS`` (paper: both, ISP first).
+        cache_spacing: spacing in metres of the world-aligned lattice on which
+            the ISP is evaluated once per scene. A GP mean is smooth on the
+            scale of its kernel length (several cm), so 12.5 mm evaluated and
+            cubic-spline upsampled loses little; the error against direct
+            evaluation is measured in tests/test_features.py and
+            benchmarks/bench_scorer.py. Lower it for a GPIS with a short
+            length scale.
+        cache_upsample: the evaluated ISP is upsampled by this integer factor
+            (separable cubic splines, no further ISP calls) to the lattice the
+            grids are trilinearly interpolated from; the distance field is
+            computed directly on that finer lattice.
+        cache_margin: how far in metres the cache reaches beyond the bounds of
+            the observed points (or the bounds given to the extractor) on each
+            side; beyond it the ISP takes `isp_far_value`, so it should be a
+            few GP length scales. Must be at least `distance_clip` so the
+            distance outside the cache is exactly the clip value. The cache
+            grows by this much on any side where the ISP is still inside the
+            object (f > 0) at the cache boundary.
+        isp_far_value: the ISP value outside the cache (the GPIS far field).
+        isp_scale: the ISP is multiplied by this before clipping.
+        isp_clip: the scaled ISP is clipped to [-isp_clip, isp_clip].
+        distance_clip: the observed distance is clipped at this many metres
+            and then divided by it, so the channel lies in [0, 1].
+        max_cache_points: refuse caches larger than this (a sign of observed
+            points spread far beyond one object).
+    """
+
+    grid_size: int = 32
+    side: float = 0.30
+    channels: tuple[str, ...] = (CHANNEL_ISP, CHANNEL_OBSERVED_DISTANCE)
+    cache_spacing: float = 0.0125
+    cache_upsample: int = 2
+    cache_margin: float = 0.10
+    isp_far_value: float = -1.0
+    isp_scale: float = 1.0
+    isp_clip: float = 1.0
+    distance_clip: float = 0.05
+    max_cache_points: int = 8_000_000
+
+    def __post_init__(self) -> None:
+        # YAML / JSON round trips give lists; keep the dataclass hashable.
+        object.__setattr__(self, "channels", tuple(self.channels))
+        if int(self.grid_size) != self.grid_size or self.grid_size < 2:
+            raise FeatureError(f"grid_size must be an integer >= 2, got {self.grid_size!r}")
+        for name in ("side", "cache_spacing", "isp_scale", "isp_clip", "distance_clip"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise FeatureError(f"FeatureConfig.{name} must be a positive number, got {value!r}")
+        if not np.isfinite(self.isp_far_value):
+            raise FeatureError(f"isp_far_value must be finite, got {self.isp_far_value!r}")
+        if not self.channels:
+            raise FeatureError("FeatureConfig.channels is empty; use e.g. ('isp', 'observed_distance')")
+        unknown = [c for c in self.channels if c not in KNOWN_CHANNELS]
+        if unknown or len(set(self.channels)) != len(self.channels):
+            raise FeatureError(
+                f"FeatureConfig.channels {self.channels!r} must be distinct names from {KNOWN_CHANNELS}"
+            )
+        if int(self.cache_upsample) != self.cache_upsample or self.cache_upsample < 1:
+            raise FeatureError(f"cache_upsample must be an integer >= 1, got {self.cache_upsample!r}")
+        if self.cache_margin < self.distance_clip:
+            raise FeatureError(
+                f"cache_margin ({self.cache_margin} m) must be >= distance_clip "
+                f"({self.distance_clip} m) so distances outside the cache are exact; raise the margin"
+            )
+
+    @property
+    def voxel_pitch(self) -> float:
+        """Distance between neighbouring voxel centres in metres."""
+        return self.side / self.grid_size
+
+    @property
+    def num_channels(self) -> int:
+        return len(self.channels)
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["channels"] = list(self.channels)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "FeatureConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise FeatureError(f"unknown FeatureConfig fields {sorted(unknown)}; known: {sorted(names)}")
+        return cls(**data)
+
+    def differences(self, other: "FeatureConfig") -> dict[str, tuple]:
+        """Fields whose values differ, as {name: (self value, other value)}."""
+        mine, theirs = self.to_dict(), other.to_dict()
+        return {k: (mine[k], theirs[k]) for k in mine if mine[k] != theirs[k]}
+
+
+def grid_offsets_G(config: FeatureConfig) -> np.ndarray:
+    """Voxel centres in the grasp frame G: (n, n, n, 3), index [i, j, k] -> p_G."""
+    n = config.grid_size
+    axis = (np.arange(n) - (n - 1) / 2.0) * config.voxel_pitch
+    gx, gy, gz = np.meshgrid(axis, axis, axis, indexing="ij")
+    return np.stack([gx, gy, gz], axis=-1)
+
+
+def voxel_centres_W(X_WG: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    """World positions of the voxel centres of one or many grasp grids.
+
+    Args:
+        X_WG: (4, 4) or (N, 4, 4) grasp poses.
+    Returns:
+        (n, n, n, 3) or (N, n, n, n, 3) positions in metres.
+    """
+    poses = _as_poses(X_WG)
+    p_G = grid_offsets_G(config)
+    p_W = np.einsum("nab,ijkb->nijka", poses[:, :3, :3], p_G) + poses[:, None, None, None, :3, 3]
+    return p_W[0] if np.ndim(X_WG) == 2 else p_W
+
+
+def pose_encoding(X_WG: np.ndarray, object_centre: np.ndarray) -> np.ndarray:
+    """The top three rows of the grasp pose relative to the object centre.
+
+    ``[R_WG | p_WG - p_WO]`` flattened row by row: rotation in world axes,
+    translation as the world-frame vector from the object centre to the hand.
+
+    Args:
+        X_WG: (4, 4) or (N, 4, 4) grasp poses in world.
+        object_centre: (3,) p_WO in metres.
+    Returns:
+        (12,) or (N, 12) float32.
+    """
+    poses = _as_poses(X_WG)
+    centre = np.asarray(object_centre, dtype=float)
+    if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+        raise FeatureError(f"object_centre must be 3 finite numbers, got {object_centre!r}")
+    top = poses[:, :3, :].copy()
+    top[:, :, 3] -= centre
+    codes = top.reshape(len(poses), POSE_CODE_SIZE).astype(np.float32)
+    return codes[0] if np.ndim(X_WG) == 2 else codes
+
+
+def _as_poses(X_WG: np.ndarray) -> np.ndarray:
+    poses = np.asarray(X_WG, dtype=float)
+    if poses.ndim == 2:
+        poses = poses[None]
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise FeatureError(f"grasp poses must be (4, 4) or (N, 4, 4) matrices, got shape {np.shape(X_WG)}")
+    if not np.all(np.isfinite(poses)):
+        bad = np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2)))
+        raise FeatureError(f"grasp poses {bad[:10].tolist()} contain NaN or inf")
+    R = poses[:, :3, :3]
+    orthonormal_error = np.abs(np.einsum("nab,nac->nbc", R, R) - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((orthonormal_error > 1e-4) | (np.linalg.det(R) < 0))
+    if bad.size:
+        raise FeatureError(
+            f"grasp poses {bad[:10].tolist()} do not have a rotation in their top-left 3x3 "
+            "(not orthonormal or a reflection); pass rigid transforms X_WG"
+        )
+    return poses
+
+
+def _validate_points(points: np.ndarray, name: str) -> np.ndarray:
+    array = np.asarray(points, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 3 or len(array) == 0:
+        raise FeatureError(f"{name} must be a non-empty (K, 3) array, got shape {np.shape(points)}")
+    if not np.all(np.isfinite(array)):
+        raise FeatureError(f"{name} contains NaN or inf; remove invalid points first")
+    return array
+
+
+def _lattice(lower: np.ndarray, spacing: float, shape) -> np.ndarray:
+    """Nodes lower + spacing * (i, j, k) of a lattice, (prod(shape), 3), i slowest."""
+    axes = [lower[d] + spacing * np.arange(shape[d]) for d in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _upsample_cubic(values: np.ndarray, factor: int) -> np.ndarray:
+    """Refine a 3D lattice by an integer factor with separable cubic splines.
+
+    The nodes are kept (the spline interpolates them); axes shorter than 4
+    nodes fall back to the highest spline degree they allow.
+    """
+    if factor == 1:
+        return values
+    for axis in range(values.ndim):
+        count = values.shape[axis]
+        if count < 2:
+            continue
+        coarse = np.arange(count, dtype=float)
+        fine = np.arange((count - 1) * factor + 1, dtype=float) / factor
+        spline = make_interp_spline(coarse, values, k=min(3, count - 1), axis=axis)
+        values = spline(fine)
+    return values
+
+
+@dataclass
+class _Cache:
+    lower: np.ndarray  # (3,) world position of lattice node [0, 0, 0]
+    shape: tuple[int, int, int]
+    spacing: float
+    # (C, X, Y, Z) float32, each channel stored minus its value outside the
+    # cache, so zero padding in the interpolation gives the far value.
+    values: np.ndarray
+    outside: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # (C,)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.lower + (np.array(self.shape) - 1) * self.spacing
+
+
+class FeatureExtractor:
+    """Grasp-aligned feature grids for many hypotheses on one GPIS.
+
+    The ISP and the observed-distance field are sampled once at construction
+    on a world-aligned lattice (spacing `config.cache_spacing`) covering the
+    observed points (or `bounds`) plus `config.cache_margin`; :meth:`extract`
+    then interpolates all hypotheses' grids from it in one vectorised call.
+
+    Args:
+        isp: anything with ``mean(points (M, 3)) -> (M,)``, e.g. the GPIS.
+        observed_points: (K, 3) observed surface points (camera and touch), m.
+        config: the feature settings.
+        bounds: optional (2, 3) [lower, upper] corners of the region where the
+            ISP differs from its far field (e.g. the GPIS's reconstruction
+            box); default: the bounding box of `observed_points`.
+        object_centre: p_WO for the pose code; default: the centre of the
+            bounding box of `observed_points`.
+        interpolation: "torch" (grid_sample, multi-threaded) or "scipy"
+            (ndimage.map_coordinates); both trilinear, same values.
+        isp_chunk: how many points to pass to ``isp.mean`` per call.
+        max_cache_growths: how often the cache may grow (by 1, 2, 4, ...
+            margins) on sides where the ISP is still inside the object at its
+            boundary.
+    """
+
+    def __init__(
+        self,
+        isp: ImplicitSurface,
+        observed_points: np.ndarray,
+        config: FeatureConfig | None = None,
+        *,
+        bounds: np.ndarray | None = None,
+        object_centre: np.ndarray | None = None,
+        interpolation: str = "torch",
+        isp_chunk: int = 65536,
+        max_cache_growths: int = 3,
+    ) -> None:
+        self.config = config or FeatureConfig()
+        if not callable(getattr(isp, "mean", None)):
+            raise FeatureError(f"isp must have a mean(points) method (a GPIS), got {type(isp).__name__}")
+        if interpolation not in ("torch", "scipy"):
+            raise FeatureError(f"interpolation must be 'torch' or 'scipy', got {interpolation!r}")
+        self.isp = isp
+        self.interpolation = interpolation
+        self.isp_chunk = int(isp_chunk)
+        self.observed_points = _validate_points(observed_points, "observed_points")
+        self._tree = cKDTree(self.observed_points)
+        lo, hi = self.observed_points.min(axis=0), self.observed_points.max(axis=0)
+        if object_centre is None:
+            self.object_centre = (lo + hi) / 2.0
+        else:
+            self.object_centre = np.asarray(object_centre, dtype=float)
+            if self.object_centre.shape != (3,) or not np.all(np.isfinite(self.object_centre)):
+                raise FeatureError(f"object_centre must be 3 finite numbers, got {object_centre!r}")
+        if bounds is not None:
+            b = np.asarray(bounds, dtype=float)
+            if b.shape != (2, 3) or not np.all(np.isfinite(b)) or np.any(b[1] < b[0]):
+                raise FeatureError(f"bounds must be [[xmin, ymin, zmin], [xmax, ymax, zmax]], got {bounds!r}")
+            # The distance channel is exact outside the cache only if the
+            # cache also covers every observed point plus the clip.
+            lo, hi = np.minimum(lo, b[0]), np.maximum(hi, b[1])
+        margin = self.config.cache_margin
+        self.cache_growths = 0
+        self._cache = self._build_cache(lo - margin, hi + margin)
+        for attempt in range(max_cache_growths):
+            grow_lo, grow_hi = self._inside_at_boundary()
+            if not (grow_lo.any() or grow_hi.any()):
+                break
+            # Geometric steps (1, 2, 4 margins) reach a large unseen part soon.
+            step = margin * 2**attempt
+            self.cache_growths += 1
+            self._cache = self._build_cache(
+                self._cache.lower - step * grow_lo, self._cache.upper + step * grow_hi
+            )
+
+    # -- cache ---------------------------------------------------------------
+
+    @property
+    def cache_shape(self) -> tuple[int, int, int]:
+        return self._cache.shape
+
+    @property
+    def cache_bounds(self) -> np.ndarray:
+        """(2, 3) world corners of the cache lattice."""
+        return np.stack([self._cache.lower, self._cache.upper])
+
+    def _build_cache(self, lower: np.ndarray, upper: np.ndarray) -> _Cache:
+        cfg = self.config
+        H, u = cfg.cache_spacing, int(cfg.cache_upsample)
+        coarse_shape = np.ceil((upper - lower) / H - 1e-9).astype(int) + 1
+        shape = tuple(int(s) for s in (coarse_shape - 1) * u + 1)
+        count = int(np.prod(shape))
+        if count > cfg.max_cache_points:
+            raise FeatureError(
+                f"the feature cache would need {count} points ({shape}) for bounds "
+                f"{np.round(lower, 3).tolist()}..{np.round(upper, 3).tolist()} at {H / u} m spacing, "
+                f"more than max_cache_points={cfg.max_cache_points}; are the observed points from one "
+                "object? Otherwise raise cache_spacing or max_cache_points"
+            )
+        h = H / u
+        channels, outside = [], []
+        for name in cfg.channels:
+            if name == CHANNEL_ISP:
+                far = float(np.clip(cfg.isp_far_value * cfg.isp_scale, -cfg.isp_clip, cfg.isp_clip))
+                coarse = self._evaluate_isp(_lattice(lower, H, coarse_shape)).reshape(coarse_shape)
+                # Scale and clip after upsampling: a spline through a clipped
+                # field would overshoot at the kink.
+                values = self._normalise_isp(_upsample_cubic(coarse, u))
+            else:
+                far = 1.0
+                values = self._normalised_distance(_lattice(lower, h, shape)).reshape(shape)
+            channels.append((values - far).astype(np.float32))
+            outside.append(far)
+        return _Cache(
+            lower=np.asarray(lower, float),
+            shape=shape,
+            spacing=h,
+            values=np.ascontiguousarray(np.stack(channels)),
+            outside=np.asarray(outside, np.float32),
+        )
+
+    def _evaluate_isp(self, points: np.ndarray) -> np.ndarray:
+        out = np.empty(len(points))
+        for start in range(0, len(points), self.isp_chunk):
+            chunk = points[start : start + self.isp_chunk]
+            values = np.asarray(self.isp.mean(chunk), dtype=float)
+            if values.shape not in ((len(chunk),), (len(chunk), 1)):
+                raise FeatureError(
+                    f"isp.mean returned shape {values.shape} for {len(chunk)} points; expected ({len(chunk)},)"
+                )
+            out[start : start + len(chunk)] = values.reshape(-1)
+        if not np.all(np.isfinite(out)):
+            raise FeatureError(
+                f"isp.mean returned NaN or inf at {int((~np.isfinite(out)).sum())} of {len(out)} "
+                "cache points; the GPIS fit is broken (check its observations)"
+            )
+        return out
+
+    def _normalise_isp(self, values: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        return np.clip(values * cfg.isp_scale, -cfg.isp_clip, cfg.isp_clip)
+
+    def _normalised_distance(self, points: np.ndarray) -> np.ndarray:
+        clip = self.config.distance_clip
+        # Beyond the upper bound the tree returns inf, which the clip maps to 1.
+        distance, _ = self._tree.query(points, k=1, distance_upper_bound=clip, workers=-1)
+        return np.minimum(distance, clip) / clip
+
+    def _inside_at_boundary(self) -> tuple[np.ndarray, np.ndarray]:
+        """Which cache faces (lower, upper per axis) still see the object inside."""
+        grow_lo, grow_hi = np.zeros(3, bool), np.zeros(3, bool)
+        if CHANNEL_ISP not in self.config.channels:
+            return grow_lo, grow_hi
+        c = self.config.channels.index(CHANNEL_ISP)
+        isp = self._cache.values[c] + self._cache.outside[c]
+        for axis in range(3):
+            grow_lo[axis] = np.take(isp, 0, axis=axis).max() > 0
+            grow_hi[axis] = np.take(isp, -1, axis=axis).max() > 0
+        return grow_lo, grow_hi
+
+    # -- extraction ----------------------------------------------------------
+
+    def extract(self, X_WG: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Network input for grasp poses.
+
+        Args:
+            X_WG: (N, 4, 4) (or one (4, 4)) grasp poses in world.
+        Returns:
+            grids: (N, C, n, n, n) float32, normalised channels in
+                ``config.channels`` order, voxel [i, j, k] along G's x, y, z.
+            pose_codes: (N, 12) float32, see :func:`pose_encoding`.
+        """
+        poses = _as_poses(X_WG)
+        if self.interpolation == "torch":
+            grids = self._interpolate_torch(poses)
+        else:
+            grids = self._interpolate_scipy(poses)
+        if not np.all(np.isfinite(grids)):  # cheap insurance; the cache was checked
+            raise FeatureError("feature grids contain NaN or inf")
+        return grids, pose_encoding(poses, self.object_centre)
+
+    def sample(self, points_W: np.ndarray) -> np.ndarray:
+        """Normalised channels interpolated at arbitrary world points: (M,) -> (M, C)."""
+        points = _validate_points(points_W, "points_W")
+        index = ((points - self._cache.lower) / self._cache.spacing).T
+        return self._map_coordinates(index).T
+
+    def direct(self, points_W: np.ndarray) -> np.ndarray:
+        """Normalised channels evaluated directly (no cache) at world points: (M, C).
+
+        Slow (one ``isp.mean`` call on all points); for checking the cache.
+        """
+        points = _validate_points(points_W, "points_W")
+        columns = []
+        for name in self.config.channels:
+            if name == CHANNEL_ISP:
+                columns.append(self._normalise_isp(self._evaluate_isp(points)))
+            else:
+                columns.append(self._normalised_distance(points))
+        return np.stack(columns, axis=-1).astype(np.float32)
+
+    def _map_coordinates(self, index: np.ndarray) -> np.ndarray:
+        out = np.empty((self.config.num_channels, index.shape[1]), np.float32)
+        for c in range(self.config.num_channels):
+            ndimage.map_coordinates(
+                self._cache.values[c], index, output=out[c], order=1, mode="grid-constant", cval=0.0
+            )
+        return out + self._cache.outside[:, None]
+
+    def _interpolate_scipy(self, poses: np.ndarray) -> np.ndarray:
+        n, C = self.config.grid_size, self.config.num_channels
+        p_G = grid_offsets_G(self.config).reshape(-1, 3)
+        # Lattice index of every voxel centre of every grid, in one transform.
+        scale = 1.0 / self._cache.spacing
+        A = poses[:, :3, :3] * scale
+        b = (poses[:, :3, 3] - self._cache.lower) * scale
+        index = (np.einsum("nab,mb->anm", A, p_G) + b.T[:, :, None]).reshape(3, -1)
+        values = self._map_coordinates(index)  # (C, N * n^3)
+        return np.ascontiguousarray(values.reshape(C, len(poses), n, n, n).transpose(1, 0, 2, 3, 4))
+
+    def _interpolate_torch(self, poses: np.ndarray) -> np.ndarray:
+        n, C = self.config.grid_size, self.config.num_channels
+        N = len(poses)
+        cache = self._cache
+        # grid_sample(align_corners=True) maps normalised -1..1 onto lattice
+        # nodes 0..size-1 of the (D, H, W) = (X, Y, Z) cache, and its sample
+        # coordinates are ordered (W, H, D) = (z, y, x): flip the axes.
+        extent = (np.array(cache.shape) - 1) * cache.spacing
+        to_normalised = 2.0 / np.maximum(extent, 1e-12)  # world metres -> normalised units
+        half = (n - 1) / 2.0 * self.config.voxel_pitch  # affine_grid base -1..1 -> p_G metres
+        flip = np.eye(3)[::-1]
+        R = poses[:, :3, :3]
+        linear = flip @ (to_normalised[None, :, None] * R * half) @ flip
+        offset = ((poses[:, :3, 3] - cache.lower) * to_normalised - 1.0) @ flip.T
+        # The sample points are affine in the voxel index, so build them as
+        # offset + a_i + b_j + c_k with one broadcast add over the full grid
+        # (about 10x faster than F.affine_grid's batched matrix product).
+        base = torch.linspace(-1.0, 1.0, n, dtype=torch.float64) if n > 1 else torch.zeros(1, dtype=torch.float64)
+        linear_t = torch.from_numpy(linear)  # (N, 3 out, 3 in); input order (k, j, i)
+        along_i = base[None, :, None] * linear_t[:, None, :, 2]  # (N, n, 3)
+        along_j = base[None, :, None] * linear_t[:, None, :, 1]
+        along_k = base[None, :, None] * linear_t[:, None, :, 0]
+        plane = (torch.from_numpy(offset)[:, None, None, :] + along_i[:, :, None, :] + along_j[:, None, :, :])
+        with torch.inference_mode():
+            sample_at = plane.float()[:, :, :, None, :] + along_k.float()[:, None, None, :, :]
+            # One batch of N*n slices: grid_sample needs no copy of the cache.
+            source = torch.from_numpy(cache.values)[None]
+            grids = F.grid_sample(
+                source,
+                sample_at.view(1, N * n, n, n, 3),
+                mode="bilinear",
+                padding_mode="zeros",
+                align_corners=True,
+            )  # (1, C, N*n, n, n)
+            grids = grids.view(C, N, n, n, n).permute(1, 0, 2, 3, 4).contiguous()
+            grids += torch.from_numpy(cache.outside).view(1, C, 1, 1, 1)
+        return grids.numpy()
