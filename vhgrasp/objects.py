@@ -132,7 +132,7 @@ class RandomizationParams:
     scale_range: tuple[float, float] = (0.8, 1.2)
     max_grasp_width_m: float = 0.10
     min_extent_m: float = 0.04
-    pose_probability_ratio: float = 0.25
+    pose_probability_ratio: float = 0.5
 
     def __post_init__(self) -> None:
         lo, hi = self.scale_range
@@ -249,8 +249,10 @@ _PROCEDURAL: dict[str, tuple[str, callable]] = {
     "sphere": ("ball", lambda: trimesh.creation.icosphere(subdivisions=3, radius=0.035)),
     "ellipsoid": ("ball", lambda: trimesh.creation.icosphere(subdivisions=3, radius=1.0)
                   .apply_scale((0.045, 0.035, 0.03))),
-    # Soup-can-like: r = 0.034 m, h = 0.10 m; stands on an end cap.
-    "cylinder": ("cylinder", lambda: trimesh.creation.cylinder(radius=0.034, height=0.10, sections=64)),
+    # Soup-can-like: r = 0.034 m, h = 0.10 m; stands on an end cap. 32 sections (flat-to-flat
+    # radius 0.0338 m): the contact cost grows with the cap triangles touching the table, and
+    # 64 sections settled at a ~30 % lower real-time rate for no visible gain.
+    "cylinder": ("cylinder", lambda: trimesh.creation.cylinder(radius=0.034, height=0.10, sections=32)),
     "box": ("box", lambda: trimesh.creation.box(extents=(0.10, 0.06, 0.04))),
     "rounded_box": ("box", lambda: _superquadric((0.05, 0.035, 0.03), e1=0.25, e2=0.25)),
     "pillow": ("other", lambda: _superquadric((0.06, 0.045, 0.025), e1=0.8, e2=0.25)),
@@ -543,11 +545,12 @@ def mass_properties(mesh: trimesh.Trimesh, density: float = 500.0) -> tuple[floa
         raise ObjectError(f"mass_properties: density must be positive, got {density}")
     if mesh is None or len(mesh.faces) == 0:
         raise ObjectError("mass_properties: mesh is empty (no triangles)")
-    try:
-        solid = mesh if mesh.is_watertight else mesh.convex_hull
-    except Exception as exc:  # qhull fails on flat point sets
-        raise ObjectError(f"mass_properties: open mesh without volume (its convex hull fails: {exc})") from exc
+    # errstate: trimesh divides by the volume, which is zero for flat input (refused below).
     with np.errstate(divide="ignore", invalid="ignore"):
+        try:
+            solid = mesh if mesh.is_watertight else mesh.convex_hull
+        except Exception as exc:  # qhull fails on flat point sets
+            raise ObjectError(f"mass_properties: open mesh without volume (its convex hull fails: {exc})") from exc
         props = trimesh.triangles.mass_properties(solid.triangles, density=density)
     mass = float(props.mass)
     if not (np.isfinite(mass) and mass > 0.0):
