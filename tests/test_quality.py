@@ -32,8 +32,8 @@ BOX_HALF_WIDTH = 0.03  # [m], a 6 cm wide box
 
 
 def two_contacts_on_box(tilt_deg: float) -> Contacts:
-    """Two fingers on opposite faces x = +-a of a box, normals tilted by tilt_deg off the
-    connecting line (the x axis) in opposite senses, as a pinch whose fingers slide apart."""
+    """Two fingers on opposite faces x = +-a of a box, both normals tilted by tilt_deg off
+    the connecting line (the x axis) towards +y, mirror images of each other."""
     a = BOX_HALF_WIDTH
     tilt = np.deg2rad(tilt_deg)
     points = [[a, 0.0, 0.0], [-a, 0.0, 0.0]]

@@ -14,7 +14,7 @@ Conventions
   on the object, torques taken about a reference point (the object's centre
   of mass where known) and divided by a characteristic length ``L`` so that
   force and torque coordinates are commensurable (Ferrari & Canny 1992;
-  GraspIt! and Simox use the object's radius). Force closure does not depend
+  GraspIt! uses the object's largest radius). Force closure does not depend
   on the reference point nor on ``L`` (both change the wrench coordinates by
   an invertible linear map); the epsilon value does.
 
@@ -26,8 +26,8 @@ Each contact may exert a normal force ``f_n >= 0``, a tangential force
 not a point). The combined limit ``|f_t| / mu + |tau_n| / gamma <= f_n`` is
 linearised by ``num_edges`` cone edges ``n + mu (cos(a_k) t1 + sin(a_k) t2)``
 (their tips lie on the friction circle, so the polygonal cone is inscribed
-in the true one: conservative) plus two pure-torsion generators
-``(n, +-gamma n)``. With unit normal force per generator, the convex hull of
+in the true one: conservative) plus two torsion generators: the normal
+force ``n`` with a spin moment ``+-gamma n`` added to its torque. With unit normal force per generator, the convex hull of
 all primitive wrenches is the Ferrari-Canny L1 grasp wrench space (the sum of
 the normal forces is at most 1).
 
@@ -65,8 +65,10 @@ spans R^6 (the origin is strictly inside its convex hull) if and only if W
 has rank 6 and some strictly positive combination of its columns is zero.
 The second condition is one non-negative least-squares problem,
 ``min ||W l + W 1|| s.t. l >= 0`` (then ``W (l + 1) = 0`` with ``l + 1 >= 1``),
-which costs tens of microseconds, where a 6D Qhull of ~100 points costs
-milliseconds. The hull is built only for epsilon and volume.
+which costs about 0.1-0.3 ms for ten contacts (80-100 wrenches), where
+their 6D Qhull (thousands of facets) costs 15-50 ms. The hull is built only
+for epsilon and volume; `force_closure_batch` builds the wrenches of many
+sets in one vectorised pass.
 """
 
 from __future__ import annotations
@@ -471,8 +473,8 @@ def is_force_closure(
 ) -> bool:
     """Whether the contacts can resist any external wrench (origin strictly inside the GWS).
 
-    Independent of the reference point and of the torque scaling. Costs tens
-    of microseconds (no convex hull; see the module docstring).
+    Independent of the reference point and of the torque scaling. Costs about
+    0.1-0.3 ms (no convex hull; see the module docstring).
     """
     return _positively_spans(primitive_wrenches(contacts, model))[0]
 
@@ -528,9 +530,9 @@ def grasp_wrench_space(
 ) -> GraspWrenchSpace:
     """Force closure, Ferrari-Canny epsilon and volume of one contact set.
 
-    Builds the 6D convex hull of the primitive wrenches with Qhull
-    (milliseconds for ~100 wrenches; use `is_force_closure` where only the
-    yes/no is needed). Arguments as `primitive_wrenches`.
+    Builds the 6D convex hull of the primitive wrenches with Qhull (15-50 ms
+    for ten contacts with 8 edges, about 4x less with 4; use
+    `is_force_closure` where only the yes/no is needed). Arguments as `primitive_wrenches`.
     """
     wrenches = primitive_wrenches(contacts, model, reference_point, characteristic_length)
     closure, rank, reason = _positively_spans(wrenches)
