@@ -94,8 +94,10 @@ class SyntheticCamera:
     max_range: float = 3.0
     table_half_extent: tuple | None = (0.6, 0.6)
 
-    def rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ray origin (3,) and unit directions (H*W, 3) in row-major pixel order."""
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Camera centre and its forward, right, down unit axes (Drake/OpenCV
+        camera: x right, y down, z forward) in the world frame, and the focal
+        length in pixels."""
         p_WC = np.asarray(self.position, dtype=float)
         forward = np.asarray(self.target, dtype=float) - p_WC
         forward /= np.linalg.norm(forward)
@@ -104,8 +106,13 @@ class SyntheticCamera:
             up_hint = np.array([1.0, 0.0, 0.0])
         right = np.cross(forward, up_hint)
         right /= np.linalg.norm(right)
-        down = np.cross(forward, right)  # Drake/OpenCV camera: x right, y down, z forward
+        down = np.cross(forward, right)
         focal = 0.5 * self.height / np.tan(0.5 * self.fov_y)
+        return p_WC, forward, right, down, focal
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ray origin (3,) and unit directions (H*W, 3) in row-major pixel order."""
+        p_WC, forward, right, down, focal = self.frame()
         u = np.arange(self.width) - 0.5 * (self.width - 1)
         v = np.arange(self.height) - 0.5 * (self.height - 1)
         uu, vv = np.meshgrid(u, v)
@@ -146,28 +153,13 @@ def render_point_cloud(
         hit &= np.all(np.abs(p[:, :2] - centre) <= half, axis=1)
         depth[hit] = t_table[hit]
 
+    # Meshes: a z-buffer of dense surface samples finds the front-most triangle
+    # at each pixel, then the pixel ray is intersected with that triangle's
+    # plane, so each return lies exactly on its pixel ray and on the surface.
+    # (trimesh's pure-Python ray casting takes seconds per image.)
+    _, forward, right, down, focal = camera.frame()
     for mesh in meshes:
-        # Cast only rays that can hit the mesh's bounding box (cheap slab test):
-        # trimesh's pure-Python intersector is slow for a whole image.
-        lo, hi = mesh.bounds
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t0 = (lo - origin) / dirs
-            t1 = (hi - origin) / dirs
-        t_near = np.nanmax(np.minimum(t0, t1), axis=1)
-        t_far = np.nanmin(np.maximum(t0, t1), axis=1)
-        candidates = np.flatnonzero((t_far >= np.maximum(t_near, 0.0)))
-        if len(candidates) == 0:
-            continue
-        locations, ray_index, _ = mesh.ray.intersects_location(
-            np.tile(origin, (len(candidates), 1)),
-            dirs[candidates],
-            multiple_hits=False,
-        )
-        if len(locations) == 0:
-            continue
-        t_hit = np.linalg.norm(locations - origin, axis=1)
-        rays_hit = candidates[ray_index]
-        np.minimum.at(depth, rays_hit, t_hit)
+        _splat_mesh_depth(mesh, camera, origin, dirs, forward, right, down, focal, depth, seed)
 
     valid = np.isfinite(depth) & (depth <= camera.max_range)
     depth = depth + rng.normal(0.0, camera.depth_noise, n_rays)
@@ -224,3 +216,36 @@ def visible_surface_samples(
         raise ValueError(f"only {len(points)} visible samples, asked for {n}")
     chosen = rng.choice(len(points), size=n, replace=False)
     return points[chosen] + rng.normal(0.0, noise, (n, 3)), normals[chosen]
+
+
+def _splat_mesh_depth(mesh, camera, origin, dirs, forward, right, down, focal, depth, seed):
+    """Lower `depth` (per pixel ray length) where `mesh` is in front (in place)."""
+    distance = np.linalg.norm(mesh.vertices - origin, axis=1).min()
+    pixel_size = max(distance, 1e-3) / focal  # footprint of a pixel on the nearest surface
+    n_samples = int(min(4e6, max(1e4, 8.0 * mesh.area / pixel_size**2)))
+    samples, face = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
+    normals = mesh.face_normals[face]
+    to_sample = samples - origin
+    facing = np.einsum("ij,ij->i", normals, to_sample) < 0  # back faces cannot be seen
+    samples, face, to_sample = samples[facing], face[facing], to_sample[facing]
+    z = to_sample @ forward
+    in_front = z > 1e-6
+    to_sample, face, z = to_sample[in_front], face[in_front], z[in_front]
+    col = np.rint(to_sample @ right / z * focal + 0.5 * (camera.width - 1)).astype(np.int64)
+    row = np.rint(to_sample @ down / z * focal + 0.5 * (camera.height - 1)).astype(np.int64)
+    inside = (col >= 0) & (col < camera.width) & (row >= 0) & (row < camera.height)
+    pixel = (row * camera.width + col)[inside]
+    face = face[inside]
+    ray_length = np.linalg.norm(to_sample[inside], axis=1)
+    order = np.lexsort((ray_length, pixel))
+    first = order[np.r_[True, pixel[order][1:] != pixel[order][:-1]]]
+    pixel, face, sample_length = pixel[first], face[first], ray_length[first]
+    n = mesh.face_normals[face]
+    a0 = mesh.vertices[mesh.faces[face, 0]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.einsum("ij,ij->i", n, a0 - origin) / np.einsum("ij,ij->i", n, dirs[pixel])
+    # Near silhouettes the pixel ray can miss the sample's triangle and meet its
+    # plane far away (grazing): there the sample's own distance is used.
+    off = ~np.isfinite(t) | (np.abs(t - sample_length) > 2.0 * sample_length / focal)
+    t = np.where(off, sample_length, t)
+    np.minimum.at(depth, pixel, t)
