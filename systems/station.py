@@ -21,6 +21,7 @@ Exported ports:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,8 +61,9 @@ class TableConfig:
     """
 
     size: tuple[float, float, float] = (0.8, 1.2, 0.05)
-    centre_xy: tuple[float, float] = (0.75, -0.15)
+    centre_xy: tuple[float, float] = (0.85, -0.15)
     hydroelastic_modulus: float = 1.0e7
+    resolution_hint: float = 0.05
     friction: float = 0.8
 
 
@@ -94,7 +96,8 @@ class StationConfig:
     """Everything that makes one station; `StationConfig.from_yaml(path)` overrides any field.
 
     Args:
-        time_step: plant step (s); the hand driver and camera work at this rate too.
+        time_step: plant step (s); the hand driver works at this rate too. 2 ms keeps the
+            closing hand stable with SAP and doubles the real-time rate of 1 ms.
         contact_model: MultibodyPlantConfig contact model.
         discrete_contact_approximation: SAP family ("lagged", "sap", "similar").
         robot: where the robot stands and how it holds torso and head.
@@ -110,7 +113,7 @@ class StationConfig:
         meshcat: add a Meshcat visualizer (see build_station's meshcat argument).
     """
 
-    time_step: float = 1e-3
+    time_step: float = 2e-3
     contact_model: str = "hydroelastic_with_fallback"
     discrete_contact_approximation: str = "lagged"
     robot: RobotPlacement = field(default_factory=RobotPlacement)
@@ -246,8 +249,11 @@ def _add_table(plant, config: TableConfig):
     table = plant.AddRigidBody("table", plant.AddModelInstance("table"),
                                SpatialInertia(20.0, np.zeros(3), UnitInertia.SolidBox(sx, sy, sz)))
     plant.WeldFrames(plant.world_frame(), table.body_frame(), X_WT)
+    # A compliant box (not a half-space: the arm hangs below the top's height
+    # beside the table). Its cost against a resting object mesh is about that of a
+    # half-space (measured: real-time rate 0.71 against 0.65).
     props = ProximityProperties()
-    AddCompliantHydroelasticProperties(0.05, config.hydroelastic_modulus, props)
+    AddCompliantHydroelasticProperties(config.resolution_hint, config.hydroelastic_modulus, props)
     AddContactMaterial(dissipation=5.0, friction=CoulombFriction(config.friction, config.friction),
                        properties=props)
     plant.RegisterCollisionGeometry(table, RigidTransform(), Box(sx, sy, sz), "table_collision", props)
@@ -352,8 +358,9 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
 
     hand_q = _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "q")
     hand_v = plant.num_positions(hand) + _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "v")
+    hand_params = dataclasses.replace(config.hand, update_period=config.time_step)
     driver = builder.AddNamedSystem("hand_driver", HandDriver(
-        config.hand, num_state=plant.num_positions(hand) + plant.num_velocities(hand),
+        hand_params, num_state=plant.num_positions(hand) + plant.num_velocities(hand),
         position_indices=hand_q, velocity_indices=hand_v))
     builder.Connect(plant.get_state_output_port(hand), driver.GetInputPort("hand_state"))
     builder.Connect(driver.GetOutputPort("joint_torques"), plant.get_actuation_input_port(hand))

@@ -172,9 +172,13 @@ FINGERTIP_LINK = "middle_link_3"  # contact point during touches: its tip
 FINGERTIP_IN_LINK = (0.0, -0.030, 0.0)
 
 # Grasp centre point (Simox GCP) in the palm frame: in front of the inner palm
-# (-y), between the fingers, where a power grasp encloses the object. Its
-# approach direction is the palm normal, -y.
-GCP_IN_PALM = (0.085, -0.075, 0.008)
+# (-y), between the open thumb (x ~ 0.08) and the finger bases (x ~ 0.15),
+# nearer the thumb side (z < 0) since the thumb closes at z ~ -0.02..-0.04.
+# An object centred here is clear of the open hand up to ~3.5 cm radius and
+# is squeezed between thumb and fingers on closing (a top-down grasp on a
+# standing 3.3 cm can lifts it in the station). Its approach direction is the
+# palm normal, -y; the `gcp` frame has z along it and x along the fingers.
+GCP_IN_PALM = (0.12, -0.07, -0.01)
 APPROACH_IN_PALM = (0.0, -1.0, 0.0)
 
 # Compliant hydroelastic pads: DESIGN.md's measured values.

@@ -39,7 +39,9 @@ class RobotPlacement:
     torso_height: float = -0.30
     neck_yaw: float = -0.55
     neck_pitch: float = 0.80
-    arm_home: tuple[float, ...] = (0.0, 0.2, 0.6, 0.0, 1.6, 0.0, 0.0, 0.0)
+    # Hand raised to the right of the table, palm down, out of the camera's view
+    # (the grasp centre at about (0.40, -0.55, 0.30)); on the IK branch of top-down grasps.
+    arm_home: tuple[float, ...] = (-0.49, 0.72, -0.09, 3.2, 2.26, 0.69, -0.21, -1.27)
 
     @property
     def X_WBase(self) -> RigidTransform:
