@@ -462,7 +462,7 @@ def test_dropped_shared_mesh_comes_to_rest():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["box", "rounded_box", "pillow", "drill", "spray_bottle"])
+@pytest.mark.parametrize("name", ["ellipsoid", "box", "rounded_box", "pillow", "drill", "spray_bottle"])
 def test_dropped_procedural_objects_come_to_rest(library, name):
     lowest, speed = settle(library.load(name))
     assert lowest > -0.002

@@ -244,11 +244,34 @@ def _spray_bottle() -> trimesh.Trimesh:
     return _union([bottle, shoulder, neck, head, nozzle, trigger])
 
 
+def _facet_down_ellipsoid(semi_axes: tuple[float, float, float], subdivisions: int = 3) -> trimesh.Trimesh:
+    """An ellipsoid (icosphere scaled by `semi_axes`) already in its resting pose.
+
+    The icosphere is turned so that the centre of one icosahedron face points straight
+    down: the subdivided face there is horizontal and centred under the centre of mass
+    (for any semi-axes, since the scaling keeps both on the z axis). The most probable
+    facet found by compute_stable_poses is instead an arbitrary one, whose edge can lie
+    a few hundredths of a millimetre from the centre of mass; a ball dropped on such a
+    facet kept rocking (24 mm/s after 1 s under lagged SAP), on this one it rests.
+    """
+    icosahedron = trimesh.creation.icosahedron()
+    down = icosahedron.triangles_center[0] / np.linalg.norm(icosahedron.triangles_center[0])
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    sphere.apply_transform(trimesh.geometry.align_vectors(down, [0.0, 0.0, -1.0]))
+    sphere.apply_scale(semi_axes)
+    return sphere
+
+
+# Built in their resting pose: the stable-pose search is skipped for these. The sphere is
+# only neutrally stable (its facets are all that hold it): dropped from 1 mm it still
+# rocks at 2-3 mm/s after 1 s under lagged SAP, as a real ball would roll; the ellipsoid
+# (flattest side down) rests.
+_RESTS_AS_BUILT = frozenset({"sphere", "ellipsoid"})
+
 # name -> (category, builder). Sizes are hand-sized: largest extent 0.07..0.21 m.
 _PROCEDURAL: dict[str, tuple[str, callable]] = {
-    "sphere": ("ball", lambda: trimesh.creation.icosphere(subdivisions=3, radius=0.035)),
-    "ellipsoid": ("ball", lambda: trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-                  .apply_scale((0.045, 0.035, 0.03))),
+    "sphere": ("ball", lambda: _facet_down_ellipsoid((0.035, 0.035, 0.035))),
+    "ellipsoid": ("ball", lambda: _facet_down_ellipsoid((0.045, 0.035, 0.03))),
     # Soup-can-like: r = 0.034 m, h = 0.10 m; stands on an end cap. 32 sections (flat-to-flat
     # radius 0.0338 m): the contact cost grows with the cap triangles touching the table, and
     # 64 sections settled at a ~30 % lower real-time rate for no visible gain.
@@ -296,6 +319,8 @@ def _procedural_base(name: str) -> tuple[trimesh.Trimesh, _StablePoses]:
     if not mesh.is_watertight or mesh.volume <= _MIN_VOLUME_M3:
         raise ObjectError(f"procedural object {name!r}: construction gave a non-watertight "
                           "or empty mesh (a bug in vhgrasp.objects)")
+    if name in _RESTS_AS_BUILT:
+        return mesh, _StablePoses(np.eye(4)[None], np.ones(1))
     transforms, probabilities = trimesh.poses.compute_stable_poses(mesh)
     order = np.argsort(-np.asarray(probabilities), kind="stable")
     return mesh, _StablePoses(np.asarray(transforms)[order], np.asarray(probabilities)[order])
