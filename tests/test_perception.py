@@ -134,3 +134,29 @@ def test_farthest_point_sampling_spreads_evenly():
 
     random_pick = rng.choice(len(points), 50, replace=False)
     assert min_gap(points[chosen]) > 2 * min_gap(points[random_pick])
+
+
+REAL_OBJECTS = [
+    "cob-bakingsoda",
+    "ele-YcbMustardBottle",
+    "gag-ddg-ycb_014_lemon",
+    "gag-mujoco-Threshold_Porcelain_Teapot_White",
+]
+
+
+@pytest.mark.objects
+@pytest.mark.parametrize("name", REAL_OBJECTS)
+def test_real_object_render_meets_the_s1_accuracy_targets(name):
+    from vhgrasp.paths import shared_objects_dir
+
+    folder = shared_objects_dir()
+    if folder is None or not (folder / f"{name}.ply").is_file():
+        pytest.skip("real object meshes (../shared/objects) are not available")
+    mesh = trimesh.load(folder / f"{name}.ply", force="mesh")
+    lower, upper = mesh.bounds
+    mesh.apply_translation([-(lower[0] + upper[0]) / 2, -(lower[1] + upper[1]) / 2, -lower[2]])
+    cloud = render_point_cloud(mesh, CAMERA, seed=5)
+    accuracy = measure_perception_accuracy(cloud, CAMERA.position, mesh)
+    assert accuracy.distance_p95 < 0.003
+    assert accuracy.n_far_points == 0
+    assert accuracy.normal_angle_median_deg < 20.0
