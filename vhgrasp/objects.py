@@ -37,6 +37,7 @@ import os
 import re
 import tempfile
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -269,7 +270,7 @@ def _facet_down_ellipsoid(semi_axes: tuple[float, float, float], subdivisions: i
 _RESTS_AS_BUILT = frozenset({"sphere", "ellipsoid"})
 
 # name -> (category, builder). Sizes are hand-sized: largest extent 0.07..0.21 m.
-_PROCEDURAL: dict[str, tuple[str, callable]] = {
+_PROCEDURAL: dict[str, tuple[str, Callable[[], trimesh.Trimesh]]] = {
     "sphere": ("ball", lambda: _facet_down_ellipsoid((0.035, 0.035, 0.035))),
     "ellipsoid": ("ball", lambda: _facet_down_ellipsoid((0.045, 0.035, 0.03))),
     # Soup-can-like: r = 0.034 m, h = 0.10 m; stands on an end cap. 32 sections (flat-to-flat
