@@ -32,6 +32,7 @@ class KernelSumIsp:
         gram = self._kernel(centres)
         self.alpha = np.linalg.solve(gram + 1e-6 * np.eye(len(centres)), targets + 1.0)
         self.calls = 0
+        self.points = 0
 
     def _kernel(self, points: np.ndarray) -> np.ndarray:
         sq = (
@@ -43,6 +44,7 @@ class KernelSumIsp:
 
     def mean(self, points: np.ndarray) -> np.ndarray:
         self.calls += 1
+        self.points += len(points)
         out = np.empty(len(points))
         for start in range(0, len(points), 8192):
             out[start : start + 8192] = self._kernel(points[start : start + 8192]) @ self.alpha - 1.0
@@ -92,7 +94,9 @@ def main() -> None:
     model = GraspScorer(ScorerConfig.for_features(config))
     print(f"scorer_parameters: {model.parameter_count()} count")
 
+    isp.points = 0
     extractor = FeatureExtractor(isp, observed, config)
+    isp_points_per_build = isp.points
     grids, codes = extractor.extract(poses)
     score(model, grids, codes, device="cpu")  # moves the model once
 
@@ -110,6 +114,7 @@ def main() -> None:
 
     t_total = median_time(whole, args.repeats)
     print(f"cache_points: {int(np.prod(extractor.cache_shape))} count")
+    print(f"isp_points_per_cache_build: {isp_points_per_build} count")
     print(f"cache_build_s: {t_build:.4f} s")
     print(f"extract_100_torch_s: {t_extract:.4f} s")
     print(f"extract_100_scipy_s: {t_extract_scipy:.4f} s")

@@ -222,6 +222,16 @@ def test_grid_rotates_with_the_pose():
     assert np.abs(grids[1] - grids[0]).max() > 0.5  # the rotation did change the grid
 
 
+def test_sample_matches_the_grids_and_no_poses_give_empty_output(sphere_extractor):
+    X_WG = random_poses(1, seed=8)[0]
+    grids, _ = sphere_extractor.extract(X_WG)
+    centres = voxel_centres_W(X_WG, sphere_extractor.config)
+    sampled = sphere_extractor.sample(centres.reshape(-1, 3)).reshape(32, 32, 32, 2)
+    np.testing.assert_allclose(sampled.transpose(3, 0, 1, 2), grids[0], atol=1e-5)
+    empty, codes = sphere_extractor.extract(np.zeros((0, 4, 4)))
+    assert empty.shape == (0, 2, 32, 32, 32) and codes.shape == (0, 12)
+
+
 def test_far_away_grasp_sees_far_field_values(sphere_extractor):
     grids, _ = sphere_extractor.extract(pose(translation=CENTRE + [2.0, 0, 0])[None])
     np.testing.assert_allclose(grids[0, 0], -1.0, atol=1e-6)

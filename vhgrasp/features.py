@@ -76,7 +76,8 @@ class FeatureConfig:
         channels: which features, in order, per voxel centre; names from
             ``KNOWN_CHANNELS`` (paper: both, ISP first).
         cache_spacing: spacing in metres of the world-aligned lattice on which
-            the ISP is evaluated once per scene. A GP mean is smooth on the
+            the ISP is evaluated once per scene near the object (within
+            `cache_near_margin` of its bounds). A GP mean is smooth on the
             scale of its kernel length (several cm), so 12.5 mm evaluated and
             cubic-spline upsampled loses little; the error against direct
             evaluation is measured in tests/test_features.py and
@@ -86,13 +87,18 @@ class FeatureConfig:
             (separable cubic splines, no further ISP calls) to the lattice the
             grids are trilinearly interpolated from; the distance field is
             computed directly on that finer lattice.
+        cache_near_margin: the finely evaluated region reaches this far (m)
+            beyond the object bounds; farther out, where the ISP decays to
+            its far field, it is evaluated `cache_far_factor` times coarser.
+        cache_far_factor: integer coarsening of the evaluation lattice beyond
+            `cache_near_margin` (1: evaluate everything at `cache_spacing`).
         cache_margin: how far in metres the cache reaches beyond the bounds of
             the observed points (or the bounds given to the extractor) on each
             side; beyond it the ISP takes `isp_far_value`, so it should be a
             few GP length scales. Must be at least `distance_clip` so the
-            distance outside the cache is exactly the clip value. The cache
-            grows by this much on any side where the ISP is still inside the
-            object (f > 0) at the cache boundary.
+            distance outside the cache is exactly the clip value. The object
+            bounds grow (by 1, 2, 4 margins) on any side where the ISP is
+            still inside the object (f > 0) at the cache boundary.
         isp_far_value: the ISP value outside the cache (the GPIS far field).
         isp_scale: the ISP is multiplied by this before clipping.
         isp_clip: the scaled ISP is clipped to [-isp_clip, isp_clip].
@@ -107,6 +113,8 @@ class FeatureConfig:
     channels: tuple[str, ...] = (CHANNEL_ISP, CHANNEL_OBSERVED_DISTANCE)
     cache_spacing: float = 0.0125
     cache_upsample: int = 2
+    cache_near_margin: float = 0.03
+    cache_far_factor: int = 2
     cache_margin: float = 0.10
     isp_far_value: float = -1.0
     isp_scale: float = 1.0
@@ -132,8 +140,15 @@ class FeatureConfig:
             raise FeatureError(
                 f"FeatureConfig.channels {self.channels!r} must be distinct names from {KNOWN_CHANNELS}"
             )
-        if int(self.cache_upsample) != self.cache_upsample or self.cache_upsample < 1:
-            raise FeatureError(f"cache_upsample must be an integer >= 1, got {self.cache_upsample!r}")
+        for name in ("cache_upsample", "cache_far_factor"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise FeatureError(f"FeatureConfig.{name} must be an integer >= 1, got {value!r}")
+        if not 0 <= self.cache_near_margin <= self.cache_margin:
+            raise FeatureError(
+                f"cache_near_margin ({self.cache_near_margin} m) must lie in [0, cache_margin "
+                f"({self.cache_margin} m)]"
+            )
         if self.cache_margin < self.distance_clip:
             raise FeatureError(
                 f"cache_margin ({self.cache_margin} m) must be >= distance_clip "
@@ -344,17 +359,16 @@ class FeatureExtractor:
             lo, hi = np.minimum(lo, b[0]), np.maximum(hi, b[1])
         margin = self.config.cache_margin
         self.cache_growths = 0
-        self._cache = self._build_cache(lo - margin, hi + margin)
+        self._cache = self._build_cache(lo, hi)
         for attempt in range(max_cache_growths):
             grow_lo, grow_hi = self._inside_at_boundary()
             if not (grow_lo.any() or grow_hi.any()):
                 break
             # Geometric steps (1, 2, 4 margins) reach a large unseen part soon.
             step = margin * 2**attempt
+            lo, hi = lo - step * grow_lo, hi + step * grow_hi
             self.cache_growths += 1
-            self._cache = self._build_cache(
-                self._cache.lower - step * grow_lo, self._cache.upper + step * grow_hi
-            )
+            self._cache = self._build_cache(lo, hi)
 
     # -- cache ---------------------------------------------------------------
 
@@ -367,33 +381,46 @@ class FeatureExtractor:
         """(2, 3) world corners of the cache lattice."""
         return np.stack([self._cache.lower, self._cache.upper])
 
-    def _build_cache(self, lower: np.ndarray, upper: np.ndarray) -> _Cache:
+    def _build_cache(self, core_lower: np.ndarray, core_upper: np.ndarray) -> _Cache:
+        """Sample all channels on a lattice around the object box [core_lower, core_upper]."""
         cfg = self.config
-        H, u = cfg.cache_spacing, int(cfg.cache_upsample)
-        coarse_shape = np.ceil((upper - lower) / H - 1e-9).astype(int) + 1
-        shape = tuple(int(s) for s in (coarse_shape - 1) * u + 1)
+        H, u, far = cfg.cache_spacing, int(cfg.cache_upsample), int(cfg.cache_far_factor)
+        h = H / u  # spacing of the lattice the grids are interpolated from
+        far_step = u * far  # fine-lattice nodes between far-field evaluations
+        lower = core_lower - cfg.cache_margin
+        far_shape = np.ceil((core_upper + cfg.cache_margin - lower) / (H * far) - 1e-9).astype(int) + 1
+        shape = tuple(int(s) for s in (far_shape - 1) * far_step + 1)
         count = int(np.prod(shape))
         if count > cfg.max_cache_points:
             raise FeatureError(
-                f"the feature cache would need {count} points ({shape}) for bounds "
-                f"{np.round(lower, 3).tolist()}..{np.round(upper, 3).tolist()} at {H / u} m spacing, "
-                f"more than max_cache_points={cfg.max_cache_points}; are the observed points from one "
-                "object? Otherwise raise cache_spacing or max_cache_points"
+                f"the feature cache would need {count} points ({shape}) for object bounds "
+                f"{np.round(core_lower, 3).tolist()}..{np.round(core_upper, 3).tolist()} at {h} m "
+                f"spacing, more than max_cache_points={cfg.max_cache_points}; are the observed points "
+                "from one object? Otherwise raise cache_spacing or max_cache_points"
             )
-        h = H / u
         channels, outside = [], []
         for name in cfg.channels:
             if name == CHANNEL_ISP:
-                far = float(np.clip(cfg.isp_far_value * cfg.isp_scale, -cfg.isp_clip, cfg.isp_clip))
-                coarse = self._evaluate_isp(_lattice(lower, H, coarse_shape)).reshape(coarse_shape)
+                far_value = float(np.clip(cfg.isp_far_value * cfg.isp_scale, -cfg.isp_clip, cfg.isp_clip))
+                raw = self._evaluate_isp_lattice(lower, H * far, far_shape, far_step)
+                if far > 1:
+                    # Near the object: evaluate at the finer spacing, in a block
+                    # whose nodes coincide with fine-lattice nodes.
+                    start = np.floor((core_lower - cfg.cache_near_margin - lower) / H).astype(int)
+                    stop = np.ceil((core_upper + cfg.cache_near_margin - lower) / H).astype(int)
+                    start = np.maximum(start, 0)
+                    stop = np.minimum(stop, (np.array(shape) - 1) // u)
+                    near = self._evaluate_isp_lattice(lower + start * H, H, stop - start + 1, u)
+                    a, b = start * u, stop * u + 1
+                    raw[a[0] : b[0], a[1] : b[1], a[2] : b[2]] = near
                 # Scale and clip after upsampling: a spline through a clipped
                 # field would overshoot at the kink.
-                values = self._normalise_isp(_upsample_cubic(coarse, u))
+                values = self._normalise_isp(raw)
             else:
-                far = 1.0
+                far_value = 1.0
                 values = self._normalised_distance(_lattice(lower, h, shape)).reshape(shape)
-            channels.append((values - far).astype(np.float32))
-            outside.append(far)
+            channels.append((values - far_value).astype(np.float32))
+            outside.append(far_value)
         return _Cache(
             lower=np.asarray(lower, float),
             shape=shape,
@@ -401,6 +428,12 @@ class FeatureExtractor:
             values=np.ascontiguousarray(np.stack(channels)),
             outside=np.asarray(outside, np.float32),
         )
+
+    def _evaluate_isp_lattice(self, lower, spacing, shape, upsample) -> np.ndarray:
+        """The ISP on a lattice, spline-upsampled by an integer factor."""
+        shape = tuple(int(s) for s in shape)
+        coarse = self._evaluate_isp(_lattice(lower, spacing, shape)).reshape(shape)
+        return _upsample_cubic(coarse, upsample)
 
     def _evaluate_isp(self, points: np.ndarray) -> np.ndarray:
         out = np.empty(len(points))
@@ -454,6 +487,10 @@ class FeatureExtractor:
             pose_codes: (N, 12) float32, see :func:`pose_encoding`.
         """
         poses = _as_poses(X_WG)
+        if len(poses) == 0:
+            n = self.config.grid_size
+            empty = np.zeros((0, self.config.num_channels, n, n, n), np.float32)
+            return empty, np.zeros((0, POSE_CODE_SIZE), np.float32)
         if self.interpolation == "torch":
             grids = self._interpolate_torch(poses)
         else:
@@ -463,7 +500,7 @@ class FeatureExtractor:
         return grids, pose_encoding(poses, self.object_centre)
 
     def sample(self, points_W: np.ndarray) -> np.ndarray:
-        """Normalised channels interpolated at arbitrary world points: (M,) -> (M, C)."""
+        """Normalised channels interpolated from the cache at world points: (M, 3) -> (M, C)."""
         points = _validate_points(points_W, "points_W")
         index = ((points - self._cache.lower) / self._cache.spacing).T
         return self._map_coordinates(index).T
