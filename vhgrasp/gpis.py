@@ -36,6 +36,7 @@ cov(grad f(x), f(y)) = psi d; cov(grad f(x), grad f(y)) = -(psi I + chi d d^T).
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 
@@ -231,7 +232,9 @@ class Gpis:
                 `config.min_points` distinct points.
         """
         self = object.__new__(cls)
-        self.config = config
+        if not isinstance(config, GpisConfig):
+            raise GpisError(f"config must be a GpisConfig, got {type(config).__name__}")
+        self.config = dataclasses.replace(config)  # a private copy: later edits cannot change a fitted model
         report = FitReport()
         surface = _check_points("surface_points", surface_points, allow_empty=True)
         contact = _check_points("contacts", contacts, allow_empty=True)
@@ -349,6 +352,8 @@ class Gpis:
         )
         self._u_dot_b = np.einsum("ij,ij->i", U, self._b)
         self._U_sq = np.einsum("ij,ij->i", U, U)
+        if isinstance(self._kernel, _ThinPlate):
+            self._prepare_thin_plate_mean()
 
         report.n_surface_points = len(surface)
         report.n_contacts = len(contact)
@@ -455,21 +460,61 @@ class Gpis:
         for start in range(0, n, step):
             yield slice(start, min(n, start + step))
 
+    def _prepare_thin_plate_mean(self):
+        """Weights for the thin-plate mean as two matrix products per chunk.
+
+        With phi = 2 r^3 - 3 R r^2 + R^3 and psi = 6 (r - R), for r <= R:
+        sum_u a_u phi - psi p_u (p_u = (x - u) . b_u) =
+        sum_u r T_u + (terms without r) with T_u = 2 a_u r^2 - 6 p_u.
+        Both r^2 and T_u are linear in the features [x, |x|^2, 1], and the
+        terms without r sum to a closed form in x, so each chunk needs one
+        matrix product, a square root and one row-wise dot product.
+        """
+        R, U, a, b = self._kernel.R, self._U, self._a, self._b
+        w_d2 = np.vstack([-2.0 * U.T, np.ones(len(U)), self._U_sq])
+        w_t = np.vstack([(-4.0 * a[:, None] * U - 6.0 * b).T, 2.0 * a, 2.0 * a * self._U_sq + 6.0 * self._u_dot_b])
+        self._tp_weights = np.hstack([w_d2, w_t])
+        sum_a = a.sum()
+        # Closed form of sum_u (-3 R a_u r_u^2 + 6 R p_u + R^3 a_u) = c_x . x + c_sq |x|^2 + c_0
+        self._tp_linear = 6.0 * R * a @ U + 6.0 * R * b.sum(axis=0)
+        self._tp_square = -3.0 * R * sum_a
+        self._tp_constant = -3.0 * R * (a @ self._U_sq) - 6.0 * R * self._u_dot_b.sum() + R**3 * sum_a
+
+    def _mean_generic(self, Xc: np.ndarray) -> np.ndarray:
+        k = self._kernel
+        # Squared distances by one matrix product (queries and data are
+        # normalised around the origin, so the cancellation is harmless).
+        D2 = np.einsum("ij,ij->i", Xc, Xc)[:, None] + self._U_sq[None, :] - 2.0 * (Xc @ self._U.T)
+        np.maximum(D2, 0.0, out=D2)
+        r = np.sqrt(D2, out=D2)
+        projection = Xc @ self._b.T
+        projection -= self._u_dot_b[None, :]
+        return k.phi(r) @ self._a - np.einsum("ij,ij->i", k.psi(r), projection)
+
+    def _mean_thin_plate(self, Xc: np.ndarray) -> np.ndarray:
+        squared = np.einsum("ij,ij->i", Xc, Xc)
+        features = np.column_stack([Xc, squared, np.ones(len(Xc))])
+        product = features @ self._tp_weights
+        n = len(self._U)
+        D2, T = product[:, :n], product[:, n:]
+        if D2.max() > self._kernel.R ** 2:  # beyond the kernel's support: clamp exactly
+            return self._mean_generic(Xc)
+        np.maximum(D2, 0.0, out=D2)
+        r = np.sqrt(D2, out=D2)
+        return (
+            np.einsum("ij,ij->i", r, T)
+            + Xc @ self._tp_linear
+            + self._tp_square * squared
+            + self._tp_constant
+        )
+
     def mean(self, x) -> np.ndarray:
         """Posterior mean of f at (M, 3) world points -> (M,). f > 0 inside."""
         X = self._normalise_queries(x)
         out = np.empty(len(X))
-        k = self._kernel
+        evaluate = self._mean_thin_plate if isinstance(self._kernel, _ThinPlate) else self._mean_generic
         for s in self._chunks(len(X)):
-            Xc = X[s]
-            # Squared distances by one matrix product (queries and data are
-            # normalised around the origin, so the cancellation is harmless).
-            D2 = np.einsum("ij,ij->i", Xc, Xc)[:, None] + self._U_sq[None, :] - 2.0 * (Xc @ self._U.T)
-            np.maximum(D2, 0.0, out=D2)
-            r = np.sqrt(D2, out=D2)
-            projection = Xc @ self._b.T
-            projection -= self._u_dot_b[None, :]
-            out[s] = k.phi(r) @ self._a - np.einsum("ij,ij->i", k.psi(r), projection)
+            out[s] = evaluate(X[s])
         return out + self.config.prior_mean
 
     def gradient(self, x) -> np.ndarray:

@@ -1,0 +1,113 @@
+"""S2 next-best-touch: feasibility, spreading of a touch sequence, simulated touches."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from vhgrasp.exploration import (
+    ExplorationParams,
+    TouchCandidate,
+    plan_touches,
+    simulate_touch,
+    touch_candidates,
+)
+from vhgrasp.geometry import ellipsoid_mesh, visible_surface_samples
+from vhgrasp.gpis import Gpis
+
+CAMERA = np.array([-0.5, 0.1, 0.35])
+
+
+@pytest.fixture(scope="module")
+def object_on_table():
+    """An ellipsoid resting on the table, seen from the front and above."""
+    truth = ellipsoid_mesh((0.05, 0.04, 0.035), (0.0, 0.0, 0.035), subdivisions=3)
+    points, normals = visible_surface_samples(truth, CAMERA, 100, noise=0.001, seed=1)
+    return truth, Gpis.fit(points, normals)
+
+
+def test_zero_touches_and_negative_count(object_on_table):
+    _, gpis = object_on_table
+    assert plan_touches(gpis, CAMERA, 0) == []
+    with pytest.raises(ValueError, match=">= 0"):
+        plan_touches(gpis, CAMERA, -1)
+
+
+def test_five_touches_are_feasible_distinct_and_on_the_unseen_side(object_on_table):
+    _, gpis = object_on_table
+    params = ExplorationParams()
+    touches = plan_touches(gpis, CAMERA, 5, params)
+    assert len(touches) == 5
+    contacts = np.array([t.expected_contact for t in touches])
+    for touch in touches:
+        assert isinstance(touch, TouchCandidate)
+        assert np.linalg.norm(touch.direction) == pytest.approx(1.0)
+        np.testing.assert_allclose(
+            touch.start, touch.expected_contact - params.standoff * touch.direction, atol=1e-9
+        )
+        outward = -touch.direction
+        assert outward @ (CAMERA - touch.expected_contact) < 0  # unseen side
+        assert touch.expected_contact[2] > params.table_z + params.min_contact_height
+        assert touch.direction[2] <= params.max_upward_direction
+        assert touch.start[2] > params.table_z
+    gaps = np.linalg.norm(contacts[:, None] - contacts[None], axis=2)[np.triu_indices(5, 1)]
+    assert gaps.min() > 0.01  # conditioning on each touch moves the next one away
+
+
+def test_first_touch_goes_to_the_most_uncertain_candidate(object_on_table):
+    _, gpis = object_on_table
+    params = ExplorationParams(motion_cost_weight=0.0)
+    (touch,) = plan_touches(gpis, CAMERA, 1, params)
+    points, _ = touch_candidates(gpis, CAMERA, params)
+    assert touch.variance == pytest.approx(gpis.variance(points).max())
+
+
+def test_motion_cost_pulls_the_touch_towards_the_hand(object_on_table):
+    _, gpis = object_on_table
+    home = np.array([0.2, 0.0, 0.05])
+    free = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=0.0), home)[0]
+    costly = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=1000.0), home)[0]
+    assert costly.motion_cost < free.motion_cost
+    points, normals = touch_candidates(gpis, CAMERA, ExplorationParams())
+    nearest = np.linalg.norm(points + 0.05 * normals - home, axis=1).min()
+    assert costly.motion_cost == pytest.approx(nearest, abs=1e-3)
+
+
+def test_touches_never_come_from_under_the_table(object_on_table):
+    _, gpis = object_on_table
+    params = ExplorationParams(unseen_only=False, n_candidates=300)
+    points, normals = touch_candidates(gpis, CAMERA, params)
+    assert len(points) > 50
+    assert np.all(points[:, 2] > params.min_contact_height)
+    assert np.all(-normals[:, 2] <= params.max_upward_direction)
+
+
+def test_too_many_touches_for_the_candidates_is_a_clear_error(object_on_table):
+    _, gpis = object_on_table
+    with pytest.raises(ValueError, match="feasible touch candidates"):
+        plan_touches(gpis, CAMERA, 5, ExplorationParams(n_candidates=3))
+
+
+def test_simulate_touch_hits_the_true_surface_or_reports_a_miss():
+    sphere = trimesh.creation.icosphere(3, radius=0.05)
+    hit = simulate_touch(sphere, TouchCandidate(np.array([0.2, 0, 0]), np.array([-1.0, 0, 0]), np.zeros(3), 0.0))
+    assert hit == pytest.approx([0.05, 0, 0], abs=2e-3)
+    miss = TouchCandidate(np.array([0.2, 0.2, 0]), np.array([-1.0, 0, 0]), np.zeros(3), 0.0)
+    assert simulate_touch(sphere, miss) is None
+    far = TouchCandidate(np.array([0.2, 0, 0]), np.array([-1.0, 0, 0]), np.zeros(3), 0.0)
+    assert simulate_touch(sphere, far, max_travel=0.1) is None
+    inside = TouchCandidate(np.array([0.01, 0, 0]), np.array([-1.0, 0, 0]), np.zeros(3), 0.0)
+    assert simulate_touch(sphere, inside) is None
+
+
+def test_touches_improve_the_estimate_of_an_object_on_the_table(object_on_table):
+    from vhgrasp.geometry import chamfer_distance
+
+    truth, gpis = object_on_table
+    before = chamfer_distance(gpis.surface_mesh(40), truth)
+    model = gpis
+    for touch in plan_touches(gpis, CAMERA, 3):
+        contact = simulate_touch(truth, touch)
+        if contact is not None:
+            model = model.add_contact(contact)
+    assert len(model.contact_points) >= 2
+    assert chamfer_distance(model.surface_mesh(40), truth) < before
