@@ -114,6 +114,7 @@ class HandDriver(LeafSystem):
         return np.clip(c, 0.0, 1.0) * self.motor_closed
 
     def _update_motors(self, context, discrete_state):
+        # The command is read here only: torques follow the motors, not the command.
         m = context.get_discrete_state(self._motor_state).get_value()
         step = self._motor_speed * self.params.update_period
         target = self._commanded(context)

@@ -50,5 +50,6 @@ class ReplayRecorder:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "w") as f:
             f.write(html)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a replay is for sharing
         os.replace(tmp, path)
         return path

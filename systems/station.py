@@ -99,7 +99,10 @@ class StationConfig:
         time_step: plant step (s); the hand driver works at this rate too. 2 ms keeps the
             closing hand stable with SAP and doubles the real-time rate of 1 ms.
         contact_model: MultibodyPlantConfig contact model.
-        discrete_contact_approximation: SAP family ("lagged", "sap", "similar").
+        discrete_contact_approximation: SAP family ("sap", "lagged", "similar"). "sap" is the one
+            under which light boxes and lying cylinders come to rest on the table at 2 ms
+            (measured after 1 s: box 0.1 mm/s, cob-pringles 0.01 mm/s; "lagged" leaves them
+            vibrating at 300 mm/s and 1.4 mm/s).
         robot: where the robot stands and how it holds torso and head.
         table, camera: see their dataclasses.
         object_name: an object of the library (procedural names, or names in `objects_dir`).
@@ -115,7 +118,7 @@ class StationConfig:
 
     time_step: float = 2e-3
     contact_model: str = "hydroelastic_with_fallback"
-    discrete_contact_approximation: str = "lagged"
+    discrete_contact_approximation: str = "sap"
     robot: RobotPlacement = field(default_factory=RobotPlacement)
     table: TableConfig = field(default_factory=TableConfig)
     camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)

@@ -349,6 +349,13 @@ def hand_urdf() -> str:
         out.append(_joint_xml(joint))
     for joint in joints:
         out.append(_transmission_xml(joint.name))
+    # No self-collision inside the hand: the closed fist folds the phalanges into
+    # each other and the palm, and the joint limits alone bound the motion.
+    out.append('  <drake:collision_filter_group name="hand_self">\n    <drake:member link="palm"/>\n')
+    for finger in FINGERS:
+        for link_name in finger.link_names:
+            out.append(f'    <drake:member link="{link_name}"/>\n')
+    out.append('    <drake:ignored_collision_filter_group name="hand_self"/>\n  </drake:collision_filter_group>\n')
     out.append('</robot>\n')
     return "".join(out)
 

@@ -549,4 +549,22 @@
     <joint name="thumb_joint_2"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
     <actuator name="thumb_joint_2_motor"/>
   </transmission>
+  <drake:collision_filter_group name="hand_self">
+    <drake:member link="palm"/>
+    <drake:member link="index_link_1"/>
+    <drake:member link="index_link_2"/>
+    <drake:member link="index_link_3"/>
+    <drake:member link="middle_link_1"/>
+    <drake:member link="middle_link_2"/>
+    <drake:member link="middle_link_3"/>
+    <drake:member link="ring_link_1"/>
+    <drake:member link="ring_link_2"/>
+    <drake:member link="ring_link_3"/>
+    <drake:member link="pinky_link_1"/>
+    <drake:member link="pinky_link_2"/>
+    <drake:member link="pinky_link_3"/>
+    <drake:member link="thumb_link_1"/>
+    <drake:member link="thumb_link_2"/>
+    <drake:ignored_collision_filter_group name="hand_self"/>
+  </drake:collision_filter_group>
 </robot>

@@ -1,0 +1,116 @@
+"""The grasping station: wrist sensor, resting objects, the head camera."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+from pydrake.systems.analysis import Simulator
+
+from systems.station import StationConfig, build_station
+from vhgrasp import armar6
+from vhgrasp.paths import shared_objects_dir
+
+G = 9.81
+
+
+def start(config: StationConfig):
+    station = build_station(config)
+    context = station.diagram.CreateDefaultContext()
+    station.diagram.GetInputPort("arm.position_command").FixValue(context, np.asarray(config.robot.arm_home))
+    station.diagram.GetInputPort("hand.motor_command").FixValue(context, np.zeros(2))
+    return station, context, Simulator(station.diagram, context)
+
+
+@pytest.fixture(scope="module")
+def settled():
+    """The default station after 1 s: the can resting, the arm still at home."""
+    station, context, simulator = start(StationConfig())
+    simulator.AdvanceTo(1.0)
+    return station, context
+
+
+def assert_at_rest(station, context):
+    speed = np.linalg.norm(station.diagram.GetOutputPort("object.state").Eval(context)[7:10])
+    lowest = station.object_mesh_in_world(context).vertices[:, 2].min()
+    assert speed < 1e-3, f"object still moving at {speed * 1000:.2f} mm/s"
+    assert lowest > -0.002, f"object sinks {-lowest * 1000:.2f} mm into the table"
+    return speed, lowest
+
+
+def test_wrist_sensor_reads_the_hand_weight(settled):
+    station, context = settled
+    wrench = station.diagram.GetOutputPort("wrist.force_torque").Eval(context)
+    weight = armar6.hand_mass() * G
+    assert np.linalg.norm(wrench[3:]) == pytest.approx(weight, rel=0.02)
+    # ... and it points down in the world: the hand hangs on the arm.
+    R_WP = station.frame_pose(context, "palm").rotation().matrix()
+    force_W = R_WP @ wrench[3:]
+    assert force_W[2] == pytest.approx(-weight, rel=0.02)
+
+
+def test_arm_holds_its_commanded_pose(settled):
+    station, context = settled
+    np.testing.assert_allclose(station.arm_positions(context), station.config.robot.arm_home, atol=2e-3)
+
+
+def test_object_comes_to_rest_on_the_table(settled):
+    station, context = settled
+    assert_at_rest(station, context)
+
+
+def test_camera_sees_the_object_on_its_surface(settled):
+    station, context = settled
+    depth = station.diagram.GetOutputPort("camera.depth_image").Eval(context).data.squeeze()
+    assert depth.shape == (480, 640)
+    cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context).xyzs().T
+    cloud = cloud[np.all(np.isfinite(cloud), axis=1)]
+    mesh = station.object_mesh_in_world(context)
+    lo, hi = mesh.bounds
+    # Points above the table inside the object's footprint come from the object.
+    on_object = cloud[(cloud[:, 2] > 0.004) & np.all(cloud[:, :2] > lo[:2] - 0.01, axis=1)
+                      & np.all(cloud[:, :2] < hi[:2] + 0.01, axis=1)]
+    assert len(on_object) > 500, "the camera should see the object with many finite depth pixels"
+    _, distance, _ = trimesh.proximity.closest_point(mesh, on_object)
+    assert np.percentile(distance, 99) < 0.005, f"back-projection off the surface: {np.max(distance) * 1000:.1f} mm"
+    # And the table top is seen where it is, z = 0 (away from its edges and the object).
+    cx, cy = station.config.table.centre_xy
+    sx, sy, _ = station.config.table.size
+    top = cloud[(np.abs(cloud[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(cloud[:, 1] - cy) < sy / 2 - 0.02)
+                & (np.linalg.norm(cloud[:, :2] - mesh.centroid[:2], axis=1) > 0.1)]
+    assert len(top) > 10000 and np.percentile(np.abs(top[:, 2]), 99) < 0.003
+
+
+def test_every_robot_actuator_has_its_port(settled):
+    station, _ = settled
+    for name in ("arm.position_command", "hand.motor_command"):
+        assert station.diagram.HasInputPort(name)
+    for name in ("arm.position_measured", "wrist.force_torque", "camera.depth_image", "camera.point_cloud",
+                 "camera.rgb_image", "hand.joint_positions", "object.state", "plant.contact_results"):
+        assert station.diagram.HasOutputPort(name)
+
+
+def test_procedural_objects_settle_in_the_station():
+    for name in ("box", "drill"):
+        station, context, simulator = start(dataclasses.replace(StationConfig(), object_name=name, object_seed=3))
+        simulator.AdvanceTo(1.0)
+        assert_at_rest(station, context)
+
+
+@pytest.mark.skipif(shared_objects_dir() is None, reason="../shared/objects is absent")
+def test_shared_mesh_settles_in_the_station():
+    config = dataclasses.replace(StationConfig(), object_name="cob-pringles", objects_dir=str(shared_objects_dir()))
+    station, context, simulator = start(config)
+    simulator.AdvanceTo(1.0)
+    assert_at_rest(station, context)
+
+
+def test_yaml_overrides_reach_the_station(tmp_path):
+    path = tmp_path / "station.yaml"
+    path.write_text("object_name: box\nobject_xy: [0.6, -0.25]\ntable:\n  friction: 0.5\n")
+    config = StationConfig.from_yaml(path)
+    assert config.object_name == "box" and config.object_xy == (0.6, -0.25) and config.table.friction == 0.5
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("objekt_name: box\n")
+    with pytest.raises(ValueError, match="unknown setting 'objekt_name'"):
+        StationConfig.from_yaml(bad)

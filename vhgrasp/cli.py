@@ -1,0 +1,86 @@
+"""The `vhgrasp` command line.
+
+    vhgrasp world [--object NAME] [--objects DIR] [--seed S] [--config station.yaml] [--replay out.html]
+    vhgrasp objects [--objects DIR]
+
+Errors the user can act on (an unknown object, a broken mesh, an unreachable
+pose, a bad configuration) end with a message and exit code 2, not a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+
+def _add_object_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--object", help="object name (default: the procedural soup-can cylinder); "
+                        "`vhgrasp objects` lists them")
+    parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (the format of shared/objects)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="random stable pose, yaw and scale of the object (default: canonical)")
+    parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields")
+
+
+def _station_config(args):
+    from systems.station import StationConfig
+
+    config = StationConfig.from_yaml(args.config) if args.config else StationConfig()
+    changes = {"object_seed": args.seed}
+    if args.object:
+        changes["object_name"] = args.object
+    if args.objects:
+        changes["objects_dir"] = str(args.objects)
+    return dataclasses.replace(config, **changes)
+
+
+def _cmd_world(args) -> int:
+    from systems.world import WorldScript, run_world
+
+    script = dataclasses.replace(WorldScript(), grasp_yaw=args.grasp_yaw)
+    result = run_world(_station_config(args), script, replay=args.replay)
+    print(result.summary())
+    return 0
+
+
+def _cmd_objects(args) -> int:
+    from vhgrasp.objects import ObjectLibrary
+
+    for name in ObjectLibrary(args.objects).names():
+        print(name)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vhgrasp", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    world = commands.add_parser("world", help="the station with a scripted grasp; writes a replay")
+    _add_object_arguments(world)
+    world.add_argument("--grasp-yaw", type=float, default=0.0, help="hand rotation about the vertical (rad)")
+    world.add_argument("--replay", type=Path, help="write a self-contained HTML replay here")
+    world.set_defaults(run=_cmd_world)
+
+    objects = commands.add_parser("objects", help="list the available objects")
+    objects.add_argument("--objects", type=Path, help="a mesh folder with index.csv")
+    objects.set_defaults(run=_cmd_objects)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from systems.world import UnreachableError
+    from vhgrasp.config import ConfigError
+    from vhgrasp.objects import ObjectError
+
+    try:
+        return args.run(args)
+    except (ObjectError, ConfigError, UnreachableError) as error:
+        print(f"vhgrasp {args.command}: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
