@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench setup clean
+.PHONY: demo test test-slow bench setup clean models
 
 setup: $(STAMP)
 
@@ -30,3 +30,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out cache *.egg-info
+
+models: $(STAMP)
+	$(BIN)/python -m vhgrasp.armar6
