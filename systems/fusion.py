@@ -29,6 +29,7 @@ class FusionSystem(LeafSystem):
 
     def __init__(self, config: GpisConfig = GpisConfig()):
         super().__init__()
+        self.set_name("fusion")
         self._config = config
         placeholder = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self._surface_port = self.DeclareAbstractInputPort(

@@ -26,19 +26,23 @@ class PerceptionSystem(LeafSystem):
     """Wraps `vhgrasp.perception.observe_surface`.
 
     Args:
-        camera_position: p_WC used when the `camera.position` port is unconnected.
+        camera_position: p_WC used when the `camera.position` port is
+            unconnected (a fixed head camera); None requires the port.
         params: S1 parameters.
     """
 
-    def __init__(self, camera_position=(0.0, 0.0, 1.0), params: PerceptionParams = PerceptionParams()):
+    def __init__(self, camera_position=None, params: PerceptionParams = PerceptionParams()):
         super().__init__()
-        self._camera_position = np.asarray(camera_position, dtype=float).reshape(3)
+        self.set_name("perception")
+        self._camera_position = (
+            None if camera_position is None else np.asarray(camera_position, dtype=float).reshape(3)
+        )
         self._params = params
         self._cloud_port = self.DeclareAbstractInputPort(
             "camera.point_cloud", AbstractValue.Make(PointCloud())
         )
         self._camera_port = self.DeclareVectorInputPort("camera.position", 3)
-        empty = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), self._camera_position)
+        empty = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self.DeclareAbstractOutputPort(
             "observed_surface", lambda: AbstractValue.Make(empty), self._calc_observed_surface
         )
@@ -47,6 +51,10 @@ class PerceptionSystem(LeafSystem):
         cloud = self._cloud_port.Eval(context)
         if self._camera_port.HasValue(context):
             camera_position = self._camera_port.Eval(context)
-        else:
+        elif self._camera_position is not None:
             camera_position = self._camera_position
+        else:
+            raise ValueError(
+                "PerceptionSystem: connect the camera.position input or pass camera_position"
+            )
         output.set_value(observe_surface(cloud, camera_position, self._params))

@@ -82,3 +82,14 @@ def test_no_object_error_propagates_out_of_the_diagram():
     diagram, context = build(empty)
     with pytest.raises(PerceptionError, match="no object found"):
         diagram.GetOutputPort("gpis").Eval(context)
+
+
+def test_missing_camera_position_is_a_clear_error(rendered):
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(drake_cloud(rendered))))
+    perception = builder.AddSystem(PerceptionSystem())
+    builder.Connect(source.get_output_port(), perception.GetInputPort("camera.point_cloud"))
+    builder.ExportOutput(perception.GetOutputPort("observed_surface"), "observed_surface")
+    diagram = builder.Build()
+    with pytest.raises(ValueError, match="camera.position"):
+        diagram.GetOutputPort("observed_surface").Eval(diagram.CreateDefaultContext())

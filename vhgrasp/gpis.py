@@ -24,8 +24,9 @@ the normalised gradient divided by `scale`. Variances are in units of f^2.
 Kernels, as functions of r = |x - y| in normalised units:
 
 * thin plate (Williams and Fitzgibbon 2006, the default):
-  k(r) = 2 r^3 - 3 R r^2 + R^3, with R the largest distance between training
-  points (r is clamped to R, where k and k' vanish);
+  k(r) = 2 r^3 - 3 R r^2 + R^3, with R the largest distance in the modelled
+  space (training points and the default sampling box; r is clamped to R,
+  where k and k' vanish);
 * squared exponential: k(r) = s^2 exp(-r^2 / (2 l^2)).
 
 The joint covariance of values and gradients follows from derivatives of
@@ -65,7 +66,8 @@ class GpisConfig:
         kernel: "thin_plate" (default, as in the paper's GPIS references) or
             "squared_exponential".
         thin_plate_radius: R of the thin-plate kernel; None = the largest
-            distance between training points (outside points included).
+            distance between training points (outside points included) and
+            the corners of the default sampling box `Gpis.bounds`.
         length_scale, signal_variance: squared-exponential kernel parameters.
         surface_noise: std of the f = 0 observations of visual surface points.
         contact_noise: std of the f = 0 observations of tactile contacts.
@@ -318,7 +320,14 @@ class Gpis:
             if config.thin_plate_radius is not None:
                 radius = float(config.thin_plate_radius)
             else:
-                radius = float(np.max(np.linalg.norm(V[:, None, :] - V[None, :, :], axis=2)))
+                # The largest distance in the modelled space: between training
+                # points, and from them to the corners of the default sampling
+                # box, so that grid queries stay inside the kernel's support.
+                margin = config.bounds_margin * self.scale
+                box = (self._data_box + np.array([[-margin], [margin]]) - self.centre) / self.scale
+                corners = np.array(np.meshgrid(*box.T, indexing="ij")).reshape(3, -1).T
+                span = np.vstack([V, corners])
+                radius = float(np.max(np.linalg.norm(span[:, None, :] - span[None, :, :], axis=2)))
             self._kernel = _ThinPlate(radius)
         elif config.kernel == "squared_exponential":
             self._kernel = _SquaredExponential(config.length_scale, config.signal_variance)
