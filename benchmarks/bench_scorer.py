@@ -12,6 +12,7 @@ Prints `name: value unit`, medians over repeats.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -20,7 +21,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from vhgrasp.features import FeatureConfig, FeatureExtractor, voxel_centres_W
-from vhgrasp.scorer import GraspScorer, ScorerConfig, score
+from vhgrasp.scorer import GraspScorer, ScorerConfig, cpu_has_fast_bfloat16, score
 
 
 class KernelSumIsp:
@@ -71,14 +72,27 @@ def make_scene(seed: int = 0):
     return isp, observed, poses
 
 
-def median_time(fn, repeats: int) -> float:
+CPU_TIMES: dict[str, float] = {}
+
+
+def median_time(fn, repeats: int, name: str | None = None) -> float:
+    """Median wall seconds; the median CPU seconds of this process go to CPU_TIMES[name].
+
+    On a shared machine the wall time includes waiting for other jobs; the
+    CPU time (all threads together) does not, so it bounds what two idle cores
+    need from above (for the single-threaded parts) and from below (x 1/2, for
+    the two-threaded ones).
+    """
     fn()  # warm-up (thread pools, allocator)
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - wall)
+        cpus.append(time.process_time() - cpu)
+    if name:
+        CPU_TIMES[name] = statistics.median(cpus)
+    return statistics.median(walls)
 
 
 def main() -> None:
@@ -100,26 +114,37 @@ def main() -> None:
     grids, codes = extractor.extract(poses)
     score(model, grids, codes, device="cpu")  # moves the model once
 
-    t_build = median_time(lambda: FeatureExtractor(isp, observed, config), args.repeats)
-    t_extract = median_time(lambda: extractor.extract(poses), args.repeats)
+    t_build = median_time(lambda: FeatureExtractor(isp, observed, config), args.repeats, "cache_build")
+    t_extract = median_time(lambda: extractor.extract(poses), args.repeats, "extract_100_torch")
     extractor.interpolation = "scipy"
     t_extract_scipy = median_time(lambda: extractor.extract(poses), max(1, args.repeats // 2))
     extractor.interpolation = "torch"
-    t_network = median_time(lambda: score(model, grids, codes, device="cpu"), args.repeats)
+    t_network = median_time(lambda: score(model, grids, codes, device="cpu"), args.repeats, "network_100")
+    t_network_fp32 = median_time(
+        lambda: score(model, grids, codes, device="cpu", precision="float32"), args.repeats, "network_100_float32"
+    )
+    p_auto = score(model, grids, codes, device="cpu")
+    p_fp32 = score(model, grids, codes, device="cpu", precision="float32")
 
     def whole():
         fx = FeatureExtractor(isp, observed, config)
         g, c = fx.extract(poses)
         return score(model, g, c, device="cpu")
 
-    t_total = median_time(whole, args.repeats)
+    t_total = median_time(whole, args.repeats, "features_plus_scoring_100")
     print(f"cache_points: {int(np.prod(extractor.cache_shape))} count")
     print(f"isp_points_per_cache_build: {isp_points_per_build} count")
     print(f"cache_build_s: {t_build:.4f} s")
     print(f"extract_100_torch_s: {t_extract:.4f} s")
     print(f"extract_100_scipy_s: {t_extract_scipy:.4f} s")
     print(f"network_100_s: {t_network:.4f} s")
+    print(f"network_100_float32_s: {t_network_fp32:.4f} s")
+    print(f"network_auto_precision_is_bfloat16: {int(cpu_has_fast_bfloat16())} bool")
+    print(f"network_auto_vs_float32_max_abs_diff: {np.abs(p_auto - p_fp32).max():.5f} P_G")
     print(f"features_plus_scoring_100_s: {t_total:.4f} s")
+    for name, seconds in CPU_TIMES.items():
+        print(f"{name}_cpu_s: {seconds:.4f} s")
+    print(f"load_average_1min: {os.getloadavg()[0]:.2f} jobs")
     print(f"features_plus_scoring_100_target_ratio: {t_total / 0.3:.2f} x_of_0.3s")
 
     # Direct evaluation of the ISP at every voxel centre, timed on 4 grids.

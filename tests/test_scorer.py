@@ -92,13 +92,26 @@ def test_score_is_independent_of_batch_size_and_matches_the_model():
     torch.manual_seed(2)
     model = GraspScorer(ScorerConfig.for_features(SMALL_FEATURES)).eval()
     grids, codes = random_batch(10, 16, seed=4)
-    whole = score(model, grids, codes, batch_size=256, device="cpu")
-    pieces = score(model, grids, codes, batch_size=3, device="cpu")
+    whole = score(model, grids, codes, batch_size=256, device="cpu", precision="float32")
+    pieces = score(model, grids, codes, batch_size=3, device="cpu", precision="float32")
     assert whole.shape == (10,)
     np.testing.assert_allclose(whole, pieces, atol=1e-6)
     with torch.inference_mode():
         direct = model.probability(torch.from_numpy(grids), torch.from_numpy(codes)).numpy()
     np.testing.assert_allclose(whole, direct, atol=1e-6)
+
+
+def test_bfloat16_scoring_is_close_to_float32():
+    torch.manual_seed(4)
+    model = GraspScorer(ScorerConfig.for_features(SMALL_FEATURES))
+    grids, codes = random_batch(16, 16, seed=8)
+    exact = score(model, grids, codes, device="cpu", precision="float32")
+    fast = score(model, grids, codes, device="cpu", precision="bfloat16")
+    np.testing.assert_allclose(fast, exact, atol=0.01)
+    automatic = score(model, grids, codes, device="cpu")  # one of the two
+    assert np.array_equal(automatic, exact) or np.array_equal(automatic, fast)
+    with pytest.raises(ValueError, match="precision"):
+        score(model, grids, codes, device="cpu", precision="float16")
 
 
 def test_score_refuses_bad_features():

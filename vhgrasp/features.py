@@ -560,18 +560,12 @@ class FeatureExtractor:
         along_i = base[None, :, None] * linear_t[:, None, :, 2]  # (N, n, 3)
         along_j = base[None, :, None] * linear_t[:, None, :, 1]
         along_k = base[None, :, None] * linear_t[:, None, :, 0]
-        plane = (torch.from_numpy(offset)[:, None, None, :] + along_i[:, :, None, :] + along_j[:, None, :, :])
+        plane = torch.from_numpy(offset)[:, None, None, :] + along_i[:, :, None, :] + along_j[:, None, :, :]
         with torch.inference_mode():
             sample_at = plane.float()[:, :, :, None, :] + along_k.float()[:, None, None, :, :]
-            # One batch of N*n slices: grid_sample needs no copy of the cache.
-            source = torch.from_numpy(cache.values)[None]
-            grids = F.grid_sample(
-                source,
-                sample_at.view(1, N * n, n, n, 3),
-                mode="bilinear",
-                padding_mode="zeros",
-                align_corners=True,
-            )  # (1, C, N*n, n, n)
-            grids = grids.view(C, N, n, n, n).permute(1, 0, 2, 3, 4).contiguous()
+            # A stride-0 batch of the cache: no copy, and the output comes out
+            # as (N, C, n, n, n) without a transpose (measured faster).
+            source = torch.from_numpy(cache.values)[None].expand(N, -1, -1, -1, -1)
+            grids = F.grid_sample(source, sample_at, mode="bilinear", padding_mode="zeros", align_corners=True)
             grids += torch.from_numpy(cache.outside).view(1, C, 1, 1, 1)
         return grids.numpy()

@@ -176,12 +176,24 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def cpu_has_fast_bfloat16() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices natively (Intel AMX)."""
+    try:
+        return bool(torch._C._cpu._init_amx()) and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # other torch builds / architectures
+        return False
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
 def score(
     model: GraspScorer,
     grids: np.ndarray,
     pose_codes: np.ndarray,
     batch_size: int = 256,
     device: torch.device | str | None = None,
+    precision: str = "auto",
 ) -> np.ndarray:
     """Success probabilities P_G for feature batches, in eval mode.
 
@@ -191,6 +203,12 @@ def score(
     Args:
         grids: (N, C, n, n, n) from FeatureExtractor.extract.
         pose_codes: (N, 12).
+        batch_size: samples per forward pass.
+        device: where to run; default CUDA when present, else CPU.
+        precision: "float32"; "bfloat16" (autocast: the convolutions run in
+            bfloat16, about twice as fast on a CPU with AMX; P_G changes by
+            about 1e-3); "auto" (default): bfloat16 on a CPU with native
+            bfloat16 (AMX), float32 elsewhere (CUDA included).
     Returns:
         (N,) float64 in [0, 1].
     """
@@ -210,17 +228,24 @@ def score(
             raise FeatureError(f"{name} of samples {bad[:10].tolist()} contain NaN or inf; refusing to score them")
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     device = torch.device(device) if device is not None else default_device()
+    if precision == "auto":
+        precision = "bfloat16" if device.type == "cpu" and cpu_has_fast_bfloat16() else "float32"
     # channels_last_3d lets oneDNN use its fast 3D convolution on the CPU.
     model.to(device=device, memory_format=torch.channels_last_3d)
     model.eval()
     out = np.empty(len(grids))
-    with torch.inference_mode():
+    with torch.inference_mode(), torch.autocast(
+        device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16"
+    ):
         for start in range(0, len(grids), batch_size):
             g = torch.from_numpy(np.ascontiguousarray(grids[start : start + batch_size], dtype=np.float32))
             p = torch.from_numpy(np.ascontiguousarray(pose_codes[start : start + batch_size], dtype=np.float32))
             g = g.to(device).contiguous(memory_format=torch.channels_last_3d)
-            out[start : start + len(g)] = model.probability(g, p.to(device)).double().cpu().numpy()
+            probability = model.probability(g, p.to(device))
+            out[start : start + len(g)] = probability.double().cpu().numpy()
     return out
 
 
