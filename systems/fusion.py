@@ -52,4 +52,4 @@ class FusionSystem(LeafSystem):
         contacts = np.zeros((0, 3))
         if self._contacts_port.HasValue(context):
             contacts = np.asarray(self._contacts_port.Eval(context), dtype=float).reshape(-1, 3)
-        output.set_value(Gpis.fit(surface.points, surface.normals, contacts, self._config))
+        output.set_value(Gpis.from_observed_surface(surface, contacts, self._config))

@@ -230,3 +230,17 @@ def test_chamfer_distance_of_known_shapes():
     b = CENTRE + 0.06 * fibonacci_sphere(2000)
     assert chamfer_distance(a, b) == pytest.approx(0.01, abs=1e-3)
     assert chamfer_distance(a, b) == pytest.approx(chamfer_distance(b, a))
+
+
+def test_floor_z_closes_the_mesh_on_the_table():
+    truth = ellipsoid_mesh((0.05, 0.04, 0.03), (0.0, 0.0, 0.03))
+    camera = np.array([-0.5, 0.1, 0.35])
+    points, normals = visible_surface_samples(truth, camera, 100, noise=0.001, seed=1)
+    free = Gpis.fit(points, normals).surface_mesh(40)
+    floored = Gpis.fit(points, normals, config=GpisConfig(floor_z=0.0)).surface_mesh(40)
+    assert free.bounds[0, 2] < -0.005  # without the table the estimate bulges below it
+    assert floored.bounds[0, 2] >= -1e-5
+    assert floored.is_watertight
+    assert chamfer_distance(floored, truth) < chamfer_distance(free, truth)
+    with pytest.raises(GpisError, match="floor_z"):
+        Gpis.fit(points, normals, config=GpisConfig(floor_z=1.0)).bounds

@@ -20,6 +20,9 @@ the surface points and contacts. The outside points lie on a sphere of radius
 about one normalised unit, and a unit normal is a gradient of the same size:
 |grad f| = 1 per normalised unit. `gradient` returns world units (1/m), i.e.
 the normalised gradient divided by `scale`. Variances are in units of f^2.
+Because the normalisation follows the data, a contact outside the data's box
+grows `scale`, so values and variances of two models are comparable in sign
+and order, not in absolute size.
 
 Kernels, as functions of r = |x - y| in normalised units:
 
@@ -77,6 +80,10 @@ class GpisConfig:
         n_outside_points: points with f = -1, spread on a sphere.
         outside_radius: radius of that sphere around the data's box centre.
         bounds_margin: `Gpis.bounds` is the data's box grown by this on each side.
+        floor_z: world height of the supporting plane (metres) or None. When
+            set, `Gpis.bounds` stops there, so the surface mesh is closed by a
+            flat bottom on the table instead of bulging below it. The GPIS
+            itself is unchanged (the paper's model has no table).
         min_points: fewer distinct surface points plus contacts is an error.
         duplicate_tolerance: points closer than this (metres) are one point.
         chunk_size: query points per block in batch evaluation (memory bound).
@@ -94,6 +101,7 @@ class GpisConfig:
     n_outside_points: int = 20
     outside_radius: float = 2.0
     bounds_margin: float = 1.0
+    floor_z: float | None = None
     min_points: int = 4
     duplicate_tolerance: float = 1e-5
     chunk_size: int = 4096
@@ -404,6 +412,11 @@ class Gpis:
             "increase GpisConfig noise levels or remove near-duplicate points"
         )
 
+    @classmethod
+    def from_observed_surface(cls, surface, contacts=(), config: GpisConfig = GpisConfig()) -> "Gpis":
+        """`fit` on an S1 `ObservedSurface` (its points and outward normals)."""
+        return cls.fit(surface.points, surface.normals, contacts, config)
+
     def add_contacts(self, points) -> "Gpis":
         """A new GPIS with `points` (K, 3) added as tactile contacts (f = 0); self is unchanged."""
         new = _check_points("contacts", points, allow_empty=True)
@@ -451,7 +464,15 @@ class Gpis:
     def bounds(self) -> np.ndarray:
         """(2, 3) lower and upper corner of the default sampling box (world, metres)."""
         margin = self.config.bounds_margin * self.scale
-        return self._data_box + np.array([[-margin], [margin]])
+        bounds = self._data_box + np.array([[-margin], [margin]])
+        if self.config.floor_z is not None:
+            if self.config.floor_z >= bounds[1, 2]:
+                raise GpisError(
+                    f"GpisConfig.floor_z {self.config.floor_z} m lies above all the data "
+                    f"(top of the sampling box {bounds[1, 2]:.4f} m)"
+                )
+            bounds[0, 2] = max(bounds[0, 2], self.config.floor_z)
+        return bounds
 
     # ---------------------------------------------------------------- queries
     def _normalise_queries(self, x) -> np.ndarray:
@@ -598,7 +619,10 @@ class Gpis:
                 "the GPIS mean has no inside (f > 0) in the sampling box; "
                 "check the data or widen the bounds"
             )
-        padded = np.pad(grid.values, 1, constant_values=min(-1.0, float(grid.values.min())))
+        # A strongly negative outside layer puts the closing faces (where f > 0
+        # reaches the box) within 1/1000 of a cell of the box face.
+        outside = -1000.0 * (1.0 + float(np.abs(grid.values).max()))
+        padded = np.pad(grid.values, 1, constant_values=outside)
         vertices, faces, _, _ = marching_cubes(padded, level=0.0, spacing=tuple(grid.spacing))
         vertices += grid.origin - grid.spacing  # undo the one-cell padding
         mesh = trimesh.Trimesh(vertices, faces, process=True)
