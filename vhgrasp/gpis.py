@@ -348,6 +348,10 @@ class Gpis:
         K[np.diag_indices_from(K)] += np.concatenate([noise_v, noise_g])
         y = np.concatenate([y_v, y_g.ravel()])
         L, report.jitter = self._cholesky(K)
+        if report.jitter > 0:
+            message = f"covariance needed jitter {report.jitter:.3g} for the Cholesky factor"
+            report.messages.append(message)
+            warnings.warn(message, GpisDataWarning, stacklevel=2)
         self._L = L
         alpha = scipy.linalg.cho_solve((L, True), y)
         self._V, self._G = V, G
@@ -421,7 +425,7 @@ class Gpis:
         """A new GPIS with `points` (K, 3) added as tactile contacts (f = 0); self is unchanged."""
         new = _check_points("contacts", points, allow_empty=True)
         return Gpis.fit(
-            self._surface_input(),
+            self._surface,
             self._normals,
             np.vstack([self._contacts, new]),
             self.config,
@@ -430,9 +434,6 @@ class Gpis:
     def add_contact(self, point) -> "Gpis":
         """`add_contacts` for a single (3,) point."""
         return self.add_contacts(np.asarray(point, dtype=float).reshape(1, 3))
-
-    def _surface_input(self) -> np.ndarray:
-        return self._surface
 
     # ------------------------------------------------------------- properties
     @property
