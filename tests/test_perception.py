@@ -160,3 +160,39 @@ def test_real_object_render_meets_the_s1_accuracy_targets(name):
     assert accuracy.distance_p95 < 0.003
     assert accuracy.n_far_points == 0
     assert accuracy.normal_angle_median_deg < 20.0
+
+
+def station_render(object_name=None, objects_dir=None):
+    """The settled station's head-camera cloud, the camera position and the true mesh."""
+    import dataclasses
+
+    from systems.reconstruct import perception_params_for, settle
+    from systems.station import StationConfig, build_station
+
+    config = StationConfig()
+    if object_name is not None:
+        config = dataclasses.replace(config, object_name=object_name, objects_dir=objects_dir)
+    station = build_station(config)
+    context = settle(station)
+    cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context)
+    p_WC = station.diagram.GetOutputPort("camera.pose").Eval(context).translation()
+    return cloud, p_WC, station.object_mesh_in_world(context), perception_params_for(config)
+
+
+@pytest.mark.parametrize("object_name", [None, "cob-bakingsoda"], ids=["default_object", "real_object"])
+def test_station_render_meets_the_s1_accuracy_targets(object_name):
+    """Issue 3's check on the Drake station's RGB-D camera (VTK render, DepthImageToPointCloud)."""
+    from vhgrasp.paths import shared_objects_dir
+
+    objects_dir = None
+    if object_name is not None:
+        folder = shared_objects_dir()
+        if folder is None or not (folder / f"{object_name}.ply").is_file():
+            pytest.skip("real object meshes (../shared/objects) are not available")
+        objects_dir = str(folder)
+    cloud, p_WC, truth, params = station_render(object_name, objects_dir)
+    assert isinstance(cloud, PointCloud) and cloud.size() == 640 * 480
+    accuracy = measure_perception_accuracy(cloud, p_WC, truth, params)
+    assert accuracy.distance_p95 < 0.003
+    assert accuracy.n_far_points == 0  # no table points remain
+    assert accuracy.normal_angle_median_deg < 20.0
