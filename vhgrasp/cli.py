@@ -1,6 +1,7 @@
 """The `vhgrasp` command line.
 
     vhgrasp world [--object NAME] [--objects DIR] [--seed S] [--config station.yaml] [--replay out.html]
+    vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
     vhgrasp objects [--objects DIR]
 
 Errors the user can act on (an unknown object, a broken mesh, an unreachable
@@ -45,6 +46,17 @@ def _cmd_world(args) -> int:
     return 0
 
 
+def _cmd_reconstruct(args) -> int:
+    from systems.reconstruct import reconstruct, write_reconstruction
+
+    result = reconstruct(_station_config(args), touches=args.touches, seed=args.seed or 0)
+    paths = write_reconstruction(result, args.out)
+    print(result.summary())
+    print(f"chamfer_distance: {result.chamfer * 1000:.2f} mm")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
 def _cmd_objects(args) -> int:
     from vhgrasp.objects import ObjectLibrary
 
@@ -63,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--replay", type=Path, help="write a self-contained HTML replay here")
     world.set_defaults(run=_cmd_world)
 
+    rec = commands.add_parser("reconstruct", help="S1..S3: camera view, touches, GPIS; writes meshes and a PNG")
+    _add_object_arguments(rec)
+    rec.add_argument("--touches", type=int, default=1, help="number of touches (0..5)")
+    rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
+    rec.set_defaults(run=_cmd_reconstruct)
+
     objects = commands.add_parser("objects", help="list the available objects")
     objects.add_argument("--objects", type=Path, help="a mesh folder with index.csv")
     objects.set_defaults(run=_cmd_objects)
@@ -73,11 +91,13 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from systems.world import UnreachableError
     from vhgrasp.config import ConfigError
+    from vhgrasp.gpis import GpisError
     from vhgrasp.objects import ObjectError
+    from vhgrasp.perception import PerceptionError
 
     try:
         return args.run(args)
-    except (ObjectError, ConfigError, UnreachableError) as error:
+    except (ObjectError, ConfigError, UnreachableError, PerceptionError, GpisError) as error:
         print(f"vhgrasp {args.command}: {error}", file=sys.stderr)
         return 2
 

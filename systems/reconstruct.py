@@ -1,0 +1,141 @@
+"""`vhgrasp reconstruct`: the shape estimate of S1..S3 from the station's camera and touches.
+
+The object rests on the table; the head camera's world-frame point cloud goes
+through S1 (segmentation, normals, ~100 points); the GPIS is fitted; S2 picks
+N touches on the unseen side and each contact is where the middle fingertip,
+moving along the touch direction, meets the true mesh (until the closed-loop
+controller touches in contact simulation); the GPIS takes the contacts; the
+0-level surface is compared with the truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from pydrake.systems.analysis import Simulator
+
+from systems.station import Station, StationConfig, build_station
+from vhgrasp.exploration import ExplorationParams, plan_touches, simulate_touch
+from vhgrasp.geometry import chamfer_distance
+from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.perception import ObservedSurface, PerceptionParams, observe_surface
+
+
+def perception_params_for(config: StationConfig, height: float = 0.5) -> PerceptionParams:
+    """S1 parameters whose region of interest is the station's table top (up to `height`)."""
+    cx, cy = config.table.centre_xy
+    sx, sy, _ = config.table.size
+    return PerceptionParams(roi_lower=(cx - sx / 2, cy - sy / 2, -0.05), roi_upper=(cx + sx / 2, cy + sy / 2, height))
+
+
+def settle(station: Station, duration: float = 0.5):
+    """A context after the object has come to rest with the arm at home and the hand open."""
+    context = station.diagram.CreateDefaultContext()
+    station.diagram.GetInputPort("arm.position_command").FixValue(context, np.asarray(station.config.robot.arm_home))
+    station.diagram.GetInputPort("hand.motor_command").FixValue(context, np.zeros(2))
+    Simulator(station.diagram, context).AdvanceTo(duration)
+    return context
+
+
+def camera_view(station: Station, context) -> tuple[np.ndarray, np.ndarray]:
+    """The head camera's point cloud (3, N) in the world frame (NaN: no return) and its position."""
+    cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context).xyzs()
+    camera_position = station.diagram.GetOutputPort("camera.pose").Eval(context).translation()
+    return np.array(cloud), np.array(camera_position)
+
+
+@dataclass
+class Reconstruction:
+    surface: ObservedSurface
+    gpis: Gpis
+    contacts: np.ndarray  # (K, 3) touch contacts in the world
+    truth: trimesh.Trimesh  # world frame
+    estimate: trimesh.Trimesh  # world frame
+    chamfer: float  # symmetric Chamfer distance estimate <-> truth (m)
+    chamfer_without_touches: float
+    timings: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        t = ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in self.timings.items())
+        return (f"S1: {len(self.surface)} surface points; touches: {len(self.contacts)}\n"
+                f"Chamfer distance to the true surface: {self.chamfer * 1000:.2f} mm "
+                f"(camera only: {self.chamfer_without_touches * 1000:.2f} mm)\n"
+                f"stage times: {t}")
+
+
+def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
+                mesh_resolution: int = 64) -> Reconstruction:
+    if touches < 0:
+        raise ValueError(f"touches must be >= 0, got {touches}")
+    timings = {}
+    start = time.perf_counter()
+    station = build_station(config)
+    context = settle(station)
+    cloud, camera_position = camera_view(station, context)
+    truth = station.object_mesh_in_world(context)
+    timings["station + render"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    params = perception_params_for(config)
+    params = PerceptionParams(**{**params.__dict__, "seed": seed})
+    surface = observe_surface(cloud, camera_position, params)
+    timings["S1 perception"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    gpis_config = gpis_config or GpisConfig()
+    gpis = Gpis.from_observed_surface(surface, config=gpis_config)
+    camera_only = gpis.surface_mesh(mesh_resolution)
+    timings["S3 fit (camera)"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    contacts = []
+    for touch in plan_touches(gpis, camera_position, touches, ExplorationParams()):
+        contact = simulate_touch(truth, touch)
+        if contact is not None:
+            contacts.append(contact)
+            gpis = gpis.add_contacts(contact[None, :])
+    timings["S2 touches + refit"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    estimate = gpis.surface_mesh(mesh_resolution) if contacts else camera_only
+    timings["marching cubes"] = time.perf_counter() - start
+    return Reconstruction(surface=surface, gpis=gpis, contacts=np.array(contacts).reshape(-1, 3), truth=truth,
+                          estimate=estimate, chamfer=chamfer_distance(estimate, truth),
+                          chamfer_without_touches=chamfer_distance(camera_only, truth), timings=timings)
+
+
+def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[str, Path]:
+    """DIR/estimate.ply, DIR/truth.ply (world frame) and DIR/reconstruction.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"estimate": out / "estimate.ply", "truth": out / "truth.ply", "figure": out / "reconstruction.png"}
+    result.estimate.export(paths["estimate"])
+    result.truth.export(paths["truth"])
+
+    fig = plt.figure(figsize=(10, 5))
+    for i, (title, mesh) in enumerate((("truth", result.truth), ("GPIS estimate", result.estimate))):
+        ax = fig.add_subplot(1, 2, i + 1, projection="3d")
+        ax.plot_trisurf(*mesh.vertices.T, triangles=mesh.faces, color="tab:orange" if i else "tab:grey",
+                        alpha=0.5, linewidth=0)
+        ax.scatter(*result.surface.points.T, s=4, c="tab:blue", label="camera (S1)")
+        if len(result.contacts):
+            ax.scatter(*result.contacts.T, s=40, c="tab:red", marker="o", label="touches")
+        lo, hi = result.truth.bounds
+        centre, half = (lo + hi) / 2, (hi - lo).max() * 0.7
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            setter(c - half, c + half)
+        ax.set_title(title if i == 0 else f"{title}: Chamfer {result.chamfer * 1000:.1f} mm")
+        ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(paths["figure"], dpi=110)
+    plt.close(fig)
+    return paths

@@ -1,0 +1,68 @@
+"""S1..S3 on the station's own camera: perception accuracy, touches, the `reconstruct` command."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from systems.reconstruct import camera_view, perception_params_for, reconstruct, settle
+from systems.station import StationConfig, build_station
+from vhgrasp.cli import main
+from vhgrasp.paths import shared_objects_dir
+from vhgrasp.perception import PerceptionError, measure_perception_accuracy, observe_surface
+
+REAL_OBJECTS = ["cob-pringles", "ele-YcbBanana", "gag-ddg-ycb_003_cracker_box"]
+
+
+def station_render(config):
+    station = build_station(config)
+    context = settle(station)
+    cloud, camera = camera_view(station, context)
+    return station, context, cloud, camera
+
+
+def check_s1(config):
+    station, context, cloud, camera = station_render(config)
+    truth = station.object_mesh_in_world(context)
+    accuracy = measure_perception_accuracy(cloud, camera, truth, perception_params_for(config))
+    assert accuracy.distance_p95 < 0.003, f"S1 points {accuracy.distance_p95 * 1000:.1f} mm off the surface"
+    assert accuracy.n_far_points == 0, "table points remain"
+    assert accuracy.normal_angle_median_deg < 20.0
+    assert 60 <= accuracy.n_points <= 140
+
+
+def test_s1_on_a_station_render_of_a_procedural_object():
+    check_s1(dataclasses.replace(StationConfig(), object_name="spray_bottle", object_seed=1))
+
+
+@pytest.mark.skipif(shared_objects_dir() is None, reason="../shared/objects is absent")
+@pytest.mark.parametrize("name", REAL_OBJECTS)
+def test_s1_on_a_station_render_of_a_real_object(name):
+    check_s1(dataclasses.replace(StationConfig(), object_name=name, objects_dir=str(shared_objects_dir())))
+
+
+def test_empty_table_says_no_object_found():
+    config = dataclasses.replace(StationConfig(), object_name=None)
+    _, _, cloud, camera = station_render(config)
+    with pytest.raises(PerceptionError, match="no object found"):
+        observe_surface(cloud, camera, perception_params_for(config))
+
+
+def test_one_touch_improves_the_estimate_of_a_box():
+    result = reconstruct(dataclasses.replace(StationConfig(), object_name="box"), touches=1)
+    assert len(result.contacts) == 1
+    # The contact lies on the true surface: it comes from the fingertip against the mesh.
+    _, distance, _ = trimesh.proximity.closest_point(result.truth, result.contacts)
+    assert distance.max() < 1e-3
+    assert result.chamfer < 0.8 * result.chamfer_without_touches
+
+
+def test_cli_reconstruct_writes_meshes_and_figure(tmp_path, capsys):
+    assert main(["reconstruct", "--object", "cylinder", "--touches", "1", "--seed", "0", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "chamfer_distance:" in out
+    estimate, truth = trimesh.load(tmp_path / "estimate.ply"), trimesh.load(tmp_path / "truth.ply")
+    # Same world frame: the two meshes overlap.
+    assert np.linalg.norm(estimate.centroid - truth.centroid) < 0.02
+    assert (tmp_path / "reconstruction.png").stat().st_size > 10_000
