@@ -3,8 +3,9 @@
 Ports:
     input  camera.point_cloud  (abstract pydrake.perception.PointCloud, world
                                 frame, as DepthImageToPointCloud outputs it)
-    input  camera.position     (vector, 3; optional: p_WC of the camera; when
-                                unconnected the constructor's value is used)
+    input  camera.pose         (abstract RigidTransform X_WC, as the station's
+                                camera.pose port gives it; optional: when
+                                unconnected the constructor's camera position is used)
     output observed_surface    (abstract vhgrasp.perception.ObservedSurface)
 
 The output is computed on demand (and cached by Drake until the inputs
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
@@ -26,7 +28,7 @@ class PerceptionSystem(LeafSystem):
     """Wraps `vhgrasp.perception.observe_surface`.
 
     Args:
-        camera_position: p_WC used when the `camera.position` port is
+        camera_position: p_WC used when the `camera.pose` port is
             unconnected (a fixed head camera); None requires the port.
         params: S1 parameters.
     """
@@ -41,7 +43,7 @@ class PerceptionSystem(LeafSystem):
         self._cloud_port = self.DeclareAbstractInputPort(
             "camera.point_cloud", AbstractValue.Make(PointCloud())
         )
-        self._camera_port = self.DeclareVectorInputPort("camera.position", 3)
+        self._camera_port = self.DeclareAbstractInputPort("camera.pose", AbstractValue.Make(RigidTransform()))
         empty = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self.DeclareAbstractOutputPort(
             "observed_surface", lambda: AbstractValue.Make(empty), self._calc_observed_surface
@@ -50,11 +52,11 @@ class PerceptionSystem(LeafSystem):
     def _calc_observed_surface(self, context, output):
         cloud = self._cloud_port.Eval(context)
         if self._camera_port.HasValue(context):
-            camera_position = self._camera_port.Eval(context)
+            camera_position = self._camera_port.Eval(context).translation()
         elif self._camera_position is not None:
             camera_position = self._camera_position
         else:
             raise ValueError(
-                "PerceptionSystem: connect the camera.position input or pass camera_position"
+                "PerceptionSystem: connect the camera.pose input or pass camera_position"
             )
         output.set_value(observe_surface(cloud, camera_position, self._params))

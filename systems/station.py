@@ -195,7 +195,11 @@ class RobotDesiredState(LeafSystem):
 
 @dataclass
 class Station:
-    """The built station: its Diagram and handles to what is inside."""
+    """The built station: its Diagram and handles to what is inside.
+
+    The methods take the root context of whatever Diagram the station is in
+    (the station's own, or a larger one that contains it).
+    """
 
     config: StationConfig
     diagram: object
@@ -214,7 +218,8 @@ class Station:
         return self.plant.GetMyContextFromRoot(diagram_context)
 
     def arm_positions(self, diagram_context) -> np.ndarray:
-        return self.diagram.GetOutputPort("arm.position_measured").Eval(diagram_context)
+        context = self.diagram.GetMyContextFromRoot(diagram_context)
+        return self.diagram.GetOutputPort("arm.position_measured").Eval(context)
 
     def object_pose(self, diagram_context) -> RigidTransform:
         return self.plant.EvalBodyPoseInWorld(self.plant_context(diagram_context), self.object_body)

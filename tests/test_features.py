@@ -21,13 +21,15 @@ RADIUS = 0.06
 
 
 class SphereIsp:
-    """A saturated signed distance: f = tanh((r - |x - c|) / 2 cm).
+    """A saturated signed distance: f = tanh((r - |x - c|) / width).
 
     Positive inside, zero on the sphere, negative outside, about -1 far away
-    and smooth, as a GPIS mean is.
+    and smooth, as a GPIS mean is. The default 5 cm width gives a slope of
+    20 per metre at the surface, like the thin-plate GPIS of vhgrasp.gpis on a
+    ~10 cm object (which falls from 0 to -1 over about its half-diagonal).
     """
 
-    def __init__(self, centre=CENTRE, radius=RADIUS, width=0.02):
+    def __init__(self, centre=CENTRE, radius=RADIUS, width=0.05):
         self.centre = np.asarray(centre, float)
         self.radius = radius
         self.width = width
@@ -39,17 +41,18 @@ class SphereIsp:
 
 
 class BlobIsp:
-    """A GP-like mean: -1 plus Gaussian bumps (length scale 3 cm), peaking near +1."""
+    """A GP-like mean: -1 plus Gaussian bumps (length scale 4 cm), peaking near +1."""
 
-    def __init__(self, seed=0):
+    def __init__(self, seed=0, length_scale=0.04):
         rng = np.random.default_rng(seed)
+        self.length_scale = length_scale
         self.centres = CENTRE + rng.normal(scale=0.03, size=(30, 3))
         self.weights = rng.uniform(0.5, 1.0, size=30)
         self.weights *= 2.0 / self._bumps(self.centres).max()
 
     def _bumps(self, points):
         sq = ((points[:, None, :] - self.centres[None]) ** 2).sum(-1)
-        return np.exp(-sq / (2 * 0.03**2)) @ self.weights
+        return np.exp(-sq / (2 * self.length_scale**2)) @ self.weights
 
     def mean(self, points):
         return -1.0 + self._bumps(points)
@@ -107,11 +110,12 @@ def test_sphere_sign_pattern_inside_positive_outside_negative(sphere_extractor):
     assert inside.sum() > 500 and outside.sum() > 10000
     assert np.all(isp[inside] > 0)
     assert np.all(isp[outside] < 0)
-    # Deep inside the ISP peaks (tanh(3) = 0.995 at the centre); far outside it is -1.
-    assert isp[inside].max() == pytest.approx(np.tanh(3.0), abs=0.02)
-    far = radial > RADIUS + 0.11
-    assert far.sum() > 1000
-    np.testing.assert_allclose(isp[far], -1.0, atol=1e-3)
+    # The ISP peaks at the voxel nearest the sphere's centre and falls
+    # towards -1 far outside.
+    assert np.argmax(isp) == np.argmin(radial)
+    far = radial > RADIUS + 0.15
+    assert far.sum() > 100
+    assert np.all(isp[far] < -0.98)
 
 
 def test_distance_channel_is_distance_to_observed_points_on_the_sphere(sphere_extractor):
@@ -132,24 +136,34 @@ def test_distance_channel_is_distance_to_observed_points_on_the_sphere(sphere_ex
     assert grids.min() >= -1.0 - 1e-6 and grids[:, 1].min() >= 0.0
 
 
-@pytest.mark.parametrize("isp_factory", [SphereIsp, BlobIsp], ids=["sphere", "gp_like_blob"])
-def test_interpolated_grid_matches_direct_evaluation(isp_factory):
-    """Stated tolerance, default settings (ISP evaluated every 12.5 mm, grids
-    interpolated from a 6.25 mm lattice), for ISPs varying on a 2-3 cm scale:
-    ISP within 0.04 (max) and 0.015 (99th percentile), i.e. the zero level
-    set moves by under 1 mm; distance within 6 mm (max, bounded by half a
-    lattice-cell diagonal at an observed point) and 1.5 mm (99th percentile).
-    Measured: sphere 0.018 / 0.011, blob 0.033 / 0.005; distance 4.4 / 1.0 mm.
+@pytest.mark.parametrize(
+    "isp_factory, config",
+    [
+        (SphereIsp, FeatureConfig()),
+        (BlobIsp, FeatureConfig()),
+        # A steeper ISP (slope 50 / m) needs the far field evaluated finely too.
+        (lambda: SphereIsp(width=0.02), FeatureConfig(cache_far_factor=1)),
+    ],
+    ids=["sphere", "gp_like_blob", "steep_sphere_fine_far_field"],
+)
+def test_interpolated_grid_matches_direct_evaluation(isp_factory, config):
+    """Stated tolerance, for ISPs like the project's GPIS: ISP within 0.03 (max)
+    and 0.015 (99th percentile), i.e. the zero level set moves by well under
+    1 mm at a slope of 20 / m; distance within 6 mm (max, bounded by half a
+    6.25 mm lattice-cell diagonal at an observed point) and 1.5 mm (99th
+    percentile). Measured: sphere 0.016 / 0.007, blob 0.019 / 0.009, steep
+    sphere 0.018 / 0.011; distance 4.4 / 1.0 mm. (The thin-plate GPIS of
+    vhgrasp.gpis on a 12 x 8 x 16 cm ellipsoid: 0.007 / 0.004.)
     """
     observed = sphere_points(400)
-    extractor = FeatureExtractor(isp_factory(), observed, FeatureConfig())
+    extractor = FeatureExtractor(isp_factory(), observed, config)
     poses = random_poses(3, seed=1)
     grids, _ = extractor.extract(poses)
     centres = voxel_centres_W(poses, extractor.config).reshape(-1, 3)
     direct = extractor.direct(centres)
     cached = grids.transpose(0, 2, 3, 4, 1).reshape(-1, 2)
     isp_error = np.abs(cached[:, 0] - direct[:, 0])
-    assert isp_error.max() < 0.04
+    assert isp_error.max() < 0.03
     assert np.quantile(isp_error, 0.99) < 0.015
     distance_error = np.abs(cached[:, 1] - direct[:, 1]) * extractor.config.distance_clip
     assert distance_error.max() < 0.006
@@ -248,6 +262,18 @@ def test_cache_grows_where_the_object_extends_beyond_the_observed_points():
     grids, _ = extractor.extract(pose(translation=CENTRE)[None])
     radial = np.linalg.norm(voxel_centres_W(pose(translation=CENTRE), config) - CENTRE, axis=-1)
     assert np.all(grids[0, 0][radial < 0.14] > 0)
+
+
+def test_given_bounds_extend_the_cache():
+    observed = sphere_points(500)
+    bounds = np.array([CENTRE - 0.2, CENTRE + 0.1])
+    config = FeatureConfig()
+    extractor = FeatureExtractor(SphereIsp(), observed, config, bounds=bounds)
+    cache = extractor.cache_bounds
+    assert np.all(cache[0] <= bounds[0] - config.cache_margin + 1e-9)
+    assert np.all(cache[1] >= bounds[1] + config.cache_margin - 1e-9)
+    with pytest.raises(FeatureError, match="bounds"):
+        FeatureExtractor(SphereIsp(), observed, config, bounds=bounds[::-1])
 
 
 def test_single_channel_and_reordered_channels():

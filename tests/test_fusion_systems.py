@@ -5,7 +5,8 @@ import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+from pydrake.math import RigidTransform
+from pydrake.systems.primitives import ConstantValueSource
 
 from systems.fusion import FusionSystem
 from systems.perception import PerceptionSystem
@@ -39,8 +40,8 @@ def build(cloud: PointCloud, contacts=None, camera_port=None):
         contact_source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(contacts)))
         builder.Connect(contact_source.get_output_port(), fusion.GetInputPort("contacts"))
     if camera_port is not None:
-        camera = builder.AddSystem(ConstantVectorSource(np.asarray(camera_port, dtype=float)))
-        builder.Connect(camera.get_output_port(), perception.GetInputPort("camera.position"))
+        camera = builder.AddSystem(ConstantValueSource(AbstractValue.Make(RigidTransform(np.asarray(camera_port)))))
+        builder.Connect(camera.get_output_port(), perception.GetInputPort("camera.pose"))
     builder.ExportOutput(perception.GetOutputPort("observed_surface"), "observed_surface")
     builder.ExportOutput(fusion.GetOutputPort("gpis"), "gpis")
     diagram = builder.Build()
@@ -70,7 +71,7 @@ def test_contacts_port_feeds_the_gpis(rendered):
     assert np.all(np.abs(gpis.mean(np.array(contacts))) < 0.05)
 
 
-def test_camera_position_port_overrides_the_constructor_value(rendered):
+def test_camera_pose_port_overrides_the_constructor_value(rendered):
     moved = np.array([-0.40, 0.12, 0.42])
     diagram, context = build(drake_cloud(rendered), camera_port=moved)
     surface = diagram.GetOutputPort("observed_surface").Eval(context)
@@ -91,5 +92,5 @@ def test_missing_camera_position_is_a_clear_error(rendered):
     builder.Connect(source.get_output_port(), perception.GetInputPort("camera.point_cloud"))
     builder.ExportOutput(perception.GetOutputPort("observed_surface"), "observed_surface")
     diagram = builder.Build()
-    with pytest.raises(ValueError, match="camera.position"):
+    with pytest.raises(ValueError, match="camera.pose"):
         diagram.GetOutputPort("observed_surface").Eval(diagram.CreateDefaultContext())

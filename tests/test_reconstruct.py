@@ -66,3 +66,36 @@ def test_cli_reconstruct_writes_meshes_and_figure(tmp_path, capsys):
     # Same world frame: the two meshes overlap.
     assert np.linalg.norm(estimate.centroid - truth.centroid) < 0.02
     assert (tmp_path / "reconstruction.png").stat().st_size > 10_000
+
+
+def test_perception_and_fusion_systems_in_a_diagram_with_the_station_camera():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from systems.fusion import FusionSystem
+    from systems.perception import PerceptionSystem
+
+    config = StationConfig()
+    builder = DiagramBuilder()
+    station = build_station(config)
+    builder.AddSystem(station.diagram)
+    perception = builder.AddSystem(PerceptionSystem(params=perception_params_for(config)))
+    fusion = builder.AddSystem(FusionSystem())
+    builder.Connect(station.diagram.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))
+    builder.Connect(station.diagram.GetOutputPort("camera.pose"), perception.GetInputPort("camera.pose"))
+    builder.Connect(perception.GetOutputPort("observed_surface"), fusion.GetInputPort("observed_surface"))
+    builder.ExportInput(station.diagram.GetInputPort("arm.position_command"), "arm.position_command")
+    builder.ExportInput(station.diagram.GetInputPort("hand.motor_command"), "hand.motor_command")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("arm.position_command").FixValue(context, np.asarray(config.robot.arm_home))
+    diagram.GetInputPort("hand.motor_command").FixValue(context, np.zeros(2))
+    Simulator(diagram, context).AdvanceTo(0.3)
+    gpis = fusion.GetOutputPort("gpis").Eval(fusion.GetMyContextFromRoot(context))
+    truth = station.object_mesh_in_world(context)
+    # The GPIS is zero on the true surface where the camera saw it, positive inside.
+    surface = perception.GetOutputPort("observed_surface").Eval(perception.GetMyContextFromRoot(context))
+    _, distance, _ = trimesh.proximity.closest_point(truth, surface.points)
+    assert np.percentile(distance, 95) < 0.003
+    assert gpis.mean(truth.centroid[None, :])[0] > 0
+    assert np.abs(gpis.mean(surface.points)).max() < 0.05

@@ -170,6 +170,7 @@ FINGERS = [
 HAND_JOINT_NAMES = [name for f in FINGERS for name in f.joint_names]
 FINGERTIP_LINK = "middle_link_3"  # contact point during touches: its tip
 FINGERTIP_IN_LINK = (0.0, -0.030, 0.0)
+FINGERTIP_FRAME = "middle_fingertip"
 
 # Grasp centre point (Simox GCP) in the palm frame: in front of the inner palm
 # (-y), between the open thumb (x ~ 0.08) and the finger bases (x ~ 0.15),
@@ -320,8 +321,10 @@ def hand_urdf() -> str:
             out.append(_proximity(PALM_HYDROELASTIC_MODULUS, PALM_RESOLUTION_HINT, PAD_FRICTION))
         out.append(f'    </{element}>\n')
     out.append('  </link>\n')
-    # A massless marker frame for the grasp centre point.
+    # Massless marker frames: the grasp centre point, and the middle fingertip that
+    # is taken as the contact point during touches.
     out.append(f'  <frame name="gcp" link="palm" xyz="{_fmt(GCP_IN_PALM)}" rpy="{PI / 2:.6g} 0 0"/>\n')
+    out.append(f'  <frame name="{FINGERTIP_FRAME}" link="{FINGERTIP_LINK}" xyz="{_fmt(FINGERTIP_IN_LINK)}" rpy="0 0 0"/>\n')
     joints = []
     for finger in FINGERS:
         masses = _phalanx_masses(finger)

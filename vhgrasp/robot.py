@@ -11,7 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsParameters, DifferentialInverseKinematicsStatus, DoDifferentialInverseKinematics,
+    InverseKinematics,
+)
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.solvers import Solve
@@ -114,6 +118,8 @@ class ArmKinematics:
         self.context = self.plant.CreateDefaultContext()
         self._arm_q_index = np.array([self.plant.GetJointByName(n, self.instances.robot).position_start()
                                       for n in armar6.ARM_JOINT_NAMES])
+        self._arm_v_index = np.array([self.plant.GetJointByName(n, self.instances.robot).velocity_start()
+                                      for n in armar6.ARM_JOINT_NAMES])
         self.lower, self.upper = arm_joint_limits(self.plant, self.instances.robot)
         self.gcp = self.plant.GetFrameByName("gcp", self.instances.hand)
         self.palm = self.plant.GetFrameByName("palm", self.instances.hand)
@@ -127,8 +133,81 @@ class ArmKinematics:
         self.set_arm(q_arm)
         return self.plant.GetFrameByName(frame).CalcPoseInWorld(self.context)
 
+    def jacobian(self, q_arm, frame: str = "gcp") -> np.ndarray:
+        """J (6 x 8): spatial velocity [w; v] of `frame`'s origin in the world per arm joint velocity."""
+        self.set_arm(q_arm)
+        J = self.plant.CalcJacobianSpatialVelocity(
+            self.context, JacobianWrtVariable.kV, self.plant.GetFrameByName(frame), [0, 0, 0],
+            self.plant.world_frame(), self.plant.world_frame())
+        return J[:, self._arm_v_index]
+
+    def arm_velocity(self, q_arm, V_WE: np.ndarray, dt: float, frame: str = "gcp",
+                     joint_speed_limit: float = 1.0) -> np.ndarray | None:
+        """Arm joint velocities that give `frame` the spatial velocity V_WE = [w; v] (Drake's
+        differential IK: joint position and velocity limits respected, the direction kept,
+        the speed scaled down where limits bind). None when stuck at a limit."""
+        params = DifferentialInverseKinematicsParameters(8, 8)
+        params.set_time_step(dt)
+        params.set_joint_position_limits((self.lower, self.upper))
+        params.set_joint_velocity_limits((-np.full(8, joint_speed_limit), np.full(8, joint_speed_limit)))
+        params.set_nominal_joint_position(np.asarray(q_arm, float))
+        result = DoDifferentialInverseKinematics(np.asarray(q_arm, float), np.zeros(8), np.asarray(V_WE, float),
+                                                 self.jacobian(q_arm, frame), params)
+        if result.status != DifferentialInverseKinematicsStatus.kSolutionFound:
+            return None
+        return np.asarray(result.joint_velocities).ravel()
+
+    def seeds(self, q_seed, restarts: int) -> list[np.ndarray]:
+        """The seed, home, then `restarts` random configurations (fixed generator: reproducible)."""
+        rng = np.random.default_rng(0)
+        seeds = [np.asarray(q_seed if q_seed is not None else self.placement.arm_home, float),
+                 np.asarray(self.placement.arm_home, float)]
+        lo, hi = np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi)
+        seeds += [rng.uniform(lo, hi) for _ in range(restarts)]
+        return seeds
+
+    def solve_pointing(self, p_WF, direction_W, q_seed=None, frame: str = armar6.FINGERTIP_FRAME,
+                       axis_in_palm=(1.0, 0.0, 0.0), position_tolerance: float = 1e-3,
+                       angle_tolerance: float = 0.05, restarts: int = 0) -> IkResult:
+        """Arm joints that put `frame` at p_WF with the palm's `axis_in_palm` along `direction_W`,
+        the roll about that axis left free (a fingertip touch needs no more)."""
+        direction_W = np.asarray(direction_W, float) / np.linalg.norm(direction_W)
+        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
+        q = ik.q()
+        q_now = self.plant.GetPositions(self.context)
+        others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
+        ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
+        target = np.asarray(p_WF, float)
+        ik.AddPositionConstraint(self.plant.GetFrameByName(frame), [0, 0, 0], self.plant.world_frame(),
+                                 target - position_tolerance, target + position_tolerance)
+        ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm,
+                                            np.asarray(axis_in_palm, float), 0.0, angle_tolerance)
+        prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
+        ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
+        best = None
+        for seed_arm in self.seeds(q_seed, restarts):
+            seed = q_now.copy()
+            seed[self._arm_q_index] = seed_arm
+            result = self._pointing_result(Solve(ik.prog(), seed), q, frame, target, direction_W, axis_in_palm,
+                                           position_tolerance, angle_tolerance)
+            if result.success:
+                return result
+            if best is None or result.position_error < best.position_error:
+                best = result
+        return best
+
+    def _pointing_result(self, result, q, frame, target, direction_W, axis_in_palm, position_tolerance,
+                         angle_tolerance) -> IkResult:
+        q_sol = result.GetSolution(q)[self._arm_q_index]
+        p = self.frame_pose(q_sol, frame).translation()
+        axis = self.frame_pose(q_sol, "palm").rotation().matrix() @ np.asarray(axis_in_palm, float)
+        pos_err = float(np.linalg.norm(p - target))
+        ang_err = float(np.arccos(np.clip(axis @ direction_W, -1.0, 1.0)))
+        ok = bool(result.is_success() and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance)
+        return IkResult(ok, q_sol, pos_err, ang_err)
+
     def solve(self, X_WG: RigidTransform, q_seed=None, frame: str = "gcp",
-              position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2) -> IkResult:
+              position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2, restarts: int = 0) -> IkResult:
         """Arm joints that put `frame` at X_WG, within the tolerances, or success False."""
         frame_G = self.plant.GetFrameByName(frame)
         ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
@@ -141,11 +220,20 @@ class ArmKinematics:
                                  X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
         ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
                                     X_WG.rotation(), angle_tolerance)
-        seed = q_now.copy()
-        seed[self._arm_q_index] = self.placement.arm_home if q_seed is None else q_seed
-        ik.prog().AddQuadraticErrorCost(np.eye(len(self._arm_q_index)) * 1e-3, seed[self._arm_q_index],
-                                        q[self._arm_q_index])
-        result = Solve(ik.prog(), seed)
+        prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
+        ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
+        best = None
+        for seed_arm in self.seeds(q_seed, restarts):
+            seed = q_now.copy()
+            seed[self._arm_q_index] = seed_arm
+            result = self._pose_result(Solve(ik.prog(), seed), q, frame, X_WG, position_tolerance, angle_tolerance)
+            if result.success:
+                return result
+            if best is None or result.position_error < best.position_error:
+                best = result
+        return best
+
+    def _pose_result(self, result, q, frame, X_WG, position_tolerance, angle_tolerance) -> IkResult:
         q_sol = result.GetSolution(q)[self._arm_q_index]
         X = self.frame_pose(q_sol, frame)
         pos_err = float(np.linalg.norm(X.translation() - X_WG.translation()))
