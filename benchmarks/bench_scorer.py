@@ -69,7 +69,7 @@ def make_scene(seed: int = 0):
     poses = np.tile(np.eye(4), (100, 1, 1))
     poses[:, :3, :3] = Rotation.random(100, random_state=seed).as_matrix()
     poses[:, :3, 3] = centre + rng.normal(scale=0.05, size=(100, 3))
-    return isp, observed, poses
+    return isp, observed, poses, np.stack([surface.min(axis=0), surface.max(axis=0)])
 
 
 CPU_TIMES: dict[str, float] = {}
@@ -104,7 +104,7 @@ def main() -> None:
     torch.manual_seed(0)
 
     config = FeatureConfig()
-    isp, observed, poses = make_scene()
+    isp, observed, poses, object_bounds = make_scene()
     model = GraspScorer(ScorerConfig.for_features(config))
     print(f"scorer_parameters: {model.parameter_count()} count")
 
@@ -166,6 +166,18 @@ def main() -> None:
     clip_mm = config.distance_clip * 1000
     print(f"distance_interp_error_p99: {np.quantile(error[:, dist_c], 0.99) * clip_mm:.2f} mm")
     print(f"distance_interp_error_max: {error[:, dist_c].max() * clip_mm:.2f} mm")
+
+    # The stand-in's surface extends past the observed points (the unseen
+    # back); passing the reconstruction's bounds evaluates it finely there too.
+    isp.points = 0
+    bounded = FeatureExtractor(isp, observed, config, bounds=object_bounds)
+    print(f"isp_points_per_cache_build_with_bounds: {isp.points} count")
+    bounded_grids, _ = bounded.extract(poses[:4])
+    cached = bounded_grids.transpose(0, 2, 3, 4, 1).reshape(-1, config.num_channels)
+    error = np.abs(direct - cached)[:, isp_c]
+    print(f"isp_interp_error_p99_with_bounds: {np.quantile(error, 0.99):.4f} isp_units")
+    print(f"isp_interp_error_max_with_bounds: {error.max():.4f} isp_units")
+    print(f"isp_interp_error_max_near_surface_with_bounds: {error[near].max():.4f} isp_units")
 
 
 if __name__ == "__main__":

@@ -22,14 +22,25 @@ network sees
   vector from the object centre O to the hand origin, in metres.
 
 Evaluating a GP afresh at 32^3 points for each of ~100 hypotheses (3.3 million
-points) takes tens of seconds on a CPU, so :class:`FeatureExtractor` samples
-the ISP and the distance field once per scene on a world-aligned cache lattice
+points) takes seconds to tens of seconds on a CPU, so :class:`FeatureExtractor`
+samples the ISP and the distance field once per scene on a world-aligned cache
 around the object and then builds the grids of all hypotheses at once by
-trilinear interpolation (``torch.nn.functional.grid_sample``, measured faster
-than ``scipy.ndimage.map_coordinates`` here; both are available, see
-``benchmarks/bench_scorer.py``). Outside the cache the ISP takes its far-field
-value (-1) and the distance its clip value, which is exact for the distance
-because the cache reaches at least `distance_clip` beyond every observed point.
+trilinear interpolation (``torch.nn.functional.grid_sample``, measured 5-7x
+faster here than ``scipy.ndimage.map_coordinates``, which is kept as a
+reference; see ``benchmarks/bench_scorer.py``). The cache:
+
+* evaluates the ISP every `cache_spacing` (12.5 mm) within `cache_near_margin`
+  of the object's bounds and `cache_far_factor` times coarser (5 cm) out to
+  `cache_margin` (20 cm), where the GPIS falls smoothly to its far field;
+* upsamples both with separable cubic splines to a lattice of
+  `cache_spacing / cache_upsample` (6.25 mm), on which the distance to the
+  observed points is computed exactly (cKDTree);
+* outside it, the ISP takes `isp_far_value` (-1) and the distance its clip
+  value (exact, because the cache reaches at least `distance_clip` beyond
+  every observed point).
+
+About 6,000 ISP evaluations replace 3.3 million; the interpolation error
+against direct evaluation is bounded in tests/test_features.py.
 
 The returned grids are the network input, already normalised: the ISP is
 scaled by `isp_scale` and clipped to [-isp_clip, isp_clip]; the distance is
@@ -91,11 +102,15 @@ class FeatureConfig:
             beyond the object bounds; farther out, where the ISP decays to
             its far field, it is evaluated `cache_far_factor` times coarser.
         cache_far_factor: integer coarsening of the evaluation lattice beyond
-            `cache_near_margin` (1: evaluate everything at `cache_spacing`).
+            `cache_near_margin` (1: evaluate everything at `cache_spacing`;
+            default 4, i.e. every 5 cm, enough for the slowly varying far
+            field of the thin-plate GPIS).
         cache_margin: how far in metres the cache reaches beyond the bounds of
             the observed points (or the bounds given to the extractor) on each
-            side; beyond it the ISP takes `isp_far_value`, so it should be a
-            few GP length scales. Must be at least `distance_clip` so the
+            side; beyond it the ISP takes `isp_far_value`, so it should reach
+            where the GPIS has fallen to about -1 (the thin-plate GPIS of
+            vhgrasp.gpis reaches -1 about one bounding-box half-diagonal
+            beyond the object). Must be at least `distance_clip` so the
             distance outside the cache is exactly the clip value. The object
             bounds grow (by 1, 2, 4 margins) on any side where the ISP is
             still inside the object (f > 0) at the cache boundary.
@@ -114,8 +129,8 @@ class FeatureConfig:
     cache_spacing: float = 0.0125
     cache_upsample: int = 2
     cache_near_margin: float = 0.03
-    cache_far_factor: int = 2
-    cache_margin: float = 0.10
+    cache_far_factor: int = 4
+    cache_margin: float = 0.20
     isp_far_value: float = -1.0
     isp_scale: float = 1.0
     isp_clip: float = 1.0
@@ -265,8 +280,10 @@ def _lattice(lower: np.ndarray, spacing: float, shape) -> np.ndarray:
 def _upsample_cubic(values: np.ndarray, factor: int) -> np.ndarray:
     """Refine a 3D lattice by an integer factor with separable cubic splines.
 
-    The nodes are kept (the spline interpolates them); axes shorter than 4
-    nodes fall back to the highest spline degree they allow.
+    The nodes are kept (the spline interpolates them, not-a-knot ends); axes
+    shorter than 4 nodes fall back to the highest degree they allow. Along
+    each axis the spline is a fixed linear map from coarse to fine samples, so
+    it is built once (from the identity) and applied as one matrix product.
     """
     if factor == 1:
         return values
@@ -276,9 +293,9 @@ def _upsample_cubic(values: np.ndarray, factor: int) -> np.ndarray:
             continue
         coarse = np.arange(count, dtype=float)
         fine = np.arange((count - 1) * factor + 1, dtype=float) / factor
-        spline = make_interp_spline(coarse, values, k=min(3, count - 1), axis=axis)
-        values = spline(fine)
-    return values
+        refine = make_interp_spline(coarse, np.eye(count), k=min(3, count - 1))(fine)  # (fine, coarse)
+        values = np.moveaxis(np.tensordot(refine, values, axes=(1, axis)), 0, axis)
+    return np.ascontiguousarray(values)
 
 
 @dataclass
@@ -344,6 +361,7 @@ class FeatureExtractor:
         self.observed_points = _validate_points(observed_points, "observed_points")
         self._tree = cKDTree(self.observed_points)
         lo, hi = self.observed_points.min(axis=0), self.observed_points.max(axis=0)
+        self._observed_lower, self._observed_upper = lo, hi
         if object_centre is None:
             self.object_centre = (lo + hi) / 2.0
         else:
@@ -418,7 +436,16 @@ class FeatureExtractor:
                 values = self._normalise_isp(raw)
             else:
                 far_value = 1.0
-                values = self._normalised_distance(_lattice(lower, h, shape)).reshape(shape)
+                # Only nodes within the clip of an observed point need the
+                # tree; everywhere else the clipped distance is exactly 1.
+                values = np.ones(shape)
+                reach = cfg.distance_clip + h
+                start = np.maximum(np.floor((self._observed_lower - reach - lower) / h).astype(int), 0)
+                stop = np.minimum(np.ceil((self._observed_upper + reach - lower) / h).astype(int), np.array(shape) - 1)
+                block = stop - start + 1
+                values[start[0] : stop[0] + 1, start[1] : stop[1] + 1, start[2] : stop[2] + 1] = (
+                    self._normalised_distance(_lattice(lower + start * h, h, block)).reshape(block)
+                )
             channels.append((values - far_value).astype(np.float32))
             outside.append(far_value)
         return _Cache(
