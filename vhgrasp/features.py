@@ -317,9 +317,10 @@ class FeatureExtractor:
     """Grasp-aligned feature grids for many hypotheses on one GPIS.
 
     The ISP and the observed-distance field are sampled once at construction
-    on a world-aligned lattice (spacing `config.cache_spacing`) covering the
-    observed points (or `bounds`) plus `config.cache_margin`; :meth:`extract`
-    then interpolates all hypotheses' grids from it in one vectorised call.
+    on a world-aligned cache covering the observed points (and `bounds`) plus
+    `config.cache_margin` (see the module docstring for the two evaluation
+    spacings); :meth:`extract` then interpolates all hypotheses' grids from it
+    in one vectorised call. Build one extractor per GPIS (per scene).
 
     Args:
         isp: anything with ``mean(points (M, 3)) -> (M,)``, e.g. the GPIS.

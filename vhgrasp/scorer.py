@@ -379,7 +379,7 @@ def load_checkpoint(
             f"{path} was trained with other feature settings ({listed}); use features made with the "
             "checkpoint's FeatureConfig or retrain with `vhgrasp train`"
         )
-    if map_location is not None:
+    if isinstance(map_location, (str, torch.device)):  # dicts / callables only remap storages
         model.to(map_location)
     model.eval()
     meta = dict(payload.get("meta", {}))
