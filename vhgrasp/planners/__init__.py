@@ -1,0 +1,67 @@
+"""S4 grasp planners: surface-normal (Simox style) and curve-skeleton (Vahrenkamp et al. 2018).
+
+Both return `GraspHypothesis` lists: a 6D pose X_WG of the hand's grasp frame G
+(z = approach, x = along the fingers, y = across them) with a preshape name.
+
+    from vhgrasp.planners import plan_grasps
+    hypotheses = plan_grasps(mesh)            # both planners, one distance field
+"""
+
+from __future__ import annotations
+
+import trimesh
+
+from vhgrasp.planners.common import (
+    GraspHypothesis,
+    MeshDistanceField,
+    OpenHandGeometry,
+    PlannerInputError,
+    stack_poses,
+    validate_mesh,
+)
+from vhgrasp.planners.skeleton import (
+    Skeleton,
+    SkeletonConfig,
+    SkeletonPlannerConfig,
+    curve_skeleton,
+    plan_skeleton_grasps,
+)
+from vhgrasp.planners.surface import SurfacePlannerConfig, plan_surface_grasps
+
+__all__ = [
+    "GraspHypothesis",
+    "MeshDistanceField",
+    "OpenHandGeometry",
+    "PlannerInputError",
+    "Skeleton",
+    "SkeletonConfig",
+    "SkeletonPlannerConfig",
+    "SurfacePlannerConfig",
+    "curve_skeleton",
+    "plan_grasps",
+    "plan_skeleton_grasps",
+    "plan_surface_grasps",
+    "stack_poses",
+    "validate_mesh",
+]
+
+
+def plan_grasps(
+    mesh: trimesh.Trimesh,
+    surface: SurfacePlannerConfig | None = SurfacePlannerConfig(),
+    skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig(),
+    hand_geometry: OpenHandGeometry | None = None,
+    seed: int = 0,
+) -> list[GraspHypothesis]:
+    """Hypotheses of both planners on one mesh (surface first); None leaves a planner out."""
+    mesh = validate_mesh(mesh)
+    hand_geometry = hand_geometry or OpenHandGeometry.from_model()
+    resolution = min(c.distance_resolution for c in (surface, skeleton) if c is not None) \
+        if (surface or skeleton) else 0.004
+    distance_field = MeshDistanceField(mesh, resolution=resolution)
+    hypotheses: list[GraspHypothesis] = []
+    if surface is not None:
+        hypotheses += plan_surface_grasps(mesh, surface, hand_geometry, distance_field, seed=seed)
+    if skeleton is not None:
+        hypotheses += plan_skeleton_grasps(mesh, skeleton, hand_geometry, distance_field)
+    return hypotheses

@@ -1,0 +1,131 @@
+"""Surface grasp planner (S4), Simox style (`ApproachMovementSurfaceNormal`).
+
+For evenly spread surface points of the (GPIS) mesh: approach against the
+outward normal (G's z = -n), a set of rolls about the approach axis, start with
+the grasp centre point (GCP) on the surface and back off along -approach until
+the open hand is free of collision with the object; keep that pose. Closing the
+hand and judging the grasp is the scorer's job, not the planner's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from vhgrasp.planners.common import (
+    GraspHypothesis,
+    MeshDistanceField,
+    OpenHandGeometry,
+    PlannerInputError,
+    back_off_until_free,
+    frames_from_approach_and_axis,
+    hand_collision_check,
+    validate_mesh,
+)
+
+__all__ = ["SurfacePlannerConfig", "plan_surface_grasps"]
+
+
+@dataclass(frozen=True)
+class SurfacePlannerConfig:
+    """Args:
+        num_points: surface points, spread evenly (Poisson-disc-like, `sample_surface_even`).
+            Default 64.
+        num_rolls: rolls about the approach axis per point, evenly over 360 degrees. Default 8.
+        back_off_step: distance per back-off step [m]. Default 5 mm.
+        max_back_off: largest back-off [m]; poses still in collision there are dropped.
+            Default 0.15 m (longer than the open thumb reaches beyond the GCP).
+        clearance: the open hand counts as free when all its surface points are at least
+            this far outside the object [m]. Default 3 mm (about half the hand sample spacing).
+        distance_resolution: grid spacing of the object's distance field [m]. Default 4 mm.
+    """
+
+    num_points: int = 64
+    num_rolls: int = 8
+    back_off_step: float = 0.005
+    max_back_off: float = 0.15
+    clearance: float = 0.003
+    distance_resolution: float = 0.004
+
+    def __post_init__(self) -> None:
+        if int(self.num_points) != self.num_points or self.num_points < 1:
+            raise PlannerInputError(f"num_points must be an integer >= 1, got {self.num_points}")
+        if int(self.num_rolls) != self.num_rolls or self.num_rolls < 1:
+            raise PlannerInputError(f"num_rolls must be an integer >= 1, got {self.num_rolls}")
+        if not (self.back_off_step > 0 and self.max_back_off >= 0 and self.clearance >= 0
+                and self.distance_resolution > 0):
+            raise PlannerInputError("back_off_step and distance_resolution must be > 0, "
+                                    "max_back_off and clearance >= 0")
+
+
+def _even_surface_points(mesh: trimesh.Trimesh, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """count points spread evenly over the surface, with the outward normals of their faces."""
+    # sample_surface_even rejects points closer than a radius and may return fewer than
+    # asked; oversample, then thin by farthest-point selection to exactly `count`.
+    points, faces = trimesh.sample.sample_surface_even(mesh, count * 4, seed=seed)
+    if len(points) < count:
+        points, faces = trimesh.sample.sample_surface(mesh, count * 4, seed=seed)
+    chosen = [0]
+    nearest = np.linalg.norm(points - points[0], axis=1)
+    for _ in range(min(count, len(points)) - 1):
+        index = int(np.argmax(nearest))
+        chosen.append(index)
+        nearest = np.minimum(nearest, np.linalg.norm(points - points[index], axis=1))
+    chosen = np.array(chosen)
+    return points[chosen], mesh.face_normals[faces[chosen]]
+
+
+def plan_surface_grasps(
+    mesh: trimesh.Trimesh,
+    config: SurfacePlannerConfig = SurfacePlannerConfig(),
+    hand_geometry: OpenHandGeometry | None = None,
+    distance_field=None,
+    seed: int = 0,
+) -> list[GraspHypothesis]:
+    """Surface-normal power-grasp hypotheses on a watertight mesh (world frame).
+
+    Args:
+        mesh: the (estimated) object surface, watertight (`validate_mesh`).
+        config: sampling and back-off parameters.
+        hand_geometry: the open hand's collision surface in G (default: from the hand
+            model's URDF, `OpenHandGeometry.from_model()`; pass
+            `OpenHandGeometry.from_hand(KinematicHand())` to use the kinematic hand).
+        distance_field: signed distance (> 0 outside) callable on (..., 3) points; default a
+            `MeshDistanceField` of the mesh (pass one to reuse it across planners).
+        seed: seed of the surface sampling.
+    Returns:
+        Hypotheses (planner "surface", preshape "power") in point-major, roll-minor order;
+        metadata: surface_point, surface_normal, roll [rad], back_off [m].
+        Poses still colliding at `max_back_off` are left out.
+    """
+    mesh = validate_mesh(mesh)
+    hand_geometry = hand_geometry or OpenHandGeometry.from_model()
+    distance_field = distance_field or MeshDistanceField(mesh, resolution=config.distance_resolution)
+    points, normals = _even_surface_points(mesh, config.num_points, seed)
+
+    rolls = np.arange(config.num_rolls) * (2 * np.pi / config.num_rolls)
+    approach = np.repeat(-normals, len(rolls), axis=0)
+    # Roll 0 puts G's y along the projection of world z (or of world x for horizontal
+    # surfaces' normals along z); the rolls turn it about the approach axis.
+    reference = np.where(np.abs(normals[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    base = frames_from_approach_and_axis(-normals, reference, points)
+    cos, sin = np.cos(rolls), np.sin(rolls)
+    roll_z = np.zeros((len(rolls), 4, 4))
+    roll_z[:, 0, 0], roll_z[:, 0, 1], roll_z[:, 1, 0], roll_z[:, 1, 1] = cos, -sin, sin, cos
+    roll_z[:, 2, 2] = roll_z[:, 3, 3] = 1.0
+    start = np.einsum("pij,rjk->prik", base, roll_z).reshape(-1, 4, 4)
+    assert np.allclose(start[:, :3, 2], approach)
+
+    in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
+    poses, distances, free = back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
+
+    hypotheses = []
+    for index in np.flatnonzero(free):
+        point_index, roll_index = divmod(int(index), len(rolls))
+        hypotheses.append(GraspHypothesis(
+            poses[index], preshape="power", planner="surface",
+            metadata={"surface_point": points[point_index].copy(), "surface_normal": normals[point_index].copy(),
+                      "roll": float(rolls[roll_index]), "back_off": float(distances[index])}))
+    return hypotheses
