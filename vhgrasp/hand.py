@@ -1,0 +1,905 @@
+"""The kinematic ARMAR-6 hand: forward kinematics, collision shapes, closing until contact.
+
+Everything geometric is read from `vhgrasp.armar6` (the table the URDFs in
+`models/armar6/` are generated from), so this hand and the simulated one agree
+by construction; `tests/test_hand.py` checks the forward kinematics against
+Drake's for random joint values.
+
+Frames
+------
+* P, the palm frame (`palm` link of the hand URDF). Fingers lie along +x, the
+  inner palm (where objects are grasped) faces -y.
+* G, the grasp frame (`gcp` frame of the URDF, Simox's grasp centre point):
+  origin `armar6.GCP_IN_PALM`, z = the approach direction (palm -y), x = along
+  the fingers (palm +x): ``X_PG = [RotX(pi/2), GCP_IN_PALM]``. A grasp
+  hypothesis is X_WG (4x4) plus a preshape (joint values).
+* Link frames: each phalanx frame sits at its joint; the phalanx is a capsule
+  from the frame origin to ``(0, -length, 0)`` of radius `armar6.PHALANX_RADIUS`.
+
+Closing (`KinematicHand.close`)
+-------------------------------
+The kinematic counterpart of the tendon hand of `systems/hand_driver.py`:
+every joint of a finger advances by the same angle per step (in free space the
+return springs k_j = kappa r_j make all joints of a finger bend equally), until
+contact. The stopping rule, per joint j of a finger:
+
+    joint j stops once its own phalanx or any phalanx distal to it touches an
+    obstacle (the object, or the table when `table_z` is given), or at its limit.
+
+So a blocked proximal phalanx lets the middle and distal joints go on and wrap
+(the adaptive behaviour of the tendon hand: the tension keeps rising and the
+unblocked joints beyond keep closing), and a blocked distal phalanx stops its
+own joint and the joints before it (turning a proximal joint would push the
+touching distal phalanx into the object; in the tendon hand that contact force
+holds the finger in equilibrium). The hand never moves a touching link further.
+
+Steps use conservative advancement instead of a fixed angle: a link whose
+obstacle distance is d cannot reach the obstacle while the joints before it
+turn by less than ``d / sum(lever arms)`` (a point at distance rho from a joint
+axis moves at most rho * dtheta), so the step of each finger is that bound,
+clipped to [`min_step`, `max_step`] where `min_step` moves no point by more than
+`contact_tolerance`. A link touches when its distance is <= `contact_tolerance`
+(0.5 mm by default): it never penetrates by more than that, and far from the
+object a finger closes in a few large steps.
+
+Distances come from `ObjectSdf`, a signed distance grid built once per object
+mesh. A capsule's distance is the smallest grid distance of sample points along
+its axis minus the radius (samples every <= 6 mm: between two samples the
+capsule surface bulges at most ~0.5 mm beyond what the samples see). The palm is
+its box (`armar6.PALM_BOX_*`), sampled on its faces every ~6 mm; it does not
+move during closing, but an object touching it counts as a palm contact.
+
+Contacts: for every link (and the palm) within `contact_tolerance` of the
+object at the end, the sample nearest to the object gives the contact point on
+the object surface, ``p - sdf(p) * grad(p)``, and the inward contact normal
+``-grad(p)`` (`quality.Contacts` convention: normals point INTO the object).
+
+Ground truth (`grasp_quality_label`): P_G as in `quality.grasp_success_probability`,
+all perturbed poses closed in one vectorised call; a perturbed pose whose open
+hand collides with the object (or the table) is invalid and counts as a failure
+unless `PoseUncertainty.exclude_invalid` is set.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from vhgrasp import armar6
+from vhgrasp.quality import (
+    ContactModel,
+    Contacts,
+    PoseUncertainty,
+    as_rigid_transform,
+    force_closure_batch,
+    is_success,
+    perturbed_poses,
+)
+
+__all__ = [
+    "ClosingParams",
+    "ClosingResult",
+    "HandError",
+    "KinematicHand",
+    "MeshError",
+    "ObjectSdf",
+    "default_hand",
+    "grasp_quality_label",
+    "grasp_quality_labels",
+    "is_success",
+]
+
+
+class HandError(ValueError):
+    """Bad input to the kinematic hand: wrong joint vector shape, unknown preshape, bad pose."""
+
+
+class MeshError(ValueError):
+    """A mesh that cannot give a signed distance field (empty, not watertight, no volume)."""
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def _transform(rotation: np.ndarray, translation) -> np.ndarray:
+    X = np.eye(4)
+    X[:3, :3] = rotation
+    X[:3, 3] = translation
+    return X
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _as_pose_batch(X, name: str = "X_WG") -> tuple[np.ndarray, bool]:
+    """(N, 4, 4) validated rigid transforms and whether a single (4, 4) was given."""
+    if hasattr(X, "GetAsMatrix4"):
+        X = X.GetAsMatrix4()
+    try:
+        array = np.asarray(X, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise HandError(f"{name} must be a (4, 4) or (N, 4, 4) numeric array: {error}") from None
+    single = array.ndim == 2
+    if single:
+        array = array[None]
+    if array.ndim != 3 or array.shape[1:] != (4, 4):
+        raise HandError(f"{name} must have shape (4, 4) or (N, 4, 4), got {np.shape(X)}")
+    # as_rigid_transform raises InvalidPoseError (a ValueError) with the reason.
+    return np.stack([as_rigid_transform(x) for x in array]) if len(array) else array.copy(), single
+
+
+# ---------------------------------------------------------------------------
+# Signed distance grid
+# ---------------------------------------------------------------------------
+
+
+def _closest_points_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points on triangles (a, b, c) to points p, all (..., 3): Ericson's
+    Voronoi-region test (Real-Time Collision Detection, 5.1.5), vectorised."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("...i,...i->...", ab, ap)
+    d2 = np.einsum("...i,...i->...", ac, ap)
+    bp = p - b
+    d3 = np.einsum("...i,...i->...", ab, bp)
+    d4 = np.einsum("...i,...i->...", ac, bp)
+    cp = p - c
+    d5 = np.einsum("...i,...i->...", ab, cp)
+    d6 = np.einsum("...i,...i->...", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v_face = vb / denom
+        w_face = vc / denom
+        v_ab = d1 / (d1 - d3)
+        w_ac = d2 / (d2 - d6)
+        w_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+    # Start with the face interior, then overwrite by region (the later, the higher priority).
+    v = v_face
+    w = w_face
+    region_bc = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+    v = np.where(region_bc, 1.0 - w_bc, v)
+    w = np.where(region_bc, w_bc, w)
+    region_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    v = np.where(region_ac, 0.0, v)
+    w = np.where(region_ac, w_ac, w)
+    region_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    v = np.where(region_ab, v_ab, v)
+    w = np.where(region_ab, 0.0, w)
+    region_c = (d6 >= 0) & (d5 <= d6)
+    v = np.where(region_c, 0.0, v)
+    w = np.where(region_c, 1.0, w)
+    region_b = (d3 >= 0) & (d4 <= d3)
+    v = np.where(region_b, 1.0, v)
+    w = np.where(region_b, 0.0, w)
+    region_a = (d1 <= 0) & (d2 <= 0)
+    v = np.where(region_a, 0.0, v)
+    w = np.where(region_a, 0.0, w)
+    v = np.nan_to_num(v)
+    w = np.nan_to_num(w)
+    return a + ab * v[..., None] + ac * w[..., None]
+
+
+_SDF_CACHE: "OrderedDict[tuple, ObjectSdf]" = OrderedDict()
+_SDF_CACHE_SIZE = 64
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectSdf:
+    """A signed distance grid of one watertight object mesh (negative inside).
+
+    Build with `ObjectSdf.from_mesh`. `distance` interpolates trilinearly inside
+    the grid; outside it, the distance to the mesh's axis-aligned bounding box is
+    returned, a lower bound of the true distance (so conservative advancement
+    never steps through the object) and >= the grid margin. `gradient` is the
+    (unnormalised) outward normal direction: trilinear interpolation of the
+    grid's central differences inside, the direction away from the bounding box
+    outside.
+
+    Attributes:
+        values: (nx, ny, nz) signed distances [m] at the grid nodes.
+        origin: (3,) position of node (0, 0, 0) in the mesh frame [m].
+        spacing: node spacing [m].
+        bounds: (2, 3) the mesh's axis-aligned bounding box.
+    """
+
+    values: np.ndarray
+    origin: np.ndarray
+    spacing: float
+    bounds: np.ndarray
+    gradients: np.ndarray = field(repr=False)
+
+    @classmethod
+    def from_mesh(cls, mesh: trimesh.Trimesh, spacing: float = 0.002, margin: float = 0.015,
+                  cache: bool = True) -> "ObjectSdf":
+        """The signed distance grid of a watertight mesh (its own frame, metres).
+
+        Args:
+            mesh: a closed (watertight) triangle mesh with outward-facing faces.
+            spacing: grid node spacing [m] (default 2 mm: trilinear interpolation
+                is then exact on planes and within ~0.1 mm on a 3 cm radius).
+            margin: how far beyond the mesh's bounding box the grid extends [m]
+                (default 15 mm; beyond it the distance to the bounding box is used).
+            cache: reuse the grid of an identical mesh built before in this process.
+
+        Distances to the surface are exact point-triangle distances to the faces of
+        the nearest surface samples; inside/outside comes from ray parity along z
+        through every grid column (one ray per column, not per node).
+        """
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise MeshError(f"from_mesh needs a trimesh.Trimesh, got {type(mesh).__name__}")
+        if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+            raise MeshError("the mesh is empty (no faces): a signed distance field needs a closed surface")
+        if not (np.isfinite(spacing) and spacing > 0):
+            raise MeshError(f"spacing must be a positive length [m], got {spacing}")
+        if not (np.isfinite(margin) and margin >= 2 * spacing):
+            raise MeshError(f"margin must be >= 2 * spacing ({2 * spacing:g} m), got {margin}")
+        vertices = np.asarray(mesh.vertices, dtype=float)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        if not np.all(np.isfinite(vertices)):
+            raise MeshError("the mesh has NaN or infinite vertices")
+        key = (hashlib.sha1(vertices.tobytes() + faces.tobytes()).hexdigest(), float(spacing), float(margin))
+        if cache and key in _SDF_CACHE:
+            _SDF_CACHE.move_to_end(key)
+            return _SDF_CACHE[key]
+        if not mesh.is_watertight:
+            raise MeshError(
+                "the mesh is not watertight (it has holes or open edges), so inside and outside are "
+                "undefined; close it first (e.g. trimesh.repair.fill_holes, or the closed marching-cubes "
+                "mesh of an implicit surface)")
+        if not abs(mesh.volume) > 1e-9:
+            raise MeshError(f"the mesh encloses no volume ({mesh.volume:.3g} m^3)")
+        sdf = cls._build(vertices, faces, float(spacing), float(margin))
+        if cache:
+            _SDF_CACHE[key] = sdf
+            while len(_SDF_CACHE) > _SDF_CACHE_SIZE:
+                _SDF_CACHE.popitem(last=False)
+        return sdf
+
+    @classmethod
+    def _build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float, margin: float) -> "ObjectSdf":
+        bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+        origin = bounds[0] - margin
+        shape = np.ceil((bounds[1] + margin - origin) / spacing).astype(int) + 1
+        axes = [origin[i] + spacing * np.arange(shape[i]) for i in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        triangles = vertices[faces]
+
+        # Unsigned distance: exact distances to the faces of the nearest surface samples.
+        samples, sample_faces = _surface_samples(triangles, spacing / 2)
+        tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
+        _, nearest = tree.query(nodes, k=4, workers=1)
+        candidates = sample_faces[nearest]  # (M, 4)
+        tri = triangles[candidates]  # (M, 4, 3, 3)
+        closest = _closest_points_on_triangles(nodes[:, None, :], tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])
+        distances = np.linalg.norm(nodes[:, None, :] - closest, axis=-1)
+        unsigned = distances.min(axis=1)
+
+        inside = _inside_by_column_parity(triangles, origin, spacing, shape)
+        values = np.where(inside.reshape(-1), -unsigned, unsigned).reshape(shape)
+        gradients = np.stack(np.gradient(values, spacing), axis=-1)  # (nx, ny, nz, 3)
+        for array in (values, gradients, origin, bounds):
+            array.setflags(write=False)
+        return cls(values, origin, spacing, bounds, gradients)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.values.shape)
+
+    def _cells(self, points: np.ndarray):
+        """Flat corner index, fractions and in-grid mask of points (M, 3)."""
+        scaled = (points - self.origin) / self.spacing
+        shape = np.asarray(self.values.shape)
+        inside = np.all((scaled >= 0) & (scaled <= shape - 1), axis=-1)
+        cell = np.clip(np.floor(scaled), 0, shape - 2).astype(np.int64)
+        frac = np.clip(scaled - cell, 0.0, 1.0)
+        flat = (cell[..., 0] * shape[1] + cell[..., 1]) * shape[2] + cell[..., 2]
+        return flat, frac, inside
+
+    def _offsets(self) -> np.ndarray:
+        ny, nz = self.values.shape[1], self.values.shape[2]
+        return np.array([dx * ny * nz + dy * nz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
+
+    def _interpolate(self, table: np.ndarray, flat: np.ndarray, frac: np.ndarray) -> np.ndarray:
+        """Trilinear interpolation of `table` (flattened nodes first) at cells `flat`."""
+        ny, nz = self.values.shape[1], self.values.shape[2]
+        fx, fy, fz = frac[..., 0], frac[..., 1], frac[..., 2]
+        if table.ndim == 2:
+            fx, fy, fz = fx[..., None], fy[..., None], fz[..., None]
+        c000 = table[flat]
+        c001 = table[flat + 1]
+        c010 = table[flat + nz]
+        c011 = table[flat + nz + 1]
+        c100 = table[flat + ny * nz]
+        c101 = table[flat + ny * nz + 1]
+        c110 = table[flat + ny * nz + nz]
+        c111 = table[flat + ny * nz + nz + 1]
+        c00 = c000 + (c001 - c000) * fz
+        c01 = c010 + (c011 - c010) * fz
+        c10 = c100 + (c101 - c100) * fz
+        c11 = c110 + (c111 - c110) * fz
+        c0 = c00 + (c01 - c00) * fy
+        c1 = c10 + (c11 - c10) * fy
+        return c0 + (c1 - c0) * fx
+
+    def distance(self, points) -> np.ndarray:
+        """Signed distance [m] at points (..., 3) in the mesh frame; negative inside."""
+        points = np.asarray(points, dtype=float)
+        if points.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., 3), got {points.shape}")
+        flat_points = points.reshape(-1, 3)
+        flat, frac, inside = self._cells(flat_points)
+        values = self._interpolate(self.values.reshape(-1), flat, frac)
+        if not inside.all():
+            outside = ~inside
+            gap = np.maximum(self.bounds[0] - flat_points[outside], 0.0) + np.maximum(
+                flat_points[outside] - self.bounds[1], 0.0)
+            values[outside] = np.linalg.norm(gap, axis=-1)
+        return values.reshape(points.shape[:-1])
+
+    def gradient(self, points) -> np.ndarray:
+        """Outward normal direction (..., 3) at points (unit length near the surface)."""
+        points = np.asarray(points, dtype=float)
+        if points.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., 3), got {points.shape}")
+        flat_points = points.reshape(-1, 3)
+        flat, frac, inside = self._cells(flat_points)
+        grads = self._interpolate(self.gradients.reshape(-1, 3), flat, frac)
+        if not inside.all():
+            outside = ~inside
+            clamped = np.clip(flat_points[outside], self.bounds[0], self.bounds[1])
+            grads[outside] = flat_points[outside] - clamped
+        return grads.reshape(points.shape)
+
+    def normal(self, points) -> np.ndarray:
+        """Unit outward normals (..., 3)."""
+        grads = self.gradient(points)
+        length = np.linalg.norm(grads, axis=-1, keepdims=True)
+        return grads / np.maximum(length, 1e-12)
+
+
+def _surface_samples(triangles: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on every triangle no farther than ~spacing apart, and their face index.
+
+    Each face (a, b, c) gets the lattice a + (i / n_b)(b - a) + (j / n_c)(c - a) with
+    i / n_b + j / n_c <= 1, n_b and n_c the edge lengths over the spacing, so long thin
+    faces (a cylinder's sides) are covered without crowding. Points shared by
+    neighbouring faces are kept once.
+    """
+    n_b = np.maximum(1, np.ceil(np.linalg.norm(triangles[:, 1] - triangles[:, 0], axis=1) / spacing)).astype(int)
+    n_c = np.maximum(1, np.ceil(np.linalg.norm(triangles[:, 2] - triangles[:, 0], axis=1) / spacing)).astype(int)
+    points, owners = [], []
+    for nb, nc in np.unique(np.stack([n_b, n_c], axis=1), axis=0):
+        members = np.flatnonzero((n_b == nb) & (n_c == nc))
+        i, j = np.meshgrid(np.arange(nb + 1), np.arange(nc + 1), indexing="ij")
+        u, v = (i / nb).ravel(), (j / nc).ravel()
+        keep = u + v <= 1 + 1e-12
+        u, v = u[keep][:, None], v[keep][:, None]
+        tri = triangles[members]  # (F, 3, 3)
+        lattice = tri[:, None, 0] * (1 - u - v) + tri[:, None, 1] * u + tri[:, None, 2] * v
+        points.append(lattice.reshape(-1, 3))
+        owners.append(np.repeat(members, len(u)))
+    points, owners = np.concatenate(points), np.concatenate(owners)
+    _, first = np.unique(np.round(points / (spacing * 1e-3)).astype(np.int64), axis=0, return_index=True)
+    return points[first], owners[first]
+
+
+def _inside_by_column_parity(triangles: np.ndarray, origin: np.ndarray, spacing: float, shape) -> np.ndarray:
+    """(nx, ny, nz) bool: node inside the closed mesh, by counting the faces a ray in
+    +z crosses below each node of a grid column (one ray per column).
+
+    The rays are shifted by a tiny irrational fraction of the spacing so that they
+    never pass exactly through a vertex or an edge of a mesh whose vertices lie on
+    the grid.
+    """
+    nx, ny, nz = shape
+    jitter = spacing * np.array([1.17e-6 * math.pi, 0.93e-6 * math.e])
+    xy = triangles[:, :, :2] - (origin[:2] + jitter)  # relative to the jittered column 0
+    lo = np.ceil(xy.min(axis=1) / spacing).astype(np.int64)
+    hi = np.floor(xy.max(axis=1) / spacing).astype(np.int64)
+    lo = np.maximum(lo, 0)
+    hi = np.minimum(hi, [nx - 1, ny - 1])
+    counts_x = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
+    counts_y = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
+    per_face = counts_x * counts_y
+    face = np.repeat(np.arange(len(triangles)), per_face)
+    local = np.arange(per_face.sum()) - np.repeat(np.cumsum(per_face) - per_face, per_face)
+    cx = lo[face, 0] + local // np.maximum(counts_y[face], 1)
+    cy = lo[face, 1] + local % np.maximum(counts_y[face], 1)
+    column_xy = np.stack([cx, cy], axis=1) * spacing
+    a, b, c = xy[face, 0], xy[face, 1], xy[face, 2]
+    # Barycentric coordinates of the column in the face's xy projection.
+    v0, v1, v2 = b - a, c - a, column_xy - a
+    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (v2[:, 0] * v1[:, 1] - v2[:, 1] * v1[:, 0]) / det
+        v = (v0[:, 0] * v2[:, 1] - v0[:, 1] * v2[:, 0]) / det
+    valid = np.abs(det) > 1e-30  # faces seen edge-on (vertical) are never crossed
+    u, v = np.where(valid, u, -1.0), np.where(valid, v, -1.0)
+    hit = valid & (u >= 0) & (v >= 0) & (u + v <= 1)
+    za, zb, zc = triangles[face, 0, 2], triangles[face, 1, 2], triangles[face, 2, 2]
+    z = za + u * (zb - za) + v * (zc - za)
+    cx, cy, z = cx[hit], cy[hit], z[hit]
+    # A crossing at height z lies below every node with index >= first_above.
+    first_above = np.ceil((z - origin[2]) / spacing).astype(np.int64)
+    first_above = np.clip(first_above, 0, nz)
+    crossings = np.zeros((nx, ny, nz + 1), dtype=np.int32)
+    np.add.at(crossings, (cx, cy, first_above), 1)
+    below = np.cumsum(crossings[:, :, :nz], axis=2)
+    odd_columns = crossings.sum(axis=2) % 2 == 1
+    if odd_columns.any():
+        # A ray grazing an edge counted one crossing twice or not at all: take the
+        # parity of the neighbouring column instead (the surface is closed).
+        fixed = np.roll(below, 1, axis=0)
+        below = np.where(odd_columns[:, :, None], fixed, below)
+    return below % 2 == 1
+
+
+# ---------------------------------------------------------------------------
+# The hand
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ClosingParams:
+    """How `KinematicHand.close` closes the fingers (see the module docstring).
+
+    Args:
+        contact_tolerance: a link touches when its distance to an obstacle is <= this [m].
+            Default 0.5 mm; it is also the deepest a link can penetrate.
+        max_step: the largest joint angle step [rad] (default 0.2), so that the
+            linearised advancement bound stays accurate.
+        max_iterations: safeguard on the number of steps (default 300); a finger that
+            has not touched by then stays where it is.
+        collision_tolerance: the open hand collides when any of its samples is deeper
+            than this inside the object or below the table [m] (default 0: any
+            penetration, as Simox).
+    """
+
+    contact_tolerance: float = 0.0005
+    max_step: float = 0.2
+    max_iterations: int = 300
+    collision_tolerance: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.contact_tolerance > 0 and np.isfinite(self.contact_tolerance)):
+            raise ValueError(f"contact_tolerance must be > 0 [m], got {self.contact_tolerance}")
+        if not (self.max_step > 0 and np.isfinite(self.max_step)):
+            raise ValueError(f"max_step must be > 0 [rad], got {self.max_step}")
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be an integer >= 1, got {self.max_iterations}")
+        if not (self.collision_tolerance >= 0 and np.isfinite(self.collision_tolerance)):
+            raise ValueError(f"collision_tolerance must be >= 0 [m], got {self.collision_tolerance}")
+
+
+@dataclass
+class ClosingResult:
+    """What closing the hand at N poses gave.
+
+    Attributes:
+        q: (N, 14) final joint values (armar6.HAND_JOINT_NAMES order); the preshape
+            where the open hand collided.
+        contacts: N `quality.Contacts` in the world frame (inward normals, link
+            names); empty where the open hand collided.
+        initial_collision: (N,) the open hand (preshape) already penetrates the object,
+            or the table when table_z was given: such a pose is invalid (not closed).
+        in_contact_links: N lists of the names of the links touching the object
+            ("palm" for the palm).
+        initial_object_collision, initial_table_collision: (N,) the two causes.
+        iterations: number of closing steps taken (for all poses together).
+    """
+
+    q: np.ndarray
+    contacts: list[Contacts]
+    initial_collision: np.ndarray
+    in_contact_links: list[list[str]]
+    initial_object_collision: np.ndarray
+    initial_table_collision: np.ndarray
+    iterations: int = 0
+
+    def contact_sets(self) -> list[Contacts | None]:
+        """Contacts per pose, None where the open hand collided (the P_G convention)."""
+        return [None if bad else c for c, bad in zip(self.contacts, self.initial_collision)]
+
+
+class KinematicHand:
+    """The ARMAR-6 hand as arrays: forward kinematics, collision shapes, closing.
+
+    All figures come from `vhgrasp.armar6` (see the module docstring).
+
+    Attributes:
+        joint_names: the 14 joint names (armar6.HAND_JOINT_NAMES).
+        link_names: the 14 phalanx names, link i is the child of joint i.
+        link_lengths: (14,) capsule segment lengths [m]; `phalanx_radius` the radius.
+        palm_box_centre, palm_box_size: the palm box in the palm frame.
+        lower, upper: (14,) joint limits [rad].
+        preshapes: {"power": zeros(14)} (open hand).
+        X_PG, X_GP: the grasp frame in the palm frame and its inverse (4x4).
+    """
+
+    def __init__(self, params: ClosingParams = ClosingParams(), axis_sample_spacing: float = 0.006,
+                 palm_sample_spacing: float = 0.006):
+        self.params = params
+        self.joint_names = list(armar6.HAND_JOINT_NAMES)
+        self.link_names = [name for finger in armar6.FINGERS for name in finger.link_names]
+        self.finger_names = [finger.name for finger in armar6.FINGERS]
+        self.num_joints = len(self.joint_names)
+        fixed, parent, lengths, finger_of_joint = [], [], [], []
+        index = 0
+        for f, finger in enumerate(armar6.FINGERS):
+            xyz, rpy = finger.base_xyz, finger.base_rpy
+            for depth, length in enumerate(finger.segments):
+                fixed.append(_transform(_rpy_matrix(rpy), xyz))
+                parent.append(-1 if depth == 0 else index - 1)
+                lengths.append(length)
+                finger_of_joint.append(f)
+                xyz, rpy = (0.0, -length, 0.0), (0.0, 0.0, 0.0)
+                index += 1
+        self._fixed = np.array(fixed)  # joint frame in the parent link frame, before the joint turns
+        self._parent = np.array(parent)
+        self.link_lengths = np.array(lengths)
+        self.finger_of_joint = np.array(finger_of_joint)
+        self.finger_starts = np.array([0] + list(np.cumsum([len(f.segments) for f in armar6.FINGERS])[:-1]))
+        self._depth = np.array([i - self.finger_starts[f] for i, f in enumerate(self.finger_of_joint)])
+        self._levels = [np.flatnonzero(self._depth == d) for d in range(self._depth.max() + 1)]
+        self.phalanx_radius = float(armar6.PHALANX_RADIUS)
+        self.lower = np.zeros(self.num_joints)
+        self.upper = np.full(self.num_joints, float(armar6.FINGER_CLOSED))
+        self.palm_box_centre = np.asarray(armar6.PALM_BOX_CENTRE, dtype=float)
+        self.palm_box_size = np.asarray(armar6.PALM_BOX_SIZE, dtype=float)
+        self.preshapes = {"power": np.zeros(self.num_joints)}
+        self.X_PG = _transform(_rot_x(math.pi / 2), armar6.GCP_IN_PALM)
+        self.X_GP = np.linalg.inv(self.X_PG)
+        self.fingertip_link = armar6.FINGERTIP_LINK
+        self.fingertip_in_link = np.asarray(armar6.FINGERTIP_IN_LINK, dtype=float)
+
+        # Joint j moves link k when k is j or distal to j on the same finger.
+        same_finger = self.finger_of_joint[:, None] == self.finger_of_joint[None, :]
+        self._moves = same_finger & (np.arange(self.num_joints)[:, None] <= np.arange(self.num_joints)[None, :])
+        # Lever arm bound: the farthest point of link k from the axis of joint j (k distal
+        # to j) is at most the chain length from joint j to the end of link k plus the radius.
+        chain = np.zeros((self.num_joints, self.num_joints))
+        for j in range(self.num_joints):
+            for k in range(self.num_joints):
+                if self._moves[j, k]:
+                    chain[j, k] = self.link_lengths[j:k + 1].sum() + self.phalanx_radius
+        self._lever = chain
+
+        # Samples along each capsule axis (fractions of its length) and on the palm box.
+        counts = np.maximum(2, np.ceil(self.link_lengths / axis_sample_spacing).astype(int) + 1)
+        self._sample_link = np.repeat(np.arange(self.num_joints), counts)
+        self._sample_offset = np.concatenate([np.linspace(0.0, length, n) for length, n in
+                                              zip(self.link_lengths, counts)])
+        self._link_sample_starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.palm_samples = _box_surface_points(self.palm_box_centre, self.palm_box_size, palm_sample_spacing)
+        half = self.palm_box_size / 2
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        self.palm_corners = self.palm_box_centre + corners * half
+
+    # --- kinematics ---------------------------------------------------------
+
+    def _check_q(self, q) -> np.ndarray:
+        try:
+            q = np.asarray(q, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise HandError(f"joint values must be numeric: {error}") from None
+        if q.shape[-1:] != (self.num_joints,):
+            raise HandError(f"joint values must have shape (..., {self.num_joints}) in "
+                            f"armar6.HAND_JOINT_NAMES order, got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise HandError("joint values contain NaN or infinite entries")
+        return q
+
+    def fk(self, q, X_root=None) -> np.ndarray:
+        """Poses of the 14 phalanx frames, (..., 14, 4, 4), in the palm frame.
+
+        Args:
+            q: (..., 14) joint values [rad].
+            X_root: optional (..., 4, 4) palm poses (e.g. X_WP) to get world poses.
+        """
+        q = self._check_q(q)
+        batch = q.shape[:-1]
+        c, s = np.cos(q), np.sin(q)
+        # fixed @ RotX(q): columns x, c y + s z, -s y + c z of the fixed rotation.
+        local = np.broadcast_to(self._fixed, batch + self._fixed.shape).copy()
+        y_col, z_col = self._fixed[:, :3, 1], self._fixed[:, :3, 2]
+        local[..., :3, 1] = c[..., None] * y_col + s[..., None] * z_col
+        local[..., :3, 2] = -s[..., None] * y_col + c[..., None] * z_col
+        poses = np.empty_like(local)
+        for level in self._levels:
+            parents = self._parent[level]
+            if parents[0] < 0:
+                if X_root is None:
+                    poses[..., level, :, :] = local[..., level, :, :]
+                else:
+                    poses[..., level, :, :] = np.asarray(X_root)[..., None, :, :] @ local[..., level, :, :]
+            else:
+                poses[..., level, :, :] = poses[..., parents, :, :] @ local[..., level, :, :]
+        return poses
+
+    def fingertip_position(self, q, X_root=None) -> np.ndarray:
+        """The middle fingertip's contact point (armar6.FINGERTIP_IN_LINK), (..., 3)."""
+        k = self.link_names.index(self.fingertip_link)
+        pose = self.fk(q, X_root)[..., k, :, :]
+        return pose[..., :3, :3] @ self.fingertip_in_link + pose[..., :3, 3]
+
+    def capsules(self, q, X_root=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """Phalanx capsules: start and end points (..., 14, 3) and the radius."""
+        poses = self.fk(q, X_root)
+        start = poses[..., :3, 3]
+        end = start - self.link_lengths[:, None] * poses[..., :3, 1]
+        return start, end, self.phalanx_radius
+
+    def palm_pose(self, X_WG) -> np.ndarray:
+        """X_WP = X_WG X_GP for (..., 4, 4) grasp poses."""
+        return np.asarray(X_WG) @ self.X_GP
+
+    def _axis_samples(self, link_poses: np.ndarray) -> np.ndarray:
+        """(..., S, 3) points along every capsule axis."""
+        origins = link_poses[..., :3, 3][..., self._sample_link, :]
+        directions = link_poses[..., :3, 1][..., self._sample_link, :]
+        return origins - self._sample_offset[:, None] * directions
+
+    def hand_surface_points(self, q, X_WG, ring: int = 8, palm_spacing: float = 0.01) -> np.ndarray:
+        """Points on the hand's collision surfaces (capsules and palm box) in the world.
+
+        Args:
+            q: (14,) or (N, 14) joint values (a single q is used for all poses).
+            X_WG: (4, 4) or (N, 4, 4) grasp poses.
+            ring: points around each capsule circle (the surface is sampled every
+                ~PHALANX_RADIUS along the axis, plus the two hemispherical caps).
+            palm_spacing: sample spacing on the palm box faces [m] (edges and corners
+                included).
+        Returns:
+            (M, 3) for a single pose, (N, M, 3) for N poses. For a table test:
+            any point with z < table_z means the hand cuts the table.
+        """
+        X, single = _as_pose_batch(X_WG)
+        q = self._check_q(q)
+        if q.ndim == 1:
+            q = np.broadcast_to(q, (len(X), self.num_joints))
+        if q.shape[0] != len(X):
+            raise HandError(f"{q.shape[0]} joint vectors for {len(X)} poses; give one or one per pose")
+        X_WP = self.palm_pose(X)
+        poses = self.fk(q, X_WP)  # (N, 14, 4, 4)
+        local = self._capsule_surface_local(ring)  # list per link of (m, 3) in link frame
+        points = [np.einsum("nij,mj->nmi", poses[:, k, :3, :3], pts) + poses[:, k, None, :3, 3]
+                  for k, pts in enumerate(local)]
+        palm = _box_surface_points(self.palm_box_centre, self.palm_box_size, palm_spacing)
+        points.append(np.einsum("nij,mj->nmi", X_WP[:, :3, :3], palm) + X_WP[:, None, :3, 3])
+        out = np.concatenate(points, axis=1)
+        return out[0] if single else out
+
+    def _capsule_surface_local(self, ring: int) -> list[np.ndarray]:
+        r = self.phalanx_radius
+        angles = 2 * np.pi * np.arange(ring) / ring
+        circle = np.stack([np.cos(angles), np.zeros(ring), np.sin(angles)], axis=1)  # axis is link y
+        out = []
+        for length in self.link_lengths:
+            n = max(2, int(np.ceil(length / r)) + 1)
+            rings = [circle * r + [0.0, -t, 0.0] for t in np.linspace(0.0, length, n)]
+            # Caps: rings at 45 degrees and the poles, beyond each end.
+            cos45 = math.cos(math.pi / 4)
+            rings.append(circle * r * cos45 + [0.0, r * cos45, 0.0])
+            rings.append(circle * r * cos45 + [0.0, -length - r * cos45, 0.0])
+            rings.append(np.array([[0.0, r, 0.0], [0.0, -length - r, 0.0]]))
+            out.append(np.concatenate(rings))
+        return out
+
+    # --- closing ------------------------------------------------------------
+
+    def preshape(self, preshape) -> np.ndarray:
+        if isinstance(preshape, str):
+            if preshape not in self.preshapes:
+                raise HandError(f"unknown preshape {preshape!r}; known: {sorted(self.preshapes)}")
+            return self.preshapes[preshape].copy()
+        q = self._check_q(preshape)
+        if q.shape != (self.num_joints,):
+            raise HandError(f"a preshape is one joint vector ({self.num_joints},), got {q.shape}")
+        if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
+            raise HandError(f"preshape outside the joint limits [{self.lower[0]}, {self.upper[0]}]")
+        return q
+
+    def _obstacle_distance(self, points: np.ndarray, sdf: ObjectSdf, table_z: float | None):
+        """Object distance and obstacle (object or table) distance of points (..., 3)."""
+        d_object = sdf.distance(points)
+        if table_z is None:
+            return d_object, d_object
+        return d_object, np.minimum(d_object, points[..., 2] - table_z)
+
+    def close(self, X_WG, sdf: ObjectSdf, preshape="power", table_z: float | None = 0.0,
+              params: ClosingParams | None = None) -> ClosingResult:
+        """Close the hand at N grasp poses against one object (see the module docstring).
+
+        Args:
+            X_WG: (N, 4, 4) or (4, 4) grasp frame poses in the frame of the sdf's mesh
+                (the world, for a mesh placed in the world).
+            sdf: the object's `ObjectSdf`.
+            preshape: a name of `preshapes` or a (14,) joint vector: the open hand.
+            table_z: height of the table top in that frame, an obstacle for the
+                fingers and a collision for the open hand; None: no table.
+            params: overrides `self.params`.
+        """
+        params = params or self.params
+        if not isinstance(sdf, ObjectSdf):
+            raise HandError(f"sdf must be an ObjectSdf (ObjectSdf.from_mesh(mesh)), got {type(sdf).__name__}")
+        if table_z is not None and not np.isfinite(table_z):
+            raise HandError(f"table_z must be a finite height or None, got {table_z}")
+        X, _ = _as_pose_batch(X_WG)
+        n = len(X)
+        q0 = self.preshape(preshape)
+        q = np.tile(q0, (n, 1))
+        X_WP = self.palm_pose(X)
+        r = self.phalanx_radius
+        tol = params.contact_tolerance
+
+        # The open hand: capsule axis samples and the palm box.
+        poses = self.fk(q, X_WP)
+        axis = self._axis_samples(poses)
+        palm = np.einsum("nij,mj->nmi", X_WP[:, :3, :3], self.palm_samples) + X_WP[:, None, :3, 3]
+        d_axis = sdf.distance(axis) - r
+        d_palm = sdf.distance(palm)
+        object_collision = (d_axis.min(axis=1) < -params.collision_tolerance) | (
+            d_palm.min(axis=1) < -params.collision_tolerance)
+        if table_z is None:
+            table_collision = np.zeros(n, dtype=bool)
+        else:
+            corners = np.einsum("nij,mj->nmi", X_WP[:, :3, :3], self.palm_corners) + X_WP[:, None, :3, 3]
+            lowest = np.minimum(axis[..., 2].min(axis=1) - r, corners[..., 2].min(axis=1))
+            table_collision = lowest < table_z - params.collision_tolerance
+        collided = object_collision | table_collision
+
+        moving = np.tile(q0 < self.upper - 1e-12, (n, 1)) & ~collided[:, None]
+        blocked = np.zeros((n, self.num_joints), dtype=bool)
+        iterations = 0
+        starts = self._link_sample_starts
+        for iterations in range(1, params.max_iterations + 1):
+            active = np.flatnonzero(moving.any(axis=1))
+            if len(active) == 0:
+                iterations -= 1
+                break
+            q_a = q[active]
+            poses = self.fk(q_a, X_WP[active])
+            axis = self._axis_samples(poses)
+            _, d_obstacle = self._obstacle_distance(axis, sdf, table_z)
+            d_link = np.minimum.reduceat(d_obstacle, starts, axis=1) - r  # (A, 14)
+            touching = d_link <= tol
+            # Joint j stops when its link or a link distal to it touches.
+            newly_blocked = (touching.astype(np.int8) @ self._moves.T.astype(np.int8)) > 0
+            blocked[active] |= newly_blocked
+            moving_a = moving[active] & ~newly_blocked
+            # Conservative advancement, one angle per finger.
+            lever = moving_a.astype(float) @ self._lever  # (A, 14): bound on link speed per rad
+            with np.errstate(divide="ignore", invalid="ignore"):
+                safe = np.where(lever > 0, (d_link - 0.5 * tol) / lever, np.inf)
+            finger_safe = np.minimum.reduceat(safe, self.finger_starts, axis=1)  # (A, 5)
+            finger_lever = np.maximum.reduceat(lever, self.finger_starts, axis=1)
+            with np.errstate(divide="ignore"):
+                min_step = np.where(finger_lever > 0, 0.5 * tol / finger_lever, params.max_step)
+            step = np.clip(finger_safe, min_step, params.max_step)[:, self.finger_of_joint]
+            step = np.minimum(step, self.upper - q_a)
+            q_new = np.where(moving_a, q_a + step, q_a)
+            at_limit = q_new >= self.upper - 1e-12
+            q_new = np.where(at_limit, self.upper, q_new)
+            q[active] = q_new
+            moving[active] = moving_a & ~at_limit
+
+        # Contacts at the final configuration.
+        poses = self.fk(q, X_WP)
+        axis = self._axis_samples(poses)
+        d_object = sdf.distance(axis)
+        best = np.stack([np.argmin(d_object[:, s:e], axis=1) + s for s, e in
+                         zip(starts, list(starts[1:]) + [d_object.shape[1]])], axis=1)  # (N, 14)
+        rows = np.arange(n)[:, None]
+        link_points = axis[rows, best]  # (N, 14, 3)
+        link_distance = d_object[rows, best] - r
+        palm_best = np.argmin(d_palm, axis=1)
+        palm_point = palm[np.arange(n), palm_best]
+        palm_distance = d_palm[np.arange(n), palm_best]
+        all_points = np.concatenate([link_points, palm_point[:, None]], axis=1)  # (N, 15, 3)
+        all_distance = np.concatenate([link_distance, palm_distance[:, None]], axis=1)
+        in_contact = (all_distance <= tol) & ~collided[:, None]
+        names = self.link_names + ["palm"]
+        contacts, in_contact_links = [], []
+        selected = all_points[in_contact]
+        if len(selected):
+            normals = sdf.normal(selected)
+            surface = selected - sdf.distance(selected)[:, None] * normals
+        offsets = np.concatenate([[0], np.cumsum(in_contact.sum(axis=1))])
+        for i in range(n):
+            links = [names[k] for k in np.flatnonzero(in_contact[i])]
+            in_contact_links.append(links)
+            if links:
+                sl = slice(offsets[i], offsets[i + 1])
+                contacts.append(Contacts(surface[sl], -normals[sl], links))
+            else:
+                contacts.append(Contacts.empty())
+        return ClosingResult(q, contacts, collided, in_contact_links, object_collision, table_collision,
+                             iterations)
+
+
+def _box_surface_points(centre: np.ndarray, size: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on the six faces of an axis-aligned box (edges and corners included)."""
+    half = size / 2
+    axes = [np.linspace(-h, h, max(2, int(np.ceil(2 * h / spacing)) + 1)) for h in half]
+    points = []
+    for normal_axis in range(3):
+        a, b = [i for i in range(3) if i != normal_axis]
+        u, v = np.meshgrid(axes[a], axes[b], indexing="ij")
+        for sign in (-1.0, 1.0):
+            face = np.zeros((u.size, 3))
+            face[:, a], face[:, b] = u.ravel(), v.ravel()
+            face[:, normal_axis] = sign * half[normal_axis]
+            points.append(face)
+    return np.unique(np.round(np.concatenate(points) + centre, 12), axis=0)
+
+
+_DEFAULT_HAND: KinematicHand | None = None
+
+
+def default_hand() -> KinematicHand:
+    """A shared `KinematicHand()` (building one takes a few milliseconds; this saves it)."""
+    global _DEFAULT_HAND
+    if _DEFAULT_HAND is None:
+        _DEFAULT_HAND = KinematicHand()
+    return _DEFAULT_HAND
+
+
+# ---------------------------------------------------------------------------
+# Ground truth
+# ---------------------------------------------------------------------------
+
+
+def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
+                         uncertainty: PoseUncertainty = PoseUncertainty(),
+                         model: ContactModel = ContactModel(), hand: KinematicHand | None = None,
+                         preshape="power", table_z: float | None = 0.0) -> np.ndarray:
+    """Ground-truth P_G of M grasps, (M,): all M x n perturbed poses closed in one call.
+
+    The perturbations are `quality.perturbed_poses` (drawn grasp by grasp from
+    `rng`, in order), a pose whose open hand collides counts as a failure
+    (or is left out with ``uncertainty.exclude_invalid``), and P_G is the share
+    of the rest in force closure (`quality.force_closure_batch`).
+    """
+    hand = hand or default_hand()
+    X, _ = _as_pose_batch(X_WG)
+    k = uncertainty.num_perturbations
+    if len(X) == 0:
+        return np.zeros(0)
+    poses = np.concatenate([perturbed_poses(x, k, rng, uncertainty.sigma_position, uncertainty.sigma_angle)
+                            for x in X])
+    result = hand.close(poses, sdf, preshape=preshape, table_z=table_z)
+    closures = force_closure_batch(result.contact_sets(), model).reshape(len(X), k)
+    if uncertainty.exclude_invalid:
+        valid = ~result.initial_collision.reshape(len(X), k)
+        counts = valid.sum(axis=1)
+        return np.where(counts > 0, (closures & valid).sum(axis=1) / np.maximum(counts, 1), 0.0)
+    return closures.mean(axis=1)
+
+
+def grasp_quality_label(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
+                        uncertainty: PoseUncertainty = PoseUncertainty(),
+                        model: ContactModel = ContactModel(), hand: KinematicHand | None = None,
+                        preshape="power", table_z: float | None = 0.0) -> float:
+    """The paper's ground truth P_G of one grasp X_WG (4x4); success is `is_success(P_G)`."""
+    X, single = _as_pose_batch(X_WG)
+    if not single:
+        raise HandError(f"grasp_quality_label takes one (4, 4) pose; use grasp_quality_labels for {len(X)}")
+    return float(grasp_quality_labels(X, sdf, rng, uncertainty, model, hand, preshape, table_z)[0])
