@@ -78,6 +78,7 @@ class ControllerParams:
             fingertip is a hemisphere, so a tilted finger still leads with its tip; the contact
             is taken as the tip centre plus its radius along the direction. Straight-on touches
             of the object's far side are out of the arm's reach; tilted ones are not.
+        via_height: how far above a task's start pose the hand passes on its way there (m).
     """
 
     period: float = 0.01
@@ -96,6 +97,7 @@ class ControllerParams:
     cartesian_joint_speed: float = 1.0
     ik_restarts: int = 10
     touch_max_tilt: float = 0.9
+    via_height: float = 0.2
 
 
 @dataclass
@@ -187,6 +189,9 @@ class ArmHandController(LeafSystem):
         self.params = params or ControllerParams()
         self.placement = placement or RobotPlacement()
         self.kinematics = kinematics or ArmKinematics(self.placement)
+        if not self.kinematics.obstacles:
+            raise ValueError("ArmHandController needs kinematics that know the table: "
+                             "ArmKinematics(placement, obstacles=station_obstacles(config))")
         self.tasks = list(tasks)
         self._q_home = np.asarray(self.placement.arm_home, float)
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
@@ -223,20 +228,58 @@ class ArmHandController(LeafSystem):
         duration = max(self.params.min_move_time, 1.5 * span / self.params.joint_speed)
         return _Segment("move", phase, duration=duration, q_target=np.asarray(q_to, float), task_index=task_index)
 
+    def _moves(self, q_from, q_to, task_index: int) -> list[_Segment] | None:
+        """Joint-space moves from q_from to q_to clear of the table: straight, else through home."""
+        k = self.kinematics
+        for waypoints in ([q_from, q_to], [q_from, self._q_home, q_to]):
+            waypoints = [np.asarray(q, float) for q in waypoints]
+            if all(k.path_is_clear(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])):
+                return [self._move(a, b, Phase.MOVE, task_index) for a, b in zip(waypoints[:-1], waypoints[1:])]
+        return None
+
+    def _reach(self, solve, q_from, task_index: int) -> list[_Segment] | None:
+        """Moves to the configuration `solve(offset, seed)` gives for the task's start pose.
+
+        The hand first goes to the pose raised by `via_height` (seeded from where the arm is),
+        then down to the pose itself, seeded from the raised one: both on one IK branch, so the
+        last joint-space move is short and near-vertical, clear of the table beside the object.
+        """
+        direct = solve(np.zeros(3), q_from)
+        if direct.success:
+            moves = self._moves(q_from, direct.q_arm, task_index)
+            if moves is not None:
+                return moves
+        raised = solve(np.array([0.0, 0.0, self.params.via_height]), q_from)
+        if not raised.success:
+            return None
+        target = solve(np.zeros(3), raised.q_arm)
+        if not target.success or not self.kinematics.path_is_clear(raised.q_arm, target.q_arm):
+            return None
+        to_raised = self._moves(q_from, raised.q_arm, task_index)
+        return None if to_raised is None else to_raised + [self._move(raised.q_arm, target.q_arm, Phase.MOVE,
+                                                                      task_index)]
+
     def _expand(self, task, task_index: int, q_from: np.ndarray) -> list[_Segment] | str:
         """The segments of one task, or the reason it cannot start."""
         p = self.params
         if isinstance(task, TouchTask):
             direction = np.asarray(task.direction, float)
             direction = direction / np.linalg.norm(direction)
-            ik = self.kinematics.solve_pointing(task.start - armar6.PHALANX_RADIUS * direction, direction,
-                                                q_seed=q_from, restarts=p.ik_restarts,
-                                                angle_tolerance=p.touch_max_tilt)
-            if not ik.success:
+            # As straight as the arm allows: a tilted hand may lead with another finger.
+            moves = None
+            tip_start = task.start - armar6.PHALANX_RADIUS * direction
+            for tilt in (p.touch_max_tilt / 4, p.touch_max_tilt / 2, p.touch_max_tilt):
+                def solve(offset, seed, tilt=tilt):
+                    return self.kinematics.solve_pointing(tip_start + offset, direction, q_seed=seed,
+                                                          restarts=p.ik_restarts, angle_tolerance=tilt)
+                moves = self._reach(solve, q_from, task_index)
+                if moves is not None:
+                    break
+            if moves is None:
                 return "unreachable"
             back = _Segment("cartesian", Phase.RETRACT, velocity=-direction * 2 * p.touch_speed, distance=0.0,
                             frame=armar6.FINGERTIP_FRAME, task_index=task_index)
-            return [self._move(q_from, ik.q_arm, Phase.MOVE, task_index),
+            return moves + [
                     _Segment("dwell", Phase.MOVE, duration=p.settle_time, tare=True, task_index=task_index),
                     _Segment("cartesian", Phase.TOUCH, velocity=direction * p.touch_speed, distance=task.max_travel,
                              frame=armar6.FINGERTIP_FRAME, force_threshold=p.touch_force_threshold,
@@ -246,10 +289,13 @@ class ArmHandController(LeafSystem):
             X_WG = RigidTransform(np.asarray(task.X_WG, float))
             approach = X_WG.rotation().matrix()[:, 2]
             pregrasp = RigidTransform(X_WG.rotation(), X_WG.translation() - task.pregrasp_distance * approach)
-            ik = self.kinematics.solve(pregrasp, q_seed=q_from, restarts=p.ik_restarts)
-            if not ik.success:
+            def solve(offset, seed):
+                return self.kinematics.solve(RigidTransform(pregrasp.rotation(), pregrasp.translation() + offset),
+                                             q_seed=seed, restarts=p.ik_restarts)
+            moves = self._reach(solve, q_from, task_index)
+            if moves is None:
                 return "unreachable"
-            return [self._move(q_from, ik.q_arm, Phase.MOVE, task_index),
+            return moves + [
                     _Segment("open", Phase.MOVE, task_index=task_index),
                     _Segment("dwell", Phase.MOVE, duration=p.settle_time, tare=True, task_index=task_index),
                     _Segment("cartesian", Phase.APPROACH, velocity=approach * p.approach_speed,
@@ -294,7 +340,7 @@ class ArmHandController(LeafSystem):
             return True
         # All tasks done: after touches only, go home with the hand open.
         if self.tasks and all(isinstance(task, TouchTask) for task in self.tasks):
-            state.segments = [self._move(state.q_command, self._q_home, Phase.MOVE, len(self.tasks))]
+            state.segments = self._moves(state.q_command, self._q_home, len(self.tasks)) or []
             return True
         state.segments = []
         return True

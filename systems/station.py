@@ -46,7 +46,7 @@ from systems.hand_driver import HandDriver, HandDriverParams
 from vhgrasp import armar6
 from vhgrasp.config import load_yaml_overrides
 from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
-from vhgrasp.robot import RobotPlacement, add_armar6
+from vhgrasp.robot import ObstacleBox, RobotPlacement, add_armar6
 
 
 @dataclass
@@ -230,6 +230,12 @@ class Station:
 
     def frame_pose(self, diagram_context, frame_name: str) -> RigidTransform:
         return self.plant.GetFrameByName(frame_name).CalcPoseInWorld(self.plant_context(diagram_context))
+
+
+def station_obstacles(config: StationConfig) -> tuple[ObstacleBox, ...]:
+    """What the arm must keep clear of, for ArmKinematics: the table."""
+    sx, sy, sz = config.table.size
+    return (ObstacleBox(tuple(config.table.size), (config.table.centre_xy[0], config.table.centre_xy[1], -sz / 2)),)
 
 
 def _camera_look_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:

@@ -17,7 +17,9 @@ from pydrake.multibody.inverse_kinematics import (
 )
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.geometry import Box, CollisionFilterDeclaration
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction, MultibodyPlant
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.solvers import Solve
 
 from vhgrasp import armar6
@@ -101,21 +103,43 @@ class IkResult:
 
 
 @dataclass
-class ArmKinematics:
-    """Forward and inverse kinematics of the right arm with the hand, robot alone.
+class ObstacleBox:
+    """A fixed box the arm must keep clear of (the table): size (m) and centre in the world."""
 
-    The plant holds only the robot and the hand (no table, no object), with the
-    torso and head fixed at `placement`; decision variables of the IK are the
-    eight arm joints.
+    size: tuple[float, float, float]
+    centre: tuple[float, float, float]
+
+
+@dataclass
+class ArmKinematics:
+    """Forward and inverse kinematics of the right arm with the hand.
+
+    The plant holds the robot and the hand with the torso and head fixed at
+    `placement`, plus `obstacles` (fixed boxes such as the table); decision
+    variables of the IK are the eight arm joints. With obstacles, `solve` keeps
+    the arm and hand `clearance` away from them and `path_is_clear` checks a
+    joint-space move.
     """
 
     placement: RobotPlacement = field(default_factory=RobotPlacement)
+    obstacles: tuple[ObstacleBox, ...] = ()
+    clearance: float = 0.01
 
     def __post_init__(self):
-        self.plant = MultibodyPlant(0.0)
+        builder = DiagramBuilder()
+        self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
         self.instances = add_armar6(self.plant, self.placement)
+        for i, box in enumerate(self.obstacles):
+            self.plant.RegisterCollisionGeometry(self.plant.world_body(), RigidTransform(box.centre), Box(*box.size),
+                                                 f"obstacle_{i}", CoulombFriction(1.0, 1.0))
+        robot_bodies = [self.plant.get_body(b) for b in
+                        self.plant.GetBodyIndices(self.instances.robot) + self.plant.GetBodyIndices(self.instances.hand)]
+        self.scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeWithin(self.plant.CollectRegisteredGeometries(robot_bodies)))
         self.plant.Finalize()
-        self.context = self.plant.CreateDefaultContext()
+        self._diagram = builder.Build()
+        self._diagram_context = self._diagram.CreateDefaultContext()
+        self.context = self.plant.GetMyMutableContextFromRoot(self._diagram_context)
         self._arm_q_index = np.array([self.plant.GetJointByName(n, self.instances.robot).position_start()
                                       for n in armar6.ARM_JOINT_NAMES])
         self._arm_v_index = np.array([self.plant.GetJointByName(n, self.instances.robot).velocity_start()
@@ -157,6 +181,25 @@ class ArmKinematics:
             return None
         return np.asarray(result.joint_velocities).ravel()
 
+    def _add_clearance(self, ik: InverseKinematics) -> None:
+        if self.obstacles:
+            ik.AddMinimumDistanceLowerBoundConstraint(self.clearance, 2 * self.clearance + 0.02)
+
+    def clearance_at(self, q_arm) -> float:
+        """Smallest signed distance (m) between the robot and the obstacles (inf without obstacles)."""
+        if not self.obstacles:
+            return float("inf")
+        self.set_arm(q_arm)
+        query = self.plant.get_geometry_query_input_port().Eval(self.context)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
+        return min((p.distance for p in pairs), default=float("inf"))
+
+    def path_is_clear(self, q_from, q_to, step: float = 0.05) -> bool:
+        """Whether the straight joint-space path stays clear of the obstacles (sampled every `step` rad)."""
+        q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+        n = max(2, int(np.ceil(np.max(np.abs(q_to - q_from)) / step)) + 1)
+        return all(self.clearance_at(q_from + s * (q_to - q_from)) > 0.0 for s in np.linspace(0, 1, n))
+
     def seeds(self, q_seed, restarts: int) -> list[np.ndarray]:
         """The seed, home, then `restarts` random configurations (fixed generator: reproducible)."""
         rng = np.random.default_rng(0)
@@ -182,6 +225,7 @@ class ArmKinematics:
                                  target - position_tolerance, target + position_tolerance)
         ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm,
                                             np.asarray(axis_in_palm, float), 0.0, angle_tolerance)
+        self._add_clearance(ik)
         prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
         ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
         best = None
@@ -220,6 +264,7 @@ class ArmKinematics:
                                  X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
         ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
                                     X_WG.rotation(), angle_tolerance)
+        self._add_clearance(ik)
         prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
         ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
         best = None
