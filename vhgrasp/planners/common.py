@@ -234,11 +234,11 @@ class OpenHandGeometry:
             hand: an object with `hand_surface_points(q (14,), X_WG (1, 4, 4))`, e.g.
                 `vhgrasp.hand.KinematicHand`.
             q_open: the finger joints of the preshape (default: the hand's `q_open` or
-                `preshape_q("power")` if it has one, else all 14 joints at 0 = open).
+                `preshape("power")` if it has one, else all 14 joints at 0 = open).
         """
         if q_open is None:
-            if hasattr(hand, "preshape_q"):
-                q_open = hand.preshape_q("power")
+            if hasattr(hand, "preshape"):
+                q_open = hand.preshape("power")
             else:
                 q_open = getattr(hand, "q_open", np.zeros(14))
         points = np.asarray(hand.hand_surface_points(np.asarray(q_open, float), np.eye(4)[None]), float)

@@ -1,0 +1,376 @@
+"""Geometric grasp filtering (S5): approach from above, no table collision, reachable by the arm.
+
+The paper (section IV, S5) keeps hypotheses "reachable and [that] do not
+collide with the supporting surface" by "a simple filtering method regarding
+grasp position and orientation"; on ARMAR-6 objects are grasped from the top.
+`filter_hypotheses` applies three rules in this order (cheapest first) and
+counts each removed hypothesis under the FIRST rule that removed it:
+
+1. direction: the approach (G's z) must lie within `max_approach_angle_deg` of
+   straight down (-z); `from_above=False` disables the rule.
+2. table: every surface point of the open hand must be above
+   `table_z + table_margin` (the hand's collision shapes, `OpenHandGeometry`).
+3. reachability: the arm's inverse kinematics reaches X_WG (`ReachabilityMap`:
+   a lazily filled, disk-cached grid over position x approach direction x roll
+   whose cells hold the IK result at the cell centre; or direct IK per
+   hypothesis; or off). A conservative reach sphere around the shoulder rejects
+   far poses without IK in both modes.
+
+An empty result is not an error: the `FilterReport` says why everything went.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from vhgrasp import armar6
+from vhgrasp.geometry import fibonacci_sphere
+from vhgrasp.paths import cache_dir
+from vhgrasp.planners.common import GraspHypothesis, OpenHandGeometry, PlannerInputError, stack_poses
+from vhgrasp.quality import as_rigid_transform
+from vhgrasp.robot import ArmKinematics, RobotPlacement
+
+__all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses",
+           "approach_angles_from_down", "table_clearances"]
+
+REACHABILITY_MODES = ("map", "ik", "none")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Args:
+        table_z: height of the supporting surface in the world [m]. Default 0 (the table top).
+        table_margin: the open hand must stay this far above the table [m]. Default 5 mm.
+        from_above: keep only approaches from above (paper, ARMAR-6 experiments). Default True.
+        max_approach_angle_deg: largest angle between the approach and -z [deg]. Default 65.
+        reachability: "map" (cached `ReachabilityMap`, default), "ik" (Drake IK per
+            hypothesis, ~5-30 ms each) or "none".
+    """
+
+    table_z: float = 0.0
+    table_margin: float = 0.005
+    from_above: bool = True
+    max_approach_angle_deg: float = 65.0
+    reachability: str = "map"
+
+    def __post_init__(self) -> None:
+        if self.reachability not in REACHABILITY_MODES:
+            raise ValueError(f"reachability must be one of {REACHABILITY_MODES}, got {self.reachability!r}")
+        if not (0.0 <= self.max_approach_angle_deg <= 180.0):
+            raise ValueError(f"max_approach_angle_deg must be in [0, 180], got {self.max_approach_angle_deg}")
+        if not (np.isfinite(self.table_z) and np.isfinite(self.table_margin)):
+            raise ValueError("table_z and table_margin must be finite")
+
+
+@dataclass
+class FilterReport:
+    """How many hypotheses each rule removed (each counted once, by the first rule that removed it)."""
+
+    total: int = 0
+    removed_direction: int = 0
+    removed_table: int = 0
+    removed_unreachable: int = 0
+    kept: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def __str__(self) -> str:
+        return (f"{self.kept}/{self.total} kept; removed: direction {self.removed_direction}, "
+                f"table {self.removed_table}, unreachable {self.removed_unreachable}")
+
+
+def approach_angles_from_down(X_WG: np.ndarray) -> np.ndarray:
+    """Angle [rad] between each pose's approach (G's z) and the world's -z."""
+    approach = np.asarray(X_WG, float).reshape(-1, 4, 4)[:, :3, 2]
+    return np.arccos(np.clip(-approach[:, 2], -1.0, 1.0))
+
+
+def table_clearances(X_WG: np.ndarray, hand_geometry: OpenHandGeometry, table_z: float = 0.0) -> np.ndarray:
+    """Lowest open-hand surface point above the table [m] per pose (< 0: the hand cuts the table)."""
+    X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+    if len(X_WG) == 0:
+        return np.zeros(0)
+    # Only the z row of the transform matters: one matrix product, no (N, M, 3) array.
+    z = X_WG[:, 2, :3] @ hand_geometry.points_G.T + X_WG[:, 2, 3:4]
+    return z.min(axis=1) - table_z
+
+
+# --------------------------------------------------------------------------
+# Reachability
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReachabilityGrid:
+    """The cells of a `ReachabilityMap`.
+
+    Args:
+        lower, upper: world box of grasp centre positions covered [m]; poses outside count as
+            unreachable. Default: the table area in front of the robot's right arm.
+        position_step: cell size [m]. Default 4 cm.
+        num_directions: approach direction bins (Fibonacci sphere; 64: ~26 degrees apart).
+        num_rolls: roll bins about the approach (8: 45 degrees).
+    """
+
+    lower: tuple[float, float, float] = (0.20, -0.90, -0.10)
+    upper: tuple[float, float, float] = (1.20, 0.40, 0.70)
+    position_step: float = 0.04
+    num_directions: int = 64
+    num_rolls: int = 8
+
+    def __post_init__(self) -> None:
+        if not (self.position_step > 0 and self.num_directions >= 2 and self.num_rolls >= 1):
+            raise ValueError("position_step must be > 0, num_directions >= 2, num_rolls >= 1")
+        if not np.all(np.asarray(self.upper) > np.asarray(self.lower)):
+            raise ValueError(f"upper {self.upper} must exceed lower {self.lower} on every axis")
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        extent = np.asarray(self.upper) - np.asarray(self.lower)
+        return tuple(int(v) for v in np.ceil(extent / self.position_step - 1e-9).astype(int))
+
+
+def _reference_y(directions: np.ndarray) -> np.ndarray:
+    """A fixed y axis perpendicular to each direction (roll 0 of its bin)."""
+    helper = np.where(np.abs(directions[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    y = helper - (helper * directions).sum(1, keepdims=True) * directions
+    return y / np.linalg.norm(y, axis=1, keepdims=True)
+
+
+def _atomic_save_npz(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp.npz")
+    os.close(handle)
+    try:
+        np.savez(temporary, **arrays)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+class ReachabilityMap:
+    """Arm reachability of grasp poses X_WG, memoised per grid cell and cached on disk.
+
+    A cell is (position box, approach-direction bin, roll bin); its value is whether
+    `ArmKinematics.solve` (seeded at the placement's home pose) reaches the cell's
+    centre pose. Cells are computed lazily on first query and saved atomically to
+    `<cache_dir>/reachability/<key>.npz`, the key hashing the placement, the grid and
+    the robot URDF, so later processes reuse them (a test checks the map against
+    direct IK on random poses: agreement >= 90 %).
+
+    Args:
+        placement: where the robot stands.
+        grid: the cells.
+        cache_path: the .npz file (default under `paths.cache_dir()`); None with
+            `persistent=False` keeps the map in memory only.
+        persistent: read and write the disk cache.
+    """
+
+    def __init__(self, placement: RobotPlacement | None = None, grid: ReachabilityGrid = ReachabilityGrid(),
+                 cache_path: Path | str | None = None, persistent: bool = True,
+                 kinematics: ArmKinematics | None = None):
+        self.placement = placement or RobotPlacement()
+        self.grid = grid
+        self._kinematics = kinematics
+        self.directions = fibonacci_sphere(grid.num_directions)
+        self._direction_tree = None
+        self._y_reference = _reference_y(self.directions)
+        self.persistent = persistent
+        self.cache_path = Path(cache_path) if cache_path else cache_dir() / "reachability" / f"{self.key()}.npz"
+        self._values: dict[int, bool] = {}
+        self.ik_calls = 0
+        if persistent and self.cache_path.is_file():
+            self._values.update(self._read(self.cache_path))
+
+    # -- identity and storage ------------------------------------------------------
+
+    def key(self) -> str:
+        description = json.dumps({"placement": asdict(self.placement), "grid": asdict(self.grid),
+                                  "urdf": hashlib.sha256(armar6.robot_urdf().encode()).hexdigest(),
+                                  "hand": hashlib.sha256(armar6.hand_urdf().encode()).hexdigest(),
+                                  "version": 1}, sort_keys=True)
+        return hashlib.sha256(description.encode()).hexdigest()[:20]
+
+    @staticmethod
+    def _read(path: Path) -> dict[int, bool]:
+        try:
+            with np.load(path) as data:
+                return dict(zip(data["cells"].tolist(), data["reachable"].astype(bool).tolist()))
+        except (OSError, KeyError, ValueError):
+            return {}  # a damaged cache is recomputed, not trusted
+
+    def save(self) -> None:
+        """Write the known cells (merged with what another process saved meanwhile)."""
+        if not self.persistent:
+            return
+        merged = self._read(self.cache_path) if self.cache_path.is_file() else {}
+        merged.update(self._values)
+        cells = np.fromiter(merged.keys(), dtype=np.int64, count=len(merged))
+        _atomic_save_npz(self.cache_path, cells=cells,
+                         reachable=np.fromiter(merged.values(), dtype=np.int8, count=len(merged)))
+
+    @property
+    def known_cells(self) -> int:
+        return len(self._values)
+
+    # -- cells -----------------------------------------------------------------------
+
+    @property
+    def kinematics(self) -> ArmKinematics:
+        if self._kinematics is None:
+            self._kinematics = ArmKinematics(self.placement)
+        return self._kinematics
+
+    def cells(self, X_WG: np.ndarray) -> np.ndarray:
+        """Cell index of each pose (N,), -1 where the position is outside the grid."""
+        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+        shape = np.array(self.grid.shape)
+        ijk = np.floor((X_WG[:, :3, 3] - np.asarray(self.grid.lower)) / self.grid.position_step).astype(np.int64)
+        inside = np.all((ijk >= 0) & (ijk < shape), axis=1)
+        approach = X_WG[:, :3, 2]
+        direction = np.argmax(approach @ self.directions.T, axis=1)
+        centre = self.directions[direction]
+        y = X_WG[:, :3, 1]
+        y = y - (y * centre).sum(1, keepdims=True) * centre
+        reference = self._y_reference[direction]
+        roll = np.arctan2((np.cross(reference, y) * centre).sum(1), (reference * y).sum(1))
+        roll_bin = np.floor(np.mod(roll, 2 * np.pi) / (2 * np.pi / self.grid.num_rolls)).astype(np.int64)
+        roll_bin = np.minimum(roll_bin, self.grid.num_rolls - 1)
+        position = (ijk[:, 0] * shape[1] + ijk[:, 1]) * shape[2] + ijk[:, 2]
+        cell = (position * self.grid.num_directions + direction) * self.grid.num_rolls + roll_bin
+        return np.where(inside, cell, -1)
+
+    def cell_pose(self, cell: int) -> np.ndarray:
+        """The 4x4 centre pose of a cell."""
+        shape = self.grid.shape
+        rest, roll_bin = divmod(int(cell), self.grid.num_rolls)
+        position, direction = divmod(rest, self.grid.num_directions)
+        ij, k = divmod(position, shape[2])
+        i, j = divmod(ij, shape[1])
+        p = np.asarray(self.grid.lower) + (np.array([i, j, k]) + 0.5) * self.grid.position_step
+        z = self.directions[direction]
+        roll = (roll_bin + 0.5) * 2 * np.pi / self.grid.num_rolls
+        y0 = self._y_reference[direction]
+        y = np.cos(roll) * y0 + np.sin(roll) * np.cross(z, y0)
+        X = np.eye(4)
+        X[:3, 0], X[:3, 1], X[:3, 2], X[:3, 3] = np.cross(y, z), y, z, p
+        return X
+
+    def _compute(self, cells: np.ndarray) -> None:
+        new = [int(c) for c in np.unique(cells) if c >= 0 and int(c) not in self._values]
+        for cell in new:
+            X = self.cell_pose(cell)
+            self._values[cell] = ik_reachable(self.kinematics, X) if within_reach(self.kinematics, X[None])[0] \
+                else False
+            self.ik_calls += 1
+        if new:
+            self.save()
+
+    def reachable(self, X_WG: np.ndarray) -> np.ndarray:
+        """(N,) bool: the pose's cell is reachable (cells computed on first use)."""
+        cells = self.cells(X_WG)
+        self._compute(cells)
+        return np.array([c >= 0 and self._values[int(c)] for c in cells], dtype=bool)
+
+
+def ik_reachable(kinematics: ArmKinematics, X_WG: np.ndarray) -> bool:
+    """Direct IK: the gcp frame reaches X_WG within the default tolerances, from the home seed."""
+    from pydrake.math import RigidTransform
+
+    return bool(kinematics.solve(RigidTransform(np.asarray(X_WG, float)), frame="gcp").success)
+
+
+def _shoulder_and_reach(kinematics: ArmKinematics) -> tuple[np.ndarray, float]:
+    cached = getattr(kinematics, "_vhgrasp_reach", None)
+    if cached is None:
+        # The first joint whose position moves with the arm (Sho1's frame) and the sum of
+        # the joint-to-joint offsets from there to the gcp: no pose beyond it is reachable.
+        plant, context = kinematics.plant, kinematics.context
+        kinematics.set_arm(np.asarray(kinematics.placement.arm_home, float))
+        names = ["t12", "t23", "t45", "t56", "t67", "t8"]
+        frames = [plant.GetFrameByName(n) for n in names] + [kinematics.palm, kinematics.gcp]
+        positions = [f.CalcPoseInWorld(context).translation() for f in frames]
+        reach = float(sum(np.linalg.norm(b - a) for a, b in zip(positions[:-1], positions[1:])))
+        cached = (positions[0], reach * 1.05)
+        kinematics._vhgrasp_reach = cached
+    return cached
+
+
+def within_reach(kinematics: ArmKinematics, X_WG: np.ndarray) -> np.ndarray:
+    """Conservative fast path: False where the grasp centre is beyond the arm's total length."""
+    shoulder, reach = _shoulder_and_reach(kinematics)
+    positions = np.asarray(X_WG, float).reshape(-1, 4, 4)[:, :3, 3]
+    return np.linalg.norm(positions - shoulder, axis=1) <= reach
+
+
+# --------------------------------------------------------------------------
+# The filter
+# --------------------------------------------------------------------------
+
+
+def filter_hypotheses(
+    hypotheses: Sequence[GraspHypothesis],
+    config: FilterConfig = FilterConfig(),
+    hand_geometry: OpenHandGeometry | None = None,
+    reachability: ReachabilityMap | ArmKinematics | None = None,
+) -> tuple[list[GraspHypothesis], FilterReport]:
+    """The hypotheses that pass S5, in their input order, and the count removed by each rule.
+
+    Args:
+        hypotheses: `GraspHypothesis` list (poses in the world frame of the robot placement).
+        config: the rules.
+        hand_geometry: the open hand's surface in G (default `OpenHandGeometry.from_model()`;
+            `OpenHandGeometry.from_hand(KinematicHand())` uses the kinematic hand).
+        reachability: a `ReachabilityMap` (mode "map") or `ArmKinematics` (mode "ik");
+            default: one built for the default `RobotPlacement`.
+    Raises:
+        InvalidPoseError: a hypothesis' pose is not a rigid transform.
+        PlannerInputError: an entry is not a GraspHypothesis.
+    """
+    hypotheses = list(hypotheses)
+    for index, hypothesis in enumerate(hypotheses):
+        if not isinstance(hypothesis, GraspHypothesis):
+            raise PlannerInputError(f"hypothesis {index} is a {type(hypothesis).__name__}, not a GraspHypothesis")
+        as_rigid_transform(hypothesis.X_WG)  # poses may have been edited after construction
+    report = FilterReport(total=len(hypotheses))
+    X = stack_poses(hypotheses)
+    keep = np.ones(len(hypotheses), bool)
+
+    if config.from_above and len(X):
+        ok = approach_angles_from_down(X) <= np.deg2rad(config.max_approach_angle_deg) + 1e-12
+        report.removed_direction = int((keep & ~ok).sum())
+        keep &= ok
+
+    if np.any(keep):
+        hand_geometry = hand_geometry or OpenHandGeometry.from_model()
+        index = np.flatnonzero(keep)
+        ok = table_clearances(X[index], hand_geometry, config.table_z) >= config.table_margin
+        report.removed_table = int((~ok).sum())
+        keep[index[~ok]] = False
+
+    if config.reachability != "none" and np.any(keep):
+        index = np.flatnonzero(keep)
+        if config.reachability == "map":
+            reach_map = reachability if isinstance(reachability, ReachabilityMap) else ReachabilityMap(
+                kinematics=reachability if isinstance(reachability, ArmKinematics) else None)
+            ok = reach_map.reachable(X[index])
+        else:
+            kinematics = reachability if isinstance(reachability, ArmKinematics) else (
+                reachability.kinematics if isinstance(reachability, ReachabilityMap) else ArmKinematics())
+            ok = within_reach(kinematics, X[index])
+            ok[ok] = [ik_reachable(kinematics, X[i]) for i in index[ok]]
+        report.removed_unreachable = int((~ok).sum())
+        keep[index[~ok]] = False
+
+    report.kept = int(keep.sum())
+    return [h for h, k in zip(hypotheses, keep) if k], report
