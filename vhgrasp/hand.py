@@ -83,6 +83,7 @@ from vhgrasp.quality import (
 )
 
 __all__ = [
+    "HAND_CONTACT_MODEL",
     "ClosingParams",
     "ClosingResult",
     "HandError",
@@ -94,6 +95,17 @@ __all__ = [
     "grasp_quality_labels",
     "is_success",
 ]
+
+
+HAND_CONTACT_MODEL = ContactModel(mu=armar6.PAD_FRICTION)
+"""The friction model of the ground truth: the ARMAR-6 pads' friction (armar6.PAD_FRICTION,
+1.0, the value the simulated station's finger pads have), quality's 8 cone edges and 1 cm
+soft-finger patch. Why not quality's conservative mu = 0.5: this hand's open thumb hangs
+along the approach, so on a top-down grasp of a can it touches ~4 cm below the fingertips;
+the thumb-fingers squeeze then makes a tipping couple that only friction at mu >~ 0.7 can
+hold (hand-computed for the centred can grasp: not force closure at 0.5, closure at 0.7),
+while the station, at the pads' friction, lifts that can. Pass `model=` for another value.
+"""
 
 
 class HandError(ValueError):
@@ -466,6 +478,9 @@ class ClosingParams:
             Default 0.5 mm; it is also the deepest a link can penetrate.
         max_step: the largest joint angle step [rad] (default 0.2), so that the
             linearised advancement bound stays accurate.
+        min_step: the smallest step [rad] before a finger first overshoots (default 0.02);
+            a step that goes deeper than `contact_tolerance` is undone and this halves,
+            down to the step that moves no point by more than half the tolerance.
         max_iterations: safeguard on the number of steps (default 300); a finger that
             has not touched by then stays where it is.
         collision_tolerance: the open hand collides when any of its samples is deeper
@@ -475,6 +490,7 @@ class ClosingParams:
 
     contact_tolerance: float = 0.0005
     max_step: float = 0.2
+    min_step: float = 0.02
     max_iterations: int = 300
     collision_tolerance: float = 0.0
 
@@ -588,7 +604,17 @@ class KinematicHand:
         self._sample_offset = np.concatenate([np.linspace(0.0, length, n) for length, n in
                                               zip(self.link_lengths, counts)])
         self._link_sample_starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self._link_sample_counts = counts
+        # Links whose centre bound is below this are sampled along their axis.
+        self._near_distance = 0.01
         self.palm_samples = _box_surface_points(self.palm_box_centre, self.palm_box_size, palm_sample_spacing)
+        self._palm_coarse = _box_surface_points(self.palm_box_centre, self.palm_box_size, 0.03)
+        parent = cKDTree(self._palm_coarse).query(self.palm_samples)[1]
+        order = np.argsort(parent, kind="stable")
+        self._palm_children = order
+        self._palm_children_counts = np.bincount(parent, minlength=len(self._palm_coarse))
+        self._palm_children_starts = np.cumsum(self._palm_children_counts) - self._palm_children_counts
+        self._palm_cover_radius = float(np.linalg.norm(self.palm_samples - self._palm_coarse[parent], axis=1).max())
         half = self.palm_box_size / 2
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
         self.palm_corners = self.palm_box_centre + corners * half
@@ -750,71 +776,71 @@ class KinematicHand:
         r = self.phalanx_radius
         tol = params.contact_tolerance
 
-        # The open hand: capsule axis samples and the palm box.
-        poses = self.fk(q, X_WP)
-        axis = self._axis_samples(poses)
-        palm = np.einsum("nij,mj->nmi", X_WP[:, :3, :3], self.palm_samples) + X_WP[:, None, :3, 3]
-        d_axis = sdf.distance(axis) - r
-        d_palm = sdf.distance(palm)
-        object_collision = (d_axis.min(axis=1) < -params.collision_tolerance) | (
-            d_palm.min(axis=1) < -params.collision_tolerance)
+        # The open hand.
+        d_link, _ = self._link_distances(self.fk(q, X_WP), sdf, None, object_only=True)
+        palm_point, palm_distance = self._palm_distance(X_WP, sdf, tol)
+        object_collision = (d_link.min(axis=1) < -params.collision_tolerance) | (
+            palm_distance < -params.collision_tolerance)
         if table_z is None:
             table_collision = np.zeros(n, dtype=bool)
         else:
-            corners = np.einsum("nij,mj->nmi", X_WP[:, :3, :3], self.palm_corners) + X_WP[:, None, :3, 3]
-            lowest = np.minimum(axis[..., 2].min(axis=1) - r, corners[..., 2].min(axis=1))
+            axis_z = self._axis_samples(self.fk(q, X_WP))[..., 2]
+            corners_z = np.einsum("nj,mj->nm", X_WP[:, 2, :3], self.palm_corners) + X_WP[:, None, 2, 3]
+            lowest = np.minimum(axis_z.min(axis=1) - r, corners_z.min(axis=1))
             table_collision = lowest < table_z - params.collision_tolerance
         collided = object_collision | table_collision
 
         moving = np.tile(q0 < self.upper - 1e-12, (n, 1)) & ~collided[:, None]
-        blocked = np.zeros((n, self.num_joints), dtype=bool)
+        q_prev = q.copy()
+        d_prev = np.full((n, self.num_joints), np.inf)
+        moved = np.zeros((n, self.num_joints), dtype=bool)  # links moved by the last step
+        floor_step = np.full((n, len(self.finger_starts)), params.min_step)
         iterations = 0
-        starts = self._link_sample_starts
         for iterations in range(1, params.max_iterations + 1):
             active = np.flatnonzero(moving.any(axis=1))
             if len(active) == 0:
                 iterations -= 1
                 break
             q_a = q[active]
-            poses = self.fk(q_a, X_WP[active])
-            axis = self._axis_samples(poses)
-            _, d_obstacle = self._obstacle_distance(axis, sdf, table_z)
-            d_link = np.minimum.reduceat(d_obstacle, starts, axis=1) - r  # (A, 14)
-            touching = d_link <= tol
+            d_a, _ = self._link_distances(self.fk(q_a, X_WP[active]), sdf, table_z)
+            # A finger whose last step went deeper than the tolerance steps back and halves
+            # its smallest step (bisection onto the contact).
+            overshoot = np.maximum.reduceat(((d_a < -tol) & moved[active]).astype(np.int8),
+                                            self.finger_starts, axis=1) > 0
+            if overshoot.any():
+                back = overshoot[:, self.finger_of_joint]
+                q_a = np.where(back, q_prev[active], q_a)
+                d_a = np.where(back, d_prev[active], d_a)
+                floor_step[active] = np.where(overshoot, 0.5 * floor_step[active], floor_step[active])
+            touching = d_a <= tol
             # Joint j stops when its link or a link distal to it touches.
-            newly_blocked = (touching.astype(np.int8) @ self._moves.T.astype(np.int8)) > 0
-            blocked[active] |= newly_blocked
-            moving_a = moving[active] & ~newly_blocked
+            blocked = (touching.astype(np.int8) @ self._moves.T.astype(np.int8)) > 0
+            moving_a = moving[active] & ~blocked
             # Conservative advancement, one angle per finger.
             lever = moving_a.astype(float) @ self._lever  # (A, 14): bound on link speed per rad
             with np.errstate(divide="ignore", invalid="ignore"):
-                safe = np.where(lever > 0, (d_link - 0.5 * tol) / lever, np.inf)
+                safe = np.where(lever > 0, (d_a - 0.5 * tol) / lever, np.inf)
             finger_safe = np.minimum.reduceat(safe, self.finger_starts, axis=1)  # (A, 5)
             finger_lever = np.maximum.reduceat(lever, self.finger_starts, axis=1)
             with np.errstate(divide="ignore"):
-                min_step = np.where(finger_lever > 0, 0.5 * tol / finger_lever, params.max_step)
-            step = np.clip(finger_safe, min_step, params.max_step)[:, self.finger_of_joint]
+                no_penetration_step = np.where(finger_lever > 0, 0.5 * tol / finger_lever, params.max_step)
+            smallest = np.maximum(floor_step[active], no_penetration_step)
+            step = np.clip(finger_safe, smallest, params.max_step)[:, self.finger_of_joint]
             step = np.minimum(step, self.upper - q_a)
             q_new = np.where(moving_a, q_a + step, q_a)
             at_limit = q_new >= self.upper - 1e-12
             q_new = np.where(at_limit, self.upper, q_new)
+            q_prev[active] = q_a
+            d_prev[active] = d_a
             q[active] = q_new
+            moved[active] = lever > 0
             moving[active] = moving_a & ~at_limit
 
-        # Contacts at the final configuration.
-        poses = self.fk(q, X_WP)
-        axis = self._axis_samples(poses)
-        d_object = sdf.distance(axis)
-        best = np.stack([np.argmin(d_object[:, s:e], axis=1) + s for s, e in
-                         zip(starts, list(starts[1:]) + [d_object.shape[1]])], axis=1)  # (N, 14)
-        rows = np.arange(n)[:, None]
-        link_points = axis[rows, best]  # (N, 14, 3)
-        link_distance = d_object[rows, best] - r
-        palm_best = np.argmin(d_palm, axis=1)
-        palm_point = palm[np.arange(n), palm_best]
-        palm_distance = d_palm[np.arange(n), palm_best]
+        # Contacts at the final configuration (object only).
+        d_link, link_points = self._link_distances(self.fk(q, X_WP), sdf, None, object_only=True,
+                                                   points=True)
         all_points = np.concatenate([link_points, palm_point[:, None]], axis=1)  # (N, 15, 3)
-        all_distance = np.concatenate([link_distance, palm_distance[:, None]], axis=1)
+        all_distance = np.concatenate([d_link, palm_distance[:, None]], axis=1)
         in_contact = (all_distance <= tol) & ~collided[:, None]
         names = self.link_names + ["palm"]
         contacts, in_contact_links = [], []
@@ -833,6 +859,86 @@ class KinematicHand:
                 contacts.append(Contacts.empty())
         return ClosingResult(q, contacts, collided, in_contact_links, object_collision, table_collision,
                              iterations)
+
+    def _link_distances(self, link_poses: np.ndarray, sdf: ObjectSdf, table_z: float | None,
+                        object_only: bool = False, points: bool = False):
+        """Capsule-obstacle distances (A, 14) and, with `points`, each link's axis sample
+        nearest to the object (A, 14, 3).
+
+        A link far from the object gets the lower bound sdf(centre) - length / 2 - radius
+        without sampling its axis (exact enough: it only sizes the next step).
+        """
+        a = link_poses.shape[0]
+        r = self.phalanx_radius
+        origins = link_poses[..., :3, 3]
+        directions = link_poses[..., :3, 1]
+        centres = origins - 0.5 * self.link_lengths[:, None] * directions
+        bound = sdf.distance(centres) - 0.5 * self.link_lengths - r  # (A, 14)
+        near = bound <= self._near_distance
+        if points:
+            near[:] = True
+        distance = bound.copy()
+        best_points = centres.copy()
+        rows, links = np.nonzero(near)
+        if len(rows):
+            counts = self._link_sample_counts[links]
+            # Flat list of (row, sample) pairs for the near links.
+            pair_link = np.repeat(links, counts)
+            pair_row = np.repeat(rows, counts)
+            pair_offset = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+            sample = self._link_sample_starts[pair_link] + pair_offset
+            p = origins[pair_row, pair_link] - self._sample_offset[sample, None] * directions[pair_row, pair_link]
+            d = sdf.distance(p)
+            if table_z is not None and not object_only:
+                d = np.minimum(d, p[:, 2] - table_z)
+            starts = np.cumsum(counts) - counts
+            per_link = np.minimum.reduceat(d, starts)
+            distance[rows, links] = per_link - r
+            if points:
+                # argmin inside each segment: sort key trick on (segment, value).
+                seg = np.repeat(np.arange(len(rows)), counts)
+                order = np.lexsort((d, seg))
+                first = order[starts]
+                best_points[rows, links] = p[first]
+        if table_z is not None and not object_only:
+            far = ~near
+            if far.any():
+                ends_z = np.minimum(origins[..., 2], (origins - self.link_lengths[:, None] * directions)[..., 2])
+                distance = np.where(far, np.minimum(distance, ends_z - r - table_z), distance)
+        return (distance, best_points) if points else (distance, None)
+
+    def _palm_distance(self, X_WP: np.ndarray, sdf: ObjectSdf, tol: float):
+        """The palm box's smallest object distance (N,) and the point of it (N, 3).
+
+        Coarse samples first; the fine samples around a coarse one are evaluated only
+        where the coarse distance is within their covering radius (+ tolerance).
+        """
+        n = len(X_WP)
+        R, t = X_WP[:, :3, :3], X_WP[:, :3, 3]
+        coarse = np.einsum("nij,mj->nmi", R, self._palm_coarse) + t[:, None]
+        d_coarse = sdf.distance(coarse)  # (N, Mc)
+        need = d_coarse <= self._palm_cover_radius + tol
+        best = np.full(n, np.inf)
+        best_point = coarse[np.arange(n), np.argmin(d_coarse, axis=1)]
+        lower = d_coarse.min(axis=1) - self._palm_cover_radius
+        rows, parents = np.nonzero(need)
+        if len(rows):
+            counts = self._palm_children_counts[parents]
+            pair_row = np.repeat(rows, counts)
+            starts = np.cumsum(counts) - counts
+            child = self._palm_children[np.repeat(self._palm_children_starts[parents], counts)
+                                        + np.arange(counts.sum()) - np.repeat(starts, counts)]
+            p = np.einsum("kij,kj->ki", R[pair_row], self.palm_samples[child]) + t[pair_row]
+            d = sdf.distance(p)
+            order = np.lexsort((d, pair_row))
+            first_of_row = np.concatenate([[True], pair_row[order][1:] != pair_row[order][:-1]])
+            winners = order[first_of_row]
+            best[pair_row[winners]] = d[winners]
+            best_point[pair_row[winners]] = p[winners]
+        # Rows with no fine sample evaluated are farther than the cover radius: keep a
+        # lower bound that is > tol (no contact, no collision).
+        best = np.where(np.isfinite(best), best, np.maximum(lower, 2 * tol))
+        return best_point, best
 
 
 def _box_surface_points(centre: np.ndarray, size: np.ndarray, spacing: float) -> np.ndarray:
@@ -869,7 +975,7 @@ def default_hand() -> KinematicHand:
 
 def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
                          uncertainty: PoseUncertainty = PoseUncertainty(),
-                         model: ContactModel = ContactModel(), hand: KinematicHand | None = None,
+                         model: ContactModel = HAND_CONTACT_MODEL, hand: KinematicHand | None = None,
                          preshape="power", table_z: float | None = 0.0) -> np.ndarray:
     """Ground-truth P_G of M grasps, (M,): all M x n perturbed poses closed in one call.
 
@@ -896,7 +1002,7 @@ def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
 
 def grasp_quality_label(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
                         uncertainty: PoseUncertainty = PoseUncertainty(),
-                        model: ContactModel = ContactModel(), hand: KinematicHand | None = None,
+                        model: ContactModel = HAND_CONTACT_MODEL, hand: KinematicHand | None = None,
                         preshape="power", table_z: float | None = 0.0) -> float:
     """The paper's ground truth P_G of one grasp X_WG (4x4); success is `is_success(P_G)`."""
     X, single = _as_pose_batch(X_WG)
