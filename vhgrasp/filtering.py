@@ -42,6 +42,8 @@ __all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap"
            "approach_angles_from_down", "table_clearances"]
 
 REACHABILITY_MODES = ("map", "ik", "none")
+BOUNDARY = 2  # a reachability cell whose test poses disagree
+IK_RESTARTS = 2  # random IK seeds after the home pose (see ik_reachable)
 
 
 @dataclass(frozen=True)
@@ -51,15 +53,17 @@ class FilterConfig:
         table_margin: the open hand must stay this far above the table [m]. Default 5 mm.
         from_above: keep only approaches from above (paper, ARMAR-6 experiments). Default True.
         max_approach_angle_deg: largest angle between the approach and -z [deg]. Default 65.
-        reachability: "map" (cached `ReachabilityMap`, default), "ik" (Drake IK per
-            hypothesis, ~5-30 ms each) or "none".
+        reachability: "ik" (default: Drake IK per hypothesis that passed the other rules,
+            home seed plus 2 restarts, ~7-20 ms each, exact), "map" (the cached
+            `ReachabilityMap`: a win once its cells are on disk, e.g. for data generation
+            with objects in one table region) or "none".
     """
 
     table_z: float = 0.0
     table_margin: float = 0.005
     from_above: bool = True
     max_approach_angle_deg: float = 65.0
-    reachability: str = "map"
+    reachability: str = "ik"
 
     def __post_init__(self) -> None:
         if self.reachability not in REACHABILITY_MODES:
@@ -161,12 +165,16 @@ def _atomic_save_npz(path: Path, **arrays) -> None:
 class ReachabilityMap:
     """Arm reachability of grasp poses X_WG, memoised per grid cell and cached on disk.
 
-    A cell is (position box, approach-direction bin, roll bin); its value is whether
-    `ArmKinematics.solve` (seeded at the placement's home pose) reaches the cell's
-    centre pose. Cells are computed lazily on first query and saved atomically to
-    `<cache_dir>/reachability/<key>.npz`, the key hashing the placement, the grid and
-    the robot URDF, so later processes reuse them (a test checks the map against
-    direct IK on random poses: agreement >= 90 %).
+    A cell is (position box, approach-direction bin, roll bin). Its value comes from
+    `ik_reachable` at `samples_per_cell` poses in it (the centre and seeded random
+    ones): all reachable (1), none (0), or mixed: a BOUNDARY cell, where the query pose
+    itself goes to direct IK. Why the boundary class: ARMAR-6's wrist (Wri1 +-37 deg)
+    makes the reachable set change sharply with orientation, and a plain centre-value
+    map (4 cm, 64 directions, 8 rolls) agreed with direct IK on only 85-90 % of random
+    top grasps; interior cells are answered by the map alone. Cells are computed lazily
+    on first query and saved atomically to `<cache_dir>/reachability/<key>.npz`, the key
+    hashing the placement, the grid, the sampling and the robot URDFs, so later
+    processes reuse them (a test checks the map against direct IK on random poses).
 
     Args:
         placement: where the robot stands.
@@ -174,21 +182,29 @@ class ReachabilityMap:
         cache_path: the .npz file (default under `paths.cache_dir()`); None with
             `persistent=False` keeps the map in memory only.
         persistent: read and write the disk cache.
+        kinematics: an `ArmKinematics` to reuse (default: built for `placement` on first IK).
+        samples_per_cell: IK test poses per cell (>= 1; 1 = centre only, no boundary class).
+        ik_restarts: random IK restarts after the home seed (`ik_reachable`).
     """
 
     def __init__(self, placement: RobotPlacement | None = None, grid: ReachabilityGrid = ReachabilityGrid(),
                  cache_path: Path | str | None = None, persistent: bool = True,
-                 kinematics: ArmKinematics | None = None):
+                 kinematics: ArmKinematics | None = None, samples_per_cell: int = 4,
+                 ik_restarts: int = IK_RESTARTS):
         self.placement = placement or RobotPlacement()
         self.grid = grid
         self._kinematics = kinematics
         self.directions = fibonacci_sphere(grid.num_directions)
-        self._direction_tree = None
         self._y_reference = _reference_y(self.directions)
+        self.samples_per_cell = int(samples_per_cell)
+        self.ik_restarts = int(ik_restarts)
+        if self.samples_per_cell < 1 or self.ik_restarts < 0:
+            raise ValueError("samples_per_cell must be >= 1 and ik_restarts >= 0")
         self.persistent = persistent
         self.cache_path = Path(cache_path) if cache_path else cache_dir() / "reachability" / f"{self.key()}.npz"
-        self._values: dict[int, bool] = {}
+        self._values: dict[int, int] = {}
         self.ik_calls = 0
+        self.boundary_queries = 0
         if persistent and self.cache_path.is_file():
             self._values.update(self._read(self.cache_path))
 
@@ -198,14 +214,15 @@ class ReachabilityMap:
         description = json.dumps({"placement": asdict(self.placement), "grid": asdict(self.grid),
                                   "urdf": hashlib.sha256(armar6.robot_urdf().encode()).hexdigest(),
                                   "hand": hashlib.sha256(armar6.hand_urdf().encode()).hexdigest(),
-                                  "version": 1}, sort_keys=True)
+                                  "samples_per_cell": self.samples_per_cell, "ik_restarts": self.ik_restarts,
+                                  "version": 2}, sort_keys=True)
         return hashlib.sha256(description.encode()).hexdigest()[:20]
 
     @staticmethod
-    def _read(path: Path) -> dict[int, bool]:
+    def _read(path: Path) -> dict[int, int]:
         try:
             with np.load(path) as data:
-                return dict(zip(data["cells"].tolist(), data["reachable"].astype(bool).tolist()))
+                return dict(zip(data["cells"].tolist(), data["reachable"].astype(int).tolist()))
         except (OSError, KeyError, ValueError):
             return {}  # a damaged cache is recomputed, not trusted
 
@@ -266,28 +283,73 @@ class ReachabilityMap:
         X[:3, 0], X[:3, 1], X[:3, 2], X[:3, 3] = np.cross(y, z), y, z, p
         return X
 
+    def cell_samples(self, cell: int) -> np.ndarray:
+        """The cell's test poses: its centre, then random poses inside it (seeded by the cell id)."""
+        centre = self.cell_pose(cell)
+        samples = [centre]
+        rng = np.random.default_rng(int(cell))
+        half_step = self.grid.position_step / 2
+        spread = np.sqrt(4 * np.pi / self.grid.num_directions) / 2  # ~half a direction bin [rad]
+        for _ in range(8 * self.samples_per_cell):
+            if len(samples) >= self.samples_per_cell:
+                break
+            X = centre.copy()
+            X[:3, 3] += rng.uniform(-half_step, half_step, 3)
+            axis = rng.normal(size=3)
+            angle = rng.uniform(0, spread) if self.grid.num_directions > 1 else 0.0
+            from scipy.spatial.transform import Rotation
+
+            X[:3, :3] = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix() @ centre[:3, :3]
+            roll = rng.uniform(-np.pi, np.pi) / self.grid.num_rolls
+            X[:3, :3] = X[:3, :3] @ Rotation.from_rotvec([0, 0, roll]).as_matrix()
+            if self.cells(X[None])[0] == cell:
+                samples.append(X)
+        return np.stack(samples)
+
     def _compute(self, cells: np.ndarray) -> None:
         new = [int(c) for c in np.unique(cells) if c >= 0 and int(c) not in self._values]
         for cell in new:
-            X = self.cell_pose(cell)
-            self._values[cell] = ik_reachable(self.kinematics, X) if within_reach(self.kinematics, X[None])[0] \
-                else False
-            self.ik_calls += 1
+            samples = self.cell_samples(cell)
+            near = within_reach(self.kinematics, samples)
+            results = [bool(ok) and ik_reachable(self.kinematics, X, self.ik_restarts) for X, ok in zip(samples, near)]
+            self.ik_calls += int(near.sum())
+            self._values[cell] = BOUNDARY if 0 < sum(results) < len(results) else int(results[0])
         if new:
             self.save()
 
     def reachable(self, X_WG: np.ndarray) -> np.ndarray:
-        """(N,) bool: the pose's cell is reachable (cells computed on first use)."""
+        """(N,) bool: the pose's cell is reachable; in boundary cells, direct IK decides.
+
+        Cells are computed on first use.
+        """
+        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
         cells = self.cells(X_WG)
         self._compute(cells)
-        return np.array([c >= 0 and self._values[int(c)] for c in cells], dtype=bool)
+        out = np.zeros(len(cells), bool)
+        for index, cell in enumerate(cells):
+            if cell < 0:
+                continue
+            value = self._values[int(cell)]
+            if value == BOUNDARY:
+                self.boundary_queries += 1
+                self.ik_calls += 1
+                out[index] = ik_reachable(self.kinematics, X_WG[index], self.ik_restarts)
+            else:
+                out[index] = bool(value)
+        return out
 
 
-def ik_reachable(kinematics: ArmKinematics, X_WG: np.ndarray) -> bool:
-    """Direct IK: the gcp frame reaches X_WG within the default tolerances, from the home seed."""
+def ik_reachable(kinematics: ArmKinematics, X_WG: np.ndarray, restarts: int = IK_RESTARTS) -> bool:
+    """Direct IK: the gcp frame reaches X_WG within the default tolerances.
+
+    Seeds: the home pose, then `restarts` fixed random ones (`ArmKinematics.seeds`): a
+    single seed misses some reachable poses (local minima), which made map and IK
+    disagree on ~10 % of random grasps; two restarts cost time only on failures.
+    """
     from pydrake.math import RigidTransform
 
-    return bool(kinematics.solve(RigidTransform(np.asarray(X_WG, float)), frame="gcp").success)
+    return bool(kinematics.solve(RigidTransform(np.asarray(X_WG, float)), frame="gcp",
+                                 restarts=restarts).success)
 
 
 def _shoulder_and_reach(kinematics: ArmKinematics) -> tuple[np.ndarray, float]:
