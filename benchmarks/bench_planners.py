@@ -1,0 +1,97 @@
+"""S4 planners and S5 filter speed: hypotheses per second, filter throughput.
+
+    .venv/bin/python benchmarks/bench_planners.py [--repeats 3]
+
+One line per figure, `name: value unit`, medians over repeats. Planner figures
+are end to end (distance field, skeleton and back-off included) on the
+procedural `cylinder` and `box` placed where the station puts objects.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vhgrasp.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
+from vhgrasp.objects import ObjectLibrary
+from vhgrasp.planners import (
+    MeshDistanceField,
+    OpenHandGeometry,
+    curve_skeleton,
+    plan_skeleton_grasps,
+    plan_surface_grasps,
+    stack_poses,
+)
+from vhgrasp.robot import ArmKinematics
+
+OBJECT_XY = (0.66, -0.20)
+
+
+def _median_time(function, repeats: int) -> tuple[float, object]:
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    hand = OpenHandGeometry.from_model()
+    library = ObjectLibrary()
+    all_hypotheses = []
+    for name in ("cylinder", "box"):
+        mesh = library.load(name).mesh.apply_translation([*OBJECT_XY, 0.0])
+        seconds, _ = _median_time(lambda: MeshDistanceField(mesh), args.repeats)
+        print(f"distance_field_{name}: {seconds * 1000:.0f} ms")
+        seconds, hypotheses = _median_time(lambda: plan_surface_grasps(mesh, hand_geometry=hand), args.repeats)
+        print(f"surface_planner_{name}: {len(hypotheses) / seconds:.0f} hypotheses/s "
+              f"({len(hypotheses)} in {seconds:.2f} s)")
+        all_hypotheses += hypotheses
+        seconds, _ = _median_time(lambda: curve_skeleton(mesh), args.repeats)
+        print(f"curve_skeleton_{name}: {seconds * 1000:.0f} ms")
+        seconds, hypotheses = _median_time(lambda: plan_skeleton_grasps(mesh, hand_geometry=hand), args.repeats)
+        print(f"skeleton_planner_{name}: {len(hypotheses) / seconds:.0f} hypotheses/s "
+              f"({len(hypotheses)} in {seconds:.2f} s)")
+        all_hypotheses += hypotheses
+
+    n = len(all_hypotheses)
+    geometric = FilterConfig(reachability="none")
+    seconds, (kept, _) = _median_time(lambda: filter_hypotheses(all_hypotheses, geometric, hand), args.repeats)
+    print(f"filter_direction_table: {n / seconds:.0f} hypotheses/s ({n} in {seconds * 1000:.1f} ms)")
+    reach_input = len(kept)
+    without_direction = FilterConfig(reachability="none", from_above=False)
+    seconds, _ = _median_time(lambda: filter_hypotheses(all_hypotheses, without_direction, hand), args.repeats)
+    print(f"filter_table_only: {n / seconds:.0f} hypotheses/s")
+
+    kinematics = ArmKinematics()
+    seconds, (kept_ik, report) = _median_time(
+        lambda: filter_hypotheses(all_hypotheses, FilterConfig(reachability="ik"), hand, kinematics), 1)
+    print(f"filter_with_ik: {n / seconds:.0f} hypotheses/s ({reach_input} reach IK: "
+          f"{seconds / max(reach_input, 1) * 1000:.1f} ms each; {report})")
+    with tempfile.TemporaryDirectory() as folder:
+        reach = ReachabilityMap(cache_path=Path(folder) / "map.npz", kinematics=kinematics)
+        start = time.perf_counter()
+        kept_map, _ = filter_hypotheses(all_hypotheses, FilterConfig(reachability="map"), hand, reach)
+        cold = time.perf_counter() - start
+        print(f"filter_with_map_cold: {n / cold:.0f} hypotheses/s ({reach.known_cells} cells, {reach.ik_calls} IK)")
+        warm_map = ReachabilityMap(cache_path=Path(folder) / "map.npz", kinematics=kinematics)
+        seconds, _ = _median_time(
+            lambda: filter_hypotheses(all_hypotheses, FilterConfig(reachability="map"), hand, warm_map), args.repeats)
+        print(f"filter_with_map_warm: {n / seconds:.0f} hypotheses/s "
+              f"({warm_map.boundary_queries / args.repeats:.0f} boundary-cell IK per run)")
+        same = len({id(h) for h in kept_map} & {id(h) for h in kept_ik})
+        print(f"map_vs_ik_kept_overlap: {same / max(len(kept_ik), len(kept_map), 1) * 100:.0f} %")
+    print(f"poses_checked: {len(stack_poses(all_hypotheses))} hypotheses")
+
+
+if __name__ == "__main__":
+    main()
