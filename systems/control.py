@@ -82,7 +82,7 @@ class ControllerParams:
     """
 
     period: float = 0.01
-    joint_speed: float = 0.6
+    joint_speed: float = 1.0
     min_move_time: float = 1.0
     settle_time: float = 0.3
     touch_speed: float = 0.03
@@ -115,7 +115,7 @@ class GraspTask:
     back along the approach and may go `extra_travel` past the planned pose before closing."""
 
     X_WG: np.ndarray
-    pregrasp_distance: float = 0.10
+    pregrasp_distance: float = 0.15
     extra_travel: float = 0.02
 
 
@@ -338,8 +338,9 @@ class ArmHandController(LeafSystem):
                 return False
             state.segments = expanded
             return True
-        # All tasks done: after touches only, go home with the hand open.
-        if self.tasks and all(isinstance(task, TouchTask) for task in self.tasks):
+        # All tasks done: after touches only, go home with the hand open (once).
+        going_home = task_index > len(self.tasks)
+        if not going_home and self.tasks and all(isinstance(task, TouchTask) for task in self.tasks):
             state.segments = self._moves(state.q_command, self._q_home, len(self.tasks)) or []
             return True
         state.segments = []
@@ -462,3 +463,47 @@ class ArmHandController(LeafSystem):
         # Stop where the arm is now: no further motion into the object.
         state.q_command = q_measured.copy()
         self._finish_segment(state, context, t, q_measured)
+
+
+def build_closed_loop(station, tasks: list, params: ControllerParams | None = None,
+                      keep_out: tuple = ()):
+    """A Diagram of `station` driven by an ArmHandController running `tasks`.
+
+    Args:
+        station: a built `systems.station.Station` (its diagram becomes a subsystem).
+        keep_out: extra `ObstacleBox`es the free-space moves avoid (such as the estimated
+            object's bounding box); the table is always avoided.
+    Returns: (diagram, controller).
+    """
+    from pydrake.systems.framework import DiagramBuilder
+
+    from systems.station import station_obstacles
+
+    kinematics = ArmKinematics(station.config.robot, station_obstacles(station.config) + tuple(keep_out))
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    controller = builder.AddSystem(ArmHandController(tasks, station.config.robot, params, kinematics))
+    for name in ("arm.position_command", "hand.motor_command"):
+        builder.Connect(controller.GetOutputPort(name), station.diagram.GetInputPort(name))
+    for name in ("arm.position_measured", "wrist.force_torque"):
+        builder.Connect(station.diagram.GetOutputPort(name), controller.GetInputPort(name))
+    for name in ("controller.phase", "controller.report"):
+        builder.ExportOutput(controller.GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("closed_loop")
+    return diagram, controller
+
+
+def run_until_finished(diagram, context, simulator, timeout: float, check_period: float = 0.1):
+    """Advances until the controller reports done or failed (or `timeout` s); returns the report."""
+    report_port = diagram.GetOutputPort("controller.report")
+    while context.get_time() < timeout:
+        simulator.AdvanceTo(context.get_time() + check_period)
+        report = report_port.Eval(context)
+        if report.phase in (Phase.DONE, Phase.FAILED):
+            return report
+    report = report_port.Eval(context)
+    if report.phase not in (Phase.DONE, Phase.FAILED):
+        report.failure = "timeout"
+        report.phase = Phase.FAILED
+    return report

@@ -1,0 +1,135 @@
+"""Closed loop in contact: touches and grasps driven by the wrist force sensor."""
+
+import numpy as np
+import pytest
+import trimesh
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+
+from systems.control import (
+    ControllerParams, GraspTask, Phase, TouchTask, build_closed_loop, run_until_finished,
+)
+from systems.station import StationConfig, build_station
+from systems.world import top_down_grasp
+from vhgrasp.robot import ObstacleBox
+
+
+def object_box(station) -> ObstacleBox:
+    lo, hi = station.object_mesh_in_world(station.diagram.CreateDefaultContext()).bounds
+    return ObstacleBox(tuple(hi - lo + 0.01), tuple((hi + lo) / 2))
+
+
+def hand_touches_object(station, context) -> bool:
+    results = station.diagram.GetOutputPort("plant.contact_results").Eval(station.diagram.GetMyContextFromRoot(context))
+    inspector = station.scene_graph.model_inspector()
+    object_body = station.object_body.index()
+    hand_bodies = set(station.plant.GetBodyIndices(station.hand))
+    for i in range(results.num_hydroelastic_contacts()):
+        surface = results.hydroelastic_contact_info(i).contact_surface()
+        bodies = {station.plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                  for g in (surface.id_M(), surface.id_N())}
+        if object_body in bodies and bodies & hand_bodies:
+            return True
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        bodies = {info.bodyA_index(), info.bodyB_index()}
+        if object_body in bodies and bodies & hand_bodies:
+            return True
+    return False
+
+
+@pytest.fixture(scope="module")
+def good_grasp():
+    """The top-down can grasp run by the controller, sampled every 10 ms."""
+    station = build_station(StationConfig())
+    X_WG = top_down_grasp(station, 0.6, 0.0)
+    params = ControllerParams()
+    diagram, controller = build_closed_loop(station, [GraspTask(X_WG.GetAsMatrix4())], params,
+                                            keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    simulator = Simulator(diagram, context)
+    log = []
+    while context.get_time() < 25.0:
+        simulator.AdvanceTo(context.get_time() + 0.01)
+        report = diagram.GetOutputPort("controller.report").Eval(context)
+        log.append(dict(t=context.get_time(), phase=report.phase,
+                        gcp=station.frame_pose(context, "gcp").translation(),
+                        touching=hand_touches_object(station, context),
+                        hand=controller.GetOutputPort("hand.motor_command").Eval(
+                            controller.GetMyContextFromRoot(context)).copy()))
+        if report.phase in (Phase.DONE, Phase.FAILED):
+            break
+    z0 = station.X_WO_initial.translation()[2]
+    return dict(station=station, context=context, report=report, log=log, params=params,
+                lift=station.object_pose(context).translation()[2] - z0)
+
+
+def test_good_grasp_lifts_and_holds_the_can(good_grasp):
+    report = good_grasp["report"]
+    assert report.succeeded, f"failed: {report.failure}"
+    assert good_grasp["lift"] > 0.10, "the can should be 10 cm or more above the table after the hold"
+    can_weight = good_grasp["station"].plant.CalcTotalMass(
+        good_grasp["station"].plant_context(good_grasp["context"]),
+        [good_grasp["station"].object_body.model_instance()]) * 9.81
+    assert report.held_load == pytest.approx(can_weight, rel=0.3)
+
+
+def test_approach_stops_within_5_mm_after_first_contact(good_grasp):
+    log = good_grasp["log"]
+    first = next(i for i, s in enumerate(log) if s["phase"] in (Phase.APPROACH, Phase.CLOSE) and s["touching"])
+    # Where the hand is when the fingers start closing, 0.3 s after the stop.
+    closing = [s for s in log if s["phase"] == Phase.CLOSE]
+    assert closing, "the hand never started closing"
+    settled = min(closing, key=lambda s: abs(s["t"] - (closing[0]["t"] + 0.3)))
+    motion = np.linalg.norm(settled["gcp"] - log[first]["gcp"])
+    assert motion < 0.005, f"the hand moved {motion * 1000:.1f} mm after the first contact"
+
+
+def test_only_the_force_threshold_triggers_closing(good_grasp):
+    log = good_grasp["log"]
+    approach = [s for s in log if s["phase"] == Phase.APPROACH]
+    assert approach and all(np.all(s["hand"] == 0.0) for s in approach), "no closing while approaching"
+    events = good_grasp["report"].events
+    trigger = next(e for e in events if e.phase == Phase.APPROACH and "force" in e.note)
+    close = next(e for e in events if e.phase == Phase.CLOSE)
+    assert close.time == pytest.approx(trigger.time)
+    # ... before the planned distance was used up: the planned pose is 2 cm past the stop at most.
+    assert "used up" not in " ".join(e.note for e in events)
+
+
+def test_grasp_beside_the_object_is_reported_as_slipped():
+    station = build_station(StationConfig())
+    X_WG = top_down_grasp(station, 0.6, 0.0)
+    beside = RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, -0.12, 0.0])
+    diagram, _ = build_closed_loop(station, [GraspTask(beside.GetAsMatrix4())], keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=25.0)
+    assert report.phase == Phase.FAILED and report.failure == "object slipped"
+    assert not report.succeeded
+
+
+@pytest.mark.parametrize("start, direction", [((0.66, -0.30, 0.05), (0.0, 1.0, 0.0)),
+                                              ((0.66, -0.20, 0.16), (0.0, 0.0, -1.0))])
+def test_touch_finds_the_surface_without_moving_the_object(start, direction):
+    station = build_station(StationConfig())
+    diagram, _ = build_closed_loop(station, [TouchTask(np.array(start), np.array(direction))],
+                                   keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    assert report.succeeded, report.failure
+    assert report.touch_results == ["contact"]
+    truth = station.grasp_object.mesh.copy().apply_transform(station.X_WO_initial.GetAsMatrix4())
+    _, distance, _ = trimesh.proximity.closest_point(truth, np.array(report.contacts))
+    assert distance[0] < 0.005, f"contact {distance[0] * 1000:.1f} mm from the true surface"
+    moved = np.linalg.norm(station.object_pose(context).translation() - station.X_WO_initial.translation())
+    assert moved < 0.01
+
+
+def test_unreachable_grasp_fails_with_that_reason():
+    station = build_station(StationConfig())
+    X_WG = top_down_grasp(station, 0.6, 0.0)
+    far = RigidTransform(X_WG.rotation(), [1.8, 0.6, 0.1])  # 1.9 m from the shoulder
+    diagram, _ = build_closed_loop(station, [GraspTask(far.GetAsMatrix4())])
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=5.0)
+    assert report.failure == "unreachable"
