@@ -69,6 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
 from vhgrasp import armar6
@@ -251,9 +252,11 @@ class ObjectSdf:
                 (default 15 mm; beyond it the distance to the bounding box is used).
             cache: reuse the grid of an identical mesh built before in this process.
 
-        Distances to the surface are exact point-triangle distances to the faces of
-        the nearest surface samples; inside/outside comes from ray parity along z
-        through every grid column (one ray per column, not per node).
+        Within 5 grid steps of the surface the distances are exact point-triangle
+        distances (to the faces of the nearest surface samples); farther out they are
+        interpolated from a 2x coarser grid (within ~1 mm; they only size the closing
+        steps). Inside/outside comes from ray parity along z through every grid
+        column (one ray per column, not per node).
         """
         if not isinstance(mesh, trimesh.Trimesh):
             raise MeshError(f"from_mesh needs a trimesh.Trimesh, got {type(mesh).__name__}")
@@ -294,15 +297,30 @@ class ObjectSdf:
         nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         triangles = vertices[faces]
 
-        # Unsigned distance: exact distances to the faces of the nearest surface samples.
+        # Unsigned distance. In a band around the surface, where contacts are decided:
+        # exact point-triangle distances to the faces of the four nearest surface samples.
+        # Farther out (it only sizes the closing steps): the distance to the nearest
+        # sample on a 2x coarser grid, interpolated (within ~1 mm) (a KD query far from every sample is
+        # slow, and the field is 1-Lipschitz, so a coarse grid of it is accurate).
         samples, sample_faces = _surface_samples(triangles, spacing / 2)
         tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-        _, nearest = tree.query(nodes, k=4, workers=1)
-        candidates = sample_faces[nearest]  # (M, 4)
-        tri = triangles[candidates]  # (M, 4, 3, 3)
-        closest = _closest_points_on_triangles(nodes[:, None, :], tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])
-        distances = np.linalg.norm(nodes[:, None, :] - closest, axis=-1)
-        unsigned = distances.min(axis=1)
+        band_width = 5 * spacing
+        near_sample, _ = tree.query(nodes, k=1, distance_upper_bound=band_width, workers=1)
+        band = np.flatnonzero(np.isfinite(near_sample))
+        unsigned = np.empty(len(nodes))
+        far = np.flatnonzero(~np.isfinite(near_sample))
+        if len(far):
+            coarse_index = [np.unique(np.r_[np.arange(0, n, 2), n - 1]) for n in shape]
+            coarse_axes = [axes[i][coarse_index[i]] for i in range(3)]
+            coarse_nodes = np.stack(np.meshgrid(*coarse_axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            coarse, _ = tree.query(coarse_nodes, k=1, workers=1)
+            interpolate = RegularGridInterpolator(coarse_axes, coarse.reshape([len(a) for a in coarse_axes]))
+            unsigned[far] = np.maximum(interpolate(nodes[far]), band_width)
+        _, nearest = tree.query(nodes[band], k=4, workers=1)
+        tri = triangles[sample_faces[nearest]]  # (B, 4, 3, 3)
+        band_nodes = nodes[band][:, None, :]
+        closest = _closest_points_on_triangles(band_nodes, tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])
+        unsigned[band] = np.linalg.norm(band_nodes - closest, axis=-1).min(axis=1)
 
         inside = _inside_by_column_parity(triangles, origin, spacing, shape)
         values = np.where(inside.reshape(-1), -unsigned, unsigned).reshape(shape)
