@@ -311,12 +311,54 @@ def test_model_hand_points_agree_with_the_kinematic_hand(hand_geometry):
 
 
 @pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
+def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, surface_hypotheses,
+                                                                      skeleton_hypotheses):
+    from vhgrasp.hand import KinematicHand, ObjectSdf
+
+    hand = KinematicHand()
+    for name, mesh in meshes.items():
+        sdf = ObjectSdf.from_mesh(mesh)
+        for hypotheses in (surface_hypotheses[name], skeleton_hypotheses[name]):
+            result = hand.close(stack_poses(hypotheses), sdf, table_z=None)
+            # Two distance grids and two samplings of the same shapes: ~1 % borderline cases.
+            assert result.initial_object_collision.mean() <= 0.03
+
+
+@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
+def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, hand_geometry, surface_hypotheses,
+                                                                    skeleton_hypotheses):
+    """The can's S4 hypotheses that S5 passes (from above, clear of the table), on the true mesh."""
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+
+    sdf = ObjectSdf.from_mesh(meshes["cylinder"])
+    for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
+        kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"), hand_geometry)
+        assert len(kept) >= 5
+        labels = grasp_quality_labels(stack_poses(kept), sdf, np.random.default_rng(0), table_z=0.0)
+        assert (labels >= 0.8).mean() >= 0.3, hypotheses[0].planner
+
+
+@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
+def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
+    """Across-segment power grasps work when the part fits the hand (2 cm radius, no table)."""
+    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+
+    rod = trimesh.creation.cylinder(radius=0.02, height=0.12, sections=48).apply_translation([0, 0, 0.06])
+    hypotheses = [h for h in plan_skeleton_grasps(rod, hand_geometry=hand_geometry) if h.metadata["kind"] == "across"]
+    labels = grasp_quality_labels(stack_poses(hypotheses), ObjectSdf.from_mesh(rod), np.random.default_rng(0),
+                                  table_z=None)
+    assert (labels >= 0.8).mean() >= 0.3
+
+
+@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 @pytest.mark.xfail(strict=False, reason=(
-    "with the kinematic hand as it stands, almost no pose on the 3.38 cm-radius `cylinder` reaches "
-    "P_G >= 0.8: a scan of 202 hand-placed top, rim and side grasps found 0 with the table and 3 "
-    "without (the can is at the limit of the open hand's aperture between thumb and fingers)"))
+    "unfiltered, most of the can's hypotheses approach from the side or below, and the open ARMAR-6 hand "
+    "(12 cm wide palm) then cuts the table or cannot wrap the 3.38 cm radius: measured 6 % (surface) and "
+    "5 % (skeleton) succeed with the table, 29 % and 10 % without it; S5 keeps those from above (43 % and "
+    "75 % succeed, the test above)"))
 @pytest.mark.slow
-def test_at_least_30_percent_of_can_hypotheses_succeed(meshes, surface_hypotheses, skeleton_hypotheses):
+def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypotheses, skeleton_hypotheses):
     from vhgrasp.hand import ObjectSdf, grasp_quality_labels
 
     sdf = ObjectSdf.from_mesh(meshes["cylinder"])

@@ -34,7 +34,8 @@ with d the local principal axis (PCA of the segment's nodes within
 fingers, which curl in G's x-z plane and wrap it) and the approach G's z at
 `num_approach_angles` angles perpendicular to d. The GCP starts on the
 skeleton point and backs off along -approach until the open hand is free of
-collision, as in the surface planner. At leaf nodes, end grasps approach
+collision, as in the surface planner (by default the start is moved out along
+the approach ray to the surface first, `start_at_surface`). At leaf nodes, end grasps approach
 along the segment (the cap of a can from above). Segments thicker than
 `max_radius` (the hand cannot wrap them) are skipped.
 """
@@ -80,8 +81,9 @@ class SkeletonConfig:
             one-rings (the skeleton) hold while the Laplacian weight still grows. Default 1e6.
         node_spacing: cluster spacing of skeleton nodes [m]; None: 1/12 of the bounding
             box diagonal, at least 5 mm. Default None.
-        min_branch_length: leaf branches shorter than this are pruned [m]; None: the
-            node spacing times 1.5. Default None.
+        min_branch_length: leaf branches shorter than this are pruned [m]; None: three
+            node spacings (removes the corner spurs of a box, keeps a drill's handle).
+            Default None.
     """
 
     remesh_pitch: float | None = None
@@ -291,7 +293,7 @@ def curve_skeleton(mesh: trimesh.Trimesh, config: SkeletonConfig = SkeletonConfi
     diagonal = float(np.linalg.norm(mesh.extents))
     pitch = config.remesh_pitch or float(np.clip(diagonal / 30, 0.003, 0.01))
     spacing = config.node_spacing or max(diagonal / 12, 0.005)
-    min_branch = config.min_branch_length if config.min_branch_length is not None else 1.5 * spacing
+    min_branch = config.min_branch_length if config.min_branch_length is not None else 3.0 * spacing
     remeshed = _isotropic_remesh(mesh, pitch)
     original = np.asarray(remeshed.vertices, float)
     faces = np.asarray(remeshed.faces)
@@ -343,6 +345,10 @@ class SkeletonPlannerConfig:
             Default 2 cm.
         max_radius: segments locally thicker than this are not grasped across [m] (the
             ARMAR-6 hand wraps up to about 5 cm). Default 0.06.
+        start_at_surface: start the back-off with the GCP where the approach ray through the
+            skeleton point enters the surface (True, default), or on the skeleton point
+            (False). With the ARMAR-6 hand the GCP on the surface is where power grasps
+            close well: a can's across-grasps started on the axis all had P_G < 0.8.
         back_off_step, max_back_off, clearance, distance_resolution: as in
             `SurfacePlannerConfig` (5 mm, 0.15 m, 3 mm, 4 mm).
     """
@@ -355,6 +361,7 @@ class SkeletonPlannerConfig:
     num_end_rolls: int = 8
     axis_window: float = 0.02
     max_radius: float = 0.06
+    start_at_surface: bool = True
     back_off_step: float = 0.005
     max_back_off: float = 0.15
     clearance: float = 0.003
@@ -396,6 +403,23 @@ def _positions_along(polyline: np.ndarray, step: float) -> tuple[np.ndarray, np.
     return points, arcs
 
 
+def _surface_exit_distances(distance_field, points: np.ndarray, directions: np.ndarray,
+                            max_iterations: int = 100) -> np.ndarray:
+    """Distance from inside points along unit directions to where the ray leaves the object.
+
+    Sphere tracing on the signed distance: inside, a step of |d| cannot cross the
+    surface (the ball of radius |d| is inside), so the march stops at the exit point.
+    """
+    t = np.zeros(len(points))
+    for _ in range(max_iterations):
+        d = distance_field(points + t[:, None] * directions)
+        inside = d < 0
+        if not inside.any():
+            break
+        t[inside] += np.maximum(-d[inside], 5e-4)
+    return t
+
+
 def plan_skeleton_grasps(
     mesh: trimesh.Trimesh,
     config: SkeletonPlannerConfig = SkeletonPlannerConfig(),
@@ -413,7 +437,8 @@ def plan_skeleton_grasps(
         skeleton: a precomputed `curve_skeleton(mesh)` (default: computed here).
     Returns:
         Hypotheses (planner "skeleton", preshape "power"); metadata: segment (index),
-        skeleton_point, axis, local_radius, kind ("across" or "end"), back_off [m].
+        skeleton_point, axis, local_radius, kind ("across" or "end"), back_off [m] (from
+        the skeleton point, the way out to the surface included).
     """
     mesh = validate_mesh(mesh)
     hand_geometry = hand_geometry or OpenHandGeometry.from_model()
@@ -468,11 +493,15 @@ def plan_skeleton_grasps(
                                      "roll": float(roll)})
     if not starts:
         return []
+    starts = np.stack(starts)
+    exit_distance = np.zeros(len(starts))
+    if config.start_at_surface:
+        exit_distance = _surface_exit_distances(distance_field, starts[:, :3, 3], -starts[:, :3, 2])
+        starts[:, :3, 3] -= exit_distance[:, None] * starts[:, :3, 2]
     in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
-    poses, distances, free = back_off_until_free(np.stack(starts), in_collision, config.back_off_step,
-                                                 config.max_back_off)
+    poses, distances, free = back_off_until_free(starts, in_collision, config.back_off_step, config.max_back_off)
     hypotheses = []
     for index in np.flatnonzero(free):
-        info = dict(metadata[index], back_off=float(distances[index]))
+        info = dict(metadata[index], back_off=float(distances[index] + exit_distance[index]))
         hypotheses.append(GraspHypothesis(poses[index], preshape="power", planner="skeleton", metadata=info))
     return hypotheses
