@@ -365,3 +365,19 @@ def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypot
     for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
         labels = grasp_quality_labels(stack_poses(hypotheses), sdf, np.random.default_rng(0))
         assert (labels >= 0.8).mean() >= 0.3
+
+
+@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
+def test_planners_can_back_off_with_the_kinematic_hand_and_its_sdf(meshes):
+    from vhgrasp.hand import KinematicHand, ObjectSdf
+
+    hand = KinematicHand()
+    geometry = OpenHandGeometry.from_hand(hand)
+    sdf = ObjectSdf.from_mesh(meshes["cylinder"])
+    config = SurfacePlannerConfig(num_points=16, num_rolls=4)
+    hypotheses = plan_surface_grasps(meshes["cylinder"], config, geometry, sdf.distance)
+    hypotheses += plan_skeleton_grasps(meshes["cylinder"], SkeletonPlannerConfig(num_approach_angles=4),
+                                       geometry, sdf.distance)
+    assert len(hypotheses) >= 50
+    result = hand.close(stack_poses(hypotheses), sdf, table_z=None)
+    assert not result.initial_object_collision.any()  # the same points and distances: exact agreement

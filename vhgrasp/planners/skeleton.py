@@ -32,12 +32,17 @@ Power grasps across a segment: at positions spaced `position_step` along it,
 with d the local principal axis (PCA of the segment's nodes within
 `axis_window` of the position), G's y = +-d (so the segment lies across the
 fingers, which curl in G's x-z plane and wrap it) and the approach G's z at
-`num_approach_angles` angles perpendicular to d. The GCP starts on the
-skeleton point and backs off along -approach until the open hand is free of
-collision, as in the surface planner (by default the start is moved out along
-the approach ray to the surface first, `start_at_surface`). At leaf nodes, end grasps approach
-along the segment (the cap of a can from above). Segments thicker than
-`max_radius` (the hand cannot wrap them) are skipped.
+`num_approach_angles` angles perpendicular to d. The GCP starts where the
+approach ray through the skeleton point leaves the surface (`start_at_surface`;
+sphere tracing on the distance field) and backs off along -approach until the
+open hand is free of collision, as in the surface planner. At leaf nodes, end
+grasps approach along the segment (the cap of a can from above). Segments
+locally thicker than `max_radius` are skipped.
+
+Measured with `vhgrasp.hand` (P_G >= 0.8, no table): across grasps succeed
+45 % on a 2 cm-radius rod, 21 % at 2.5 cm, 0 % at 3 cm (the open hand's
+aperture between thumb and fingers); end grasps on the 3.38 cm `cylinder` 69 %.
+Starting on the skeleton point instead gave 5 % on the rod.
 """
 
 from __future__ import annotations
