@@ -276,3 +276,22 @@ def test_centred_top_down_can_grasp_succeeds_and_beside_it_fails(hand, can_sdf):
     rng = np.random.default_rng(5)
     one_by_one = [grasp_quality_label(X, can_sdf, rng) for X in (X_WG, beside)]
     assert np.allclose(labels, one_by_one)
+
+
+def test_sdf_of_a_real_mesh_has_the_right_sign():
+    from vhgrasp.paths import shared_objects_dir
+
+    folder = shared_objects_dir()
+    if folder is None:
+        pytest.skip("no ../shared/objects")
+    library = ObjectLibrary(folder)
+    real = [name for name in library.names() if name.startswith("cob-")]
+    if not real:
+        pytest.skip("no real meshes in the folder")
+    mesh = library.load(real[0]).mesh  # the folder's meshes are closed (ObjectLibrary checks)
+    sdf = ObjectSdf.from_mesh(mesh)
+    points = np.random.default_rng(0).uniform(mesh.bounds[0], mesh.bounds[1], size=(2000, 3))
+    d = sdf.distance(points)
+    clear = np.abs(d) > 1e-3  # away from the surface, where interpolation decides the sign
+    assert clear.sum() > 1000
+    assert np.array_equal(d[clear] < 0, mesh.contains(points[clear]))
