@@ -378,11 +378,23 @@ def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field: Callab
 
     With table_z, hand points below table_z + clearance also count as collisions.
     """
-    def in_collision(X_WG: np.ndarray) -> np.ndarray:
-        points = hand_geometry.in_world(X_WG)
+    coarse = OpenHandGeometry(hand_geometry.points_G[::8])
+
+    def hits(geometry: OpenHandGeometry, X: np.ndarray) -> np.ndarray:
+        points = geometry.in_world(X)
         hit = (distance_field(points) < clearance).any(axis=1)
         if table_z is not None:
             hit |= (points[..., 2] < table_z + clearance).any(axis=1)
+        return hit
+
+    def in_collision(X_WG: np.ndarray) -> np.ndarray:
+        # Every 8th point first: a pose that collides there collides; only the others
+        # need all points (most back-off trials collide, so this saves most lookups).
+        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+        hit = hits(coarse, X_WG)
+        rest = np.flatnonzero(~hit)
+        if len(rest):
+            hit[rest] = hits(hand_geometry, X_WG[rest])
         return hit
     return in_collision
 
