@@ -10,6 +10,7 @@ controller touches in contact simulation); the GPIS takes the contacts; the
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,62 @@ def camera_view(station: Station, context) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass
+class Observation:
+    """What S1..S3 make of one object on the table: the model the planners and the scorer use."""
+
+    config: StationConfig
+    truth: trimesh.Trimesh  # the true surface, world frame (for ground truth only)
+    camera_position: np.ndarray
+    surface: ObservedSurface  # S1
+    touches: list  # S2: the TouchCandidates tried
+    contacts: np.ndarray  # (K, 3) contacts of the touches that met the object
+    gpis: Gpis  # S3 with all contacts
+    gpis_camera_only: Gpis
+    timings: dict = field(default_factory=dict)
+
+
+def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
+            exploration: ExplorationParams | None = None, settle_time: float = 0.5) -> Observation:
+    """S1..S3 for the station's object: camera view, `touches` touches, GPIS.
+
+    Each touch's contact is where the middle fingertip, moving from the touch's start along
+    its direction, meets the true mesh (the closed-loop touch is `systems.control.TouchTask`).
+    """
+    if touches < 0:
+        raise ValueError(f"touches must be >= 0, got {touches}")
+    timings = {}
+    start = time.perf_counter()
+    station = build_station(config)
+    context = settle(station, settle_time)
+    cloud, camera_position = camera_view(station, context)
+    truth = station.object_mesh_in_world(context)
+    timings["station + render"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    params = dataclasses.replace(perception_params_for(config), seed=seed)
+    surface = observe_surface(cloud, camera_position, params)
+    timings["S1 perception"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    gpis_config = gpis_config or GpisConfig()
+    camera_only = Gpis.from_observed_surface(surface, config=gpis_config)
+    timings["S3 fit (camera)"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    gpis, contacts = camera_only, []
+    planned = plan_touches(camera_only, camera_position, touches, exploration or ExplorationParams())
+    for touch in planned:
+        contact = simulate_touch(truth, touch)
+        if contact is not None:
+            contacts.append(contact)
+            gpis = gpis.add_contacts(contact[None, :])
+    timings["S2 touches + refit"] = time.perf_counter() - start
+    return Observation(config=config, truth=truth, camera_position=camera_position, surface=surface,
+                       touches=planned, contacts=np.array(contacts).reshape(-1, 3), gpis=gpis,
+                       gpis_camera_only=camera_only, timings=timings)
+
+
+@dataclass
 class Reconstruction:
     surface: ObservedSurface
     gpis: Gpis
@@ -69,43 +126,15 @@ class Reconstruction:
 
 def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
                 mesh_resolution: int = 64) -> Reconstruction:
-    if touches < 0:
-        raise ValueError(f"touches must be >= 0, got {touches}")
-    timings = {}
+    observation = observe(config, touches, seed, gpis_config)
     start = time.perf_counter()
-    station = build_station(config)
-    context = settle(station)
-    cloud, camera_position = camera_view(station, context)
-    truth = station.object_mesh_in_world(context)
-    timings["station + render"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    params = perception_params_for(config)
-    params = PerceptionParams(**{**params.__dict__, "seed": seed})
-    surface = observe_surface(cloud, camera_position, params)
-    timings["S1 perception"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    gpis_config = gpis_config or GpisConfig()
-    gpis = Gpis.from_observed_surface(surface, config=gpis_config)
-    camera_only = gpis.surface_mesh(mesh_resolution)
-    timings["S3 fit (camera)"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    contacts = []
-    for touch in plan_touches(gpis, camera_position, touches, ExplorationParams()):
-        contact = simulate_touch(truth, touch)
-        if contact is not None:
-            contacts.append(contact)
-            gpis = gpis.add_contacts(contact[None, :])
-    timings["S2 touches + refit"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    estimate = gpis.surface_mesh(mesh_resolution) if contacts else camera_only
-    timings["marching cubes"] = time.perf_counter() - start
-    return Reconstruction(surface=surface, gpis=gpis, contacts=np.array(contacts).reshape(-1, 3), truth=truth,
-                          estimate=estimate, chamfer=chamfer_distance(estimate, truth),
-                          chamfer_without_touches=chamfer_distance(camera_only, truth), timings=timings)
+    camera_only = observation.gpis_camera_only.surface_mesh(mesh_resolution)
+    estimate = observation.gpis.surface_mesh(mesh_resolution) if len(observation.contacts) else camera_only
+    timings = dict(observation.timings, **{"marching cubes": time.perf_counter() - start})
+    return Reconstruction(surface=observation.surface, gpis=observation.gpis, contacts=observation.contacts,
+                          truth=observation.truth, estimate=estimate,
+                          chamfer=chamfer_distance(estimate, observation.truth),
+                          chamfer_without_touches=chamfer_distance(camera_only, observation.truth), timings=timings)
 
 
 def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[str, Path]:
