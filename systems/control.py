@@ -120,6 +120,15 @@ class GraspTask:
 
 
 @dataclass
+class TaskPlan:
+    """Tasks handed to the controller through its `controller.tasks` input. A plan with a new
+    `plan_id` starts once the controller has finished the previous one (phase done)."""
+
+    plan_id: int = 0
+    tasks: list = field(default_factory=list)
+
+
+@dataclass
 class ControllerEvent:
     time: float
     phase: Phase
@@ -131,6 +140,7 @@ class ControllerReport:
     """What the controller did: the phase log, touch contacts, and how the tasks ended."""
 
     phase: Phase = Phase.IDLE
+    plan_id: int = 0  # the plan the phase belongs to
     events: list[ControllerEvent] = field(default_factory=list)
     contacts: list[np.ndarray] = field(default_factory=list)  # fingertip at each touch's contact
     touch_results: list[str] = field(default_factory=list)  # "contact" / "no contact" / "unreachable"
@@ -172,17 +182,23 @@ class _State:
     touch_travel: float = 0.0  # how far the last touch went: its retract goes back as far
     report: ControllerReport = field(default_factory=ControllerReport)
     started: bool = False
+    tasks: list = field(default_factory=list)
 
 
 class ArmHandController(LeafSystem):
     """Runs `tasks` (TouchTask / GraspTask) in order, then goes home (after touches) or holds.
 
-    Inputs: arm.position_measured (8), wrist.force_torque (6: torque, force on the arm, palm frame).
+    With `tasks=None` the tasks come through the abstract input `controller.tasks` (a TaskPlan):
+    the controller holds still until a plan arrives, runs it, and takes the next plan (a new
+    plan_id) once done. A failed plan ends the controller's work (phase failed).
+
+    Inputs: arm.position_measured (8), wrist.force_torque (6: torque, force on the arm, palm frame),
+            controller.tasks (only with tasks=None).
     Outputs: arm.position_command (8), hand.motor_command (2), controller.phase (1),
              controller.report (abstract ControllerReport).
     """
 
-    def __init__(self, tasks: list, placement: RobotPlacement | None = None,
+    def __init__(self, tasks: list | None, placement: RobotPlacement | None = None,
                  params: ControllerParams | None = None, kinematics: ArmKinematics | None = None):
         super().__init__()
         self.set_name("arm_hand_controller")
@@ -192,11 +208,13 @@ class ArmHandController(LeafSystem):
         if not self.kinematics.obstacles:
             raise ValueError("ArmHandController needs kinematics that know the table: "
                              "ArmKinematics(placement, obstacles=station_obstacles(config))")
-        self.tasks = list(tasks)
         self._q_home = np.asarray(self.placement.arm_home, float)
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
-        initial = _State(q_command=self._q_home.copy(), hand_command=np.zeros(2), segments=[])
+        self._plan_port = (self.DeclareAbstractInputPort("controller.tasks", AbstractValue.Make(TaskPlan()))
+                           if tasks is None else None)
+        initial = _State(q_command=self._q_home.copy(), hand_command=np.zeros(2), segments=[],
+                         tasks=list(tasks or []))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.params.period, 0.0, self._update)
         state_only = {self.all_state_ticket()}
@@ -325,8 +343,9 @@ class ArmHandController(LeafSystem):
 
     def _next_task(self, state: _State, t: float, task_index: int) -> bool:
         """Queue the segments of the tasks from `task_index` on; False when one cannot start."""
-        while task_index < len(self.tasks):
-            task = self.tasks[task_index]
+        tasks = state.tasks
+        while task_index < len(tasks):
+            task = tasks[task_index]
             expanded = self._expand(task, task_index, state.q_command)
             if isinstance(expanded, str):
                 if isinstance(task, TouchTask):  # a touch that cannot be made is skipped, and said so
@@ -339,9 +358,9 @@ class ArmHandController(LeafSystem):
             state.segments = expanded
             return True
         # All tasks done: after touches only, go home with the hand open (once).
-        going_home = task_index > len(self.tasks)
-        if not going_home and self.tasks and all(isinstance(task, TouchTask) for task in self.tasks):
-            state.segments = self._moves(state.q_command, self._q_home, len(self.tasks)) or []
+        going_home = task_index > len(tasks)
+        if not going_home and tasks and all(isinstance(task, TouchTask) for task in tasks):
+            state.segments = self._moves(state.q_command, self._q_home, len(tasks)) or []
             return True
         state.segments = []
         return True
@@ -355,12 +374,25 @@ class ArmHandController(LeafSystem):
             state.started = True
             state.q_command = q_measured.copy()
             state.segment_start = t
-            if not self._next_task(state, t, 0):
+            if self._plan_port is None and not self._start_tasks(state, t, q_measured):
                 discrete_state.get_mutable_abstract_state(self._state_index).set_value(state)
                 return
-            self._begin(state, t, q_measured)
+        if self._plan_port is not None and state.report.phase in (Phase.IDLE, Phase.DONE):
+            plan = self._plan_port.Eval(context)
+            if plan.plan_id != state.report.plan_id and plan.tasks:
+                state.tasks = list(plan.tasks)
+                state.report.plan_id = plan.plan_id
+                if not self._start_tasks(state, t, q_measured):
+                    discrete_state.get_mutable_abstract_state(self._state_index).set_value(state)
+                    return
         self._step(state, context, t, q_measured)
         discrete_state.get_mutable_abstract_state(self._state_index).set_value(state)
+
+    def _start_tasks(self, state: _State, t: float, q_measured) -> bool:
+        if not self._next_task(state, t, 0):
+            return False
+        self._begin(state, t, q_measured)
+        return True
 
     def _begin(self, state: _State, t: float, q_measured):
         state.segment_start = t
@@ -368,7 +400,7 @@ class ArmHandController(LeafSystem):
         state.travelled = 0.0
         if state.segments:
             self._log(state, t, state.segments[0].phase)
-        elif state.report.phase not in (Phase.FAILED,):
+        elif state.report.phase != Phase.FAILED:
             self._log(state, t, Phase.DONE)
 
     def _finish_segment(self, state: _State, context, t: float, q_measured):
