@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from vhgrasp.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
+from vhgrasp.hand import ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import (
-    MeshDistanceField,
     OpenHandGeometry,
     curve_skeleton,
     plan_skeleton_grasps,
@@ -50,7 +50,8 @@ def main() -> None:
     all_hypotheses = []
     for name in ("cylinder", "box"):
         mesh = library.load(name).mesh.apply_translation([*OBJECT_XY, 0.0])
-        seconds, _ = _median_time(lambda: MeshDistanceField(mesh), args.repeats)
+        # cache=False: the build itself (planners reuse the cached grid of a mesh).
+        seconds, _ = _median_time(lambda: ObjectSdf.from_mesh(mesh, spacing=0.004, cache=False), args.repeats)
         print(f"distance_field_{name}: {seconds * 1000:.0f} ms")
         seconds, hypotheses = _median_time(lambda: plan_surface_grasps(mesh, hand_geometry=hand), args.repeats)
         print(f"surface_planner_{name}: {len(hypotheses) / seconds:.0f} hypotheses/s "

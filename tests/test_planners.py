@@ -11,12 +11,12 @@ import trimesh
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import (
     GraspHypothesis,
-    MeshDistanceField,
     OpenHandGeometry,
     PlannerInputError,
     SkeletonPlannerConfig,
     SurfacePlannerConfig,
     curve_skeleton,
+    object_distance_field,
     plan_grasps,
     plan_skeleton_grasps,
     plan_surface_grasps,
@@ -52,7 +52,7 @@ def hand_geometry():
 
 @pytest.fixture(scope="module")
 def fields(meshes):
-    return {name: MeshDistanceField(mesh) for name, mesh in meshes.items()}
+    return {name: object_distance_field(mesh) for name, mesh in meshes.items()}
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +74,7 @@ def skeleton_hypotheses(meshes, hand_geometry, fields, skeletons):
 
 
 def _min_hand_distance(hypotheses, hand_geometry, field):
-    return field(hand_geometry.in_world(stack_poses(hypotheses))).min(axis=1)
+    return field.distance(hand_geometry.in_world(stack_poses(hypotheses))).min(axis=1)
 
 
 # --------------------------------------------------------------------------
@@ -95,9 +95,9 @@ def test_open_hand_geometry_matches_the_urdf_layout(hand_geometry):
 
 def test_distance_field_sign_and_value_on_a_box():
     box = trimesh.creation.box(extents=(0.1, 0.06, 0.04))
-    field = MeshDistanceField(box, resolution=0.002)
+    field = object_distance_field(box, resolution=0.002)
     queries = np.array([[0, 0, 0], [0.0, 0.0, 0.05], [0.2, 0, 0], [0.049, 0, 0]])
-    distances = field(queries)
+    distances = field.distance(queries)
     assert distances[0] == pytest.approx(-0.02, abs=0.002)   # centre: 2 cm inside (half the height)
     assert distances[1] == pytest.approx(0.03, abs=0.002)    # 3 cm above the top face
     assert distances[2] == pytest.approx(0.15, abs=0.003)    # beyond the grid: extrapolated
@@ -173,7 +173,7 @@ def test_surface_planner_gives_many_collision_free_normal_approaches(name, surfa
     assert backed
     closer = stack_poses(backed)
     closer[:, :3, 3] += 0.005 * closer[:, :3, 2]
-    assert (fields[name](hand_geometry.in_world(closer)).min(axis=1) < 0.003).all()
+    assert (fields[name].distance(hand_geometry.in_world(closer)).min(axis=1) < 0.003).all()
 
 
 def test_surface_points_are_spread_and_rolls_are_even(surface_hypotheses):
@@ -298,16 +298,42 @@ def test_validate_mesh_flips_inverted_winding(meshes):
 # --------------------------------------------------------------------------
 
 
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
-def test_model_hand_points_agree_with_the_kinematic_hand(hand_geometry):
-    from vhgrasp.hand import KinematicHand
+def _urdf_hand_collision_distances(points_G: np.ndarray) -> tuple[np.ndarray, set[str]]:
+    """Smallest |signed distance| of each point (in G) to the hand URDF's collision shapes
+    (joints at 0), by Drake's SceneGraph, and the bodies those shapes belong to."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
 
-    from_hand = OpenHandGeometry.from_hand(KinematicHand())
-    # Both sample the same shapes: every point of one lies within ~a sample spacing of the other.
-    from scipy.spatial import cKDTree
+    from vhgrasp import armar6
+    from vhgrasp.robot import make_parser
 
-    assert cKDTree(from_hand.points_G).query(hand_geometry.points_G)[0].max() < 0.012
-    assert cKDTree(hand_geometry.points_G).query(from_hand.points_G)[0].max() < 0.012
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    hand = make_parser(plant).AddModelsFromUrl(armar6.HAND_URL)[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("gcp", hand), RigidTransform())
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    inspector = query.inspector()
+    nearest, bodies = np.full(len(points_G), np.inf), set()
+    for index, p in enumerate(points_G):
+        for result in query.ComputeSignedDistanceToPoint(p, threshold=0.01):
+            if abs(result.distance) < nearest[index]:
+                nearest[index] = abs(result.distance)
+    for body_index in plant.GetBodyIndices(hand):
+        if plant.GetCollisionGeometriesForBody(plant.get_body(body_index)):
+            bodies.add(plant.get_body(body_index).name())
+    del inspector
+    return nearest, bodies
+
+
+def test_open_hand_points_lie_on_the_urdf_collision_shapes(hand_geometry):
+    """One source of truth: the planners' open hand is the kinematic hand's, and it is the URDF's."""
+    distances, bodies = _urdf_hand_collision_distances(hand_geometry.points_G)
+    assert distances.max() < 1e-5  # every sample on some collision shape's surface
+    assert bodies <= set(hand_geometry.links)  # every collision body is sampled
 
 
 @pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")

@@ -391,8 +391,8 @@ def filter_hypotheses(
     Args:
         hypotheses: `GraspHypothesis` list (poses in the world frame of the robot placement).
         config: the rules.
-        hand_geometry: the open hand's surface in G (default `OpenHandGeometry.from_model()`;
-            `OpenHandGeometry.from_hand(KinematicHand())` uses the kinematic hand).
+        hand_geometry: the open hand's surface in G (default `OpenHandGeometry.from_model()`,
+            the kinematic hand's collision surface).
         reachability: a `ReachabilityMap` (mode "map") or `ArmKinematics` (mode "ik");
             default: one built for the default `RobotPlacement`.
     Raises:

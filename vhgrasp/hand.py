@@ -745,6 +745,13 @@ class KinematicHand:
         out = np.concatenate(points, axis=1)
         return out[0] if single else out
 
+    def hand_surface_links(self, ring: int = 8, palm_spacing: float = 0.01) -> list[str]:
+        """The link name of each point of `hand_surface_points` (same arguments), "palm" for the palm."""
+        names = [name for name, points in zip(self.link_names, self._capsule_surface_local(ring))
+                 for _ in range(len(points))]
+        palm = _box_surface_points(self.palm_box_centre, self.palm_box_size, palm_spacing)
+        return names + ["palm"] * len(palm)
+
     def _capsule_surface_local(self, ring: int) -> list[np.ndarray]:
         r = self.phalanx_radius
         angles = 2 * np.pi * np.arange(ring) / ring

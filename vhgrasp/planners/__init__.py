@@ -13,9 +13,10 @@ import trimesh
 
 from vhgrasp.planners.common import (
     GraspHypothesis,
-    MeshDistanceField,
     OpenHandGeometry,
     PlannerInputError,
+    distance_function,
+    object_distance_field,
     stack_poses,
     validate_mesh,
 )
@@ -30,7 +31,6 @@ from vhgrasp.planners.surface import SurfacePlannerConfig, plan_surface_grasps
 
 __all__ = [
     "GraspHypothesis",
-    "MeshDistanceField",
     "OpenHandGeometry",
     "PlannerInputError",
     "Skeleton",
@@ -38,6 +38,8 @@ __all__ = [
     "SkeletonPlannerConfig",
     "SurfacePlannerConfig",
     "curve_skeleton",
+    "distance_function",
+    "object_distance_field",
     "plan_grasps",
     "plan_skeleton_grasps",
     "plan_surface_grasps",
@@ -58,7 +60,7 @@ def plan_grasps(
     hand_geometry = hand_geometry or OpenHandGeometry.from_model()
     resolution = min(c.distance_resolution for c in (surface, skeleton) if c is not None) \
         if (surface or skeleton) else 0.004
-    distance_field = MeshDistanceField(mesh, resolution=resolution)
+    distance_field = object_distance_field(mesh, resolution)
     hypotheses: list[GraspHypothesis] = []
     if surface is not None:
         hypotheses += plan_surface_grasps(mesh, surface, hand_geometry, distance_field, seed=seed)

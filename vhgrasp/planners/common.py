@@ -15,7 +15,6 @@ from typing import Callable, Sequence
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 
 from vhgrasp.quality import InvalidPoseError, as_rigid_transform
 
@@ -23,7 +22,8 @@ __all__ = [
     "GraspHypothesis",
     "PlannerInputError",
     "OpenHandGeometry",
-    "MeshDistanceField",
+    "object_distance_field",
+    "distance_function",
     "validate_mesh",
     "stack_poses",
     "frames_from_approach_and_axis",
@@ -127,122 +127,57 @@ def frames_from_approach_and_axis(approach: np.ndarray, y_axis: np.ndarray, posi
 
 
 # --------------------------------------------------------------------------
-# The open hand as points in G
+# The open hand as points in G, and the object's distance
 # --------------------------------------------------------------------------
-
-
-def _sample_box(size: np.ndarray, spacing: float) -> np.ndarray:
-    """A regular grid of points on each face of a box centred at the origin."""
-    half = np.asarray(size, float) / 2
-    points = []
-    for axis in range(3):
-        u, v = [a for a in range(3) if a != axis]
-        nu, nv = (max(2, int(np.ceil(2 * half[a] / spacing)) + 1) for a in (u, v))
-        gu, gv = np.meshgrid(np.linspace(-half[u], half[u], nu), np.linspace(-half[v], half[v], nv))
-        for sign in (-1.0, 1.0):
-            face = np.zeros((gu.size, 3))
-            face[:, u], face[:, v], face[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
-            points.append(face)
-    return np.unique(np.concatenate(points).round(9), axis=0)
-
-
-def _sample_capsule(radius: float, length: float, spacing: float) -> np.ndarray:
-    """Rings on a capsule's cylinder (axis z, centred) and Fibonacci points on its end caps."""
-    n_around = max(6, int(np.ceil(2 * np.pi * radius / spacing)))
-    n_along = max(2, int(np.ceil(length / spacing)) + 1)
-    theta = np.arange(n_around) * 2 * np.pi / n_around
-    z = np.linspace(-length / 2, length / 2, n_along)
-    tt, zz = np.meshgrid(theta, z)
-    side = np.column_stack([radius * np.cos(tt.ravel()), radius * np.sin(tt.ravel()), zz.ravel()])
-    n_cap = max(6, int(np.ceil(2 * np.pi * radius**2 / spacing**2)))
-    from vhgrasp.geometry import fibonacci_sphere
-    sphere = fibonacci_sphere(2 * n_cap) * radius
-    top = sphere[sphere[:, 2] > 0] + [0, 0, length / 2]
-    bottom = sphere[sphere[:, 2] < 0] - [0, 0, length / 2]
-    return np.concatenate([side, top, bottom])
-
-
-@lru_cache(maxsize=4)
-def _model_open_hand_points(spacing: float) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Surface samples of the hand URDF's collision shapes at all finger joints 0, in G."""
-    from pydrake.geometry import Box, Capsule
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.framework import DiagramBuilder
-
-    from vhgrasp import armar6
-    from vhgrasp.robot import make_parser
-
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    hand = make_parser(plant).AddModelsFromUrl(armar6.HAND_URL)[0]
-    plant.Finalize()
-    diagram = builder.Build()
-    context = plant.GetMyContextFromRoot(diagram.CreateDefaultContext())
-    inspector = scene_graph.model_inspector()
-    frame_G = plant.GetFrameByName("gcp", hand)
-    points, links = [], []
-    for body_index in plant.GetBodyIndices(hand):
-        body = plant.get_body(body_index)
-        X_GB = plant.CalcRelativeTransform(context, frame_G, body.body_frame()).GetAsMatrix4()
-        for geometry_id in plant.GetCollisionGeometriesForBody(body):
-            shape = inspector.GetShape(geometry_id)
-            X_BS = inspector.GetPoseInFrame(geometry_id).GetAsMatrix4()
-            if isinstance(shape, Box):
-                local = _sample_box(np.array([shape.width(), shape.depth(), shape.height()]), spacing)
-            elif isinstance(shape, Capsule):
-                local = _sample_capsule(shape.radius(), shape.length(), spacing)
-            else:  # the generated hand has only boxes and capsules
-                raise NotImplementedError(f"hand collision shape {type(shape).__name__} is not sampled")
-            X_GS = X_GB @ X_BS
-            points.append(local @ X_GS[:3, :3].T + X_GS[:3, 3])
-            links.extend([body.name()] * len(local))
-    return np.concatenate(points), tuple(links)
 
 
 @dataclass(frozen=True)
 class OpenHandGeometry:
     """Points on the collision surfaces of the open (preshaped) hand, in the grasp frame G.
 
-    The open hand's shape is fixed in G, so a collision check of many poses is one
-    transform of these points per pose plus one distance-field lookup.
+    The one source of the points is `vhgrasp.hand.KinematicHand.hand_surface_points`
+    (capsule rings and palm-box faces from the `vhgrasp.armar6` tables the URDFs are
+    generated from; tests/test_planners.py checks that they lie on the URDF's collision
+    shapes), so planners, filter and the closing hand see the same open hand. Its shape
+    is fixed in G, so a collision check of many poses is one transform of these points
+    per pose plus one distance lookup.
 
     Attributes:
         points_G: (M, 3) surface points in G [m].
-        links: (M,) link name of each point.
+        links: (M,) link name of each point ("palm" for the palm box), or () if unknown.
     """
 
     points_G: np.ndarray
     links: tuple[str, ...] = ()
 
     @classmethod
-    def from_model(cls, spacing: float = 0.01) -> "OpenHandGeometry":
-        """From the hand URDF's collision shapes (palm box, phalanx capsules), joints at 0 (open).
+    def from_hand(cls, hand=None, q_open=None, ring: int = 8, palm_spacing: float = 0.01) -> "OpenHandGeometry":
+        """The open hand of a `vhgrasp.hand.KinematicHand` at the identity grasp pose.
 
         Args:
-            spacing: approximate distance between surface samples [m].
+            hand: the kinematic hand (default `vhgrasp.hand.default_hand()`).
+            q_open: the finger joints of the preshape (default: the hand's "power" preshape,
+                all joints at 0 = open).
+            ring: points around each phalanx capsule (default 8, ~7.5 mm apart on its
+                9.5 mm radius; rings every radius along the axis, plus the caps).
+            palm_spacing: sample spacing on the palm box faces [m] (default 1 cm).
         """
-        if not (0.0005 <= spacing <= 0.05):
-            raise PlannerInputError(f"spacing must be in [0.5 mm, 5 cm], got {spacing}")
-        points, links = _model_open_hand_points(float(spacing))
-        return cls(points.copy(), links)
+        from vhgrasp.hand import default_hand
+
+        hand = hand or default_hand()
+        if not (0.0005 <= palm_spacing <= 0.05):
+            raise PlannerInputError(f"palm_spacing must be in [0.5 mm, 5 cm], got {palm_spacing}")
+        q_open = hand.preshape("power") if q_open is None else np.asarray(q_open, float)
+        points = hand.hand_surface_points(q_open, np.eye(4), ring=ring, palm_spacing=palm_spacing)
+        links = hand.hand_surface_links(ring=ring, palm_spacing=palm_spacing)
+        points = np.array(points, float).reshape(-1, 3)
+        points.setflags(write=False)  # shared (cached) instances must not be edited
+        return cls(points, tuple(links))
 
     @classmethod
-    def from_hand(cls, hand, q_open=None) -> "OpenHandGeometry":
-        """From a kinematic hand's `hand_surface_points(q, X_WG)` at the identity pose.
-
-        Args:
-            hand: an object with `hand_surface_points(q (14,), X_WG (1, 4, 4))`, e.g.
-                `vhgrasp.hand.KinematicHand`.
-            q_open: the finger joints of the preshape (default: the hand's `q_open` or
-                `preshape("power")` if it has one, else all 14 joints at 0 = open).
-        """
-        if q_open is None:
-            if hasattr(hand, "preshape"):
-                q_open = hand.preshape("power")
-            else:
-                q_open = getattr(hand, "q_open", np.zeros(14))
-        points = np.asarray(hand.hand_surface_points(np.asarray(q_open, float), np.eye(4)[None]), float)
-        return cls(points.reshape(-1, 3))
+    def from_model(cls, spacing: float = 0.01) -> "OpenHandGeometry":
+        """The default hand's open geometry, palm sampled every `spacing` [m] (`from_hand`)."""
+        return _default_open_hand(float(spacing))
 
     def in_world(self, X_WG: np.ndarray) -> np.ndarray:
         """(N, M, 3) hand points at the N poses X_WG (N, 4, 4)."""
@@ -251,82 +186,39 @@ class OpenHandGeometry:
         return np.matmul(self.points_G[None], X_WG[:, :3, :3].transpose(0, 2, 1)) + X_WG[:, None, :3, 3]
 
 
-# --------------------------------------------------------------------------
-# Distance to the object
-# --------------------------------------------------------------------------
+@lru_cache(maxsize=4)
+def _default_open_hand(spacing: float) -> OpenHandGeometry:
+    return OpenHandGeometry.from_hand(palm_spacing=spacing)
 
 
-class MeshDistanceField:
-    """Signed distance to a watertight mesh, positive outside, on a regular grid (trilinear lookup).
+def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004):
+    """The signed distance grid (`vhgrasp.hand.ObjectSdf`, cached per mesh) the planners use.
 
-    Built once per object: grid node distances are nearest distances to a dense,
-    even surface sampling (scipy cKDTree), signed by the face normal at that sample
-    (99.9 % agreement with ray-cast inside tests on the drill, ~10x faster).
-    Outside the grid the distance is extrapolated as the distance to the grid box
-    plus the border value, which is exact enough for collision checks (far = free).
-
-    Args:
-        mesh: watertight mesh (checked by `validate_mesh`).
-        resolution: grid spacing [m]; errors are about half of it near edges.
-        margin: how far the grid extends beyond the mesh bounds [m].
-        surface_samples: number of surface samples for the nearest-point search.
+    One distance for planners, baseline score and closing hand: ObjectSdf measured more
+    accurate and faster than a sample-nearest grid (can and box, 4 mm grids: median error
+    near the surface 0.02 mm vs 0.06 mm, sign errors 0.6 % vs 1.1 %, build 190 ms vs 370 ms).
+    Outside the grid (15 mm beyond the mesh bounds) it returns the distance to the bounding
+    box, a lower bound: far hand points count as free, as they are.
     """
+    from vhgrasp.hand import MeshError, ObjectSdf
 
-    def __init__(self, mesh: trimesh.Trimesh, resolution: float = 0.004, margin: float = 0.03,
-                 surface_samples: int = 20000, seed: int = 0):
-        mesh = validate_mesh(mesh)
-        if not (resolution > 0 and margin >= 0):
-            raise PlannerInputError(f"resolution must be > 0 and margin >= 0, got {resolution}, {margin}")
-        lo, hi = mesh.bounds[0] - margin, mesh.bounds[1] + margin
-        shape = np.maximum(np.ceil((hi - lo) / resolution).astype(int) + 1, 2)
-        if np.prod(shape) > 8_000_000:
-            raise PlannerInputError(f"distance grid {shape.tolist()} is too large; raise the resolution "
-                                    f"(now {resolution} m) for an object of extents {mesh.extents.round(3)}")
-        self.origin, self.resolution, self.shape = lo, float(resolution), shape
-        samples, face_index = trimesh.sample.sample_surface_even(mesh, surface_samples, seed=seed)
-        self._normals = mesh.face_normals[face_index]
-        self._samples = samples
-        self._tree = cKDTree(samples)
-        axes = [lo[i] + resolution * np.arange(shape[i]) for i in range(3)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.values = self._exact(grid).reshape(shape)
+    mesh = validate_mesh(mesh)
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise PlannerInputError(f"distance resolution must be > 0 [m], got {resolution}")
+    try:
+        return ObjectSdf.from_mesh(mesh, spacing=float(resolution), margin=max(0.015, 2 * float(resolution)))
+    except MeshError as error:
+        raise PlannerInputError(str(error)) from None
 
-    def _exact(self, points: np.ndarray) -> np.ndarray:
-        distance, index = self._tree.query(points, workers=1)
-        side = np.einsum("ij,ij->i", points - self._samples[index], self._normals[index])
-        return np.where(side < 0, -distance, distance)
 
-    def __call__(self, points) -> np.ndarray:
-        """Signed distance [m] at points (..., 3); > 0 outside, < 0 inside."""
-        points = np.asarray(points, float)
-        coords = (points.reshape(-1, 3) - self.origin) / self.resolution
-        upper = self.shape - 1.000001
-        inside_box = np.all((coords >= 0) & (coords <= upper), axis=1)
-        # Outside the grid box: border value plus the distance to the box (cheap, and
-        # most points of a hand pose are there).
-        result = np.empty(len(coords))
-        far = ~inside_box
-        if np.any(far):
-            clamped = np.clip(coords[far], 0, upper)
-            beyond = (coords[far] - clamped) * self.resolution
-            result[far] = self._trilinear(clamped) + np.sqrt(np.einsum("ij,ij->i", beyond, beyond))
-        result[inside_box] = self._trilinear(coords[inside_box])
-        return result.reshape(points.shape[:-1])
-
-    def _trilinear(self, coords: np.ndarray) -> np.ndarray:
-        # By hand on the raveled grid: ~3x faster than ndimage.map_coordinates.
-        corner = coords.astype(np.int64)
-        t = coords - corner
-        ny, nz = self.shape[1], self.shape[2]
-        base = (corner[:, 0] * ny + corner[:, 1]) * nz + corner[:, 2]
-        v = self.values.ravel()
-        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-        sx, sy = ny * nz, nz
-        c00 = v[base] * (1 - tx) + v[base + sx] * tx
-        c10 = v[base + sy] * (1 - tx) + v[base + sx + sy] * tx
-        c01 = v[base + 1] * (1 - tx) + v[base + sx + 1] * tx
-        c11 = v[base + sy + 1] * (1 - tx) + v[base + sx + sy + 1] * tx
-        return (c00 * (1 - ty) + c10 * ty) * (1 - tz) + (c01 * (1 - ty) + c11 * ty) * tz
+def distance_function(distance_field) -> Callable[[np.ndarray], np.ndarray]:
+    """A signed-distance callable (> 0 outside) from an `ObjectSdf` or a callable."""
+    if hasattr(distance_field, "distance"):
+        return distance_field.distance
+    if not callable(distance_field):
+        raise PlannerInputError(f"distance_field must be an ObjectSdf or a callable, got "
+                                f"{type(distance_field).__name__}")
+    return distance_field
 
 
 # --------------------------------------------------------------------------
@@ -372,17 +264,20 @@ def back_off_until_free(
     return X, distances, free
 
 
-def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field: Callable,
+def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field,
                          clearance: float = 0.0, table_z: float | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """A batch collision test of the open hand: any hand point closer than clearance to the object.
 
-    With table_z, hand points below table_z + clearance also count as collisions.
+    Args:
+        distance_field: an `ObjectSdf` or a signed-distance callable (> 0 outside).
+        table_z: if given, hand points below table_z + clearance also count as collisions.
     """
+    distance = distance_function(distance_field)
     coarse = OpenHandGeometry(hand_geometry.points_G[::8])
 
     def hits(geometry: OpenHandGeometry, X: np.ndarray) -> np.ndarray:
         points = geometry.in_world(X)
-        hit = (distance_field(points) < clearance).any(axis=1)
+        hit = (distance(points) < clearance).any(axis=1)
         if table_z is not None:
             hit |= (points[..., 2] < table_z + clearance).any(axis=1)
         return hit
@@ -399,4 +294,11 @@ def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field: Callab
     return in_collision
 
 
-__all__.append("hand_collision_check")
+def back_off_open_hand(start: np.ndarray, hand_geometry: OpenHandGeometry, distance_field, config):
+    """`back_off_until_free` of the open hand against the object, with a planner config's
+    `back_off_step`, `max_back_off` and `clearance`: (poses, distances, free)."""
+    in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
+    return back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
+
+
+__all__ += ["hand_collision_check", "back_off_open_hand"]

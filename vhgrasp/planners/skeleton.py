@@ -3,7 +3,7 @@ using mean curvature object skeletons", RA-L 3(2)).
 
 Curve skeleton (`curve_skeleton`)
 ---------------------------------
-1. Isotropic remesh: the mesh's signed distance on a grid (`MeshDistanceField`),
+1. Isotropic remesh: the mesh's signed distance on a grid (`vhgrasp.hand.ObjectSdf`),
    triangulated by marching cubes (scikit-image) at `remesh_pitch`. This gives
    the well-shaped, evenly sized triangles that the contraction needs (the
    procedural meshes have long slivers) and is what a GPIS mesh looks like anyway.
@@ -58,12 +58,12 @@ from scipy.spatial import cKDTree
 
 from vhgrasp.planners.common import (
     GraspHypothesis,
-    MeshDistanceField,
     OpenHandGeometry,
     PlannerInputError,
-    back_off_until_free,
+    back_off_open_hand,
+    distance_function,
     frames_from_approach_and_axis,
-    hand_collision_check,
+    object_distance_field,
     validate_mesh,
 )
 
@@ -209,7 +209,7 @@ def contract_mesh(vertices: np.ndarray, faces: np.ndarray, config: SkeletonConfi
 def _isotropic_remesh(mesh: trimesh.Trimesh, pitch: float) -> trimesh.Trimesh:
     from skimage.measure import marching_cubes
 
-    field_ = MeshDistanceField(mesh, resolution=pitch, margin=2 * pitch)
+    field_ = object_distance_field(mesh, pitch)
     verts, faces, _, _ = marching_cubes(field_.values, level=0.0, spacing=(pitch,) * 3)
     remeshed = trimesh.Trimesh(verts + field_.origin, faces[:, ::-1], process=True)
     # Marching cubes on a field that is > 0 outside gives faces whose winding points inward
@@ -438,7 +438,8 @@ def plan_skeleton_grasps(
         mesh: the (estimated) object surface, watertight.
         config: skeleton and sampling parameters.
         hand_geometry: the open hand in G (default `OpenHandGeometry.from_model()`).
-        distance_field: signed distance (> 0 outside) callable; default a `MeshDistanceField`.
+        distance_field: an `ObjectSdf` or a signed distance (> 0 outside) callable; default
+            `object_distance_field(mesh, config.distance_resolution)`.
         skeleton: a precomputed `curve_skeleton(mesh)` (default: computed here).
     Returns:
         Hypotheses (planner "skeleton", preshape "power"); metadata: segment (index),
@@ -447,7 +448,7 @@ def plan_skeleton_grasps(
     """
     mesh = validate_mesh(mesh)
     hand_geometry = hand_geometry or OpenHandGeometry.from_model()
-    distance_field = distance_field or MeshDistanceField(mesh, resolution=config.distance_resolution)
+    distance_field = distance_field or object_distance_field(mesh, config.distance_resolution)
     skeleton = skeleton or curve_skeleton(mesh, config.skeleton)
     radius_tree = cKDTree(skeleton.nodes)
 
@@ -501,10 +502,10 @@ def plan_skeleton_grasps(
     starts = np.stack(starts)
     exit_distance = np.zeros(len(starts))
     if config.start_at_surface:
-        exit_distance = _surface_exit_distances(distance_field, starts[:, :3, 3], -starts[:, :3, 2])
+        exit_distance = _surface_exit_distances(distance_function(distance_field), starts[:, :3, 3],
+                                                -starts[:, :3, 2])
         starts[:, :3, 3] -= exit_distance[:, None] * starts[:, :3, 2]
-    in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
-    poses, distances, free = back_off_until_free(starts, in_collision, config.back_off_step, config.max_back_off)
+    poses, distances, free = back_off_open_hand(starts, hand_geometry, distance_field, config)
     hypotheses = []
     for index in np.flatnonzero(free):
         info = dict(metadata[index], back_off=float(distances[index] + exit_distance[index]))

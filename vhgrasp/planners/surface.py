@@ -16,12 +16,11 @@ import trimesh
 
 from vhgrasp.planners.common import (
     GraspHypothesis,
-    MeshDistanceField,
     OpenHandGeometry,
     PlannerInputError,
-    back_off_until_free,
+    back_off_open_hand,
     frames_from_approach_and_axis,
-    hand_collision_check,
+    object_distance_field,
     validate_mesh,
 )
 
@@ -89,11 +88,11 @@ def plan_surface_grasps(
     Args:
         mesh: the (estimated) object surface, watertight (`validate_mesh`).
         config: sampling and back-off parameters.
-        hand_geometry: the open hand's collision surface in G (default: from the hand
-            model's URDF, `OpenHandGeometry.from_model()`; pass
-            `OpenHandGeometry.from_hand(KinematicHand())` to use the kinematic hand).
-        distance_field: signed distance (> 0 outside) callable on (..., 3) points; default a
-            `MeshDistanceField` of the mesh (pass one to reuse it across planners).
+        hand_geometry: the open hand's collision surface in G (default
+            `OpenHandGeometry.from_model()`, the kinematic hand's).
+        distance_field: an `ObjectSdf` or a signed distance (> 0 outside) callable on (..., 3)
+            points; default `object_distance_field(mesh, config.distance_resolution)` (pass one
+            to reuse it across planners).
         seed: seed of the surface sampling.
     Returns:
         Hypotheses (planner "surface", preshape "power") in point-major, roll-minor order;
@@ -102,7 +101,7 @@ def plan_surface_grasps(
     """
     mesh = validate_mesh(mesh)
     hand_geometry = hand_geometry or OpenHandGeometry.from_model()
-    distance_field = distance_field or MeshDistanceField(mesh, resolution=config.distance_resolution)
+    distance_field = distance_field or object_distance_field(mesh, config.distance_resolution)
     points, normals = _even_surface_points(mesh, config.num_points, seed)
 
     rolls = np.arange(config.num_rolls) * (2 * np.pi / config.num_rolls)
@@ -118,8 +117,7 @@ def plan_surface_grasps(
     start = np.einsum("pij,rjk->prik", base, roll_z).reshape(-1, 4, 4)
     assert np.allclose(start[:, :3, 2], approach)
 
-    in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
-    poses, distances, free = back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
+    poses, distances, free = back_off_open_hand(start, hand_geometry, distance_field, config)
 
     hypotheses = []
     for index in np.flatnonzero(free):
