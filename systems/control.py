@@ -260,22 +260,19 @@ class ArmHandController(LeafSystem):
 
         The hand first goes to the pose raised by `via_height` (seeded from where the arm is),
         then down to the pose itself, seeded from the raised one: both on one IK branch, so the
-        last joint-space move is short and near-vertical, clear of the table beside the object.
+        last joint-space move is short and near-vertical, clear of the table and, coming from
+        above, of the object beside the pose.
         """
-        direct = solve(np.zeros(3), q_from)
-        if direct.success:
-            moves = self._moves(q_from, direct.q_arm, task_index)
-            if moves is not None:
-                return moves
         raised = solve(np.array([0.0, 0.0, self.params.via_height]), q_from)
-        if not raised.success:
-            return None
-        target = solve(np.zeros(3), raised.q_arm)
-        if not target.success or not self.kinematics.path_is_clear(raised.q_arm, target.q_arm):
-            return None
-        to_raised = self._moves(q_from, raised.q_arm, task_index)
-        return None if to_raised is None else to_raised + [self._move(raised.q_arm, target.q_arm, Phase.MOVE,
-                                                                      task_index)]
+        if raised.success:
+            target = solve(np.zeros(3), raised.q_arm)
+            if target.success and self.kinematics.path_is_clear(raised.q_arm, target.q_arm):
+                to_raised = self._moves(q_from, raised.q_arm, task_index)
+                if to_raised is not None:
+                    return to_raised + [self._move(raised.q_arm, target.q_arm, Phase.MOVE, task_index)]
+        # No way down from above: straight there (or through home), if that is clear.
+        direct = solve(np.zeros(3), q_from)
+        return self._moves(q_from, direct.q_arm, task_index) if direct.success else None
 
     def _expand(self, task, task_index: int, q_from: np.ndarray) -> list[_Segment] | str:
         """The segments of one task, or the reason it cannot start."""
