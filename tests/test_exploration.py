@@ -111,3 +111,15 @@ def test_touches_improve_the_estimate_of_an_object_on_the_table(object_on_table)
             model = model.add_contact(contact)
     assert len(model.contact_points) >= 2
     assert chamfer_distance(model.surface_mesh(40), truth) < before
+
+
+def test_infeasible_touches_are_passed_over(object_on_table):
+    _, gpis = object_on_table
+    free = plan_touches(gpis, CAMERA, 2)
+    # Forbid touches that approach along +y (say, out of the arm's reach): the planner takes the
+    # best remaining ones, and returns fewer when none is left.
+    constrained = plan_touches(gpis, CAMERA, 2, feasible=lambda t: t.direction[1] < 0.0)
+    assert len(constrained) == 2 and all(t.direction[1] < 0.0 for t in constrained)
+    if free[0].direction[1] < 0.0:
+        np.testing.assert_allclose(constrained[0].start, free[0].start)
+    assert plan_touches(gpis, CAMERA, 3, feasible=lambda t: False) == []

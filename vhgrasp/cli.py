@@ -2,10 +2,13 @@
 
     vhgrasp world [--object NAME] [--objects DIR] [--seed S] [--config station.yaml] [--replay out.html]
     vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
+    vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|baseline --seed S --replay out.html
+    vhgrasp demo                 (run, default object, one touch, replay in out/demo.html)
     vhgrasp objects [--objects DIR]
 
 Errors the user can act on (an unknown object, a broken mesh, an unreachable
-pose, a bad configuration) end with a message and exit code 2, not a traceback.
+pose, a bad configuration) end with a message and exit code 2, not a traceback;
+`run` exits 1 when the object was not lifted (the reason is printed).
 """
 
 from __future__ import annotations
@@ -57,6 +60,16 @@ def _cmd_reconstruct(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    from systems.pipeline import PipelineConfig, run_pipeline
+
+    config = PipelineConfig(station=_station_config(args), touches=args.touches, scorer=args.scorer,
+                            checkpoint=str(args.checkpoint) if args.checkpoint else None, seed=args.seed or 0)
+    result = run_pipeline(config, replay=args.replay)
+    print(result.summary())
+    return 0 if result.lifted else 1
+
+
 def _cmd_objects(args) -> int:
     from vhgrasp.objects import ObjectLibrary
 
@@ -80,6 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--touches", type=int, default=1, help="number of touches (0..5)")
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
+
+    for name, help_text in (("run", "the whole pipeline S1..S8 in one Drake simulation"),
+                            ("demo", "`run` on the default procedural object with one touch and a replay")):
+        run = commands.add_parser(name, help=help_text)
+        _add_object_arguments(run)
+        run.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
+                         help="exploration touches (0..5)")
+        run.add_argument("--scorer", choices=("dnn", "baseline"), default="dnn")
+        run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
+        run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
+                         help="write a self-contained HTML replay here")
+        run.set_defaults(run=_cmd_run)
 
     objects = commands.add_parser("objects", help="list the available objects")
     objects.add_argument("--objects", type=Path, help="a mesh folder with index.csv")

@@ -111,6 +111,7 @@ def plan_touches(
     n: int,
     params: ExplorationParams = ExplorationParams(),
     home_position=None,
+    feasible=None,
 ) -> list[TouchCandidate]:
     """The next `n` touches (0 <= n), chosen greedily by cost-aware information gain.
 
@@ -121,6 +122,9 @@ def plan_touches(
         params: see `ExplorationParams`.
         home_position: where the fingertip starts; default: `standoff` above
             the top centre of the observed points.
+        feasible: optional predicate on a TouchCandidate (e.g. "the arm can make
+            this touch"); the best-scoring feasible candidate is taken each time,
+            and fewer than `n` touches are returned when no feasible one is left.
 
     Raises:
         ValueError: n < 0, or fewer feasible candidates than n.
@@ -147,23 +151,24 @@ def plan_touches(
     touches: list[TouchCandidate] = []
     available = np.ones(len(points), dtype=bool)
     model = gpis
-    for _ in range(n):
+    while len(touches) < n and available.any():
         variance = model.variance(points)
         gain = 0.5 * np.log1p(variance / noise_var)
         cost = np.linalg.norm(starts - reference, axis=1)
         score = np.where(available, gain - params.motion_cost_weight * cost, -np.inf)
         best = int(np.argmax(score))
-        touches.append(
-            TouchCandidate(
-                start=starts[best].copy(),
-                direction=-normals[best].copy(),
-                expected_contact=points[best].copy(),
-                score=float(score[best]),
-                variance=float(variance[best]),
-                motion_cost=float(cost[best]),
-            )
-        )
         available[best] = False
+        candidate = TouchCandidate(
+            start=starts[best].copy(),
+            direction=-normals[best].copy(),
+            expected_contact=points[best].copy(),
+            score=float(score[best]),
+            variance=float(variance[best]),
+            motion_cost=float(cost[best]),
+        )
+        if feasible is not None and not feasible(candidate):
+            continue
+        touches.append(candidate)
         reference = starts[best]
         model = model.add_contact(points[best])  # hypothetical contact
     return touches
