@@ -11,22 +11,13 @@ Run: .venv/bin/python benchmarks/bench_gpis.py
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 from skimage.measure import marching_cubes
 
+from timing import median_seconds
 from vhgrasp.geometry import ellipsoid_mesh, visible_surface_samples
 from vhgrasp.gpis import Gpis, GpisConfig
-
-
-def median_seconds(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def main() -> None:

@@ -11,25 +11,16 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
 from vhgrasp.hand import ClosingParams, KinematicHand, ObjectSdf, grasp_quality_labels  # noqa: E402
+from timing import median_seconds  # noqa: E402
 from vhgrasp.objects import ObjectLibrary  # noqa: E402
 from vhgrasp.quality import PoseUncertainty, perturbed_poses  # noqa: E402
 
 REPEATS = 3
-
-
-def median_time(function, repeats: int = REPEATS) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def top_down(height: float) -> np.ndarray:
@@ -73,24 +64,24 @@ def main() -> None:
     mesh_10k.vertices *= [1.2, 0.8, 1.5]  # an ellipsoid 12 x 8 x 15 cm
 
     print(f"sdf_build_can ({len(can.faces)} faces): "
-          f"{median_time(lambda: ObjectSdf.from_mesh(can, cache=False)):.3f} s")
+          f"{median_seconds(lambda: ObjectSdf.from_mesh(can, cache=False)):.3f} s")
     print(f"sdf_build_{len(mesh_10k.faces)}_faces: "
-          f"{median_time(lambda: ObjectSdf.from_mesh(mesh_10k, cache=False)):.3f} s")
+          f"{median_seconds(lambda: ObjectSdf.from_mesh(mesh_10k, cache=False)):.3f} s")
 
     sdf = ObjectSdf.from_mesh(can)
     rng = np.random.default_rng(0)
     nominal = perturbed_poses(top_down(0.11), 1000, rng)
-    seconds = median_time(lambda: hand.close(nominal, sdf))
+    seconds = median_seconds(lambda: hand.close(nominal, sdf))
     print(f"closings_per_second (can, top-down, batch 1000): {len(nominal) / seconds:.0f} 1/s")
     planner_like = planner_like_grasps(hand, can, sdf, 1000, rng)
-    seconds = median_time(lambda: hand.close(planner_like, sdf))
+    seconds = median_seconds(lambda: hand.close(planner_like, sdf))
     print(f"closings_per_second (can, surface-planner-like, batch 1000): {len(planner_like) / seconds:.0f} 1/s")
 
     uncertainty = PoseUncertainty(num_perturbations=10)
     for name, mesh in (("can", can), (f"{len(mesh_10k.faces)}_faces", mesh_10k)):
         object_sdf = ObjectSdf.from_mesh(mesh)
         grasps = planner_like_grasps(hand, mesh, object_sdf, 100, np.random.default_rng(1))
-        seconds = median_time(lambda: grasp_quality_labels(grasps, object_sdf, np.random.default_rng(2),
+        seconds = median_seconds(lambda: grasp_quality_labels(grasps, object_sdf, np.random.default_rng(2),
                                                            uncertainty, hand=hand, table_z=None))
         labels = grasp_quality_labels(grasps, object_sdf, np.random.default_rng(2), uncertainty, hand=hand,
                                       table_z=None)

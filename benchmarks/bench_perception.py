@@ -10,22 +10,13 @@ Run: .venv/bin/python benchmarks/bench_perception.py
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 from pydrake.perception import PointCloud
 
+from timing import median_seconds
 from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
 from vhgrasp.perception import PerceptionParams, observe_surface_with_report
-
-
-def median_seconds(function, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def main() -> None:
