@@ -1,0 +1,116 @@
+"""S4 + S5 + the baseline score as a Drake LeafSystem: the GPIS model in, scored grasps out.
+
+Ports:
+    input  gpis           (abstract vhgrasp.gpis.Gpis, world frame)
+    output hypotheses     (abstract list of vhgrasp.planners.GraspHypothesis: those that
+                           pass the filter, input order, `score` = the baseline score)
+    output filter_report  (abstract vhgrasp.filtering.FilterReport: how many each rule removed)
+
+A thin adapter of `plan_scored_grasps`: the GPIS 0-level mesh
+(`Gpis.surface_mesh`), both planners (`plan_grasps`), the S5 filter
+(`filter_hypotheses`: table top z = 0, from above, reachable by the arm) and the
+baseline (`vhgrasp.baseline.score_with_baseline` on the same mesh). Both outputs
+come from one cache entry, computed once per GPIS value; errors (an empty GPIS
+inside, an open mesh) propagate. An all-filtered scene gives an empty list and
+the report, not an error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
+
+from systems.station import StationConfig, station_obstacles
+from vhgrasp.baseline import BaselineConfig, score_with_baseline
+from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, filter_hypotheses
+from vhgrasp.gpis import Gpis
+from vhgrasp.planners import GraspHypothesis, SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
+from vhgrasp.robot import ArmKinematics, RobotPlacement
+
+__all__ = ["PlanningConfig", "PlanningSystem", "plan_scored_grasps"]
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """Args:
+        surface, skeleton: the planners' configs (None leaves that planner out).
+        filter: the S5 rules (default: table at z = 0, from above within 65 degrees,
+            reachability by IK).
+        baseline: the baseline score (default: 4-edge cones at the pads' friction).
+        mesh_resolution: grid cells per axis of the GPIS 0-level mesh. Default 64.
+        seed: the surface planner's sampling seed. Default 0.
+    """
+
+    surface: SurfacePlannerConfig | None = SurfacePlannerConfig()
+    skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig()
+    filter: FilterConfig = FilterConfig()
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    mesh_resolution: int = 64
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if int(self.mesh_resolution) != self.mesh_resolution or self.mesh_resolution < 8:
+            raise ValueError(f"mesh_resolution must be an integer >= 8, got {self.mesh_resolution}")
+
+
+def plan_scored_grasps(gpis: Gpis, config: PlanningConfig = PlanningConfig(),
+                       reachability: ReachabilityMap | ArmKinematics | None = None
+                       ) -> tuple[list[GraspHypothesis], FilterReport]:
+    """S4, S5 and the baseline on one GPIS: (kept hypotheses with `score`, filter report)."""
+    if not isinstance(gpis, Gpis):
+        raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
+    mesh = gpis.surface_mesh(config.mesh_resolution)
+    hypotheses = plan_grasps(mesh, config.surface, config.skeleton, seed=config.seed)
+    kept, report = filter_hypotheses(hypotheses, config.filter, reachability=reachability)
+    return score_with_baseline(kept, mesh, config.baseline), report
+
+
+class PlanningSystem(LeafSystem):
+    """Wraps `plan_scored_grasps`.
+
+    Args:
+        config: planners, filter, baseline.
+        placement: where the robot stands (for reachability); default the station's
+            (`StationConfig().robot`).
+        station: the station whose obstacles (the table) the IK keeps clear of;
+            default `StationConfig()`.
+        reachability: an `ArmKinematics` or `ReachabilityMap` to reuse; default: an
+            `ArmKinematics(placement, obstacles=station_obstacles(station))`, built on the
+            first evaluation that needs it (mode "ik"), or a `ReachabilityMap` on it (mode "map").
+    """
+
+    def __init__(self, config: PlanningConfig = PlanningConfig(), placement: RobotPlacement | None = None,
+                 station: StationConfig | None = None,
+                 reachability: ReachabilityMap | ArmKinematics | None = None):
+        super().__init__()
+        self.set_name("planning")
+        self._config = config
+        self._station = station or StationConfig()
+        self._placement = placement or self._station.robot
+        self._reachability = reachability
+        self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
+        self._plan = self.DeclareCacheEntry(
+            description="planned, filtered and scored grasps",
+            value_producer=ValueProducer(allocate=AbstractValue.Make(object()).Clone, calc=self._calc_plan),
+            prerequisites_of_calc={self.input_port_ticket(self._gpis_port.get_index())})
+        self.DeclareAbstractOutputPort("hypotheses", lambda: AbstractValue.Make([]),
+                                       lambda context, output: output.set_value(self._plan.Eval(context)[0]))
+        self.DeclareAbstractOutputPort("filter_report", lambda: AbstractValue.Make(FilterReport()),
+                                       lambda context, output: output.set_value(self._plan.Eval(context)[1]))
+
+    def reachability(self) -> ReachabilityMap | ArmKinematics | None:
+        """What answers the filter's reachability rule (built on first use; None for mode "none")."""
+        mode = self._config.filter.reachability
+        if mode == "none":
+            return None
+        if self._reachability is None:
+            kinematics = ArmKinematics(self._placement, obstacles=station_obstacles(self._station))
+            self._reachability = kinematics if mode == "ik" else ReachabilityMap(self._placement,
+                                                                                 kinematics=kinematics)
+        return self._reachability
+
+    def _calc_plan(self, context, value) -> None:
+        gpis = self._gpis_port.Eval(context)
+        value.set_value(plan_scored_grasps(gpis, self._config, self.reachability()))
