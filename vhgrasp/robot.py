@@ -209,79 +209,74 @@ class ArmKinematics:
         seeds += [rng.uniform(lo, hi) for _ in range(restarts)]
         return seeds
 
+    def _arm_ik(self, q_seed) -> tuple[InverseKinematics, object]:
+        """An IK over the arm joints only (the rest held where they are), clear of the obstacles,
+        preferring joints near the seed (or home)."""
+        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
+        q = ik.q()
+        q_now = self.plant.GetPositions(self.context)
+        others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
+        ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
+        self._add_clearance(ik)
+        prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
+        ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
+        return ik, q
+
+    def _solve_with_restarts(self, ik, q, q_seed, restarts: int, evaluate) -> IkResult:
+        """Solves from the seed, home and `restarts` random seeds; the first success, else the
+        closest miss. `evaluate(q_arm, solver_ok)` measures a solution."""
+        q_now = self.plant.GetPositions(self.context)
+        best = None
+        for seed_arm in self.seeds(q_seed, restarts):
+            seed = q_now.copy()
+            seed[self._arm_q_index] = seed_arm
+            solution = Solve(ik.prog(), seed)
+            result = evaluate(solution.GetSolution(q)[self._arm_q_index], solution.is_success())
+            if result.success:
+                return result
+            if best is None or result.position_error < best.position_error:
+                best = result
+        return best
+
     def solve_pointing(self, p_WF, direction_W, q_seed=None, frame: str = armar6.FINGERTIP_FRAME,
                        axis_in_palm=(1.0, 0.0, 0.0), position_tolerance: float = 1e-3,
                        angle_tolerance: float = 0.05, restarts: int = 0) -> IkResult:
         """Arm joints that put `frame` at p_WF with the palm's `axis_in_palm` along `direction_W`,
         the roll about that axis left free (a fingertip touch needs no more)."""
         direction_W = np.asarray(direction_W, float) / np.linalg.norm(direction_W)
-        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
-        q = ik.q()
-        q_now = self.plant.GetPositions(self.context)
-        others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
-        ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
+        axis_in_palm = np.asarray(axis_in_palm, float)
         target = np.asarray(p_WF, float)
+        ik, q = self._arm_ik(q_seed)
         ik.AddPositionConstraint(self.plant.GetFrameByName(frame), [0, 0, 0], self.plant.world_frame(),
                                  target - position_tolerance, target + position_tolerance)
-        ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm,
-                                            np.asarray(axis_in_palm, float), 0.0, angle_tolerance)
-        self._add_clearance(ik)
-        prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
-        ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
-        best = None
-        for seed_arm in self.seeds(q_seed, restarts):
-            seed = q_now.copy()
-            seed[self._arm_q_index] = seed_arm
-            result = self._pointing_result(Solve(ik.prog(), seed), q, frame, target, direction_W, axis_in_palm,
-                                           position_tolerance, angle_tolerance)
-            if result.success:
-                return result
-            if best is None or result.position_error < best.position_error:
-                best = result
-        return best
+        ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm, axis_in_palm,
+                                            0.0, angle_tolerance)
 
-    def _pointing_result(self, result, q, frame, target, direction_W, axis_in_palm, position_tolerance,
-                         angle_tolerance) -> IkResult:
-        q_sol = result.GetSolution(q)[self._arm_q_index]
-        p = self.frame_pose(q_sol, frame).translation()
-        axis = self.frame_pose(q_sol, "palm").rotation().matrix() @ np.asarray(axis_in_palm, float)
-        pos_err = float(np.linalg.norm(p - target))
-        ang_err = float(np.arccos(np.clip(axis @ direction_W, -1.0, 1.0)))
-        ok = bool(result.is_success() and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance)
-        return IkResult(ok, q_sol, pos_err, ang_err)
+        def evaluate(q_arm, solver_ok) -> IkResult:
+            p = self.frame_pose(q_arm, frame).translation()
+            axis = self.frame_pose(q_arm, "palm").rotation().matrix() @ axis_in_palm
+            pos_err = float(np.linalg.norm(p - target))
+            ang_err = float(np.arccos(np.clip(axis @ direction_W, -1.0, 1.0)))
+            ok = solver_ok and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance
+            return IkResult(bool(ok), q_arm, pos_err, ang_err)
+
+        return self._solve_with_restarts(ik, q, q_seed, restarts, evaluate)
 
     def solve(self, X_WG: RigidTransform, q_seed=None, frame: str = "gcp",
               position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2, restarts: int = 0) -> IkResult:
         """Arm joints that put `frame` at X_WG, within the tolerances, or success False."""
         frame_G = self.plant.GetFrameByName(frame)
-        ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
-        q = ik.q()
-        q_now = self.plant.GetPositions(self.context)
-        others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
-        if len(others):
-            ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
+        ik, q = self._arm_ik(q_seed)
         ik.AddPositionConstraint(frame_G, [0, 0, 0], self.plant.world_frame(),
                                  X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
         ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
                                     X_WG.rotation(), angle_tolerance)
-        self._add_clearance(ik)
-        prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
-        ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
-        best = None
-        for seed_arm in self.seeds(q_seed, restarts):
-            seed = q_now.copy()
-            seed[self._arm_q_index] = seed_arm
-            result = self._pose_result(Solve(ik.prog(), seed), q, frame, X_WG, position_tolerance, angle_tolerance)
-            if result.success:
-                return result
-            if best is None or result.position_error < best.position_error:
-                best = result
-        return best
 
-    def _pose_result(self, result, q, frame, X_WG, position_tolerance, angle_tolerance) -> IkResult:
-        q_sol = result.GetSolution(q)[self._arm_q_index]
-        X = self.frame_pose(q_sol, frame)
-        pos_err = float(np.linalg.norm(X.translation() - X_WG.translation()))
-        ang_err = float(X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle())
-        ok = bool(result.is_success() and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance)
-        return IkResult(ok, q_sol, pos_err, ang_err)
+        def evaluate(q_arm, solver_ok) -> IkResult:
+            X = self.frame_pose(q_arm, frame)
+            pos_err = float(np.linalg.norm(X.translation() - X_WG.translation()))
+            ang_err = float(X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle())
+            ok = solver_ok and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance
+            return IkResult(bool(ok), q_arm, pos_err, ang_err)
+
+        return self._solve_with_restarts(ik, q, q_seed, restarts, evaluate)
