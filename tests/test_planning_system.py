@@ -1,0 +1,80 @@
+"""systems/planning.py: the GPIS in, filtered and baseline-scored grasps out, in a Diagram."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+
+from systems.planning import PlanningConfig, PlanningSystem, plan_scored_grasps
+from systems.station import StationConfig, station_obstacles
+from vhgrasp.baseline import baseline_scores
+from vhgrasp.filtering import FilterConfig, FilterReport, filter_hypotheses
+from vhgrasp.planners import SurfacePlannerConfig, plan_grasps, stack_poses
+from vhgrasp.robot import ArmKinematics
+
+# Fewer surface samples than the default keep the IK of the filter short (~30 hypotheses).
+CONFIG = PlanningConfig(surface=SurfacePlannerConfig(num_points=32, num_rolls=4))
+
+
+@pytest.fixture(scope="module")
+def gpis():
+    from systems.reconstruct import observe
+
+    return observe(StationConfig(), touches=1).gpis
+
+
+@pytest.fixture(scope="module")
+def kinematics():
+    station = StationConfig()
+    return ArmKinematics(station.robot, obstacles=station_obstacles(station))
+
+
+def _evaluate(gpis, system: PlanningSystem):
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(gpis)))
+    planning = builder.AddSystem(system)
+    builder.Connect(source.get_output_port(0), planning.GetInputPort("gpis"))
+    builder.ExportOutput(planning.GetOutputPort("hypotheses"), "hypotheses")
+    builder.ExportOutput(planning.GetOutputPort("filter_report"), "filter_report")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    return (diagram.GetOutputPort("hypotheses").Eval(context),
+            diagram.GetOutputPort("filter_report").Eval(context))
+
+
+def test_system_output_equals_the_functions_called_directly(gpis, kinematics):
+    hypotheses, report = _evaluate(gpis, PlanningSystem(CONFIG, reachability=kinematics))
+    # By hand: the mesh, both planners, S5 with IK, the baseline on the same mesh.
+    mesh = gpis.surface_mesh(CONFIG.mesh_resolution)
+    planned = plan_grasps(mesh, CONFIG.surface, CONFIG.skeleton, seed=CONFIG.seed)
+    kept, direct_report = filter_hypotheses(planned, CONFIG.filter, reachability=kinematics)
+    assert report == direct_report and report.total == len(planned)
+    assert len(hypotheses) == len(kept) >= 5, report
+    np.testing.assert_array_equal(stack_poses(hypotheses), stack_poses(kept))
+    scores = np.array([h.score for h in hypotheses])
+    np.testing.assert_array_equal(scores, baseline_scores(kept, mesh, CONFIG.baseline))
+    assert np.all(np.isfinite(scores)) and (scores > 0).any()
+    # The filter's rules hold for what comes out: from above, reachable (IK ran).
+    assert all(h.approach[2] <= -np.cos(np.deg2rad(CONFIG.filter.max_approach_angle_deg)) + 1e-9
+               for h in hypotheses)
+    assert report.removed_direction > 0
+
+
+def test_all_filtered_gives_an_empty_list_and_the_report(gpis):
+    above_everything = dataclasses.replace(CONFIG, filter=FilterConfig(table_z=1.0, reachability="none"))
+    hypotheses, report = _evaluate(gpis, PlanningSystem(above_everything))
+    assert hypotheses == []
+    assert isinstance(report, FilterReport) and report.kept == 0 and report.total > 0
+    assert report.removed_direction + report.removed_table == report.total and report.removed_table > 0
+
+
+def test_plan_scored_grasps_refuses_what_is_not_a_gpis():
+    with pytest.raises(TypeError, match="Gpis"):
+        plan_scored_grasps(np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="mesh_resolution"):
+        PlanningConfig(mesh_resolution=2)
