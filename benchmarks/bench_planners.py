@@ -3,8 +3,14 @@
     .venv/bin/python benchmarks/bench_planners.py [--repeats 3]
 
 One line per figure, `name: value unit`, medians over repeats. Planner figures
-are end to end (distance field, skeleton and back-off included) on the
-procedural `cylinder` and `box` placed where the station puts objects.
+include the skeleton and the back-off on the procedural `cylinder` and `box`
+placed where the station puts objects; the object's distance grid is cached per
+mesh after the first repeat (its build is the `distance_field_*` line).
+Baseline figures (`vhgrasp.baseline`): grasps scored per second by closing the
+hand on the mesh and the epsilon of those in force closure, the mesh's 2 mm grid
+built beforehand (`baseline_sdf_*`), with the default 4-edge cones and, as the
+reference, 8; `baseline_gpis_*` on the GPIS estimate of the station's can after
+one touch (`systems.reconstruct.observe`), all planned and the S5-filtered ones.
 """
 
 from __future__ import annotations
@@ -17,16 +23,19 @@ from pathlib import Path
 
 import numpy as np
 
+from vhgrasp.baseline import BaselineConfig, baseline_scores
 from vhgrasp.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
 from vhgrasp.hand import ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import (
     OpenHandGeometry,
     curve_skeleton,
+    plan_grasps,
     plan_skeleton_grasps,
     plan_surface_grasps,
     stack_poses,
 )
+from vhgrasp.quality import ContactModel
 from vhgrasp.robot import ArmKinematics
 
 OBJECT_XY = (0.66, -0.20)
@@ -41,6 +50,19 @@ def _median_time(function, repeats: int) -> tuple[float, object]:
     return statistics.median(times), result
 
 
+def _baseline_figures(label: str, mesh, hypotheses, repeats: int) -> None:
+    seconds, _ = _median_time(lambda: ObjectSdf.from_mesh(mesh, spacing=BaselineConfig().sdf_spacing,
+                                                          cache=False), repeats)
+    print(f"baseline_sdf_{label}: {seconds * 1000:.0f} ms")
+    sdf = ObjectSdf.from_mesh(mesh, spacing=BaselineConfig().sdf_spacing)
+    n = len(hypotheses)
+    four, scores = _median_time(lambda: baseline_scores(hypotheses, sdf), repeats)
+    eight_edges = BaselineConfig(model=ContactModel(mu=BaselineConfig().model.mu, num_edges=8))
+    eight, _ = _median_time(lambda: baseline_scores(hypotheses, sdf, eight_edges), repeats)
+    print(f"baseline_{label}: {n / four:.0f} scores/s ({n} in {four:.2f} s, {np.mean(scores > 0) * 100:.0f} % "
+          f"in force closure; 8 edges: {n / eight:.0f} scores/s, x{eight / four:.1f} the time)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -50,6 +72,7 @@ def main() -> None:
     all_hypotheses = []
     for name in ("cylinder", "box"):
         mesh = library.load(name).mesh.apply_translation([*OBJECT_XY, 0.0])
+        first_of_object = len(all_hypotheses)
         # cache=False: the build itself (planners reuse the cached grid of a mesh).
         seconds, _ = _median_time(lambda: ObjectSdf.from_mesh(mesh, spacing=0.004, cache=False), args.repeats)
         print(f"distance_field_{name}: {seconds * 1000:.0f} ms")
@@ -62,7 +85,17 @@ def main() -> None:
         seconds, hypotheses = _median_time(lambda: plan_skeleton_grasps(mesh, hand_geometry=hand), args.repeats)
         print(f"skeleton_planner_{name}: {len(hypotheses) / seconds:.0f} hypotheses/s "
               f"({len(hypotheses)} in {seconds:.2f} s)")
+        _baseline_figures(name, mesh, all_hypotheses[first_of_object:] + hypotheses, args.repeats)
         all_hypotheses += hypotheses
+
+    from systems.reconstruct import observe
+    from systems.station import StationConfig
+
+    estimate = observe(StationConfig(), touches=1).gpis.surface_mesh()
+    planned = plan_grasps(estimate)
+    _baseline_figures("gpis_can_all", estimate, planned, args.repeats)
+    kept, _ = filter_hypotheses(planned, FilterConfig(reachability="none"))
+    _baseline_figures("gpis_can_filtered", estimate, kept, args.repeats)
 
     n = len(all_hypotheses)
     geometric = FilterConfig(reachability="none")
