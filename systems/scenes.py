@@ -1,0 +1,157 @@
+"""One training scene for the grasp scorer: S1..S5 in simulation, ground truth on the true mesh.
+
+`generate_scene(spec)` is the `scene_fn` of `vhgrasp.dataset` (module level, so that it
+pickles by reference for worker processes and Ray tasks):
+
+1. the station with the object in a random stable pose, yaw and scale (`object_seed`),
+   resting within +-3 cm of the default table spot, turned by a random yaw;
+2. `observe`: the head camera's view (S1), `spec.touches` touches against the true mesh
+   (S2), the GPIS (S3);
+3. the GPIS is refitted from the float32-rounded observations that the record stores, so
+   that `vhgrasp.dataset.scene_gpis` rebuilds exactly the GPIS the hypotheses came from;
+4. its 0-level mesh (`surface_mesh(48)`), both planners (S4);
+5. the cheap S5 rules (approach from above, open hand clear of the table) without the arm's
+   IK: the evaluation scores the hypotheses that pass S5, so training sees that distribution;
+   reachability would cost 7-20 ms per hypothesis and does not change the grasp's geometry;
+6. at most `max_samples_per_scene` of them (a random subset drawn with the scene's rng),
+   labelled with the ground-truth P_G (`grasp_quality_labels`) on the TRUE mesh.
+
+Randomness: everything is drawn from `np.random.default_rng(spec.seed)` in a fixed order,
+so a spec always gives the same record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from systems.reconstruct import observe
+from systems.station import StationConfig
+from vhgrasp.dataset import MAX_CONTACTS, SceneSpec
+from vhgrasp.filtering import FilterConfig, filter_hypotheses
+from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.hand import MeshError, ObjectSdf, grasp_quality_labels
+from vhgrasp.objects import ObjectLibrary
+from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps, stack_poses
+from vhgrasp.quality import PoseUncertainty
+
+PLANNER_CODES = {"surface": 0, "skeleton": 1}
+
+
+@dataclass(frozen=True)
+class SceneSettings:
+    """How a training scene is made (recorded in the dataset manifest).
+
+    Args:
+        xy_jitter: the object rests uniformly within +-this of `StationConfig.object_xy` (m).
+        mesh_resolution: marching-cubes resolution of the GPIS 0-level mesh the planners use.
+        max_samples_per_scene: at most this many filtered hypotheses are labelled per scene.
+        filter: the S5 rules (reachability "none": see the module docstring).
+        gpis: the GPIS settings.
+    """
+
+    xy_jitter: float = 0.03
+    mesh_resolution: int = 48
+    max_samples_per_scene: int = 200
+    filter: FilterConfig = FilterConfig(reachability="none")
+    gpis: GpisConfig = field(default_factory=GpisConfig)
+
+    def to_dict(self) -> dict:
+        """These settings plus the planner and label settings they imply (for the manifest)."""
+        return dict(dataclasses.asdict(self),
+                    planners={"surface": dataclasses.asdict(SurfacePlannerConfig()),
+                              "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
+                    labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
+                            "success_threshold": 0.8},
+                    touch_contacts="middle fingertip ray against the true mesh (systems.reconstruct.observe)")
+
+
+DEFAULT_SETTINGS = SceneSettings()
+
+
+def scene_station_config(spec: SceneSpec, rng: np.random.Generator,
+                         settings: SceneSettings = DEFAULT_SETTINGS) -> StationConfig:
+    """The station of one scene: the object's variant, its table spot and its yaw."""
+    base = StationConfig()
+    offset = rng.uniform(-settings.xy_jitter, settings.xy_jitter, size=2)
+    yaw = float(rng.uniform(0.0, 2 * np.pi))
+    return dataclasses.replace(
+        base, object_name=spec.object_name, objects_dir=spec.objects_dir, object_seed=int(spec.object_seed),
+        object_xy=(float(base.object_xy[0] + offset[0]), float(base.object_xy[1] + offset[1])),
+        object_yaw=yaw)
+
+
+def ground_truth_labels(X_WG: np.ndarray, truth_W: trimesh.Trimesh, spec: SceneSpec,
+                        rng: np.random.Generator) -> np.ndarray:
+    """P_G of the poses on the true mesh, computed in the object's resting frame O.
+
+    The distance field is built for the variant's mesh in O (`ObjectLibrary.load(name,
+    object_seed)`), which is the same for every scene of that variant, so `ObjectSdf`'s
+    in-process cache builds it once per variant (2-10 s for a real mesh) rather than once
+    per scene. X_WO is recovered from the settled world mesh (same vertices, rigid fit); the
+    object rests on the table, so O's z = 0 is the table top (table_z = 0 holds in O too, to
+    the fraction of a millimetre the object sinks or tilts while settling), and the pose
+    perturbations of P_G are isotropic, so the labels mean the same in O as in W.
+    """
+    if len(X_WG) == 0:
+        return np.zeros(0)
+    mesh_O = ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed)).mesh
+    if len(mesh_O.vertices) != len(truth_W.vertices):
+        raise MeshError(f"{spec.object_name}: the settled mesh has {len(truth_W.vertices)} vertices, the "
+                        f"library's {len(mesh_O.vertices)}; cannot recover the object pose")
+    X_WO, _, cost = trimesh.registration.procrustes(mesh_O.vertices, truth_W.vertices, reflection=False,
+                                                    scale=False, return_cost=True)
+    X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
+    sdf = ObjectSdf.from_mesh(mesh_O)
+    return grasp_quality_labels(X_OG, sdf, rng)
+
+
+def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
+    """The record of one scene (the per-scene and per-sample arrays of the dataset contract).
+
+    Raises whatever a stage raises (PerceptionError: the object is not seen; GpisError;
+    PlannerInputError; MeshError); the dataset runner logs that scene as skipped.
+    """
+    rng = np.random.default_rng(spec.seed)
+    config = scene_station_config(spec, rng, settings)
+    observation = observe(config, spec.touches, seed=int(rng.integers(2**31 - 1)), gpis_config=settings.gpis)
+
+    gpis = observation.gpis
+    surface = gpis.surface_points.astype(np.float32)
+    normals = gpis.surface_normals.astype(np.float32)
+    contacts = gpis.contact_points.astype(np.float32)[:MAX_CONTACTS]
+    # The GPIS the record rebuilds: fitted on exactly the stored (float32) numbers.
+    gpis = Gpis.fit(surface.astype(float), normals.astype(float), contacts=contacts.astype(float),
+                    config=settings.gpis)
+    observed = np.vstack([surface, contacts]).astype(float)
+    object_centre = (observed.min(axis=0) + observed.max(axis=0)) / 2
+
+    mesh = gpis.surface_mesh(settings.mesh_resolution)
+    hypotheses = plan_grasps(mesh, seed=int(rng.integers(2**31 - 1)))
+    kept, _ = filter_hypotheses(hypotheses, settings.filter)
+    if len(kept) > settings.max_samples_per_scene:
+        chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
+        kept = [kept[i] for i in chosen]
+
+    poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
+    labels = ground_truth_labels(poses, observation.truth, spec, rng)
+    return {
+        "object": spec.object_name,
+        "seed": int(spec.seed),
+        "touches": int(spec.touches),
+        "surface_points": surface,
+        "surface_normals": normals,
+        "contact_points": contacts,
+        "camera_position": np.asarray(observation.camera_position, np.float32),
+        "object_centre": object_centre.astype(np.float32),
+        "pose": poses.astype(np.float32),
+        "label": np.asarray(labels, np.float32),
+        "planner": np.array([PLANNER_CODES.get(h.planner, 255) for h in kept], np.uint8),
+        "baseline": np.full(len(kept), np.nan, np.float32),
+    }
+
+
+generate_scene.settings = DEFAULT_SETTINGS.to_dict  # recorded in the dataset manifest

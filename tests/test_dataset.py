@@ -1,0 +1,234 @@
+"""Training-data generation: plans, atomic shards, resume after a kill, workers, Ray, reading back."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from vhgrasp import dataset
+from vhgrasp.dataset import (
+    DatasetError, SceneSpec, generate_dataset, plan_scenes, read_dataset, scene_feature_extractor, scene_gpis,
+    select_objects, shard_path, synthetic_scene, write_shard,
+)
+from vhgrasp.paths import shared_objects_dir
+
+OBJECTS = ["ball-a", "ball-b", "unseeable-c"]
+GENERATION = {"seed": 7, "objects": OBJECTS}
+
+
+def make(out, n=20, workers=1, **kwargs):
+    specs = plan_scenes(OBJECTS, n, seed=7, scenes_per_variant=2)
+    return generate_dataset(out, specs, kwargs.pop("scene_fn", synthetic_scene), scenes_per_shard=6,
+                            workers=workers, progress=False, generation=GENERATION, **kwargs)
+
+
+def assert_same_tables(a, b):
+    assert a.arrays.keys() == b.arrays.keys()
+    for key, value in a.arrays.items():
+        assert value.shape == b.arrays[key].shape, key
+        assert np.array_equal(value, b.arrays[key], equal_nan=value.dtype.kind == "f"), key
+    assert a.skipped == b.skipped
+
+
+_calls = {"count": 0}
+
+
+def dying_scene(spec: SceneSpec) -> dict:
+    """synthetic_scene that kills the process (SystemExit) at its 9th scene."""
+    _calls["count"] += 1
+    if _calls["count"] == 9:
+        raise SystemExit("killed")
+    return synthetic_scene(spec)
+
+
+# The killed run must look like the same generator to the resume check (it runs in-process,
+# so nothing pickles it by name).
+dying_scene.__module__, dying_scene.__qualname__ = synthetic_scene.__module__, synthetic_scene.__qualname__
+dying_scene.settings = synthetic_scene.settings
+
+
+def test_plan_is_deterministic_extends_and_groups_variants():
+    a = plan_scenes(OBJECTS, 12, seed=3, scenes_per_variant=3)
+    assert a == plan_scenes(OBJECTS, 12, seed=3, scenes_per_variant=3)
+    assert plan_scenes(OBJECTS, 20, seed=3, scenes_per_variant=3)[:12] == a  # longer plans extend shorter ones
+    assert a != plan_scenes(OBJECTS, 12, seed=4, scenes_per_variant=3)
+    assert [s.index for s in a] == list(range(12))
+    for group in range(4):
+        members = a[3 * group:3 * group + 3]
+        assert len({(s.object_name, s.object_seed) for s in members}) == 1
+        assert len({s.seed for s in members}) == 3
+    # each cycle of 3 groups visits every object once
+    assert sorted(a[3 * g].object_name for g in range(3)) == sorted(OBJECTS)
+    assert all(1 <= s.touches <= 5 for s in plan_scenes(OBJECTS, 200, seed=1))
+    assert {s.touches for s in plan_scenes(OBJECTS, 200, seed=1)} == {1, 2, 3, 4, 5}
+
+
+def test_plan_refuses_bad_input():
+    with pytest.raises(DatasetError, match="no objects"):
+        plan_scenes([], 3, 0)
+    with pytest.raises(DatasetError, match="touches"):
+        plan_scenes(OBJECTS, 3, 0, touches=(3, 1))
+
+
+def test_round_trip_shards_skips_and_manifest(tmp_path):
+    summary = make(tmp_path)
+    tables = read_dataset(tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("shard_*.npz")) == [f"shard_{k:05d}.npz" for k in range(4)]
+    assert summary.scenes_done + summary.scenes_skipped == 20
+    assert summary.scenes_skipped > 0 and all("not seen" in s["reason"] for s in tables.skipped)
+    assert {s["object"] for s in tables.skipped} == {"unseeable-c"}
+    assert tables.num_scenes == summary.scenes_done and tables.num_samples == summary.samples
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert manifest["format_version"] == 1 and manifest["samples"] == summary.samples
+    assert len(manifest["skipped"]) == summary.scenes_skipped
+    assert "gpis_config" in manifest and manifest["scenes_per_shard"] == 6
+    # scene indices made global: each sample's scene matches the record it came from
+    specs = {s.index: s for s in plan_scenes(OBJECTS, 20, seed=7, scenes_per_variant=2)}
+    for i in range(tables.num_scenes):
+        spec = specs[int(tables.scene_index[i])]
+        record = synthetic_scene(spec)
+        rows = tables.sample_scene == i
+        assert tables.scene_object[i] == spec.object_name and tables.scene_seed[i] == spec.seed
+        np.testing.assert_array_equal(tables.sample_label[rows], record["label"])
+        np.testing.assert_array_equal(tables.sample_pose[rows], record["pose"])
+        n = tables.surface_count[i]
+        np.testing.assert_array_equal(tables.surface_points[i, :n], record["surface_points"])
+        assert np.all(np.isnan(tables.surface_points[i, n:]))
+        assert tables.contact_count[i] == min(spec.touches, 5)
+    assert tables.sample_pose.dtype == np.float32 and tables.sample_planner.dtype == np.uint8
+
+
+def test_killed_run_resumes_to_the_same_samples(tmp_path):
+    make(tmp_path / "whole")
+    _calls["count"] = 0
+    with pytest.raises(SystemExit):
+        make(tmp_path / "killed", scene_fn=dying_scene)
+    # the shard in progress was never written; only complete shards are there
+    written = sorted((tmp_path / "killed").glob("shard_*.npz"))
+    assert [p.name for p in written] == ["shard_00000.npz"]
+    assert not [p for p in (tmp_path / "killed").iterdir() if "tmp" in p.name]
+    before = written[0].stat().st_mtime_ns
+    summary = make(tmp_path / "killed")
+    assert summary.shards_reused == 1 and summary.shards_written == 3
+    assert written[0].stat().st_mtime_ns == before  # complete shards are not redone
+    assert_same_tables(read_dataset(tmp_path / "whole"), read_dataset(tmp_path / "killed"))
+
+
+def test_first_shards_then_the_rest_equals_one_run(tmp_path):
+    make(tmp_path / "whole")
+    make(tmp_path / "parts", max_shards=2)
+    assert len(list((tmp_path / "parts").glob("shard_*.npz"))) == 2
+    make(tmp_path / "parts")
+    assert_same_tables(read_dataset(tmp_path / "whole"), read_dataset(tmp_path / "parts"))
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    make(tmp_path, n=6)
+    specs = plan_scenes(OBJECTS, 6, seed=8)
+    with pytest.raises(DatasetError, match="seed"):
+        generate_dataset(tmp_path, specs, synthetic_scene, scenes_per_shard=6, progress=False,
+                         generation={"seed": 8, "objects": OBJECTS})
+
+
+def test_interrupted_write_leaves_no_partial_shard(tmp_path, monkeypatch):
+    path = shard_path(tmp_path, 0)
+
+    def broken_save(file, **arrays):
+        with open(file, "wb") as stream:
+            stream.write(b"half a zip")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(dataset.np, "savez_compressed", broken_save)
+    with pytest.raises(KeyboardInterrupt):
+        write_shard(path, {"a": np.zeros(3)})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_two_workers_equal_serial(tmp_path):
+    make(tmp_path / "serial")
+    make(tmp_path / "pool", workers=2)
+    assert_same_tables(read_dataset(tmp_path / "serial"), read_dataset(tmp_path / "pool"))
+
+
+def test_ray_backend_equals_local(tmp_path):
+    ray = pytest.importorskip("ray")
+    make(tmp_path / "local", n=12)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        make(tmp_path / "ray", n=12, backend="ray")
+    finally:
+        ray.shutdown()
+    assert_same_tables(read_dataset(tmp_path / "local"), read_dataset(tmp_path / "ray"))
+
+
+def test_read_dataset_names_missing_folders(tmp_path):
+    with pytest.raises(DatasetError, match="manifest"):
+        read_dataset(tmp_path)
+
+
+def test_scene_gpis_and_features_from_a_synthetic_record(tmp_path):
+    make(tmp_path, n=4)
+    tables = read_dataset(tmp_path)
+    gpis = scene_gpis(tables, 1)
+    n = tables.surface_count[1]
+    on_surface = tables.surface_points[1, :n].astype(float)
+    assert np.max(np.abs(gpis.mean(on_surface))) < 0.05  # the surface observations are the 0 level
+    extractor = scene_feature_extractor(tables, 1)
+    grids, codes = extractor.extract(tables.sample_pose[tables.sample_scene == 1][:3].astype(float))
+    assert grids.shape[0] == 3 and np.all(np.isfinite(grids)) and codes.shape == (3, 12)
+
+
+def test_split_keeps_objects_disjoint():
+    train = select_objects(None, "train")
+    validation = select_objects(None, "validation")
+    assert not set(train) & set(validation) and set(train) | set(validation) == set(select_objects(None, "all"))
+    assert "cylinder" in train + validation
+
+
+@pytest.mark.skipif(shared_objects_dir() is None, reason="../shared/objects is absent")
+def test_real_split_is_object_disjoint_and_keeps_pairs():
+    from vhgrasp.objects import SAME_PHYSICAL_OBJECT
+
+    train = set(select_objects(shared_objects_dir(), "train"))
+    validation = set(select_objects(shared_objects_dir(), "validation"))
+    assert not train & validation and len(validation) > 0.1 * len(train)
+    for a, b in SAME_PHYSICAL_OBJECT:
+        assert (a in train) == (b in train)
+
+
+@pytest.mark.slow
+def test_real_scene_record_rebuilds_its_gpis(tmp_path):
+    """generate_scene on the procedural can: the record's GPIS is the generation's, labels in [0, 1]."""
+    from systems import scenes
+
+    fitted = {}
+    original_fit = scenes.Gpis.fit
+
+    def recording_fit(*args, **kwargs):
+        gpis = original_fit(*args, **kwargs)
+        fitted["last"] = gpis
+        return gpis
+
+    spec = plan_scenes(["cylinder"], 1, seed=2)[0]
+    scenes.Gpis.fit = recording_fit
+    try:
+        record = scenes.generate_scene(spec)
+    finally:
+        scenes.Gpis.fit = original_fit
+    arrays = dataset._assemble_shard([spec], [record], [None])
+    write_shard(shard_path(tmp_path, 0), arrays)
+    (tmp_path / "manifest.json").write_text(json.dumps(
+        {"format_version": 1, "gpis_config": scenes.generate_scene.settings()["gpis"]}))
+    tables = read_dataset(tmp_path)
+    rebuilt = scene_gpis(tables, 0)
+    rng = np.random.default_rng(0)
+    lo, hi = np.nanmin(record["surface_points"], 0), np.nanmax(record["surface_points"], 0)
+    points = rng.uniform(lo - 0.03, hi + 0.03, size=(200, 3))
+    assert np.max(np.abs(rebuilt.mean(points) - fitted["last"].mean(points))) < 1e-9
+    labels = tables.sample_label
+    assert len(labels) > 10 and np.all((labels >= 0) & (labels <= 1))
+    assert set(np.unique(tables.sample_planner)) <= {0, 1}
+    # hypotheses passed the cheap S5 rules: approach from above, within 65 degrees of -z
+    approach_z = tables.sample_pose[:, 2, 2]
+    assert np.all(approach_z <= -np.cos(np.deg2rad(65)) + 1e-4)

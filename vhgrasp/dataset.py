@@ -1,0 +1,641 @@
+"""Training data for the grasp scorer at scale: scene plans, shards, resume, local and Ray workers.
+
+A dataset is a folder DIR (format version 1, the contract with the trainer):
+
+* ``DIR/manifest.json``: generation settings (objects dir, object names, base seed, touches
+  range, scenes per shard, the scene function's planner/filter/label settings, the GpisConfig
+  as a dict, ``format_version``) and, once a run has finished, its totals and skipped scenes;
+* ``DIR/shard_{index:05d}.npz``: whole scenes, each file written atomically (a temporary file
+  in DIR, then ``os.replace``), so a file that exists is complete. Per scene (S of them):
+  ``scene_object`` (S,) str, ``scene_seed`` (S,) int64, ``scene_touches`` (S,) int64,
+  ``surface_points`` / ``surface_normals`` (S, P, 3) float32 NaN-padded, ``surface_count`` (S,),
+  ``contact_points`` (S, 5, 3) float32 NaN-padded, ``contact_count`` (S,), ``camera_position``
+  (S, 3) float32, ``object_centre`` (S, 3) float32 (the middle of the observed points' bounding
+  box), plus ``scene_index`` (S,) int64 (the scene's number in the plan) and
+  ``scene_object_seed`` (S,) int64. Per sample (N): ``sample_scene`` (N,) int64 (index into the
+  shard's scenes), ``sample_pose`` (N, 4, 4) float32 X_WG, ``sample_label`` (N,) float32 (the
+  ground-truth P_G), ``sample_planner`` (N,) uint8 (0 surface, 1 skeleton), ``sample_baseline``
+  (N,) float32 (NaN: not computed). Skipped scenes: ``skipped_index`` (int64),
+  ``skipped_object`` (str), ``skipped_reason`` (str).
+
+What is stored is what the features are made from (the observations, not the 32^3 grids):
+about 3 KB per scene plus 70 bytes per sample. The GPIS of a scene is rebuilt exactly by
+`scene_gpis` (the scene function fits its GPIS on the same float32 numbers).
+
+Scenes: `plan_scenes` makes a deterministic list of `SceneSpec`. Scene i's seed and touch
+count come from ``SeedSequence(base_seed, spawn_key=(0, i))``; consecutive groups of
+`scenes_per_variant` scenes share one object variant (object and object seed, from
+``(1, group)``: the same mesh, scale and stable pose, placed on the table at different spots
+and yaws and touched differently), which lets a worker reuse the ground-truth distance field
+of that variant. Objects are visited in a fresh seeded permutation per cycle over the list,
+so every object appears before any appears again. Scene i's spec depends on (base seed,
+objects, i) only: a longer run extends a shorter one.
+
+Work: one shard (`scenes_per_shard` consecutive scenes) is the unit of work; the driver
+process writes every shard, so Ray workers on other machines need no shared disk.
+`generate_dataset` skips shards already present (resume after a kill gives the same
+samples), runs the rest serially (``workers <= 1``), in a "spawn" process pool, or as Ray
+tasks, and shows a tqdm progress bar over scenes. A scene whose stages raise one of
+`SCENE_ERRORS` (ValueError subclasses: PerceptionError, GpisError, PlannerInputError,
+MeshError, ObjectError) is recorded as skipped with the reason (in its shard, the log and
+the final manifest); anything else stops the run.
+
+Layering: vhgrasp never imports `systems`. The scene function is passed in
+(``systems.scenes.generate_scene`` for the real data; `synthetic_scene` here is a cheap
+stand-in for tests and benchmarks); it must be a module-level function so that it pickles
+by reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
+
+__all__ = [
+    "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
+    "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "run_generate",
+    "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
+    "synthetic_scene",
+]
+
+FORMAT_VERSION = 1
+MAX_CONTACTS = 5
+TOUCHES_RANGE = (1, 5)  # the paper: 1 to 5 touches per training scene
+SCENE_ERRORS: tuple[type[BaseException], ...] = (ValueError,)  # every stage's input error is a ValueError
+_SEED_SCENE, _SEED_VARIANT, _SEED_CYCLE = 0, 1, 2
+
+log = logging.getLogger("vhgrasp.dataset")
+
+
+class DatasetError(ValueError):
+    """A bad dataset folder or generation request; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """One scene to generate.
+
+    Attributes:
+        object_name: library name (procedural or in `objects_dir`).
+        objects_dir: the mesh folder (index.csv), or None for procedural shapes only.
+        seed: the scene's own seed (placement, perception, planning, labels).
+        touches: touches of S2 (the paper: 1..5).
+        object_seed: the object variant (`ObjectLibrary.load(name, seed=object_seed)`).
+        index: the scene's number in the plan.
+    """
+
+    object_name: str
+    objects_dir: str | None
+    seed: int
+    touches: int
+    object_seed: int = 0
+    index: int = 0
+
+
+def _seed_state(base_seed: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(int(base_seed), spawn_key=tuple(int(k) for k in key)))
+
+
+def plan_scenes(objects: Sequence[str], n_scenes: int, seed: int, objects_dir: str | Path | None = None,
+                touches: tuple[int, int] = TOUCHES_RANGE, scenes_per_variant: int = 4) -> list[SceneSpec]:
+    """The deterministic scene list (see the module docstring for how seeds are derived)."""
+    objects = list(objects)
+    if not objects:
+        raise DatasetError("plan_scenes: no objects given; pass object names (ObjectLibrary.names())")
+    if n_scenes < 0 or scenes_per_variant < 1:
+        raise DatasetError(f"plan_scenes: need n_scenes >= 0 and scenes_per_variant >= 1, "
+                           f"got {n_scenes} and {scenes_per_variant}")
+    low, high = touches
+    if not 0 <= low <= high:
+        raise DatasetError(f"plan_scenes: touches range must satisfy 0 <= low <= high, got {touches}")
+    folder = str(objects_dir) if objects_dir is not None else None
+    cycles: dict[int, np.ndarray] = {}
+    specs = []
+    for i in range(n_scenes):
+        group = i // scenes_per_variant
+        cycle, position = divmod(group, len(objects))
+        if cycle not in cycles:
+            cycles[cycle] = _seed_state(seed, _SEED_CYCLE, cycle).permutation(len(objects))
+        variant_rng = _seed_state(seed, _SEED_VARIANT, group)
+        scene_rng = _seed_state(seed, _SEED_SCENE, i)
+        specs.append(SceneSpec(object_name=objects[cycles[cycle][position]], objects_dir=folder,
+                               seed=int(scene_rng.integers(2**31 - 1)),
+                               touches=int(scene_rng.integers(low, high + 1)),
+                               object_seed=int(variant_rng.integers(2**31 - 1)), index=i))
+    return specs
+
+
+# ---------------------------------------------------------------------------------------
+# A cheap stand-in scene (tests, benchmarks, trainer development)
+
+
+def synthetic_scene(spec: SceneSpec) -> dict:
+    """A fake scene record in the real format: a ball on the table, no simulation.
+
+    Surface points on the camera-facing half of a sphere of random radius, contacts on the
+    far half, random top-down grasp poses near it; the label is a smooth function of the
+    grasp's offset from the centre (1 at the centre), so a learner has something to find.
+    Raises ValueError (a skipped scene) for objects named "unseeable*".
+    """
+    if spec.object_name.startswith("unseeable"):
+        raise ValueError(f"object {spec.object_name!r} was not seen by the camera (synthetic failure)")
+    rng = np.random.default_rng(spec.seed)
+    radius = rng.uniform(0.03, 0.06)
+    centre = np.array([0.66 + rng.uniform(-0.03, 0.03), -0.2 + rng.uniform(-0.03, 0.03), radius])
+    camera = np.array([0.1, -0.2, 1.6])
+    directions = rng.normal(size=(int(rng.integers(60, 120)), 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    towards_camera = (camera - centre) / np.linalg.norm(camera - centre)
+    directions[directions @ towards_camera < 0] *= -1
+    surface = centre + radius * directions
+    far = -towards_camera + 0.3 * rng.normal(size=(spec.touches, 3))
+    far /= np.linalg.norm(far, axis=1, keepdims=True)
+    contacts = (centre + radius * far)[:MAX_CONTACTS]
+    n = int(rng.integers(20, 60))
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down
+    offsets = rng.normal(scale=0.02, size=(n, 3))
+    poses[:, :3, 3] = centre + offsets + [0.0, 0.0, radius]
+    label = np.exp(-np.sum(offsets[:, :2] ** 2, axis=1) / (2 * 0.015 ** 2))
+    observed = np.vstack([surface, contacts])
+    return {
+        "object": spec.object_name, "seed": spec.seed, "touches": spec.touches,
+        "surface_points": surface.astype(np.float32), "surface_normals": directions.astype(np.float32),
+        "contact_points": contacts.astype(np.float32), "camera_position": camera.astype(np.float32),
+        "object_centre": ((observed.min(0) + observed.max(0)) / 2).astype(np.float32),
+        "pose": poses.astype(np.float32), "label": label.astype(np.float32),
+        "planner": (rng.random(n) < 0.3).astype(np.uint8), "baseline": np.full(n, np.nan, np.float32),
+    }
+
+
+synthetic_scene.settings = lambda: {"kind": "synthetic ball", "gpis": dataclasses.asdict(GpisConfig())}
+
+
+# ---------------------------------------------------------------------------------------
+# Shards
+
+
+def shard_path(out_dir: str | Path, index: int) -> Path:
+    return Path(out_dir) / f"shard_{index:05d}.npz"
+
+
+def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
+    out = np.full((len(rows), width, 3), np.nan, np.float32)
+    for i, row in enumerate(rows):
+        out[i, :len(row)] = row
+    return out
+
+
+def _assemble_shard(specs: Sequence[SceneSpec], records: list[dict | None], reasons: list[str | None]) -> dict:
+    """The arrays of one shard from its scene records (None: skipped, with its reason)."""
+    done = [(spec, record) for spec, record in zip(specs, records) if record is not None]
+    skipped = [(spec, reason) for spec, reason in zip(specs, reasons) if reason is not None]
+    surfaces = [np.asarray(r["surface_points"], np.float32).reshape(-1, 3) for _, r in done]
+    normals = [np.asarray(r["surface_normals"], np.float32).reshape(-1, 3) for _, r in done]
+    contacts = [np.asarray(r["contact_points"], np.float32).reshape(-1, 3)[:MAX_CONTACTS] for _, r in done]
+    width = max([len(s) for s in surfaces], default=0)
+    counts = [len(np.asarray(r["label"])) for _, r in done]
+    return {
+        "scene_index": np.array([s.index for s, _ in done], np.int64),
+        "scene_object": np.array([s.object_name for s, _ in done], dtype=str),
+        "scene_object_seed": np.array([s.object_seed for s, _ in done], np.int64),
+        "scene_seed": np.array([s.seed for s, _ in done], np.int64),
+        "scene_touches": np.array([s.touches for s, _ in done], np.int64),
+        "surface_points": _pad(surfaces, width),
+        "surface_normals": _pad(normals, width),
+        "surface_count": np.array([len(s) for s in surfaces], np.int64),
+        "contact_points": _pad(contacts, MAX_CONTACTS),
+        "contact_count": np.array([len(c) for c in contacts], np.int64),
+        "camera_position": np.array([r["camera_position"] for _, r in done], np.float32).reshape(-1, 3),
+        "object_centre": np.array([r["object_centre"] for _, r in done], np.float32).reshape(-1, 3),
+        "sample_scene": np.repeat(np.arange(len(done), dtype=np.int64), counts),
+        "sample_pose": np.concatenate([np.asarray(r["pose"], np.float32).reshape(-1, 4, 4) for _, r in done]
+                                      or [np.zeros((0, 4, 4), np.float32)]),
+        "sample_label": np.concatenate([np.asarray(r["label"], np.float32) for _, r in done]
+                                       or [np.zeros(0, np.float32)]),
+        "sample_planner": np.concatenate([np.asarray(r["planner"], np.uint8) for _, r in done]
+                                         or [np.zeros(0, np.uint8)]),
+        "sample_baseline": np.concatenate([np.asarray(r["baseline"], np.float32) for _, r in done]
+                                          or [np.zeros(0, np.float32)]),
+        "skipped_index": np.array([s.index for s, _ in skipped], np.int64),
+        "skipped_object": np.array([s.object_name for s, _ in skipped], dtype=str),
+        "skipped_reason": np.array([reason for _, reason in skipped], dtype=str),
+    }
+
+
+def run_shard(scene_fn: Callable[[SceneSpec], dict], specs: Sequence[SceneSpec]) -> dict:
+    """Generate one shard's scenes in this process; scenes that raise SCENE_ERRORS are skipped."""
+    records, reasons = [], []
+    for spec in specs:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GpisDataWarning)
+                records.append(scene_fn(spec))
+            reasons.append(None)
+        except SCENE_ERRORS as exc:
+            records.append(None)
+            reasons.append(f"{type(exc).__name__}: {exc}")
+    return _assemble_shard(specs, records, reasons)
+
+
+def write_shard(path: Path, arrays: dict) -> None:
+    """Write `arrays` to `path` atomically: a temporary file in the same folder, then os.replace."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.npz")
+    os.close(handle)
+    try:
+        np.savez_compressed(temporary, **arrays)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def _shard_is_complete(path: Path, specs: Sequence[SceneSpec]) -> bool:
+    """A shard on disk that holds exactly these scenes (done or skipped)."""
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path) as data:
+            indices = np.concatenate([data["scene_index"], data["skipped_index"]])
+    except (OSError, KeyError, ValueError, EOFError):
+        return False  # unreadable: regenerated
+    return sorted(indices.tolist()) == [s.index for s in specs]
+
+
+# ---------------------------------------------------------------------------------------
+# Running
+
+
+@dataclass
+class GenerateSummary:
+    out_dir: Path
+    shards_total: int
+    shards_written: int
+    shards_reused: int
+    scenes_done: int
+    scenes_skipped: int
+    samples: int
+    seconds: float
+    skipped: list[dict] = field(default_factory=list)
+
+    def __str__(self) -> str:
+        return (f"{self.out_dir}: {self.shards_written} shards written, {self.shards_reused} reused; "
+                f"{self.scenes_done} scenes, {self.scenes_skipped} skipped, {self.samples} samples "
+                f"in {self.seconds:.0f} s")
+
+
+def _scene_fn_settings(scene_fn) -> dict:
+    settings = getattr(scene_fn, "settings", None)
+    return settings() if callable(settings) else {}
+
+
+def _manifest(specs: Sequence[SceneSpec], scene_fn, scenes_per_shard: int, generation: dict) -> dict:
+    settings = _scene_fn_settings(scene_fn)
+    return {
+        "format_version": FORMAT_VERSION,
+        "scene_fn": f"{scene_fn.__module__}.{scene_fn.__qualname__}",
+        "scenes_per_shard": int(scenes_per_shard),
+        "n_scenes": len(specs),
+        **generation,
+        "scene_settings": settings,
+        "gpis_config": settings.get("gpis", dataclasses.asdict(GpisConfig())),
+    }
+
+
+# Manifest entries that must agree for a resumed run to add to an existing folder.
+_RESUME_KEYS = ("format_version", "scene_fn", "scenes_per_shard", "objects_dir", "objects", "seed", "touches",
+                "scenes_per_variant", "scene_settings", "gpis_config")
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+    with os.fdopen(handle, "w") as stream:
+        json.dump(data, stream, indent=1)
+    os.replace(temporary, path)
+
+
+def _normalised(value):
+    return json.loads(json.dumps(value))
+
+
+def generate_dataset(out_dir: str | Path, specs: Sequence[SceneSpec], scene_fn: Callable[[SceneSpec], dict], *,
+                     scenes_per_shard: int = 16, workers: int = 1, backend: str = "local",
+                     address: str | None = None, generation: dict | None = None,
+                     progress: bool = True, max_shards: int | None = None) -> GenerateSummary:
+    """Generate (or resume) the dataset of `specs` into `out_dir`.
+
+    Args:
+        specs: from `plan_scenes`; shard k holds specs[k * scenes_per_shard : (k + 1) * ...].
+        scene_fn: SceneSpec -> record dict (module-level, picklable by reference).
+        workers: local processes ("spawn"); <= 1 runs in this process.
+        backend: "local" or "ray" (tasks on the cluster at `address`; None: a running
+            `ray.init()` in this process, else a new local instance).
+        generation: manifest entries describing the plan (objects_dir, objects, seed, touches,
+            scenes_per_variant); a resumed run must agree on them.
+        max_shards: stop after writing this many new shards (None: all).
+    Raises:
+        DatasetError: `out_dir` holds a dataset made with other settings.
+    """
+    start = time.perf_counter()
+    if scenes_per_shard < 1:
+        raise DatasetError(f"scenes_per_shard must be >= 1, got {scenes_per_shard}")
+    if backend not in ("local", "ray"):
+        raise DatasetError(f"backend must be 'local' or 'ray', got {backend!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _normalised(_manifest(specs, scene_fn, scenes_per_shard, generation or {}))
+    manifest_path = out / "manifest.json"
+    if manifest_path.is_file():
+        previous = json.loads(manifest_path.read_text())
+        differing = [k for k in _RESUME_KEYS if previous.get(k) != manifest.get(k)]
+        if differing:
+            raise DatasetError(f"{out} holds a dataset made with other settings ({', '.join(differing)} differ); "
+                               "resume with the same settings or write to a new --out folder")
+    _write_json_atomic(manifest_path, manifest)
+
+    shards = [list(specs[k:k + scenes_per_shard]) for k in range(0, len(specs), scenes_per_shard)]
+    pending = [k for k, shard in enumerate(shards) if not _shard_is_complete(shard_path(out, k), shard)]
+    if max_shards is not None:
+        pending = pending[:max_shards]
+    reused = len(shards) - len([k for k, s in enumerate(shards) if not _shard_is_complete(shard_path(out, k), s)])
+    log.info("%s: %d shards planned, %d present, %d to generate", out, len(shards), reused, len(pending))
+
+    bar = _progress_bar(sum(len(shards[k]) for k in pending), progress)
+    written = 0
+
+    def finish(k: int, arrays: dict) -> None:
+        nonlocal written
+        write_shard(shard_path(out, k), arrays)
+        written += 1
+        for index, name, reason in zip(arrays["skipped_index"], arrays["skipped_object"], arrays["skipped_reason"]):
+            log.warning("scene %d (%s) skipped: %s", index, name, reason)
+        bar.update(len(shards[k]))
+        bar.set_postfix(samples=len(arrays["sample_label"]), refresh=False)
+
+    try:
+        if backend == "ray":
+            _run_ray(scene_fn, shards, pending, finish, address, workers)
+        elif workers <= 1:
+            for k in pending:
+                finish(k, run_shard(scene_fn, shards[k]))
+        else:
+            _run_processes(scene_fn, shards, pending, finish, workers)
+    finally:
+        bar.close()
+
+    summary = summarise(out, shards, start)
+    summary.shards_written, summary.shards_reused = written, reused
+    if all(_shard_is_complete(shard_path(out, k), s) for k, s in enumerate(shards)):
+        manifest.update(scenes_done=summary.scenes_done, scenes_skipped=summary.scenes_skipped,
+                        samples=summary.samples, skipped=summary.skipped)
+        _write_json_atomic(manifest_path, manifest)
+    log.info("%s", summary)
+    return summary
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="scene", desc="generate", disable=not enabled, smoothing=0.05)
+
+
+def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
+    import concurrent.futures
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # Drake and torch threads do not survive fork
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending}
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                finish(futures[future], future.result())
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise DatasetError("--backend ray needs the ray package: pip install 'ray[default]'") from exc
+    if not ray.is_initialized():
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote_shard = ray.remote(run_shard)
+    # Keep a bounded number of tasks in flight so that finished shards are written early.
+    in_flight_limit = max(2 * int(ray.available_resources().get("CPU", 1)), 2, workers)
+    queue = list(pending)
+    running: dict = {}
+    while queue or running:
+        while queue and len(running) < in_flight_limit:
+            k = queue.pop(0)
+            running[remote_shard.remote(scene_fn, shards[k])] = k
+        ready, _ = ray.wait(list(running), num_returns=1)
+        for ref in ready:
+            finish(running.pop(ref), ray.get(ref))
+
+
+def summarise(out: Path, shards, start: float) -> GenerateSummary:
+    done = skipped_count = samples = 0
+    skipped = []
+    for k, shard in enumerate(shards):
+        path = shard_path(out, k)
+        if not path.is_file():
+            continue
+        with np.load(path) as data:
+            done += len(data["scene_index"])
+            samples += len(data["sample_label"])
+            skipped_count += len(data["skipped_index"])
+            skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
+                        zip(data["skipped_index"], data["skipped_object"], data["skipped_reason"])]
+    return GenerateSummary(out_dir=out, shards_total=len(shards), shards_written=0, shards_reused=0,
+                           scenes_done=done, scenes_skipped=skipped_count, samples=samples,
+                           seconds=time.perf_counter() - start, skipped=skipped)
+
+
+# ---------------------------------------------------------------------------------------
+# Reading
+
+
+@dataclass
+class DatasetTables:
+    """All shards of a dataset concatenated; `sample_scene` indexes the scene arrays here.
+
+    Scene arrays: scene_index, scene_object, scene_object_seed, scene_seed, scene_touches,
+    surface_points / surface_normals (S, P, 3) NaN-padded to the longest scene,
+    surface_count, contact_points (S, 5, 3), contact_count, camera_position, object_centre,
+    scene_shard. Sample arrays: sample_scene, sample_pose, sample_label, sample_planner,
+    sample_baseline. Skipped scenes: skipped (list of dicts). manifest: manifest.json.
+    """
+
+    manifest: dict
+    arrays: dict
+    skipped: list
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.arrays["scene_seed"])
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.arrays["sample_label"])
+
+    def gpis_config(self) -> GpisConfig:
+        return GpisConfig(**self.manifest["gpis_config"])
+
+
+_SCENE_KEYS = ("scene_index", "scene_object", "scene_object_seed", "scene_seed", "scene_touches", "surface_count",
+               "contact_points", "contact_count", "camera_position", "object_centre")
+_SAMPLE_KEYS = ("sample_pose", "sample_label", "sample_planner", "sample_baseline")
+
+
+def read_dataset(directory: str | Path) -> DatasetTables:
+    """Every shard of DIR, in shard order, concatenated (scene indices made global)."""
+    directory = Path(directory)
+    manifest_path = directory / "manifest.json"
+    if not manifest_path.is_file():
+        raise DatasetError(f"{directory}: no manifest.json; is this a dataset folder? "
+                           "Make one with `vhgrasp generate --out DIR`")
+    manifest = json.loads(manifest_path.read_text())
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{directory}: format version {manifest.get('format_version')} is not "
+                           f"{FORMAT_VERSION}; regenerate it")
+    paths = sorted(directory.glob("shard_[0-9][0-9][0-9][0-9][0-9].npz"))
+    if not paths:
+        raise DatasetError(f"{directory}: no shard_*.npz files yet")
+    parts, skipped = [], []
+    for path in paths:
+        with np.load(path) as data:
+            parts.append({k: data[k] for k in data.files})
+        skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
+                    zip(parts[-1]["skipped_index"], parts[-1]["skipped_object"], parts[-1]["skipped_reason"])]
+    width = max(p["surface_points"].shape[1] for p in parts)
+    arrays = {key: np.concatenate([p[key] for p in parts]) for key in _SCENE_KEYS + _SAMPLE_KEYS}
+    for key in ("surface_points", "surface_normals"):
+        arrays[key] = np.concatenate([np.pad(p[key], ((0, 0), (0, width - p[key].shape[1]), (0, 0)),
+                                             constant_values=np.nan) for p in parts])
+    offsets = np.cumsum([0] + [len(p["scene_seed"]) for p in parts])
+    arrays["sample_scene"] = np.concatenate([p["sample_scene"] + offsets[i] for i, p in enumerate(parts)])
+    arrays["scene_shard"] = np.concatenate([np.full(len(p["scene_seed"]), int(path.stem.split("_")[1]), np.int64)
+                                            for p, path in zip(parts, paths)])
+    return DatasetTables(manifest=manifest, arrays=arrays, skipped=skipped)
+
+
+def scene_observed_points(tables: DatasetTables, scene_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(surface points, surface normals, contacts) of one scene, float64, padding removed."""
+    n, k = int(tables.surface_count[scene_index]), int(tables.contact_count[scene_index])
+    return (tables.surface_points[scene_index, :n].astype(float), tables.surface_normals[scene_index, :n].astype(float),
+            tables.contact_points[scene_index, :k].astype(float))
+
+
+def scene_gpis(tables: DatasetTables, scene_index: int) -> Gpis:
+    """The GPIS of scene `scene_index`, rebuilt exactly as the scene function fitted it."""
+    surface, normals, contacts = scene_observed_points(tables, scene_index)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too
+        return Gpis.fit(surface, normals, contacts=contacts, config=tables.gpis_config())
+
+
+def scene_feature_extractor(tables: DatasetTables, scene_index: int, config=None):
+    """The FeatureExtractor of one scene (its GPIS, observed points and object centre)."""
+    from vhgrasp.features import FeatureExtractor
+
+    surface, _, contacts = scene_observed_points(tables, scene_index)
+    return FeatureExtractor(scene_gpis(tables, scene_index), observed_points=np.vstack([surface, contacts]),
+                            config=config, object_centre=tables.object_centre[scene_index].astype(float))
+
+
+# ---------------------------------------------------------------------------------------
+# Command line
+
+
+def select_objects(objects_dir: str | Path | None, split: str, split_seed: int = 0,
+                   validation_fraction: float = 0.2) -> list[str]:
+    """The object names of a split: `ObjectLibrary(dir).split(0.2, seed=0)` over all names.
+
+    The split covers the procedural shapes and the folder's meshes together, per category,
+    keeping same-physical-object pairs on one side; so most procedural shapes are in
+    "train" and a few (those the split draws) in "validation". "all" is every name.
+    """
+    from vhgrasp.objects import ObjectLibrary
+
+    library = ObjectLibrary(objects_dir)
+    if split == "all":
+        return library.names()
+    train, validation = library.split(validation_fraction, seed=split_seed)
+    if split == "train":
+        return train
+    if split == "validation":
+        return validation
+    raise DatasetError(f"split must be train, validation or all, got {split!r}")
+
+
+def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `vhgrasp generate`."""
+    from vhgrasp.paths import shared_objects_dir
+
+    default_objects = shared_objects_dir()
+    parser.add_argument("--objects", default=str(default_objects) if default_objects else None,
+                        help="mesh folder with index.csv (default: ../shared/objects if present; "
+                             "procedural shapes are always included)")
+    parser.add_argument("--split", choices=("train", "validation", "all"), default="train",
+                        help="objects of ObjectLibrary.split(0.2, seed=0) over procedural + folder names")
+    parser.add_argument("--scenes", type=int, default=100, help="number of scenes (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    parser.add_argument("--scenes-per-shard", type=int, default=16, help="scenes per shard file (default 16)")
+    parser.add_argument("--scenes-per-variant", type=int, default=4,
+                        help="consecutive scenes sharing one object variant (default 4)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+
+
+def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]) -> int:
+    """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them."""
+    if args.scenes < 1:
+        raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
+    if args.address and args.backend != "ray":
+        raise DatasetError("--address is for --backend ray")
+    objects = select_objects(args.objects, args.split)
+    if not objects:
+        raise DatasetError(f"split {args.split!r} of {args.objects} has no objects")
+    scenes_per_variant = getattr(args, "scenes_per_variant", 4)
+    specs = plan_scenes(objects, args.scenes, args.seed, args.objects, scenes_per_variant=scenes_per_variant)
+    generation = {"objects_dir": args.objects, "split": args.split, "objects": objects, "seed": args.seed,
+                  "touches": list(TOUCHES_RANGE), "scenes_per_variant": scenes_per_variant}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out / "generate.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        summary = generate_dataset(out, specs, scene_fn, scenes_per_shard=args.scenes_per_shard,
+                                   workers=args.workers, backend=args.backend, address=args.address,
+                                   generation=generation)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+    print(summary)
+    return 0
