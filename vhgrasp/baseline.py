@@ -39,9 +39,9 @@ import numpy as np
 import trimesh
 
 from vhgrasp import armar6
-from vhgrasp.hand import KinematicHand, ObjectSdf, default_hand
+from vhgrasp.hand import KinematicHand, ObjectSdf, as_pose_batch, default_hand
 from vhgrasp.planners.common import GraspHypothesis, object_distance_field, stack_poses
-from vhgrasp.quality import ContactModel, as_rigid_transform, force_closure_batch, grasp_wrench_space
+from vhgrasp.quality import ContactModel, force_closure_batch, grasp_wrench_space
 
 __all__ = ["BaselineConfig", "BaselineInputError", "baseline_scores", "score_with_baseline"]
 
@@ -82,21 +82,19 @@ class BaselineConfig:
 def _poses_and_preshapes(grasps) -> tuple[np.ndarray, list[str]]:
     """(N, 4, 4) validated poses and N preshape names from hypotheses or poses."""
     if isinstance(grasps, np.ndarray) and grasps.dtype != object:
-        poses = np.asarray(grasps, float)
-        if poses.ndim == 2 and poses.shape == (4, 4):
-            poses = poses[None]
-        if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        if grasps.shape[-2:] != (4, 4) or grasps.ndim not in (2, 3):
             raise BaselineInputError(f"poses must have shape (N, 4, 4) or (4, 4), got {grasps.shape}")
         # InvalidPoseError (a ValueError) says why a matrix is not a rigid transform.
-        checked = np.stack([as_rigid_transform(X) for X in poses]) if len(poses) else poses.reshape(0, 4, 4)
-        return checked, ["power"] * len(poses)
+        poses, _ = as_pose_batch(grasps)
+        return poses, ["power"] * len(poses)
     grasps = list(grasps)
     for index, hypothesis in enumerate(grasps):
         if not isinstance(hypothesis, GraspHypothesis):
             raise BaselineInputError(f"grasp {index} is a {type(hypothesis).__name__}; pass GraspHypothesis "
                                      "objects or an (N, 4, 4) array of poses")
-        as_rigid_transform(hypothesis.X_WG)  # the pose may have been edited since construction
-    return stack_poses(grasps), [h.preshape for h in grasps]
+    # Poses may have been edited since construction: validate again.
+    poses, _ = as_pose_batch(stack_poses(grasps))
+    return poses, [h.preshape for h in grasps]
 
 
 def _estimate_sdf(estimate, spacing: float) -> ObjectSdf:

@@ -105,6 +105,7 @@ __all__ = [
     "KinematicHand",
     "MeshError",
     "ObjectSdf",
+    "as_pose_batch",
     "default_hand",
     "grasp_quality_label",
     "grasp_quality_labels",
@@ -154,7 +155,7 @@ def _rot_x(angle: float) -> np.ndarray:
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def _as_pose_batch(X, name: str = "X_WG") -> tuple[np.ndarray, bool]:
+def as_pose_batch(X, name: str = "X_WG") -> tuple[np.ndarray, bool]:
     """(N, 4, 4) validated rigid transforms and whether a single (4, 4) was given."""
     if hasattr(X, "GetAsMatrix4"):
         X = X.GetAsMatrix4()
@@ -729,7 +730,7 @@ class KinematicHand:
             (M, 3) for a single pose, (N, M, 3) for N poses. For a table test:
             any point with z < table_z means the hand cuts the table.
         """
-        X, single = _as_pose_batch(X_WG)
+        X, single = as_pose_batch(X_WG)
         q = self._check_q(q)
         if q.ndim == 1:
             q = np.broadcast_to(q, (len(X), self.num_joints))
@@ -807,7 +808,7 @@ class KinematicHand:
             raise HandError(f"sdf must be an ObjectSdf (ObjectSdf.from_mesh(mesh)), got {type(sdf).__name__}")
         if table_z is not None and not np.isfinite(table_z):
             raise HandError(f"table_z must be a finite height or None, got {table_z}")
-        X, _ = _as_pose_batch(X_WG)
+        X, _ = as_pose_batch(X_WG)
         n = len(X)
         q0 = self.preshape(preshape)
         q = np.tile(q0, (n, 1))
@@ -1024,7 +1025,7 @@ def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
     of the rest in force closure (`quality.force_closure_batch`).
     """
     hand = hand or default_hand()
-    X, _ = _as_pose_batch(X_WG)
+    X, _ = as_pose_batch(X_WG)
     k = uncertainty.num_perturbations
     if len(X) == 0:
         return np.zeros(0)
@@ -1044,7 +1045,7 @@ def grasp_quality_label(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
                         model: ContactModel = HAND_CONTACT_MODEL, hand: KinematicHand | None = None,
                         preshape="power", table_z: float | None = 0.0) -> float:
     """The paper's ground truth P_G of one grasp X_WG (4x4); success is `is_success(P_G)`."""
-    X, single = _as_pose_batch(X_WG)
+    X, single = as_pose_batch(X_WG)
     if not single:
         raise HandError(f"grasp_quality_label takes one (4, 4) pose; use grasp_quality_labels for {len(X)}")
     return float(grasp_quality_labels(X, sdf, rng, uncertainty, model, hand, preshape, table_z)[0])
