@@ -381,8 +381,8 @@ def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
 @pytest.mark.xfail(strict=False, reason=(
     "unfiltered, most of the can's hypotheses approach from the side or below, and the open ARMAR-6 hand "
     "(12 cm wide palm) then cuts the table or cannot wrap the 3.38 cm radius: measured 6 % (surface) and "
-    "5 % (skeleton) succeed with the table, 29 % and 10 % without it; S5 keeps those from above (43 % and "
-    "75 % succeed, the test above)"))
+    "5 % (skeleton) succeed with the table, 29 % and 10 % without it; S5 keeps those from above (43 % of 72 and "
+    "38 % of 8 succeed, the test above)"))
 @pytest.mark.slow
 def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypotheses, skeleton_hypotheses):
     from vhgrasp.hand import ObjectSdf, grasp_quality_labels

@@ -40,8 +40,8 @@ grasps approach along the segment (the cap of a can from above). Segments
 locally thicker than `max_radius` are skipped.
 
 Measured with `vhgrasp.hand` (P_G >= 0.8, no table): across grasps succeed
-45 % on a 2 cm-radius rod, 21 % at 2.5 cm, 0 % at 3 cm (the open hand's
-aperture between thumb and fingers); end grasps on the 3.38 cm `cylinder` 69 %.
+51 % on a 2 cm-radius rod, 23 % at 2.5 cm, 0 % at 3 cm (the open hand's
+aperture between thumb and fingers); end grasps on the 3.38 cm `cylinder` 56 %.
 Starting on the skeleton point instead gave 5 % on the rod.
 """
 
