@@ -1,0 +1,219 @@
+"""Trainer: metrics against hand-computed values, overfitting a tiny dataset, exact resume."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vhgrasp.features import FeatureConfig
+from vhgrasp.scorer import load_checkpoint
+from vhgrasp.train import (
+    TrainConfig,
+    TrainingDataError,
+    bce_with_soft_targets,
+    calibration,
+    check_object_disjoint,
+    positive_weight,
+    read_scenes,
+    roc_auc,
+    split_by_object,
+    train,
+)
+
+# Small grids keep the tests fast; the network adapts to the feature config.
+TINY_FEATURES = FeatureConfig(grid_size=16, side=0.30, cache_spacing=0.02, cache_margin=0.12,
+                              cache_near_margin=0.03, cache_far_factor=2)
+
+
+def write_synthetic_dataset(root: Path, objects: list[str], scenes_per_object: int = 2, samples_per_scene: int = 16,
+                            seed: int = 0, scenes_per_shard: int = 2) -> Path:
+    """A dataset folder in the contract format: spheres seen from above, grasps that succeed when close.
+
+    Each scene is a sphere (radius 3-5 cm) on the table; the observed surface points cover its
+    upper half with outward normals, one contact sits on its lower side. Grasp poses approach
+    from above along -z; a grasp's label is 1 when its centre lies within 2 cm of the sphere's
+    surface, else 0 (so it is learnable from both the grid and the pose code).
+    """
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True, exist_ok=True)
+    manifest = {"format_version": 1, "objects_dir": None, "objects": objects, "base_seed": seed,
+                "touches": [1, 1], "scenes_per_shard": scenes_per_shard, "gpis_config": {}}
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    scenes = [(name, k) for name in objects for k in range(scenes_per_object)]
+    P = 60
+    for shard_index, first in enumerate(range(0, len(scenes), scenes_per_shard)):
+        chunk = scenes[first:first + scenes_per_shard]
+        S = len(chunk)
+        arrays = {
+            "scene_object": np.array([c[0] for c in chunk]), "scene_seed": np.arange(first, first + S, dtype=np.int64),
+            "scene_touches": np.ones(S, np.int64), "surface_points": np.full((S, P, 3), np.nan, np.float32),
+            "surface_normals": np.full((S, P, 3), np.nan, np.float32), "surface_count": np.zeros(S, np.int64),
+            "contact_points": np.full((S, 5, 3), np.nan, np.float32), "contact_count": np.ones(S, np.int64),
+            "camera_position": np.tile(np.float32([0.0, 0.0, 1.0]), (S, 1)),
+            "object_centre": np.zeros((S, 3), np.float32),
+        }
+        poses, labels, sample_scene = [], [], []
+        for s in range(S):
+            radius = rng.uniform(0.03, 0.05)
+            centre = np.array([0.6 + rng.uniform(-0.05, 0.05), -0.2, radius])
+            count = int(rng.integers(40, P + 1))
+            direction = rng.normal(size=(count, 3))
+            direction[:, 2] = np.abs(direction[:, 2]) + 0.1
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            points = centre + radius * direction
+            arrays["surface_points"][s, :count] = points
+            arrays["surface_normals"][s, :count] = direction
+            arrays["surface_count"][s] = count
+            arrays["contact_points"][s, 0] = centre + [0.0, 0.0, -radius]
+            observed = np.vstack([points, centre + [0.0, 0.0, -radius]])
+            arrays["object_centre"][s] = (observed.min(0) + observed.max(0)) / 2
+            for _ in range(samples_per_scene):
+                height = rng.uniform(0.0, 0.08)
+                X = np.eye(4)
+                X[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (z) points down
+                X[:3, 3] = centre + [rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), radius + height]
+                poses.append(X)
+                labels.append(1.0 if height < 0.02 else 0.0)
+                sample_scene.append(s)
+        arrays.update(sample_scene=np.array(sample_scene, np.int64), sample_pose=np.array(poses, np.float32),
+                      sample_label=np.array(labels, np.float32),
+                      sample_planner=np.zeros(len(labels), np.uint8),
+                      sample_baseline=np.full(len(labels), np.nan, np.float32))
+        np.savez(root / f"shard_{shard_index:05d}.npz", **arrays)
+    return root
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    base = tmp_path_factory.mktemp("data")
+    train_dir = write_synthetic_dataset(base / "train", ["sphere_a", "sphere_b"], seed=1)
+    val_dir = write_synthetic_dataset(base / "val", ["sphere_c"], seed=2)
+    return train_dir, val_dir
+
+
+def test_roc_auc_against_hand_computed_values():
+    # Positives 0.8, 0.4; negatives 0.6, 0.2: pairs (0.8>0.6, 0.8>0.2, 0.4<0.6, 0.4>0.2) -> 3/4.
+    assert roc_auc([1, 0, 1, 0], [0.8, 0.6, 0.4, 0.2]) == pytest.approx(0.75)
+    # A tie between a positive and a negative counts one half: (1 + 0.5) / 2.
+    assert roc_auc([1, 0, 0], [0.5, 0.5, 0.1]) == pytest.approx(0.75)
+    assert roc_auc([1, 1, 0, 0], [0.9, 0.8, 0.2, 0.1]) == pytest.approx(1.0)
+    assert roc_auc([1, 1, 0, 0], [0.1, 0.2, 0.8, 0.9]) == pytest.approx(0.0)
+    assert np.isnan(roc_auc([1, 1], [0.3, 0.4]))
+    with pytest.raises(ValueError, match="labels but"):
+        roc_auc([1, 0], [0.3])
+
+
+def test_calibration_bins_and_ece_against_hand_computed_values():
+    predicted = np.array([0.05, 0.15, 0.15, 0.95, 1.0])
+    true = np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+    result = calibration(predicted, true, bins=10)
+    assert result.counts.tolist() == [1, 2, 0, 0, 0, 0, 0, 0, 0, 2]
+    assert result.mean_predicted[1] == pytest.approx(0.15)
+    assert result.mean_true[1] == pytest.approx(0.5)
+    assert np.isnan(result.mean_true[5])
+    # ECE = 1/5 |0.05 - 0| + 2/5 |0.15 - 0.5| + 2/5 |0.975 - 1|
+    assert result.ece == pytest.approx(0.2 * 0.05 + 0.4 * 0.35 + 0.4 * 0.025)
+    with pytest.raises(ValueError, match="probabilities"):
+        calibration([1.5], [1.0])
+
+
+def test_soft_bce_and_positive_weight():
+    assert bce_with_soft_targets([0.0], [1.0]) == pytest.approx(np.log(2))
+    torch_value = torch.nn.functional.binary_cross_entropy_with_logits(
+        torch.tensor([2.0, -1.0, 30.0]), torch.tensor([0.3, 0.9, 1.0]))
+    assert bce_with_soft_targets([2.0, -1.0, 30.0], [0.3, 0.9, 1.0]) == pytest.approx(float(torch_value), rel=1e-6)
+    assert positive_weight(np.array([0.5, 0.4]), "auto") == 1.0
+    assert positive_weight(np.array([0.1, 0.1, 0.1, 0.1]), "auto") == pytest.approx(9.0)
+    assert positive_weight(np.array([0.1]), "none") == 1.0
+
+
+def test_reads_the_contract_format_and_splits_by_object(datasets, tmp_path):
+    train_dir, val_dir = datasets
+    table = read_scenes(train_dir)
+    assert table.num_scenes == 4 and table.num_samples == 64
+    assert table.objects() == ["sphere_a", "sphere_b"]
+    assert all(len(p) >= 40 and np.all(np.isfinite(p)) for p in table.surface_points)
+    assert table.sample_scene.max() == 3  # indices made global across the two shards
+    train_part, val_part = split_by_object(table, 0.5, seed=0)
+    assert set(train_part.objects()).isdisjoint(val_part.objects())
+    assert train_part.num_samples + val_part.num_samples == 64
+    check_object_disjoint(table, read_scenes(val_dir))
+    with pytest.raises(TrainingDataError, match="share the objects"):
+        check_object_disjoint(table, table)
+    with pytest.raises(TrainingDataError, match="no manifest"):
+        read_scenes(tmp_path)
+
+
+def test_trainer_overfits_a_tiny_dataset(datasets, tmp_path):
+    train_dir, _ = datasets
+    config = TrainConfig(epochs=8, batch_size=16, learning_rate=3e-3, dropout=0.0,
+                         feature_config=TINY_FEATURES, seed=0, cpu_threads=2)
+    # Validate on the training folder itself (overlap allowed): the test is that it can fit.
+    result = train(train_dir, tmp_path / "run", config, val=train_dir, progress=False,
+                   allow_object_overlap=True, log=lambda _: None)
+    last = result.history[-1]
+    assert last["val_auc"] > 0.9
+    assert last["val_loss"] < 0.5 * result.history[0]["val_loss"]
+    for name in ("last.pt", "best.pt", "history.json", "learning_curves.png", "calibration.png"):
+        assert (tmp_path / "run" / name).is_file()
+    model, feature_config, meta = load_checkpoint(result.best_checkpoint, expected_feature_config=TINY_FEATURES)
+    assert feature_config == TINY_FEATURES
+    assert meta["extra"]["train_data"]["samples"] == 64
+
+
+def test_resumed_training_continues_with_identical_state(datasets, tmp_path):
+    train_dir, val_dir = datasets
+    config = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, seed=3, max_val_samples=16)
+    quiet = dict(val=val_dir, progress=False, log=lambda _: None)
+    straight = train(train_dir, tmp_path / "straight", config, **quiet)
+    train(train_dir, tmp_path / "resumed", TrainConfig(**{**config.__dict__, "epochs": 1}), **quiet)
+    first_epoch = torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)
+    assert first_epoch["epoch"] == 0
+    resumed = train(train_dir, tmp_path / "resumed", config, resume=True, **quiet)
+    assert [h["epoch"] for h in resumed.history] == [0, 1]
+    a = torch.load(straight.last_state, weights_only=True)
+    b = torch.load(resumed.last_state, weights_only=True)
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    assert torch.equal(a["torch_rng"], b["torch_rng"])
+    assert a["history"][1]["val_loss"] == pytest.approx(b["history"][1]["val_loss"], abs=0)
+    step_a = a["optimizer"]["state"][0]["step"]
+    assert float(step_a) == float(b["optimizer"]["state"][0]["step"]) == 8  # 2 epochs x 64 / 16
+
+
+def test_resume_refuses_other_settings_and_missing_state(datasets, tmp_path):
+    train_dir, val_dir = datasets
+    config = TrainConfig(epochs=1, batch_size=32, feature_config=TINY_FEATURES, max_val_samples=8)
+    with pytest.raises(TrainingDataError, match="no training state"):
+        train(train_dir, tmp_path / "r", config, val=val_dir, resume=True, progress=False, log=lambda _: None)
+    train(train_dir, tmp_path / "r", config, val=val_dir, progress=False, log=lambda _: None)
+    other = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=8)
+    with pytest.raises(TrainingDataError, match="batch_size"):
+        train(train_dir, tmp_path / "r", other, val=val_dir, resume=True, progress=False, log=lambda _: None)
+
+
+def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
+    import argparse
+
+    from vhgrasp import train as train_module
+
+    parser = argparse.ArgumentParser()
+    train_module.add_train_arguments(parser)
+    args = parser.parse_args(["--data", str(datasets[0]), "--val", str(datasets[1]), "--epochs", "3",
+                              "--batch-size", "8", "--out", str(tmp_path), "--resume"])
+    seen = {}
+
+    def fake_train(data, out, config, **kwargs):
+        seen.update(data=data, out=out, config=config, **kwargs)
+        return train_module.TrainResult(out, [{"epoch": 0, "val_loss": 0.1, "val_auc": 0.9, "val_ece": 0.05}],
+                                        0, out / "best.pt", out / "last.pt")
+
+    monkeypatch.setattr(train_module, "train", fake_train)
+    assert train_module.run_train(args) == 0
+    assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
+    assert seen["val"] == datasets[1]

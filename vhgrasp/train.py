@@ -1,0 +1,868 @@
+"""`vhgrasp train`: fit the S6 grasp scorer on generated scenes (paper section V).
+
+Data: dataset folders in the format of ``vhgrasp.dataset`` (``manifest.json`` and
+``shard_*.npz``; each shard holds whole scenes: the observed surface points and
+normals, the touch contacts, the object centre, and per sample a grasp pose
+X_WG with its ground-truth P_G). The shards are read directly here, one by one,
+so a dataset that is still being generated can be trained on: at the start of
+every epoch the folders are scanned again and shards that landed since join in.
+
+Features are built on the fly: the GPIS of a scene is refitted exactly as the
+contract says (``Gpis.fit`` with the manifest's ``gpis_config``), one
+:class:`~vhgrasp.features.FeatureExtractor` is built per scene and kept in a
+small LRU cache, and an epoch walks the scenes in a seeded random order in
+groups of ``scenes_per_group``: the samples of a group are shuffled together
+and cut into batches, so one extractor (a few hundred ms of GPIS evaluation)
+serves all samples of its scene.
+
+Split: object-disjoint. Either two folders (``--data`` for training, ``--val``
+for validation; an object present in both is refused) or one folder split by
+``scene_object`` with ``ObjectLibrary.split`` semantics (the "same physical
+object" pairs stay together).
+
+Loss: ``BCEWithLogitsLoss`` with the ground-truth P_G as a soft target (the
+network predicts P_G, not only success). When the mean label lies outside
+[0.3, 0.7] (``class_weighting="auto"``), the positive term gets the weight
+w = (1 - m) / m (clipped to [0.1, 10]), so rare successes count as much as
+the failures. For a soft target y the weighted loss is minimised by the logit
+log(w) + logit(y): the weighting shifts every logit by log(w) and keeps the
+ranking. The trainer therefore subtracts log(w) from the last layer's bias in
+every checkpoint it writes and evaluates, so the shipped network outputs
+calibrated P_G again (the calibration is measured, not assumed: ECE below).
+
+Metrics per epoch on the validation set (a fixed, seeded subset of at most
+``max_val_samples``): BCE loss (unweighted, against P_G), ROC AUC of P_G for
+success (ground truth P_G >= 0.8), expected calibration error over
+``calibration_bins`` equal-width bins (|mean predicted - mean true P_G|,
+weighted by bin counts) and the reliability table.
+
+Output folder: ``last.pt`` (the resumable training state: weights, Adam state,
+epoch, RNG states, history; written atomically after every epoch),
+``best.pt`` (the checkpoint format of ``vhgrasp.scorer`` of the epoch with the
+lowest validation loss, carrying the data description and metrics),
+``history.json``, ``learning_curves.png`` and ``calibration.png``.
+``--resume`` continues from ``last.pt`` at the next epoch with the saved
+state; an interrupted epoch is redone from its start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import tempfile
+import time
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+import torch
+
+from vhgrasp.features import FeatureConfig, FeatureExtractor
+from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.quality import SUCCESS_THRESHOLD
+from vhgrasp.scorer import GraspScorer, ScorerConfig, default_device, save_checkpoint
+
+TRAIN_STATE_FORMAT = "vhgrasp-train-state"
+TRAIN_STATE_VERSION = 1
+SHARD_PATTERN = "shard_*.npz"
+CLASS_WEIGHTING = ("auto", "none", "balanced")
+
+SCENE_KEYS = ("scene_object", "scene_seed", "scene_touches", "surface_points", "surface_normals",
+              "surface_count", "contact_points", "contact_count", "camera_position", "object_centre")
+SAMPLE_KEYS = ("sample_scene", "sample_pose", "sample_label", "sample_planner")
+
+
+class TrainingDataError(ValueError):
+    """A dataset folder that cannot be trained on; the message says what is wrong."""
+
+
+# ---------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------
+
+
+def roc_auc(positive: np.ndarray, scores: np.ndarray) -> float:
+    """Area under the ROC curve: P(score of a random positive > score of a random negative).
+
+    Ties count one half (the Mann-Whitney U statistic with average ranks).
+
+    Args:
+        positive: (N,) booleans (or 0/1), the true classes.
+        scores: (N,) the scores ranking them.
+    Returns:
+        The AUC in [0, 1], or NaN when one class is missing.
+    """
+    positive = np.asarray(positive).astype(bool).ravel()
+    scores = np.asarray(scores, dtype=float).ravel()
+    if positive.shape != scores.shape:
+        raise ValueError(f"roc_auc: {positive.shape[0]} labels but {scores.shape[0]} scores")
+    if not np.all(np.isfinite(scores)):
+        raise ValueError("roc_auc: scores contain NaN or inf")
+    n_pos = int(positive.sum())
+    n_neg = positive.size - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    order = np.argsort(scores, kind="mergesort")
+    sorted_scores = scores[order]
+    ranks = np.empty(scores.size)
+    # Average rank (1-based) of each group of tied scores.
+    starts = np.flatnonzero(np.r_[True, sorted_scores[1:] != sorted_scores[:-1]])
+    ends = np.r_[starts[1:], scores.size]
+    average = (starts + ends + 1) / 2.0
+    ranks[order] = np.repeat(average, ends - starts)
+    u = ranks[positive].sum() - n_pos * (n_pos + 1) / 2.0
+    return float(u / (n_pos * n_neg))
+
+
+@dataclass
+class Calibration:
+    """Reliability table of predicted against true P_G.
+
+    Attributes:
+        edges: (B + 1,) bin edges on the predicted probability, 0..1.
+        counts: (B,) samples per bin.
+        mean_predicted: (B,) mean prediction per bin (NaN for empty bins).
+        mean_true: (B,) mean ground-truth P_G per bin (NaN for empty bins).
+        ece: expected calibration error, sum over bins of count / N x |predicted - true|.
+    """
+
+    edges: np.ndarray
+    counts: np.ndarray
+    mean_predicted: np.ndarray
+    mean_true: np.ndarray
+    ece: float
+
+    def as_dict(self) -> dict:
+        clean = lambda a: [None if not np.isfinite(v) else float(v) for v in a]  # noqa: E731
+        return {"edges": self.edges.tolist(), "counts": self.counts.astype(int).tolist(),
+                "mean_predicted": clean(self.mean_predicted), "mean_true": clean(self.mean_true),
+                "ece": float(self.ece)}
+
+
+def calibration(predicted: np.ndarray, true: np.ndarray, bins: int = 10) -> Calibration:
+    """Reliability bins and the expected calibration error (ECE).
+
+    Args:
+        predicted: (N,) predicted probabilities in [0, 1].
+        true: (N,) the true values in [0, 1] (ground-truth P_G, or 0/1 outcomes).
+        bins: equal-width bins over [0, 1]; a prediction of exactly 1 goes to the last.
+    """
+    predicted = np.asarray(predicted, dtype=float).ravel()
+    true = np.asarray(true, dtype=float).ravel()
+    if predicted.shape != true.shape:
+        raise ValueError(f"calibration: {predicted.size} predictions but {true.size} true values")
+    if int(bins) != bins or bins < 1:
+        raise ValueError(f"calibration: bins must be a positive integer, got {bins!r}")
+    if predicted.size and (not np.all(np.isfinite(predicted)) or predicted.min() < 0 or predicted.max() > 1):
+        raise ValueError("calibration: predictions must be finite probabilities in [0, 1]")
+    edges = np.linspace(0.0, 1.0, int(bins) + 1)
+    index = np.clip(np.searchsorted(edges, predicted, side="right") - 1, 0, int(bins) - 1)
+    counts = np.bincount(index, minlength=int(bins)).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_predicted = np.bincount(index, weights=predicted, minlength=int(bins)) / counts
+        mean_true = np.bincount(index, weights=true, minlength=int(bins)) / counts
+    filled = counts > 0
+    ece = float((counts[filled] / predicted.size * np.abs(mean_predicted[filled] - mean_true[filled])).sum()) \
+        if predicted.size else float("nan")
+    return Calibration(edges, counts, mean_predicted, mean_true, ece)
+
+
+def bce_with_soft_targets(logits: np.ndarray, targets: np.ndarray) -> float:
+    """Mean binary cross-entropy of logits against targets in [0, 1] (numerically stable)."""
+    x = np.asarray(logits, dtype=float)
+    y = np.asarray(targets, dtype=float)
+    return float(np.mean(np.maximum(x, 0) - x * y + np.log1p(np.exp(-np.abs(x)))))
+
+
+# ---------------------------------------------------------------------------
+# Data
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class SceneTable:
+    """The scenes and samples of one dataset folder (all complete shards, scenes numbered globally).
+
+    Attributes:
+        root: the folder.
+        manifest: its manifest.json.
+        shards: the shard file names read, in order.
+        scene_object, scene_seed, scene_touches: (S,) per scene.
+        surface_points, surface_normals: per scene (P_s, 3) arrays (padding removed).
+        contact_points: per scene (K_s, 3).
+        object_centre: (S, 3).
+        sample_scene: (N,) scene index of each sample.
+        sample_pose: (N, 4, 4) X_WG.
+        sample_label: (N,) ground-truth P_G.
+        sample_planner: (N,) 0 surface, 1 skeleton.
+    """
+
+    root: Path
+    manifest: dict
+    shards: list[str]
+    scene_object: np.ndarray
+    scene_seed: np.ndarray
+    scene_touches: np.ndarray
+    surface_points: list[np.ndarray]
+    surface_normals: list[np.ndarray]
+    contact_points: list[np.ndarray]
+    object_centre: np.ndarray
+    sample_scene: np.ndarray
+    sample_pose: np.ndarray
+    sample_label: np.ndarray
+    sample_planner: np.ndarray
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.scene_object)
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.sample_label)
+
+    def objects(self) -> list[str]:
+        return sorted(set(self.scene_object.tolist()))
+
+    def gpis_config(self) -> GpisConfig:
+        return GpisConfig(**self.manifest.get("gpis_config", {}))
+
+    def subset(self, scene_mask: np.ndarray) -> "SceneTable":
+        """The scenes where `scene_mask` is True with their samples, renumbered."""
+        scene_mask = np.asarray(scene_mask, bool)
+        new_index = np.cumsum(scene_mask) - 1
+        keep = scene_mask[self.sample_scene]
+        pick = lambda items: [items[i] for i in np.flatnonzero(scene_mask)]  # noqa: E731
+        return dataclasses.replace(
+            self, scene_object=self.scene_object[scene_mask], scene_seed=self.scene_seed[scene_mask],
+            scene_touches=self.scene_touches[scene_mask], surface_points=pick(self.surface_points),
+            surface_normals=pick(self.surface_normals), contact_points=pick(self.contact_points),
+            object_centre=self.object_centre[scene_mask], sample_scene=new_index[self.sample_scene[keep]],
+            sample_pose=self.sample_pose[keep], sample_label=self.sample_label[keep],
+            sample_planner=self.sample_planner[keep])
+
+    def scene_gpis(self, scene: int) -> Gpis:
+        """The scene's GPIS, refitted as the dataset contract prescribes."""
+        return Gpis.fit(self.surface_points[scene], self.surface_normals[scene],
+                        contacts=self.contact_points[scene], config=self.gpis_config())
+
+    def observed_points(self, scene: int) -> np.ndarray:
+        return np.vstack([self.surface_points[scene], self.contact_points[scene]])
+
+    def describe(self) -> dict:
+        labels = self.sample_label
+        return {"folder": str(self.root), "shards": len(self.shards), "scenes": self.num_scenes,
+                "samples": self.num_samples, "objects": self.objects(),
+                "touches": sorted(set(int(t) for t in self.scene_touches)),
+                "mean_label": float(labels.mean()) if labels.size else None,
+                "success_share": float((labels >= SUCCESS_THRESHOLD).mean()) if labels.size else None}
+
+
+def _shard_paths(root: Path) -> list[Path]:
+    return sorted(p for p in root.glob(SHARD_PATTERN) if p.is_file())
+
+
+def read_scenes(root: str | os.PathLike) -> SceneTable:
+    """All complete shards of a dataset folder as one :class:`SceneTable`.
+
+    Raises:
+        TrainingDataError: no folder, no manifest, no shards, or a shard without the contract's arrays.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise TrainingDataError(f"dataset folder {root} not found; generate one with `vhgrasp generate`")
+    manifest_path = root / "manifest.json"
+    if not manifest_path.is_file():
+        raise TrainingDataError(f"{root} has no manifest.json; is it a dataset made by `vhgrasp generate`?")
+    manifest = json.loads(manifest_path.read_text())
+    paths = _shard_paths(root)
+    if not paths:
+        raise TrainingDataError(f"{root} has no {SHARD_PATTERN} shards yet; wait for the generator or "
+                                "check the folder")
+    parts: dict[str, list] = {k: [] for k in ("object", "seed", "touches", "centre", "scene", "pose", "label",
+                                              "planner")}
+    surface, normals, contacts = [], [], []
+    offset = 0
+    for path in paths:
+        try:
+            with np.load(path, allow_pickle=False) as shard:
+                missing = [k for k in SCENE_KEYS + SAMPLE_KEYS if k not in shard.files]
+                if missing:
+                    raise TrainingDataError(f"shard {path} lacks the arrays {missing} of the dataset format")
+                data = {k: shard[k] for k in SCENE_KEYS + SAMPLE_KEYS}
+        except (OSError, ValueError, zlib.error) as error:
+            if isinstance(error, TrainingDataError):
+                raise
+            raise TrainingDataError(f"shard {path} is unreadable ({type(error).__name__}: {error})") from error
+        S = len(data["scene_object"])
+        for s in range(S):
+            count, k = int(data["surface_count"][s]), int(data["contact_count"][s])
+            surface.append(np.asarray(data["surface_points"][s, :count], float))
+            normals.append(np.asarray(data["surface_normals"][s, :count], float))
+            contacts.append(np.asarray(data["contact_points"][s, :k], float).reshape(-1, 3))
+        scene = np.asarray(data["sample_scene"], np.int64)
+        if scene.size and (scene.min() < 0 or scene.max() >= S):
+            raise TrainingDataError(f"shard {path}: sample_scene indexes outside its {S} scenes")
+        parts["object"].append(np.asarray(data["scene_object"]).astype(str))
+        parts["seed"].append(np.asarray(data["scene_seed"], np.int64))
+        parts["touches"].append(np.asarray(data["scene_touches"], np.int64))
+        parts["centre"].append(np.asarray(data["object_centre"], float).reshape(S, 3))
+        parts["scene"].append(scene + offset)
+        parts["pose"].append(np.asarray(data["sample_pose"], np.float64).reshape(-1, 4, 4))
+        parts["label"].append(np.asarray(data["sample_label"], np.float64))
+        parts["planner"].append(np.asarray(data["sample_planner"], np.uint8))
+        offset += S
+    label = np.concatenate(parts["label"])
+    if label.size and (not np.all(np.isfinite(label)) or label.min() < 0 or label.max() > 1):
+        raise TrainingDataError(f"{root}: sample_label must be P_G values in [0, 1]")
+    return SceneTable(
+        root=root, manifest=manifest, shards=[p.name for p in paths],
+        scene_object=np.concatenate(parts["object"]), scene_seed=np.concatenate(parts["seed"]),
+        scene_touches=np.concatenate(parts["touches"]), surface_points=surface, surface_normals=normals,
+        contact_points=contacts, object_centre=np.concatenate(parts["centre"]),
+        sample_scene=np.concatenate(parts["scene"]), sample_pose=np.concatenate(parts["pose"]),
+        sample_label=label, sample_planner=np.concatenate(parts["planner"]))
+
+
+def object_groups(names: list[str]) -> dict[str, str]:
+    """Each object name's group: the "same physical object" pairs share one."""
+    from vhgrasp.objects import SAME_PHYSICAL_OBJECT
+
+    partner = {}
+    for a, b in SAME_PHYSICAL_OBJECT:
+        partner[a], partner[b] = a, a
+    return {name: partner.get(name, name) for name in names}
+
+
+def split_by_object(table: SceneTable, validation_fraction: float, seed: int) -> tuple[SceneTable, SceneTable]:
+    """An object-disjoint (train, validation) split of one folder's scenes.
+
+    Uses `ObjectLibrary.split` (per category, pairs of the same physical object kept
+    together) when the manifest's objects folder is readable; otherwise a seeded
+    split of the object groups.
+    """
+    names = table.objects()
+    if len(names) < 2:
+        raise TrainingDataError(f"{table.root} holds scenes of only {names}; an object-disjoint split needs "
+                                "two objects or more (or pass --val with another folder)")
+    validation: list[str] | None = None
+    try:
+        from vhgrasp.objects import ObjectLibrary
+
+        objects_dir = table.manifest.get("objects_dir")
+        library = ObjectLibrary(objects_dir if objects_dir and Path(objects_dir).is_dir() else None)
+        _, validation = library.split(validation_fraction, seed=seed, names=names)
+    except ValueError:  # objects unknown to the library here: split the groups ourselves
+        validation = None
+    if not validation:
+        groups = sorted(set(object_groups(names).values()))
+        rng = np.random.default_rng(seed)
+        count = min(max(1, int(round(validation_fraction * len(groups)))), len(groups) - 1)
+        chosen = {groups[i] for i in rng.permutation(len(groups))[:count]}
+        validation = [n for n, g in object_groups(names).items() if g in chosen]
+    is_val = np.isin(table.scene_object, validation)
+    if is_val.all() or not is_val.any():
+        raise TrainingDataError(f"the split of {names} left one side empty; pass --val with another folder")
+    return table.subset(~is_val), table.subset(is_val)
+
+
+def check_object_disjoint(train: SceneTable, validation: SceneTable) -> None:
+    """Refuse a validation set that shares objects (or same-physical-object partners) with training."""
+    groups = object_groups(train.objects() + validation.objects())
+    shared = sorted({groups[n] for n in train.objects()} & {groups[n] for n in validation.objects()})
+    if shared:
+        raise TrainingDataError(
+            f"training ({train.root}) and validation ({validation.root}) share the objects {shared}; "
+            "validation must use objects never trained on (generate it from the other side of "
+            "ObjectLibrary.split, or pass --allow-object-overlap to accept it knowingly)")
+
+
+class SceneFeatures:
+    """Feature grids of a table's samples, one cached FeatureExtractor per scene (LRU)."""
+
+    def __init__(self, table: SceneTable, feature_config: FeatureConfig, cache_size: int = 8):
+        self.table = table
+        self.feature_config = feature_config
+        self.cache_size = max(1, int(cache_size))
+        self._extractors: OrderedDict[int, FeatureExtractor] = OrderedDict()
+
+    def extractor(self, scene: int) -> FeatureExtractor:
+        if scene in self._extractors:
+            self._extractors.move_to_end(scene)
+            return self._extractors[scene]
+        extractor = FeatureExtractor(self.table.scene_gpis(scene), self.table.observed_points(scene),
+                                     self.feature_config, object_centre=self.table.object_centre[scene])
+        self._extractors[scene] = extractor
+        while len(self._extractors) > self.cache_size:
+            self._extractors.popitem(last=False)
+        return extractor
+
+    def features(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(grids (M, C, n, n, n), pose codes (M, 12)) of the given sample indices, in their order."""
+        samples = np.asarray(samples, np.int64)
+        cfg = self.feature_config
+        n = cfg.grid_size
+        grids = np.empty((len(samples), cfg.num_channels, n, n, n), np.float32)
+        codes = np.empty((len(samples), 12), np.float32)
+        scenes = self.table.sample_scene[samples]
+        for scene in np.unique(scenes):
+            rows = np.flatnonzero(scenes == scene)
+            grids[rows], codes[rows] = self.extractor(int(scene)).extract(self.table.sample_pose[samples[rows]])
+        return grids, codes
+
+
+# ---------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings.
+
+    Args:
+        epochs: passes over the training scenes.
+        batch_size: samples per optimiser step.
+        learning_rate: Adam step size (paper: 1e-4).
+        dropout: dropout of the fusion layers (paper: 0.5).
+        scenes_per_group: scenes whose samples are shuffled together into batches.
+        class_weighting: "auto" (weight positives by (1 - m) / m when the mean label m
+            lies outside [0.3, 0.7]), "balanced" (always), "none". See the module docstring.
+        max_train_samples: at most this many training samples per epoch (whole scenes in
+            a seeded random order until the count is reached); None: all.
+        max_val_samples: validation on a fixed seeded subset of this many samples; None: all.
+        validation_fraction: share of objects for validation when one folder is split.
+        seed: shuffling, the validation subset, the split and the initial weights.
+        extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
+        val_extractor_cache: validation-scene extractors kept across epochs.
+        calibration_bins: equal-width bins of the reliability table / ECE.
+        feature_config: the features the network is trained on.
+        device: "cuda", "cpu" or None (CUDA when present, else CPU).
+        cpu_threads: torch threads on the CPU (the machine is shared).
+        log_every: batches between progress-bar loss updates.
+    """
+
+    epochs: int = 10
+    batch_size: int = 32
+    learning_rate: float = 1e-4
+    dropout: float = 0.5
+    scenes_per_group: int = 4
+    class_weighting: str = "auto"
+    max_train_samples: int | None = None
+    max_val_samples: int | None = 4096
+    validation_fraction: float = 0.2
+    seed: int = 0
+    extractor_cache: int = 8
+    val_extractor_cache: int = 64
+    calibration_bins: int = 10
+    feature_config: FeatureConfig = field(default_factory=FeatureConfig)
+    device: str | None = None
+    cpu_threads: int = 2
+    log_every: int = 10
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
+            raise ValueError("epochs, batch_size and scenes_per_group must be >= 1")
+        if self.class_weighting not in CLASS_WEIGHTING:
+            raise ValueError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not 0 < self.validation_fraction < 1:
+            raise ValueError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["feature_config"] = self.feature_config.to_dict()
+        return data
+
+
+def positive_weight(labels: np.ndarray, mode: str) -> float:
+    """The BCE weight of the positive term (see the module docstring)."""
+    mean = float(np.mean(labels)) if len(labels) else 0.5
+    if mode == "none" or (mode == "auto" and 0.3 <= mean <= 0.7):
+        return 1.0
+    mean = min(max(mean, 1e-6), 1 - 1e-6)
+    return float(np.clip((1 - mean) / mean, 0.1, 10.0))
+
+
+@dataclass
+class EpochMetrics:
+    epoch: int
+    train_loss: float
+    train_samples: int
+    val_loss: float
+    val_auc: float
+    val_ece: float
+    val_samples: int
+    seconds: float
+    train_samples_per_second: float
+    calibration: dict
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    history: list[dict]
+    best_epoch: int
+    best_checkpoint: Path
+    last_state: Path
+
+
+def _atomic_torch_save(payload, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            torch.save(payload, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text)
+    os.replace(tmp, path)
+
+
+def _epoch_batches(table: SceneTable, config: TrainConfig, epoch: int) -> Iterator[np.ndarray]:
+    """Sample indices per batch: scenes in a seeded order, grouped, samples shuffled within a group."""
+    rng = np.random.default_rng([config.seed, epoch, 7])
+    order = rng.permutation(table.num_scenes)
+    by_scene = np.argsort(table.sample_scene, kind="stable")
+    starts = np.searchsorted(table.sample_scene[by_scene], np.arange(table.num_scenes + 1))
+    budget = config.max_train_samples if config.max_train_samples is not None else table.num_samples
+    used = 0
+    for g in range(0, len(order), config.scenes_per_group):
+        if used >= budget:
+            break
+        group = np.concatenate([by_scene[starts[s]:starts[s + 1]] for s in order[g:g + config.scenes_per_group]])
+        group = group[rng.permutation(len(group))][: budget - used]
+        used += len(group)
+        for b in range(0, len(group), config.batch_size):
+            yield group[b:b + config.batch_size]
+
+
+def _validation_subset(table: SceneTable, config: TrainConfig) -> np.ndarray:
+    indices = np.arange(table.num_samples)
+    if config.max_val_samples is not None and table.num_samples > config.max_val_samples:
+        rng = np.random.default_rng([config.seed, 11])
+        indices = np.sort(rng.choice(table.num_samples, config.max_val_samples, replace=False))
+    # Grouped by scene so each extractor is built once per evaluation.
+    return indices[np.argsort(table.sample_scene[indices], kind="stable")]
+
+
+def predict_logits(model: GraspScorer, features: SceneFeatures, samples: np.ndarray, device: torch.device,
+                   batch_size: int = 64, logit_shift: float = 0.0) -> np.ndarray:
+    """Logits (minus `logit_shift`) of the given samples in eval mode."""
+    model.eval()
+    out = np.empty(len(samples))
+    with torch.inference_mode():
+        for start in range(0, len(samples), batch_size):
+            chunk = samples[start:start + batch_size]
+            grids, codes = features.features(chunk)
+            logits = model(torch.from_numpy(grids).to(device), torch.from_numpy(codes).to(device))
+            out[start:start + len(chunk)] = logits.double().cpu().numpy() - logit_shift
+    return out
+
+
+def _calibrated_copy(model: GraspScorer, logit_shift: float) -> GraspScorer:
+    """A CPU copy of the model whose last bias is lowered by `logit_shift` (undoes class weighting)."""
+    copy = GraspScorer(model.config)
+    copy.load_state_dict({k: v.detach().cpu() for k, v in model.state_dict().items()})
+    with torch.no_grad():
+        copy.fusion[-1].bias -= logit_shift
+    return copy.eval()
+
+
+def _load_tables(data: Path, val: Path | None, config: TrainConfig, allow_overlap: bool):
+    table = read_scenes(data)
+    if val is None:
+        train, validation = split_by_object(table, config.validation_fraction, config.seed)
+    else:
+        train, validation = table, read_scenes(val)
+        if not allow_overlap:
+            check_object_disjoint(train, validation)
+    if train.num_samples == 0 or validation.num_samples == 0:
+        raise TrainingDataError(f"no samples to train ({train.num_samples}) or validate "
+                                f"({validation.num_samples}) on")
+    return train, validation
+
+
+def train(data: str | os.PathLike, out_dir: str | os.PathLike, config: TrainConfig = TrainConfig(),
+          val: str | os.PathLike | None = None, resume: bool = False, progress: bool = True,
+          allow_object_overlap: bool = False, log: Callable[[str], None] = print) -> TrainResult:
+    """Train the grasp scorer; see the module docstring for data, split, loss, metrics and files.
+
+    Args:
+        data: the training dataset folder (or the folder to split by object when `val` is None).
+        out_dir: where last.pt, best.pt, history.json and the PNGs go.
+        config: the settings.
+        val: the validation dataset folder (objects disjoint from `data`'s).
+        resume: continue from out_dir/last.pt (the same settings are required).
+        progress: show tqdm bars.
+        allow_object_overlap: accept objects present in both folders.
+        log: where one line per epoch goes.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    device = torch.device(config.device) if config.device else default_device()
+    if device.type == "cpu":
+        torch.set_num_threads(max(1, int(config.cpu_threads)))
+    data, val = Path(data), (Path(val) if val is not None else None)
+    train_table, val_table = _load_tables(data, val, config, allow_object_overlap)
+
+    torch.manual_seed(config.seed)
+    scorer_config = ScorerConfig.for_features(config.feature_config, dropout=config.dropout,
+                                              learning_rate=config.learning_rate)
+    model = GraspScorer(scorer_config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    history: list[dict] = []
+    start_epoch, best_loss, best_epoch = 0, math.inf, -1
+    state_path, best_path = out / "last.pt", out / "best.pt"
+    if resume:
+        if not state_path.is_file():
+            raise TrainingDataError(f"--resume: no training state {state_path}; start without --resume")
+        state = torch.load(state_path, map_location=device, weights_only=True)
+        if state.get("format") != TRAIN_STATE_FORMAT or state.get("version") != TRAIN_STATE_VERSION:
+            raise TrainingDataError(f"{state_path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION}")
+        saved = {k: v for k, v in state["train_config"].items() if k not in ("epochs", "device")}
+        mine = {k: v for k, v in config.to_dict().items() if k not in ("epochs", "device")}
+        if saved != mine:
+            diff = {k: (saved.get(k), mine.get(k)) for k in set(saved) | set(mine) if saved.get(k) != mine.get(k)}
+            raise TrainingDataError(f"--resume with other settings than {state_path} was made with: {diff} "
+                                    "(saved vs now); use the same settings or a new --out")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"].cpu())
+        if device.type == "cuda" and state.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state(state["cuda_rng"].cpu())
+        history = list(state["history"])
+        start_epoch, best_loss, best_epoch = int(state["epoch"]) + 1, float(state["best_loss"]), int(state["best_epoch"])
+        log(f"resuming after epoch {start_epoch - 1} from {state_path}")
+
+    weight = positive_weight(train_table.sample_label, config.class_weighting)
+    if resume:  # the objective must not change when shards landed since
+        weight = float(state.get("positive_weight", weight))
+    log(f"train: {train_table.num_samples} samples, {train_table.num_scenes} scenes, "
+        f"{len(train_table.objects())} objects; validation: {val_table.num_samples} samples, "
+        f"{len(val_table.objects())} objects; positive weight {weight:.3g}; device {device}")
+
+    # Extractors live across epochs (rebuilt only when the data is rescanned).
+    train_features = SceneFeatures(train_table, config.feature_config, config.extractor_cache)
+    val_features = SceneFeatures(val_table, config.feature_config, config.val_extractor_cache)
+    for epoch in range(start_epoch, config.epochs):
+        started = time.perf_counter()
+        if epoch > start_epoch:  # shards may have landed since: rescan
+            if len(_shard_paths(data)) != len(train_table.shards) or (
+                    val is not None and len(_shard_paths(val)) != len(val_table.shards)):
+                train_table, val_table = _load_tables(data, val, config, allow_object_overlap)
+                train_features = SceneFeatures(train_table, config.feature_config, config.extractor_cache)
+                val_features = SceneFeatures(val_table, config.feature_config, config.val_extractor_cache)
+                log(f"rescanned: train {train_table.num_samples} samples, validation {val_table.num_samples}")
+        # The weight is fixed per run's first epoch data: recomputing it would change the objective.
+        pos_weight = torch.tensor(weight, device=device)
+        loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+        model.train()
+        total, count = 0.0, 0
+        expected = min(train_table.num_samples, config.max_train_samples or train_table.num_samples)
+        bar = tqdm(total=expected, desc=f"epoch {epoch + 1}/{config.epochs}", unit="sample",
+                   disable=not progress, leave=False)
+        compute_time = 0.0
+        for step, batch in enumerate(_epoch_batches(train_table, config, epoch)):
+            grids, codes = train_features.features(batch)
+            tick = time.perf_counter()
+            grids_t = torch.from_numpy(grids).to(device)
+            codes_t = torch.from_numpy(codes).to(device)
+            target = torch.from_numpy(train_table.sample_label[batch].astype(np.float32)).to(device)
+            optimizer.zero_grad(set_to_none=True)
+            loss = loss_fn(model(grids_t, codes_t), target)
+            loss.backward()
+            optimizer.step()
+            compute_time += time.perf_counter() - tick
+            total += float(loss.detach()) * len(batch)
+            count += len(batch)
+            bar.update(len(batch))
+            if step % config.log_every == 0:
+                bar.set_postfix(loss=f"{total / count:.4f}")
+        bar.close()
+        train_seconds = time.perf_counter() - started
+
+        shift = math.log(weight)
+        val_samples = _validation_subset(val_table, config)
+        logits = predict_logits(model, val_features, val_samples, device, logit_shift=shift)
+        labels = val_table.sample_label[val_samples]
+        probabilities = 1.0 / (1.0 + np.exp(-logits))
+        reliability = calibration(probabilities, labels, config.calibration_bins)
+        metrics = EpochMetrics(
+            epoch=epoch, train_loss=total / max(count, 1), train_samples=count,
+            val_loss=bce_with_soft_targets(logits, labels), val_auc=roc_auc(labels >= SUCCESS_THRESHOLD, logits),
+            val_ece=reliability.ece, val_samples=len(val_samples), seconds=time.perf_counter() - started,
+            train_samples_per_second=count / max(train_seconds, 1e-9), calibration=reliability.as_dict())
+        record = dataclasses.asdict(metrics)
+        record["train_data"] = train_table.describe()
+        record["val_data"] = val_table.describe()
+        record["compute_seconds"] = compute_time
+        history.append(record)
+        log(f"epoch {epoch + 1}/{config.epochs}: train loss {metrics.train_loss:.4f} ({count} samples, "
+            f"{metrics.train_samples_per_second:.1f}/s), val loss {metrics.val_loss:.4f}, "
+            f"AUC {metrics.val_auc:.3f}, ECE {metrics.val_ece:.3f} ({len(val_samples)} samples), "
+            f"{metrics.seconds:.0f} s")
+
+        if metrics.val_loss < best_loss:
+            best_loss, best_epoch = metrics.val_loss, epoch
+            save_checkpoint(best_path, _calibrated_copy(model, shift), config.feature_config,
+                            extra=_checkpoint_extra(record, config, weight, train_table, val_table, device))
+        state = {
+            "format": TRAIN_STATE_FORMAT, "version": TRAIN_STATE_VERSION, "epoch": epoch,
+            "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state() if device.type == "cuda" else None,
+            "history": history, "best_loss": best_loss, "best_epoch": best_epoch,
+            "train_config": config.to_dict(), "positive_weight": weight,
+        }
+        _atomic_torch_save(state, state_path)
+        _atomic_write_text(out / "history.json", json.dumps(history, indent=1, default=_json_default))
+        plot_learning_curves(history, out / "learning_curves.png")
+        plot_reliability(metrics.calibration, out / "calibration.png", title=f"epoch {epoch + 1}")
+    if best_epoch < 0:
+        raise TrainingDataError(f"{out}: no epoch was run (epochs={config.epochs}, already done?)")
+    return TrainResult(out_dir=out, history=history, best_epoch=best_epoch, best_checkpoint=best_path,
+                       last_state=state_path)
+
+
+def _json_default(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _checkpoint_extra(record: dict, config: TrainConfig, weight: float, train_table: SceneTable,
+                      val_table: SceneTable, device: torch.device) -> dict:
+    plain = json.loads(json.dumps({
+        "epoch": record["epoch"] + 1,
+        "metrics": {k: record[k] for k in ("val_loss", "val_auc", "val_ece", "val_samples", "train_loss")},
+        "calibration": record["calibration"],
+        "train_config": config.to_dict(),
+        "positive_weight": weight,
+        "train_data": train_table.describe(),
+        "val_data": val_table.describe(),
+        "gpis_config": train_table.manifest.get("gpis_config", {}),
+        "dataset_manifest": {k: v for k, v in train_table.manifest.items() if k != "objects"},
+        "device": str(device), "host": platform.node(),
+    }, default=_json_default))
+    # JSON has no NaN: keep numbers plain for torch.load(weights_only=True).
+    return plain
+
+
+def plot_learning_curves(history: list[dict], path: Path) -> None:
+    """Training / validation loss and validation AUC per epoch as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] + 1 for h in history]
+    fig, (ax_loss, ax_auc) = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label="train (weighted BCE)")
+    ax_loss.plot(epochs, [h["val_loss"] for h in history], "s-", label="validation BCE")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("loss")
+    ax_loss.legend()
+    ax_auc.plot(epochs, [h["val_auc"] for h in history], "o-", color="tab:green", label="AUC")
+    ax_auc.plot(epochs, [h["val_ece"] for h in history], "s-", color="tab:red", label="ECE")
+    ax_auc.set_xlabel("epoch")
+    ax_auc.set_ylim(0, 1)
+    ax_auc.legend()
+    ax_auc.set_title("validation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> None:
+    """The reliability diagram (mean true P_G against mean predicted per bin)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    predicted = [np.nan if v is None else v for v in calibration_dict["mean_predicted"]]
+    true = [np.nan if v is None else v for v in calibration_dict["mean_true"]]
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.plot([0, 1], [0, 1], "k:", lw=1)
+    ax.plot(predicted, true, "o-")
+    ax.set_xlabel("predicted P_G")
+    ax.set_ylabel("ground-truth P_G")
+    ax.set_title(f"{title}  ECE {calibration_dict['ece']:.3f}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------
+
+
+def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `vhgrasp train`."""
+    defaults = TrainConfig()
+    parser.add_argument("--data", type=Path, required=True, help="training dataset folder (vhgrasp generate)")
+    parser.add_argument("--val", type=Path, help="validation dataset folder with other objects "
+                        "(default: split --data by object)")
+    parser.add_argument("--epochs", type=int, default=defaults.epochs)
+    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    parser.add_argument("--out", type=Path, required=True, help="output folder (last.pt, best.pt, curves)")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
+    parser.add_argument("--dropout", type=float, default=defaults.dropout)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--max-train-samples", type=int, default=None, help="per epoch (default: all)")
+    parser.add_argument("--max-val-samples", type=int, default=defaults.max_val_samples)
+    parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
+    parser.add_argument("--device", choices=("cuda", "cpu"), default=None, help="default: CUDA when present")
+    parser.add_argument("--allow-object-overlap", action="store_true",
+                        help="accept objects present in both --data and --val")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """`vhgrasp train`; returns the exit code."""
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+                         dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
+                         max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
+                         device=args.device)
+    result = train(args.data, args.out, config, val=args.val, resume=args.resume,
+                   progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
+    best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
+    print(f"best epoch {result.best_epoch + 1}: val loss {best['val_loss']:.4f}, AUC {best['val_auc']:.3f}, "
+          f"ECE {best['val_ece']:.3f}; checkpoint {result.best_checkpoint}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m vhgrasp.train", description=__doc__.split("\n\n")[0])
+    add_train_arguments(parser)
+    return run_train(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
