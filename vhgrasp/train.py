@@ -383,6 +383,28 @@ def check_object_disjoint(train: SceneTable, validation: SceneTable) -> None:
             "ObjectLibrary.split, or pass --allow-object-overlap to accept it knowingly)")
 
 
+def scene_extractor(gpis, observed_points: np.ndarray, feature_config: FeatureConfig,
+                    object_centre: np.ndarray | None = None) -> FeatureExtractor:
+    """The FeatureExtractor of one scene, the same way in training and evaluation.
+
+    A GPIS fitted on one side of an object can stay "inside" (f > 0) far beyond the
+    observations; the extractor then grows its cache, and in some scenes the grown cache
+    exceeds `max_cache_points` (FeatureError). Those scenes fall back to the cache around
+    the observed points and `cache_margin` only (no growth): beyond it the ISP takes its far
+    value, which only touches grid voxels more than `cache_margin` (20 cm) from every
+    observation, i.e. outside the hand's neighbourhood for grasps near the object.
+    """
+    from vhgrasp.features import FeatureError
+
+    try:
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre)
+    except FeatureError as error:
+        if "max_cache_points" not in str(error):
+            raise
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre,
+                                max_cache_growths=0)
+
+
 class SceneFeatures:
     """Feature grids of a table's samples, one cached FeatureExtractor per scene (LRU)."""
 
@@ -396,8 +418,8 @@ class SceneFeatures:
         if scene in self._extractors:
             self._extractors.move_to_end(scene)
             return self._extractors[scene]
-        extractor = FeatureExtractor(self.table.scene_gpis(scene), self.table.observed_points(scene),
-                                     self.feature_config, object_centre=self.table.object_centre[scene])
+        extractor = scene_extractor(self.table.scene_gpis(scene), self.table.observed_points(scene),
+                                    self.feature_config, object_centre=self.table.object_centre[scene])
         self._extractors[scene] = extractor
         while len(self._extractors) > self.cache_size:
             self._extractors.popitem(last=False)

@@ -1,0 +1,151 @@
+"""Evaluation protocol: touch parsing, results.csv columns, a tiny end-to-end run with a fake observe_fn."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from vhgrasp.evaluate import (
+    RESULT_COLUMNS,
+    EvaluationConfig,
+    EvaluationError,
+    TrialResult,
+    add_evaluate_arguments,
+    parse_scorers,
+    parse_touches,
+    run_evaluate,
+    select_best,
+    station_config_type,
+    summarise,
+    write_report,
+)
+from vhgrasp.features import FeatureConfig
+from vhgrasp.gpis import Gpis
+from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
+
+TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
+
+
+@dataclass
+class FakeStation:
+    object_name: str = "sphere"
+    objects_dir: str | None = None
+    object_seed: int | None = None
+
+
+CALLS = []
+
+
+def fake_observe(config: FakeStation, touches: int, seed: int = 0, gpis_config=None):
+    """A sphere on the table seen from above, with `touches` contacts on its lower half."""
+    CALLS.append((config.object_name, config.object_seed, touches, seed))
+    rng = np.random.default_rng(config.object_seed)
+    radius = 0.035 + 0.01 * rng.random()
+    centre = np.array([0.66, -0.20, radius])
+    directions = rng.normal(size=(70, 3))
+    directions[:, 2] = np.abs(directions[:, 2]) + 0.2
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    angles = np.linspace(0, 2 * np.pi, touches, endpoint=False)
+    contacts = centre + radius * np.column_stack([np.cos(angles), np.sin(angles), -0.3 * np.ones(touches)]) / np.hypot(1, 0.3)
+    gpis = Gpis.fit(centre + radius * directions, directions, contacts=contacts.reshape(-1, 3))
+    truth = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    truth.apply_translation(centre)
+    return SimpleNamespace(gpis=gpis, truth=truth, contacts=contacts.reshape(-1, 3))
+
+
+def tiny_checkpoint(path, features=TINY_FEATURES):
+    torch.manual_seed(0)
+    return save_checkpoint(path, GraspScorer(ScorerConfig.for_features(features)), features)
+
+
+def test_parse_touches_forms_and_errors():
+    assert parse_touches("1") == [1]
+    assert parse_touches("0,1,5") == [0, 1, 5]
+    assert parse_touches("0..5") == [0, 1, 2, 3, 4, 5]
+    assert parse_touches(" 2..2 ") == [2]
+    for bad in ("", "a", "1,,2", "5..0", "-1", "0..", "1,1", "1.5", "0...2", "99"):
+        with pytest.raises(EvaluationError, match="touches"):
+            parse_touches(bad)
+
+
+def test_parse_scorers_and_select_best():
+    assert parse_scorers("dnn,baseline") == ["dnn", "baseline"]
+    with pytest.raises(EvaluationError, match="dnn,baseline"):
+        parse_scorers("dnn,random")
+    assert select_best(np.array([0.2, 0.9, 0.9, 0.1])) == (1, 1)
+    # The best is unreachable: the next in score order is taken, two were checked.
+    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: i != 1) == (2, 2)
+    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: False, top_k=2) == (None, 2)
+    assert select_best(np.zeros(0)) == (None, 0)
+
+
+def test_results_csv_has_exactly_the_columns(tmp_path):
+    config = EvaluationConfig(touches=(0, 1), trials=2, scorers=("dnn", "baseline"))
+    trials = [TrialResult("fc", "box", t, 7, k, s, p_g=p, success=p >= 0.8)
+              for t, p in ((0, 0.9), (1, 0.5)) for k in (0, 1) for s in ("dnn", "baseline")]
+    result = SimpleNamespace(trials=trials, rows=summarise(trials, config), out_dir=None, files={})
+    files = write_report(result, config, tmp_path)
+    with open(files["results"]) as handle:
+        reader = csv.reader(handle)
+        header = next(reader)
+        rows = list(reader)
+    assert tuple(header) == RESULT_COLUMNS == ("mode", "object", "scorer", "touches", "trials", "successes",
+                                               "success_rate")
+    assert len(rows) == 4 and rows[0] == ["fc", "box", "dnn", "0", "2", "1", "0.5"]
+    for name in ("trials", "markdown", "fig5", "table1"):
+        assert files[name].is_file() and files[name].stat().st_size > 0
+
+
+def test_station_config_type_reads_the_annotation():
+    assert station_config_type(fake_observe) is FakeStation
+    with pytest.raises(EvaluationError, match="station_config_fn"):
+        station_config_type(lambda config, touches, seed: None)
+
+
+def test_tiny_evaluation_end_to_end(tmp_path):
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = parser.parse_args(["--names", "sphere", "--touches", "0,1", "--trials", "1", "--scorer", "dnn,baseline",
+                              "--seed", "3", "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint),
+                              "--reachability", "none", "--no-progress"])
+    CALLS.clear()
+    assert run_evaluate(args, fake_observe) == 0
+    # One observation per trial and touch count, shared by both scorers (paired).
+    assert [c[2] for c in CALLS] == [0, 1] and CALLS[0][1] == CALLS[1][1]
+    with open(tmp_path / "report" / "results.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["scorer"], r["touches"]) for r in rows] == [("dnn", "0"), ("dnn", "1"), ("baseline", "0"),
+                                                            ("baseline", "1")]
+    assert all(r["mode"] == "fc" and r["trials"] == "1" for r in rows)
+    with open(tmp_path / "report" / "trials.csv") as handle:
+        trials = list(csv.DictReader(handle))
+    assert len(trials) == 4
+    for trial in trials:
+        assert int(trial["after_filter"]) > 0, trial["reason"]
+        assert 0.0 <= float(trial["p_g"]) <= 1.0
+        assert (trial["success"] == "True") == (float(trial["p_g"]) >= 0.8)
+    assert {t["contacts"] for t in trials if t["touches"] == "1"} == {"1"}
+
+
+def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    base = ["--names", "sphere", "--out", str(tmp_path / "r"), "--no-progress"]
+    with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
+        run_evaluate(parser.parse_args(base + ["--checkpoint", str(tmp_path / "none.pt")]), fake_observe)
+    from vhgrasp.evaluate import DnnScorer
+
+    other = tiny_checkpoint(tmp_path / "other.pt")
+    with pytest.raises(FeatureConfigMismatchError, match="grid_size"):
+        DnnScorer(other, expected_feature_config=FeatureConfig())
+    with pytest.raises(EvaluationError, match="unknown object"):
+        run_evaluate(parser.parse_args(["--names", "no-such-object", "--out", str(tmp_path / "r"),
+                                        "--checkpoint", str(other)]), fake_observe)

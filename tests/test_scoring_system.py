@@ -1,0 +1,95 @@
+"""S6 + S7 LeafSystem: the DNN and the baseline select the maximum; an empty list gives None."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from pydrake.systems.framework import DiagramBuilder
+
+from vhgrasp.features import FeatureConfig
+from vhgrasp.gpis import Gpis
+from vhgrasp.planners import GraspHypothesis
+from vhgrasp.scorer import CheckpointNotFoundError, GraspScorer, ScorerConfig, save_checkpoint
+
+from systems.scoring import ScoringSystem, score_and_select
+
+TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
+
+
+def sphere_gpis(centre=(0.66, -0.2, 0.04), radius=0.04, count=80, seed=0) -> Gpis:
+    rng = np.random.default_rng(seed)
+    directions = rng.normal(size=(count, 3))
+    directions[:, 2] = np.abs(directions[:, 2])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return Gpis.fit(np.asarray(centre) + radius * directions, directions)
+
+
+def tiny_checkpoint(path, seed=0):
+    torch.manual_seed(seed)
+    model = GraspScorer(ScorerConfig.for_features(TINY_FEATURES))
+    return save_checkpoint(path, model, TINY_FEATURES, extra={"note": "random weights for tests"})
+
+
+def hypotheses_above(centre=(0.66, -0.2, 0.04), count=6, scores=None):
+    out = []
+    for i in range(count):
+        X = np.eye(4)
+        X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        X[:3, 3] = np.asarray(centre) + [0.01 * i - 0.025, 0.0, 0.06 + 0.005 * i]
+        out.append(GraspHypothesis(X, planner="surface", score=None if scores is None else scores[i]))
+    return out
+
+
+def evaluate_system(system, gpis, hypotheses):
+    builder = DiagramBuilder()
+    builder.AddSystem(system)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    system_context = system.GetMyContextFromRoot(context)
+    system.GetInputPort("gpis").FixValue(system_context, gpis)
+    system.GetInputPort("hypotheses").FixValue(system_context, hypotheses)
+    scored = system.GetOutputPort("scored_hypotheses").Eval(system_context)
+    selected = system.GetOutputPort("selected_grasp").Eval(system_context)
+    return scored, selected
+
+
+def test_dnn_scoring_system_selects_the_highest_p_g(tmp_path):
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
+    system = ScoringSystem("dnn", checkpoint=path, device="cpu")
+    gpis = sphere_gpis()
+    hypotheses = hypotheses_above()
+    scored, selected = evaluate_system(system, gpis, hypotheses)
+    values = np.array([h.metadata["p_g"] for h in scored])
+    assert len(scored) == len(hypotheses) and np.all((values >= 0) & (values <= 1))
+    assert len(set(np.round(values, 6))) > 1  # distinct poses, distinct P_G
+    assert selected is scored[int(np.argmax(values))]
+    # The values are the network's, computed independently here.
+    from vhgrasp.evaluate import DnnScorer
+
+    direct = DnnScorer(path, device="cpu").score_hypotheses(gpis, hypotheses)
+    np.testing.assert_allclose(values, direct, atol=1e-6)
+    assert all("p_g" not in h.metadata for h in hypotheses)  # inputs untouched
+
+
+def test_baseline_scoring_selects_the_highest_score_and_empty_gives_none():
+    gpis = sphere_gpis()
+    hypotheses = hypotheses_above(scores=[0.1, 0.5, None, 0.7, 0.2, 0.7])
+    scored, selected = evaluate_system(ScoringSystem("baseline"), gpis, hypotheses)
+    assert selected is scored[3]  # the first of the tied maxima; None ranks last
+    assert scored[2].metadata["p_g"] == -np.inf
+    scored, selected = evaluate_system(ScoringSystem("baseline"), gpis, [])
+    assert scored == [] and selected is None
+    assert score_and_select(gpis, [], "baseline") == ([], None)
+
+
+def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
+    scored, selected = evaluate_system(ScoringSystem("dnn", checkpoint=path, device="cpu"), sphere_gpis(), [])
+    assert scored == [] and selected is None
+    with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
+        ScoringSystem("dnn", checkpoint=tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="scorer must be"):
+        ScoringSystem("random")
+    with pytest.raises(TypeError, match="GraspHypothesis"):
+        score_and_select(sphere_gpis(), [np.eye(4)], "baseline")

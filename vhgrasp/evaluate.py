@@ -1,0 +1,612 @@
+"""`vhgrasp evaluate`: the paper's evaluation protocol (section VI) for the DNN and the baseline.
+
+For every object of a folder in the ``index.csv`` format (or procedural names) and
+every trial, the object rests on the table in a random stable pose, yaw and scale
+(``StationConfig.object_seed``, drawn from the run's seed, the object and the trial);
+for every touch count of ``--touches`` one observation is made
+(``observe_fn(StationConfig, touches, seed)``: the camera view S1, the touches S2
+and the GPIS S3), and on it:
+
+* S4: both planners on the GPIS 0-level mesh (``Gpis.surface_mesh``);
+* S5, cheap rules first: approach from above and the open hand clear of the
+  table (``filter_hypotheses`` with reachability off);
+* S6: each scorer scores the survivors: ``dnn`` (the checkpoint's P_G on the
+  grasp-aligned features) and ``baseline`` (``vhgrasp.baseline.baseline_scores``:
+  the Ferrari-Canny epsilon of the hand closed on the ESTIMATED mesh);
+* S5's reachability, lazily: the arm's IK (``filtering.ik_reachable``, home seed
+  plus restarts, 7-20 ms a pose) is asked only for the best-scored candidates, in
+  score order, until one is reachable, for at most ``top_k_reachability`` of
+  them (IK answers are shared by both scorers). This selects exactly the grasp
+  that filtering all hypotheses first would, unless none of the top k is
+  reachable: then the trial has no grasp and fails;
+* S7: the best reachable grasp of each scorer;
+* S8 replaced by the ground truth, as the paper does: P_G of the selected grasp
+  closed against the TRUE mesh under pose perturbations
+  (``hand.grasp_quality_label``); success when P_G >= 0.8. Both scorers draw the
+  perturbations from the same seed, so the same grasp gets the same P_G.
+
+Both scorers see the same observation (a paired comparison). A trial whose
+pipeline fails before scoring (nothing seen, no GPIS inside, no hypothesis
+left) counts as a failure for every scorer, with its reason in the per-trial CSV.
+
+Report folder: ``results.csv`` (one row per object, scorer and touch count,
+columns ``mode,object,scorer,touches,trials,successes,success_rate``, mode
+``fc``: force-closure ground truth), ``trials.csv`` (one row per trial, touch
+count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
+(per object, DNN against baseline, like Fig. 5) and ``table1_success_by_touches.png``
+(success against touches per object and scorer, like Table I).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from vhgrasp.features import FeatureConfig
+from vhgrasp.paths import MODELS_DIR
+from vhgrasp.quality import SUCCESS_THRESHOLD
+
+DEFAULT_CHECKPOINT = MODELS_DIR / "scorer" / "scorer.pt"
+SCORERS = ("dnn", "baseline")
+RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
+TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
+                 "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "success", "reason",
+                 "seconds")
+MAX_TOUCHES = 20
+
+
+class EvaluationError(ValueError):
+    """Bad evaluation input (touch counts, scorer names, objects); the message says what to pass."""
+
+
+def parse_touches(text: str) -> list[int]:
+    """Touch counts from one count ``"1"``, a list ``"0,1,5"`` or a range ``"0..5"`` (inclusive).
+
+    Raises:
+        EvaluationError: anything else (empty, negative, above MAX_TOUCHES, a reversed
+            range, repeated counts, non-integers).
+    """
+    raw = str(text).strip()
+    hint = "give one count (1), a list (0,1,5) or an inclusive range (0..5)"
+    if not raw:
+        raise EvaluationError(f"--touches is empty; {hint}")
+    try:
+        if ".." in raw:
+            low, high = raw.split("..")
+            low, high = int(low), int(high)
+            if high < low:
+                raise EvaluationError(f"--touches range {raw!r} runs backwards; {hint}")
+            counts = list(range(low, high + 1))
+        else:
+            counts = [int(part) for part in raw.split(",")]
+    except ValueError as error:
+        if isinstance(error, EvaluationError):
+            raise
+        raise EvaluationError(f"--touches {raw!r} is not understood; {hint}") from None
+    bad = [c for c in counts if not 0 <= c <= MAX_TOUCHES]
+    if bad:
+        raise EvaluationError(f"--touches {raw!r}: counts must lie in 0..{MAX_TOUCHES}, got {bad}")
+    if len(set(counts)) != len(counts):
+        raise EvaluationError(f"--touches {raw!r} repeats a count; {hint}")
+    return counts
+
+
+def parse_scorers(text: str) -> list[str]:
+    names = [part.strip() for part in str(text).split(",") if part.strip()]
+    unknown = [n for n in names if n not in SCORERS]
+    if not names or unknown or len(set(names)) != len(names):
+        raise EvaluationError(f"--scorer {text!r}: give distinct names from {SCORERS}, e.g. dnn,baseline")
+    return names
+
+
+# ---------------------------------------------------------------------------
+# Scoring (S6) and selection (S7)
+# ---------------------------------------------------------------------------
+
+
+class DnnScorer:
+    """The shipped (or a given) network as a scorer of grasp poses on one GPIS.
+
+    Args:
+        checkpoint: a checkpoint of `vhgrasp.scorer.save_checkpoint` (default the shipped
+            models/scorer/scorer.pt). A missing or mismatched file raises the scorer
+            module's CheckpointNotFoundError / FeatureConfigMismatchError, which say what to do.
+        expected_feature_config: refuse a checkpoint trained with other feature settings.
+        device: where the network runs (default CUDA when present, else CPU).
+    """
+
+    def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT,
+                 expected_feature_config: FeatureConfig | None = None, device: str | None = None):
+        from vhgrasp.scorer import default_device, load_checkpoint
+
+        self.device = device or str(default_device())
+        self.checkpoint = Path(checkpoint)
+        self.model, self.feature_config, self.meta = load_checkpoint(
+            self.checkpoint, map_location=self.device, expected_feature_config=expected_feature_config)
+
+    @property
+    def gpis_config(self) -> dict | None:
+        """The GpisConfig (as a dict) of the training data, if the checkpoint records it."""
+        return self.meta.get("extra", {}).get("gpis_config")
+
+    def score_poses(self, gpis, X_WG: np.ndarray) -> np.ndarray:
+        """P_G of (N, 4, 4) grasp poses on `gpis` (features as in training), (N,)."""
+        from vhgrasp.scorer import score
+        from vhgrasp.train import scene_extractor
+
+        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+        if len(X_WG) == 0:
+            return np.zeros(0)
+        extractor = scene_extractor(gpis, gpis.observed_points, self.feature_config)
+        out = np.empty(len(X_WG))
+        for start in range(0, len(X_WG), 256):  # 256 grids are ~64 MB
+            grids, codes = extractor.extract(X_WG[start:start + 256])
+            out[start:start + len(grids)] = score(self.model, grids, codes, device=self.device)
+        return out
+
+    def score_hypotheses(self, gpis, hypotheses: Sequence) -> np.ndarray:
+        from vhgrasp.planners import stack_poses
+
+        return self.score_poses(gpis, stack_poses(list(hypotheses)))
+
+
+def select_best(scores: np.ndarray, reachable: Callable[[int], bool] | None = None,
+                top_k: int | None = None) -> tuple[int | None, int]:
+    """Index of the highest score that is reachable (S7), and how many were checked.
+
+    Candidates are tried in descending score order (ties: lower index first); at most
+    `top_k` are checked (None: all). Returns (None, checked) when none qualifies.
+    """
+    scores = np.asarray(scores, float)
+    if scores.size == 0:
+        return None, 0
+    order = np.lexsort((np.arange(scores.size), -np.nan_to_num(scores, nan=-np.inf)))
+    checked = 0
+    for index in order[: top_k if top_k is not None else scores.size]:
+        checked += 1
+        if reachable is None or reachable(int(index)):
+            return int(index), checked
+    return None, checked
+
+
+# ---------------------------------------------------------------------------
+# The protocol
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """Settings of an evaluation run.
+
+    Args:
+        touches: touch counts, each observed once per trial.
+        trials: random object poses per object.
+        scorers: "dnn" and/or "baseline".
+        seed: the run's seed (object poses, planners, ground-truth perturbations).
+        mesh_resolution: marching-cubes resolution of the GPIS mesh the planners use
+            (48: as the training data of systems/scenes.py).
+        reachability: "ik" (lazy IK on the best candidates, see the module docstring) or
+            "none" (skip the arm; for tests and speed).
+        top_k_reachability: at most this many candidates per scorer get the IK check.
+        success_threshold: P_G of a successful grasp (paper: 0.8).
+        mode: the `mode` column (fc: force-closure ground truth, S8 replaced).
+    """
+
+    touches: tuple[int, ...] = (1,)
+    trials: int = 5
+    scorers: tuple[str, ...] = SCORERS
+    seed: int = 0
+    mesh_resolution: int = 48
+    reachability: str = "ik"
+    top_k_reachability: int = 10
+    success_threshold: float = SUCCESS_THRESHOLD
+    mode: str = "fc"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
+        object.__setattr__(self, "scorers", tuple(self.scorers))
+        if self.trials < 1:
+            raise EvaluationError(f"trials must be >= 1, got {self.trials}")
+        if not self.touches:
+            raise EvaluationError("no touch counts given")
+        parse_scorers(",".join(self.scorers))
+        if self.reachability not in ("ik", "none"):
+            raise EvaluationError(f"reachability must be 'ik' or 'none', got {self.reachability!r}")
+        if self.top_k_reachability < 1:
+            raise EvaluationError("top_k_reachability must be >= 1")
+
+
+def object_seed(seed: int, name: str, trial: int) -> int:
+    """The reproducible object_seed of one trial (pose, yaw and scale of the object)."""
+    state = np.random.SeedSequence([int(seed), zlib.crc32(name.encode()), int(trial)]).generate_state(1)
+    return int(state[0] % (2**31 - 1))
+
+
+@dataclass
+class TrialResult:
+    """One row of trials.csv."""
+
+    mode: str
+    object: str
+    trial: int
+    object_seed: int
+    touches: int
+    scorer: str
+    contacts: int = 0
+    hypotheses: int = 0
+    after_filter: int = 0
+    ik_checked: int = 0
+    selected_planner: str = ""
+    selected_score: float = float("nan")
+    p_g: float = float("nan")
+    success: bool = False
+    reason: str = ""
+    seconds: float = 0.0
+
+
+@dataclass
+class EvaluationResult:
+    trials: list[TrialResult]
+    rows: list[dict]
+    out_dir: Path | None = None
+    files: dict = field(default_factory=dict)
+
+
+def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: dict | None):
+    if gpis_config is None:
+        return observe_fn(station_config, touches, seed)
+    from vhgrasp.gpis import GpisConfig
+
+    return observe_fn(station_config, touches, seed, gpis_config=GpisConfig(**gpis_config))
+
+
+def station_config_type(observe_fn: Callable):
+    """The station-config class `observe_fn` takes (its first parameter's annotation).
+
+    vhgrasp does not import `systems`; the class of `systems.reconstruct.observe`'s
+    `config` parameter is read from its type hints instead.
+    """
+    import inspect
+    import typing
+
+    try:
+        first = next(iter(inspect.signature(observe_fn).parameters))
+        hinted = typing.get_type_hints(observe_fn).get(first)
+    except (StopIteration, TypeError, ValueError, NameError):
+        hinted = None
+    if not isinstance(hinted, type):
+        raise EvaluationError(
+            f"cannot tell which station config {getattr(observe_fn, '__name__', observe_fn)!r} takes; "
+            "annotate its first parameter or pass station_config_fn (e.g. systems.station.StationConfig)")
+    return hinted
+
+
+def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: EvaluationConfig,
+                     objects_dir: str | Path | None = None, dnn: DnnScorer | None = None,
+                     station_config_fn: Callable | None = None, progress: bool = True,
+                     log: Callable[[str], None] = print) -> EvaluationResult:
+    """Run the protocol on `objects` (names of the library of `objects_dir`).
+
+    Args:
+        objects: object names.
+        observe_fn: ``observe_fn(station_config, touches, seed[, gpis_config=])`` -> an
+            observation with ``gpis``, ``truth`` (the world-frame true mesh) and ``contacts``,
+            e.g. ``systems.reconstruct.observe``. `gpis_config` is passed when the
+            checkpoint records the training data's GPIS settings.
+        config: the settings.
+        objects_dir: the index.csv folder (None: procedural objects).
+        dnn: the DNN scorer (required when "dnn" is among the scorers).
+        station_config_fn: ``fn(object_name=, objects_dir=, object_seed=)`` -> the station
+            config; default: the class `observe_fn`'s first parameter is annotated with.
+        progress: a tqdm bar over the observations.
+        log: where one line per observation goes.
+    """
+    from tqdm.auto import tqdm
+
+    if "dnn" in config.scorers and dnn is None:
+        raise EvaluationError("the dnn scorer needs a checkpoint (DnnScorer); pass dnn= or drop it from scorers")
+    make_config = station_config_fn or station_config_type(observe_fn)
+    gpis_config = dnn.gpis_config if dnn is not None else None
+    kinematics = None
+    trials: list[TrialResult] = []
+    total = len(objects) * config.trials * len(config.touches)
+    bar = tqdm(total=total, desc="evaluate", unit="observation", disable=not progress)
+    for name in objects:
+        for trial in range(config.trials):
+            seed = object_seed(config.seed, name, trial)
+            station_config = make_config(object_name=name, objects_dir=None if objects_dir is None
+                                         else str(objects_dir), object_seed=seed)
+            for touches in config.touches:
+                started = time.perf_counter()
+                base = dict(mode=config.mode, object=name, trial=trial, object_seed=seed, touches=touches)
+                rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
+                try:
+                    outcome = _one_observation(observe_fn, station_config, touches, seed, gpis_config, config,
+                                               dnn, lambda: kinematics)
+                    if outcome.get("kinematics") is not None:
+                        kinematics = outcome["kinematics"]
+                    for scorer, row in rows.items():
+                        for key, value in outcome["common"].items():
+                            setattr(row, key, value)
+                        for key, value in outcome["per_scorer"].get(scorer, {}).items():
+                            setattr(row, key, value)
+                except (ValueError, RuntimeError) as error:  # pipeline failure: a failed trial
+                    for row in rows.values():
+                        row.reason = f"{type(error).__name__}: {str(error)[:160]}"
+                for row in rows.values():
+                    row.seconds = time.perf_counter() - started
+                    trials.append(row)
+                bar.update(1)
+                log(f"{name} trial {trial} touches {touches}: " + ", ".join(
+                    f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
+                    for r in rows.values()))
+    bar.close()
+    return EvaluationResult(trials=trials, rows=summarise(trials, config))
+
+
+def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
+                     dnn: DnnScorer | None, get_kinematics) -> dict:
+    """S1..S7 and the ground truth of one observation for every scorer."""
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
+    from vhgrasp.hand import ObjectSdf, grasp_quality_label
+    from vhgrasp.planners import plan_grasps, stack_poses
+
+    observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
+    gpis = observation.gpis
+    common = {"contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
+    mesh = gpis.surface_mesh(config.mesh_resolution)
+    hypotheses = plan_grasps(mesh, seed=seed)
+    common["hypotheses"] = len(hypotheses)
+    kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
+    common["after_filter"] = len(kept)
+    result = {"common": common, "per_scorer": {}, "kinematics": None}
+    if not kept:
+        common["reason"] = "no hypothesis passed S5 (direction, table)"
+        return result
+    poses = stack_poses(kept)
+
+    reach_cache: dict[int, bool] = {}
+    reachable = None
+    if config.reachability == "ik":
+        kinematics = get_kinematics()
+        if kinematics is None:
+            from vhgrasp.robot import ArmKinematics
+
+            kinematics = ArmKinematics()
+        result["kinematics"] = kinematics
+
+        def reachable(index: int) -> bool:
+            if index not in reach_cache:
+                X = poses[index]
+                reach_cache[index] = bool(within_reach(kinematics, X)[0]) and ik_reachable(kinematics, X)
+            return reach_cache[index]
+
+    truth_sdf = ObjectSdf.from_mesh(observation.truth)
+    for scorer in config.scorers:
+        try:
+            if scorer == "dnn":
+                scores = dnn.score_poses(gpis, poses)
+            else:
+                from vhgrasp.baseline import baseline_scores
+
+                scores = baseline_scores(kept, mesh)
+        except ValueError as error:  # this scorer failed on this scene (e.g. FeatureError): its failure only
+            result["per_scorer"][scorer] = {"reason": f"{type(error).__name__}: {str(error)[:160]}"}
+            continue
+        index, checked = select_best(scores, reachable, config.top_k_reachability)
+        row = {"ik_checked": checked if reachable is not None else 0}
+        if index is None:
+            row["reason"] = f"none of the best {checked} candidates is reachable"
+        else:
+            # The same perturbation seed for every scorer: one grasp, one P_G.
+            rng = np.random.default_rng([int(seed), int(touches), 99])
+            p_g = grasp_quality_label(poses[index], truth_sdf, rng)
+            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g),
+                       success=bool(p_g >= config.success_threshold))
+        result["per_scorer"][scorer] = row
+    return result
+
+
+def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
+    """results.csv rows: one per object, scorer and touch count (input order of objects)."""
+    rows = []
+    objects = list(dict.fromkeys(t.object for t in trials))
+    for name in objects:
+        for scorer in config.scorers:
+            for touches in config.touches:
+                chosen = [t for t in trials if t.object == name and t.scorer == scorer and t.touches == touches]
+                if not chosen:
+                    continue
+                successes = sum(t.success for t in chosen)
+                rows.append({"mode": config.mode, "object": name, "scorer": scorer, "touches": touches,
+                             "trials": len(chosen), "successes": successes,
+                             "success_rate": round(successes / len(chosen), 4)})
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------
+
+
+def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
+    rates = [r["success_rate"] for r in rows if r["scorer"] == scorer and r["touches"] == touches]
+    return float(np.mean(rates)) if rates else float("nan")
+
+
+def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
+    rows = result.rows
+    objects = list(dict.fromkeys(r["object"] for r in rows))
+    lines = [f"# Evaluation ({config.mode}: success when ground-truth P_G >= {config.success_threshold})", "",
+             f"{len(objects)} objects x {config.trials} trials; touches {list(config.touches)}; seed {config.seed}; "
+             f"scorers {list(config.scorers)}; reachability {config.reachability} "
+             f"(top {config.top_k_reachability}).", ""]
+    for touches in config.touches:
+        lines += [f"## {touches} touch{'es' if touches != 1 else ''}", "",
+                  "| object | " + " | ".join(config.scorers) + " |",
+                  "|---|" + "---|" * len(config.scorers)]
+        for name in objects:
+            cells = []
+            for scorer in config.scorers:
+                row = next((r for r in rows if r["object"] == name and r["scorer"] == scorer
+                            and r["touches"] == touches), None)
+                cells.append("-" if row is None else f"{row['successes']}/{row['trials']} ({row['success_rate']:.0%})")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("| **mean over objects** | " + " | ".join(
+            f"**{_mean_rate(rows, s, touches):.0%}**" for s in config.scorers) + " |")
+        if set(config.scorers) == set(SCORERS):
+            failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
+                               and r["touches"] == touches) for s in SCORERS}
+            lines += ["", f"Failures: dnn {failures['dnn']}, baseline {failures['baseline']}."]
+        lines.append("")
+    lines += ["## Success against touches (mean over objects)", "",
+              "| scorer | " + " | ".join(str(t) for t in config.touches) + " |",
+              "|---|" + "---|" * len(config.touches)]
+    for scorer in config.scorers:
+        lines.append(f"| {scorer} | " + " | ".join(f"{_mean_rate(rows, scorer, t):.0%}" for t in config.touches) + " |")
+    reasons = {}
+    for trial in result.trials:
+        if trial.reason:
+            reasons[trial.reason.split(":")[0]] = reasons.get(trial.reason.split(":")[0], 0) + 1
+    if reasons:
+        lines += ["", "Trials without a successful selection for a pipeline reason (per scorer row): " +
+                  ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: str | Path) -> dict[str, Path]:
+    """results.csv, trials.csv, results.md and the two PNGs in `out_dir`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
+             "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
+    with open(files["results"], "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=RESULT_COLUMNS)
+        writer.writeheader()
+        writer.writerows(result.rows)
+    with open(files["trials"], "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
+        writer.writeheader()
+        writer.writerows(dataclasses.asdict(t) for t in result.trials)
+    files["markdown"].write_text(markdown_report(result, config))
+
+    rows = result.rows
+    objects = list(dict.fromkeys(r["object"] for r in rows))
+    touches_for_bars = 1 if 1 in config.touches else config.touches[0]
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(objects) + 2), 4))
+    width = 0.8 / len(config.scorers)
+    colours = {"dnn": "tab:blue", "baseline": "tab:orange"}
+    for k, scorer in enumerate(config.scorers):
+        rates = [next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
+                       and r["touches"] == touches_for_bars), np.nan) for n in objects]
+        ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, np.array(rates) * 100, width,
+               label=scorer.upper() if scorer == "dnn" else scorer, color=colours.get(scorer))
+    ax.set_xticks(np.arange(len(objects)))
+    ax.set_xticklabels(objects, rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("success rate [%]")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"success per object ({touches_for_bars} touch{'es' if touches_for_bars != 1 else ''}, "
+                 f"{config.trials} trials)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(files["fig5"], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, len(config.scorers), figsize=(3 + 1.2 * len(config.touches) * len(config.scorers),
+                                                              1.5 + 0.3 * len(objects)), squeeze=False)
+    for ax, scorer in zip(axes[0], config.scorers):
+        grid = np.array([[next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
+                                and r["touches"] == t), np.nan) for t in config.touches] for n in objects] +
+                        [[_mean_rate(rows, scorer, t) for t in config.touches]])
+        ax.imshow(grid * 100, vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
+        for (i, j), value in np.ndenumerate(grid):
+            ax.text(j, i, "-" if np.isnan(value) else f"{value:.0%}", ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(config.touches)))
+        ax.set_xticklabels(config.touches)
+        ax.set_xlabel("touches")
+        ax.set_yticks(range(len(objects) + 1))
+        ax.set_yticklabels(objects + ["mean"], fontsize=7)
+        ax.set_title(scorer)
+    fig.tight_layout()
+    fig.savefig(files["table1"], dpi=110)
+    plt.close(fig)
+    result.out_dir, result.files = out, files
+    return files
+
+
+# ---------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------
+
+
+def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `vhgrasp evaluate`."""
+    parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (default: procedural objects)")
+    parser.add_argument("--names", help="comma-separated object names (default: every object of --objects)")
+    parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
+    parser.add_argument("--trials", type=int, default=5, help="random object poses per object")
+    parser.add_argument("--scorer", default="dnn,baseline", help="dnn, baseline or both (comma-separated)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="report folder")
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT,
+                        help=f"the DNN (default {DEFAULT_CHECKPOINT.relative_to(MODELS_DIR.parent)})")
+    parser.add_argument("--reachability", choices=("ik", "none"), default="ik",
+                        help="IK on the best candidates (default) or no arm check")
+    parser.add_argument("--top-k", type=int, default=10, help="candidates per scorer checked by IK")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def resolve_objects(objects_dir: Path | None, names: str | None) -> list[str]:
+    """The objects to evaluate: `names` (checked) or every mesh of the folder; each must load."""
+    from vhgrasp.objects import PROCEDURAL_NAMES, ObjectError, ObjectLibrary
+
+    library = ObjectLibrary(objects_dir)
+    if names:
+        chosen = [n.strip() for n in names.split(",") if n.strip()]
+    elif objects_dir is not None:
+        chosen = [n for n in library.names() if n not in PROCEDURAL_NAMES]
+        if not chosen:
+            raise EvaluationError(f"{objects_dir}/index.csv lists no objects; give a folder with meshes")
+    else:
+        chosen = list(PROCEDURAL_NAMES)
+    usable, broken = [], []
+    for name in chosen:
+        try:
+            library.load(name)
+            usable.append(name)
+        except ObjectError as error:
+            broken.append(f"{name} ({error})")
+    if not usable:
+        where = objects_dir if objects_dir is not None else "the procedural set"
+        raise EvaluationError(f"no usable mesh among {chosen} in {where}: {'; '.join(broken)[:600]}")
+    if broken:
+        raise EvaluationError(f"unusable objects: {'; '.join(broken)[:600]}; drop them from --names")
+    return usable
+
+
+def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None) -> int:
+    """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` (wired by the CLI)."""
+    scorers = parse_scorers(args.scorer)
+    config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
+                              seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k)
+    objects = resolve_objects(args.objects, args.names)
+    dnn = DnnScorer(args.checkpoint) if "dnn" in scorers else None
+    result = evaluate_objects(objects, observe_fn, config, objects_dir=args.objects, dnn=dnn,
+                              station_config_fn=station_config_fn, progress=not args.no_progress)
+    files = write_report(result, config, args.out)
+    print(markdown_report(result, config))
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
