@@ -481,7 +481,7 @@ class TrainConfig:
     validation_fraction: float = 0.2
     seed: int = 0
     extractor_cache: int = 8
-    val_extractor_cache: int = 64
+    val_extractor_cache: int = 128
     calibration_bins: int = 10
     feature_config: FeatureConfig = field(default_factory=FeatureConfig)
     device: str | None = None
@@ -691,9 +691,11 @@ def train(data: str | os.PathLike, out_dir: str | os.PathLike, config: TrainConf
         if epoch > start_epoch:  # shards may have landed since: rescan
             if len(_shard_paths(data)) != len(train_table.shards) or (
                     val is not None and len(_shard_paths(val)) != len(val_table.shards)):
+                old_val_shards = val_table.shards
                 train_table, val_table = _load_tables(data, val, config, allow_object_overlap)
                 train_features = SceneFeatures(train_table, config.feature_config, config.extractor_cache)
-                val_features = SceneFeatures(val_table, config.feature_config, config.val_extractor_cache)
+                if val is None or val_table.shards != old_val_shards:
+                    val_features = SceneFeatures(val_table, config.feature_config, config.val_extractor_cache)
                 log(f"rescanned: train {train_table.num_samples} samples, validation {val_table.num_samples}")
         # The weight is fixed per run's first epoch data: recomputing it would change the objective.
         pos_weight = torch.tensor(weight, device=device)
