@@ -232,3 +232,11 @@ def test_real_scene_record_rebuilds_its_gpis(tmp_path):
     # hypotheses passed the cheap S5 rules: approach from above, within 65 degrees of -z
     approach_z = tables.sample_pose[:, 2, 2]
     assert np.all(approach_z <= -np.cos(np.deg2rad(65)) + 1e-4)
+
+
+def test_a_longer_run_extends_a_shorter_one(tmp_path):
+    make(tmp_path / "whole", n=20)
+    make(tmp_path / "grown", n=14)  # its last shard holds scenes 12, 13 only: redone below
+    summary = make(tmp_path / "grown", n=20)
+    assert summary.shards_reused == 2 and summary.shards_written == 2
+    assert_same_tables(read_dataset(tmp_path / "whole"), read_dataset(tmp_path / "grown"))

@@ -18,8 +18,9 @@ A dataset is a folder DIR (format version 1, the contract with the trainer):
   (N,) float32 (NaN: not computed). Skipped scenes: ``skipped_index`` (int64),
   ``skipped_object`` (str), ``skipped_reason`` (str).
 
-What is stored is what the features are made from (the observations, not the 32^3 grids):
-about 3 KB per scene plus 70 bytes per sample. The GPIS of a scene is rebuilt exactly by
+What is stored is what the features are made from (the observations, not the 32^3 grids),
+in compressed npz: measured on data/val_v1 (real objects, ~100 samples per scene) 5.7 KB per
+scene, 56 bytes per sample all told, so a million samples take about 60 MB. The GPIS of a scene is rebuilt exactly by
 `scene_gpis` (the scene function fits its GPIS on the same float32 numbers).
 
 Scenes: `plan_scenes` makes a deterministic list of `SceneSpec`. Scene i's seed and touch
