@@ -32,18 +32,21 @@ def main() -> None:
     args = parser.parse_args()
 
     specs = plan_scenes(["cylinder", "box"], args.scenes, seed=0, scenes_per_variant=2)
-    records, seconds = [], []
+    records, seconds, cpu_seconds = [], [], []
     for spec in specs:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", GpisDataWarning)
             records.append(generate_scene(spec))
         seconds.append(time.perf_counter() - start)
+        cpu_seconds.append(time.process_time() - cpu_start)
     samples = np.array([len(r["label"]) for r in records])
     labels = np.concatenate([r["label"] for r in records])
     print(f"scene time (median of {len(specs)}, procedural cylinder/box): {np.median(seconds):.2f} s")
     print(f"samples per scene (median): {np.median(samples):.0f} samples")
-    print(f"generated samples per second per core: {samples.sum() / sum(seconds):.1f} samples/s")
+    print(f"scene CPU time (median): {np.median(cpu_seconds):.2f} s")
+    print(f"generated samples per second per core (wall clock): {samples.sum() / sum(seconds):.1f} samples/s")
+    print(f"generated samples per CPU second (load-independent): {samples.sum() / sum(cpu_seconds):.1f} samples/s")
     print(f"positive share (P_G >= 0.8), procedural scenes: {np.mean(labels >= 0.8):.3f}")
 
     with tempfile.TemporaryDirectory() as folder:
