@@ -274,6 +274,12 @@ class ArmHandController(LeafSystem):
         direct = solve(np.zeros(3), q_from)
         return self._moves(q_from, direct.q_arm, task_index) if direct.success else None
 
+    def can_execute(self, task, q_from=None) -> bool:
+        """Whether the controller can start `task` from `q_from` (default: home): its start pose
+        is reachable and a collision-free way there exists (the same planning as when it runs)."""
+        q_from = self._q_home if q_from is None else np.asarray(q_from, float)
+        return not isinstance(self._expand(task, 0, q_from), str)
+
     def _expand(self, task, task_index: int, q_from: np.ndarray) -> list[_Segment] | str:
         """The segments of one task, or the reason it cannot start."""
         p = self.params

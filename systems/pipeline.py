@@ -1,0 +1,388 @@
+"""The whole visuo-haptic grasping pipeline, S1..S8, as one Drake Diagram and one Simulator run.
+
+    station.camera ──> PerceptionSystem (S1) ──> PipelineSequencer ──observed surface, contacts──>
+    FusionSystem (S3) ──gpis──> PlanningSystem (S4, S5) ──hypotheses──> ScoringSystem (S6, S7)
+    ──selected grasp──> PipelineSequencer ──task plans──> ArmHandController (S2 touches, S8 grasp)
+    ──arm and hand commands──> station; station.wrist, arm ──> ArmHandController
+
+The sequencer is the pipeline's clock: it lets the object settle, latches what the
+camera saw (so later frames, with the arm in view, do not change the model), asks
+S2 for touches the arm can make and hands them to the controller, feeds the touch
+contacts to the fusion, takes the selected grasp and hands it to the controller,
+and records each stage's time. It reads only what the robot can know (camera,
+joint angles, wrist wrench); the true object pose is used afterwards, by
+`run_pipeline`, to say whether the object was lifted.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import enum
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from systems.control import (
+    ArmHandController, ControllerParams, ControllerReport, GraspTask, Phase, TaskPlan, TouchTask,
+)
+from systems.fusion import FusionSystem
+from systems.perception import PerceptionSystem
+from systems.planning import PlanningSystem
+from systems.reconstruct import perception_params_for
+from systems.replay import ReplayRecorder, make_meshcat
+from systems.scoring import DEFAULT_CHECKPOINT, SCORE_KEY, ScoringSystem
+from systems.station import Station, StationConfig, build_station, station_obstacles
+from vhgrasp import armar6
+from vhgrasp.evaluate import select_best
+from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
+from vhgrasp.gpis import GpisConfig
+from vhgrasp.perception import ObservedSurface, PerceptionError
+from vhgrasp.robot import ArmKinematics, ObstacleBox
+
+
+class Stage(enum.IntEnum):
+    SETTLE = 0
+    PERCEIVE = 1
+    TOUCH = 2
+    PLAN = 3
+    GRASP = 4
+    FINISHED = 5
+    FAILED = 6
+
+
+@dataclass
+class PipelineConfig:
+    """One run of the pipeline.
+
+    Args:
+        station: the world (object, table, robot).
+        touches: number of exploration touches (S2), 0..5.
+        scorer: "dnn" (the learned scorer) or "baseline" (the planner's wrench-space score).
+        checkpoint: the DNN's checkpoint (None: the shipped models/scorer/scorer.pt).
+        settle_time: simulated time before the camera looks (s).
+        timeout: simulated time after which the run is ended (s).
+        controller: speeds and thresholds of touches and grasps.
+        gpis: the GPIS settings.
+        exploration: S2 settings.
+        seed: seed of S1's sampling and S2's candidates.
+        select_top_k: how many of the best-scored grasps S7 checks for execution by the arm.
+    """
+
+    station: StationConfig = field(default_factory=StationConfig)
+    touches: int = 1
+    scorer: str = "dnn"
+    checkpoint: str | None = None
+    settle_time: float = 0.5
+    timeout: float = 90.0
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    gpis: GpisConfig = field(default_factory=GpisConfig)
+    exploration: ExplorationParams = field(default_factory=ExplorationParams)
+    seed: int = 0
+    select_top_k: int = 10
+
+
+@dataclass
+class StageRecord:
+    stage: str
+    sim_start: float
+    sim_end: float | None = None
+    wall: float = 0.0  # wall-clock seconds of the stage's computation (perception, planning, ...)
+    note: str = ""
+
+
+@dataclass
+class PipelineReport:
+    stage: Stage = Stage.SETTLE
+    stages: list[StageRecord] = field(default_factory=list)
+    touches: list[TouchCandidate] = field(default_factory=list)
+    contacts: list[np.ndarray] = field(default_factory=list)
+    hypotheses: int = 0
+    selected: object = None  # the GraspHypothesis chosen by S7
+    failure: str | None = None
+    controller: ControllerReport | None = None
+
+
+@dataclass
+class _SequencerState:
+    report: PipelineReport = field(default_factory=PipelineReport)
+    surface: ObservedSurface | None = None
+    plan: TaskPlan = field(default_factory=TaskPlan)
+
+
+class PipelineSequencer(LeafSystem):
+    """Moves the pipeline from stage to stage (see the module docstring)."""
+
+    def __init__(self, config: PipelineConfig, kinematics: ArmKinematics, can_execute, period: float = 0.05):
+        super().__init__()
+        self.set_name("pipeline_sequencer")
+        self.config = config
+        self.kinematics = kinematics
+        self._can_execute = can_execute  # the controller's own check that it can start a task
+        self._surface_in = self.DeclareAbstractInputPort(
+            "observed_surface_live", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)),
+                                                                        np.zeros(3))))
+        self._gpis_in = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
+        self._scored_in = self.DeclareAbstractInputPort("scored_hypotheses", AbstractValue.Make([]))
+        self._controller_in = self.DeclareAbstractInputPort("controller.report",
+                                                            AbstractValue.Make(ControllerReport()))
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_SequencerState()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        state_only = {self.all_state_ticket()}
+        self.DeclareAbstractOutputPort(
+            "observed_surface", lambda: AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)),
+                                                                            np.zeros(3))),
+            self._calc_surface, prerequisites_of_calc=state_only)
+        self.DeclareAbstractOutputPort("contacts", lambda: AbstractValue.Make([]), self._calc_contacts,
+                                       prerequisites_of_calc=state_only)
+        self.DeclareAbstractOutputPort("controller.tasks", lambda: AbstractValue.Make(TaskPlan()),
+                                       self._calc_plan, prerequisites_of_calc=state_only)
+        self.DeclareAbstractOutputPort("pipeline.report", lambda: AbstractValue.Make(PipelineReport()),
+                                       self._calc_report, prerequisites_of_calc=state_only)
+
+    def _state(self, context) -> _SequencerState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _calc_surface(self, context, output):
+        surface = self._state(context).surface
+        if surface is None:
+            raise RuntimeError("the observed surface is read before S1 ran (pipeline stage < perceive)")
+        output.set_value(surface)
+
+    def _calc_contacts(self, context, output):
+        output.set_value(list(self._state(context).report.contacts))
+
+    def _calc_plan(self, context, output):
+        output.set_value(self._state(context).plan)
+
+    def _calc_report(self, context, output):
+        output.set_value(copy.deepcopy(self._state(context).report))
+
+    def _enter(self, state: _SequencerState, stage: Stage, t: float, wall: float = 0.0, note: str = ""):
+        records = state.report.stages
+        if records and records[-1].sim_end is None:
+            records[-1].sim_end = t
+        state.report.stage = stage
+        records.append(StageRecord(stage.name.lower(), t, wall=wall, note=note))
+
+    def _fail(self, state: _SequencerState, t: float, reason: str):
+        state.report.failure = reason
+        self._enter(state, Stage.FAILED, t, note=reason)
+        state.report.stages[-1].sim_end = t
+
+    def _touch_is_feasible(self, touch: TouchCandidate) -> bool:
+        """Whether the arm can start this touch (fingertip pose by IK, clear of the table)."""
+        p = self.config.controller
+        tip = touch.start - armar6.PHALANX_RADIUS * touch.direction
+        return self.kinematics.solve_pointing(tip, touch.direction, restarts=4,
+                                              angle_tolerance=p.touch_max_tilt).success
+
+    def _update(self, context, state_out):
+        # What this update latches (the surface, the contacts) reaches the fusion system only
+        # once it is in the context, so a stage that needs the GPIS of new data runs one update
+        # after the data were latched.
+        state = copy.deepcopy(self._state(context))
+        t = context.get_time()
+        stage = state.report.stage
+        if stage == Stage.SETTLE and t >= self.config.settle_time:
+            self._perceive(state, context, t)
+        elif stage == Stage.PERCEIVE:
+            self._plan_touches(state, context, t)
+        elif stage == Stage.TOUCH:
+            report = self._controller_in.Eval(context)
+            if report.plan_id == state.plan.plan_id and report.phase in (Phase.DONE, Phase.FAILED):
+                state.report.contacts = [np.asarray(c) for c in report.contacts]
+                if report.phase == Phase.FAILED:
+                    self._fail(state, t, f"touch failed: {report.failure}")
+                else:
+                    self._enter(state, Stage.PLAN, t, note=f"{len(state.report.contacts)} contacts")
+        elif stage == Stage.PLAN:
+            self._plan_grasp(state, context, t)
+        elif stage == Stage.GRASP:
+            report = self._controller_in.Eval(context)
+            state.report.controller = copy.deepcopy(report)
+            if report.plan_id == state.plan.plan_id and report.phase in (Phase.DONE, Phase.FAILED):
+                if report.phase == Phase.FAILED:
+                    self._fail(state, t, report.failure or "grasp failed")
+                else:
+                    self._enter(state, Stage.FINISHED, t)
+                    state.report.stages[-1].sim_end = t
+        state_out.get_mutable_abstract_state(self._state_index).set_value(state)
+
+    def _perceive(self, state: _SequencerState, context, t: float):
+        start = time.perf_counter()
+        try:
+            state.surface = self._surface_in.Eval(context)
+        except PerceptionError as error:
+            self._enter(state, Stage.PERCEIVE, t, wall=time.perf_counter() - start)
+            self._fail(state, t, f"no object found on the table ({error})")
+            return
+        self._enter(state, Stage.PERCEIVE, t, wall=time.perf_counter() - start,
+                    note=f"{len(state.surface)} surface points")
+
+    def _plan_touches(self, state: _SequencerState, context, t: float):
+        if self.config.touches == 0:
+            self._enter(state, Stage.PLAN, t, note="no touches asked for")
+            return
+        start = time.perf_counter()
+        gpis = self._gpis_in.Eval(context)  # the camera view alone: no contacts yet
+        touches = plan_touches(gpis, state.surface.camera_position, self.config.touches, self.config.exploration,
+                               feasible=self._touch_is_feasible)
+        state.report.touches = touches
+        note = f"{len(touches)} of {self.config.touches} touches reachable"
+        if not touches:
+            self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
+            return
+        self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
+        max_travel = 2 * self.config.exploration.standoff + 0.05
+        state.plan = TaskPlan(1, [TouchTask(tc.start, tc.direction, max_travel=max_travel) for tc in touches])
+
+    def _plan_grasp(self, state: _SequencerState, context, t: float):
+        start = time.perf_counter()
+        try:
+            scored = self._scored_in.Eval(context)
+        except ValueError as error:  # e.g. the GPIS mesh could not be planned on
+            self._fail(state, t, f"planning failed: {error}")
+            return
+        state.report.hypotheses = len(scored)
+        if not scored:
+            state.report.stages[-1].wall = time.perf_counter() - start
+            self._fail(state, t, "no grasp hypothesis survived the filter")
+            return
+        # S7: the best-scored grasp that the controller can execute (its pre-grasp reachable
+        # and a collision-free way there), trying at most `select_top_k` in score order.
+        values = np.array([h.metadata[SCORE_KEY] for h in scored])
+        best, checked = select_best(values, lambda i: self._can_execute(GraspTask(scored[i].X_WG)),
+                                    top_k=self.config.select_top_k)
+        state.report.stages[-1].wall = time.perf_counter() - start
+        state.report.stages[-1].note += (f"; {len(scored)} hypotheses after filtering, "
+                                         f"{checked} checked for execution")
+        if best is None:
+            self._fail(state, t, f"none of the {checked} best grasps can be executed by the arm")
+            return
+        selected = scored[best]
+        state.report.selected = selected
+        state.plan = TaskPlan(state.plan.plan_id + 1, [GraspTask(selected.X_WG)])
+        self._enter(state, Stage.GRASP, t)
+
+
+@dataclass
+class Pipeline:
+    config: PipelineConfig
+    diagram: object
+    station: Station
+    sequencer: PipelineSequencer
+    controller: ArmHandController
+
+
+def object_keep_out(surface_points: np.ndarray) -> ObstacleBox:
+    """A box around what the camera saw, grown to the table: free-space moves keep out of it."""
+    lo, hi = surface_points.min(axis=0), surface_points.max(axis=0)
+    lo[2] = 0.0
+    return ObstacleBox(tuple(hi - lo + 0.02), tuple((hi + lo) / 2))
+
+
+def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
+    station = build_station(config.station, meshcat=meshcat)
+    kinematics = ArmKinematics(config.station.robot, station_obstacles(config.station))
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    perception = builder.AddSystem(PerceptionSystem(
+        params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
+    fusion = builder.AddSystem(FusionSystem(config.gpis))
+    planning = builder.AddSystem(PlanningSystem(placement=config.station.robot))
+    scoring = builder.AddSystem(ScoringSystem(scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT))
+    controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
+    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, controller.can_execute))
+
+    s = station.diagram
+    builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))
+    builder.Connect(s.GetOutputPort("camera.pose"), perception.GetInputPort("camera.pose"))
+    builder.Connect(perception.GetOutputPort("observed_surface"), sequencer.GetInputPort("observed_surface_live"))
+    builder.Connect(sequencer.GetOutputPort("observed_surface"), fusion.GetInputPort("observed_surface"))
+    builder.Connect(sequencer.GetOutputPort("contacts"), fusion.GetInputPort("contacts"))
+    builder.Connect(fusion.GetOutputPort("gpis"), sequencer.GetInputPort("gpis"))
+    builder.Connect(fusion.GetOutputPort("gpis"), planning.GetInputPort("gpis"))
+    builder.Connect(fusion.GetOutputPort("gpis"), scoring.GetInputPort("gpis"))
+    builder.Connect(planning.GetOutputPort("hypotheses"), scoring.GetInputPort("hypotheses"))
+    builder.Connect(scoring.GetOutputPort("scored_hypotheses"), sequencer.GetInputPort("scored_hypotheses"))
+    builder.Connect(sequencer.GetOutputPort("controller.tasks"), controller.GetInputPort("controller.tasks"))
+    builder.Connect(controller.GetOutputPort("controller.report"), sequencer.GetInputPort("controller.report"))
+    for name in ("arm.position_command", "hand.motor_command"):
+        builder.Connect(controller.GetOutputPort(name), s.GetInputPort(name))
+    for name in ("arm.position_measured", "wrist.force_torque"):
+        builder.Connect(s.GetOutputPort(name), controller.GetInputPort(name))
+    builder.ExportOutput(sequencer.GetOutputPort("pipeline.report"), "pipeline.report")
+    builder.ExportOutput(controller.GetOutputPort("controller.report"), "controller.report")
+    diagram = builder.Build()
+    diagram.set_name("vhgrasp_pipeline")
+    return Pipeline(config, diagram, station, sequencer, controller)
+
+
+@dataclass
+class PipelineResult:
+    report: PipelineReport
+    lifted: bool
+    lift_height: float  # object's rise above its resting height at the end (m)
+    sim_time: float
+    wall_time: float
+    replay: Path | None = None
+
+    @property
+    def real_time_rate(self) -> float:
+        return self.sim_time / self.wall_time
+
+    @property
+    def outcome(self) -> str:
+        if self.lifted:
+            return f"lifted: the object is {self.lift_height * 100:.1f} cm above the table and held"
+        reason = self.report.failure or "the object is not in the hand"
+        return f"not lifted: {reason}"
+
+    def summary(self) -> str:
+        lines = ["stage        sim start  sim end   compute  note"]
+        for r in self.report.stages:
+            end = f"{r.sim_end:8.2f}" if r.sim_end is not None else "       -"
+            lines.append(f"{r.stage:<12} {r.sim_start:8.2f}  {end}  {r.wall:6.2f} s  {r.note}")
+        lines.append(f"touch contacts: {len(self.report.contacts)}; hypotheses: {self.report.hypotheses}")
+        lines.append(f"outcome: {self.outcome}")
+        lines.append(f"simulated {self.sim_time:.1f} s in {self.wall_time:.1f} s "
+                     f"(real-time rate {self.real_time_rate:.2f})")
+        if self.replay:
+            lines.append(f"replay: {self.replay}")
+        return "\n".join(lines)
+
+
+def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> PipelineResult:
+    meshcat = make_meshcat() if replay else None
+    pipeline = build_pipeline(config, meshcat=meshcat)
+    context = pipeline.diagram.CreateDefaultContext()
+    simulator = Simulator(pipeline.diagram, context)
+    recorder = ReplayRecorder(pipeline.station.visualizer, meshcat) if replay else None
+    if recorder:
+        recorder.start()
+    report_port = pipeline.diagram.GetOutputPort("pipeline.report")
+    start = time.perf_counter()
+    z_rest = None
+    while context.get_time() < config.timeout:
+        simulator.AdvanceTo(context.get_time() + 0.1)
+        report = report_port.Eval(context)
+        if z_rest is None and report.stage >= Stage.PERCEIVE:
+            z_rest = pipeline.station.object_pose(context).translation()[2]
+        if report.stage in (Stage.FINISHED, Stage.FAILED):
+            break
+    wall = time.perf_counter() - start
+    report = report_port.Eval(context)
+    if report.stage not in (Stage.FINISHED, Stage.FAILED):
+        report.failure = f"timeout after {config.timeout:.0f} s of simulated time"
+    z_rest = pipeline.station.X_WO_initial.translation()[2] if z_rest is None else z_rest
+    lift = float(pipeline.station.object_pose(context).translation()[2] - z_rest)
+    lifted = report.stage == Stage.FINISHED and lift >= 0.10
+    saved = recorder.save(replay) if recorder else None
+    return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
+                          wall_time=wall, replay=saved)
