@@ -33,7 +33,7 @@ from systems.control import (
 )
 from systems.fusion import FusionSystem
 from systems.perception import PerceptionSystem
-from systems.planning import PlanningSystem
+from systems.planning import PlanningConfig, PlanningSystem
 from systems.reconstruct import perception_params_for
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import DEFAULT_CHECKPOINT, SCORE_KEY, ScoringSystem
@@ -72,6 +72,7 @@ class PipelineConfig:
         exploration: S2 settings.
         seed: seed of S1's sampling and S2's candidates.
         select_top_k: how many of the best-scored grasps S7 checks for execution by the arm.
+        planning: S4 planners, S5 filter and the baseline score.
     """
 
     station: StationConfig = field(default_factory=StationConfig)
@@ -85,6 +86,7 @@ class PipelineConfig:
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
     seed: int = 0
     select_top_k: int = 10
+    planning: PlanningConfig = field(default_factory=PlanningConfig)
 
 
 @dataclass
@@ -295,7 +297,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     perception = builder.AddSystem(PerceptionSystem(
         params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
     fusion = builder.AddSystem(FusionSystem(config.gpis))
-    planning = builder.AddSystem(PlanningSystem(placement=config.station.robot))
+    planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot))
     scoring = builder.AddSystem(ScoringSystem(scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT))
     controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
     sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, controller.can_execute))
@@ -368,20 +370,24 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> Pi
         recorder.start()
     report_port = pipeline.diagram.GetOutputPort("pipeline.report")
     start = time.perf_counter()
+    station = pipeline.station
+
+    def object_height() -> float:
+        return 0.0 if station.object_body is None else float(station.object_pose(context).translation()[2])
+
     z_rest = None
     while context.get_time() < config.timeout:
         simulator.AdvanceTo(context.get_time() + 0.1)
         report = report_port.Eval(context)
         if z_rest is None and report.stage >= Stage.PERCEIVE:
-            z_rest = pipeline.station.object_pose(context).translation()[2]
+            z_rest = object_height()
         if report.stage in (Stage.FINISHED, Stage.FAILED):
             break
     wall = time.perf_counter() - start
     report = report_port.Eval(context)
     if report.stage not in (Stage.FINISHED, Stage.FAILED):
         report.failure = f"timeout after {config.timeout:.0f} s of simulated time"
-    z_rest = pipeline.station.X_WO_initial.translation()[2] if z_rest is None else z_rest
-    lift = float(pipeline.station.object_pose(context).translation()[2] - z_rest)
+    lift = object_height() - (object_height() if z_rest is None else z_rest)
     lifted = report.stage == Stage.FINISHED and lift >= 0.10
     saved = recorder.save(replay) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),

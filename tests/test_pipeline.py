@@ -1,0 +1,61 @@
+"""The whole pipeline, S1..S8, in one Diagram: outcomes and the reasons runs end."""
+
+import dataclasses
+
+import pytest
+
+from systems.pipeline import PipelineConfig, Stage, run_pipeline
+from systems.planning import PlanningConfig
+from systems.station import StationConfig
+from vhgrasp.cli import main
+from vhgrasp.filtering import FilterConfig
+
+
+def baseline_config(**station):
+    return PipelineConfig(station=dataclasses.replace(StationConfig(), **station), touches=1, scorer="baseline")
+
+
+@pytest.fixture(scope="module")
+def can_run(tmp_path_factory):
+    replay = tmp_path_factory.mktemp("pipeline") / "run.html"
+    return run_pipeline(baseline_config(), replay=replay)
+
+
+def test_pipeline_touches_plans_and_lifts_the_can(can_run):
+    report = can_run.report
+    assert [r.stage for r in report.stages][:4] == ["perceive", "touch", "plan", "grasp"]
+    assert len(report.contacts) == 1, "one touch asked for, one contact"
+    assert report.hypotheses > 0 and report.selected is not None
+    assert can_run.lifted, can_run.outcome
+    assert can_run.lift_height > 0.10
+    assert report.controller.held_load > 0.3
+    # Stage timings are recorded: simulated spans and computing time.
+    assert all(r.sim_end is not None and r.sim_end >= r.sim_start for r in report.stages)
+    assert report.stages[2].wall > 0.0
+
+
+def test_pipeline_writes_a_replay(can_run):
+    html = can_run.replay.read_text()
+    assert "set_animation" in html and len(html) > 100_000
+
+
+def test_empty_table_ends_with_no_object_found(capsys):
+    assert main(["run", "--object", "none", "--touches", "0", "--scorer", "baseline"]) == 2  # unknown name
+    result = run_pipeline(PipelineConfig(station=dataclasses.replace(StationConfig(), object_name=None),
+                                         touches=1, scorer="baseline"))
+    assert not result.lifted and result.report.stage == Stage.FAILED
+    assert "no object found" in result.report.failure
+
+
+def test_no_grasp_surviving_the_filter_is_the_reason():
+    impossible = PlanningConfig(filter=FilterConfig(max_approach_angle_deg=0.0))
+    config = dataclasses.replace(baseline_config(), touches=0, planning=impossible)
+    result = run_pipeline(config)
+    assert not result.lifted
+    assert result.report.failure == "no grasp hypothesis survived the filter"
+
+
+@pytest.mark.slow
+def test_object_out_of_reach_is_reported():
+    result = run_pipeline(dataclasses.replace(baseline_config(object_xy=(1.2, 0.4)), touches=0))
+    assert not result.lifted and result.report.failure is not None
