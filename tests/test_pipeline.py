@@ -59,3 +59,20 @@ def test_no_grasp_surviving_the_filter_is_the_reason():
 def test_object_out_of_reach_is_reported():
     result = run_pipeline(dataclasses.replace(baseline_config(object_xy=(1.2, 0.4)), touches=0))
     assert not result.lifted and result.report.failure is not None
+
+
+@pytest.mark.slow
+def test_lift_evaluation_writes_the_results_table(tmp_path):
+    from systems.lift_evaluation import evaluate_lift
+    from vhgrasp.evaluate import EvaluationConfig, write_report
+
+    config = EvaluationConfig(touches=(0,), trials=1, scorers=("baseline",), mode="lift")
+    result = evaluate_lift(["cylinder"], config, progress=False)
+    (row,) = result.rows
+    assert list(row) == ["mode", "object", "scorer", "touches", "trials", "successes", "success_rate"]
+    assert row["mode"] == "lift" and row["trials"] == 1
+    assert result.trials[0].reason  # lifted or not, with the reason
+    files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
+    assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
+        "mode,object,scorer,touches,trials,successes,success_rate"
+    assert files

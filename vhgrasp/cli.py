@@ -4,6 +4,9 @@
     vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
     vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|baseline --seed S --replay out.html
     vhgrasp demo                 (run, default object, one touch, replay in out/demo.html)
+    vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
+    vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume]
+    vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
     vhgrasp objects [--objects DIR]
 
 Errors the user can act on (an unknown object, a broken mesh, an unreachable
@@ -70,6 +73,41 @@ def _cmd_run(args) -> int:
     return 0 if result.lifted else 1
 
 
+def _cmd_generate(args) -> int:
+    from systems.scenes import generate_scene
+    from vhgrasp.dataset import run_generate
+
+    return run_generate(args, generate_scene)
+
+
+def _cmd_train(args) -> int:
+    from vhgrasp.train import run_train
+
+    return run_train(args)
+
+
+def _cmd_evaluate(args) -> int:
+    from vhgrasp import evaluate
+
+    if args.mode == "fc":
+        from systems.reconstruct import observe
+        from systems.station import StationConfig
+
+        return evaluate.run_evaluate(args, observe, station_config_fn=StationConfig)
+    from systems.lift_evaluation import evaluate_lift
+
+    scorers = evaluate.parse_scorers(args.scorer)
+    config = evaluate.EvaluationConfig(touches=tuple(evaluate.parse_touches(args.touches)), trials=args.trials,
+                                       scorers=tuple(scorers), seed=args.seed, mode="lift")
+    objects = evaluate.resolve_objects(args.objects, args.names)
+    result = evaluate_lift(objects, config, objects_dir=args.objects,
+                           checkpoint=args.checkpoint if "dnn" in scorers else None, progress=not args.no_progress)
+    files = evaluate.write_report(result, config, args.out)
+    print(evaluate.markdown_report(result, config))
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
 def _cmd_objects(args) -> int:
     from vhgrasp.objects import ObjectLibrary
 
@@ -106,6 +144,23 @@ def build_parser() -> argparse.ArgumentParser:
                          help="write a self-contained HTML replay here")
         run.set_defaults(run=_cmd_run)
 
+    from vhgrasp.dataset import add_generate_arguments
+    from vhgrasp.evaluate import add_evaluate_arguments
+    from vhgrasp.train import add_train_arguments
+
+    generate = commands.add_parser("generate", help="training data: S1..S4 in simulation with ground-truth labels")
+    add_generate_arguments(generate)
+    generate.set_defaults(run=_cmd_generate)
+    train = commands.add_parser("train", help="train the grasp scorer on generated data")
+    add_train_arguments(train)
+    train.set_defaults(run=_cmd_train)
+    evaluate = commands.add_parser("evaluate", help="the paper's evaluation: DNN against the baseline")
+    add_evaluate_arguments(evaluate)
+    evaluate.add_argument("--mode", choices=("fc", "lift"), default="fc",
+                          help="fc: ground-truth force closure of the selected grasp (the paper); "
+                               "lift: the full closed loop in contact, success = lifted and held")
+    evaluate.set_defaults(run=_cmd_evaluate)
+
     objects = commands.add_parser("objects", help="list the available objects")
     objects.add_argument("--objects", type=Path, help="a mesh folder with index.csv")
     objects.set_defaults(run=_cmd_objects)
@@ -116,13 +171,19 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from systems.world import UnreachableError
     from vhgrasp.config import ConfigError
+    from vhgrasp.dataset import DatasetError
+    from vhgrasp.evaluate import EvaluationError
     from vhgrasp.gpis import GpisError
     from vhgrasp.objects import ObjectError
     from vhgrasp.perception import PerceptionError
+    from vhgrasp.scorer import CheckpointError
+    from vhgrasp.train import TrainingDataError
 
+    user_errors = (ObjectError, ConfigError, UnreachableError, PerceptionError, GpisError, DatasetError,
+                   EvaluationError, CheckpointError, TrainingDataError)
     try:
         return args.run(args)
-    except (ObjectError, ConfigError, UnreachableError, PerceptionError, GpisError) as error:
+    except user_errors as error:
         print(f"vhgrasp {args.command}: {error}", file=sys.stderr)
         return 2
 
