@@ -151,8 +151,8 @@ def test_reads_the_contract_format_and_splits_by_object(datasets, tmp_path):
 
 def test_trainer_overfits_a_tiny_dataset(datasets, tmp_path):
     train_dir, _ = datasets
-    config = TrainConfig(epochs=8, batch_size=16, learning_rate=3e-3, dropout=0.0,
-                         feature_config=TINY_FEATURES, seed=0, cpu_threads=2)
+    config = TrainConfig(epochs=6, batch_size=16, learning_rate=3e-3, dropout=0.0,
+                         feature_config=TINY_FEATURES, seed=0, cpu_threads=1)
     # Validate on the training folder itself (overlap allowed): the test is that it can fit.
     result = train(train_dir, tmp_path / "run", config, val=train_dir, progress=False,
                    allow_object_overlap=True, log=lambda _: None)
@@ -168,7 +168,8 @@ def test_trainer_overfits_a_tiny_dataset(datasets, tmp_path):
 
 def test_resumed_training_continues_with_identical_state(datasets, tmp_path):
     train_dir, val_dir = datasets
-    config = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, seed=3, max_val_samples=16)
+    config = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, seed=3, max_val_samples=16,
+                         cpu_threads=1)
     quiet = dict(val=val_dir, progress=False, log=lambda _: None)
     straight = train(train_dir, tmp_path / "straight", config, **quiet)
     train(train_dir, tmp_path / "resumed", TrainConfig(**{**config.__dict__, "epochs": 1}), **quiet)
@@ -188,11 +189,11 @@ def test_resumed_training_continues_with_identical_state(datasets, tmp_path):
 
 def test_resume_refuses_other_settings_and_missing_state(datasets, tmp_path):
     train_dir, val_dir = datasets
-    config = TrainConfig(epochs=1, batch_size=32, feature_config=TINY_FEATURES, max_val_samples=8)
+    config = TrainConfig(epochs=1, batch_size=32, feature_config=TINY_FEATURES, max_val_samples=8, cpu_threads=1)
     with pytest.raises(TrainingDataError, match="no training state"):
         train(train_dir, tmp_path / "r", config, val=val_dir, resume=True, progress=False, log=lambda _: None)
     train(train_dir, tmp_path / "r", config, val=val_dir, progress=False, log=lambda _: None)
-    other = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=8)
+    other = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=8, cpu_threads=1)
     with pytest.raises(TrainingDataError, match="batch_size"):
         train(train_dir, tmp_path / "r", other, val=val_dir, resume=True, progress=False, log=lambda _: None)
 

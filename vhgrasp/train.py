@@ -466,7 +466,9 @@ class TrainConfig:
         calibration_bins: equal-width bins of the reliability table / ECE.
         feature_config: the features the network is trained on.
         device: "cuda", "cpu" or None (CUDA when present, else CPU).
-        cpu_threads: torch threads on the CPU (the machine is shared).
+        cpu_threads: torch threads on the CPU. On a machine shared with other busy
+            processes 1 is faster than 2 (measured here with a data generator on both
+            cores: 39 against 20 samples/s), on an idle 2-core machine 2 is.
         log_every: batches between progress-bar loss updates.
     """
 
@@ -637,6 +639,15 @@ def train(data: str | os.PathLike, out_dir: str | os.PathLike, config: TrainConf
         allow_object_overlap: accept objects present in both folders.
         log: where one line per epoch goes.
     """
+    threads = torch.get_num_threads()
+    try:
+        return _train(data, out_dir, config, val, resume, progress, allow_object_overlap, log)
+    finally:
+        torch.set_num_threads(threads)  # the setting is process-wide: give it back
+
+
+def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool, allow_object_overlap: bool,
+           log: Callable[[str], None]) -> TrainResult:
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -661,8 +672,10 @@ def train(data: str | os.PathLike, out_dir: str | os.PathLike, config: TrainConf
         state = torch.load(state_path, map_location=device, weights_only=True)
         if state.get("format") != TRAIN_STATE_FORMAT or state.get("version") != TRAIN_STATE_VERSION:
             raise TrainingDataError(f"{state_path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION}")
-        saved = {k: v for k, v in state["train_config"].items() if k not in ("epochs", "device")}
-        mine = {k: v for k, v in config.to_dict().items() if k not in ("epochs", "device")}
+        # Where and how long it runs may change on resume; what it learns may not.
+        free = ("epochs", "device", "cpu_threads")
+        saved = {k: v for k, v in state["train_config"].items() if k not in free}
+        mine = {k: v for k, v in config.to_dict().items() if k not in free}
         if saved != mine:
             diff = {k: (saved.get(k), mine.get(k)) for k in set(saved) | set(mine) if saved.get(k) != mine.get(k)}
             raise TrainingDataError(f"--resume with other settings than {state_path} was made with: {diff} "
@@ -863,6 +876,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-val-samples", type=int, default=defaults.max_val_samples)
     parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
     parser.add_argument("--device", choices=("cuda", "cpu"), default=None, help="default: CUDA when present")
+    parser.add_argument("--cpu-threads", type=int, default=defaults.cpu_threads,
+                        help="torch threads on the CPU (1 is faster when other jobs share the cores)")
     parser.add_argument("--allow-object-overlap", action="store_true",
                         help="accept objects present in both --data and --val")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -873,7 +888,7 @@ def run_train(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                          dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
                          max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
-                         device=args.device)
+                         device=args.device, cpu_threads=args.cpu_threads)
     result = train(args.data, args.out, config, val=args.val, resume=args.resume,
                    progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
     best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
