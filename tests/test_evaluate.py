@@ -135,6 +135,31 @@ def test_tiny_evaluation_end_to_end(tmp_path):
     assert {t["contacts"] for t in trials if t["touches"] == "1"} == {"1"}
 
 
+def test_observation_cache_replays_the_same_trials(tmp_path):
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    common = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--checkpoint", str(checkpoint),
+              "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    CALLS.clear()
+    # First the baseline alone fills the cache, then both scorers reuse it without observing again.
+    assert run_evaluate(parser.parse_args(common + ["--scorer", "baseline", "--out", str(tmp_path / "a")]),
+                        fake_observe) == 0
+    assert len(CALLS) == 1 and len(list((tmp_path / "cache").glob("*.pkl"))) == 1
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+    assert len(CALLS) == 1
+
+    def rows(folder):
+        with open(tmp_path / folder / "trials.csv") as handle:
+            return {r["scorer"]: r for r in csv.DictReader(handle)}
+
+    first, second = rows("a"), rows("b")
+    assert set(second) == {"dnn", "baseline"}
+    for key in ("p_g", "selected_score", "after_filter", "hypotheses"):
+        assert first["baseline"][key] == second["baseline"][key]
+    assert not (tmp_path / "b" / "trials.partial.csv").exists()
+
+
 def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)

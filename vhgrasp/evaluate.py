@@ -292,7 +292,8 @@ def station_config_type(observe_fn: Callable):
 def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: EvaluationConfig,
                      objects_dir: str | Path | None = None, dnn: DnnScorer | None = None,
                      station_config_fn: Callable | None = None, progress: bool = True,
-                     log: Callable[[str], None] = print) -> EvaluationResult:
+                     log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
+                     on_observation: Callable[[list], None] | None = None) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
@@ -308,8 +309,18 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             config; default: the class `observe_fn`'s first parameter is annotated with.
         progress: a tqdm bar over the observations.
         log: where one line per observation goes.
+        cache_dir: keep each observation's scorer-independent part here (the GPIS, the
+            filtered hypotheses, the baseline scores, the true object's distance grid;
+            pickles keyed by object, object seed, touches, GPIS settings, mesh resolution
+            and run seed) and reuse it: a run with only the baseline can prepare the
+            observations while the network trains, and the DNN run then only scores.
+            The cache is trusted: delete it when the code of S1..S5 changes.
+        on_observation: called with the trial rows so far after every observation
+            (e.g. to write a partial report).
     """
     from tqdm.auto import tqdm
+
+    cache_dir = Path(cache_dir) if cache_dir is not None else None
 
     if "dnn" in config.scorers and dnn is None:
         raise EvaluationError("the dnn scorer needs a checkpoint (DnnScorer); pass dnn= or drop it from scorers")
@@ -330,7 +341,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                 rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
                 try:
                     outcome = _one_observation(observe_fn, station_config, touches, seed, gpis_config, config,
-                                               dnn, lambda: kinematics)
+                                               dnn, lambda: kinematics, cache_dir, name)
                     if outcome.get("kinematics") is not None:
                         kinematics = outcome["kinematics"]
                     for scorer, row in rows.items():
@@ -344,6 +355,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                 for row in rows.values():
                     row.seconds = time.perf_counter() - started
                     trials.append(row)
+                if on_observation is not None:
+                    on_observation(trials)
                 bar.update(1)
                 log(f"{name} trial {trial} touches {touches}: " + ", ".join(
                     f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
@@ -352,26 +365,76 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     return EvaluationResult(trials=trials, rows=summarise(trials, config))
 
 
-def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
-                     dnn: DnnScorer | None, get_kinematics) -> dict:
-    """S1..S7 and the ground truth of one observation for every scorer."""
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
-    from vhgrasp.hand import ObjectSdf, grasp_quality_label
+def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
+                config: EvaluationConfig) -> Path:
+    from vhgrasp.gpis import GpisConfig
+
+    # No recorded settings means observe's default GpisConfig(): the same key.
+    settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
+    key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed))
+    digest = f"{zlib.crc32(key.encode()):08x}"
+    return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
+
+
+def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
+             cache_dir: Path | None, name: str) -> dict:
+    """The scorer-independent part of one observation: S1..S5 (without IK), the baseline scores
+    and the true object's distance grid; read from / written to `cache_dir` when given."""
+    import pickle
+
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.hand import ObjectSdf
     from vhgrasp.planners import plan_grasps, stack_poses
 
-    observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
-    gpis = observation.gpis
-    common = {"contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
-    mesh = gpis.surface_mesh(config.mesh_resolution)
-    hypotheses = plan_grasps(mesh, seed=seed)
-    common["hypotheses"] = len(hypotheses)
-    kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
-    common["after_filter"] = len(kept)
+    path = _cache_path(cache_dir, name, seed, touches, gpis_config, config) if cache_dir is not None else None
+    prepared, dirty = None, True
+    if path is not None and path.is_file():
+        dirty = False
+        with open(path, "rb") as handle:
+            prepared = pickle.load(handle)
+    if prepared is None:
+        observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
+        prepared = {"gpis": observation.gpis,
+                    "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
+        mesh = observation.gpis.surface_mesh(config.mesh_resolution)
+        hypotheses = plan_grasps(mesh, seed=seed)
+        kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
+        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, truth=observation.truth,
+                        baseline_scores=None)
+    if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
+        from vhgrasp.baseline import baseline_scores
+
+        dirty = True
+        try:
+            prepared["baseline_scores"] = baseline_scores(prepared["kept"], prepared["mesh"])
+        except ValueError as error:  # the baseline failed on this estimate: its failure only
+            prepared["baseline_scores"] = f"{type(error).__name__}: {str(error)[:160]}"
+    if prepared["kept"] and prepared.get("truth_sdf") is None:
+        prepared["truth_sdf"] = ObjectSdf.from_mesh(prepared["truth"])
+        dirty = True
+    prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
+    if path is not None and dirty:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        with open(tmp, "wb") as handle:
+            pickle.dump(prepared, handle)
+        tmp.replace(path)
+    return prepared
+
+
+def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
+                     dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
+    """S1..S7 and the ground truth of one observation for every scorer."""
+    from vhgrasp.filtering import ik_reachable, within_reach
+    from vhgrasp.hand import grasp_quality_label
+
+    prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
+    kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
+    common = {"contacts": prepared["contacts"], "hypotheses": prepared["hypotheses"], "after_filter": len(kept)}
     result = {"common": common, "per_scorer": {}, "kinematics": None}
     if not kept:
         common["reason"] = "no hypothesis passed S5 (direction, table)"
         return result
-    poses = stack_poses(kept)
 
     reach_cache: dict[int, bool] = {}
     reachable = None
@@ -389,15 +452,14 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
                 reach_cache[index] = bool(within_reach(kinematics, X)[0]) and ik_reachable(kinematics, X)
             return reach_cache[index]
 
-    truth_sdf = ObjectSdf.from_mesh(observation.truth)
     for scorer in config.scorers:
         try:
             if scorer == "dnn":
                 scores = dnn.score_poses(gpis, poses)
+            elif isinstance(prepared["baseline_scores"], str):
+                raise ValueError(prepared["baseline_scores"])
             else:
-                from vhgrasp.baseline import baseline_scores
-
-                scores = baseline_scores(kept, mesh)
+                scores = prepared["baseline_scores"]
         except ValueError as error:  # this scorer failed on this scene (e.g. FeatureError): its failure only
             result["per_scorer"][scorer] = {"reason": f"{type(error).__name__}: {str(error)[:160]}"}
             continue
@@ -408,7 +470,7 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         else:
             # The same perturbation seed for every scorer: one grasp, one P_G.
             rng = np.random.default_rng([int(seed), int(touches), 99])
-            p_g = grasp_quality_label(poses[index], truth_sdf, rng)
+            p_g = grasp_quality_label(poses[index], prepared["truth_sdf"], rng)
             row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g),
                        success=bool(p_g >= config.success_threshold))
         result["per_scorer"][scorer] = row
@@ -566,6 +628,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reachability", choices=("ik", "none"), default="ik",
                         help="IK on the best candidates (default) or no arm check")
     parser.add_argument("--top-k", type=int, default=10, help="candidates per scorer checked by IK")
+    parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
+                        "observation here (see evaluate_objects)")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -604,9 +668,20 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
                               seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k)
     objects = resolve_objects(args.objects, args.names)
     dnn = DnnScorer(args.checkpoint) if "dnn" in scorers else None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def partial(trials: list) -> None:  # trials.csv after every observation: a long run can be read early
+        with open(out / "trials.partial.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
+            writer.writeheader()
+            writer.writerows(dataclasses.asdict(t) for t in trials)
+
     result = evaluate_objects(objects, observe_fn, config, objects_dir=args.objects, dnn=dnn,
-                              station_config_fn=station_config_fn, progress=not args.no_progress)
+                              station_config_fn=station_config_fn, progress=not args.no_progress,
+                              cache_dir=getattr(args, "cache", None), on_observation=partial)
     files = write_report(result, config, args.out)
+    (out / "trials.partial.csv").unlink(missing_ok=True)
     print(markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
