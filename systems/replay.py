@@ -6,11 +6,11 @@ viewer's JavaScript, so the file needs no server and no network.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 from pydrake.geometry import Meshcat
+
+from vhgrasp.atomic import atomic_write_text
 
 
 def make_meshcat() -> Meshcat:
@@ -45,11 +45,4 @@ class ReplayRecorder:
         self.visualizer.PublishRecording()
         self._recording = False
         html = self.meshcat.StaticHtml()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(html)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a replay is for sharing
-        os.replace(tmp, path)
-        return path
+        return atomic_write_text(path, html)

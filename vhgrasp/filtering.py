@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -32,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from vhgrasp import armar6
+from vhgrasp.atomic import atomic_save_npz
 from vhgrasp.geometry import fibonacci_sphere
 from vhgrasp.paths import cache_dir
 from vhgrasp.planners.common import GraspHypothesis, OpenHandGeometry, PlannerInputError, stack_poses
@@ -150,18 +149,6 @@ def _reference_y(directions: np.ndarray) -> np.ndarray:
     return y / np.linalg.norm(y, axis=1, keepdims=True)
 
 
-def _atomic_save_npz(path: Path, **arrays) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp.npz")
-    os.close(handle)
-    try:
-        np.savez(temporary, **arrays)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-
-
 class ReachabilityMap:
     """Arm reachability of grasp poses X_WG, memoised per grid cell and cached on disk.
 
@@ -233,7 +220,7 @@ class ReachabilityMap:
         merged = self._read(self.cache_path) if self.cache_path.is_file() else {}
         merged.update(self._values)
         cells = np.fromiter(merged.keys(), dtype=np.int64, count=len(merged))
-        _atomic_save_npz(self.cache_path, cells=cells,
+        atomic_save_npz(self.cache_path, cells=cells,
                          reachable=np.fromiter(merged.values(), dtype=np.int8, count=len(merged)))
 
     @property

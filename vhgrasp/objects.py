@@ -35,7 +35,6 @@ import hashlib
 import math
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,6 +44,8 @@ import numpy as np
 import trimesh
 
 from vhgrasp import paths
+from vhgrasp.atomic import atomic_write_text
+
 
 __all__ = [
     "CATEGORIES",
@@ -607,16 +608,7 @@ def obj_path(obj: GraspObject) -> Path:
         return target
     text = trimesh.exchange.obj.export_obj(obj.mesh, include_normals=True, include_color=False,
                                            include_texture=False, digits=9)
-    fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{safe_name}-", suffix=".obj.tmp")
-    try:
-        with os.fdopen(fd, "w") as stream:
-            stream.write(text)
-        os.replace(tmp_name, target)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
-    return target
+    return atomic_write_text(target, text)
 
 
 _CATEGORY_COLOURS = {

@@ -28,7 +28,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vhgrasp.atomic import atomic_open
 from vhgrasp.features import POSE_CODE_SIZE, FeatureConfig, FeatureError
 
 CHECKPOINT_FORMAT = "vhgrasp-grasp-scorer"
@@ -294,17 +294,8 @@ def save_checkpoint(
             "extra": extra,
         },
     }
-    fd, tmp_name = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(payload, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.unlink(tmp_name)
-        raise
+    with atomic_open(path, "wb") as handle:
+        torch.save(payload, handle)
     return path
 
 
