@@ -105,8 +105,21 @@ def ground_truth_labels(X_WG: np.ndarray, truth_W: trimesh.Trimesh, spec: SceneS
     X_WO, _, cost = trimesh.registration.procrustes(mesh_O.vertices, truth_W.vertices, reflection=False,
                                                     scale=False, return_cost=True)
     X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
-    sdf = ObjectSdf.from_mesh(mesh_O)
-    return grasp_quality_labels(X_OG, sdf, rng)
+    return grasp_quality_labels(X_OG, _variant_sdf(spec, mesh_O), rng)
+
+
+# The last variant's distance field only: ObjectSdf's own cache keeps 64 grids, which for
+# real meshes grew a worker past 7 GB (OOM-killed during the first v1 run). Plans put a
+# variant's scenes next to each other, so one entry is all the reuse there is.
+_last_sdf: dict = {}
+
+
+def _variant_sdf(spec: SceneSpec, mesh_O: trimesh.Trimesh) -> ObjectSdf:
+    key = (spec.objects_dir, spec.object_name, int(spec.object_seed))
+    if key not in _last_sdf:
+        _last_sdf.clear()
+        _last_sdf[key] = ObjectSdf.from_mesh(mesh_O, cache=False)
+    return _last_sdf[key]
 
 
 def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
