@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml scripts/check_system_libs.sh
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/vhgrasp world --replay out/world.html
+	$(BIN)/vhgrasp demo
 
 test: $(STAMP)
 	$(BIN)/pytest
