@@ -145,8 +145,9 @@ def test_interrupted_write_leaves_no_partial_shard(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_two_workers_equal_serial(tmp_path):
+def test_two_workers_equal_serial(tmp_path, monkeypatch):
     make(tmp_path / "serial")
+    monkeypatch.setattr(dataset, "WORKER_SHARDS", 1)  # a fresh pool every 2 shards: 2 pools here
     make(tmp_path / "pool", workers=2)
     assert_same_tables(read_dataset(tmp_path / "serial"), read_dataset(tmp_path / "pool"))
 

@@ -77,7 +77,7 @@ MAX_CONTACTS = 5
 TOUCHES_RANGE = (1, 5)  # the paper: 1 to 5 touches per training scene
 SCENE_ERRORS: tuple[type[BaseException], ...] = (ValueError,)  # every stage's input error is a ValueError
 _SEED_SCENE, _SEED_VARIANT, _SEED_CYCLE = 0, 1, 2
-WORKER_SHARDS = 4  # shards a worker process generates before it is replaced
+WORKER_SHARDS = 8  # shards per worker process before the pool is replaced
 
 log = logging.getLogger("vhgrasp.dataset")
 
@@ -419,18 +419,20 @@ def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")  # Drake and torch threads do not survive fork
-    # Fresh workers every few shards bound whatever the stages' caches hold (a long run's
-    # workers were once OOM-killed); results do not depend on what a worker has cached.
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                                max_tasks_per_child=WORKER_SHARDS) as pool:
-        futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending}
-        try:
-            for future in concurrent.futures.as_completed(futures):
-                finish(futures[future], future.result())
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+    # A fresh pool every `workers x WORKER_SHARDS` shards bounds whatever the stages' caches
+    # hold (a long run's workers were once OOM-killed at 7 GB each); the results do not depend
+    # on what a worker has cached. (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
+    batch = workers * WORKER_SHARDS
+    for first in range(0, len(pending), batch):
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending[first:first + batch]}
+            try:
+                for future in concurrent.futures.as_completed(futures):
+                    finish(futures[future], future.result())
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
 
 
 def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
