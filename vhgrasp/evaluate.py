@@ -27,7 +27,14 @@ and the GPIS S3), and on it:
 
 Both scorers see the same observation (a paired comparison). A trial whose
 pipeline fails before scoring (nothing seen, no GPIS inside, no hypothesis
-left) counts as a failure for every scorer, with its reason in the per-trial CSV.
+left) counts as a failure for every scorer, with its reason in the per-trial CSV;
+a scorer that fails on one scene (e.g. its features) fails that trial alone.
+
+Cost: an observation takes 20-60 s on this 2-core machine, most of it the
+station render and the distance grids of the estimated and the true mesh
+(``ObjectSdf``); ``--cache DIR`` keeps the scorer-independent part of every
+observation, so a baseline-only run can prepare them while the network trains
+and the DNN run replays them in seconds.
 
 Report folder: ``results.csv`` (one row per object, scorer and touch count,
 columns ``mode,object,scorer,touches,trials,successes,success_rate``, mode
