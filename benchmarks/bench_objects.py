@@ -14,47 +14,17 @@ import argparse
 import statistics
 import time
 
-import numpy as np
 
 from vhgrasp import objects, paths
-from vhgrasp.objects import ObjectLibrary, add_object_to_plant, resting_pose
+from vhgrasp.objects import ObjectLibrary, drop_on_table
 
 DEFAULT_SHARED = ("cob-pringles", "ele-YcbMasterChefCan", "gag-ddg-ycb_003_cracker_box")
 
 
 def settle(obj, seconds: float = 1.0) -> tuple[float, float, float]:
     """(wall seconds of the simulation, lowest point z (m), fastest mesh point (m/s))."""
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial, Box,
-                                  ProximityProperties)
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
-                                         DiscreteContactApproximation)
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
-    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kLagged)
-    plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
-    table = ProximityProperties()
-    AddContactMaterial(friction=CoulombFriction(0.8, 0.8), properties=table)
-    AddCompliantHydroelasticProperties(0.1, 1e7, table)
-    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.05]), Box(1.0, 1.0, 0.1),
-                                    "table", table)
-    body = add_object_to_plant(plant, obj)
-    plant.Finalize()
-    simulator = Simulator(builder.Build())
-    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    plant.SetFreeBodyPose(plant_context, body, resting_pose(obj))
-    simulator.Initialize()
-    start = time.perf_counter()
-    simulator.AdvanceTo(seconds)
-    wall = time.perf_counter() - start
-    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, body)
-    p_WV = X_WO.multiply(obj.mesh.vertices.T).T
-    v_WV = V_WO.translational() + np.cross(V_WO.rotational(), p_WV - X_WO.translation())
-    return wall, float(p_WV[:, 2].min()), float(np.linalg.norm(v_WV, axis=1).max())
+    result = drop_on_table(obj, seconds)
+    return result.wall_seconds, result.lowest_z, result.max_speed
 
 
 def main() -> None:

@@ -23,6 +23,7 @@ from vhgrasp.objects import (
     ObjectLibrary,
     RandomizationParams,
     add_object_to_plant,
+    drop_on_table,
     mass_properties,
     obj_path,
     resting_pose,
@@ -416,36 +417,9 @@ def test_add_object_to_plant_sets_mass_inertia_and_contact(library, tmp_path):
 
 
 def settle(obj: GraspObject, seconds: float = 1.0) -> tuple[float, float]:
-    """Drop obj with resting_pose on a compliant table; lowest point (m) and fastest mesh
-    point speed (m/s) after `seconds`."""
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial, Box,
-                                  ProximityProperties)
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
-                                         DiscreteContactApproximation)
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
-    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kLagged)
-    plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
-    table = ProximityProperties()
-    AddContactMaterial(friction=CoulombFriction(0.8, 0.8), properties=table)
-    AddCompliantHydroelasticProperties(0.1, 1e7, table)
-    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.05]), Box(1.0, 1.0, 0.1),
-                                    "table", table)
-    body = add_object_to_plant(plant, obj)
-    plant.Finalize()
-    simulator = Simulator(builder.Build())
-    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    plant.SetFreeBodyPose(plant_context, body, resting_pose(obj, xy=(0.05, -0.02), yaw=0.3))
-    simulator.AdvanceTo(seconds)
-    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, body)
-    p_WV = X_WO.multiply(obj.mesh.vertices.T).T
-    v_WV = V_WO.translational() + np.cross(V_WO.rotational(), p_WV - X_WO.translation())
-    return float(p_WV[:, 2].min()), float(np.linalg.norm(v_WV, axis=1).max())
+    """Lowest point (m) and fastest mesh point speed (m/s) after a drop on the table."""
+    result = drop_on_table(obj, seconds)
+    return result.lowest_z, result.max_speed
 
 
 def test_dropped_procedural_object_comes_to_rest(library):

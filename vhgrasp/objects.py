@@ -699,3 +699,47 @@ def resting_pose(obj: GraspObject, xy: tuple[float, float] = (0.0, 0.0), yaw: fl
     lowest_z = float(obj.mesh.bounds[0, 2])
     return RigidTransform(RotationMatrix.MakeZRotation(float(yaw)),
                           [float(xy[0]), float(xy[1]), float(clearance) - lowest_z])
+
+
+@dataclass(frozen=True)
+class DropResult:
+    lowest_z: float  # lowest point of the mesh after the drop (m); below 0 is penetration
+    max_speed: float  # fastest mesh point (m/s)
+    wall_seconds: float  # wall-clock time of the simulation
+
+
+def drop_on_table(obj: GraspObject, seconds: float = 1.0, xy=(0.05, -0.02), yaw: float = 0.3) -> DropResult:
+    """Drops `obj` with `resting_pose` on a compliant table (a minimal plant: 1 ms, lagged SAP,
+    hydroelastic with fallback) and reports how it lies after `seconds`."""
+    import time
+
+    from pydrake.geometry import AddCompliantHydroelasticProperties, AddContactMaterial, Box, ProximityProperties
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
+                                         DiscreteContactApproximation)
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
+    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kLagged)
+    plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
+    table = ProximityProperties()
+    AddContactMaterial(friction=CoulombFriction(0.8, 0.8), properties=table)
+    AddCompliantHydroelasticProperties(0.1, 1e7, table)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.05]), Box(1.0, 1.0, 0.1),
+                                    "table", table)
+    body = add_object_to_plant(plant, obj)
+    plant.Finalize()
+    simulator = Simulator(builder.Build())
+    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    plant.SetFreeBodyPose(plant_context, body, resting_pose(obj, xy=xy, yaw=yaw))
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(seconds)
+    wall = time.perf_counter() - start
+    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
+    V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, body)
+    p_WV = X_WO.multiply(obj.mesh.vertices.T).T
+    v_WV = V_WO.translational() + np.cross(V_WO.rotational(), p_WV - X_WO.translation())
+    return DropResult(float(p_WV[:, 2].min()), float(np.linalg.norm(v_WV, axis=1).max()), wall)
