@@ -135,8 +135,7 @@ def test_interrupted_write_leaves_no_partial_shard(tmp_path, monkeypatch):
     path = shard_path(tmp_path, 0)
 
     def broken_save(file, **arrays):
-        with open(file, "wb") as stream:
-            stream.write(b"half a zip")
+        file.write(b"half a zip")
         raise KeyboardInterrupt
 
     monkeypatch.setattr(dataset.np, "savez_compressed", broken_save)

@@ -54,7 +54,6 @@ import dataclasses
 import json
 import logging
 import os
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -63,6 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vhgrasp.atomic import atomic_save_npz, atomic_write_text
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 
 __all__ = [
@@ -255,14 +255,7 @@ def run_shard(scene_fn: Callable[[SceneSpec], dict], specs: Sequence[SceneSpec])
 
 def write_shard(path: Path, arrays: dict) -> None:
     """Write `arrays` to `path` atomically: a temporary file in the same folder, then os.replace."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.npz")
-    os.close(handle)
-    try:
-        np.savez_compressed(temporary, **arrays)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+    atomic_save_npz(path, compressed=True, **arrays)
 
 
 def _shard_is_complete(path: Path, specs: Sequence[SceneSpec]) -> bool:
@@ -323,10 +316,7 @@ _RESUME_KEYS = ("format_version", "scene_fn", "scenes_per_shard", "objects_dir",
 
 
 def _write_json_atomic(path: Path, data: dict) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    with os.fdopen(handle, "w") as stream:
-        json.dump(data, stream, indent=1)
-    os.replace(temporary, path)
+    atomic_write_text(path, json.dumps(data, indent=1))
 
 
 def _normalised(value):

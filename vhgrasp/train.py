@@ -53,7 +53,6 @@ import json
 import math
 import os
 import platform
-import tempfile
 import time
 import zlib
 from collections import OrderedDict
@@ -64,6 +63,7 @@ from typing import Callable, Iterator
 import numpy as np
 import torch
 
+from vhgrasp.atomic import atomic_open, atomic_write_text
 from vhgrasp.features import FeatureConfig, FeatureExtractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
@@ -538,28 +538,6 @@ class TrainResult:
     last_state: Path
 
 
-def _atomic_torch_save(payload, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(payload, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, path)
-
-
 def _epoch_batches(table: SceneTable, config: TrainConfig, epoch: int) -> Iterator[np.ndarray]:
     """Sample indices per batch: scenes in a seeded order, grouped, samples shuffled within a group."""
     rng = np.random.default_rng([config.seed, epoch, 7])
@@ -771,8 +749,9 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             "history": history, "best_loss": best_loss, "best_epoch": best_epoch,
             "train_config": config.to_dict(), "positive_weight": weight,
         }
-        _atomic_torch_save(state, state_path)
-        _atomic_write_text(out / "history.json", json.dumps(history, indent=1, default=_json_default))
+        with atomic_open(state_path, "wb") as handle:
+            torch.save(state, handle)
+        atomic_write_text(out / "history.json", json.dumps(history, indent=1, default=_json_default))
         plot_learning_curves(history, out / "learning_curves.png")
         plot_reliability(metrics.calibration, out / "calibration.png", title=f"epoch {epoch + 1}")
     if best_epoch < 0:
