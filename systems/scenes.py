@@ -30,11 +30,11 @@ import trimesh
 
 from systems.reconstruct import observe
 from systems.station import StationConfig
-from vhgrasp.dataset import MAX_CONTACTS, SceneSpec
+from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.hand import MeshError, ObjectSdf, grasp_quality_labels
-from vhgrasp.objects import ObjectLibrary
+from vhgrasp.objects import ObjectLibrary, resting_pose
 from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps, stack_poses
 from vhgrasp.quality import PoseUncertainty
 
@@ -84,28 +84,36 @@ def scene_station_config(spec: SceneSpec, rng: np.random.Generator,
         object_yaw=yaw)
 
 
-def ground_truth_labels(X_WG: np.ndarray, truth_W: trimesh.Trimesh, spec: SceneSpec,
+def settled_object_pose(truth_W: trimesh.Trimesh, mesh_O: trimesh.Trimesh, name: str) -> np.ndarray:
+    """X_WO of the settled object: the rigid fit of the library mesh (in O) to the world mesh."""
+    if len(mesh_O.vertices) != len(truth_W.vertices):
+        raise MeshError(f"{name}: the settled mesh has {len(truth_W.vertices)} vertices, the "
+                        f"library's {len(mesh_O.vertices)}; cannot recover the object pose")
+    X_WO, _, _ = trimesh.registration.procrustes(mesh_O.vertices, truth_W.vertices, reflection=False,
+                                                 scale=False, return_cost=True)
+    return X_WO
+
+
+def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
                         rng: np.random.Generator) -> np.ndarray:
     """P_G of the poses on the true mesh, computed in the object's resting frame O.
 
     The distance field is built for the variant's mesh in O (`ObjectLibrary.load(name,
-    object_seed)`), which is the same for every scene of that variant, so `ObjectSdf`'s
-    in-process cache builds it once per variant (2-10 s for a real mesh) rather than once
-    per scene. X_WO is recovered from the settled world mesh (same vertices, rigid fit); the
-    object rests on the table, so O's z = 0 is the table top (table_z = 0 holds in O too, to
-    the fraction of a millimetre the object sinks or tilts while settling), and the pose
-    perturbations of P_G are isotropic, so the labels mean the same in O as in W.
+    object_seed)`), which is the same for every scene of that variant, so it is built once
+    per variant (2-10 s for a real mesh) rather than once per scene. The object rests on
+    the table, so O's z = 0 is the table top (table_z = 0 holds in O too, to the fraction of
+    a millimetre the object sinks or tilts while settling), and the pose perturbations of
+    P_G are isotropic, so the labels mean the same in O as in W.
     """
     if len(X_WG) == 0:
         return np.zeros(0)
-    mesh_O = ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed)).mesh
-    if len(mesh_O.vertices) != len(truth_W.vertices):
-        raise MeshError(f"{spec.object_name}: the settled mesh has {len(truth_W.vertices)} vertices, the "
-                        f"library's {len(mesh_O.vertices)}; cannot recover the object pose")
-    X_WO, _, cost = trimesh.registration.procrustes(mesh_O.vertices, truth_W.vertices, reflection=False,
-                                                    scale=False, return_cost=True)
+    mesh_O = _variant_mesh(spec)
     X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
     return grasp_quality_labels(X_OG, _variant_sdf(spec, mesh_O), rng)
+
+
+def _variant_mesh(spec: SceneSpec) -> trimesh.Trimesh:
+    return ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed)).mesh
 
 
 # The last variant's distance field only: ObjectSdf's own cache keeps 64 grids, which for
@@ -142,15 +150,8 @@ def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) 
     observed = np.vstack([surface, contacts]).astype(float)
     object_centre = (observed.min(axis=0) + observed.max(axis=0)) / 2
 
-    mesh = gpis.surface_mesh(settings.mesh_resolution)
-    hypotheses = plan_grasps(mesh, seed=int(rng.integers(2**31 - 1)))
-    kept, _ = filter_hypotheses(hypotheses, settings.filter)
-    if len(kept) > settings.max_samples_per_scene:
-        chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
-        kept = [kept[i] for i in chosen]
-
-    poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
-    labels = ground_truth_labels(poses, observation.truth, spec, rng)
+    X_WO = settled_object_pose(observation.truth, _variant_mesh(spec), spec.object_name)
+    samples = plan_and_label(gpis, X_WO, spec, rng, settings)
     return {
         "object": spec.object_name,
         "seed": int(spec.seed),
@@ -160,6 +161,25 @@ def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) 
         "contact_points": contacts,
         "camera_position": np.asarray(observation.camera_position, np.float32),
         "object_centre": object_centre.astype(np.float32),
+        **samples,
+    }
+
+
+generate_scene.settings = DEFAULT_SETTINGS.to_dict  # recorded in the dataset manifest
+
+
+def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,
+                   settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
+    """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
+    mesh = gpis.surface_mesh(settings.mesh_resolution)
+    hypotheses = plan_grasps(mesh, seed=int(rng.integers(2**31 - 1)))
+    kept, _ = filter_hypotheses(hypotheses, settings.filter)
+    if len(kept) > settings.max_samples_per_scene:
+        chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
+        kept = [kept[i] for i in chosen]
+    poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
+    labels = ground_truth_labels(poses, X_WO, spec, rng)
+    return {
         "pose": poses.astype(np.float32),
         "label": np.asarray(labels, np.float32),
         "planner": np.array([PLANNER_CODES.get(h.planner, 255) for h in kept], np.uint8),
@@ -167,4 +187,54 @@ def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) 
     }
 
 
-generate_scene.settings = DEFAULT_SETTINGS.to_dict  # recorded in the dataset manifest
+# One source dataset per worker process (a worker replans many scenes of the same source).
+_sources: dict = {}
+
+
+def _source_tables(directory: str):
+    if directory not in _sources:
+        _sources.clear()
+        _sources[directory] = read_dataset(directory)
+    return _sources[directory]
+
+
+@dataclass(frozen=True)
+class ReplanScene:
+    """A scene function that re-runs S4, S5 and the ground truth on a stored scene's observations.
+
+    After a change to the hand, the planners or the labels, the expensive part of a scene
+    (the station settling the object, the camera, the touches: S1..S3) need not be
+    simulated again: the source dataset stores the observations the GPIS is fitted on
+    (`vhgrasp.dataset.scene_gpis` rebuilds it exactly). The object pose for the labels is the
+    scene's nominal resting pose (`scene_station_config`'s spot and yaw, `resting_pose`), not
+    the settled one the simulation reached; the two differ by the fraction of a millimetre
+    the object sinks or tilts while settling. `vhgrasp generate --replan-from DIR`.
+    """
+
+    source: str
+    scene_settings: SceneSettings = DEFAULT_SETTINGS
+
+    def __call__(self, spec: SceneSpec) -> dict:
+        tables = _source_tables(self.source)
+        rows = np.flatnonzero(tables.scene_index == spec.index)
+        if len(rows) != 1:
+            raise DatasetError(f"{self.source}: scene {spec.index} is not in the source dataset")
+        row = int(rows[0])
+        rng = np.random.default_rng(spec.seed)
+        config = scene_station_config(spec, rng, self.scene_settings)
+        rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
+        grasp_object = ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed))
+        X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
+        surface, normals, contacts = scene_observed_points(tables, row)
+        record = {
+            "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
+            "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),
+            "contact_points": contacts.astype(np.float32),
+            "camera_position": tables.camera_position[row], "object_centre": tables.object_centre[row],
+        }
+        return {**record, **plan_and_label(scene_gpis(tables, row), X_WO, spec, rng, self.scene_settings)}
+
+    def settings(self) -> dict:
+        return dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
+                    object_pose="nominal resting pose (systems.scenes.ReplanScene)")
+

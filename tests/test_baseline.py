@@ -84,7 +84,7 @@ def test_score_with_baseline_fills_the_hypotheses_scores(can):
 
 
 def test_table_as_an_obstacle_is_configurable(can):
-    # The open thumb hangs 6.6 cm ahead of G, down to 4.4 cm for G at 11 cm: a table top at
+    # The open thumb hangs 7.5 cm ahead of G, down to 3.5 cm for G at 11 cm: a table top at
     # 5 cm cuts the open hand (score 0); without a table the grasp scores.
     raised = BaselineConfig(table_z=0.05)
     assert baseline_scores(top_down(0.11), can, raised)[0] == 0.0

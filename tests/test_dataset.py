@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 import pytest
+import trimesh
 
 from vhgrasp import dataset
 from vhgrasp.dataset import (
@@ -240,3 +241,55 @@ def test_a_longer_run_extends_a_shorter_one(tmp_path):
     summary = make(tmp_path / "grown", n=20)
     assert summary.shards_reused == 2 and summary.shards_written == 2
     assert_same_tables(read_dataset(tmp_path / "whole"), read_dataset(tmp_path / "grown"))
+
+
+def _perfect_observation_dataset(out, spec):
+    """A one-scene dataset whose observation is the true mesh's surface at the scene's nominal pose."""
+    from systems import scenes
+    from vhgrasp.objects import ObjectLibrary, resting_pose
+
+    config = scenes.scene_station_config(spec, np.random.default_rng(spec.seed))
+    grasp_object = ObjectLibrary().load(spec.object_name, seed=spec.object_seed)
+    X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
+    mesh = grasp_object.mesh.copy()
+    mesh.apply_transform(X_WO)
+    points, faces = mesh.sample(400, return_index=True, seed=3)
+    record = {"object": spec.object_name, "seed": spec.seed, "touches": spec.touches,
+              "surface_points": points.astype(np.float32),
+              "surface_normals": mesh.face_normals[faces].astype(np.float32),
+              "contact_points": np.zeros((0, 3), np.float32), "camera_position": np.array([0.2, -0.2, 0.6], np.float32),
+              "object_centre": mesh.bounds.mean(axis=0).astype(np.float32),
+              "pose": np.zeros((0, 4, 4), np.float32), "label": np.zeros(0, np.float32),
+              "planner": np.zeros(0, np.uint8), "baseline": np.zeros(0, np.float32)}
+    write_shard(shard_path(out, 0), dataset._assemble_shard([spec], [record], [None]))
+    (out / "manifest.json").write_text(json.dumps(
+        {"format_version": 1, "objects_dir": None, "gpis_config": scenes.generate_scene.settings()["gpis"]}))
+    return mesh
+
+
+def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
+    """ReplanScene plans on the stored observation and labels on the object at the scene's pose."""
+    from systems.scenes import ReplanScene
+    from vhgrasp.dataset import source_scene_specs
+
+    spec = plan_scenes(["cylinder"], 1, seed=4)[0]
+    source = tmp_path / "source"
+    source.mkdir()
+    truth = _perfect_observation_dataset(source, spec)
+    specs = source_scene_specs(read_dataset(source))
+    assert specs == [spec]
+    summary = dataset.generate_dataset(tmp_path / "replanned", specs, ReplanScene(str(source)),
+                                       scenes_per_shard=1, progress=False)
+    assert summary.scenes_done == 1 and summary.samples > 20
+    tables = read_dataset(tmp_path / "replanned")
+    assert tables.manifest["scene_settings"]["replanned_from"] == str(source)
+    np.testing.assert_array_equal(tables.surface_points[0, :400], read_dataset(source).surface_points[0, :400])
+    # The hypotheses sit at the object (GCP within 8 cm of the true surface) and a share of
+    # them hold it: labels against a misplaced object would all be 0.
+    gcp = tables.sample_pose[:, :3, 3].astype(float)
+    assert np.all(np.abs(trimesh.proximity.signed_distance(truth, gcp)) < 0.08)
+    assert (tables.sample_label >= 0.8).mean() > 0.1
+    # A folder cannot be replanned into itself from the command line.
+    from vhgrasp.cli import main
+
+    assert main(["generate", "--replan-from", str(source), "--out", str(source)]) == 2

@@ -261,10 +261,9 @@ def test_hand_surface_points_lie_on_the_capsules_and_the_palm(hand):
 def test_centred_top_down_can_grasp_succeeds_and_beside_it_fails(hand, can_sdf):
     # The palm's inner face is 2.75 cm behind G (GCP_IN_PALM y = -0.07, the palm box
     # reaches y = -0.0425), so the open hand is clear of the 10 cm can only with G above
-    # 7.25 cm (at 60 % of the height the palm would cut the can's top); and the open
-    # thumb, hanging 6.6 cm along the approach 0.6 cm outside the can's radius, needs the
-    # 1 cm position and 5 degree perturbations to keep clear. G 1 cm above the top: the
-    # fingertips and the thumb squeeze the can's upper half.
+    # 7.25 cm; the open thumb hangs 7.5 cm along the approach 9 cm to the side, beside the
+    # can. G 1 cm above the top: the fingers curl over the top and the thumb presses the
+    # side. 10 cm beside the can the hand closes on nothing.
     X_WG = top_down(0.11)
     uncertainty = PoseUncertainty(num_perturbations=100)
     p_g = grasp_quality_label(X_WG, can_sdf, np.random.default_rng(0), uncertainty=uncertainty)

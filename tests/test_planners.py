@@ -84,10 +84,12 @@ def _min_hand_distance(hypotheses, hand_geometry, field):
 
 def test_open_hand_geometry_matches_the_urdf_layout(hand_geometry):
     points, links = hand_geometry.points_G, np.array(hand_geometry.links)
-    # The open thumb points along the approach (+z of G), the open fingers along +x, behind
-    # the GCP (palm side, z < 0): the layout armar6.py describes.
-    assert points[links == "thumb_link_2", 2].max() > 0.06
-    assert points[links == "middle_link_3", 0].max() > 0.15
+    # The open thumb points along the approach (+z of G) about 9 cm behind the GCP along x,
+    # the open fingers along +x, behind the GCP (palm side, z < 0), their tips 12 cm beyond
+    # it (GCP_IN_PALM x = 0.17): the layout armar6.py describes.
+    thumb = points[links == "thumb_link_2"]
+    assert thumb[:, 2].max() > 0.06 and np.all(thumb[:, 0] < -0.07)
+    assert points[links == "middle_link_3", 0].max() == pytest.approx(0.29 - 0.17, abs=0.005)
     assert np.all(points[links == "middle_link_3", 2] < -0.05)
     # The inner palm face is the box face nearest to the GCP, 7 cm - 4.25 cm in front of it.
     assert points[links == "palm", 2].max() == pytest.approx(-(0.07 - 0.0425), abs=1e-6)

@@ -172,14 +172,19 @@ FINGERTIP_LINK = "middle_link_3"  # contact point during touches: its tip
 FINGERTIP_IN_LINK = (0.0, -0.030, 0.0)
 FINGERTIP_FRAME = "middle_fingertip"
 
-# Grasp centre point (Simox GCP) in the palm frame: in front of the inner palm
-# (-y), between the open thumb (x ~ 0.08) and the finger bases (x ~ 0.15),
-# nearer the thumb side (z < 0) since the thumb closes at z ~ -0.02..-0.04.
-# An object centred here is clear of the open hand up to ~3.5 cm radius and
-# is squeezed between thumb and fingers on closing (a top-down grasp on a
-# standing 3.3 cm can lifts it in the station). Its approach direction is the
-# palm normal, -y; the `gcp` frame has z along it and x along the fingers.
-GCP_IN_PALM = (0.12, -0.07, -0.01)
+# Grasp centre point (Simox GCP) in the palm frame: 7 cm in front of the inner
+# palm (-y), in front of the finger bases (x ~ 0.13-0.15), 1 cm to the thumb
+# side (z < 0). Why there and not midway between the open thumb (x ~ 0.08) and
+# the finger bases: the open thumb hangs ~7.5 cm along the approach while the
+# curling fingers reach only ~3 cm ahead of a GCP at x = 0.12, so a planner that
+# puts the GCP on the surface and backs off until the open hand is free left the
+# object out of the fingers' reach (half the hypotheses closed on nothing). With
+# the GCP 5 cm further along the fingers the thumb passes beside a hand-sized
+# part and the fingers wrap it: on 24 validation scenes the share of hypotheses
+# with P_G >= 0.8 went from 4% to 34% (GCP x swept 0.12..0.185; 0.17 was best).
+# Its approach direction is the palm normal, -y; the `gcp` frame has z along
+# it and x along the fingers.
+GCP_IN_PALM = (0.17, -0.07, -0.01)
 APPROACH_IN_PALM = (0.0, -1.0, 0.0)
 
 # Compliant hydroelastic pads: DESIGN.md's measured values.

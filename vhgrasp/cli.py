@@ -74,9 +74,15 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_generate(args) -> int:
-    from systems.scenes import generate_scene
+    from systems.scenes import ReplanScene, generate_scene
     from vhgrasp.dataset import run_generate
 
+    if args.replan_from:
+        if Path(args.replan_from).resolve() == Path(args.out).resolve():
+            from vhgrasp.dataset import DatasetError
+
+            raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
+        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve())))
     return run_generate(args, generate_scene)
 
 

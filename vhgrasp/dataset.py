@@ -68,6 +68,7 @@ from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
     "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "run_generate",
+    "source_scene_specs",
     "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
     "synthetic_scene",
 ]
@@ -301,7 +302,7 @@ def _manifest(specs: Sequence[SceneSpec], scene_fn, scenes_per_shard: int, gener
     settings = _scene_fn_settings(scene_fn)
     return {
         "format_version": FORMAT_VERSION,
-        "scene_fn": f"{scene_fn.__module__}.{scene_fn.__qualname__}",
+        "scene_fn": f"{scene_fn.__module__}.{getattr(scene_fn, '__qualname__', type(scene_fn).__qualname__)}",
         "scenes_per_shard": int(scenes_per_shard),
         "n_scenes": len(specs),
         **generation,
@@ -604,12 +605,35 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenes-per-shard", type=int, default=16, help="scenes per shard file (default 16)")
     parser.add_argument("--scenes-per-variant", type=int, default=4,
                         help="consecutive scenes sharing one object variant (default 4)")
+    parser.add_argument("--replan-from", default=None, metavar="DIR",
+                        help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
+                             "(after a hand, planner or label change; no simulation): the scenes, "
+                             "objects and seeds are DIR's, --objects/--split/--scenes/--seed are ignored")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
 
 
+def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
+    """The specs of the scenes a dataset holds (skipped ones left out), in plan order."""
+    folder = tables.manifest.get("objects_dir")
+    order = np.argsort(tables.scene_index, kind="stable")
+    return [SceneSpec(object_name=str(tables.scene_object[i]), objects_dir=folder, seed=int(tables.scene_seed[i]),
+                      touches=int(tables.scene_touches[i]), object_seed=int(tables.scene_object_seed[i]),
+                      index=int(tables.scene_index[i])) for i in order]
+
+
 def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]) -> int:
-    """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them."""
+    """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
+
+    With ``args.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
+    expected to read their observations from there (`systems.scenes.ReplanScene`).
+    """
+    if getattr(args, "replan_from", None):
+        source = read_dataset(args.replan_from)
+        specs = source_scene_specs(source)
+        generation = {key: source.manifest.get(key) for key in
+                      ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
+        return _generate_into(args, specs, scene_fn, dict(generation, replanned_from=str(args.replan_from)))
     if args.scenes < 1:
         raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
     if args.address and args.backend != "ray":
@@ -621,6 +645,10 @@ def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]
     specs = plan_scenes(objects, args.scenes, args.seed, args.objects, scenes_per_variant=scenes_per_variant)
     generation = {"objects_dir": args.objects, "split": args.split, "objects": objects, "seed": args.seed,
                   "touches": list(TOUCHES_RANGE), "scenes_per_variant": scenes_per_variant}
+    return _generate_into(args, specs, scene_fn, generation)
+
+
+def _generate_into(args: argparse.Namespace, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(out / "generate.log")

@@ -383,6 +383,18 @@ def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 
 
+def planning_key() -> str:
+    """What the cached hypotheses depend on besides the observation: the hand's grasp frame
+    and open geometry, the planner and S5 settings, the ground-truth uncertainty."""
+    from vhgrasp import armar6
+    from vhgrasp.filtering import FilterConfig
+    from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig
+    from vhgrasp.quality import PoseUncertainty
+
+    return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
+                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), PoseUncertainty()))
+
+
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
              cache_dir: Path | None, name: str) -> dict:
     """The scorer-independent part of one observation: S1..S5 (without IK), the baseline scores
@@ -401,13 +413,17 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
             prepared = pickle.load(handle)
     if prepared is None:
         observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
-        prepared = {"gpis": observation.gpis,
+        prepared = {"gpis": observation.gpis, "truth": observation.truth,
                     "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
-        mesh = observation.gpis.surface_mesh(config.mesh_resolution)
+    # The observation (the simulation) is reused across hand and planner changes; what was
+    # planned on it is redone when the planning settings differ from the cached ones.
+    if prepared.get("planning_key") != planning_key():
+        dirty = True
+        mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
         hypotheses = plan_grasps(mesh, seed=seed)
         kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
-        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, truth=observation.truth,
-                        baseline_scores=None)
+        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None,
+                        planning_key=planning_key())
     if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
         from vhgrasp.baseline import baseline_scores
 

@@ -56,17 +56,15 @@ the object surface, ``p - sdf(p) * grad(p)``, and the inward contact normal
 
 Ground truth (`grasp_quality_label`): P_G as in `quality.grasp_success_probability`,
 all perturbed poses closed in one vectorised call; a perturbed pose whose open
-hand collides with the object (or the table) is invalid and counts as a failure
-unless `PoseUncertainty.exclude_invalid` is set. The friction model is
-`HAND_CONTACT_MODEL` (the pads' friction, see there).
+hand collides with the object (or the table) is invalid and, as in Simox, left
+out of the ratio (`PoseUncertainty.exclude_invalid`, default True). The friction
+model is `HAND_CONTACT_MODEL` (the pads' friction, see there).
 
-Placing a top-down grasp: the inner palm face lies 2.75 cm behind G along the
-approach and the open thumb hangs 6.6 cm ahead of G (along the approach,
-~4 cm from G's axis), so on a standing object G must be >= 2.75 cm below the
-top for the palm and the thumb tip must stay above the table: on the 10 cm
-soup can G sits between 7.25 and ~8 cm with no perturbation room; G 1 cm
-above the top (the fingertips and the thumb squeeze the upper half) gives
-P_G ~ 0.85 (tests/test_hand.py).
+Placing a grasp: the inner palm face lies 2.75 cm behind G along the approach,
+the open thumb hangs 7.5 cm ahead of G about 9 cm behind it along G's x, and
+the curling fingers sweep the region 0..8 cm ahead of G, so a hand-sized part
+with G on (or just inside) its surface is wrapped by the fingers while the
+thumb passes beside it (see `armar6.GCP_IN_PALM`).
 
 Speed (benchmarks/bench_hand.py, one core of this 2-core machine): ~2700
 closings/s of perturbed top-down can grasps, ~5000/s of surface-planner-like

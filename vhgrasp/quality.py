@@ -610,22 +610,28 @@ def as_rigid_transform(X, atol: float = 1e-6) -> np.ndarray:
 class PoseUncertainty:
     """The pose perturbation of the ground truth P_G (see `perturbed_poses`).
 
+    The defaults are Simox's `GraspEvaluationPoseUncertainty`, the evaluation the
+    paper's P_G comes from: each of x, y, z, roll, pitch, yaw drawn as
+    ``delta * N(0, 0.5^2)`` with delta = 10 mm and 5 degrees (std 5 mm and 2.5
+    degrees), and its `forceClosureRate`, which leaves the poses whose open hand
+    already collides out of the ratio.
+
     Args:
         sigma_position: standard deviation [m] of the translation per axis.
-            Default 0.01 m.
+            Default 0.005 m.
         sigma_angle: standard deviation [rad] of the rotation angle. Default
-            5 degrees.
+            2.5 degrees.
         num_perturbations: perturbed poses per grasp (>= 1). Default 10.
-        exclude_invalid: how poses whose contact function returns None (for
-            example the open hand already penetrating the object) count:
-            False (default) as failures; True leaves them out of the ratio, as
-            Simox's collision-free force-closure rate does.
+        exclude_invalid: how poses whose contact function returns None (the open
+            hand already penetrating the object or the table) count: True
+            (default) leaves them out of the ratio, as Simox does; False counts
+            them as failures. When every pose is invalid P_G is 0.
     """
 
-    sigma_position: float = 0.01
-    sigma_angle: float = float(np.deg2rad(5.0))
+    sigma_position: float = 0.005
+    sigma_angle: float = float(np.deg2rad(2.5))
     num_perturbations: int = 10
-    exclude_invalid: bool = False
+    exclude_invalid: bool = True
 
     def __post_init__(self) -> None:
         for name in ("sigma_position", "sigma_angle"):
@@ -640,8 +646,8 @@ def perturbed_poses(
     X,
     n: int,
     rng: np.random.Generator,
-    sigma_position: float = 0.01,
-    sigma_angle: float = float(np.deg2rad(5.0)),
+    sigma_position: float = 0.005,
+    sigma_angle: float = float(np.deg2rad(2.5)),
 ) -> np.ndarray:
     """n random perturbations of the hand pose X (4x4), as an (n, 4, 4) array.
 
@@ -652,10 +658,8 @@ def perturbed_poses(
       of X (the grasp centre point) around an axis ``a_i`` uniform on the unit
       sphere by an angle ``theta_i ~ N(0, sigma_angle^2)`` [rad].
     Both are isotropic, so the distribution is the same whether read in the
-    world or in the hand frame. Defaults: 10 mm and 5 degrees, the size of
-    Simox's pose uncertainty (Simox draws each of x, y, z, roll, pitch, yaw
-    as ``delta * N(0, 0.5^2)``, i.e. std 5 mm and 2.5 degrees per component;
-    pass sigma_position=0.005, sigma_angle=deg2rad(2.5) for that spread).
+    world or in the hand frame. Defaults: 5 mm and 2.5 degrees, Simox's spread
+    (see `PoseUncertainty`).
 
     Args:
         X: the nominal pose, validated by `as_rigid_transform`.

@@ -30,7 +30,7 @@
       </drake:proximity_properties>
     </collision>
   </link>
-  <frame name="gcp" link="palm" xyz="0.12 -0.07 -0.01" rpy="1.5708 0 0"/>
+  <frame name="gcp" link="palm" xyz="0.17 -0.07 -0.01" rpy="1.5708 0 0"/>
   <frame name="middle_fingertip" link="middle_link_3" xyz="0 -0.03 0" rpy="0 0 0"/>
   <link name="index_link_1">
     <inertial>
