@@ -9,7 +9,11 @@ the same seed rule (`vhgrasp.evaluate.object_seed`), so the two modes see the sa
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable
 
 from tqdm import tqdm
 
@@ -18,23 +22,68 @@ from systems.station import StationConfig
 from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult, object_seed, summarise
 
 
+def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
+               objects_dir=None, checkpoint=None) -> TrialResult:
+    """One closed-loop run: the object of (`config.seed`, name, trial) on the table, S1..S8."""
+    seed = object_seed(config.seed, name, trial)
+    station = dataclasses.replace(StationConfig(), object_name=name, object_seed=seed,
+                                  objects_dir=str(objects_dir) if objects_dir else None)
+    start = time.perf_counter()
+    result = run_pipeline(PipelineConfig(station=station, touches=touches, scorer=scorer,
+                                         checkpoint=str(checkpoint) if checkpoint else None, seed=config.seed))
+    report = result.report
+    return TrialResult(
+        mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
+        contacts=len(report.contacts), after_filter=report.hypotheses,
+        selected_planner=report.selected.planner if report.selected is not None else "",
+        success=result.lifted, reason=result.outcome, seconds=time.perf_counter() - start)
+
+
+def _single_threaded_worker() -> None:
+    # Each run is one process's work; several BLAS or torch threads per process only fight
+    # over the cores.
+    os.environ["OMP_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def evaluate_lift(objects: list[str], config: EvaluationConfig, objects_dir=None, checkpoint=None,
-                  progress: bool = True) -> EvaluationResult:
+                  progress: bool = True, workers: int = 1,
+                  on_trial: Callable[[list[TrialResult]], None] | None = None) -> EvaluationResult:
+    """Every (object, trial, touch count, scorer) run of `config`, in that order.
+
+    Args:
+        workers: runs in parallel in this many "spawn" processes (<= 1: in this process). The
+            runs are independent simulations, so the results do not depend on it.
+        on_trial: called with the trials finished so far after each run (partial reports).
+    """
     config = dataclasses.replace(config, mode="lift")
     runs = [(name, trial, touches, scorer) for name in objects for trial in range(config.trials)
             for touches in config.touches for scorer in config.scorers]
-    trials = []
-    for name, trial, touches, scorer in tqdm(runs, desc="lift evaluation", unit="run", disable=not progress):
-        seed = object_seed(config.seed, name, trial)
-        station = dataclasses.replace(StationConfig(), object_name=name, object_seed=seed,
-                                      objects_dir=str(objects_dir) if objects_dir else None)
-        start = time.perf_counter()
-        result = run_pipeline(PipelineConfig(station=station, touches=touches, scorer=scorer,
-                                             checkpoint=str(checkpoint) if checkpoint else None, seed=config.seed))
-        report = result.report
-        trials.append(TrialResult(
-            mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
-            contacts=len(report.contacts), after_filter=report.hypotheses,
-            selected_planner=report.selected.planner if report.selected is not None else "",
-            success=result.lifted, reason=result.outcome, seconds=time.perf_counter() - start))
+    results: dict[int, TrialResult] = {}
+    bar = tqdm(total=len(runs), desc="lift evaluation", unit="run", disable=not progress)
+
+    def finished(index: int, trial: TrialResult) -> None:
+        results[index] = trial
+        bar.update(1)
+        if on_trial is not None:
+            on_trial([results[k] for k in sorted(results)])
+
+    try:
+        if workers <= 1:
+            for index, run in enumerate(runs):
+                finished(index, lift_trial(*run, config, objects_dir, checkpoint))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=context, initializer=_single_threaded_worker) as pool:
+                futures = {pool.submit(lift_trial, *run, config, objects_dir, checkpoint): index
+                           for index, run in enumerate(runs)}
+                from concurrent.futures import as_completed
+
+                for future in as_completed(futures):
+                    finished(futures[future], future.result())
+    finally:
+        bar.close()
+    trials = [results[k] for k in sorted(results)]
     return EvaluationResult(trials=trials, rows=summarise(trials, config))

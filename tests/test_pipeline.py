@@ -66,12 +66,14 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     from systems.lift_evaluation import evaluate_lift
     from vhgrasp.evaluate import EvaluationConfig, write_report
 
-    config = EvaluationConfig(touches=(0,), trials=1, scorers=("baseline",), mode="lift")
-    result = evaluate_lift(["cylinder"], config, progress=False)
+    config = EvaluationConfig(touches=(0,), trials=2, scorers=("baseline",), mode="lift")
+    seen = []
+    result = evaluate_lift(["cylinder"], config, progress=False, workers=2, on_trial=lambda t: seen.append(len(t)))
     (row,) = result.rows
     assert list(row) == ["mode", "object", "scorer", "touches", "trials", "successes", "success_rate"]
-    assert row["mode"] == "lift" and row["trials"] == 1
-    assert result.trials[0].reason  # lifted or not, with the reason
+    assert row["mode"] == "lift" and row["trials"] == 2
+    assert seen == [1, 2] and [t.trial for t in result.trials] == [0, 1]  # plan order, whatever finished first
+    assert all(t.reason for t in result.trials)  # lifted or not, with the reason
     files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
         "mode,object,scorer,touches,trials,successes,success_rate"

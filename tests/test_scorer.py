@@ -229,3 +229,17 @@ def test_save_refuses_inconsistent_or_unloadable_input(tmp_path):
     with pytest.raises(ValueError, match="ndarray"):
         save_checkpoint(tmp_path / "b.pt", model, SMALL_FEATURES, extra={"losses": np.zeros(3)})
     assert not list(tmp_path.iterdir())
+
+
+def test_checkpoint_for_another_grasp_frame_is_refused_with_both_frames_named(saved, tmp_path):
+    path, _ = saved
+    payload = torch.load(path, weights_only=True)
+    payload["grasp_frame_in_palm"] = [0.12, -0.07, -0.01]
+    other = tmp_path / "other_frame.pt"
+    torch.save(payload, other)
+    with pytest.raises(CheckpointError, match=r"0\.12, -0\.07, -0\.01.*GCP_IN_PALM.*retrain"):
+        load_checkpoint(other)
+    del payload["grasp_frame_in_palm"]  # written before the frame was recorded
+    torch.save(payload, other)
+    with pytest.raises(CheckpointError, match="unrecorded"):
+        load_checkpoint(other)

@@ -15,13 +15,14 @@ import numpy as np
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "wb"):
-    """An open temporary file that replaces `path` when the block ends without an error."""
+def atomic_open(path: str | Path, mode: str = "wb", **open_kwargs):
+    """An open temporary file that replaces `path` when the block ends without an error
+    (`open_kwargs`, e.g. newline="", go to the file's open)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, mode) as handle:
+        with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())

@@ -106,9 +106,13 @@ def _cmd_evaluate(args) -> int:
     config = evaluate.EvaluationConfig(touches=tuple(evaluate.parse_touches(args.touches)), trials=args.trials,
                                        scorers=tuple(scorers), seed=args.seed, mode="lift")
     objects = evaluate.resolve_objects(args.objects, args.names)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, objects_dir=args.objects,
-                           checkpoint=args.checkpoint if "dnn" in scorers else None, progress=not args.no_progress)
+                           checkpoint=args.checkpoint if "dnn" in scorers else None, progress=not args.no_progress,
+                           workers=args.workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
     files = evaluate.write_report(result, config, args.out)
+    (out / "trials.partial.csv").unlink(missing_ok=True)
     print(evaluate.markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
@@ -165,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--mode", choices=("fc", "lift"), default="fc",
                           help="fc: ground-truth force closure of the selected grasp (the paper); "
                                "lift: the full closed loop in contact, success = lifted and held")
+    evaluate.add_argument("--workers", type=int, default=1,
+                          help="lift mode: closed-loop runs in parallel processes (default 1)")
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")

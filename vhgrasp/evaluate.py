@@ -684,6 +684,16 @@ def resolve_objects(objects_dir: Path | None, names: str | None) -> list[str]:
     return usable
 
 
+def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
+    """``trials.partial.csv`` with the trials so far: a long run can be read early (removed at the end)."""
+    from vhgrasp.atomic import atomic_open
+
+    with atomic_open(Path(out_dir) / "trials.partial.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
+        writer.writeheader()
+        writer.writerows(dataclasses.asdict(t) for t in trials)
+
+
 def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None) -> int:
     """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` (wired by the CLI)."""
     scorers = parse_scorers(args.scorer)
@@ -694,15 +704,10 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    def partial(trials: list) -> None:  # trials.csv after every observation: a long run can be read early
-        with open(out / "trials.partial.csv", "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-            writer.writeheader()
-            writer.writerows(dataclasses.asdict(t) for t in trials)
-
     result = evaluate_objects(objects, observe_fn, config, objects_dir=args.objects, dnn=dnn,
                               station_config_fn=station_config_fn, progress=not args.no_progress,
-                              cache_dir=getattr(args, "cache", None), on_observation=partial)
+                              cache_dir=getattr(args, "cache", None),
+                              on_observation=lambda trials: write_partial_trials(trials, out))
     files = write_report(result, config, args.out)
     (out / "trials.partial.csv").unlink(missing_ok=True)
     print(markdown_report(result, config))

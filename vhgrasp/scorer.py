@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vhgrasp import armar6
 from vhgrasp.atomic import atomic_open
 from vhgrasp.features import POSE_CODE_SIZE, FeatureConfig, FeatureError
 
@@ -286,6 +287,7 @@ def save_checkpoint(
         "format_version": CHECKPOINT_FORMAT_VERSION,
         "feature_config": feature_config.to_dict(),
         "scorer_config": scorer_config.to_dict(),
+        "grasp_frame_in_palm": [float(v) for v in armar6.GCP_IN_PALM],
         "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
         "meta": {
             "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -363,6 +365,14 @@ def load_checkpoint(
         model.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError) as error:
         raise CheckpointError(f"{path} is damaged or incomplete ({type(error).__name__}: {error})") from error
+    # The grids are centred on the grasp frame G and the pose input is G's pose: a network
+    # learnt for another G (armar6.GCP_IN_PALM) scores the wrong part of the hand's view.
+    trained_frame = payload.get("grasp_frame_in_palm")
+    if trained_frame is None or not np.allclose(trained_frame, armar6.GCP_IN_PALM, atol=1e-9):
+        raise CheckpointError(
+            f"{path} was trained for the grasp frame at {trained_frame if trained_frame is not None else 'an unrecorded place'}"
+            f" in the palm, this hand's is {list(armar6.GCP_IN_PALM)} (armar6.GCP_IN_PALM); retrain with "
+            "`vhgrasp train` on data generated (or `vhgrasp generate --replan-from`) with this hand")
     if expected_feature_config is not None and feature_config != expected_feature_config:
         diffs = feature_config.differences(expected_feature_config)
         listed = "; ".join(f"{k}: checkpoint {a!r} vs expected {b!r}" for k, (a, b) in diffs.items())
