@@ -174,3 +174,29 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     with pytest.raises(EvaluationError, match="unknown object"):
         run_evaluate(parser.parse_args(["--names", "no-such-object", "--out", str(tmp_path / "r"),
                                         "--checkpoint", str(other)]), fake_observe)
+
+
+def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
+    import pickle
+
+    from vhgrasp import evaluate, planners
+
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
+            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    plans = []
+    original_plan = planners.plan_grasps
+    monkeypatch.setattr(planners, "plan_grasps", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
+    CALLS.clear()
+    for out in ("a", "b"):  # the second run replays the cache: no observation, no planning
+        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]), fake_observe) == 0
+    assert len(CALLS) == 1 and len(plans) == 1
+    # Other planning settings (a hand, planner or label change): the cached simulation is
+    # reused and the hypotheses are planned again, once.
+    monkeypatch.setattr(evaluate, "planning_key", lambda: "other hand")
+    for out in ("c", "d"):
+        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]), fake_observe) == 0
+    assert len(CALLS) == 1 and len(plans) == 2
+    with open(next((tmp_path / "cache").glob("*.pkl")), "rb") as handle:
+        assert pickle.load(handle)["planning_key"] == "other hand"

@@ -22,7 +22,7 @@ and the GPIS S3), and on it:
 * S7: the best reachable grasp of each scorer;
 * S8 replaced by the ground truth, as the paper does: P_G of the selected grasp
   closed against the TRUE mesh under pose perturbations
-  (``hand.grasp_quality_label``); success when P_G >= 0.8. Both scorers draw the
+  (``hand.grasp_quality_label``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
   perturbations from the same seed, so the same grasp gets the same P_G.
 
 Both scorers see the same observation (a paired comparison). A trial whose
@@ -204,6 +204,9 @@ class EvaluationConfig:
             "none" (skip the arm; for tests and speed).
         top_k_reachability: at most this many candidates per scorer get the IK check.
         success_threshold: P_G of a successful grasp (paper: 0.8).
+        perturbations: perturbed poses of the selected grasp's ground truth (default 100).
+            The training labels use 10 (a soft target); judging P_G >= 0.8 from 10 draws
+            would call a grasp of true P_G 0.8 a failure one time in three.
         mode: the `mode` column (fc: force-closure ground truth, S8 replaced).
     """
 
@@ -215,6 +218,7 @@ class EvaluationConfig:
     reachability: str = "ik"
     top_k_reachability: int = 10
     success_threshold: float = SUCCESS_THRESHOLD
+    perturbations: int = 100
     mode: str = "fc"
 
     def __post_init__(self) -> None:
@@ -229,6 +233,8 @@ class EvaluationConfig:
             raise EvaluationError(f"reachability must be 'ik' or 'none', got {self.reachability!r}")
         if self.top_k_reachability < 1:
             raise EvaluationError("top_k_reachability must be >= 1")
+        if self.perturbations < 1:
+            raise EvaluationError(f"perturbations must be >= 1, got {self.perturbations}")
 
 
 def object_seed(seed: int, name: str, trial: int) -> int:
@@ -437,11 +443,10 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         dirty = True
     prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
     if path is not None and dirty:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        with open(tmp, "wb") as handle:
+        from vhgrasp.atomic import atomic_open
+
+        with atomic_open(path, "wb") as handle:
             pickle.dump(prepared, handle)
-        tmp.replace(path)
     return prepared
 
 
@@ -450,6 +455,7 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
     """S1..S7 and the ground truth of one observation for every scorer."""
     from vhgrasp.filtering import ik_reachable, within_reach
     from vhgrasp.hand import grasp_quality_label
+    from vhgrasp.quality import PoseUncertainty
 
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
@@ -493,7 +499,8 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         else:
             # The same perturbation seed for every scorer: one grasp, one P_G.
             rng = np.random.default_rng([int(seed), int(touches), 99])
-            p_g = grasp_quality_label(poses[index], prepared["truth_sdf"], rng)
+            p_g = grasp_quality_label(poses[index], prepared["truth_sdf"], rng,
+                                      uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
             row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g),
                        success=bool(p_g >= config.success_threshold))
         result["per_scorer"][scorer] = row
@@ -651,6 +658,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reachability", choices=("ik", "none"), default="ik",
                         help="IK on the best candidates (default) or no arm check")
     parser.add_argument("--top-k", type=int, default=10, help="candidates per scorer checked by IK")
+    parser.add_argument("--perturbations", type=int, default=EvaluationConfig.perturbations,
+                        help="perturbed poses of the selected grasp's ground-truth P_G (fc mode)")
     parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
                         "observation here (see evaluate_objects)")
     parser.add_argument("--no-progress", action="store_true")
@@ -698,7 +707,8 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
     """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` (wired by the CLI)."""
     scorers = parse_scorers(args.scorer)
     config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
-                              seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k)
+                              seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k,
+                              perturbations=args.perturbations)
     objects = resolve_objects(args.objects, args.names)
     dnn = DnnScorer(args.checkpoint) if "dnn" in scorers else None
     out = Path(args.out)
