@@ -49,6 +49,10 @@ class SceneSettings:
         xy_jitter: the object rests uniformly within +-this of `StationConfig.object_xy` (m).
         mesh_resolution: marching-cubes resolution of the GPIS 0-level mesh the planners use.
         max_samples_per_scene: at most this many filtered hypotheses are labelled per scene.
+        surface_planner: the surface planner of the training scenes: the pipeline's, with
+            128 surface points instead of 64 (the same kind of hypotheses, twice as many per
+            simulated scene: a scene's fixed costs, the simulation, the GPIS and its mesh,
+            the object's distance grid, dominate, so this doubles the samples for ~20 % more time).
         filter: the S5 rules (reachability "none": see the module docstring).
         gpis: the GPIS settings.
     """
@@ -56,13 +60,14 @@ class SceneSettings:
     xy_jitter: float = 0.03
     mesh_resolution: int = 48
     max_samples_per_scene: int = 200
+    surface_planner: SurfacePlannerConfig = SurfacePlannerConfig(num_points=128)
     filter: FilterConfig = FilterConfig(reachability="none")
     gpis: GpisConfig = field(default_factory=GpisConfig)
 
     def to_dict(self) -> dict:
         """These settings plus the planner and label settings they imply (for the manifest)."""
         return dict(dataclasses.asdict(self),
-                    planners={"surface": dataclasses.asdict(SurfacePlannerConfig()),
+                    planners={"surface": dataclasses.asdict(self.surface_planner),
                               "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
                     labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
                             "success_threshold": 0.8},
@@ -172,7 +177,7 @@ def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random
                    settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
     """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
     mesh = gpis.surface_mesh(settings.mesh_resolution)
-    hypotheses = plan_grasps(mesh, seed=int(rng.integers(2**31 - 1)))
+    hypotheses = plan_grasps(mesh, surface=settings.surface_planner, seed=int(rng.integers(2**31 - 1)))
     kept, _ = filter_hypotheses(hypotheses, settings.filter)
     if len(kept) > settings.max_samples_per_scene:
         chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
