@@ -216,7 +216,7 @@ class EvaluationConfig:
     seed: int = 0
     mesh_resolution: int = 48
     reachability: str = "ik"
-    top_k_reachability: int = 10
+    top_k_reachability: int = 40
     success_threshold: float = SUCCESS_THRESHOLD
     perturbations: int = 100
     mode: str = "fc"
@@ -657,7 +657,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"the DNN (default {DEFAULT_CHECKPOINT.relative_to(MODELS_DIR.parent)})")
     parser.add_argument("--reachability", choices=("ik", "none"), default="ik",
                         help="IK on the best candidates (default) or no arm check")
-    parser.add_argument("--top-k", type=int, default=10, help="candidates per scorer checked by IK")
+    parser.add_argument("--top-k", type=int, default=EvaluationConfig.top_k_reachability,
+                        help="candidates per scorer checked by IK, best first")
     parser.add_argument("--perturbations", type=int, default=EvaluationConfig.perturbations,
                         help="perturbed poses of the selected grasp's ground-truth P_G (fc mode)")
     parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
