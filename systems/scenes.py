@@ -49,10 +49,9 @@ class SceneSettings:
         xy_jitter: the object rests uniformly within +-this of `StationConfig.object_xy` (m).
         mesh_resolution: marching-cubes resolution of the GPIS 0-level mesh the planners use.
         max_samples_per_scene: at most this many filtered hypotheses are labelled per scene.
-        surface_planner: the surface planner of the training scenes: the pipeline's, with
-            128 surface points instead of 64 (the same kind of hypotheses, twice as many per
-            simulated scene: a scene's fixed costs, the simulation, the GPIS and its mesh,
-            the object's distance grid, dominate, so this doubles the samples for ~20 % more time).
+        surface_planner: the surface planner of the training scenes (the pipeline's: 128
+            points; a scene's fixed costs, the simulation, the GPIS and its mesh, the object's
+            distance grid, dominate, so the samples per scene cost little).
         filter: the S5 rules (reachability "none": see the module docstring).
         gpis: the GPIS settings.
     """
@@ -60,7 +59,7 @@ class SceneSettings:
     xy_jitter: float = 0.03
     mesh_resolution: int = 48
     max_samples_per_scene: int = 200
-    surface_planner: SurfacePlannerConfig = SurfacePlannerConfig(num_points=128)
+    surface_planner: SurfacePlannerConfig = SurfacePlannerConfig()
     filter: FilterConfig = FilterConfig(reachability="none")
     gpis: GpisConfig = field(default_factory=GpisConfig)
 

@@ -31,7 +31,8 @@ __all__ = ["SurfacePlannerConfig", "plan_surface_grasps"]
 class SurfacePlannerConfig:
     """Args:
         num_points: surface points, spread evenly (Poisson-disc-like, `sample_surface_even`).
-            Default 64.
+            Default 128: on 24 validation scenes the share with at least one hypothesis of
+            P_G >= 0.8 (after S5's cheap rules) was 75 % with 64 points and 83 % with 160.
         num_rolls: rolls about the approach axis per point, evenly over 360 degrees. Default 8.
         back_off_step: distance per back-off step [m]. Default 5 mm.
         max_back_off: largest back-off [m]; poses still in collision there are dropped.
@@ -41,7 +42,7 @@ class SurfacePlannerConfig:
         distance_resolution: grid spacing of the object's distance field [m]. Default 4 mm.
     """
 
-    num_points: int = 64
+    num_points: int = 128
     num_rolls: int = 8
     back_off_step: float = 0.005
     max_back_off: float = 0.15
