@@ -274,6 +274,27 @@ class ArmHandController(LeafSystem):
         direct = solve(np.zeros(3), q_from)
         return self._moves(q_from, direct.q_arm, task_index) if direct.success else None
 
+    def _cartesian_path_is_feasible(self, q_start, legs, step: float = 0.01) -> bool:
+        """Whether the gcp can follow `legs` [(velocity, distance), ...] one after the other from
+        `q_start` with the controller's differential IK (limits and joint speed), at `step` (m)
+        resolution: False when the IK is stuck or makes less than half the commanded progress."""
+        q = np.asarray(q_start, float)
+        for velocity, distance in legs:
+            speed = float(np.linalg.norm(velocity))
+            dt = step / speed
+            V_WE = np.concatenate([np.zeros(3), velocity])
+            travelled = 0.0
+            while travelled < distance - 1e-9:
+                qdot = self.kinematics.arm_velocity(q, V_WE, dt, joint_speed_limit=self.params.cartesian_joint_speed)
+                if qdot is None:
+                    return False
+                achieved = float(np.linalg.norm(self.kinematics.jacobian(q)[3:] @ qdot)) * dt
+                if achieved < 0.5 * step:
+                    return False
+                q = q + qdot * dt
+                travelled += achieved
+        return True
+
     def can_execute(self, task, q_from=None) -> bool:
         """Whether the controller can start `task` from `q_from` (default: home): its start pose
         is reachable and a collision-free way there exists (the same planning as when it runs)."""
@@ -315,6 +336,13 @@ class ArmHandController(LeafSystem):
                                              q_seed=seed, restarts=p.ik_restarts)
             moves = self._reach(solve, q_from, task_index)
             if moves is None:
+                return "unreachable"
+            # The straight approach and the lift are differential IK in the loop: check they do
+            # not run into a joint limit from where the moves end (else the grasp would fail
+            # "unreachable" halfway, after the object was already touched).
+            path = [(approach * p.approach_speed, task.pregrasp_distance + task.extra_travel),
+                    (np.array([0.0, 0.0, p.lift_speed]), p.lift_height)]
+            if not self._cartesian_path_is_feasible(moves[-1].q_target, path):
                 return "unreachable"
             return moves + [
                     _Segment("open", Phase.MOVE, task_index=task_index),
