@@ -133,3 +133,22 @@ def test_unreachable_grasp_fails_with_that_reason():
     context = diagram.CreateDefaultContext()
     report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=5.0)
     assert report.failure == "unreachable"
+
+
+def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start():
+    """can_execute checks the straight approach and the lift with the loop's differential IK."""
+    def controller_with(params):
+        station = build_station(StationConfig())
+        X_WG = top_down_grasp(station, 0.6, 0.0).GetAsMatrix4()  # before the station joins a diagram
+        _, controller = build_closed_loop(station, [], params, keep_out=(object_box(station),))
+        return controller, X_WG
+
+    controller, X_WG = controller_with(ControllerParams())
+    assert controller.can_execute(GraspTask(X_WG))
+    q_home = controller.kinematics.placement.arm_home
+    assert controller._cartesian_path_is_feasible(q_home, [(np.array([0.0, 0.0, 0.05]), 0.05)])
+    # Two metres out along x is beyond the arm's reach: stuck at the limits on the way.
+    assert not controller._cartesian_path_is_feasible(q_home, [(np.array([0.1, 0.0, 0.0]), 2.0)])
+    # A lift far higher than the arm can rise makes the same grasp refused.
+    controller, X_WG = controller_with(ControllerParams(lift_height=1.5))
+    assert not controller.can_execute(GraspTask(X_WG))
