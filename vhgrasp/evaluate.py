@@ -566,11 +566,14 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
         lines.append(f"| {scorer} | " + " | ".join(f"{_mean_rate(rows, scorer, t):.0%}" for t in config.touches) + " |")
     reasons = {}
     for trial in result.trials:
-        if trial.reason:
-            reasons[trial.reason.split(":")[0]] = reasons.get(trial.reason.split(":")[0], 0) + 1
+        if trial.reason and not trial.success:
+            # fc: "why no grasp was selected"; lift: the outcome ("not lifted: object slipped")
+            key = trial.reason.removeprefix("not lifted: ").split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
     if reasons:
-        lines += ["", "Trials without a successful selection for a pipeline reason (per scorer row): " +
-                  ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
+        what = "Failed runs by outcome" if config.mode == "lift" else \
+            "Trials without a successful selection for a pipeline reason"
+        lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
     return "\n".join(lines) + "\n"
 
 
