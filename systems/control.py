@@ -274,24 +274,30 @@ class ArmHandController(LeafSystem):
         direct = solve(np.zeros(3), q_from)
         return self._moves(q_from, direct.q_arm, task_index) if direct.success else None
 
+    def _differential_ik_step(self, q_arm, velocity, dt: float, frame: str = "gcp"):
+        """One step of the Cartesian segments: `frame` moved at `velocity` (m/s) for `dt` by the
+        differential IK (limits, joint speed). (next arm joints, distance moved) or None when stuck."""
+        V_WE = np.concatenate([np.zeros(3), velocity])
+        qdot = self.kinematics.arm_velocity(q_arm, V_WE, dt, frame=frame,
+                                            joint_speed_limit=self.params.cartesian_joint_speed)
+        if qdot is None:
+            return None
+        q_next = q_arm + qdot * dt
+        return q_next, float(np.linalg.norm(self.kinematics.jacobian(q_next, frame)[3:] @ qdot)) * dt
+
     def _cartesian_path_is_feasible(self, q_start, legs, step: float = 0.01) -> bool:
         """Whether the gcp can follow `legs` [(velocity, distance), ...] one after the other from
-        `q_start` with the controller's differential IK (limits and joint speed), at `step` (m)
-        resolution: False when the IK is stuck or makes less than half the commanded progress."""
+        `q_start` with the controller's own Cartesian step, at `step` (m) resolution: False when
+        the IK is stuck or makes less than half the commanded progress."""
         q = np.asarray(q_start, float)
         for velocity, distance in legs:
-            speed = float(np.linalg.norm(velocity))
-            dt = step / speed
-            V_WE = np.concatenate([np.zeros(3), velocity])
+            dt = step / float(np.linalg.norm(velocity))
             travelled = 0.0
             while travelled < distance - 1e-9:
-                qdot = self.kinematics.arm_velocity(q, V_WE, dt, joint_speed_limit=self.params.cartesian_joint_speed)
-                if qdot is None:
+                moved = self._differential_ik_step(q, velocity, dt)
+                if moved is None or moved[1] < 0.5 * step:
                     return False
-                achieved = float(np.linalg.norm(self.kinematics.jacobian(q)[3:] @ qdot)) * dt
-                if achieved < 0.5 * step:
-                    return False
-                q = q + qdot * dt
+                q, achieved = moved
                 travelled += achieved
         return True
 
@@ -499,16 +505,12 @@ class ArmHandController(LeafSystem):
             state.grasp_tare_W = state.tare_W
         # Ramp the speed up over the first 0.1 s so the start does not jolt the wrist sensor.
         ramp = min(1.0, (t - state.segment_start) / 0.1 + p.period / 0.1)
-        velocity = seg.velocity * ramp
-        V_WE = np.concatenate([np.zeros(3), velocity])
-        qdot = self.kinematics.arm_velocity(state.q_command, V_WE, p.period, frame=seg.frame,
-                                            joint_speed_limit=p.cartesian_joint_speed)
-        if qdot is None:
+        moved = self._differential_ik_step(state.q_command, seg.velocity * ramp, p.period, seg.frame)
+        if moved is None:
             self._fail(state, t, "unreachable")
             return
-        state.q_command = state.q_command + qdot * p.period
-        achieved = self.kinematics.jacobian(state.q_command, seg.frame)[3:] @ qdot
-        state.travelled += float(np.linalg.norm(achieved)) * p.period
+        state.q_command, achieved = moved
+        state.travelled += achieved
 
     def _on_contact(self, state: _State, context, t: float, q_measured, seg: _Segment):
         tip = self.kinematics.frame_pose(q_measured, seg.frame).translation()

@@ -12,7 +12,7 @@ import dataclasses
 import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable
 
 from tqdm import tqdm
@@ -79,8 +79,6 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, objects_dir=None
             with ProcessPoolExecutor(workers, mp_context=context, initializer=_single_threaded_worker) as pool:
                 futures = {pool.submit(lift_trial, *run, config, objects_dir, checkpoint): index
                            for index, run in enumerate(runs)}
-                from concurrent.futures import as_completed
-
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
     finally:

@@ -111,27 +111,36 @@ def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
     """
     if len(X_WG) == 0:
         return np.zeros(0)
-    mesh_O = _variant_mesh(spec)
     X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
-    return grasp_quality_labels(X_OG, _variant_sdf(spec, mesh_O), rng)
+    return grasp_quality_labels(X_OG, _variant_sdf(spec), rng)
 
 
-def _variant_mesh(spec: SceneSpec) -> trimesh.Trimesh:
-    return ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed)).mesh
+# The last variant only (its GraspObject and, once needed, its distance field): ObjectSdf's
+# own cache keeps 64 grids, which for real meshes grew a worker past 7 GB (OOM-killed during
+# the first v1 run). Plans put a variant's scenes next to each other, so one entry is all the
+# reuse there is.
+_last_variant: dict = {}
 
 
-# The last variant's distance field only: ObjectSdf's own cache keeps 64 grids, which for
-# real meshes grew a worker past 7 GB (OOM-killed during the first v1 run). Plans put a
-# variant's scenes next to each other, so one entry is all the reuse there is.
-_last_sdf: dict = {}
-
-
-def _variant_sdf(spec: SceneSpec, mesh_O: trimesh.Trimesh) -> ObjectSdf:
+def _variant(spec: SceneSpec) -> dict:
     key = (spec.objects_dir, spec.object_name, int(spec.object_seed))
-    if key not in _last_sdf:
-        _last_sdf.clear()
-        _last_sdf[key] = ObjectSdf.from_mesh(mesh_O, cache=False)
-    return _last_sdf[key]
+    if key not in _last_variant:
+        _last_variant.clear()
+        _last_variant[key] = {"object": ObjectLibrary(spec.objects_dir).load(spec.object_name,
+                                                                             seed=int(spec.object_seed))}
+    return _last_variant[key]
+
+
+def _variant_object(spec: SceneSpec):
+    """The scene's object variant in its resting frame O (`ObjectLibrary.load(name, object_seed)`)."""
+    return _variant(spec)["object"]
+
+
+def _variant_sdf(spec: SceneSpec) -> ObjectSdf:
+    variant = _variant(spec)
+    if "sdf" not in variant:
+        variant["sdf"] = ObjectSdf.from_mesh(variant["object"].mesh, cache=False)
+    return variant["sdf"]
 
 
 def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
@@ -154,7 +163,7 @@ def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) 
     observed = np.vstack([surface, contacts]).astype(float)
     object_centre = (observed.min(axis=0) + observed.max(axis=0)) / 2
 
-    X_WO = settled_object_pose(observation.truth, _variant_mesh(spec), spec.object_name)
+    X_WO = settled_object_pose(observation.truth, _variant_object(spec).mesh, spec.object_name)
     samples = plan_and_label(gpis, X_WO, spec, rng, settings)
     return {
         "object": spec.object_name,
@@ -227,8 +236,7 @@ class ReplanScene:
         rng = np.random.default_rng(spec.seed)
         config = scene_station_config(spec, rng, self.scene_settings)
         rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
-        grasp_object = ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed))
-        X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
+        X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
         record = {
             "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),

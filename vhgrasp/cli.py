@@ -112,7 +112,6 @@ def _cmd_evaluate(args) -> int:
                            checkpoint=args.checkpoint if "dnn" in scorers else None, progress=not args.no_progress,
                            workers=args.workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
     files = evaluate.write_report(result, config, args.out)
-    (out / "trials.partial.csv").unlink(missing_ok=True)
     print(evaluate.markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0

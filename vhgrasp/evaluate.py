@@ -68,6 +68,7 @@ TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", 
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "success", "reason",
                  "seconds")
 MAX_TOUCHES = 20
+PARTIAL_TRIALS = "trials.partial.csv"
 
 
 class EvaluationError(ValueError):
@@ -327,7 +328,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             pickles keyed by object, object seed, touches, GPIS settings, mesh resolution
             and run seed) and reuse it: a run with only the baseline can prepare the
             observations while the network trains, and the DNN run then only scores.
-            The cache is trusted: delete it when the code of S1..S5 changes.
+            The hypotheses and baseline scores are redone when `planning_key()` differs
+            from the cached one; delete the cache when the code of S1..S3 changes.
         on_observation: called with the trial rows so far after every observation
             (e.g. to write a partial report).
     """
@@ -390,15 +392,18 @@ def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config
 
 
 def planning_key() -> str:
-    """What the cached hypotheses depend on besides the observation: the hand's grasp frame
-    and open geometry, the planner and S5 settings, the ground-truth uncertainty."""
+    """What the cached hypotheses and baseline scores depend on besides the observation: the
+    hand's grasp frame and open geometry, the planner, S5 and baseline settings, the
+    ground-truth uncertainty."""
     from vhgrasp import armar6
+    from vhgrasp.baseline import BaselineConfig
     from vhgrasp.filtering import FilterConfig
     from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig
     from vhgrasp.quality import PoseUncertainty
 
     return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
-                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), PoseUncertainty()))
+                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig(),
+                 PoseUncertainty()))
 
 
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
@@ -423,13 +428,13 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
                     "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
     # The observation (the simulation) is reused across hand and planner changes; what was
     # planned on it is redone when the planning settings differ from the cached ones.
-    if prepared.get("planning_key") != planning_key():
+    key = planning_key()
+    if prepared.get("planning_key") != key:
         dirty = True
         mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
         hypotheses = plan_grasps(mesh, seed=seed)
         kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
-        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None,
-                        planning_key=planning_key())
+        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None, planning_key=key)
     if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
         from vhgrasp.baseline import baseline_scores
 
@@ -586,6 +591,7 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    (out / PARTIAL_TRIALS).unlink(missing_ok=True)  # the whole report replaces the partial one
     files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
              "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
     with open(files["results"], "w", newline="") as handle:
@@ -698,10 +704,11 @@ def resolve_objects(objects_dir: Path | None, names: str | None) -> list[str]:
 
 
 def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
-    """``trials.partial.csv`` with the trials so far: a long run can be read early (removed at the end)."""
+    """``trials.partial.csv`` with the trials so far: a long run can be read early (`write_report`
+    removes it)."""
     from vhgrasp.atomic import atomic_open
 
-    with atomic_open(Path(out_dir) / "trials.partial.csv", "w", newline="") as handle:
+    with atomic_open(Path(out_dir) / PARTIAL_TRIALS, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
         writer.writeheader()
         writer.writerows(dataclasses.asdict(t) for t in trials)
@@ -723,7 +730,6 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
                               cache_dir=getattr(args, "cache", None),
                               on_observation=lambda trials: write_partial_trials(trials, out))
     files = write_report(result, config, args.out)
-    (out / "trials.partial.csv").unlink(missing_ok=True)
     print(markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
