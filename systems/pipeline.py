@@ -241,7 +241,7 @@ class PipelineSequencer(LeafSystem):
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
         self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
-        max_travel = 2 * self.config.exploration.standoff + 0.05
+        max_travel = self.config.exploration.max_travel
         state.plan = TaskPlan(1, [TouchTask(tc.start, tc.direction, max_travel=max_travel) for tc in touches])
 
     def _plan_grasp(self, state: _SequencerState, context, t: float):

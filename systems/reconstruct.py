@@ -93,9 +93,10 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
 
     start = time.perf_counter()
     gpis, contacts = camera_only, []
-    planned = plan_touches(camera_only, camera_position, touches, exploration or ExplorationParams())
+    exploration = exploration or ExplorationParams()
+    planned = plan_touches(camera_only, camera_position, touches, exploration)
     for touch in planned:
-        contact = simulate_touch(truth, touch)
+        contact = simulate_touch(truth, touch, max_travel=exploration.max_travel)
         if contact is not None:
             contacts.append(contact)
             gpis = gpis.add_contacts(contact[None, :])

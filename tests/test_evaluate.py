@@ -200,3 +200,25 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
     assert len(CALLS) == 1 and len(plans) == 2
     with open(next((tmp_path / "cache").glob("*.pkl")), "rb") as handle:
         assert pickle.load(handle)["planning_key"] == "other hand"
+
+
+def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewhere(tmp_path, monkeypatch):
+    import dataclasses
+
+    from vhgrasp import exploration
+
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
+            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    CALLS.clear()
+    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "a")]), fake_observe) == 0
+    assert len(CALLS) == 1
+
+    @dataclasses.dataclass
+    class OtherTouches(exploration.ExplorationParams):
+        aim_at_observed_surface: bool = False
+
+    monkeypatch.setattr(exploration, "ExplorationParams", OtherTouches)
+    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+    assert len(CALLS) == 2 and len(list((tmp_path / "cache").glob("*.pkl"))) == 2

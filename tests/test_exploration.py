@@ -44,8 +44,9 @@ def test_five_touches_are_feasible_distinct_and_on_the_unseen_side(object_on_tab
         np.testing.assert_allclose(
             touch.start, touch.expected_contact - params.standoff * touch.direction, atol=1e-9
         )
-        outward = -touch.direction
+        outward = -gpis.gradient(touch.expected_contact[None])[0]
         assert outward @ (CAMERA - touch.expected_contact) < 0  # unseen side
+        assert -outward @ touch.direction > 0  # the approach enters the estimate
         assert touch.expected_contact[2] > params.table_z + params.min_contact_height
         assert touch.direction[2] <= params.max_upward_direction
         assert touch.start[2] > params.table_z
@@ -57,7 +58,7 @@ def test_first_touch_goes_to_the_most_uncertain_candidate(object_on_table):
     _, gpis = object_on_table
     params = ExplorationParams(motion_cost_weight=0.0)
     (touch,) = plan_touches(gpis, CAMERA, 1, params)
-    points, _ = touch_candidates(gpis, CAMERA, params)
+    points, _, _ = touch_candidates(gpis, CAMERA, params)
     assert touch.variance == pytest.approx(gpis.variance(points).max())
 
 
@@ -67,18 +68,21 @@ def test_motion_cost_pulls_the_touch_towards_the_hand(object_on_table):
     free = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=0.0), home)[0]
     costly = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=1000.0), home)[0]
     assert costly.motion_cost < free.motion_cost
-    points, normals = touch_candidates(gpis, CAMERA, ExplorationParams())
-    nearest = np.linalg.norm(points + 0.05 * normals - home, axis=1).min()
+    points, _, directions = touch_candidates(gpis, CAMERA, ExplorationParams())
+    nearest = np.linalg.norm(points - 0.05 * directions - home, axis=1).min()
     assert costly.motion_cost == pytest.approx(nearest, abs=1e-3)
 
 
 def test_touches_never_come_from_under_the_table(object_on_table):
     _, gpis = object_on_table
     params = ExplorationParams(unseen_only=False, n_candidates=300)
-    points, normals = touch_candidates(gpis, CAMERA, params)
+    points, normals, directions = touch_candidates(gpis, CAMERA, params)
     assert len(points) > 50
     assert np.all(points[:, 2] > params.min_contact_height)
-    assert np.all(-normals[:, 2] <= params.max_upward_direction)
+    assert np.all(directions[:, 2] <= params.max_upward_direction)
+    # Every approach enters the estimate at its point, within the allowed angle of -n.
+    cosine = np.einsum("ij,ij->i", directions, -normals)
+    assert np.all(cosine >= np.cos(np.radians(params.max_normal_angle_deg)) - 1e-12)
 
 
 def test_too_many_touches_for_the_candidates_is_a_clear_error(object_on_table):
@@ -99,20 +103,6 @@ def test_simulate_touch_hits_the_true_surface_or_reports_a_miss():
     assert simulate_touch(sphere, inside) is None
 
 
-def test_touches_improve_the_estimate_of_an_object_on_the_table(object_on_table):
-    from vhgrasp.geometry import chamfer_distance
-
-    truth, gpis = object_on_table
-    before = chamfer_distance(gpis.surface_mesh(40), truth)
-    model = gpis
-    for touch in plan_touches(gpis, CAMERA, 3):
-        contact = simulate_touch(truth, touch)
-        if contact is not None:
-            model = model.add_contact(contact)
-    assert len(model.contact_points) >= 2
-    assert chamfer_distance(model.surface_mesh(40), truth) < before
-
-
 def test_infeasible_touches_are_passed_over(object_on_table):
     _, gpis = object_on_table
     free = plan_touches(gpis, CAMERA, 2)
@@ -123,3 +113,42 @@ def test_infeasible_touches_are_passed_over(object_on_table):
     if free[0].direction[1] < 0.0:
         np.testing.assert_allclose(constrained[0].start, free[0].start)
     assert plan_touches(gpis, CAMERA, 3, feasible=lambda t: False) == []
+
+
+def _flat_box_seen_by_the_camera(dims, yaw):
+    box = trimesh.creation.box(dims)
+    pose = trimesh.transformations.rotation_matrix(yaw, [0, 0, 1])
+    pose[2, 3] = dims[2] / 2
+    box.apply_transform(pose)
+    points, normals = visible_surface_samples(box, CAMERA, 100, noise=0.001, seed=1)
+    return box, Gpis.fit(points, normals)
+
+
+@pytest.mark.parametrize("dims, yaw", [((0.16, 0.09, 0.04), 0.5), ((0.2, 0.06, 0.05), 1.0)])
+def test_touches_aimed_behind_the_seen_surface_meet_a_flat_box(dims, yaw):
+    """Behind a flat box the estimate bulges out; touches along its normals pass beside the
+    box (0 and 1 of 3 here), touches aimed behind the observed surface all meet it."""
+    box, gpis = _flat_box_seen_by_the_camera(dims, yaw)
+
+    def hits(params):
+        touches = plan_touches(gpis, CAMERA, 3, params)
+        assert len(touches) == 3
+        return sum(simulate_touch(box, t, max_travel=params.max_travel) is not None for t in touches)
+
+    assert hits(ExplorationParams(aim_at_observed_surface=False)) <= 1
+    assert hits(ExplorationParams()) == 3
+
+
+def test_touches_improve_the_estimate_of_a_flat_box():
+    from vhgrasp.geometry import chamfer_distance
+
+    truth, gpis = _flat_box_seen_by_the_camera((0.16, 0.09, 0.04), 0.5)
+    before = chamfer_distance(gpis.surface_mesh(40), truth)
+    model = gpis
+    for touch in plan_touches(gpis, CAMERA, 3):
+        contact = simulate_touch(truth, touch)
+        if contact is not None:
+            model = model.add_contact(contact)
+    assert len(model.contact_points) == 3
+    # Measured: 22.2 mm with the camera only, 9.7 mm with the three contacts.
+    assert chamfer_distance(model.surface_mesh(40), truth) < 0.6 * before

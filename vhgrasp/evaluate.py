@@ -382,11 +382,15 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
 def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
                 config: EvaluationConfig) -> Path:
+    from vhgrasp.exploration import ExplorationParams
     from vhgrasp.gpis import GpisConfig
 
-    # No recorded settings means observe's default GpisConfig(): the same key.
+    # No recorded settings means observe's default GpisConfig(): the same key. Where the touches
+    # go (S2's defaults) is part of an observation with touches.
     settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
-    key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed))
+    exploration = repr(ExplorationParams()) if touches else ""
+    key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
+                exploration))
     digest = f"{zlib.crc32(key.encode()):08x}"
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 
@@ -422,6 +426,12 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         dirty = False
         with open(path, "rb") as handle:
             prepared = pickle.load(handle)
+        # A trimesh's cached r-tree does not survive pickling (rays and closest points on the
+        # unpickled mesh find nothing): rebuild the mesh from its arrays.
+        import trimesh
+
+        truth = prepared["truth"]
+        prepared["truth"] = trimesh.Trimesh(np.asarray(truth.vertices), np.asarray(truth.faces), process=False)
     if prepared is None:
         observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
         prepared = {"gpis": observation.gpis, "truth": observation.truth,

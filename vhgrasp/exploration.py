@@ -3,11 +3,18 @@
 The paper (section IV, S2) chooses several points on the object's unseen sides
 with a simplified form of its cost-aware next-best-touch. Here:
 
-1. Candidates: points spread evenly over the current GPIS mean surface, with
+1. Candidates: points p spread evenly over the current GPIS mean surface, with
    outward normals n = -grad f / |grad f|. A touch is a straight fingertip
-   approach along -n from a start point `standoff` outside the surface.
+   approach through p, from a start point `standoff` before it, aimed at a point
+   `aim_depth` behind one of the observed surface points: the one whose direction
+   is closest to -n. Aiming there rather than along -n is what makes the touch
+   meet the object: the unseen side of the estimate bulges out where the camera
+   saw nothing, and a line along a bulge's normal passes beside the object.
+   A point just behind the seen surface lies inside the object, so a line from
+   outside to it must cross the true surface.
 2. Feasibility: on the unseen side (the normal faces away from the camera),
-   the contact above the table by a margin, the approach not pointing up
+   the approach within `max_normal_angle_deg` of -n (it enters the estimate at
+   p), the contact above the table by a margin, the approach not pointing up
    from under the table, the start above the table.
 3. Score: the information gain of a noisy f = 0 observation at the candidate,
    0.5 log(1 + var / contact_noise^2), minus `motion_cost_weight` times the
@@ -43,6 +50,13 @@ class ExplorationParams:
         max_upward_direction: largest allowed z of the unit approach direction
             (a positive z approaches from below).
         unseen_only: keep only candidates whose normal faces away from the camera.
+        aim_at_observed_surface: approach towards a point behind the observed surface
+            (see the module docstring); False approaches along -n.
+        aim_depth: how far behind an observed point the aim lies [m].
+        max_travel: how far a touch goes from its start before it counts as no
+            contact [m] (twice the standoff plus 5 cm: the estimate may bulge
+            several centimetres beyond the object).
+        max_normal_angle_deg: largest angle between the approach and -n.
         motion_cost_weight: score units (nats of information gain) per metre
             of fingertip travel between touch starts.
         seed: sampling seed.
@@ -56,6 +70,10 @@ class ExplorationParams:
     min_start_height: float = 0.01
     max_upward_direction: float = 0.3
     unseen_only: bool = True
+    aim_at_observed_surface: bool = True
+    aim_depth: float = 0.01
+    max_normal_angle_deg: float = 60.0
+    max_travel: float = 0.15
     motion_cost_weight: float = 1.0
     seed: int = 0
 
@@ -80,8 +98,9 @@ class TouchCandidate:
 
 def touch_candidates(
     gpis: Gpis, camera_position, params: ExplorationParams = ExplorationParams()
-) -> tuple[np.ndarray, np.ndarray]:
-    """Feasible candidate contacts (C, 3) on the GPIS mean surface and their outward normals."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Feasible candidate contacts (C, 3) on the GPIS mean surface, their outward normals
+    and the unit approach directions (C, 3) that reach them (see the module docstring)."""
     camera_position = np.asarray(camera_position, dtype=float).reshape(3)
     mesh = gpis.surface_mesh(params.mesh_resolution)
     samples, _ = trimesh.sample.sample_surface(
@@ -93,16 +112,36 @@ def touch_candidates(
     ok = length > 1e-12
     points, normals = points[ok], -gradient[ok] / length[ok, None]
 
-    direction = -normals
-    start = points + params.standoff * normals
+    if params.aim_at_observed_surface:
+        direction = _aim_behind_observed_points(gpis, points, normals, params)
+    else:
+        direction = -normals
+    start = points - params.standoff * direction
     feasible = (
         (points[:, 2] > params.table_z + params.min_contact_height)
         & (start[:, 2] > params.table_z + params.min_start_height)
         & (direction[:, 2] <= params.max_upward_direction)
+        & (np.einsum("ij,ij->i", direction, -normals) >= np.cos(np.radians(params.max_normal_angle_deg)) - 1e-12)
     )
     if params.unseen_only:
         feasible &= np.einsum("ij,ij->i", normals, camera_position - points) < 0
-    return points[feasible], normals[feasible]
+    return points[feasible], normals[feasible], direction[feasible]
+
+
+def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationParams) -> np.ndarray:
+    """Unit approach directions (C, 3): from each candidate towards the observed point, moved
+    `aim_depth` into the object, whose direction is closest to the candidate's -n without
+    pointing up by more than `max_upward_direction` (see the module docstring)."""
+    observed = gpis.observed_points
+    gradient = gpis.gradient(observed)
+    inward = gradient / np.maximum(np.linalg.norm(gradient, axis=1), 1e-12)[:, None]
+    targets = observed + params.aim_depth * inward
+    towards = targets[None, :, :] - points[:, None, :]  # (C, M, 3)
+    towards /= np.maximum(np.linalg.norm(towards, axis=2), 1e-12)[:, :, None]
+    cosine = np.einsum("cmk,ck->cm", towards, -normals)
+    cosine = np.where(towards[:, :, 2] <= params.max_upward_direction, cosine, -np.inf)
+    best = np.argmax(cosine, axis=1)
+    return towards[np.arange(len(points)), best]
 
 
 def plan_touches(
@@ -133,7 +172,7 @@ def plan_touches(
         raise ValueError(f"number of touches must be >= 0, got {n}")
     if n == 0:
         return []
-    points, normals = touch_candidates(gpis, camera_position, params)
+    points, normals, directions = touch_candidates(gpis, camera_position, params)
     if len(points) < n:
         raise ValueError(
             f"only {len(points)} feasible touch candidates for {n} touches; lower "
@@ -145,7 +184,7 @@ def plan_touches(
             [*observed[:, :2].mean(axis=0), observed[:, 2].max() + params.standoff]
         )
     reference = np.asarray(home_position, dtype=float).reshape(3)
-    starts = points + params.standoff * normals
+    starts = points - params.standoff * directions
     noise_var = gpis.config.contact_noise**2
 
     touches: list[TouchCandidate] = []
@@ -160,7 +199,7 @@ def plan_touches(
         available[best] = False
         candidate = TouchCandidate(
             start=starts[best].copy(),
-            direction=-normals[best].copy(),
+            direction=directions[best].copy(),
             expected_contact=points[best].copy(),
             score=float(score[best]),
             variance=float(variance[best]),
