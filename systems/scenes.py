@@ -23,6 +23,7 @@ so a spec always gives the same record.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +33,8 @@ from systems.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.exploration import ExplorationParams, plan_touches, simulate_touch
+from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.hand import MeshError, ObjectSdf, grasp_quality_labels
 from vhgrasp.objects import ObjectLibrary, resting_pose
 from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps, stack_poses
@@ -222,10 +224,16 @@ class ReplanScene:
     scene's nominal resting pose (`scene_station_config`'s spot and yaw, `resting_pose`), not
     the settled one the simulation reached; the two differ by the fraction of a millimetre
     the object sinks or tilts while settling. `vhgrasp generate --replan-from DIR`.
+
+    With `retouch`, S2 is redone as well, after a change to where touches go: the stored
+    camera points make the camera-only GPIS, `plan_touches` chooses the scene's touches on
+    it and each contact is where the touch meets the true mesh at the nominal pose, as
+    `systems.reconstruct.observe` does (`--replan-from DIR --retouch`).
     """
 
     source: str
     scene_settings: SceneSettings = DEFAULT_SETTINGS
+    retouch: bool = False
 
     def __call__(self, spec: SceneSpec) -> dict:
         tables = _source_tables(self.source)
@@ -238,15 +246,43 @@ class ReplanScene:
         rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
         X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
+        if self.retouch:
+            truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
+            contacts = _touch_contacts(surface, normals, tables.camera_position[row], spec.touches, truth_W,
+                                       self.scene_settings).astype(np.float32)[:MAX_CONTACTS]
+            # Fitted on exactly the stored (float32) numbers, as generate_scene does.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GpisDataWarning)
+                gpis = Gpis.fit(surface, normals, contacts=contacts.astype(float), config=self.scene_settings.gpis)
+        else:
+            gpis = scene_gpis(tables, row)
         record = {
             "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
             "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),
             "contact_points": contacts.astype(np.float32),
             "camera_position": tables.camera_position[row], "object_centre": tables.object_centre[row],
         }
-        return {**record, **plan_and_label(scene_gpis(tables, row), X_WO, spec, rng, self.scene_settings)}
+        return {**record, **plan_and_label(gpis, X_WO, spec, rng, self.scene_settings)}
 
     def settings(self) -> dict:
-        return dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
-                    object_pose="nominal resting pose (systems.scenes.ReplanScene)")
+        settings = dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
+                        object_pose="nominal resting pose (systems.scenes.ReplanScene)")
+        if self.retouch:
+            settings["touches_redone"] = repr(ExplorationParams())
+        return settings
+
+
+def _touch_contacts(surface, normals, camera_position, touches: int, truth_W, settings: SceneSettings) -> np.ndarray:
+    """S2 on the camera-only GPIS of the stored points: the (K, 3) contacts of `touches` touches
+    against the true surface `truth_W` (K < touches where a touch meets nothing)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too
+        gpis = Gpis.fit(surface, normals, config=settings.gpis)
+    exploration = ExplorationParams()
+    contacts = []
+    for touch in plan_touches(gpis, camera_position, touches, exploration):
+        contact = simulate_touch(truth_W, touch, max_travel=exploration.max_travel)
+        if contact is not None:
+            contacts.append(contact)
+    return np.array(contacts).reshape(-1, 3)
 

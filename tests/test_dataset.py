@@ -1,5 +1,6 @@
 """Training-data generation: plans, atomic shards, resume after a kill, workers, Ray, reading back."""
 
+import dataclasses
 import json
 import os
 
@@ -293,3 +294,25 @@ def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
     from vhgrasp.cli import main
 
     assert main(["generate", "--replan-from", str(source), "--out", str(source)]) == 2
+
+
+def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
+    """--retouch: S2 is redone on the stored camera points; the contacts lie on the true surface."""
+    from systems.scenes import ReplanScene
+    from vhgrasp.dataset import source_scene_specs
+
+    spec = dataclasses.replace(plan_scenes(["cylinder"], 1, seed=4)[0], touches=2)
+    source = tmp_path / "source"
+    source.mkdir()
+    truth = _perfect_observation_dataset(source, spec)
+    assert read_dataset(source).contact_count[0] == 0
+    dataset.generate_dataset(tmp_path / "retouched", source_scene_specs(read_dataset(source)),
+                             ReplanScene(str(source), retouch=True), scenes_per_shard=1, progress=False)
+    tables = read_dataset(tmp_path / "retouched")
+    assert tables.contact_count[0] == 2
+    contacts = tables.contact_points[0, :2].astype(float)
+    assert np.all(np.abs(trimesh.proximity.signed_distance(truth, contacts)) < 2e-3)
+    assert "touches_redone" in tables.manifest["scene_settings"]
+    from vhgrasp.cli import main
+
+    assert main(["generate", "--retouch", "--out", str(tmp_path / "x")]) == 2

@@ -218,3 +218,28 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     assert train_module.run_train(args) == 0
     assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
     assert seen["val"] == datasets[1]
+
+
+def test_training_can_start_from_a_checkpoints_weights(datasets, tmp_path):
+    """--init: the run starts at the checkpoint's weights (with a zero learning rate it ends there
+    too), and a checkpoint of other features is refused with both named."""
+    train_dir, val_dir = datasets
+    quiet = dict(val=val_dir, progress=False, log=lambda _: None)
+    config = TrainConfig(epochs=1, batch_size=32, feature_config=TINY_FEATURES, max_val_samples=8, cpu_threads=1)
+    first = train(train_dir, tmp_path / "first", config, **quiet)
+    initial, _, _ = load_checkpoint(first.best_checkpoint)
+    frozen = TrainConfig(**{**config.__dict__, "seed": 7, "learning_rate": 1e-30,
+                            "init_from": str(first.best_checkpoint)})
+    # The trained weights (last.pt; best.pt folds a calibration shift into the last bias).
+    tuned = torch.load(train(train_dir, tmp_path / "tuned", frozen, **quiet).last_state, weights_only=True)
+    for key, value in initial.state_dict().items():
+        assert torch.allclose(tuned["model"][key], value), key
+    # Without --init the other seed starts elsewhere.
+    fresh = train(train_dir, tmp_path / "fresh", TrainConfig(**{**frozen.__dict__, "init_from": None}), **quiet)
+    other = torch.load(fresh.last_state, weights_only=True)["model"]
+    assert not all(torch.allclose(other[k], v) for k, v in initial.state_dict().items())
+    from vhgrasp.scorer import FeatureConfigMismatchError
+
+    wider = FeatureConfig(**{**TINY_FEATURES.__dict__, "side": 0.25})
+    with pytest.raises(FeatureConfigMismatchError, match="side"):
+        train(train_dir, tmp_path / "wider", TrainConfig(**{**frozen.__dict__, "feature_config": wider}), **quiet)

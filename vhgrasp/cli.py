@@ -82,7 +82,11 @@ def _cmd_generate(args) -> int:
             from vhgrasp.dataset import DatasetError
 
             raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
-        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve())))
+        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), retouch=args.retouch))
+    if args.retouch:
+        from vhgrasp.dataset import DatasetError
+
+        raise DatasetError("--retouch redoes the touches of a stored dataset: use it with --replan-from DIR")
     return run_generate(args, generate_scene)
 
 

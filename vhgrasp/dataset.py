@@ -609,6 +609,9 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
                              "(after a hand, planner or label change; no simulation): the scenes, "
                              "objects and seeds are DIR's, --objects/--split/--scenes/--seed are ignored")
+    parser.add_argument("--retouch", action="store_true",
+                        help="with --replan-from: redo the touches (S2) on DIR's camera points as well, "
+                             "against the true object (after a change to where touches go)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
 

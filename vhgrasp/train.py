@@ -67,7 +67,7 @@ from vhgrasp.atomic import atomic_open, atomic_write_text
 from vhgrasp.features import FeatureConfig, FeatureExtractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
-from vhgrasp.scorer import GraspScorer, ScorerConfig, default_device, save_checkpoint
+from vhgrasp.scorer import GraspScorer, ScorerConfig, default_device, load_checkpoint, save_checkpoint
 
 TRAIN_STATE_FORMAT = "vhgrasp-train-state"
 TRAIN_STATE_VERSION = 1
@@ -470,6 +470,10 @@ class TrainConfig:
             processes 1 is faster than 2 (measured here with a data generator on both
             cores: 39 against 20 samples/s), on an idle 2-core machine 2 is.
         log_every: batches between progress-bar loss updates.
+        init_from: a scorer checkpoint (`vhgrasp.scorer` format, e.g. a shipped `scorer.pt`) whose
+            weights start the run instead of random ones: fine-tuning on new data. Its
+            feature settings and network shape must be this run's; the optimiser and the
+            epoch count start afresh. None: random initial weights.
     """
 
     epochs: int = 10
@@ -489,6 +493,7 @@ class TrainConfig:
     device: str | None = None
     cpu_threads: int = 2
     log_every: int = 10
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
@@ -640,6 +645,9 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     scorer_config = ScorerConfig.for_features(config.feature_config, dropout=config.dropout,
                                               learning_rate=config.learning_rate)
     model = GraspScorer(scorer_config).to(device)
+    if config.init_from and not resume:  # on resume, last.pt holds the weights
+        _load_initial_weights(model, config)
+        log(f"initial weights from {config.init_from}")
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     history: list[dict] = []
     start_epoch, best_loss, best_epoch = 0, math.inf, -1
@@ -760,6 +768,19 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
                        last_state=state_path)
 
 
+def _load_initial_weights(model: GraspScorer, config: TrainConfig) -> None:
+    """`config.init_from`'s weights into `model`; refused, naming both, when the features or the
+    network shape differ."""
+    initial, _, meta = load_checkpoint(config.init_from, expected_feature_config=config.feature_config)
+    # Dropout and the learning rate are this run's to choose; the layer sizes are not.
+    shape = dataclasses.replace(meta["scorer_config"], dropout=model.config.dropout,
+                                learning_rate=model.config.learning_rate)
+    if shape != model.config:
+        raise TrainingDataError(f"--init {config.init_from}: its network {meta['scorer_config']} is not this run's "
+                                f"{model.config}; start from random weights or a checkpoint of this shape")
+    model.load_state_dict(initial.state_dict())
+
+
 def _json_default(value):
     if isinstance(value, (np.integer,)):
         return int(value)
@@ -848,6 +869,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
     parser.add_argument("--out", type=Path, required=True, help="output folder (last.pt, best.pt, curves)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument("--init", type=Path, default=None, metavar="CHECKPOINT",
+                        help="start from this scorer checkpoint's weights (fine-tuning), e.g. "
+                             "models/scorer/scorer.pt")
     parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
     parser.add_argument("--dropout", type=float, default=defaults.dropout)
     parser.add_argument("--seed", type=int, default=defaults.seed)
@@ -867,7 +891,8 @@ def run_train(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
                          dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
                          max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
-                         device=args.device, cpu_threads=args.cpu_threads)
+                         device=args.device, cpu_threads=args.cpu_threads,
+                         init_from=str(args.init) if args.init else None)
     result = train(args.data, args.out, config, val=args.val, resume=args.resume,
                    progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
     best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
