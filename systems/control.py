@@ -288,7 +288,9 @@ class ArmHandController(LeafSystem):
     def _cartesian_path_is_feasible(self, q_start, legs, step: float = 0.01) -> bool:
         """Whether the gcp can follow `legs` [(velocity, distance), ...] one after the other from
         `q_start` with the controller's own Cartesian step, at `step` (m) resolution: False when
-        the IK is stuck or makes less than half the commanded progress."""
+        the IK is stuck, makes less than half the commanded progress, or brings an arm link
+        into an obstacle (a forearm on the table stops the approach by its force, short of the
+        grasp, as if the object had been met)."""
         q = np.asarray(q_start, float)
         for velocity, distance in legs:
             dt = step / float(np.linalg.norm(velocity))
@@ -299,6 +301,8 @@ class ArmHandController(LeafSystem):
                     return False
                 q, achieved = moved
                 travelled += achieved
+                if self.kinematics.arm_clearance_at(q) <= 0.0:
+                    return False
         return True
 
     def can_execute(self, task, q_from=None) -> bool:

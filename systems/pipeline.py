@@ -38,11 +38,10 @@ from systems.reconstruct import perception_params_for
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import DEFAULT_CHECKPOINT, SCORE_KEY, ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_obstacles
-from vhgrasp import armar6
 from vhgrasp.evaluate import select_best
 from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
 from vhgrasp.gpis import GpisConfig
-from vhgrasp.perception import ObservedSurface, PerceptionError
+from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.robot import ArmKinematics, ObstacleBox
 
 
@@ -73,6 +72,9 @@ class PipelineConfig:
         seed: seed of S1's sampling and S2's candidates.
         select_top_k: how many of the best-scored grasps S7 checks for execution by the arm.
         planning: S4 planners, S5 filter and the baseline score.
+        moved_tolerance: after the touches the camera looks again; when the seen surface moved
+            more than this (m), a touch pushed the object: the new view replaces the old one
+            and the contacts, which describe the object where it was, are dropped.
     """
 
     station: StationConfig = field(default_factory=StationConfig)
@@ -87,6 +89,7 @@ class PipelineConfig:
     seed: int = 0
     select_top_k: int = 10
     planning: PlanningConfig = field(default_factory=PlanningConfig)
+    moved_tolerance: float = 0.01
 
 
 @dataclass
@@ -178,11 +181,9 @@ class PipelineSequencer(LeafSystem):
         state.report.stages[-1].sim_end = t
 
     def _touch_is_feasible(self, touch: TouchCandidate) -> bool:
-        """Whether the arm can start this touch (fingertip pose by IK, clear of the table)."""
-        p = self.config.controller
-        tip = touch.start - armar6.PHALANX_RADIUS * touch.direction
-        return self.kinematics.solve_pointing(tip, touch.direction, restarts=4,
-                                              angle_tolerance=p.touch_max_tilt).success
+        """Whether the controller can make this touch (the same planning as when it runs: the
+        fingertip's start pose by IK and a collision-free way there)."""
+        return self._can_execute(TouchTask(touch.start, touch.direction, max_travel=self.config.exploration.max_travel))
 
     def _update(self, context, state_out):
         # What this update latches (the surface, the contacts) reaches the fusion system only
@@ -202,7 +203,8 @@ class PipelineSequencer(LeafSystem):
                 if report.phase == Phase.FAILED:
                     self._fail(state, t, f"touch failed: {report.failure}")
                 else:
-                    self._enter(state, Stage.PLAN, t, note=f"{len(state.report.contacts)} contacts")
+                    self._enter(state, Stage.PLAN, t, note=f"{len(state.report.contacts)} contacts"
+                                + self._look_again(state, context))
         elif stage == Stage.PLAN:
             self._plan_grasp(state, context, t)
         elif stage == Stage.GRASP:
@@ -226,6 +228,19 @@ class PipelineSequencer(LeafSystem):
             return
         self._enter(state, Stage.PERCEIVE, t, wall=time.perf_counter() - start,
                     note=f"{len(state.surface)} surface points")
+
+    def _look_again(self, state: _SequencerState, context) -> str:
+        """After the touches: when the object moved, the new view and no contacts (a note on it)."""
+        try:
+            surface = self._surface_in.Eval(context)
+        except PerceptionError:
+            return ""  # not seen now (e.g. the hand in the view): keep what was seen before
+        shift = surface_shift(state.surface, surface)
+        if shift <= self.config.moved_tolerance:
+            return ""
+        state.surface = surface
+        state.report.contacts = []
+        return f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts dropped"
 
     def _plan_touches(self, state: _SequencerState, context, t: float):
         if self.config.touches == 0:

@@ -152,3 +152,27 @@ def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start():
     # A lift far higher than the arm can rise makes the same grasp refused.
     controller, X_WG = controller_with(ControllerParams(lift_height=1.5))
     assert not controller.can_execute(GraspTask(X_WG))
+
+
+def test_an_approach_that_brings_the_forearm_into_an_obstacle_cannot_start():
+    """The straight-path check keeps the arm's links clear of the obstacles (a forearm on the
+    table would trigger the approach's force threshold short of the grasp); the hand itself may
+    go where it is sent, into an object's keep-out box."""
+    def controller_keeping_out_of(box):
+        _, controller = build_closed_loop(build_station(StationConfig()), [], ControllerParams(), keep_out=(box,))
+        return controller
+
+    down = [(np.array([0.0, 0.0, -0.05]), 0.30)]  # the gcp 30 cm straight down from home
+    probe = controller_keeping_out_of(ObstacleBox((0.01, 0.01, 0.01), (2.0, 2.0, 2.0)))  # far away
+    q_home = np.asarray(probe.kinematics.placement.arm_home, float)
+    assert probe._cartesian_path_is_feasible(q_home, down)
+    q = q_home
+    for _ in range(30):
+        q, _ = probe._differential_ik_step(q, np.array([0.0, 0.0, -0.05]), 0.2)
+    forearm_end, gcp_end = probe.kinematics.frame_pose(q, "t67").translation(), probe.kinematics.frame_pose(q).translation()
+    assert probe.kinematics.arm_clearance_at(q_home) > 0.1
+    around_the_hand = controller_keeping_out_of(ObstacleBox((0.06, 0.06, 0.06), tuple(gcp_end)))
+    assert around_the_hand._cartesian_path_is_feasible(q_home, down)
+    assert around_the_hand.kinematics.clearance_at(q) < 0.0 < around_the_hand.kinematics.arm_clearance_at(q)
+    around_the_forearm = controller_keeping_out_of(ObstacleBox((0.08, 0.08, 0.08), tuple(forearm_end)))
+    assert not around_the_forearm._cartesian_path_is_feasible(q_home, down)

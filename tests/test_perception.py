@@ -196,3 +196,15 @@ def test_station_render_meets_the_s1_accuracy_targets(object_name):
     assert accuracy.distance_p95 < 0.003
     assert accuracy.n_far_points == 0  # no table points remain
     assert accuracy.normal_angle_median_deg < 20.0
+
+
+def test_surface_shift_is_the_centroid_displacement_and_refuses_empty_views():
+    from vhgrasp.perception import ObservedSurface, surface_shift
+
+    points = np.random.default_rng(1).normal(size=(50, 3))
+    a = ObservedSurface(points, points, np.zeros(3))
+    b = ObservedSurface(points + [0.0, 0.03, 0.04], points, np.zeros(3))
+    assert surface_shift(a, a) == 0.0
+    assert surface_shift(a, b) == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="non-empty"):
+        surface_shift(a, ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)))

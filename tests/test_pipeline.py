@@ -78,3 +78,31 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
         "mode,object,scorer,touches,trials,successes,success_rate"
     assert files
+
+
+def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped():
+    import numpy as np
+
+    from systems.pipeline import PipelineSequencer, _SequencerState
+    from vhgrasp.perception import ObservedSurface
+    from vhgrasp.robot import ArmKinematics
+
+    config = PipelineConfig()
+    sequencer = PipelineSequencer(config, ArmKinematics(config.station.robot), can_execute=lambda task: True)
+    context = sequencer.CreateDefaultContext()
+    rng = np.random.default_rng(0)
+    points = rng.uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
+    seen = ObservedSurface(points, np.tile([0.0, 0.0, 1.0], (100, 1)), np.array([0.3, -0.1, 0.5]))
+
+    def look_again(shift):
+        state = _SequencerState(surface=seen)
+        state.report.contacts = [np.array([0.7, -0.2, 0.04])]
+        now = ObservedSurface(points + shift, seen.normals, seen.camera_position)
+        sequencer.GetInputPort("observed_surface_live").FixValue(context, now)
+        return state, sequencer._look_again(state, context)
+
+    state, note = look_again([0.004, 0.0, 0.0])  # at rest: what was seen and touched stays
+    assert note == "" and state.surface is seen and len(state.report.contacts) == 1
+    state, note = look_again([0.03, 0.02, 0.0])  # pushed 3.6 cm
+    assert "moved 3.6 cm" in note and state.report.contacts == []
+    np.testing.assert_allclose(state.surface.points, points + [0.03, 0.02, 0.0])

@@ -319,6 +319,18 @@ def observe_surface(
     return observe_surface_with_report(cloud, camera_position, params)[0]
 
 
+def surface_shift(before: ObservedSurface, after: ObservedSurface) -> float:
+    """How far (m) the seen surface moved between two views: the distance of their centroids.
+
+    Each view is an even spread of points over what the camera sees (farthest-point
+    sampling), so an object at rest gives the same centroid to a few millimetres, and one that
+    a touch pushed or rolled away shows its displacement.
+    """
+    if len(before) == 0 or len(after) == 0:
+        raise ValueError("surface_shift needs two non-empty views")
+    return float(np.linalg.norm(np.mean(after.points, axis=0) - np.mean(before.points, axis=0)))
+
+
 @dataclass
 class PerceptionAccuracy:
     """How well an `ObservedSurface` matches the true object mesh.

@@ -137,6 +137,8 @@ class ArmKinematics:
         self.scene_graph.collision_filter_manager().Apply(
             CollisionFilterDeclaration().ExcludeWithin(self.plant.CollectRegisteredGeometries(robot_bodies)))
         self.plant.Finalize()
+        self._hand_geometries = {g for b in self.plant.GetBodyIndices(self.instances.hand)
+                                 for g in self.plant.GetCollisionGeometriesForBody(self.plant.get_body(b))}
         self._diagram = builder.Build()
         self._diagram_context = self._diagram.CreateDefaultContext()
         self.context = self.plant.GetMyMutableContextFromRoot(self._diagram_context)
@@ -193,6 +195,18 @@ class ArmKinematics:
         query = self.plant.get_geometry_query_input_port().Eval(self.context)
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
         return min((p.distance for p in pairs), default=float("inf"))
+
+    def arm_clearance_at(self, q_arm) -> float:
+        """Like `clearance_at`, for the arm's links only (the hand left out): a hand that goes
+        into an object's keep-out box or near the table on purpose, along a grasp approach,
+        must still not bring the forearm or the wrist down onto the table."""
+        if not self.obstacles:
+            return float("inf")
+        self.set_arm(q_arm)
+        query = self.plant.get_geometry_query_input_port().Eval(self.context)
+        hand = self._hand_geometries
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
+        return min((p.distance for p in pairs if p.id_A not in hand and p.id_B not in hand), default=float("inf"))
 
     def path_is_clear(self, q_from, q_to, step: float = 0.05) -> bool:
         """Whether the straight joint-space path stays clear of the obstacles (sampled every `step` rad)."""
