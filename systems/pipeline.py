@@ -70,7 +70,9 @@ class PipelineConfig:
         gpis: the GPIS settings.
         exploration: S2 settings.
         seed: seed of S1's sampling and S2's candidates.
-        select_top_k: how many of the best-scored grasps S7 checks for execution by the arm.
+        select_top_k: how many of the best-scored grasps S7 checks for execution by the arm
+            (20: since the check also keeps the forearm off the table it refuses more of them;
+            at 10, 1 of 48 lift runs had found none).
         planning: S4 planners, S5 filter and the baseline score.
         moved_tolerance: after the touches the camera looks again; when the seen surface moved
             more than this (m), a touch pushed the object: the new view replaces the old one
@@ -87,7 +89,7 @@ class PipelineConfig:
     gpis: GpisConfig = field(default_factory=GpisConfig)
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
     seed: int = 0
-    select_top_k: int = 10
+    select_top_k: int = 20
     planning: PlanningConfig = field(default_factory=PlanningConfig)
     moved_tolerance: float = 0.01
 
