@@ -511,6 +511,14 @@ class ArmHandController(LeafSystem):
         ramp = min(1.0, (t - state.segment_start) / 0.1 + p.period / 0.1)
         moved = self._differential_ik_step(state.q_command, seg.velocity * ramp, p.period, seg.frame)
         if moved is None:
+            if seg.on_contact == "touch":
+                # A touch is information, not the task: one the arm cannot finish is given up
+                # (and said so), the finger goes back, the next touch or the grasp follows.
+                state.report.touch_results.append("unreachable")
+                self._log(state, t, seg.phase, f"touch {seg.task_index}: unreachable after {state.travelled:.3f} m")
+                state.touch_travel = state.travelled
+                self._finish_segment(state, context, t, q_measured)
+                return
             self._fail(state, t, "unreachable")
             return
         state.q_command, achieved = moved

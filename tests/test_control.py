@@ -176,3 +176,31 @@ def test_an_approach_that_brings_the_forearm_into_an_obstacle_cannot_start():
     assert around_the_hand.kinematics.clearance_at(q) < 0.0 < around_the_hand.kinematics.arm_clearance_at(q)
     around_the_forearm = controller_keeping_out_of(ObstacleBox((0.08, 0.08, 0.08), tuple(forearm_end)))
     assert not around_the_forearm._cartesian_path_is_feasible(q_home, down)
+
+
+def test_a_touch_the_arm_cannot_finish_is_given_up_not_the_run(monkeypatch):
+    """A touch is information: one whose straight path gets the arm stuck (here: the
+    differential IK refuses after 2 cm) is reported "unreachable", the finger goes back, and
+    the plan goes on (DONE, no failure)."""
+    from systems import control
+    from vhgrasp import armar6
+
+    direction = np.array([0.0, -1.0, 0.0])
+    step = control.ArmHandController._differential_ik_step
+    calls = []
+
+    def stuck_after_2_cm(self, q_arm, velocity, dt, frame="gcp"):
+        if frame == armar6.FINGERTIP_FRAME and velocity @ direction > 0:
+            calls.append(1)
+            if len(calls) * dt * 0.03 > 0.02:
+                return None
+        return step(self, q_arm, velocity, dt, frame)
+
+    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", stuck_after_2_cm)
+    station = build_station(StationConfig())
+    in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=0.2)
+    diagram, _ = build_closed_loop(station, [in_the_air], keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    assert report.touch_results == ["unreachable"]
+    assert report.succeeded, report.failure
