@@ -519,6 +519,11 @@ class ArmHandController(LeafSystem):
                 state.touch_travel = state.travelled
                 self._finish_segment(state, context, t, q_measured)
                 return
+            if seg.phase == Phase.RETRACT:
+                # Back as far as the arm goes along the touch line; the move home follows.
+                self._log(state, t, seg.phase, f"retract stopped after {state.travelled:.3f} m: unreachable")
+                self._finish_segment(state, context, t, q_measured)
+                return
             self._fail(state, t, "unreachable")
             return
         state.q_command, achieved = moved

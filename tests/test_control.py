@@ -204,3 +204,26 @@ def test_a_touch_the_arm_cannot_finish_is_given_up_not_the_run(monkeypatch):
     report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
     assert report.touch_results == ["unreachable"]
     assert report.succeeded, report.failure
+
+
+def test_a_retract_the_arm_cannot_finish_ends_where_it_is_and_the_plan_goes_on(monkeypatch):
+    """The finger goes back along the touch line as far as the arm can; then it goes home."""
+    from systems import control
+    from vhgrasp import armar6
+
+    direction = np.array([0.0, -1.0, 0.0])
+    step = control.ArmHandController._differential_ik_step
+
+    def retract_stuck(self, q_arm, velocity, dt, frame="gcp"):
+        if frame == armar6.FINGERTIP_FRAME and velocity @ direction < 0:
+            return None
+        return step(self, q_arm, velocity, dt, frame)
+
+    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", retract_stuck)
+    station = build_station(StationConfig())
+    in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=0.03)
+    diagram, _ = build_closed_loop(station, [in_the_air], keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    assert report.touch_results == ["no contact"]
+    assert report.succeeded, report.failure
