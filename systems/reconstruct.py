@@ -20,7 +20,7 @@ import trimesh
 from pydrake.systems.analysis import Simulator
 
 from systems.station import Station, StationConfig, build_station
-from vhgrasp.exploration import ExplorationParams, plan_touches, simulate_touch
+from vhgrasp.exploration import ExplorationParams, touch_contacts
 from vhgrasp.geometry import chamfer_distance
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionParams, observe_surface
@@ -92,17 +92,14 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
     timings["S3 fit (camera)"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    gpis, contacts = camera_only, []
-    exploration = exploration or ExplorationParams()
-    planned = plan_touches(camera_only, camera_position, touches, exploration)
-    for touch in planned:
-        contact = simulate_touch(truth, touch, max_travel=exploration.max_travel)
-        if contact is not None:
-            contacts.append(contact)
-            gpis = gpis.add_contacts(contact[None, :])
+    gpis = camera_only
+    planned, contacts = touch_contacts(camera_only, camera_position, touches, truth,
+                                       exploration or ExplorationParams())
+    for contact in contacts:
+        gpis = gpis.add_contacts(contact[None, :])
     timings["S2 touches + refit"] = time.perf_counter() - start
     return Observation(config=config, truth=truth, camera_position=camera_position, surface=surface,
-                       touches=planned, contacts=np.array(contacts).reshape(-1, 3), gpis=gpis,
+                       touches=planned, contacts=contacts, gpis=gpis,
                        gpis_camera_only=camera_only, timings=timings)
 
 

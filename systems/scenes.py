@@ -33,7 +33,7 @@ from systems.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.exploration import ExplorationParams, plan_touches, simulate_touch
+from vhgrasp.exploration import ExplorationParams, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.hand import MeshError, ObjectSdf, grasp_quality_labels
 from vhgrasp.objects import ObjectLibrary, resting_pose
@@ -278,11 +278,5 @@ def _touch_contacts(surface, normals, camera_position, touches: int, truth_W, se
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too
         gpis = Gpis.fit(surface, normals, config=settings.gpis)
-    exploration = ExplorationParams()
-    contacts = []
-    for touch in plan_touches(gpis, camera_position, touches, exploration):
-        contact = simulate_touch(truth_W, touch, max_travel=exploration.max_travel)
-        if contact is not None:
-            contacts.append(contact)
-    return np.array(contacts).reshape(-1, 3)
+    return touch_contacts(gpis, camera_position, touches, truth_W, ExplorationParams())[1]
 

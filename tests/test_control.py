@@ -178,52 +178,46 @@ def test_an_approach_that_brings_the_forearm_into_an_obstacle_cannot_start():
     assert not around_the_forearm._cartesian_path_is_feasible(q_home, down)
 
 
-def test_a_touch_the_arm_cannot_finish_is_given_up_not_the_run(monkeypatch):
-    """A touch is information: one whose straight path gets the arm stuck (here: the
-    differential IK refuses after 2 cm) is reported "unreachable", the finger goes back, and
-    the plan goes on (DONE, no failure)."""
+def _touch_in_the_air_with_stuck_ik(monkeypatch, stuck, max_travel):
+    """Run one touch in free air along -y whose differential IK step returns None where
+    `stuck(velocity @ direction, dt)` says so; the controller report."""
     from systems import control
     from vhgrasp import armar6
 
     direction = np.array([0.0, -1.0, 0.0])
     step = control.ArmHandController._differential_ik_step
-    calls = []
 
-    def stuck_after_2_cm(self, q_arm, velocity, dt, frame="gcp"):
-        if frame == armar6.FINGERTIP_FRAME and velocity @ direction > 0:
-            calls.append(1)
-            if len(calls) * dt * 0.03 > 0.02:
-                return None
+    def patched(self, q_arm, velocity, dt, frame="gcp"):
+        if frame == armar6.FINGERTIP_FRAME and stuck(velocity @ direction, dt):
+            return None
         return step(self, q_arm, velocity, dt, frame)
 
-    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", stuck_after_2_cm)
+    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", patched)
     station = build_station(StationConfig())
-    in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=0.2)
+    in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=max_travel)
     diagram, _ = build_closed_loop(station, [in_the_air], keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
-    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    return run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+
+
+def test_a_touch_the_arm_cannot_finish_is_given_up_not_the_run(monkeypatch):
+    """A touch is information: one whose straight path gets the arm stuck (here: the
+    differential IK refuses after 2 cm) is reported "unreachable", the finger goes back, and
+    the plan goes on (DONE, no failure)."""
+    touches = []
+
+    def after_2_cm(along, dt):
+        if along > 0:
+            touches.append(1)
+        return along > 0 and len(touches) * dt * 0.03 > 0.02
+
+    report = _touch_in_the_air_with_stuck_ik(monkeypatch, after_2_cm, max_travel=0.2)
     assert report.touch_results == ["unreachable"]
     assert report.succeeded, report.failure
 
 
 def test_a_retract_the_arm_cannot_finish_ends_where_it_is_and_the_plan_goes_on(monkeypatch):
     """The finger goes back along the touch line as far as the arm can; then it goes home."""
-    from systems import control
-    from vhgrasp import armar6
-
-    direction = np.array([0.0, -1.0, 0.0])
-    step = control.ArmHandController._differential_ik_step
-
-    def retract_stuck(self, q_arm, velocity, dt, frame="gcp"):
-        if frame == armar6.FINGERTIP_FRAME and velocity @ direction < 0:
-            return None
-        return step(self, q_arm, velocity, dt, frame)
-
-    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", retract_stuck)
-    station = build_station(StationConfig())
-    in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=0.03)
-    diagram, _ = build_closed_loop(station, [in_the_air], keep_out=(object_box(station),))
-    context = diagram.CreateDefaultContext()
-    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    report = _touch_in_the_air_with_stuck_ik(monkeypatch, lambda along, dt: along < 0, max_travel=0.03)
     assert report.touch_results == ["no contact"]
     assert report.succeeded, report.failure

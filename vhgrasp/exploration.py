@@ -235,3 +235,13 @@ def simulate_touch(
     if max_travel is not None and distance[nearest] > max_travel:
         return None
     return locations[nearest]
+
+
+def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
+                   params: ExplorationParams = ExplorationParams()) -> tuple[list[TouchCandidate], np.ndarray]:
+    """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
+    (K, 3) contacts where they meet `truth` within `params.max_travel` (K < n for misses)."""
+    planned = plan_touches(gpis, camera_position, n, params)
+    contacts = [c for c in (simulate_touch(truth, t, max_travel=params.max_travel) for t in planned)
+                if c is not None]
+    return planned, np.array(contacts).reshape(-1, 3)
