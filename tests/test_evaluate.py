@@ -222,3 +222,41 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
     monkeypatch.setattr(exploration, "ExplorationParams", OtherTouches)
     assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "b")]), fake_observe) == 0
     assert len(CALLS) == 2 and len(list((tmp_path / "cache").glob("*.pkl"))) == 2
+
+
+def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
+    """The oracle picks the survivor of the highest true P_G: never worse than a scorer that
+    does not see the truth, on the same observation; lift mode refuses it."""
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    common = ["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "2", "--checkpoint", str(checkpoint),
+              "--reachability", "none", "--no-progress", "--perturbations", "40", "--cache", str(tmp_path / "cache")]
+    assert run_evaluate(parser.parse_args(common + ["--scorer", "dnn,baseline,oracle", "--out",
+                                                    str(tmp_path / "report")]), fake_observe) == 0
+    with open(tmp_path / "report" / "trials.csv") as handle:
+        trials = list(csv.DictReader(handle))
+    by_trial = {}
+    for row in trials:
+        by_trial.setdefault(row["trial"], {})[row["scorer"]] = row
+    assert len(by_trial) == 2
+    for rows in by_trial.values():
+        oracle = rows["oracle"]
+        # Its own estimate of the chosen grasp's P_G is the best of all survivors', and the
+        # shared re-judgement agrees with it up to the draw of 40 perturbations.
+        assert float(oracle["selected_score"]) >= max(float(rows[s]["p_g"]) for s in ("dnn", "baseline")) - 0.15
+        assert float(oracle["p_g"]) >= float(oracle["selected_score"]) - 0.25
+    # Without the arm check the oracle takes the survivor of the highest cached ground truth.
+    import pickle
+
+    best = sorted(max(pickle.load(open(p, "rb"))["oracle_scores"]) for p in (tmp_path / "cache").glob("*.pkl"))
+    assert sorted(float(rows["oracle"]["selected_score"]) for rows in by_trial.values()) == pytest.approx(best)
+    # The cached labels are reused (same perturbation count): the same selection again.
+    assert run_evaluate(parser.parse_args(common + ["--scorer", "oracle", "--out", str(tmp_path / "again")]),
+                        fake_observe) == 0
+    with open(tmp_path / "again" / "trials.csv") as handle:
+        again = {r["trial"]: r for r in csv.DictReader(handle)}
+    assert all(again[t]["selected_score"] == by_trial[t]["oracle"]["selected_score"] for t in by_trial)
+    assert "oracle" in (tmp_path / "report" / "results.md").read_text()
+    with pytest.raises(EvaluationError, match="only in fc mode"):
+        EvaluationConfig(scorers=("dnn", "oracle"), mode="lift")

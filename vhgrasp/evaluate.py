@@ -20,6 +20,12 @@ and the GPIS S3), and on it:
   that filtering all hypotheses first would, unless none of the top k is
   reachable: then the trial has no grasp and fails;
 * S7: the best reachable grasp of each scorer;
+* ``oracle`` (opt-in, ``--scorer dnn,baseline,oracle``): a third "scorer" that ranks the
+  survivors by their ground-truth P_G (every survivor closed against the TRUE mesh,
+  ``perturbations`` poses each, its own perturbation seed), then S5's reachability and S7 as
+  for the others. Its success rate is the ceiling of the observation's hypotheses: what a
+  perfect scorer could select. It costs one ground-truth label per survivor (5-20 s an
+  observation) and exists only in fc mode;
 * S8 replaced by the ground truth, as the paper does: P_G of the selected grasp
   closed against the TRUE mesh under pose perturbations
   (``hand.grasp_quality_label``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
@@ -62,7 +68,9 @@ from vhgrasp.paths import MODELS_DIR
 from vhgrasp.quality import SUCCESS_THRESHOLD
 
 DEFAULT_CHECKPOINT = MODELS_DIR / "scorer" / "scorer.pt"
-SCORERS = ("dnn", "baseline")
+SCORERS = ("dnn", "baseline")  # the paired comparison of the paper
+ORACLE = "oracle"  # selects by the ground truth: the ceiling of the hypotheses (fc mode only)
+KNOWN_SCORERS = SCORERS + (ORACLE,)
 RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "success", "reason",
@@ -109,9 +117,9 @@ def parse_touches(text: str) -> list[int]:
 
 def parse_scorers(text: str) -> list[str]:
     names = [part.strip() for part in str(text).split(",") if part.strip()]
-    unknown = [n for n in names if n not in SCORERS]
+    unknown = [n for n in names if n not in KNOWN_SCORERS]
     if not names or unknown or len(set(names)) != len(names):
-        raise EvaluationError(f"--scorer {text!r}: give distinct names from {SCORERS}, e.g. dnn,baseline")
+        raise EvaluationError(f"--scorer {text!r}: give distinct names from {KNOWN_SCORERS}, e.g. dnn,baseline")
     return names
 
 
@@ -197,7 +205,7 @@ class EvaluationConfig:
     Args:
         touches: touch counts, each observed once per trial.
         trials: random object poses per object.
-        scorers: "dnn" and/or "baseline".
+        scorers: "dnn" and/or "baseline", optionally "oracle" (fc mode: the ceiling).
         seed: the run's seed (object poses, planners, ground-truth perturbations).
         mesh_resolution: marching-cubes resolution of the GPIS mesh the planners use
             (48: as the training data of systems/scenes.py).
@@ -236,6 +244,9 @@ class EvaluationConfig:
             raise EvaluationError("top_k_reachability must be >= 1")
         if self.perturbations < 1:
             raise EvaluationError(f"perturbations must be >= 1, got {self.perturbations}")
+        if ORACLE in self.scorers and self.mode != "fc":
+            raise EvaluationError(f"the {ORACLE} scorer selects by the force-closure ground truth and exists only "
+                                  f"in fc mode; drop it from --scorer for mode {self.mode!r}")
 
 
 def object_seed(seed: int, name: str, trial: int) -> int:
@@ -457,6 +468,18 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         prepared["truth_sdf"] = ObjectSdf.from_mesh(prepared["truth"])
         dirty = True
     prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
+    if ORACLE in config.scorers and prepared["kept"] and (
+            prepared.get("oracle_scores") is None or prepared.get("oracle_perturbations") != config.perturbations):
+        from vhgrasp.hand import grasp_quality_labels
+        from vhgrasp.quality import PoseUncertainty
+
+        dirty = True
+        # Its own perturbation seed: the selected grasp is judged afresh below with the seed all
+        # scorers share, so the oracle's rate is not flattered by the draws it chose by.
+        prepared["oracle_scores"] = grasp_quality_labels(
+            prepared["poses"], prepared["truth_sdf"], np.random.default_rng([int(seed), int(touches), 98]),
+            uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
+        prepared["oracle_perturbations"] = config.perturbations
     if path is not None and dirty:
         from vhgrasp.atomic import atomic_open
 
@@ -500,6 +523,8 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         try:
             if scorer == "dnn":
                 scores = dnn.score_poses(gpis, poses)
+            elif scorer == ORACLE:
+                scores = prepared["oracle_scores"]
             elif isinstance(prepared["baseline_scores"], str):
                 raise ValueError(prepared["baseline_scores"])
             else:
@@ -569,10 +594,12 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines.append("| **mean over objects** | " + " | ".join(
             f"**{_mean_rate(rows, s, touches):.0%}**" for s in config.scorers) + " |")
-        if set(config.scorers) == set(SCORERS):
-            failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
-                               and r["touches"] == touches) for s in SCORERS}
-            lines += ["", f"Failures: dnn {failures['dnn']}, baseline {failures['baseline']}."]
+        failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
+                           and r["touches"] == touches) for s in config.scorers}
+        lines += ["", "Failures: " + ", ".join(f"{s} {n}" for s, n in failures.items()) + "."]
+        if ORACLE in config.scorers:
+            lines += ["", f"{ORACLE}: the survivor with the highest ground-truth P_G that the arm reaches; its rate "
+                      "is the ceiling of these hypotheses for any scorer."]
         lines.append("")
     lines += ["## Success against touches (mean over objects)", "",
               "| scorer | " + " | ".join(str(t) for t in config.touches) + " |",
@@ -619,7 +646,7 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     touches_for_bars = 1 if 1 in config.touches else config.touches[0]
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(objects) + 2), 4))
     width = 0.8 / len(config.scorers)
-    colours = {"dnn": "tab:blue", "baseline": "tab:orange"}
+    colours = {"dnn": "tab:blue", "baseline": "tab:orange", ORACLE: "tab:gray"}
     for k, scorer in enumerate(config.scorers):
         rates = [next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
                        and r["touches"] == touches_for_bars), np.nan) for n in objects]
@@ -669,7 +696,9 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--names", help="comma-separated object names (default: every object of --objects)")
     parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
     parser.add_argument("--trials", type=int, default=5, help="random object poses per object")
-    parser.add_argument("--scorer", default="dnn,baseline", help="dnn, baseline or both (comma-separated)")
+    parser.add_argument("--scorer", default="dnn,baseline",
+                        help="dnn, baseline or both (comma-separated); add oracle (fc mode) for the ceiling: "
+                             "selection by the ground truth")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="report folder")
     parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT,
