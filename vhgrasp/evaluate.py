@@ -28,7 +28,7 @@ and the GPIS S3), and on it:
   observation) and exists only in fc mode;
 * S8 replaced by the ground truth, as the paper does: P_G of the selected grasp
   closed against the TRUE mesh under pose perturbations
-  (``hand.grasp_quality_label``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
+  (``hand.grasp_quality_details``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
   perturbations from the same seed, so the same grasp gets the same P_G.
 
 Both scorers see the same observation (a paired comparison). A trial whose
@@ -73,8 +73,8 @@ ORACLE = "oracle"  # selects by the ground truth: the ceiling of the hypotheses 
 KNOWN_SCORERS = SCORERS + (ORACLE,)
 RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
-                 "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "success", "reason",
-                 "seconds")
+                 "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "free_share", "success",
+                 "reason", "seconds")
 MAX_TOUCHES = 20
 PARTIAL_TRIALS = "trials.partial.csv"
 
@@ -272,6 +272,7 @@ class TrialResult:
     selected_planner: str = ""
     selected_score: float = float("nan")
     p_g: float = float("nan")
+    free_share: float = float("nan")  # of the selected grasp's perturbed poses, the share whose open hand is free
     success: bool = False
     reason: str = ""
     seconds: float = 0.0
@@ -492,7 +493,7 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
                      dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
     """S1..S7 and the ground truth of one observation for every scorer."""
     from vhgrasp.filtering import ik_reachable, within_reach
-    from vhgrasp.hand import grasp_quality_label
+    from vhgrasp.hand import grasp_quality_details
     from vhgrasp.quality import PoseUncertainty
 
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
@@ -539,10 +540,10 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         else:
             # The same perturbation seed for every scorer: one grasp, one P_G.
             rng = np.random.default_rng([int(seed), int(touches), 99])
-            p_g = grasp_quality_label(poses[index], prepared["truth_sdf"], rng,
-                                      uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
-            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g),
-                       success=bool(p_g >= config.success_threshold))
+            p_g, free = grasp_quality_details(poses[index][None], prepared["truth_sdf"], rng,
+                                              uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
+            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g[0]),
+                       free_share=float(free[0]), success=bool(p_g[0] >= config.success_threshold))
         result["per_scorer"][scorer] = row
     return result
 

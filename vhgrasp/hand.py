@@ -106,6 +106,7 @@ __all__ = [
     "as_pose_batch",
     "default_hand",
     "grasp_quality_label",
+    "grasp_quality_details",
     "grasp_quality_labels",
     "is_success",
 ]
@@ -1022,20 +1023,32 @@ def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
     (or is left out with ``uncertainty.exclude_invalid``), and P_G is the share
     of the rest in force closure (`quality.force_closure_batch`).
     """
+    return grasp_quality_details(X_WG, sdf, rng, uncertainty, model, hand, preshape, table_z)[0]
+
+
+def grasp_quality_details(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
+                          uncertainty: PoseUncertainty = PoseUncertainty(),
+                          model: ContactModel = HAND_CONTACT_MODEL, hand: KinematicHand | None = None,
+                          preshape="power", table_z: float | None = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """`grasp_quality_labels` and, per grasp, the share of its perturbed poses whose open hand
+    is free (M,). With ``exclude_invalid`` a P_G rests on that share of the draws only: a grasp
+    whose hand collides in 98 of 100 perturbations gets P_G 1.0 from the 2 others."""
     hand = hand or default_hand()
     X, _ = as_pose_batch(X_WG)
     k = uncertainty.num_perturbations
     if len(X) == 0:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     poses = np.concatenate([perturbed_poses(x, k, rng, uncertainty.sigma_position, uncertainty.sigma_angle)
                             for x in X])
     result = hand.close(poses, sdf, preshape=preshape, table_z=table_z)
     closures = force_closure_batch(result.contact_sets(), model).reshape(len(X), k)
+    valid = ~result.initial_collision.reshape(len(X), k)
     if uncertainty.exclude_invalid:
-        valid = ~result.initial_collision.reshape(len(X), k)
         counts = valid.sum(axis=1)
-        return np.where(counts > 0, (closures & valid).sum(axis=1) / np.maximum(counts, 1), 0.0)
-    return closures.mean(axis=1)
+        labels = np.where(counts > 0, (closures & valid).sum(axis=1) / np.maximum(counts, 1), 0.0)
+    else:
+        labels = closures.mean(axis=1)
+    return labels, valid.mean(axis=1)
 
 
 def grasp_quality_label(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
