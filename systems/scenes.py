@@ -229,11 +229,21 @@ class ReplanScene:
     camera points make the camera-only GPIS, `plan_touches` chooses the scene's touches on
     it and each contact is where the touch meets the true mesh at the nominal pose, as
     `systems.reconstruct.observe` does (`--replan-from DIR --retouch`).
+
+    With `relabel`, only the ground truth is redone, after a change to the labels alone: the
+    stored observations, hypotheses and planners are kept, each stored pose gets its P_G
+    again on the true mesh (`--replan-from DIR --relabel`; a tenth of a replan's time).
     """
 
     source: str
     scene_settings: SceneSettings = DEFAULT_SETTINGS
     retouch: bool = False
+    relabel: bool = False
+
+    def __post_init__(self) -> None:
+        if self.retouch and self.relabel:
+            raise DatasetError("--relabel keeps the stored touches and hypotheses; --retouch redoes them: "
+                               "choose one")
 
     def __call__(self, spec: SceneSpec) -> dict:
         tables = _source_tables(self.source)
@@ -246,6 +256,18 @@ class ReplanScene:
         rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
         X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
+        if self.relabel:
+            samples = np.flatnonzero(tables.sample_scene == row)
+            poses = tables.sample_pose[samples].astype(float)
+            return {
+                "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
+                "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),
+                "contact_points": contacts.astype(np.float32),
+                "camera_position": tables.camera_position[row], "object_centre": tables.object_centre[row],
+                "pose": tables.sample_pose[samples], "planner": tables.sample_planner[samples],
+                "baseline": tables.sample_baseline[samples],
+                "label": np.asarray(ground_truth_labels(poses, X_WO, spec, rng), np.float32),
+            }
         if self.retouch:
             truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
             contacts = _touch_contacts(surface, normals, tables.camera_position[row], spec.touches, truth_W,
@@ -269,6 +291,8 @@ class ReplanScene:
                         object_pose="nominal resting pose (systems.scenes.ReplanScene)")
         if self.retouch:
             settings["touches_redone"] = repr(ExplorationParams())
+        if self.relabel:
+            settings["labels_only"] = "observations and hypotheses as in the source, labels redone"
         return settings
 
 

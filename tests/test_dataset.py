@@ -316,3 +316,40 @@ def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
     from vhgrasp.cli import main
 
     assert main(["generate", "--retouch", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
+    """--relabel: the stored poses and planners stay, the labels are the current ground truth
+    of those poses (here: against the truth, whatever the stored labels said)."""
+    from systems.scenes import ReplanScene
+    from vhgrasp.dataset import source_scene_specs
+
+    spec = plan_scenes(["cylinder"], 1, seed=4)[0]
+    source = tmp_path / "source"
+    source.mkdir()
+    _perfect_observation_dataset(source, spec)
+    replanned = tmp_path / "replanned"
+    dataset.generate_dataset(replanned, source_scene_specs(read_dataset(source)), ReplanScene(str(source)),
+                             scenes_per_shard=1, progress=False)
+    # Spoil the labels of the replanned set: a relabel of it must restore the ground truth.
+    original = read_dataset(replanned)
+    shard = next(replanned.glob("shard_*.npz"))
+    with np.load(shard) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["sample_label"] = np.full_like(arrays["sample_label"], 0.55)  # no k/10
+    np.savez_compressed(shard, **arrays)
+    dataset.generate_dataset(tmp_path / "relabelled", source_scene_specs(read_dataset(replanned)),
+                             ReplanScene(str(replanned), relabel=True), scenes_per_shard=1, progress=False)
+    relabelled = read_dataset(tmp_path / "relabelled")
+    np.testing.assert_array_equal(relabelled.sample_pose, original.sample_pose)
+    np.testing.assert_array_equal(relabelled.sample_planner, original.sample_planner)
+    assert relabelled.manifest["scene_settings"]["labels_only"]
+    labels, truth = relabelled.sample_label, original.sample_label
+    assert not np.any(np.isclose(labels, 0.55))
+    # Same poses, same ground truth up to the draw of 10 perturbations.
+    assert abs(labels.mean() - truth.mean()) < 0.05 and np.corrcoef(labels, truth)[0, 1] > 0.8
+    with pytest.raises(DatasetError, match="choose one"):
+        ReplanScene(str(source), retouch=True, relabel=True)
+    from vhgrasp.cli import main
+
+    assert main(["generate", "--relabel", "--out", str(tmp_path / "x")]) == 2

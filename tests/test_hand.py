@@ -280,18 +280,19 @@ def test_centred_top_down_can_grasp_succeeds_and_beside_it_fails(hand, can_sdf):
 
 def test_quality_details_show_on_how_many_free_poses_a_label_rests(hand, can_sdf):
     # G at 11 cm: the open hand is free in every perturbation. At 7 cm the palm meets the can's
-    # top in most of them; the label (Simox: colliding poses left out) rests on the rest.
-    # 5 cm: always colliding, P_G 0.
+    # top in most of them. 5 cm: always colliding, P_G 0.
     uncertainty = PoseUncertainty(num_perturbations=100)
     poses = np.stack([top_down(0.11), top_down(0.07), top_down(0.05)])
     labels, free = grasp_quality_details(poses, can_sdf, np.random.default_rng(0), uncertainty=uncertainty)
     assert free[0] == 1.0 and 0.05 < free[1] < 0.5 and free[2] == 0.0
-    assert labels[2] == 0.0
     assert np.allclose(labels, grasp_quality_labels(poses, can_sdf, np.random.default_rng(0), uncertainty=uncertainty))
-    # Counting the colliding poses as failures gives at most the free share.
-    strict, _ = grasp_quality_details(poses, can_sdf, np.random.default_rng(0),
-                                      uncertainty=PoseUncertainty(num_perturbations=100, exclude_invalid=False))
-    assert np.all(strict <= free + 1e-12) and strict[1] < labels[1]
+    # The default counts colliding poses as failures: P_G is at most the free share, and the
+    # palm-on-the-lid grasp fails. Simox's rule (colliding poses left out) rates it on the
+    # few free draws, as a success.
+    assert np.all(labels <= free + 1e-12) and labels[1] < 0.5 and labels[0] >= 0.8 and labels[2] == 0.0
+    simox, _ = grasp_quality_details(poses, can_sdf, np.random.default_rng(0),
+                                     uncertainty=PoseUncertainty(num_perturbations=100, exclude_invalid=True))
+    assert simox[1] >= 0.8 and simox[2] == 0.0
 
 
 def test_sdf_of_a_real_mesh_has_the_right_sign():

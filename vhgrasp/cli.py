@@ -82,11 +82,13 @@ def _cmd_generate(args) -> int:
             from vhgrasp.dataset import DatasetError
 
             raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
-        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), retouch=args.retouch))
-    if args.retouch:
+        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), retouch=args.retouch,
+                                              relabel=args.relabel))
+    if args.retouch or args.relabel:
         from vhgrasp.dataset import DatasetError
 
-        raise DatasetError("--retouch redoes the touches of a stored dataset: use it with --replan-from DIR")
+        flag = "--retouch" if args.retouch else "--relabel"
+        raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
     return run_generate(args, generate_scene)
 
 

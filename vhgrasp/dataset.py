@@ -612,6 +612,9 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retouch", action="store_true",
                         help="with --replan-from: redo the touches (S2) on DIR's camera points as well, "
                              "against the true object (after a change to where touches go)")
+    parser.add_argument("--relabel", action="store_true",
+                        help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
+                             "ground-truth labels (after a change to the labels alone)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
 

@@ -56,8 +56,9 @@ the object surface, ``p - sdf(p) * grad(p)``, and the inward contact normal
 
 Ground truth (`grasp_quality_label`): P_G as in `quality.grasp_success_probability`,
 all perturbed poses closed in one vectorised call; a perturbed pose whose open
-hand collides with the object (or the table) is invalid and, as in Simox, left
-out of the ratio (`PoseUncertainty.exclude_invalid`, default True). The friction
+hand collides with the object (or the table) is invalid and counts as a failure
+(`PoseUncertainty.exclude_invalid`, default False; Simox leaves such poses out of
+the ratio, see there why not here). The friction
 model is `HAND_CONTACT_MODEL` (the pads' friction, see there).
 
 Placing a grasp: the inner palm face lies 2.75 cm behind G along the approach,
@@ -1021,7 +1022,7 @@ def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
     The perturbations are `quality.perturbed_poses` (drawn grasp by grasp from
     `rng`, in order), a pose whose open hand collides counts as a failure
     (or is left out with ``uncertainty.exclude_invalid``), and P_G is the share
-    of the rest in force closure (`quality.force_closure_batch`).
+    of the poses in force closure (`quality.force_closure_batch`).
     """
     return grasp_quality_details(X_WG, sdf, rng, uncertainty, model, hand, preshape, table_z)[0]
 
@@ -1031,8 +1032,9 @@ def grasp_quality_details(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
                           model: ContactModel = HAND_CONTACT_MODEL, hand: KinematicHand | None = None,
                           preshape="power", table_z: float | None = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """`grasp_quality_labels` and, per grasp, the share of its perturbed poses whose open hand
-    is free (M,). With ``exclude_invalid`` a P_G rests on that share of the draws only: a grasp
-    whose hand collides in 98 of 100 perturbations gets P_G 1.0 from the 2 others."""
+    is free (M,). The P_G is at most that share; with ``exclude_invalid`` (Simox) it rests on
+    that share of the draws only: a grasp whose hand collides in 98 of 100 perturbations can
+    get P_G 1.0 from the 2 others."""
     hand = hand or default_hand()
     X, _ = as_pose_batch(X_WG)
     k = uncertainty.num_perturbations

@@ -613,8 +613,14 @@ class PoseUncertainty:
     The defaults are Simox's `GraspEvaluationPoseUncertainty`, the evaluation the
     paper's P_G comes from: each of x, y, z, roll, pitch, yaw drawn as
     ``delta * N(0, 0.5^2)`` with delta = 10 mm and 5 degrees (std 5 mm and 2.5
-    degrees), and its `forceClosureRate`, which leaves the poses whose open hand
-    already collides out of the ratio.
+    degrees). Simox's `forceClosureRate` leaves the poses whose open hand already
+    collides out of the ratio; here they count as failures (``exclude_invalid``
+    False), because a P_G resting on the few free draws of a grasp whose hand
+    penetrates the object rewards grasps that cannot be executed. Measured on the
+    1-touch evaluation (session 4): the DNN's selected drill grasp had 1 free pose of
+    100 and P_G 1.0 under Simox's rule, and 3 of its 48 selections were free in
+    fewer than half of their poses (the baseline's: none); on the 10 cm cylinder, G
+    at 7 cm (palm on the lid in 83 % of the poses) gets 0.94 under Simox's rule.
 
     Args:
         sigma_position: standard deviation [m] of the translation per axis.
@@ -623,15 +629,15 @@ class PoseUncertainty:
             2.5 degrees.
         num_perturbations: perturbed poses per grasp (>= 1). Default 10.
         exclude_invalid: how poses whose contact function returns None (the open
-            hand already penetrating the object or the table) count: True
-            (default) leaves them out of the ratio, as Simox does; False counts
-            them as failures. When every pose is invalid P_G is 0.
+            hand already penetrating the object or the table) count: False
+            (default) counts them as failures; True leaves them out of the
+            ratio, as Simox does. When every pose is invalid P_G is 0.
     """
 
     sigma_position: float = 0.005
     sigma_angle: float = float(np.deg2rad(2.5))
     num_perturbations: int = 10
-    exclude_invalid: bool = True
+    exclude_invalid: bool = False
 
     def __post_init__(self) -> None:
         for name in ("sigma_position", "sigma_angle"):
