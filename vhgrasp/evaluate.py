@@ -409,17 +409,23 @@ def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config
 
 def planning_key() -> str:
     """What the cached hypotheses and baseline scores depend on besides the observation: the
-    hand's grasp frame and open geometry, the planner, S5 and baseline settings, the
-    ground-truth uncertainty."""
+    hand's grasp frame and open geometry, the planner, S5 and baseline settings. (Not the
+    ground truth: it is computed afresh for every selection; the oracle's cached labels carry
+    their own key, `_oracle_key`.)"""
     from vhgrasp import armar6
     from vhgrasp.baseline import BaselineConfig
     from vhgrasp.filtering import FilterConfig
     from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig
-    from vhgrasp.quality import PoseUncertainty
 
     return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
-                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig(),
-                 PoseUncertainty()))
+                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig()))
+
+
+def _oracle_key(config: EvaluationConfig) -> str:
+    """What the oracle's cached labels depend on besides the hypotheses: the ground truth."""
+    from vhgrasp.quality import PoseUncertainty
+
+    return repr(PoseUncertainty(num_perturbations=config.perturbations))
 
 
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
@@ -456,7 +462,8 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
         hypotheses = plan_grasps(mesh, seed=seed)
         kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
-        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None, planning_key=key)
+        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None, planning_key=key,
+                        oracle_scores=None)
     if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
         from vhgrasp.baseline import baseline_scores
 
@@ -470,7 +477,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         dirty = True
     prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
     if ORACLE in config.scorers and prepared["kept"] and (
-            prepared.get("oracle_scores") is None or prepared.get("oracle_perturbations") != config.perturbations):
+            prepared.get("oracle_scores") is None or prepared.get("oracle_key") != _oracle_key(config)):
         from vhgrasp.hand import grasp_quality_labels
         from vhgrasp.quality import PoseUncertainty
 
@@ -480,7 +487,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         prepared["oracle_scores"] = grasp_quality_labels(
             prepared["poses"], prepared["truth_sdf"], np.random.default_rng([int(seed), int(touches), 98]),
             uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
-        prepared["oracle_perturbations"] = config.perturbations
+        prepared["oracle_key"] = _oracle_key(config)
     if path is not None and dirty:
         from vhgrasp.atomic import atomic_open
 
