@@ -77,7 +77,9 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
         "mode,object,scorer,touches,trials,successes,success_rate"
-    assert files
+    # The report names the lift criterion, not the force-closure one.
+    heading = files["markdown"].read_text().splitlines()[0]
+    assert "10 cm above the table" in heading and "P_G" not in heading
 
 
 def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped():

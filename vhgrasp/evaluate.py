@@ -585,7 +585,9 @@ def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
 def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
     rows = result.rows
     objects = list(dict.fromkeys(r["object"] for r in rows))
-    lines = [f"# Evaluation ({config.mode}: success when ground-truth P_G >= {config.success_threshold})", "",
+    criterion = ("the object is >= 10 cm above the table and held after the 2 s hold" if config.mode == "lift"
+                 else f"ground-truth P_G >= {config.success_threshold}")
+    lines = [f"# Evaluation ({config.mode}: success when {criterion})", "",
              f"{len(objects)} objects x {config.trials} trials; touches {list(config.touches)}; seed {config.seed}; "
              f"scorers {list(config.scorers)}; reachability {config.reachability} "
              f"(top {config.top_k_reachability}).", ""]
