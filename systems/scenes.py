@@ -257,34 +257,31 @@ class ReplanScene:
         X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
         if self.relabel:
-            samples = np.flatnonzero(tables.sample_scene == row)
-            poses = tables.sample_pose[samples].astype(float)
-            return {
-                "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
-                "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),
-                "contact_points": contacts.astype(np.float32),
-                "camera_position": tables.camera_position[row], "object_centre": tables.object_centre[row],
-                "pose": tables.sample_pose[samples], "planner": tables.sample_planner[samples],
-                "baseline": tables.sample_baseline[samples],
-                "label": np.asarray(ground_truth_labels(poses, X_WO, spec, rng), np.float32),
-            }
-        if self.retouch:
-            truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
-            contacts = _touch_contacts(surface, normals, tables.camera_position[row], spec.touches, truth_W,
-                                       self.scene_settings).astype(np.float32)[:MAX_CONTACTS]
-            # Fitted on exactly the stored (float32) numbers, as generate_scene does.
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", GpisDataWarning)
-                gpis = Gpis.fit(surface, normals, contacts=contacts.astype(float), config=self.scene_settings.gpis)
+            stored = np.flatnonzero(tables.sample_scene == row)
+            samples = {"pose": tables.sample_pose[stored], "planner": tables.sample_planner[stored],
+                       "baseline": tables.sample_baseline[stored],
+                       "label": np.asarray(ground_truth_labels(tables.sample_pose[stored].astype(float), X_WO,
+                                                               spec, rng), np.float32)}
         else:
-            gpis = scene_gpis(tables, row)
+            if self.retouch:
+                truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
+                contacts = _touch_contacts(surface, normals, tables.camera_position[row], spec.touches, truth_W,
+                                           self.scene_settings).astype(np.float32)[:MAX_CONTACTS]
+                # Fitted on exactly the stored (float32) numbers, as generate_scene does.
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", GpisDataWarning)
+                    gpis = Gpis.fit(surface, normals, contacts=contacts.astype(float),
+                                    config=self.scene_settings.gpis)
+            else:
+                gpis = scene_gpis(tables, row)
+            samples = plan_and_label(gpis, X_WO, spec, rng, self.scene_settings)
         record = {
             "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
             "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),
             "contact_points": contacts.astype(np.float32),
             "camera_position": tables.camera_position[row], "object_centre": tables.object_centre[row],
         }
-        return {**record, **plan_and_label(gpis, X_WO, spec, rng, self.scene_settings)}
+        return {**record, **samples}
 
     def settings(self) -> dict:
         settings = dict(self.scene_settings.to_dict(), replanned_from=str(self.source),

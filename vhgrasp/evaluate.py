@@ -248,6 +248,13 @@ class EvaluationConfig:
             raise EvaluationError(f"the {ORACLE} scorer selects by the force-closure ground truth and exists only "
                                   f"in fc mode; drop it from --scorer for mode {self.mode!r}")
 
+    @property
+    def ground_truth(self):
+        """The `PoseUncertainty` of the selected grasps' P_G (and of the oracle's labels)."""
+        from vhgrasp.quality import PoseUncertainty
+
+        return PoseUncertainty(num_perturbations=self.perturbations)
+
 
 def object_seed(seed: int, name: str, trial: int) -> int:
     """The reproducible object_seed of one trial (pose, yaw and scale of the object)."""
@@ -423,9 +430,7 @@ def planning_key() -> str:
 
 def _oracle_key(config: EvaluationConfig) -> str:
     """What the oracle's cached labels depend on besides the hypotheses: the ground truth."""
-    from vhgrasp.quality import PoseUncertainty
-
-    return repr(PoseUncertainty(num_perturbations=config.perturbations))
+    return repr(config.ground_truth)
 
 
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
@@ -479,14 +484,13 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     if ORACLE in config.scorers and prepared["kept"] and (
             prepared.get("oracle_scores") is None or prepared.get("oracle_key") != _oracle_key(config)):
         from vhgrasp.hand import grasp_quality_labels
-        from vhgrasp.quality import PoseUncertainty
 
         dirty = True
         # Its own perturbation seed: the selected grasp is judged afresh below with the seed all
         # scorers share, so the oracle's rate is not flattered by the draws it chose by.
         prepared["oracle_scores"] = grasp_quality_labels(
             prepared["poses"], prepared["truth_sdf"], np.random.default_rng([int(seed), int(touches), 98]),
-            uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
+            uncertainty=config.ground_truth)
         prepared["oracle_key"] = _oracle_key(config)
     if path is not None and dirty:
         from vhgrasp.atomic import atomic_open
@@ -501,7 +505,6 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
     """S1..S7 and the ground truth of one observation for every scorer."""
     from vhgrasp.filtering import ik_reachable, within_reach
     from vhgrasp.hand import grasp_quality_details
-    from vhgrasp.quality import PoseUncertainty
 
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
@@ -548,7 +551,7 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
             # The same perturbation seed for every scorer: one grasp, one P_G.
             rng = np.random.default_rng([int(seed), int(touches), 99])
             p_g, free = grasp_quality_details(poses[index][None], prepared["truth_sdf"], rng,
-                                              uncertainty=PoseUncertainty(num_perturbations=config.perturbations))
+                                              uncertainty=config.ground_truth)
             row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g[0]),
                        free_share=float(free[0]), success=bool(p_g[0] >= config.success_threshold))
         result["per_scorer"][scorer] = row
