@@ -1,7 +1,10 @@
 """`vhgrasp evaluate --mode lift`: the full closed loop (S1..S8 in contact) over objects and trials.
 
 Success: the object is at least 10 cm above the table at the end of the 2 s hold, still in
-the hand (`systems.pipeline.run_pipeline`). The report has the force-closure evaluation's
+the hand (`systems.pipeline.run_pipeline`). Each trial also records the grasp the closed
+loop selected (pose, score) and its force-closure ground truth: P_G and free share on the
+true object where it lay at the selection, as in fc mode (`EvaluationConfig.ground_truth`,
+the perturbation seed of fc mode), so slips can be set against the static prediction. The report has the force-closure evaluation's
 files and `results.csv` columns, with mode `lift`; each trial's object pose comes from
 the same seed rule (`vhgrasp.evaluate.object_seed`), so the two modes see the same objects.
 """
@@ -17,9 +20,12 @@ from typing import Callable
 
 from tqdm import tqdm
 
+import numpy as np
+
 from systems.pipeline import PipelineConfig, run_pipeline
+from systems.scoring import SCORE_KEY
 from systems.station import StationConfig
-from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult, object_seed, summarise
+from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult, object_seed, pose_text, summarise
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
@@ -32,11 +38,31 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
     result = run_pipeline(PipelineConfig(station=station, touches=touches, scorer=scorer,
                                          checkpoint=str(checkpoint) if checkpoint else None, seed=config.seed))
     report = result.report
-    return TrialResult(
+    row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
         contacts=len(report.contacts), after_filter=report.hypotheses,
-        selected_planner=report.selected.planner if report.selected is not None else "",
-        success=result.lifted, reason=result.outcome, seconds=time.perf_counter() - start)
+        success=result.lifted, reason=result.outcome)
+    selected = report.selected
+    if selected is not None:
+        row.selected_planner, row.selected_pose = selected.planner, pose_text(selected.X_WG)
+        row.selected_score = float(selected.metadata.get(SCORE_KEY, float("nan")))
+        if result.truth_at_selection is not None:
+            row.p_g, row.free_share = static_ground_truth(selected.X_WG, result.truth_at_selection, seed, touches,
+                                                          config)
+    row.seconds = time.perf_counter() - start
+    return row
+
+
+def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
+                        config: EvaluationConfig) -> tuple[float, float]:
+    """(P_G, free share) of one grasp on the true object mesh (world frame), judged as fc mode
+    judges its selections: `config.ground_truth`, perturbation seed [seed, touches, 99]."""
+    from vhgrasp.hand import ObjectSdf, grasp_quality_details
+
+    p_g, free = grasp_quality_details(np.asarray(X_WG)[None], ObjectSdf.from_mesh(truth),
+                                      np.random.default_rng([int(seed), int(touches), 99]),
+                                      uncertainty=config.ground_truth)
+    return float(p_g[0]), float(free[0])
 
 
 def _single_threaded_worker() -> None:

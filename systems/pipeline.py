@@ -351,6 +351,9 @@ class PipelineResult:
     sim_time: float
     wall_time: float
     replay: Path | None = None
+    # The true object surface (world frame) when S7 selected the grasp, for judging that grasp
+    # afterwards (the force-closure ground truth of a lift trial); None when nothing was selected.
+    truth_at_selection: object = None
 
     @property
     def real_time_rate(self) -> float:
@@ -392,12 +395,15 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> Pi
     def object_height() -> float:
         return 0.0 if station.object_body is None else float(station.object_pose(context).translation()[2])
 
-    z_rest = None
+    z_rest, truth_at_selection = None, None
     while context.get_time() < config.timeout:
         simulator.AdvanceTo(context.get_time() + 0.1)
         report = report_port.Eval(context)
         if z_rest is None and report.stage >= Stage.PERCEIVE:
             z_rest = object_height()
+        if truth_at_selection is None and report.selected is not None and station.object_body is not None:
+            # Within 0.1 s of the selection: the hand is still on its way, the object at rest.
+            truth_at_selection = station.object_mesh_in_world(context)
         if report.stage in (Stage.FINISHED, Stage.FAILED):
             break
     wall = time.perf_counter() - start
@@ -408,4 +414,4 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> Pi
     lifted = report.stage == Stage.FINISHED and lift >= 0.10
     saved = recorder.save(replay) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
-                          wall_time=wall, replay=saved)
+                          wall_time=wall, replay=saved, truth_at_selection=truth_at_selection)

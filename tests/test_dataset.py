@@ -285,10 +285,12 @@ def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
     tables = read_dataset(tmp_path / "replanned")
     assert tables.manifest["scene_settings"]["replanned_from"] == str(source)
     np.testing.assert_array_equal(tables.surface_points[0, :400], read_dataset(source).surface_points[0, :400])
-    # The hypotheses sit at the object (GCP within 8 cm of the true surface) and a share of
-    # them hold it: labels against a misplaced object would all be 0.
+    # The hypotheses sit at the object (nearly all GCPs within 2 cm of the true surface; a
+    # tilted hand may back off farther, never beyond the planner's limit) and a share of them
+    # hold it: labels against a misplaced object would all be 0.
     gcp = tables.sample_pose[:, :3, 3].astype(float)
-    assert np.all(np.abs(trimesh.proximity.signed_distance(truth, gcp)) < 0.08)
+    distance = np.abs(trimesh.proximity.signed_distance(truth, gcp))
+    assert np.quantile(distance, 0.95) < 0.02 and distance.max() < 0.15
     assert (tables.sample_label >= 0.8).mean() > 0.1
     # A folder cannot be replanned into itself from the command line.
     from vhgrasp.cli import main
@@ -353,3 +355,20 @@ def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
     from vhgrasp.cli import main
 
     assert main(["generate", "--relabel", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, monkeypatch):
+    import argparse
+
+    make(tmp_path / "source", n=8)
+    planned = []
+    monkeypatch.setattr(dataset, "_generate_into", lambda args, specs, scene_fn, generation: planned.append(specs) or 0)
+    for scenes in (3, None):
+        args = argparse.Namespace(replan_from=str(tmp_path / "source"), scenes=scenes, out=str(tmp_path / "out"))
+        assert dataset.run_generate(args, scene_fn=None) == 0
+    stored = [s.index for s in dataset.source_scene_specs(read_dataset(tmp_path / "source"))]
+    assert len(stored) > 3
+    assert [s.index for s in planned[0]] == stored[:3]
+    assert [s.index for s in planned[1]] == stored  # all of them by default
+    with pytest.raises(DatasetError, match="--scenes"):
+        dataset.run_generate(argparse.Namespace(replan_from=str(tmp_path / "source"), scenes=0, out="x"), None)

@@ -34,6 +34,26 @@ def test_pipeline_touches_plans_and_lifts_the_can(can_run):
     assert report.stages[2].wall > 0.0
 
 
+def test_the_lifted_grasp_is_judged_on_the_object_where_it_lay(can_run):
+    """A lift trial's static ground truth: the selected grasp closed on the true can where it lay
+    at the selection. A can that was lifted was grasped well; the mesh in a wrong frame (or a
+    moved object) would give no contact at all."""
+    import numpy as np
+
+    from systems.lift_evaluation import static_ground_truth
+    from vhgrasp.evaluate import EvaluationConfig, parse_pose_text, pose_text
+
+    truth = can_run.truth_at_selection
+    assert truth is not None and truth.bounds[0, 2] == pytest.approx(0.0, abs=0.003)  # resting on the table
+    X = can_run.report.selected.X_WG
+    np.testing.assert_allclose(parse_pose_text(pose_text(X)), X, atol=1e-5)
+    p_g, free = static_ground_truth(X, truth, seed=0, touches=1, config=EvaluationConfig(scorers=("baseline",)))
+    assert p_g >= 0.5 and free > 0.5
+    far = X.copy()
+    far[:3, 3] += [0.0, 0.0, 0.3]  # the same grasp 30 cm above the can closes on nothing
+    assert static_ground_truth(far, truth, seed=0, touches=1, config=EvaluationConfig(scorers=("baseline",)))[0] == 0
+
+
 def test_pipeline_writes_a_replay(can_run):
     html = can_run.replay.read_text()
     assert "set_animation" in html and len(html) > 100_000
@@ -63,6 +83,8 @@ def test_object_out_of_reach_is_reported():
 
 @pytest.mark.slow
 def test_lift_evaluation_writes_the_results_table(tmp_path):
+    import numpy as np
+
     from systems.lift_evaluation import evaluate_lift
     from vhgrasp.evaluate import EvaluationConfig, write_report
 
@@ -74,6 +96,9 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     assert row["mode"] == "lift" and row["trials"] == 2
     assert seen == [1, 2] and [t.trial for t in result.trials] == [0, 1]  # plan order, whatever finished first
     assert all(t.reason for t in result.trials)  # lifted or not, with the reason
+    for t in result.trials:  # the selected grasp is recorded with its static ground truth
+        if t.selected_planner:
+            assert len(t.selected_pose.split()) == 12 and 0.0 <= t.p_g <= 1.0 and np.isfinite(t.selected_score)
     files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
         "mode,object,scorer,touches,trials,successes,success_rate"

@@ -149,6 +149,10 @@ def test_hypothesis_refuses_a_pose_that_is_not_rigid():
 def test_bad_planner_config_is_refused():
     with pytest.raises(PlannerInputError):
         SurfacePlannerConfig(num_rolls=0)
+    with pytest.raises(PlannerInputError, match="tilts_deg"):
+        SurfacePlannerConfig(tilts_deg=(0.0, 90.0))
+    with pytest.raises(PlannerInputError, match="tilts_deg"):
+        SurfacePlannerConfig(tilts_deg=())
     with pytest.raises(PlannerInputError):
         SkeletonPlannerConfig(position_step=0.0)
 
@@ -164,9 +168,15 @@ def test_surface_planner_gives_many_collision_free_normal_approaches(name, surfa
     hypotheses = surface_hypotheses[name]
     assert len(hypotheses) >= 50
     assert {h.planner for h in hypotheses} == {"surface"} and {h.preshape for h in hypotheses} == {"power"}
+    assert {round(np.degrees(h.metadata["tilt"])) for h in hypotheses} == {0, -30, 30}
     for h in hypotheses:
         point, normal = h.metadata["surface_point"], h.metadata["surface_normal"]
-        np.testing.assert_allclose(h.approach, -normal, atol=1e-9)       # against the outward normal
+        # Against the outward normal, tilted by the pose's tilt (about G's y, which stays
+        # perpendicular to the normal).
+        np.testing.assert_allclose(h.approach @ -normal, np.cos(h.metadata["tilt"]), atol=1e-9)
+        assert abs(h.X_WG[:3, 1] @ normal) < 1e-9
+        if h.metadata["tilt"] == 0.0:
+            np.testing.assert_allclose(h.approach, -normal, atol=1e-9)
         np.testing.assert_allclose(h.p_WG, point - h.metadata["back_off"] * h.approach, atol=1e-9)
     # The kept, backed-off poses leave the open hand outside the object (up to grid error).
     assert _min_hand_distance(hypotheses, hand_geometry, fields[name]).min() >= 0.003 - 1e-9
@@ -187,11 +197,33 @@ def test_surface_points_are_spread_and_rolls_are_even(surface_hypotheses):
     distances = np.linalg.norm(points[:, None] - points[None], axis=2) + np.eye(len(points))
     assert distances.min() > 0.005
     first_point = hypotheses[0].metadata["surface_point"]
-    same = [h for h in hypotheses if np.allclose(h.metadata["surface_point"], first_point)]
+    same = [h for h in hypotheses if np.allclose(h.metadata["surface_point"], first_point)
+            and h.metadata["tilt"] == 0.0]
     rolls = sorted(h.metadata["roll"] for h in same)
     np.testing.assert_allclose(np.diff(rolls) % (np.pi / 4), 0, atol=1e-9)
     y_axes = np.array([h.X_WG[:3, 1] for h in same])
     assert len(np.unique(y_axes.round(6), axis=0)) == len(same)
+
+
+def test_tilted_approaches_give_a_low_box_on_the_table_its_grasps():
+    """A 16 x 9 x 4 cm box lying flat: the vertical approach to its top puts the open thumb into
+    the table and its side faces fail the from-above rule, so normal approaches alone leave no
+    grasp with ground-truth P_G >= 0.8; tilted ones do."""
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+
+    box = trimesh.creation.box(extents=(0.16, 0.09, 0.04))
+    box.apply_transform(trimesh.transformations.rotation_matrix(0.4, [0, 0, 1]))
+    box.apply_translation([0.65, -0.2, 0.02])
+    truth = ObjectSdf.from_mesh(box)
+    good = {}
+    for tilts in [(0.0,), (0.0, -30.0, 30.0)]:
+        hypotheses = plan_surface_grasps(box, SurfacePlannerConfig(num_points=32, tilts_deg=tilts))
+        kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
+        labels = grasp_quality_labels(stack_poses(kept), truth, np.random.default_rng(0)) if kept else np.zeros(0)
+        good[tilts] = int((labels >= 0.8).sum())
+    assert good[(0.0,)] == 0
+    assert good[(0.0, -30.0, 30.0)] >= 5
 
 
 def test_surface_planner_is_reproducible(meshes, hand_geometry, fields):

@@ -598,7 +598,8 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
                              "procedural shapes are always included)")
     parser.add_argument("--split", choices=("train", "validation", "all"), default="train",
                         help="objects of ObjectLibrary.split(0.2, seed=0) over procedural + folder names")
-    parser.add_argument("--scenes", type=int, default=100, help="number of scenes (default 100)")
+    parser.add_argument("--scenes", type=int, default=None,
+                        help="number of scenes (default 100; with --replan-from: the first N of DIR's, default all)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
     parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
@@ -608,7 +609,8 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replan-from", default=None, metavar="DIR",
                         help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
                              "(after a hand, planner or label change; no simulation): the scenes, "
-                             "objects and seeds are DIR's, --objects/--split/--scenes/--seed are ignored")
+                             "objects and seeds are DIR's (--scenes N: its first N), --objects/--split/--seed "
+                             "are ignored")
     parser.add_argument("--retouch", action="store_true",
                         help="with --replan-from: redo the touches (S2) on DIR's camera points as well, "
                              "against the true object (after a change to where touches go)")
@@ -637,18 +639,23 @@ def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]
     if getattr(args, "replan_from", None):
         source = read_dataset(args.replan_from)
         specs = source_scene_specs(source)
+        if args.scenes is not None:
+            if args.scenes < 1:
+                raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
+            specs = specs[:args.scenes]
         generation = {key: source.manifest.get(key) for key in
                       ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
         return _generate_into(args, specs, scene_fn, dict(generation, replanned_from=str(args.replan_from)))
-    if args.scenes < 1:
-        raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
+    scenes = 100 if args.scenes is None else args.scenes
+    if scenes < 1:
+        raise DatasetError(f"--scenes must be >= 1, got {scenes}")
     if args.address and args.backend != "ray":
         raise DatasetError("--address is for --backend ray")
     objects = select_objects(args.objects, args.split)
     if not objects:
         raise DatasetError(f"split {args.split!r} of {args.objects} has no objects")
     scenes_per_variant = getattr(args, "scenes_per_variant", 4)
-    specs = plan_scenes(objects, args.scenes, args.seed, args.objects, scenes_per_variant=scenes_per_variant)
+    specs = plan_scenes(objects, scenes, args.seed, args.objects, scenes_per_variant=scenes_per_variant)
     generation = {"objects_dir": args.objects, "split": args.split, "objects": objects, "seed": args.seed,
                   "touches": list(TOUCHES_RANGE), "scenes_per_variant": scenes_per_variant}
     return _generate_into(args, specs, scene_fn, generation)

@@ -74,7 +74,7 @@ KNOWN_SCORERS = SCORERS + (ORACLE,)
 RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "free_share", "success",
-                 "reason", "seconds")
+                 "reason", "seconds", "selected_pose")
 MAX_TOUCHES = 20
 PARTIAL_TRIALS = "trials.partial.csv"
 
@@ -283,6 +283,20 @@ class TrialResult:
     success: bool = False
     reason: str = ""
     seconds: float = 0.0
+    # The selected X_WG's top three rows, row-major, 12 numbers (`pose_text`); "" when none.
+    selected_pose: str = ""
+
+
+def pose_text(X: np.ndarray) -> str:
+    """A grasp pose for trials.csv: the top three rows of the 4x4 X, row-major, space-separated
+    (`parse_pose_text` reads it back)."""
+    return " ".join(f"{v:.6g}" for v in np.asarray(X, float)[:3].ravel())
+
+
+def parse_pose_text(text: str) -> np.ndarray:
+    X = np.eye(4)
+    X[:3] = np.array(text.split(), float).reshape(3, 4)
+    return X
 
 
 @dataclass
@@ -553,7 +567,8 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
             p_g, free = grasp_quality_details(poses[index][None], prepared["truth_sdf"], rng,
                                               uncertainty=config.ground_truth)
             row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g[0]),
-                       free_share=float(free[0]), success=bool(p_g[0] >= config.success_threshold))
+                       free_share=float(free[0]), success=bool(p_g[0] >= config.success_threshold),
+                       selected_pose=pose_text(poses[index]))
         result["per_scorer"][scorer] = row
     return result
 

@@ -5,6 +5,15 @@ outward normal (G's z = -n), a set of rolls about the approach axis, start with
 the grasp centre point (GCP) on the surface and back off along -approach until
 the open hand is free of collision with the object; keep that pose. Closing the
 hand and judging the grasp is the scorer's job, not the planner's.
+
+Beyond Simox, every pose is also tried with its approach tilted about G's y axis
+(across the fingers) through the surface point (`SurfacePlannerConfig.tilts_deg`).
+Flat faces give only normal approaches that are vertical or horizontal; a low box
+lying on the table then has almost no grasp, because the open thumb hangs 7.5 cm
+along a vertical approach into the table and horizontal approaches fail S5's
+from-above rule. On the six one-touch validation scenes of the sugar box, tilts of
++-30 degrees raised the scenes with a ground-truth P_G >= 0.8 hypothesis from 3 to 6
+(5 to 78 such hypotheses each instead of 0 or 1).
 """
 
 from __future__ import annotations
@@ -40,6 +49,9 @@ class SurfacePlannerConfig:
         clearance: the open hand counts as free when all its surface points are at least
             this far outside the object [m]. Default 3 mm (about half the hand sample spacing).
         distance_resolution: grid spacing of the object's distance field [m]. Default 4 mm.
+        tilts_deg: tilts of the approach about G's y axis through the surface point [deg], each
+            applied to every point and roll; 0 is the plain normal approach. Default (0, -30, 30):
+            3x the poses to back off and label (see the module docstring for why).
     """
 
     num_points: int = 128
@@ -48,6 +60,7 @@ class SurfacePlannerConfig:
     max_back_off: float = 0.15
     clearance: float = 0.003
     distance_resolution: float = 0.004
+    tilts_deg: tuple[float, ...] = (0.0, -30.0, 30.0)
 
     def __post_init__(self) -> None:
         if int(self.num_points) != self.num_points or self.num_points < 1:
@@ -58,6 +71,12 @@ class SurfacePlannerConfig:
                 and self.distance_resolution > 0):
             raise PlannerInputError("back_off_step and distance_resolution must be > 0, "
                                     "max_back_off and clearance >= 0")
+        tilts = tuple(float(t) for t in self.tilts_deg)
+        if not tilts or len(set(tilts)) != len(tilts) or not all(np.isfinite(tilts)) \
+                or any(abs(t) >= 90.0 for t in tilts):
+            raise PlannerInputError(f"tilts_deg must be distinct finite angles in (-90, 90) degrees, "
+                                    f"at least one (0 is the normal approach), got {self.tilts_deg}")
+        object.__setattr__(self, "tilts_deg", tilts)
 
 
 def _even_surface_points(mesh: trimesh.Trimesh, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -96,8 +115,8 @@ def plan_surface_grasps(
             to reuse it across planners).
         seed: seed of the surface sampling.
     Returns:
-        Hypotheses (planner "surface", preshape "power") in point-major, roll-minor order;
-        metadata: surface_point, surface_normal, roll [rad], back_off [m].
+        Hypotheses (planner "surface", preshape "power") in point, roll, tilt order (tilt
+        fastest); metadata: surface_point, surface_normal, roll [rad], tilt [rad], back_off [m].
         Poses still colliding at `max_back_off` are left out.
     """
     mesh = validate_mesh(mesh)
@@ -115,16 +134,24 @@ def plan_surface_grasps(
     roll_z = np.zeros((len(rolls), 4, 4))
     roll_z[:, 0, 0], roll_z[:, 0, 1], roll_z[:, 1, 0], roll_z[:, 1, 1] = cos, -sin, sin, cos
     roll_z[:, 2, 2] = roll_z[:, 3, 3] = 1.0
-    start = np.einsum("pij,rjk->prik", base, roll_z).reshape(-1, 4, 4)
-    assert np.allclose(start[:, :3, 2], approach)
+    rolled = np.einsum("pij,rjk->prik", base, roll_z)
+    assert np.allclose(rolled[..., :3, 2].reshape(-1, 3), approach)
+    # A tilt turns about G's y through the GCP (the surface point), so it leaves the point fixed.
+    tilts = np.radians(np.asarray(config.tilts_deg))
+    tilt_y = np.tile(np.eye(4), (len(tilts), 1, 1))
+    tilt_y[:, 0, 0] = tilt_y[:, 2, 2] = np.cos(tilts)
+    tilt_y[:, 0, 2], tilt_y[:, 2, 0] = np.sin(tilts), -np.sin(tilts)
+    start = np.einsum("prij,tjk->prtik", rolled, tilt_y).reshape(-1, 4, 4)
 
     poses, distances, free = back_off_open_hand(start, hand_geometry, distance_field, config)
 
     hypotheses = []
     for index in np.flatnonzero(free):
-        point_index, roll_index = divmod(int(index), len(rolls))
+        point_index, rest = divmod(int(index), len(rolls) * len(tilts))
+        roll_index, tilt_index = divmod(rest, len(tilts))
         hypotheses.append(GraspHypothesis(
             poses[index], preshape="power", planner="surface",
             metadata={"surface_point": points[point_index].copy(), "surface_normal": normals[point_index].copy(),
-                      "roll": float(rolls[roll_index]), "back_off": float(distances[index])}))
+                      "roll": float(rolls[roll_index]), "tilt": float(tilts[tilt_index]),
+                      "back_off": float(distances[index])}))
     return hypotheses
