@@ -469,3 +469,15 @@ def test_success_threshold():
 def test_public_api_is_listed():
     for name in quality.__all__:
         assert hasattr(quality, name), name
+
+
+def test_success_probabilities_count_or_leave_out_the_colliding_poses():
+    from vhgrasp.quality import success_probabilities
+
+    closures = np.array([[True, True, False, False], [True, False, False, False], [False] * 4])
+    valid = np.array([[True, True, True, True], [True, False, False, False], [False] * 4])
+    np.testing.assert_allclose(success_probabilities(closures, valid), [0.5, 0.25, 0.0])
+    # Simox's rule rests on the free poses only: 1 of 1 for the second grasp; none at all gives 0.
+    np.testing.assert_allclose(success_probabilities(closures, valid, exclude_invalid=True), [0.5, 1.0, 0.0])
+    # A closure reported at an invalid pose never counts.
+    np.testing.assert_allclose(success_probabilities([[True, True]], [[True, False]]), [0.5])

@@ -94,6 +94,7 @@ from vhgrasp.quality import (
     force_closure_batch,
     is_success,
     perturbed_poses,
+    success_probabilities,
 )
 
 __all__ = [
@@ -1045,12 +1046,7 @@ def grasp_quality_details(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
     result = hand.close(poses, sdf, preshape=preshape, table_z=table_z)
     closures = force_closure_batch(result.contact_sets(), model).reshape(len(X), k)
     valid = ~result.initial_collision.reshape(len(X), k)
-    if uncertainty.exclude_invalid:
-        counts = valid.sum(axis=1)
-        labels = np.where(counts > 0, (closures & valid).sum(axis=1) / np.maximum(counts, 1), 0.0)
-    else:
-        labels = closures.mean(axis=1)
-    return labels, valid.mean(axis=1)
+    return success_probabilities(closures, valid, uncertainty.exclude_invalid), valid.mean(axis=1)
 
 
 def grasp_quality_label(X_WG, sdf: ObjectSdf, rng: np.random.Generator,

@@ -99,6 +99,7 @@ __all__ = [
     "is_success",
     "perturbed_poses",
     "primitive_wrenches",
+    "success_probabilities",
     "success_probability_from_contacts",
     "tangent_bases",
 ]
@@ -709,11 +710,23 @@ def success_probability_from_contacts(
     closure. Returns 0 when no pose counts.
     """
     contact_sets = list(contact_sets)
+    if not contact_sets:
+        return 0.0
     closures = force_closure_batch(contact_sets, model)
+    valid = np.array([contacts is not None for contacts in contact_sets], dtype=bool)
+    return float(success_probabilities(closures[None], valid[None], exclude_invalid)[0])
+
+
+def success_probabilities(closures: np.ndarray, valid: np.ndarray, exclude_invalid: bool = False) -> np.ndarray:
+    """P_G of M grasps from their k perturbed poses each: force closure (M, k) and whether the
+    open hand was free there (M, k). An invalid pose is a failure, or, with ``exclude_invalid``
+    (Simox), left out; a grasp with no pose that counts gets 0."""
+    valid = np.asarray(valid, dtype=bool)
+    closures = np.asarray(closures, dtype=bool) & valid
     if exclude_invalid:
-        valid = np.array([contacts is not None for contacts in contact_sets], dtype=bool)
-        closures = closures[valid]
-    return float(closures.mean()) if len(closures) else 0.0
+        counts = valid.sum(axis=1)
+        return np.where(counts > 0, closures.sum(axis=1) / np.maximum(counts, 1), 0.0)
+    return closures.mean(axis=1)
 
 
 def grasp_success_probability(
