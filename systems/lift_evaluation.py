@@ -2,11 +2,12 @@
 
 Success: the object is at least 10 cm above the table at the end of the 2 s hold, still in
 the hand (`systems.pipeline.run_pipeline`). Each trial also records the grasp the closed
-loop selected (pose, score) and its force-closure ground truth: P_G and free share on the
-true object where it lay at the selection, as in fc mode (`EvaluationConfig.ground_truth`,
-the perturbation seed of fc mode), so slips can be set against the static prediction. The report has the force-closure evaluation's
-files and `results.csv` columns, with mode `lift`; each trial's object pose comes from
-the same seed rule (`vhgrasp.evaluate.object_seed`), so the two modes see the same objects.
+loop selected (pose, score) and its static ground truth, judged as fc mode judges its
+selections (`vhgrasp.evaluate.judge_selection`) on the true object where it lay at the
+selection, so that slips can be set against P_G and the free share. The report has the
+force-closure evaluation's files and `results.csv` columns, with mode `lift`; each trial's
+object pose comes from the same seed rule (`vhgrasp.evaluate.object_seed`), so the two
+modes see the same objects.
 """
 
 from __future__ import annotations
@@ -18,14 +19,15 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable
 
-from tqdm import tqdm
-
 import numpy as np
+from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
 from systems.scoring import SCORE_KEY
 from systems.station import StationConfig
-from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult, object_seed, pose_text, summarise
+from vhgrasp.evaluate import (
+    EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, pose_text, summarise,
+)
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
@@ -55,14 +57,11 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
 
 def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
                         config: EvaluationConfig) -> tuple[float, float]:
-    """(P_G, free share) of one grasp on the true object mesh (world frame), judged as fc mode
-    judges its selections: `config.ground_truth`, perturbation seed [seed, touches, 99]."""
-    from vhgrasp.hand import ObjectSdf, grasp_quality_details
+    """(P_G, free share) of one grasp on the true object mesh (world frame), as fc mode judges
+    its selections."""
+    from vhgrasp.hand import ObjectSdf
 
-    p_g, free = grasp_quality_details(np.asarray(X_WG)[None], ObjectSdf.from_mesh(truth),
-                                      np.random.default_rng([int(seed), int(touches), 99]),
-                                      uncertainty=config.ground_truth)
-    return float(p_g[0]), float(free[0])
+    return judge_selection(X_WG, ObjectSdf.from_mesh(truth), seed, touches, config)
 
 
 def _single_threaded_worker() -> None:

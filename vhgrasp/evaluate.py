@@ -514,11 +514,23 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     return prepared
 
 
+def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
+                    config: EvaluationConfig) -> tuple[float, float]:
+    """The ground truth of a selected grasp: (P_G, free share) on the true object's distance
+    field (`hand.ObjectSdf`, world frame) under `config.ground_truth`. The perturbations come
+    from the observation's seed alone, so every scorer (and a lift trial's static check) that
+    selects the same grasp gets the same P_G."""
+    from vhgrasp.hand import grasp_quality_details
+
+    rng = np.random.default_rng([int(seed), int(touches), 99])
+    p_g, free = grasp_quality_details(np.asarray(X_WG)[None], truth_sdf, rng, uncertainty=config.ground_truth)
+    return float(p_g[0]), float(free[0])
+
+
 def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
                      dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
     """S1..S7 and the ground truth of one observation for every scorer."""
     from vhgrasp.filtering import ik_reachable, within_reach
-    from vhgrasp.hand import grasp_quality_details
 
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
@@ -562,12 +574,9 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         if index is None:
             row["reason"] = f"none of the best {checked} candidates is reachable"
         else:
-            # The same perturbation seed for every scorer: one grasp, one P_G.
-            rng = np.random.default_rng([int(seed), int(touches), 99])
-            p_g, free = grasp_quality_details(poses[index][None], prepared["truth_sdf"], rng,
-                                              uncertainty=config.ground_truth)
-            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=float(p_g[0]),
-                       free_share=float(free[0]), success=bool(p_g[0] >= config.success_threshold),
+            p_g, free = judge_selection(poses[index], prepared["truth_sdf"], seed, touches, config)
+            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=p_g,
+                       free_share=free, success=bool(p_g >= config.success_threshold),
                        selected_pose=pose_text(poses[index]))
         result["per_scorer"][scorer] = row
     return result
