@@ -636,19 +636,15 @@ def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]
     With ``args.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
     expected to read their observations from there (`systems.scenes.ReplanScene`).
     """
+    if args.scenes is not None and args.scenes < 1:
+        raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
     if getattr(args, "replan_from", None):
         source = read_dataset(args.replan_from)
-        specs = source_scene_specs(source)
-        if args.scenes is not None:
-            if args.scenes < 1:
-                raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
-            specs = specs[:args.scenes]
+        specs = source_scene_specs(source)[:args.scenes]  # None: all of them
         generation = {key: source.manifest.get(key) for key in
                       ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
         return _generate_into(args, specs, scene_fn, dict(generation, replanned_from=str(args.replan_from)))
     scenes = 100 if args.scenes is None else args.scenes
-    if scenes < 1:
-        raise DatasetError(f"--scenes must be >= 1, got {scenes}")
     if args.address and args.backend != "ray":
         raise DatasetError("--address is for --backend ray")
     objects = select_objects(args.objects, args.split)

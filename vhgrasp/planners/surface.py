@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial.transform import Rotation
 
 from vhgrasp.planners.common import (
     GraspHypothesis,
@@ -96,6 +97,14 @@ def _even_surface_points(mesh: trimesh.Trimesh, count: int, seed: int) -> tuple[
     return points[chosen], mesh.face_normals[faces[chosen]]
 
 
+def _turns_about(axis: int, angles: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) rotations by `angles` [rad] about G's axis `axis` (0 x, 1 y, 2 z) through its
+    origin; right-multiplied onto X_WG they turn the hand about its own axis."""
+    turns = np.tile(np.eye(4), (len(angles), 1, 1))
+    turns[:, :3, :3] = Rotation.from_rotvec(np.outer(angles, np.eye(3)[axis])).as_matrix()
+    return turns
+
+
 def plan_surface_grasps(
     mesh: trimesh.Trimesh,
     config: SurfacePlannerConfig = SurfacePlannerConfig(),
@@ -130,18 +139,11 @@ def plan_surface_grasps(
     # surfaces' normals along z); the rolls turn it about the approach axis.
     reference = np.where(np.abs(normals[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
     base = frames_from_approach_and_axis(-normals, reference, points)
-    cos, sin = np.cos(rolls), np.sin(rolls)
-    roll_z = np.zeros((len(rolls), 4, 4))
-    roll_z[:, 0, 0], roll_z[:, 0, 1], roll_z[:, 1, 0], roll_z[:, 1, 1] = cos, -sin, sin, cos
-    roll_z[:, 2, 2] = roll_z[:, 3, 3] = 1.0
-    rolled = np.einsum("pij,rjk->prik", base, roll_z)
+    rolled = np.einsum("pij,rjk->prik", base, _turns_about(2, rolls))
     assert np.allclose(rolled[..., :3, 2].reshape(-1, 3), approach)
     # A tilt turns about G's y through the GCP (the surface point), so it leaves the point fixed.
     tilts = np.radians(np.asarray(config.tilts_deg))
-    tilt_y = np.tile(np.eye(4), (len(tilts), 1, 1))
-    tilt_y[:, 0, 0] = tilt_y[:, 2, 2] = np.cos(tilts)
-    tilt_y[:, 0, 2], tilt_y[:, 2, 0] = np.sin(tilts), -np.sin(tilts)
-    start = np.einsum("prij,tjk->prtik", rolled, tilt_y).reshape(-1, 4, 4)
+    start = np.einsum("prij,tjk->prtik", rolled, _turns_about(1, tilts)).reshape(-1, 4, 4)
 
     poses, distances, free = back_off_open_hand(start, hand_geometry, distance_field, config)
 
