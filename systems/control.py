@@ -8,7 +8,7 @@ station's `arm.position_measured` and `wrist.force_torque` and drives its
   pointing along the touch direction, waits still (the force sensor is tared),
   then moves along the direction at constant Cartesian speed until the force
   rises above a threshold; the fingertip position (from the measured joints)
-  is the contact; then it backs off to the start.
+  is the contact; then it backs off to the start and goes back the way it came.
 - `GraspTask` (S8): joint-space move to the pre-grasp pose (the grasp backed
   off along its approach), a still wait (tare), the approach along the
   approach vector at constant Cartesian velocity until force is detected or
@@ -247,7 +247,10 @@ class ArmHandController(LeafSystem):
         return _Segment("move", phase, duration=duration, q_target=np.asarray(q_to, float), task_index=task_index)
 
     def _moves(self, q_from, q_to, task_index: int) -> list[_Segment] | None:
-        """Joint-space moves from q_from to q_to clear of the table: straight, else through home."""
+        """Joint-space moves from q_from to q_to clear of the table: straight, else through home;
+        none when the arm is already there."""
+        if np.max(np.abs(np.asarray(q_to, float) - q_from)) < 1e-3:
+            return []
         k = self.kinematics
         for waypoints in ([q_from, q_to], [q_from, self._q_home, q_to]):
             waypoints = [np.asarray(q, float) for q in waypoints]
@@ -331,12 +334,17 @@ class ArmHandController(LeafSystem):
                 return "unreachable"
             back = _Segment("cartesian", Phase.RETRACT, velocity=-direction * 2 * p.touch_speed, distance=0.0,
                             frame=armar6.FINGERTIP_FRAME, task_index=task_index)
+            # Then the way in, backwards, to where the task began: the touch leaves the arm where
+            # the next task's planning (and the sequencer's feasibility checks) assume it is, and
+            # not beside the object, in the camera's view of it.
+            starts = [q_from] + [m.q_target for m in moves[:-1]]
+            way_back = [self._move(m.q_target, q, Phase.RETRACT, task_index) for m, q in zip(moves[::-1], starts[::-1])]
             return moves + [
                     _Segment("dwell", Phase.MOVE, duration=p.settle_time, tare=True, task_index=task_index),
                     _Segment("cartesian", Phase.TOUCH, velocity=direction * p.touch_speed, distance=task.max_travel,
                              frame=armar6.FINGERTIP_FRAME, force_threshold=p.touch_force_threshold,
                              on_contact="touch", task_index=task_index),
-                    back]
+                    back] + way_back
         if isinstance(task, GraspTask):
             X_WG = RigidTransform(np.asarray(task.X_WG, float))
             approach = X_WG.rotation().matrix()[:, 2]
@@ -352,7 +360,7 @@ class ArmHandController(LeafSystem):
             # "unreachable" halfway, after the object was already touched).
             path = [(approach * p.approach_speed, task.pregrasp_distance + task.extra_travel),
                     (np.array([0.0, 0.0, p.lift_speed]), p.lift_height)]
-            if not self._cartesian_path_is_feasible(moves[-1].q_target, path):
+            if not self._cartesian_path_is_feasible(moves[-1].q_target if moves else q_from, path):
                 return "unreachable"
             return moves + [
                     _Segment("open", Phase.MOVE, task_index=task_index),
@@ -520,7 +528,7 @@ class ArmHandController(LeafSystem):
                 self._finish_segment(state, context, t, q_measured)
                 return
             if seg.phase == Phase.RETRACT:
-                # Back as far as the arm goes along the touch line; the move home follows.
+                # Back as far as the arm goes along the touch line; the way back follows.
                 self._log(state, t, seg.phase, f"retract stopped after {state.travelled:.3f} m: unreachable")
                 self._finish_segment(state, context, t, q_measured)
                 return

@@ -7,9 +7,12 @@
 
 The sequencer is the pipeline's clock: it lets the object settle, latches what the
 camera saw (so later frames, with the arm in view, do not change the model), asks
-S2 for touches the arm can make and hands them to the controller, feeds the touch
-contacts to the fusion, takes the selected grasp and hands it to the controller,
-and records each stage's time. It reads only what the robot can know (camera,
+S2 for touches the arm can make and hands them to the controller, looks again once the
+arm is back home (a touch that pushed the object makes its contacts stale: they are
+dropped, the new view replaces the old), feeds the touch contacts to the fusion, takes
+the selected grasp and hands it to the controller, and records each stage's time. The
+camera's cloud is self-filtered (`systems.station.RobotSelfFilter`), so the arm in view
+never becomes part of the object. It reads only what the robot can know (camera,
 joint angles, wrist wrench); the true object pose is used afterwards, by
 `run_pipeline`, to say whether the object was lifted.
 """

@@ -14,7 +14,9 @@ Exported ports:
              wrist.force_torque (6: torque then force that the hand exerts on the arm,
                                  expressed in the palm frame; sampled, one step late),
              camera.rgb_image, camera.depth_image, camera.label_image, camera.pose,
-             camera.point_cloud (world frame, NaN where no return),
+             camera.point_cloud (world frame, not finite where no return; self-filtered: the
+                                 pixels that see the robot itself count as no return,
+                                 `RobotSelfFilter`),
              object.state (13), plant.state, plant.body_poses, plant.contact_results,
              scene_graph.query_object
 """
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     ClippingRange, CollisionFilterDeclaration, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
     MeshcatVisualizer, MeshcatVisualizerParams, ProximityProperties, RenderCameraCore,
@@ -39,7 +42,7 @@ from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInerti
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer, MatrixGain
-from pydrake.systems.sensors import CameraInfo, PixelType, RgbdSensor
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, PixelType, RgbdSensor
 from scipy.optimize import minimize
 
 from systems.hand_driver import HandDriver, HandDriverParams
@@ -176,6 +179,34 @@ class GravityCompensation(LeafSystem):
         self._plant.SetPositionsAndVelocities(self._plant_context, self.get_input_port(0).Eval(context))
         tau_g = self._plant.CalcGravityGeneralizedForces(self._plant_context)
         output.SetFromVector(-tau_g[self._dof])
+
+
+class RobotSelfFilter(LeafSystem):
+    """Depth image with every pixel that sees the robot itself set to "too far" (no return).
+
+    A real robot filters itself out of its depth images by rendering its own model; here
+    the camera's label image says which body each pixel sees (MultibodyPlant labels a
+    body's geometry with its body index). Without it a hand near the object, e.g. after
+    a touch, becomes part of the seen object.
+    """
+
+    def __init__(self, robot_labels, width: int, height: int):
+        super().__init__()
+        self._robot_labels = np.asarray(sorted(int(label) for label in robot_labels))
+        self._depth_in = self.DeclareAbstractInputPort(
+            "depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
+        self._label_in = self.DeclareAbstractInputPort(
+            "label_image", AbstractValue.Make(ImageLabel16I(width, height)))
+        self.DeclareAbstractOutputPort(
+            "depth_image", lambda: AbstractValue.Make(ImageDepth32F(width, height)), self._calc)
+
+    def _calc(self, context, output):
+        depth = self._depth_in.Eval(context)
+        labels = self._label_in.Eval(context)
+        filtered = output.get_mutable_value()
+        filtered.resize(depth.width(), depth.height())
+        filtered.mutable_data[:] = depth.data
+        filtered.mutable_data[np.isin(labels.data, self._robot_labels)] = np.inf
 
 
 class RobotDesiredState(LeafSystem):
@@ -328,8 +359,8 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
                               d=config.arm_kd if arm else config.held_kd))
 
     # The robot never collides with itself (the finger limits keep the fist apart).
-    robot_geometries = plant.CollectRegisteredGeometries(
-        [plant.get_body(i) for i in plant.GetBodyIndices(robot) + plant.GetBodyIndices(hand)])
+    robot_bodies = plant.GetBodyIndices(robot) + plant.GetBodyIndices(hand)
+    robot_geometries = plant.CollectRegisteredGeometries([plant.get_body(i) for i in robot_bodies])
     scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(robot_geometries))
     plant.Finalize()
     # Actuation and desired-state vectors are ordered by actuator; the driver
@@ -406,7 +437,11 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     to_cloud = builder.AddNamedSystem("depth_to_point_cloud", DepthImageToPointCloud(
         sensor.default_depth_render_camera().core().intrinsics(), PixelType.kDepth32F, 1.0, BaseField.kXYZs))
-    builder.Connect(sensor.depth_image_32F_output_port(), to_cloud.depth_image_input_port())
+    self_filter = builder.AddNamedSystem("robot_self_filter", RobotSelfFilter(
+        robot_bodies, cam.width, cam.height))
+    builder.Connect(sensor.depth_image_32F_output_port(), self_filter.GetInputPort("depth_image"))
+    builder.Connect(sensor.label_image_output_port(), self_filter.GetInputPort("label_image"))
+    builder.Connect(self_filter.GetOutputPort("depth_image"), to_cloud.depth_image_input_port())
     builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
     builder.ExportOutput(sensor.color_image_output_port(), "camera.rgb_image")
     builder.ExportOutput(sensor.depth_image_32F_output_port(), "camera.depth_image")

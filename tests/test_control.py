@@ -123,6 +123,27 @@ def test_touch_finds_the_surface_without_moving_the_object(start, direction):
     assert distance[0] < 0.005, f"contact {distance[0] * 1000:.1f} mm from the true surface"
     moved = np.linalg.norm(station.object_pose(context).translation() - station.X_WO_initial.translation())
     assert moved < 0.01
+    # The finger went back the way it came: the arm is home, out of the camera's view.
+    np.testing.assert_allclose(station.arm_positions(context), station.config.robot.arm_home, atol=0.02)
+
+
+def test_a_touch_goes_back_the_way_it_came():
+    """A touch's last moves are its first ones reversed, ending where the task began, so the
+    next task starts where its planning assumed (home), whether or not the straight way home
+    from beside the object is clear."""
+    station = build_station(StationConfig())
+    _, controller = build_closed_loop(station, [], keep_out=(object_box(station),))
+    q_home = np.asarray(station.config.robot.arm_home, float)
+    segments = controller._expand(TouchTask(np.array([0.75, -0.28, 0.03]), np.array([-0.69, 0.72, -0.06])), 0, q_home)
+    assert not isinstance(segments, str), segments
+    moves = [s for s in segments if s.kind == "move"]
+    touch = next(i for i, s in enumerate(segments) if s.phase == Phase.TOUCH)
+    way_in = [s.q_target for s in segments[:touch] if s.kind == "move"]
+    way_back = [s.q_target for s in segments[touch:] if s.kind == "move"]
+    assert len(way_back) == len(way_in) >= 1 and len(moves) == 2 * len(way_in)
+    np.testing.assert_allclose(way_back[-1], q_home)
+    for there, back in zip(way_in[:-1], way_back[-2::-1]):
+        np.testing.assert_allclose(back, there)
 
 
 def test_unreachable_grasp_fails_with_that_reason():

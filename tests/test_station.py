@@ -114,3 +114,47 @@ def test_yaml_overrides_reach_the_station(tmp_path):
     bad.write_text("objekt_name: box\n")
     with pytest.raises(ValueError, match="unknown setting 'objekt_name'"):
         StationConfig.from_yaml(bad)
+
+
+def test_the_camera_filters_the_robot_out_of_its_point_cloud():
+    """A hand beside the object (where a touch leaves it) must not become part of the seen
+    object: S1 on the cloud gives the same surface as with the arm at home."""
+    from systems.reconstruct import perception_params_for
+    from systems.station import station_obstacles
+    from vhgrasp.perception import observe_surface, surface_shift
+    from vhgrasp.robot import ArmKinematics
+
+    config = StationConfig()
+    station, context, _ = start(config)
+    params = perception_params_for(config)
+
+    def seen(ctx):
+        cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(ctx)
+        camera = station.diagram.GetOutputPort("camera.pose").Eval(ctx).translation()
+        return observe_surface(cloud, camera, params)
+
+    at_home = seen(context)
+    # The middle fingertip 3 cm off the can's far side, at half its height, pointing at it
+    # (a touch of the unseen side, as S2 plans them).
+    mesh = station.object_mesh_in_world(context)
+    lo, hi = mesh.bounds
+    centre = (lo + hi) / 2
+    direction = np.array([-0.7, 0.7, 0.0]) / np.sqrt(0.98)
+    tip = centre - direction * ((hi - lo)[0] / 2 + 0.03)
+    kinematics = ArmKinematics(config.robot, station_obstacles(config))
+    solution = kinematics.solve_pointing(tip, direction, q_seed=np.asarray(config.robot.arm_home),
+                                         angle_tolerance=0.9, restarts=10)
+    assert solution.success
+    plant = station.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    q = plant.GetPositions(plant_context)
+    for name, value in zip(armar6.ARM_JOINT_NAMES, solution.q_arm):
+        q[plant.GetJointByName(name, station.robot).position_start()] = value
+    plant.SetPositions(plant_context, q)
+
+    labels = station.diagram.GetOutputPort("camera.label_image").Eval(context).data
+    robot_labels = [int(i) for i in plant.GetBodyIndices(station.robot) + plant.GetBodyIndices(station.hand)]
+    assert np.isin(labels, robot_labels).sum() > 1000, "the hand should be in the camera's view"
+    beside = seen(context)
+    assert surface_shift(at_home, beside) < 0.005
+    assert np.max(np.linalg.norm(beside.points - centre, axis=1)) < np.linalg.norm(hi - lo)
