@@ -1,7 +1,8 @@
 """One training scene for the grasp scorer: S1..S5 in simulation, ground truth on the true mesh.
 
-`generate_scene(spec)` is the `scene_fn` of `vhgrasp.dataset` (module level, so that it
-pickles by reference for worker processes and Ray tasks):
+`generate_scene(spec, settings)` makes one scene; `SceneGenerator(settings)` is the `scene_fn`
+of `vhgrasp.dataset` (`vhgrasp generate`; a module-level dataclass, so that it pickles for
+worker processes and Ray tasks and records its settings in the manifest):
 
 1. the station with the object in a random stable pose, yaw and scale (`object_seed`),
    resting within +-3 cm of the default table spot, turned by a random yaw;
@@ -180,7 +181,18 @@ def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) 
     }
 
 
-generate_scene.settings = DEFAULT_SETTINGS.to_dict  # recorded in the dataset manifest
+@dataclass(frozen=True)
+class SceneGenerator:
+    """The `scene_fn` of `vhgrasp generate`: `generate_scene` with `scene_settings`, which the
+    dataset manifest records (a resumed run must use the same ones)."""
+
+    scene_settings: SceneSettings = DEFAULT_SETTINGS
+
+    def __call__(self, spec: SceneSpec) -> dict:
+        return generate_scene(spec, self.scene_settings)
+
+    def settings(self) -> dict:
+        return self.scene_settings.to_dict()
 
 
 def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,

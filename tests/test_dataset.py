@@ -221,7 +221,7 @@ def test_real_scene_record_rebuilds_its_gpis(tmp_path):
     arrays = dataset._assemble_shard([spec], [record], [None])
     write_shard(shard_path(tmp_path, 0), arrays)
     (tmp_path / "manifest.json").write_text(json.dumps(
-        {"format_version": 1, "gpis_config": scenes.generate_scene.settings()["gpis"]}))
+        {"format_version": 1, "gpis_config": scenes.DEFAULT_SETTINGS.to_dict()["gpis"]}))
     tables = read_dataset(tmp_path)
     rebuilt = scene_gpis(tables, 0)
     rng = np.random.default_rng(0)
@@ -264,7 +264,7 @@ def _perfect_observation_dataset(out, spec):
               "planner": np.zeros(0, np.uint8), "baseline": np.zeros(0, np.float32)}
     write_shard(shard_path(out, 0), dataset._assemble_shard([spec], [record], [None]))
     (out / "manifest.json").write_text(json.dumps(
-        {"format_version": 1, "objects_dir": None, "gpis_config": scenes.generate_scene.settings()["gpis"]}))
+        {"format_version": 1, "objects_dir": None, "gpis_config": scenes.DEFAULT_SETTINGS.to_dict()["gpis"]}))
     return mesh
 
 
@@ -372,3 +372,22 @@ def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, 
     assert [s.index for s in planned[1]] == stored  # all of them by default
     with pytest.raises(DatasetError, match="--scenes"):
         dataset.run_generate(argparse.Namespace(replan_from=str(tmp_path / "source"), scenes=0, out="x"), None)
+
+
+def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path, monkeypatch):
+    """--max-samples-per-scene reaches the scene function (simulated and replanned) and its
+    recorded settings, so that a resumed run with another cap is refused; 0 is refused."""
+    from systems.scenes import ReplanScene, SceneGenerator
+    from vhgrasp import dataset as dataset_module
+    from vhgrasp.cli import main
+
+    seen = []
+    monkeypatch.setattr(dataset_module, "run_generate", lambda args, scene_fn: seen.append(scene_fn) or 0)
+    assert main(["generate", "--out", str(tmp_path / "a"), "--max-samples-per-scene", "37"]) == 0
+    assert main(["generate", "--replan-from", str(tmp_path / "src"), "--out", str(tmp_path / "b"),
+                 "--max-samples-per-scene", "41"]) == 0
+    simulated, replanned = seen
+    assert isinstance(simulated, SceneGenerator) and simulated.settings()["max_samples_per_scene"] == 37
+    assert isinstance(replanned, ReplanScene) and replanned.settings()["max_samples_per_scene"] == 41
+    monkeypatch.undo()
+    assert main(["generate", "--out", str(tmp_path / "c"), "--max-samples-per-scene", "0"]) == 2

@@ -74,22 +74,24 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_generate(args) -> int:
-    from systems.scenes import ReplanScene, generate_scene
+    from systems.scenes import ReplanScene, SceneGenerator, SceneSettings
     from vhgrasp.dataset import run_generate
+
+    settings = SceneSettings(max_samples_per_scene=args.max_samples_per_scene)
 
     if args.replan_from:
         if Path(args.replan_from).resolve() == Path(args.out).resolve():
             from vhgrasp.dataset import DatasetError
 
             raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
-        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), retouch=args.retouch,
+        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), settings, retouch=args.retouch,
                                               relabel=args.relabel))
     if args.retouch or args.relabel:
         from vhgrasp.dataset import DatasetError
 
         flag = "--retouch" if args.retouch else "--relabel"
         raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
-    return run_generate(args, generate_scene)
+    return run_generate(args, SceneGenerator(settings))
 
 
 def _cmd_train(args) -> int:

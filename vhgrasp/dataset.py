@@ -617,6 +617,10 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--relabel", action="store_true",
                         help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
                              "ground-truth labels (after a change to the labels alone)")
+    parser.add_argument("--max-samples-per-scene", type=int, default=200,
+                        help="label at most this many of a scene's filtered hypotheses, a random subset "
+                             "(default 200; a scene has 100-600 of them, and labels cost ~8 ms each against "
+                             "a scene's ~10 s)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
 
@@ -638,6 +642,8 @@ def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]
     """
     if args.scenes is not None and args.scenes < 1:
         raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
+    if getattr(args, "max_samples_per_scene", 1) < 1:
+        raise DatasetError(f"--max-samples-per-scene must be >= 1, got {args.max_samples_per_scene}")
     if getattr(args, "replan_from", None):
         source = read_dataset(args.replan_from)
         specs = source_scene_specs(source)[:args.scenes]  # None: all of them
