@@ -206,7 +206,8 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     parser = argparse.ArgumentParser()
     train_module.add_train_arguments(parser)
     args = parser.parse_args(["--data", str(datasets[0]), "--val", str(datasets[1]), "--epochs", "3",
-                              "--batch-size", "8", "--out", str(tmp_path), "--resume"])
+                              "--batch-size", "8", "--out", str(tmp_path), "--resume",
+                              "--ranking-weight", "0.5", "--ranking-margin", "0.3"])
     seen = {}
 
     def fake_train(data, out, config, **kwargs):
@@ -217,6 +218,7 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     monkeypatch.setattr(train_module, "train", fake_train)
     assert train_module.run_train(args) == 0
     assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
+    assert seen["config"].ranking_weight == 0.5 and seen["config"].ranking_margin == 0.3
     assert seen["val"] == datasets[1]
 
 
@@ -243,3 +245,48 @@ def test_training_can_start_from_a_checkpoints_weights(datasets, tmp_path):
     wider = FeatureConfig(**{**TINY_FEATURES.__dict__, "side": 0.25})
     with pytest.raises(FeatureConfigMismatchError, match="side"):
         train(train_dir, tmp_path / "wider", TrainConfig(**{**frozen.__dict__, "feature_config": wider}), **quiet)
+
+
+def test_the_ranking_loss_orders_pairs_within_a_scene_only():
+    from vhgrasp.train import within_scene_ranking_loss
+
+    targets = torch.tensor([0.9, 0.1, 0.9, 0.1])
+    scenes = torch.tensor([0, 0, 1, 1])
+    right = torch.tensor([5.0, -5.0, 5.0, -5.0])
+    wrong = torch.tensor([-5.0, 5.0, -5.0, 5.0])
+    assert float(within_scene_ranking_loss(right, targets, scenes, 0.2)) < 1e-3
+    assert float(within_scene_ranking_loss(wrong, targets, scenes, 0.2)) > 9.9
+    # Across scenes nothing is compared: scene 1 may score everything below scene 0.
+    across = torch.tensor([5.0, -5.0, -10.0, -20.0])
+    assert float(within_scene_ranking_loss(across, targets, scenes, 0.2)) < 1e-3
+    # Pairs closer than the margin are not ranked; the gradient exists even then.
+    close = torch.tensor([0.0, 1.0], requires_grad=True)
+    loss = within_scene_ranking_loss(close, torch.tensor([0.5, 0.4]), torch.tensor([0, 0]), 0.2)
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and close.grad is not None
+    # The gradient pushes the better sample up and the worse one down.
+    logits = torch.zeros(2, requires_grad=True)
+    within_scene_ranking_loss(logits, torch.tensor([1.0, 0.0]), torch.tensor([3, 3]), 0.2).backward()
+    assert logits.grad[0] < 0 < logits.grad[1]
+
+
+def test_within_scene_auc_ignores_the_order_across_scenes():
+    from vhgrasp.train import roc_auc, within_scene_auc
+
+    positive = np.array([1, 0, 1, 0, 1, 1], bool)
+    scenes = np.array([0, 0, 1, 1, 2, 2])  # scene 2 has one class only: left out
+    scores = np.array([0.9, 0.8, 0.2, 0.1, 0.0, 0.0])  # right within each scene, not pooled
+    assert within_scene_auc(positive, scores, scenes) == 1.0
+    assert roc_auc(positive, scores) < 1.0
+    assert np.isnan(within_scene_auc(positive[4:], scores[4:], scenes[4:]))
+
+
+def test_training_with_the_ranking_loss_records_it(datasets, tmp_path):
+    train_dir, val_dir = datasets
+    config = TrainConfig(epochs=1, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=32, cpu_threads=1,
+                         ranking_weight=1.0)
+    record = train(train_dir, tmp_path / "ranked", config, val=val_dir, progress=False,
+                   log=lambda _: None).history[-1]
+    assert record["train_ranking_loss"] > 0 and 0.0 <= record["val_scene_auc"] <= 1.0
+    with pytest.raises(ValueError, match="ranking_weight"):
+        TrainConfig(ranking_weight=-1.0)

@@ -30,11 +30,20 @@ ranking. The trainer therefore subtracts log(w) from the last layer's bias in
 every checkpoint it writes and evaluates, so the shipped network outputs
 calibrated P_G again (the calibration is measured, not assumed: ECE below).
 
+Ranking (``ranking_weight`` > 0): S7 takes the best-scored hypothesis of ONE scene, so what
+counts is the order within a scene, which the pooled loss and AUC reward only in part (the
+shipped model: pooled AUC 0.956 on the 1-touch evaluation observations, within a scene 0.897
+on average). The option adds RankNet's pairwise logistic loss over the pairs of a batch from
+the same scene whose P_G differ by more than ``ranking_margin``: softplus(z_worse - z_better),
+times the weight. The batches already hold several samples of each of a few scenes
+(``scenes_per_group``), so there are pairs in every batch.
+
 Metrics per epoch on the validation set (a fixed, seeded subset of at most
 ``max_val_samples``): BCE loss (unweighted, against P_G), ROC AUC of P_G for
 success (ground truth P_G >= 0.8), expected calibration error over
 ``calibration_bins`` equal-width bins (|mean predicted - mean true P_G|,
-weighted by bin counts) and the reliability table.
+weighted by bin counts), the reliability table, and the within-scene AUC (the mean over
+validation scenes with both classes of the AUC among that scene's samples).
 
 Output folder: ``last.pt`` (the resumable training state: weights, Adam state,
 epoch, RNG states, history; written atomically after every epoch),
@@ -172,6 +181,29 @@ def calibration(predicted: np.ndarray, true: np.ndarray, bins: int = 10) -> Cali
     ece = float((counts[filled] / predicted.size * np.abs(mean_predicted[filled] - mean_true[filled])).sum()) \
         if predicted.size else float("nan")
     return Calibration(edges, counts, mean_predicted, mean_true, ece)
+
+
+def within_scene_auc(positive: np.ndarray, scores: np.ndarray, scenes: np.ndarray) -> float:
+    """The mean over scenes of the ROC AUC among each scene's samples (scenes with one class
+    only are left out): how well the scores order the hypotheses S7 chooses among. NaN when
+    no scene has both classes."""
+    positive, scores, scenes = np.asarray(positive, bool), np.asarray(scores, float), np.asarray(scenes)
+    values = [roc_auc(positive[scenes == s], scores[scenes == s]) for s in np.unique(scenes)
+              if 0 < positive[scenes == s].sum() < (scenes == s).sum()]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def within_scene_ranking_loss(logits: torch.Tensor, targets: torch.Tensor, scenes: torch.Tensor,
+                              margin: float) -> torch.Tensor:
+    """RankNet's pairwise logistic loss over the pairs of one scene whose targets differ by more
+    than `margin`: the mean of softplus(z_worse - z_better); 0 (with a gradient) when no pair
+    qualifies. Pairs from different scenes are ignored: S7 never compares them."""
+    better = (targets[:, None] - targets[None, :]) > margin
+    pairs = better & (scenes[:, None] == scenes[None, :])
+    if not bool(pairs.any()):
+        return logits.sum() * 0.0
+    difference = logits[:, None] - logits[None, :]
+    return torch.nn.functional.softplus(-difference[pairs]).mean()
 
 
 def bce_with_soft_targets(logits: np.ndarray, targets: np.ndarray) -> float:
@@ -470,6 +502,10 @@ class TrainConfig:
             processes 1 is faster than 2 (measured here with a data generator on both
             cores: 39 against 20 samples/s), on an idle 2-core machine 2 is.
         log_every: batches between progress-bar loss updates.
+        ranking_weight: weight of the within-scene pairwise ranking loss added to the BCE
+            (see the module docstring); 0: BCE alone.
+        ranking_margin: the P_G difference above which a pair of one scene's samples is
+            ranked.
         init_from: a scorer checkpoint (`vhgrasp.scorer` format, e.g. a shipped `scorer.pt`) whose
             weights start the run instead of random ones: fine-tuning on new data. Its
             feature settings and network shape must be this run's; the optimiser and the
@@ -494,6 +530,8 @@ class TrainConfig:
     cpu_threads: int = 2
     log_every: int = 10
     init_from: str | None = None
+    ranking_weight: float = 0.0
+    ranking_margin: float = 0.2
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
@@ -502,6 +540,9 @@ class TrainConfig:
             raise ValueError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not (self.ranking_weight >= 0 and 0 <= self.ranking_margin < 1):
+            raise ValueError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
+                             f"{self.ranking_weight} and {self.ranking_margin}")
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
 
@@ -532,6 +573,8 @@ class EpochMetrics:
     seconds: float
     train_samples_per_second: float
     calibration: dict
+    val_scene_auc: float = float("nan")
+    train_ranking_loss: float = 0.0
 
 
 @dataclass
@@ -660,7 +703,7 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             raise TrainingDataError(f"{state_path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION}")
         # Where and how long it runs may change on resume; what it learns may not.
         free = ("epochs", "device", "cpu_threads")
-        saved = {k: v for k, v in state["train_config"].items() if k not in free}
+        saved = {k: v for k, v in {**TrainConfig().to_dict(), **state["train_config"]}.items() if k not in free}
         mine = {k: v for k, v in config.to_dict().items() if k not in free}
         if saved != mine:
             diff = {k: (saved.get(k), mine.get(k)) for k in set(saved) | set(mine) if saved.get(k) != mine.get(k)}
@@ -700,7 +743,7 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
         pos_weight = torch.tensor(weight, device=device)
         loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
         model.train()
-        total, count = 0.0, 0
+        total, ranking_total, count = 0.0, 0.0, 0
         expected = min(train_table.num_samples, config.max_train_samples or train_table.num_samples)
         bar = tqdm(total=expected, desc=f"epoch {epoch + 1}/{config.epochs}", unit="sample",
                    disable=not progress, leave=False)
@@ -712,11 +755,18 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             codes_t = torch.from_numpy(codes).to(device)
             target = torch.from_numpy(train_table.sample_label[batch].astype(np.float32)).to(device)
             optimizer.zero_grad(set_to_none=True)
-            loss = loss_fn(model(grids_t, codes_t), target)
+            logits = model(grids_t, codes_t)
+            bce = loss_fn(logits, target)
+            loss = bce
+            if config.ranking_weight > 0:
+                scenes_t = torch.from_numpy(train_table.sample_scene[batch].astype(np.int64)).to(device)
+                ranking = within_scene_ranking_loss(logits, target, scenes_t, config.ranking_margin)
+                loss = bce + config.ranking_weight * ranking
+                ranking_total += float(ranking.detach()) * len(batch)
             loss.backward()
             optimizer.step()
             compute_time += time.perf_counter() - tick
-            total += float(loss.detach()) * len(batch)
+            total += float(bce.detach()) * len(batch)
             count += len(batch)
             bar.update(len(batch))
             if step % config.log_every == 0:
@@ -734,15 +784,18 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             epoch=epoch, train_loss=total / max(count, 1), train_samples=count,
             val_loss=bce_with_soft_targets(logits, labels), val_auc=roc_auc(labels >= SUCCESS_THRESHOLD, logits),
             val_ece=reliability.ece, val_samples=len(val_samples), seconds=time.perf_counter() - started,
-            train_samples_per_second=count / max(train_seconds, 1e-9), calibration=reliability.as_dict())
+            train_samples_per_second=count / max(train_seconds, 1e-9), calibration=reliability.as_dict(),
+            val_scene_auc=within_scene_auc(labels >= SUCCESS_THRESHOLD, logits, val_table.sample_scene[val_samples]),
+            train_ranking_loss=ranking_total / max(count, 1))
         record = dataclasses.asdict(metrics)
         record["train_data"] = train_table.describe()
         record["val_data"] = val_table.describe()
         record["compute_seconds"] = compute_time
         history.append(record)
-        log(f"epoch {epoch + 1}/{config.epochs}: train loss {metrics.train_loss:.4f} ({count} samples, "
+        ranked = f" + ranking {metrics.train_ranking_loss:.4f}" if config.ranking_weight > 0 else ""
+        log(f"epoch {epoch + 1}/{config.epochs}: train loss {metrics.train_loss:.4f}{ranked} ({count} samples, "
             f"{metrics.train_samples_per_second:.1f}/s), val loss {metrics.val_loss:.4f}, "
-            f"AUC {metrics.val_auc:.3f}, ECE {metrics.val_ece:.3f} ({len(val_samples)} samples), "
+            f"AUC {metrics.val_auc:.3f} (within scenes {metrics.val_scene_auc:.3f}), ECE {metrics.val_ece:.3f} ({len(val_samples)} samples), "
             f"{metrics.seconds:.0f} s")
 
         if metrics.val_loss < best_loss:
@@ -824,6 +877,9 @@ def plot_learning_curves(history: list[dict], path: Path) -> None:
     ax_loss.set_ylabel("loss")
     ax_loss.legend()
     ax_auc.plot(epochs, [h["val_auc"] for h in history], "o-", color="tab:green", label="AUC")
+    if any("val_scene_auc" in h for h in history):
+        ax_auc.plot(epochs, [h.get("val_scene_auc", float("nan")) for h in history], "^-", color="tab:olive",
+                    label="AUC within scenes")
     ax_auc.plot(epochs, [h["val_ece"] for h in history], "s-", color="tab:red", label="ECE")
     ax_auc.set_xlabel("epoch")
     ax_auc.set_ylim(0, 1)
@@ -878,6 +934,10 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-train-samples", type=int, default=None, help="per epoch (default: all)")
     parser.add_argument("--max-val-samples", type=int, default=defaults.max_val_samples)
     parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
+    parser.add_argument("--ranking-weight", type=float, default=defaults.ranking_weight,
+                        help="add the within-scene pairwise ranking loss with this weight (default 0: BCE only)")
+    parser.add_argument("--ranking-margin", type=float, default=defaults.ranking_margin,
+                        help="P_G difference above which two samples of one scene are ranked")
     parser.add_argument("--device", choices=("cuda", "cpu"), default=None, help="default: CUDA when present")
     parser.add_argument("--cpu-threads", type=int, default=defaults.cpu_threads,
                         help="torch threads on the CPU (1 is faster when other jobs share the cores)")
@@ -892,7 +952,8 @@ def run_train(args: argparse.Namespace) -> int:
                          dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
                          max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
                          device=args.device, cpu_threads=args.cpu_threads,
-                         init_from=str(args.init) if args.init else None)
+                         init_from=str(args.init) if args.init else None,
+                         ranking_weight=args.ranking_weight, ranking_margin=args.ranking_margin)
     result = train(args.data, args.out, config, val=args.val, resume=args.resume,
                    progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
     best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
