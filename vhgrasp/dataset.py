@@ -405,6 +405,22 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, unit="scene", desc="generate", disable=not enabled, smoothing=0.05)
 
 
+def exit_with_parent(parent_pid: int, poll_seconds: float = 1.0, exit_code: int = 3) -> None:
+    """Make this process exit when `parent_pid` is no longer its parent (a worker initializer).
+
+    A `vhgrasp generate` killed by a signal gets no chance to shut its pool down, and spawned
+    workers would go on with the shards already queued for them, minutes of both cores each
+    (seen here: two orphans ran for 30 min). A daemon thread notices the re-parenting."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_seconds)
+        os._exit(exit_code)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
     import concurrent.futures
     import multiprocessing
@@ -415,7 +431,8 @@ def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
     # on what a worker has cached. (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
     batch = workers * WORKER_SHARDS
     for first in range(0, len(pending), batch):
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                                    initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending[first:first + batch]}
             try:
                 for future in concurrent.futures.as_completed(futures):
