@@ -188,8 +188,8 @@ def within_scene_auc(positive: np.ndarray, scores: np.ndarray, scenes: np.ndarra
     only are left out): how well the scores order the hypotheses S7 chooses among. NaN when
     no scene has both classes."""
     positive, scores, scenes = np.asarray(positive, bool), np.asarray(scores, float), np.asarray(scenes)
-    values = [roc_auc(positive[scenes == s], scores[scenes == s]) for s in np.unique(scenes)
-              if 0 < positive[scenes == s].sum() < (scenes == s).sum()]
+    per_scene = [roc_auc(positive[mask], scores[mask]) for mask in (scenes == s for s in np.unique(scenes))]
+    values = [value for value in per_scene if not np.isnan(value)]  # roc_auc: NaN for one class
     return float(np.mean(values)) if values else float("nan")
 
 
