@@ -16,6 +16,7 @@ from vhgrasp.scorer import (
     FeatureConfigMismatchError,
     GraspScorer,
     ScorerConfig,
+    average_checkpoints,
     load_checkpoint,
     save_checkpoint,
     score,
@@ -243,3 +244,44 @@ def test_checkpoint_for_another_grasp_frame_is_refused_with_both_frames_named(sa
     torch.save(payload, other)
     with pytest.raises(CheckpointError, match="unrecorded"):
         load_checkpoint(other)
+
+
+def _saved_network(path, seed, features=SMALL_FEATURES, extra=None, **config):
+    torch.manual_seed(seed)
+    model = GraspScorer(ScorerConfig.for_features(features, **config))
+    return save_checkpoint(path, model, features, extra=extra), model
+
+
+def test_averaged_checkpoint_holds_the_mean_weights_and_names_its_members(tmp_path):
+    gpis = {"kernel": "thin_plate", "length_scale": 0.6}
+    a_path, a = _saved_network(tmp_path / "a.pt", 1, extra={"epoch": 3, "gpis_config": gpis})
+    b_path, b = _saved_network(tmp_path / "b.pt", 2, extra={"epoch": 5, "gpis_config": gpis}, dropout=0.2)
+    c_path, c = _saved_network(tmp_path / "c.pt", 3)  # no GPIS settings recorded: accepted
+    out = average_checkpoints([a_path, b_path, c_path], tmp_path / "soup" / "averaged.pt")
+    averaged, features, meta = load_checkpoint(out, expected_feature_config=SMALL_FEATURES)
+    for key, value in averaged.state_dict().items():
+        expected = (a.state_dict()[key] + b.state_dict()[key] + c.state_dict()[key]) / 3
+        assert torch.allclose(value, expected, atol=1e-7), key
+    assert not torch.allclose(averaged.state_dict()["fusion.1.weight"], a.state_dict()["fusion.1.weight"])
+    assert [m["path"] for m in meta["extra"]["averaged_from"]] == [str(a_path), str(b_path), str(c_path)]
+    assert [m["epoch"] for m in meta["extra"]["averaged_from"]] == [3, 5, None]
+    assert meta["extra"]["gpis_config"] == gpis  # what the evaluation reconstructs with
+
+
+def test_averaging_refuses_checkpoints_that_do_not_share_features_layers_or_data(tmp_path):
+    a_path, _ = _saved_network(tmp_path / "a.pt", 1, extra={"gpis_config": {"length_scale": 0.6}})
+    with pytest.raises(CheckpointError, match="at least two"):
+        average_checkpoints([a_path], tmp_path / "out.pt")
+    other_features = FeatureConfig(grid_size=16, side=0.25)
+    wide_path, _ = _saved_network(tmp_path / "wide.pt", 2, features=other_features)
+    with pytest.raises(FeatureConfigMismatchError, match="side: 0.3 vs 0.25"):
+        average_checkpoints([a_path, wide_path], tmp_path / "out.pt")
+    big_path, _ = _saved_network(tmp_path / "big.pt", 3, fusion_hidden=64)
+    with pytest.raises(CheckpointError, match="other layer sizes"):
+        average_checkpoints([a_path, big_path], tmp_path / "out.pt")
+    gpis_path, _ = _saved_network(tmp_path / "gpis.pt", 4, extra={"gpis_config": {"length_scale": 0.3}})
+    with pytest.raises(CheckpointError, match="other GPIS settings"):
+        average_checkpoints([a_path, gpis_path], tmp_path / "out.pt")
+    with pytest.raises(CheckpointNotFoundError):
+        average_checkpoints([a_path, tmp_path / "missing.pt"], tmp_path / "out.pt")
+    assert not (tmp_path / "out.pt").exists()

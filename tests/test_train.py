@@ -198,6 +198,34 @@ def test_resume_refuses_other_settings_and_missing_state(datasets, tmp_path):
         train(train_dir, tmp_path / "r", other, val=val_dir, resume=True, progress=False, log=lambda _: None)
 
 
+def test_kept_epochs_are_the_weights_of_each_epoch_and_average_into_one_scorer(datasets, tmp_path):
+    """--keep-epochs writes every epoch's checkpoint (the last is last.pt's weights); `vhgrasp
+    average` of them holds the mean weights; without the flag only best.pt is written."""
+    from vhgrasp.cli import main as cli_main
+    from vhgrasp.train import epoch_checkpoint_path
+
+    train_dir, val_dir = datasets
+    quiet = dict(val=val_dir, progress=False, log=lambda _: None)
+    config = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=16, cpu_threads=1,
+                         class_weighting="none", keep_epochs=True)
+    result = train(train_dir, tmp_path / "run", config, **quiet)
+    kept = [epoch_checkpoint_path(tmp_path / "run", e) for e in range(2)]
+    assert [p.name for p in kept] == ["epoch_001.pt", "epoch_002.pt"] and all(p.is_file() for p in kept)
+    models = [load_checkpoint(p)[0].state_dict() for p in kept]
+    last = torch.load(result.last_state, weights_only=True)["model"]
+    for key in last:  # no class weighting: the kept checkpoint is the trained network itself
+        assert torch.equal(models[1][key], last[key]), key
+    assert not all(torch.equal(models[0][k], models[1][k]) for k in last)
+    averaged_path = tmp_path / "averaged.pt"
+    assert cli_main(["average", *map(str, kept), "--out", str(averaged_path)]) == 0
+    averaged, feature_config, meta = load_checkpoint(averaged_path, expected_feature_config=TINY_FEATURES)
+    for key, value in averaged.state_dict().items():
+        assert torch.allclose(value, (models[0][key] + models[1][key]) / 2), key
+    assert [m["epoch"] for m in meta["extra"]["averaged_from"]] == [1, 2]
+    plain = train(train_dir, tmp_path / "plain", TrainConfig(**{**config.__dict__, "keep_epochs": False}), **quiet)
+    assert not list(plain.out_dir.glob("epoch_*.pt"))
+
+
 def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     import argparse
 
@@ -207,7 +235,7 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     train_module.add_train_arguments(parser)
     args = parser.parse_args(["--data", str(datasets[0]), "--val", str(datasets[1]), "--epochs", "3",
                               "--batch-size", "8", "--out", str(tmp_path), "--resume",
-                              "--ranking-weight", "0.5", "--ranking-margin", "0.3"])
+                              "--ranking-weight", "0.5", "--ranking-margin", "0.3", "--keep-epochs"])
     seen = {}
 
     def fake_train(data, out, config, **kwargs):
@@ -219,6 +247,7 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     assert train_module.run_train(args) == 0
     assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
     assert seen["config"].ranking_weight == 0.5 and seen["config"].ranking_margin == 0.3
+    assert seen["config"].keep_epochs is True
     assert seen["val"] == datasets[1]
 
 

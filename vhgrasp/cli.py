@@ -5,7 +5,8 @@
     vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|baseline --seed S --replay out.html
     vhgrasp demo                 (run, default object, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
-    vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume]
+    vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
+    vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
     vhgrasp objects [--objects DIR]
 
@@ -100,6 +101,16 @@ def _cmd_train(args) -> int:
     return run_train(args)
 
 
+def _cmd_average(args) -> int:
+    from vhgrasp.scorer import average_checkpoints, load_checkpoint
+
+    path = average_checkpoints(args.checkpoints, args.out)
+    _, _, meta = load_checkpoint(path)
+    epochs = ", ".join(f"{m['path']} (epoch {m['epoch']})" for m in meta["extra"]["averaged_from"])
+    print(f"wrote {path}: the mean of the weights of {epochs}")
+    return 0
+
+
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate
 
@@ -171,6 +182,11 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="train the grasp scorer on generated data")
     add_train_arguments(train)
     train.set_defaults(run=_cmd_train)
+    average = commands.add_parser("average", help="a scorer whose weights are the mean of several checkpoints' "
+                                  "(epochs of one run, or a model and its fine-tuned epochs)")
+    average.add_argument("checkpoints", nargs="+", type=Path, help="scorer checkpoints (at least two)")
+    average.add_argument("--out", type=Path, required=True, help="the averaged checkpoint")
+    average.set_defaults(run=_cmd_average)
     evaluate = commands.add_parser("evaluate", help="the paper's evaluation: DNN against the baseline")
     add_evaluate_arguments(evaluate)
     evaluate.add_argument("--mode", choices=("fc", "lift"), default="fc",

@@ -387,3 +387,60 @@ def load_checkpoint(
     meta["scorer_config"] = scorer_config
     meta["format_version"] = version
     return model, feature_config, meta
+
+
+def average_checkpoints(paths: list[str | os.PathLike], out: str | os.PathLike) -> Path:
+    """One checkpoint whose weights are the mean of the given checkpoints' weights.
+
+    Averaging the weights of several epochs of one run (or of a model and its fine-tuned
+    epochs: networks that share their starting point, so their weights lie in one basin)
+    gives a network that scores like the ensemble of its members at the cost of one
+    (stochastic weight averaging, Izmailov et al. 2018; "model soups", Wortsman et al. 2022).
+    Averaging unrelated networks (trained from other random weights) does not work and is
+    not detected here.
+
+    The members must share the feature settings, the network's layer sizes, the grasp
+    frame (`load_checkpoint` checks it) and, where recorded, the GPIS settings of their
+    training data (`extra["gpis_config"]`, which the evaluation reconstructs with); else
+    CheckpointError / FeatureConfigMismatchError names what differs. The output records
+    its members (path, epoch, metrics) under `extra["averaged_from"]`.
+    """
+    paths = [Path(p) for p in paths]
+    if len(paths) < 2:
+        raise CheckpointError(f"averaging needs at least two checkpoints, got {len(paths)}")
+    loaded = [load_checkpoint(p) for p in paths]
+    first_model, first_features, first_meta = loaded[0]
+    def layers(config: ScorerConfig) -> ScorerConfig:  # dropout and learning rate are training's, not shape
+        return dataclasses.replace(config, dropout=first_model.config.dropout,
+                                   learning_rate=first_model.config.learning_rate)
+
+    shape = first_model.config
+    gpis_configs = {}
+    for path, (model, features, meta) in zip(paths, loaded):
+        if features != first_features:
+            listed = "; ".join(f"{k}: {a!r} vs {b!r}" for k, (a, b) in first_features.differences(features).items())
+            raise FeatureConfigMismatchError(f"{paths[0]} and {path} were trained with other feature settings "
+                                             f"({listed}); average checkpoints of one feature setting only")
+        if layers(model.config) != shape:
+            raise CheckpointError(f"{paths[0]} and {path} have other layer sizes ({first_model.config} vs "
+                                  f"{model.config}); their weights cannot be averaged")
+        recorded = meta.get("extra", {}).get("gpis_config")
+        if recorded is not None:
+            gpis_configs[str(path)] = recorded
+    if len({repr(sorted(c.items())) for c in gpis_configs.values()}) > 1:
+        names = ", ".join(gpis_configs)
+        raise CheckpointError(f"the checkpoints were trained on data with other GPIS settings ({names}); "
+                              "average checkpoints trained on one kind of data")
+    states = [model.state_dict() for model, _, _ in loaded]
+    averaged = GraspScorer(first_model.config)
+    averaged.load_state_dict({key: torch.stack([state[key].float() for state in states]).mean(0).to(value.dtype)
+                              for key, value in states[0].items()})
+    members = []
+    for path, (_, _, meta) in zip(paths, loaded):
+        extra = meta.get("extra", {})
+        members.append({"path": str(path), "epoch": extra.get("epoch"), "metrics": extra.get("metrics"),
+                        "train_data": (extra.get("train_data") or {}).get("folder")})
+    extra = {"averaged_from": members}
+    if gpis_configs:
+        extra["gpis_config"] = next(iter(gpis_configs.values()))
+    return save_checkpoint(out, averaged, first_features, extra=extra)

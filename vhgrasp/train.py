@@ -49,7 +49,9 @@ Output folder: ``last.pt`` (the resumable training state: weights, Adam state,
 epoch, RNG states, history; written atomically after every epoch),
 ``best.pt`` (the checkpoint format of ``vhgrasp.scorer`` of the epoch with the
 lowest validation loss, carrying the data description and metrics),
-``history.json``, ``learning_curves.png`` and ``calibration.png``.
+``history.json``, ``learning_curves.png`` and ``calibration.png``; with
+``--keep-epochs`` also ``epoch_NNN.pt`` (every epoch's checkpoint, e.g. for
+``vhgrasp average``, which averages their weights).
 ``--resume`` continues from ``last.pt`` at the next epoch with the saved
 state; an interrupted epoch is redone from its start.
 """
@@ -510,6 +512,8 @@ class TrainConfig:
             weights start the run instead of random ones: fine-tuning on new data. Its
             feature settings and network shape must be this run's; the optimiser and the
             epoch count start afresh. None: random initial weights.
+        keep_epochs: also write every epoch's checkpoint as epoch_NNN.pt (1-based), not only
+            the best one.
     """
 
     epochs: int = 10
@@ -532,6 +536,7 @@ class TrainConfig:
     init_from: str | None = None
     ranking_weight: float = 0.0
     ranking_margin: float = 0.2
+    keep_epochs: bool = False
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
@@ -702,7 +707,7 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
         if state.get("format") != TRAIN_STATE_FORMAT or state.get("version") != TRAIN_STATE_VERSION:
             raise TrainingDataError(f"{state_path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION}")
         # Where and how long it runs may change on resume; what it learns may not.
-        free = ("epochs", "device", "cpu_threads")
+        free = ("epochs", "device", "cpu_threads", "keep_epochs")
         saved = {k: v for k, v in {**TrainConfig().to_dict(), **state["train_config"]}.items() if k not in free}
         mine = {k: v for k, v in config.to_dict().items() if k not in free}
         if saved != mine:
@@ -798,10 +803,13 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             f"AUC {metrics.val_auc:.3f} (within scenes {metrics.val_scene_auc:.3f}), ECE {metrics.val_ece:.3f} ({len(val_samples)} samples), "
             f"{metrics.seconds:.0f} s")
 
+        extra = _checkpoint_extra(record, config, weight, train_table, val_table, device)
+        if config.keep_epochs:
+            save_checkpoint(epoch_checkpoint_path(out, epoch), _calibrated_copy(model, shift), config.feature_config,
+                            extra=extra)
         if metrics.val_loss < best_loss:
             best_loss, best_epoch = metrics.val_loss, epoch
-            save_checkpoint(best_path, _calibrated_copy(model, shift), config.feature_config,
-                            extra=_checkpoint_extra(record, config, weight, train_table, val_table, device))
+            save_checkpoint(best_path, _calibrated_copy(model, shift), config.feature_config, extra=extra)
         state = {
             "format": TRAIN_STATE_FORMAT, "version": TRAIN_STATE_VERSION, "epoch": epoch,
             "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
@@ -819,6 +827,11 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
         raise TrainingDataError(f"{out}: no epoch was run (epochs={config.epochs}, already done?)")
     return TrainResult(out_dir=out, history=history, best_epoch=best_epoch, best_checkpoint=best_path,
                        last_state=state_path)
+
+
+def epoch_checkpoint_path(out_dir: str | os.PathLike, epoch: int) -> Path:
+    """Where `keep_epochs` writes the checkpoint of `epoch` (0-based; the name is 1-based)."""
+    return Path(out_dir) / f"epoch_{epoch + 1:03d}.pt"
 
 
 def _load_initial_weights(model: GraspScorer, config: TrainConfig) -> None:
@@ -943,6 +956,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
                         help="torch threads on the CPU (1 is faster when other jobs share the cores)")
     parser.add_argument("--allow-object-overlap", action="store_true",
                         help="accept objects present in both --data and --val")
+    parser.add_argument("--keep-epochs", action="store_true",
+                        help="also write every epoch's checkpoint (OUT/epoch_NNN.pt), e.g. for `vhgrasp average`")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -953,7 +968,8 @@ def run_train(args: argparse.Namespace) -> int:
                          max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
                          device=args.device, cpu_threads=args.cpu_threads,
                          init_from=str(args.init) if args.init else None,
-                         ranking_weight=args.ranking_weight, ranking_margin=args.ranking_margin)
+                         ranking_weight=args.ranking_weight, ranking_margin=args.ranking_margin,
+                         keep_epochs=args.keep_epochs)
     result = train(args.data, args.out, config, val=args.val, resume=args.resume,
                    progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
     best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
