@@ -392,12 +392,12 @@ def load_checkpoint(
 def average_checkpoints(paths: list[str | os.PathLike], out: str | os.PathLike) -> Path:
     """One checkpoint whose weights are the mean of the given checkpoints' weights.
 
-    Averaging the weights of several epochs of one run (or of a model and its fine-tuned
-    epochs: networks that share their starting point, so their weights lie in one basin)
-    gives a network that scores like the ensemble of its members at the cost of one
-    (stochastic weight averaging, Izmailov et al. 2018; "model soups", Wortsman et al. 2022).
-    Averaging unrelated networks (trained from other random weights) does not work and is
-    not detected here.
+    Why: the epochs of one run (or a model and the epochs of its fine-tuning: networks from
+    one starting point, whose weights lie in one basin) each rank a scene's best candidates a
+    little differently, and S7's choice turns on those few hundredths; their mean weights
+    smooth that out at the cost of one network (stochastic weight averaging, Izmailov et al.
+    2018; "model soups", Wortsman et al. 2022). Averaging unrelated networks (trained from
+    other random weights) does not work and is not detected here.
 
     The members must share the feature settings, the network's layer sizes, the grasp
     frame (`load_checkpoint` checks it) and, where recorded, the GPIS settings of their
