@@ -23,7 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
-from systems.scoring import SCORE_KEY
+from systems.scoring import ESTIMATE_KEY, SCORE_KEY
 from systems.station import StationConfig
 from vhgrasp.evaluate import (
     EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, pose_text, summarise,
@@ -48,6 +48,7 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
     if selected is not None:
         row.selected_planner, row.selected_pose = selected.planner, pose_text(selected.X_WG)
         row.selected_score = float(selected.metadata.get(SCORE_KEY, float("nan")))
+        row.estimate_p_g = float(selected.metadata.get(ESTIMATE_KEY, float("nan")))
         if result.truth_at_selection is not None:
             row.p_g, row.free_share = static_ground_truth(selected.X_WG, result.truth_at_selection, seed, touches,
                                                           config)

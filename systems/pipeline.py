@@ -39,9 +39,9 @@ from systems.perception import PerceptionSystem
 from systems.planning import PlanningConfig, PlanningSystem
 from systems.reconstruct import perception_params_for
 from systems.replay import ReplayRecorder, make_meshcat
-from systems.scoring import DEFAULT_CHECKPOINT, SCORE_KEY, ScoringSystem
+from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_obstacles
-from vhgrasp.evaluate import select_best
+from vhgrasp.selection import select_best
 from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
@@ -65,7 +65,9 @@ class PipelineConfig:
     Args:
         station: the world (object, table, robot).
         touches: number of exploration touches (S2), 0..5.
-        scorer: "dnn" (the learned scorer) or "baseline" (the planner's wrench-space score).
+        scorer: "dnn" (the learned scorer), "dnn+check" (the learned scorer, its best few
+            checked on the estimate before S7: `vhgrasp.selection`) or "baseline" (the
+            planner's wrench-space score).
         checkpoint: the DNN's checkpoint (None: the shipped models/scorer/scorer.pt).
         settle_time: simulated time before the camera looks (s).
         timeout: simulated time after which the run is ended (s).
@@ -278,7 +280,7 @@ class PipelineSequencer(LeafSystem):
             return
         # S7: the best-scored grasp that the controller can execute (its pre-grasp reachable
         # and a collision-free way there), trying at most `select_top_k` in score order.
-        values = np.array([h.metadata[SCORE_KEY] for h in scored])
+        values = np.array([h.metadata[SELECTION_KEY] for h in scored])
         best, checked = select_best(values, lambda i: self._can_execute(GraspTask(scored[i].X_WG)),
                                     top_k=self.config.select_top_k)
         state.report.stages[-1].wall = time.perf_counter() - start
@@ -318,8 +320,11 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
         params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
     fusion = builder.AddSystem(FusionSystem(config.gpis))
     planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot))
-    scoring = builder.AddSystem(ScoringSystem(scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT))
     controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
+    # dnn+check compares the best grasps the controller can execute: S7 can choose only those.
+    scoring = builder.AddSystem(ScoringSystem(
+        scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
+        eligible=lambda X_WG: controller.can_execute(GraspTask(X_WG)), max_examined=config.select_top_k))
     sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, controller.can_execute))
 
     s = station.diagram
@@ -332,6 +337,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder.Connect(fusion.GetOutputPort("gpis"), planning.GetInputPort("gpis"))
     builder.Connect(fusion.GetOutputPort("gpis"), scoring.GetInputPort("gpis"))
     builder.Connect(planning.GetOutputPort("hypotheses"), scoring.GetInputPort("hypotheses"))
+    builder.Connect(planning.GetOutputPort("estimate_mesh"), scoring.GetInputPort("estimate_mesh"))
     builder.Connect(scoring.GetOutputPort("scored_hypotheses"), sequencer.GetInputPort("scored_hypotheses"))
     builder.Connect(sequencer.GetOutputPort("controller.tasks"), controller.GetInputPort("controller.tasks"))
     builder.Connect(controller.GetOutputPort("controller.report"), sequencer.GetInputPort("controller.report"))

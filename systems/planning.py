@@ -5,11 +5,13 @@ Ports:
     output hypotheses     (abstract list of vhgrasp.planners.GraspHypothesis: those that
                            pass the filter, input order, `score` = the baseline score)
     output filter_report  (abstract vhgrasp.filtering.FilterReport: how many each rule removed)
+    output estimate_mesh  (abstract trimesh.Trimesh: the GPIS 0-level mesh the grasps were
+                           planned and scored on; S7's estimate check closes the hand on it)
 
 A thin adapter of `plan_scored_grasps`: the GPIS 0-level mesh
 (`Gpis.surface_mesh`), both planners (`plan_grasps`), the S5 filter
 (`filter_hypotheses`: table top z = 0, from above, reachable by the arm) and the
-baseline (`vhgrasp.baseline.score_with_baseline` on the same mesh). Both outputs
+baseline (`vhgrasp.baseline.score_with_baseline` on the same mesh). The outputs
 come from one cache entry, computed once per GPIS value; errors (an empty GPIS
 inside, an open mesh) propagate. An all-filtered scene gives an empty list and
 the report, not an error.
@@ -59,12 +61,19 @@ def plan_scored_grasps(gpis: Gpis, config: PlanningConfig = PlanningConfig(),
                        reachability: ReachabilityMap | ArmKinematics | None = None
                        ) -> tuple[list[GraspHypothesis], FilterReport]:
     """S4, S5 and the baseline on one GPIS: (kept hypotheses with `score`, filter report)."""
+    kept, report, _ = _plan_on_gpis(gpis, config, reachability)
+    return kept, report
+
+
+def _plan_on_gpis(gpis: Gpis, config: PlanningConfig, reachability) -> tuple[list[GraspHypothesis], FilterReport,
+                                                                              "trimesh.Trimesh"]:
+    """`plan_scored_grasps` and the GPIS 0-level mesh it planned on."""
     if not isinstance(gpis, Gpis):
         raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
     mesh = gpis.surface_mesh(config.mesh_resolution)
     hypotheses = plan_grasps(mesh, config.surface, config.skeleton, seed=config.seed)
     kept, report = filter_hypotheses(hypotheses, config.filter, reachability=reachability)
-    return score_with_baseline(kept, mesh, config.baseline), report
+    return score_with_baseline(kept, mesh, config.baseline), report, mesh
 
 
 class PlanningSystem(LeafSystem):
@@ -99,6 +108,8 @@ class PlanningSystem(LeafSystem):
                                        lambda context, output: output.set_value(self._plan.Eval(context)[0]))
         self.DeclareAbstractOutputPort("filter_report", lambda: AbstractValue.Make(FilterReport()),
                                        lambda context, output: output.set_value(self._plan.Eval(context)[1]))
+        self.DeclareAbstractOutputPort("estimate_mesh", lambda: AbstractValue.Make(object()),
+                                       lambda context, output: output.set_value(self._plan.Eval(context)[2]))
 
     def reachability(self) -> ReachabilityMap | ArmKinematics | None:
         """What answers the filter's reachability rule (built on first use; None for mode "none")."""
@@ -113,4 +124,4 @@ class PlanningSystem(LeafSystem):
 
     def _calc_plan(self, context, value) -> None:
         gpis = self._gpis_port.Eval(context)
-        value.set_value(plan_scored_grasps(gpis, self._config, self.reachability()))
+        value.set_value(_plan_on_gpis(gpis, self._config, self.reachability()))

@@ -4,15 +4,21 @@ Ports:
     input  gpis               (abstract vhgrasp.gpis.Gpis, world frame)
     input  hypotheses         (abstract list of vhgrasp.planners.GraspHypothesis, e.g. the
                                PlanningSystem's S5 survivors)
+    input  estimate_mesh      (abstract trimesh.Trimesh, the PlanningSystem's GPIS 0-level
+                               mesh; needed by "dnn+check" only, may stay unconnected otherwise)
     output scored_hypotheses  (abstract list of GraspHypothesis: copies of the inputs, in input
-                               order, with metadata["p_g"] = the scorer's value)
-    output selected_grasp     (abstract GraspHypothesis of the highest value, or None for an
-                               empty list)
+                               order, with metadata["p_g"] = the scorer's value and
+                               metadata["selection_value"] = what S7 orders by)
+    output selected_grasp     (abstract GraspHypothesis of the highest selection value, or
+                               None for an empty list)
 
 Scorers:
     "dnn"       the network of a checkpoint (default models/scorer/scorer.pt) on the
                 grasp-aligned features of the GPIS (`vhgrasp.evaluate.DnnScorer`);
                 metadata["p_g"] is its predicted P_G.
+    "dnn+check" the network's P_G, and S7 of `vhgrasp.selection`: its best `EstimateCheck.top_k`
+                are closed on the estimate under pose perturbations and ordered by P_G x
+                that P_G on the estimate (metadata["estimate_p_g"]; NaN for the others).
     "baseline"  the hypotheses' own `score` (the PlanningSystem fills it with the baseline
                 wrench-space score on the GPIS mesh); metadata["p_g"] is that score (not a
                 probability); a hypothesis without a score ranks last.
@@ -26,43 +32,62 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from vhgrasp.evaluate import DEFAULT_CHECKPOINT, DnnScorer, select_best
+from vhgrasp.evaluate import DEFAULT_CHECKPOINT, DNN_CHECKED, DnnScorer
 from vhgrasp.gpis import Gpis
-from vhgrasp.planners import GraspHypothesis
+from vhgrasp.planners import GraspHypothesis, stack_poses
+from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
-__all__ = ["ScoringSystem", "score_and_select"]
+__all__ = ["ScoringSystem", "score_and_select", "SCORERS"]
 
 SCORE_KEY = "p_g"
+SELECTION_KEY = "selection_value"
+ESTIMATE_KEY = "estimate_p_g"
+SCORERS = ("dnn", DNN_CHECKED, "baseline")
 
 
-def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None
-                     ) -> tuple[list[GraspHypothesis], GraspHypothesis | None]:
-    """Score `hypotheses` (copies, metadata["p_g"]) and pick the best; (scored, best or None)."""
+def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None, estimate=None,
+                     check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
+                     max_examined: int | None = None) -> tuple[list[GraspHypothesis], GraspHypothesis | None]:
+    """Score `hypotheses` (copies with metadata["p_g"], ["selection_value"]) and pick the best;
+    (scored, best or None). "dnn+check" needs `estimate` (the GPIS 0-level mesh) and checks
+    the best `check.top_k` hypotheses whose X_WG `eligible` accepts (of at most `max_examined`;
+    None: all hypotheses are eligible)."""
     hypotheses = list(hypotheses)
     for index, hypothesis in enumerate(hypotheses):
         if not isinstance(hypothesis, GraspHypothesis):
             raise TypeError(f"hypotheses[{index}] is a {type(hypothesis).__name__}, not a GraspHypothesis")
-    if scorer == "dnn":
+    if scorer not in SCORERS:
+        raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
+    if scorer in ("dnn", DNN_CHECKED):
         if dnn is None:
             raise ValueError("the dnn scorer needs a DnnScorer (a checkpoint)")
         if not isinstance(gpis, Gpis):
             raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
         values = dnn.score_hypotheses(gpis, hypotheses) if hypotheses else np.zeros(0)
-    elif scorer == "baseline":
-        values = np.array([-np.inf if h.score is None else float(h.score) for h in hypotheses])
     else:
-        raise ValueError(f"scorer must be 'dnn' or 'baseline', got {scorer!r}")
+        values = np.array([-np.inf if h.score is None else float(h.score) for h in hypotheses])
+    order_by, on_estimate = values, np.full(len(values), np.nan)
+    if scorer == DNN_CHECKED and hypotheses:
+        if estimate is None:
+            raise ValueError("the dnn+check scorer closes the hand on the estimate: connect the PlanningSystem's "
+                             "estimate_mesh output to the scoring system's estimate_mesh input")
+        poses = stack_poses(hypotheses)
+        order_by, on_estimate = checked_selection_values(
+            values, poses, estimate, check, None if eligible is None else (lambda i: bool(eligible(poses[i]))),
+            max_examined)
     scored = []
-    for hypothesis, value in zip(hypotheses, values):
+    for hypothesis, value, key, on_est in zip(hypotheses, values, order_by, on_estimate):
         item = copy.copy(hypothesis)
-        item.metadata = dict(hypothesis.metadata, **{SCORE_KEY: float(value), "scorer": scorer})
+        item.metadata = dict(hypothesis.metadata, **{SCORE_KEY: float(value), SELECTION_KEY: float(key),
+                                                     ESTIMATE_KEY: float(on_est), "scorer": scorer})
         scored.append(item)
-    best, _ = select_best(values)
+    best, _ = select_best(order_by)
     return scored, (scored[best] if best is not None else None)
 
 
@@ -70,20 +95,32 @@ class ScoringSystem(LeafSystem):
     """Wraps `score_and_select`.
 
     Args:
-        scorer: "dnn" or "baseline".
-        checkpoint: the network for "dnn" (default the shipped models/scorer/scorer.pt).
+        scorer: "dnn", "dnn+check" or "baseline".
+        checkpoint: the network for "dnn" and "dnn+check" (default the shipped
+            models/scorer/scorer.pt).
         device: where the network runs (default CUDA when present, else CPU).
+        check: the estimate check of "dnn+check".
+        eligible: which grasps (X_WG) "dnn+check" may check, e.g. whether the controller can
+            execute them: the check then compares the best that S7 can actually choose. None:
+            every input hypothesis is eligible (they passed S5's reachability).
+        max_examined: ask `eligible` about at most this many, best first (None: all).
     """
 
-    def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None):
+    def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None,
+                 check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
+                 max_examined: int | None = None):
         super().__init__()
-        if scorer not in ("dnn", "baseline"):
-            raise ValueError(f"scorer must be 'dnn' or 'baseline', got {scorer!r}")
+        if scorer not in SCORERS:
+            raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
         self.set_name("scoring")
         self._scorer = scorer
-        self._dnn = DnnScorer(checkpoint, device=device) if scorer == "dnn" else None
+        self._check = check
+        self._eligible = eligible
+        self._max_examined = max_examined
+        self._dnn = DnnScorer(checkpoint, device=device) if scorer != "baseline" else None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._hypotheses_port = self.DeclareAbstractInputPort("hypotheses", AbstractValue.Make([]))
+        self._estimate_port = self.DeclareAbstractInputPort("estimate_mesh", AbstractValue.Make(object()))
         self._result = self.DeclareCacheEntry(
             description="scored hypotheses and the selected grasp",
             value_producer=ValueProducer(allocate=AbstractValue.Make(object()).Clone, calc=self._calc),
@@ -98,5 +135,9 @@ class ScoringSystem(LeafSystem):
         return self._scorer
 
     def _calc(self, context, value) -> None:
+        estimate = None
+        if self._scorer == DNN_CHECKED and self._estimate_port.HasValue(context):
+            estimate = self._estimate_port.Eval(context)
         value.set_value(score_and_select(self._gpis_port.Eval(context), self._hypotheses_port.Eval(context),
-                                         self._scorer, self._dnn))
+                                         self._scorer, self._dnn, estimate, self._check, self._eligible,
+                                         self._max_examined))

@@ -21,7 +21,6 @@ from vhgrasp.evaluate import (
     parse_scorers,
     parse_touches,
     run_evaluate,
-    select_best,
     station_config_type,
     summarise,
     write_report,
@@ -75,15 +74,11 @@ def test_parse_touches_forms_and_errors():
             parse_touches(bad)
 
 
-def test_parse_scorers_and_select_best():
+def test_parse_scorers():
     assert parse_scorers("dnn,baseline") == ["dnn", "baseline"]
+    assert parse_scorers("dnn+check,dnn") == ["dnn+check", "dnn"]
     with pytest.raises(EvaluationError, match="dnn,baseline"):
         parse_scorers("dnn,random")
-    assert select_best(np.array([0.2, 0.9, 0.9, 0.1])) == (1, 1)
-    # The best is unreachable: the next in score order is taken, two were checked.
-    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: i != 1) == (2, 2)
-    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: False, top_k=2) == (None, 2)
-    assert select_best(np.zeros(0)) == (None, 0)
 
 
 def test_results_csv_has_exactly_the_columns(tmp_path):
@@ -260,3 +255,39 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
     assert "oracle" in (tmp_path / "report" / "results.md").read_text()
     with pytest.raises(EvaluationError, match="only in fc mode"):
         EvaluationConfig(scorers=("dnn", "oracle"), mode="lift")
+
+
+def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_path):
+    """dnn+check selects max(network P_G x P_G on the estimate) among the network's best
+    --check-top, recomputed here from the cached observation; its selected_score is the network's."""
+    import pickle
+
+    from vhgrasp.evaluate import DnnScorer, parse_pose_text
+    from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = parser.parse_args(["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "4", "--checkpoint",
+                              str(checkpoint), "--reachability", "none", "--no-progress", "--check-top", "8",
+                              "--scorer", "dnn,dnn+check", "--out", str(tmp_path / "report"),
+                              "--cache", str(tmp_path / "cache")])
+    assert run_evaluate(args, fake_observe) == 0
+    with open(tmp_path / "report" / "trials.csv") as handle:
+        trials = list(csv.DictReader(handle))
+    assert {t["scorer"] for t in trials} == {"dnn", "dnn+check"}
+    dnn = DnnScorer(checkpoint, device="cpu")
+    for path in sorted((tmp_path / "cache").glob("*.pkl")):
+        prepared = pickle.load(open(path, "rb"))
+        seed = int(path.name.split("_")[1])
+        rows = {t["scorer"]: t for t in trials if int(t["object_seed"]) == seed}
+        scores = dnn.score_poses(prepared["gpis"], prepared["poses"])
+        values, on_estimate = checked_selection_values(scores, prepared["poses"], prepared["mesh"],
+                                                       EstimateCheck(top_k=8, seed=seed))
+        index, _ = select_best(values)
+        np.testing.assert_allclose(parse_pose_text(rows["dnn+check"]["selected_pose"]), prepared["poses"][index],
+                                   atol=1e-5)
+        assert float(rows["dnn+check"]["estimate_p_g"]) == pytest.approx(on_estimate[index])
+        assert float(rows["dnn+check"]["selected_score"]) == pytest.approx(scores[index], abs=1e-6)
+        assert float(rows["dnn+check"]["selected_score"]) <= float(rows["dnn"]["selected_score"]) + 1e-9
+        assert rows["dnn"]["estimate_p_g"] == "nan"

@@ -133,3 +133,17 @@ def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped(
     state, note = look_again([0.03, 0.02, 0.0])  # pushed 3.6 cm
     assert "moved 3.6 cm" in note and state.report.contacts == []
     np.testing.assert_allclose(state.surface.points, points + [0.03, 0.02, 0.0])
+
+
+@pytest.mark.slow
+def test_dnn_check_lifts_the_can_with_a_checked_executable_grasp():
+    """The shipped network with S7's estimate check, in the closed loop: the executed grasp is
+    one of the checked ones (the check compares grasps the controller can execute)."""
+    import math
+
+    result = run_pipeline(PipelineConfig(touches=1, scorer="dnn+check"))
+    selected = result.report.selected
+    assert selected is not None and math.isfinite(selected.metadata["estimate_p_g"])
+    assert selected.metadata["selection_value"] == pytest.approx(
+        selected.metadata["p_g"] * selected.metadata["estimate_p_g"])
+    assert result.lifted, result.outcome

@@ -93,3 +93,63 @@ def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
         ScoringSystem("random")
     with pytest.raises(TypeError, match="GraspHypothesis"):
         score_and_select(sphere_gpis(), [np.eye(4)], "baseline")
+
+
+def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_path):
+    """ "dnn+check": metadata p_g stays the network's; the selection value of the best
+    `top_k` is p_g x estimate_p_g (closed on the estimate mesh), the others rank behind them;
+    without the estimate_mesh input it says what to connect."""
+    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.selection import EstimateCheck
+
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
+    gpis = sphere_gpis()
+    mesh = gpis.surface_mesh(32)
+    hypotheses = hypotheses_above()
+    system = ScoringSystem("dnn+check", checkpoint=path, device="cpu", check=EstimateCheck(top_k=3))
+    builder = DiagramBuilder()
+    builder.AddSystem(system)
+    context = system.GetMyContextFromRoot(builder.Build().CreateDefaultContext())
+    system.GetInputPort("gpis").FixValue(context, gpis)
+    system.GetInputPort("hypotheses").FixValue(context, hypotheses)
+    with pytest.raises(ValueError, match="estimate_mesh"):
+        system.GetOutputPort("selected_grasp").Eval(context)
+    system.GetInputPort("estimate_mesh").FixValue(context, mesh)
+    scored = system.GetOutputPort("scored_hypotheses").Eval(context)
+    selected = system.GetOutputPort("selected_grasp").Eval(context)
+    p_g = np.array([h.metadata["p_g"] for h in scored])
+    np.testing.assert_allclose(p_g, DnnScorer(path, device="cpu").score_hypotheses(gpis, hypotheses), atol=1e-6)
+    on_estimate = np.array([h.metadata["estimate_p_g"] for h in scored])
+    checked = np.isfinite(on_estimate)
+    assert set(np.flatnonzero(checked)) == set(np.argsort(-p_g)[:3])
+    values = np.array([h.metadata["selection_value"] for h in scored])
+    np.testing.assert_allclose(values[checked], p_g[checked] * on_estimate[checked])
+    assert values[~checked].max() < values[checked].min()
+    assert selected is scored[int(np.argmax(values))]
+
+
+def test_dnn_check_compares_only_the_eligible_grasps(tmp_path):
+    """With `eligible` (the pipeline passes the controller's can_execute) the check skips the
+    grasps S7 could not choose and takes the next best by network P_G instead."""
+    from vhgrasp.selection import EstimateCheck
+
+    path = tiny_checkpoint(tmp_path / "tiny.pt")
+    gpis = sphere_gpis()
+    mesh = gpis.surface_mesh(32)
+    hypotheses = hypotheses_above()
+    scored, _ = score_and_select(gpis, hypotheses, "dnn+check", dnn_scorer(path), mesh, EstimateCheck(top_k=2))
+    p_g = np.array([h.metadata["p_g"] for h in scored])
+    first, second, third = np.argsort(-p_g)[:3]
+    refused = hypotheses[first].X_WG
+    scored, selected = score_and_select(gpis, hypotheses, "dnn+check", dnn_scorer(path), mesh,
+                                        EstimateCheck(top_k=2),
+                                        eligible=lambda X: not np.allclose(X, refused))
+    checked = {i for i, h in enumerate(scored) if np.isfinite(h.metadata["estimate_p_g"])}
+    assert checked == {second, third}
+    assert selected is not scored[first]
+
+
+def dnn_scorer(path):
+    from vhgrasp.evaluate import DnnScorer
+
+    return DnnScorer(path, device="cpu")

@@ -2,7 +2,7 @@
 
     vhgrasp world [--object NAME] [--objects DIR] [--seed S] [--config station.yaml] [--replay out.html]
     vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
-    vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|baseline --seed S --replay out.html
+    vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|dnn+check|baseline --seed S --replay out.html
     vhgrasp demo                 (run, default object, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
@@ -128,7 +128,7 @@ def _cmd_evaluate(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, objects_dir=args.objects,
-                           checkpoint=args.checkpoint if "dnn" in scorers else None, progress=not args.no_progress,
+                           checkpoint=args.checkpoint if evaluate.uses_network(scorers) else None, progress=not args.no_progress,
                            workers=args.workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
     files = evaluate.write_report(result, config, args.out)
     print(evaluate.markdown_report(result, config))
@@ -166,7 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
         _add_object_arguments(run)
         run.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
                          help="exploration touches (0..5)")
-        run.add_argument("--scorer", choices=("dnn", "baseline"), default="dnn")
+        run.add_argument("--scorer", choices=("dnn", "dnn+check", "baseline"), default="dnn",
+                         help="S6/S7: the network (paper), the network with its best few checked on the "
+                              "estimate (vhgrasp.selection), or the baseline wrench-space score")
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
         run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
                          help="write a self-contained HTML replay here")

@@ -19,7 +19,11 @@ and the GPIS S3), and on it:
   them (IK answers are shared by both scorers). This selects exactly the grasp
   that filtering all hypotheses first would, unless none of the top k is
   reachable: then the trial has no grasp and fails;
-* S7: the best reachable grasp of each scorer;
+* S7: the best reachable grasp of each scorer. ``dnn+check`` (opt-in) is the network with
+  the S7 of ``vhgrasp.selection``: its best few (``--check-top``, default 5) are closed on
+  the ESTIMATED mesh under the ground truth's pose perturbations and re-ranked by network
+  P_G x that P_G on the estimate (``checked_selection_values``); it shares the network's
+  scores with ``dnn``, so the two differ only in S7;
 * ``oracle`` (opt-in, ``--scorer dnn,baseline,oracle``): a third "scorer" that ranks the
   survivors by their ground-truth P_G (every survivor closed against the TRUE mesh,
   ``perturbations`` poses each, its own perturbation seed), then S5's reachability and S7 as
@@ -66,15 +70,19 @@ import numpy as np
 from vhgrasp.features import FeatureConfig
 from vhgrasp.paths import MODELS_DIR
 from vhgrasp.quality import SUCCESS_THRESHOLD
+from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
 DEFAULT_CHECKPOINT = MODELS_DIR / "scorer" / "scorer.pt"
 SCORERS = ("dnn", "baseline")  # the paired comparison of the paper
+# The network's best few checked on the estimate before S7 (`vhgrasp.selection.EstimateCheck`).
+DNN_CHECKED = "dnn+check"
+NETWORK_SCORERS = ("dnn", DNN_CHECKED)
 ORACLE = "oracle"  # selects by the ground truth: the ceiling of the hypotheses (fc mode only)
-KNOWN_SCORERS = SCORERS + (ORACLE,)
+KNOWN_SCORERS = SCORERS + (DNN_CHECKED, ORACLE)
 RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
-                 "after_filter", "ik_checked", "selected_planner", "selected_score", "p_g", "free_share", "success",
-                 "reason", "seconds", "selected_pose")
+                 "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
+                 "free_share", "success", "reason", "seconds", "selected_pose")
 MAX_TOUCHES = 20
 PARTIAL_TRIALS = "trials.partial.csv"
 
@@ -115,11 +123,17 @@ def parse_touches(text: str) -> list[int]:
     return counts
 
 
+def uses_network(scorers: Sequence[str]) -> bool:
+    """Whether any of `scorers` needs the network (a checkpoint)."""
+    return any(s in NETWORK_SCORERS for s in scorers)
+
+
 def parse_scorers(text: str) -> list[str]:
     names = [part.strip() for part in str(text).split(",") if part.strip()]
     unknown = [n for n in names if n not in KNOWN_SCORERS]
     if not names or unknown or len(set(names)) != len(names):
-        raise EvaluationError(f"--scorer {text!r}: give distinct names from {KNOWN_SCORERS}, e.g. dnn,baseline")
+        raise EvaluationError(f"--scorer {text!r}: give distinct names from {', '.join(KNOWN_SCORERS)}, "
+                              "e.g. dnn,baseline")
     return names
 
 
@@ -174,25 +188,6 @@ class DnnScorer:
         return self.score_poses(gpis, stack_poses(list(hypotheses)))
 
 
-def select_best(scores: np.ndarray, reachable: Callable[[int], bool] | None = None,
-                top_k: int | None = None) -> tuple[int | None, int]:
-    """Index of the highest score that is reachable (S7), and how many were checked.
-
-    Candidates are tried in descending score order (ties: lower index first); at most
-    `top_k` are checked (None: all). Returns (None, checked) when none qualifies.
-    """
-    scores = np.asarray(scores, float)
-    if scores.size == 0:
-        return None, 0
-    order = np.lexsort((np.arange(scores.size), -np.nan_to_num(scores, nan=-np.inf)))
-    checked = 0
-    for index in order[: top_k if top_k is not None else scores.size]:
-        checked += 1
-        if reachable is None or reachable(int(index)):
-            return int(index), checked
-    return None, checked
-
-
 # ---------------------------------------------------------------------------
 # The protocol
 # ---------------------------------------------------------------------------
@@ -205,7 +200,8 @@ class EvaluationConfig:
     Args:
         touches: touch counts, each observed once per trial.
         trials: random object poses per object.
-        scorers: "dnn" and/or "baseline", optionally "oracle" (fc mode: the ceiling).
+        scorers: "dnn" and/or "baseline", optionally "dnn+check" (the network with the
+            estimate check of `vhgrasp.selection`) and "oracle" (fc mode: the ceiling).
         seed: the run's seed (object poses, planners, ground-truth perturbations).
         mesh_resolution: marching-cubes resolution of the GPIS mesh the planners use
             (48: as the training data of systems/scenes.py).
@@ -217,6 +213,8 @@ class EvaluationConfig:
             The training labels use 10 (a soft target); judging P_G >= 0.8 from 10 draws
             would call a grasp of true P_G 0.8 a failure one time in three.
         mode: the `mode` column (fc: force-closure ground truth, S8 replaced).
+        estimate_check: how the "dnn+check" scorer checks the network's best on the estimate
+            (its seed is replaced by each observation's).
     """
 
     touches: tuple[int, ...] = (1,)
@@ -229,6 +227,7 @@ class EvaluationConfig:
     success_threshold: float = SUCCESS_THRESHOLD
     perturbations: int = 100
     mode: str = "fc"
+    estimate_check: EstimateCheck = EstimateCheck()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
@@ -278,6 +277,8 @@ class TrialResult:
     ik_checked: int = 0
     selected_planner: str = ""
     selected_score: float = float("nan")
+    # "dnn+check": the selected grasp's P_G on the ESTIMATE (`selection.estimate_p_g`); NaN otherwise.
+    estimate_p_g: float = float("nan")
     p_g: float = float("nan")
     free_share: float = float("nan")  # of the selected grasp's perturbed poses, the share whose open hand is free
     success: bool = False
@@ -370,8 +371,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
     cache_dir = Path(cache_dir) if cache_dir is not None else None
 
-    if "dnn" in config.scorers and dnn is None:
-        raise EvaluationError("the dnn scorer needs a checkpoint (DnnScorer); pass dnn= or drop it from scorers")
+    if uses_network(config.scorers) and dnn is None:
+        raise EvaluationError("the dnn scorers need a checkpoint (DnnScorer); pass dnn= or drop them from scorers")
     make_config = station_config_fn or station_config_type(observe_fn)
     gpis_config = dnn.gpis_config if dnn is not None else None
     kinematics = None
@@ -556,10 +557,25 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
                 reach_cache[index] = bool(within_reach(kinematics, X)[0]) and ik_reachable(kinematics, X)
             return reach_cache[index]
 
+    network_scores = None
     for scorer in config.scorers:
+        on_estimate = None
+        asked: set[int] = set()  # this scorer's IK questions (answers are shared through reach_cache)
+
+        def reachable_for_scorer(index: int) -> bool:
+            asked.add(index)
+            return reachable(index)
+
+        scorer_reachable = reachable_for_scorer if reachable is not None else None
         try:
-            if scorer == "dnn":
-                scores = dnn.score_poses(gpis, poses)
+            if scorer in NETWORK_SCORERS:
+                if network_scores is None:
+                    network_scores = dnn.score_poses(gpis, poses)
+                scores = network_scores
+                if scorer == DNN_CHECKED:
+                    check = dataclasses.replace(config.estimate_check, seed=int(seed))
+                    scores, on_estimate = checked_selection_values(network_scores, poses, prepared["mesh"], check,
+                                                                   scorer_reachable, config.top_k_reachability)
             elif scorer == ORACLE:
                 scores = prepared["oracle_scores"]
             elif isinstance(prepared["baseline_scores"], str):
@@ -569,13 +585,16 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         except ValueError as error:  # this scorer failed on this scene (e.g. FeatureError): its failure only
             result["per_scorer"][scorer] = {"reason": f"{type(error).__name__}: {str(error)[:160]}"}
             continue
-        index, checked = select_best(scores, reachable, config.top_k_reachability)
-        row = {"ik_checked": checked if reachable is not None else 0}
+        index, checked = select_best(scores, scorer_reachable, config.top_k_reachability)
+        row = {"ik_checked": len(asked)}
         if index is None:
             row["reason"] = f"none of the best {checked} candidates is reachable"
         else:
             p_g, free = judge_selection(poses[index], prepared["truth_sdf"], seed, touches, config)
-            row.update(selected_planner=kept[index].planner, selected_score=float(scores[index]), p_g=p_g,
+            score = network_scores[index] if scorer == DNN_CHECKED else scores[index]
+            if on_estimate is not None:
+                row["estimate_p_g"] = float(on_estimate[index])
+            row.update(selected_planner=kept[index].planner, selected_score=float(score), p_g=p_g,
                        free_share=free, success=bool(p_g >= config.success_threshold),
                        selected_pose=pose_text(poses[index]))
         result["per_scorer"][scorer] = row
@@ -683,12 +702,12 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     touches_for_bars = 1 if 1 in config.touches else config.touches[0]
     fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(objects) + 2), 4))
     width = 0.8 / len(config.scorers)
-    colours = {"dnn": "tab:blue", "baseline": "tab:orange", ORACLE: "tab:gray"}
+    colours = {"dnn": "tab:blue", DNN_CHECKED: "tab:cyan", "baseline": "tab:orange", ORACLE: "tab:gray"}
     for k, scorer in enumerate(config.scorers):
         rates = [next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
                        and r["touches"] == touches_for_bars), np.nan) for n in objects]
         ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, np.array(rates) * 100, width,
-               label=scorer.upper() if scorer == "dnn" else scorer, color=colours.get(scorer))
+               label=scorer.replace("dnn", "DNN"), color=colours.get(scorer))
     ax.set_xticks(np.arange(len(objects)))
     ax.set_xticklabels(objects, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("success rate [%]")
@@ -734,8 +753,11 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
     parser.add_argument("--trials", type=int, default=5, help="random object poses per object")
     parser.add_argument("--scorer", default="dnn,baseline",
-                        help="dnn, baseline or both (comma-separated); add oracle (fc mode) for the ceiling: "
-                             "selection by the ground truth")
+                        help="comma-separated: dnn (the paper's S7: the network's best), dnn+check (the "
+                             "network's best few checked on the estimate, vhgrasp.selection), baseline; add "
+                             "oracle (fc mode) for the ceiling: selection by the ground truth")
+    parser.add_argument("--check-top", type=int, default=EstimateCheck.top_k,
+                        help="dnn+check: how many of the network's best are checked on the estimate")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="report folder")
     parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT,
@@ -795,9 +817,10 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
     scorers = parse_scorers(args.scorer)
     config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
                               seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k,
-                              perturbations=args.perturbations)
+                              perturbations=args.perturbations,
+                              estimate_check=EstimateCheck(top_k=args.check_top))
     objects = resolve_objects(args.objects, args.names)
-    dnn = DnnScorer(args.checkpoint) if "dnn" in scorers else None
+    dnn = DnnScorer(args.checkpoint) if uses_network(scorers) else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 

@@ -1,0 +1,95 @@
+"""S7 (vhgrasp.selection): the paper's argmax with lazy reachability, and the estimate check
+that re-ranks the network's best few by their P_G on the estimated surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vhgrasp.objects import ObjectLibrary
+from vhgrasp.selection import (
+    EstimateCheck,
+    SelectionInputError,
+    checked_selection_values,
+    estimate_p_g,
+    select_best,
+)
+
+
+def top_down(height: float, xy=(0.0, 0.0)) -> np.ndarray:
+    """G's z (approach) pointing down, origin at (xy, height) (as tests/test_baseline.py)."""
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X[:3, 3] = [xy[0], xy[1], height]
+    return X
+
+
+@pytest.fixture(scope="module")
+def can():
+    return ObjectLibrary().load("cylinder").mesh  # radius 3.38 cm, 10 cm high, on z = 0
+
+
+@pytest.fixture(scope="module")
+def can_grasps(can):
+    """Top-down grasps of the can: G at 11 cm closes robustly, at 14 cm the fingers reach the
+    top edge only (measured on the can: P_G 1.0 and 0.24 under 50 perturbations), at 15 cm nothing."""
+    poses = np.stack([top_down(0.11), top_down(0.14), top_down(0.15)])
+    return poses, estimate_p_g(poses, can)
+
+
+def test_select_best_tries_the_scores_in_order_until_one_is_reachable():
+    assert select_best(np.array([0.2, 0.9, 0.9, 0.1])) == (1, 1)
+    # The best is unreachable: the next in score order is taken, two were checked.
+    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: i != 1) == (2, 2)
+    assert select_best(np.array([0.2, 0.9, 0.5]), reachable=lambda i: False, top_k=2) == (None, 2)
+    assert select_best(np.zeros(0)) == (None, 0)
+
+
+def test_estimate_p_g_tells_a_robust_grasp_from_one_on_the_edge(can_grasps):
+    _, (p_g, free) = can_grasps
+    assert p_g[0] >= 0.9 and p_g[1] <= 0.5 and p_g[2] <= 0.1
+    np.testing.assert_array_equal(free, 1.0)  # nothing collides: the difference is the contacts
+
+
+def test_the_check_prefers_the_robust_grasp_the_network_ranks_second(can, can_grasps):
+    poses, (p_g, _) = can_grasps
+    scores = np.array([0.90, 0.95, 0.50])  # the network likes the edge grasp best
+    assert select_best(scores)[0] == 1  # the paper's rule takes it
+    values, on_estimate = checked_selection_values(scores, poses, can, EstimateCheck(top_k=2))
+    assert select_best(values)[0] == 0
+    # The checked ones are closed in score order, with the check's seed: the same draws here.
+    np.testing.assert_allclose(on_estimate[[1, 0]], estimate_p_g(poses[[1, 0]], can)[0])
+    assert np.isnan(on_estimate[2])  # not among the best two: not checked, ranked behind them
+    assert values[2] < values[:2].min()
+    # Checking only the best one changes nothing: it has no rival.
+    values, _ = checked_selection_values(scores, poses, can, EstimateCheck(top_k=1))
+    assert select_best(values)[0] == 1
+
+
+def test_the_check_takes_the_best_eligible_ones(can, can_grasps):
+    poses, _ = can_grasps
+    scores = np.array([0.90, 0.95, 0.50])
+    asked = []
+
+    def reachable(index):
+        asked.append(index)
+        return index != 0  # the robust grasp is out of the arm's reach
+
+    values, on_estimate = checked_selection_values(scores, poses, can, EstimateCheck(top_k=2), eligible=reachable)
+    assert asked == [1, 0, 2]  # in score order, until two eligible ones were found
+    assert np.isnan(on_estimate[0]) and np.isfinite(on_estimate[[1, 2]]).all()
+    assert select_best(values, reachable)[0] == 1
+
+
+def test_bad_input_is_refused_with_what_to_pass(can, can_grasps):
+    poses, _ = can_grasps
+    with pytest.raises(SelectionInputError, match="not a raw score"):
+        checked_selection_values(np.array([0.1, 3.0, 0.2]), poses, can)
+    with pytest.raises(SelectionInputError, match="one score per hypothesis"):
+        checked_selection_values(np.array([0.1, 0.2]), poses, can)
+    with pytest.raises(SelectionInputError, match="GPIS 0-level mesh"):
+        estimate_p_g(poses, np.zeros((10, 3)))
+    with pytest.raises(SelectionInputError, match="top_k"):
+        EstimateCheck(top_k=0)
+    values, on_estimate = checked_selection_values(np.zeros(0), np.zeros((0, 4, 4)), can)
+    assert values.shape == on_estimate.shape == (0,)
