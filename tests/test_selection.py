@@ -52,7 +52,7 @@ def test_estimate_p_g_tells_a_robust_grasp_from_one_on_the_edge(can_grasps):
 
 
 def test_the_check_prefers_the_robust_grasp_the_network_ranks_second(can, can_grasps):
-    poses, (p_g, _) = can_grasps
+    poses, _ = can_grasps
     scores = np.array([0.90, 0.95, 0.50])  # the network likes the edge grasp best
     assert select_best(scores)[0] == 1  # the paper's rule takes it
     values, on_estimate = checked_selection_values(scores, poses, can, EstimateCheck(top_k=2))

@@ -714,14 +714,16 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     ax.set_ylim(0, 105)
     ax.set_title(f"success per object ({touches_for_bars} touch{'es' if touches_for_bars != 1 else ''}, "
                  f"{config.trials} trials)")
-    ax.legend()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # beside the bars, not over them
     fig.tight_layout()
     fig.savefig(files["fig5"], dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, len(config.scorers), figsize=(3 + 1.2 * len(config.touches) * len(config.scorers),
-                                                              1.5 + 0.3 * len(objects)), squeeze=False)
-    for ax, scorer in zip(axes[0], config.scorers):
+    # One grid per scorer side by side; the object names label the first only.
+    fig, axes = plt.subplots(1, len(config.scorers), figsize=(3.5 + (0.9 + 0.6 * len(config.touches)) *
+                                                              len(config.scorers), 1.5 + 0.3 * len(objects)),
+                             squeeze=False)
+    for column, (ax, scorer) in enumerate(zip(axes[0], config.scorers)):
         grid = np.array([[next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
                                 and r["touches"] == t), np.nan) for t in config.touches] for n in objects] +
                         [[_mean_rate(rows, scorer, t) for t in config.touches]])
@@ -732,7 +734,7 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
         ax.set_xticklabels(config.touches)
         ax.set_xlabel("touches")
         ax.set_yticks(range(len(objects) + 1))
-        ax.set_yticklabels(objects + ["mean"], fontsize=7)
+        ax.set_yticklabels(objects + ["mean"] if column == 0 else [], fontsize=7)
         ax.set_title(scorer)
     fig.tight_layout()
     fig.savefig(files["table1"], dpi=110)
