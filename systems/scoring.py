@@ -38,7 +38,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from vhgrasp.evaluate import DEFAULT_CHECKPOINT, DNN_CHECKED, DnnScorer
+from vhgrasp.evaluate import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, DnnScorer
 from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis, stack_poses
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
@@ -48,7 +48,7 @@ __all__ = ["ScoringSystem", "score_and_select", "SCORERS"]
 SCORE_KEY = "p_g"
 SELECTION_KEY = "selection_value"
 ESTIMATE_KEY = "estimate_p_g"
-SCORERS = ("dnn", DNN_CHECKED, "baseline")
+SCORERS = NETWORK_SCORERS + ("baseline",)
 
 
 def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None, estimate=None,
@@ -64,7 +64,7 @@ def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | Non
             raise TypeError(f"hypotheses[{index}] is a {type(hypothesis).__name__}, not a GraspHypothesis")
     if scorer not in SCORERS:
         raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
-    if scorer in ("dnn", DNN_CHECKED):
+    if scorer in NETWORK_SCORERS:
         if dnn is None:
             raise ValueError("the dnn scorer needs a DnnScorer (a checkpoint)")
         if not isinstance(gpis, Gpis):
@@ -117,7 +117,7 @@ class ScoringSystem(LeafSystem):
         self._check = check
         self._eligible = eligible
         self._max_examined = max_examined
-        self._dnn = DnnScorer(checkpoint, device=device) if scorer != "baseline" else None
+        self._dnn = DnnScorer(checkpoint, device=device) if scorer in NETWORK_SCORERS else None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._hypotheses_port = self.DeclareAbstractInputPort("hypotheses", AbstractValue.Make([]))
         self._estimate_port = self.DeclareAbstractInputPort("estimate_mesh", AbstractValue.Make(object()))

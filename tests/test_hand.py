@@ -20,6 +20,8 @@ from vhgrasp.hand import (
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.quality import InvalidPoseError, PoseUncertainty, is_force_closure
 
+from grasp_frames import top_down
+
 
 @pytest.fixture(scope="module")
 def hand():
@@ -29,14 +31,6 @@ def hand():
 @pytest.fixture(scope="module")
 def can_sdf():
     return ObjectSdf.from_mesh(ObjectLibrary().load("cylinder").mesh)
-
-
-def top_down(height: float, xy=(0.0, 0.0)) -> np.ndarray:
-    """G's z (approach) pointing down, G's x along world x, origin at (xy, height)."""
-    X = np.eye(4)
-    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    X[:3, 3] = [xy[0], xy[1], height]
-    return X
 
 
 # --- forward kinematics ---------------------------------------------------------------

@@ -15,13 +15,7 @@ from vhgrasp.selection import (
     select_best,
 )
 
-
-def top_down(height: float, xy=(0.0, 0.0)) -> np.ndarray:
-    """G's z (approach) pointing down, origin at (xy, height) (as tests/test_baseline.py)."""
-    X = np.eye(4)
-    X[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    X[:3, 3] = [xy[0], xy[1], height]
-    return X
+from grasp_frames import top_down
 
 
 @pytest.fixture(scope="module")

@@ -160,13 +160,15 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
+    from vhgrasp.evaluate import NETWORK_SCORERS
+
     for name, help_text in (("run", "the whole pipeline S1..S8 in one Drake simulation"),
                             ("demo", "`run` on the default procedural object with one touch and a replay")):
         run = commands.add_parser(name, help=help_text)
         _add_object_arguments(run)
         run.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
                          help="exploration touches (0..5)")
-        run.add_argument("--scorer", choices=("dnn", "dnn+check", "baseline"), default="dnn",
+        run.add_argument("--scorer", choices=(*NETWORK_SCORERS, "baseline"), default="dnn",
                          help="S6/S7: the network (paper), the network with its best few checked on the "
                               "estimate (vhgrasp.selection), or the baseline wrench-space score")
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")

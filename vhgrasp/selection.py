@@ -17,7 +17,7 @@ of error falls behind one that is robust on what was seen. The rest keep their s
 order behind the checked ones. `checked_selection_values` gives the values that
 `select_best` turns into this order; the paper's rule is `select_best` on the scores.
 
-Cost: `top_k` x `perturbations` closings (5 x 50: ~0.2 s) and the estimate's distance grid,
+Cost: `top_k` x `perturbations` closings (5 x 50: 0.35 s, benchmarks/bench_selection.py) and the estimate's distance grid,
 which the baseline score builds anyway (`planners.object_distance_field`, cached per mesh).
 """
 
@@ -29,7 +29,8 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-__all__ = ["EstimateCheck", "SelectionInputError", "estimate_p_g", "checked_selection_values", "select_best"]
+__all__ = ["EstimateCheck", "SelectionInputError", "estimate_p_g", "checked_selection_values", "score_order",
+           "select_best"]
 
 
 class SelectionInputError(ValueError):
@@ -46,13 +47,18 @@ def select_best(scores: np.ndarray, reachable: Callable[[int], bool] | None = No
     scores = np.asarray(scores, float)
     if scores.size == 0:
         return None, 0
-    order = np.lexsort((np.arange(scores.size), -np.nan_to_num(scores, nan=-np.inf)))
     checked = 0
-    for index in order[: top_k if top_k is not None else scores.size]:
+    for index in score_order(scores)[:top_k]:
         checked += 1
         if reachable is None or reachable(int(index)):
             return int(index), checked
     return None, checked
+
+
+def score_order(scores: np.ndarray) -> np.ndarray:
+    """Indices by descending score, ties to the lower index, NaN last: S7's order."""
+    scores = np.asarray(scores, float)
+    return np.lexsort((np.arange(scores.size), -np.nan_to_num(scores, nan=-np.inf)))
 
 
 @dataclass(frozen=True)
@@ -134,9 +140,8 @@ def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,
                                   "[0, 1] (the network's P_G), not a raw score such as the baseline's epsilon")
     values = scores - 2.0
     on_estimate = np.full(len(scores), np.nan)
-    order = np.lexsort((np.arange(scores.size), -scores))  # select_best's order
     chosen = []
-    for index in order[: max_examined if max_examined is not None else scores.size]:
+    for index in score_order(scores)[:max_examined]:
         if eligible is None or eligible(int(index)):
             chosen.append(int(index))
             if len(chosen) == check.top_k:
