@@ -189,24 +189,27 @@ class ArmKinematics:
 
     def clearance_at(self, q_arm) -> float:
         """Smallest signed distance (m) between the robot and the obstacles (inf without obstacles)."""
-        if not self.obstacles:
-            return float("inf")
-        self.set_arm(q_arm)
-        query = self.plant.get_geometry_query_input_port().Eval(self.context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
-        return min((p.distance for p in pairs), default=float("inf"))
+        return min(self._arm_and_hand_clearance(q_arm))
 
     def arm_clearance_at(self, q_arm) -> float:
         """Like `clearance_at`, for the arm's links only (the hand left out): a hand that goes
         into an object's keep-out box or near the table on purpose, along a grasp approach,
         must still not bring the forearm or the wrist down onto the table."""
+        return self._arm_and_hand_clearance(q_arm)[0]
+
+    def _arm_and_hand_clearance(self, q_arm) -> tuple[float, float]:
+        """Smallest signed distances (m) of the arm's links and of the hand to the obstacles."""
         if not self.obstacles:
-            return float("inf")
+            return float("inf"), float("inf")
         self.set_arm(q_arm)
         query = self.plant.get_geometry_query_input_port().Eval(self.context)
-        hand = self._hand_geometries
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.5)
-        return min((p.distance for p in pairs if p.id_A not in hand and p.id_B not in hand), default=float("inf"))
+        arm, hand = float("inf"), float("inf")
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.5):
+            if pair.id_A in self._hand_geometries or pair.id_B in self._hand_geometries:
+                hand = min(hand, pair.distance)
+            else:
+                arm = min(arm, pair.distance)
+        return arm, hand
 
     def path_is_clear(self, q_from, q_to, step: float = 0.05) -> bool:
         """Whether the straight joint-space path stays clear of the obstacles (sampled every `step` rad)."""
@@ -215,37 +218,67 @@ class ArmKinematics:
         return all(self.clearance_at(q_from + s * (q_to - q_from)) > 0.0 for s in np.linspace(0, 1, n))
 
     def seeds(self, q_seed, restarts: int) -> list[np.ndarray]:
-        """The seed, home, then `restarts` random configurations (fixed generator: reproducible)."""
+        """The seed (when given), home, then `restarts` random configurations (fixed generator:
+        reproducible)."""
         rng = np.random.default_rng(0)
-        seeds = [np.asarray(q_seed if q_seed is not None else self.placement.arm_home, float),
-                 np.asarray(self.placement.arm_home, float)]
+        seeds = [np.asarray(self.placement.arm_home, float)]
+        if q_seed is not None:
+            seeds.insert(0, np.asarray(q_seed, float))
         lo, hi = np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi)
         seeds += [rng.uniform(lo, hi) for _ in range(restarts)]
         return seeds
 
-    def _arm_ik(self, q_seed) -> tuple[InverseKinematics, object]:
-        """An IK over the arm joints only (the rest held where they are), clear of the obstacles,
-        preferring joints near the seed (or home)."""
+    def _arm_ik(self, q_seed, add_task, with_clearance: bool) -> tuple[InverseKinematics, object]:
+        """An IK over the arm joints only (the rest held where they are), preferring joints near
+        the seed (or home), with the task's constraints (`add_task(ik)`) and, when asked, clear
+        of the obstacles."""
         ik = InverseKinematics(self.plant, self.context, with_joint_limits=True)
         q = ik.q()
         q_now = self.plant.GetPositions(self.context)
         others = np.setdiff1d(np.arange(self.plant.num_positions()), self._arm_q_index)
         ik.prog().AddBoundingBoxConstraint(q_now[others], q_now[others], q[others])
-        self._add_clearance(ik)
+        if with_clearance:
+            self._add_clearance(ik)
         prefer = np.asarray(self.placement.arm_home if q_seed is None else q_seed, float)
         ik.prog().AddQuadraticErrorCost(np.eye(8) * 1e-3, prefer, q[self._arm_q_index])
+        add_task(ik)
         return ik, q
 
-    def _solve_with_restarts(self, ik, q, q_seed, restarts: int, evaluate) -> IkResult:
+    def _solve_with_restarts(self, add_task, q_seed, restarts: int, evaluate, hand_pose_fixed: bool) -> IkResult:
         """Solves from the seed, home and `restarts` random seeds; the first success, else the
-        closest miss. `evaluate(q_arm, solver_ok)` measures a solution."""
+        closest miss. `add_task(ik)` adds the task's constraints; `evaluate(q_arm, solver_ok)`
+        measures a solution; `hand_pose_fixed`: the task fixes the whole hand pose (so no arm
+        configuration moves the hand away from an obstacle).
+
+        With obstacles, each seed is first solved without the clearance constraint, and a
+        solution that keeps `clearance` anyway is taken as it is: it is then also the solution
+        of the constrained problem (the constraint is inactive at it, and the cost is the same).
+        A solution whose arm comes too close is solved again with the constraint, from itself;
+        one whose hand does, under a task that fixes the hand pose, is infeasible for every
+        seed. Why: Drake's minimum-distance constraint makes a solve 10-100x slower (6 ms
+        becomes 0.1-1.2 s, the slowest on poses that put the hand into the table), while most
+        grasps above a table keep the arm far from it (benchmarks/bench_robot.py).
+        """
         q_now = self.plant.GetPositions(self.context)
+        free_ik, q = self._arm_ik(q_seed, add_task, with_clearance=False)
+        constrained = None
         best = None
         for seed_arm in self.seeds(q_seed, restarts):
             seed = q_now.copy()
             seed[self._arm_q_index] = seed_arm
-            solution = Solve(ik.prog(), seed)
+            solution = Solve(free_ik.prog(), seed)
             result = evaluate(solution.GetSolution(q)[self._arm_q_index], solution.is_success())
+            if result.success and self.obstacles:
+                arm, hand = self._arm_and_hand_clearance(result.q_arm)
+                if hand < self.clearance and hand_pose_fixed:
+                    return IkResult(False, result.q_arm, result.position_error, result.angle_error)
+                if min(arm, hand) < self.clearance:
+                    if constrained is None:
+                        constrained = self._arm_ik(q_seed, add_task, with_clearance=True)
+                    seed[self._arm_q_index] = result.q_arm
+                    solution = Solve(constrained[0].prog(), seed)
+                    result = evaluate(solution.GetSolution(constrained[1])[self._arm_q_index],
+                                      solution.is_success())
             if result.success:
                 return result
             if best is None or result.position_error < best.position_error:
@@ -260,11 +293,12 @@ class ArmKinematics:
         direction_W = np.asarray(direction_W, float) / np.linalg.norm(direction_W)
         axis_in_palm = np.asarray(axis_in_palm, float)
         target = np.asarray(p_WF, float)
-        ik, q = self._arm_ik(q_seed)
-        ik.AddPositionConstraint(self.plant.GetFrameByName(frame), [0, 0, 0], self.plant.world_frame(),
-                                 target - position_tolerance, target + position_tolerance)
-        ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm, axis_in_palm,
-                                            0.0, angle_tolerance)
+
+        def add_task(ik: InverseKinematics) -> None:
+            ik.AddPositionConstraint(self.plant.GetFrameByName(frame), [0, 0, 0], self.plant.world_frame(),
+                                     target - position_tolerance, target + position_tolerance)
+            ik.AddAngleBetweenVectorsConstraint(self.plant.world_frame(), direction_W, self.palm, axis_in_palm,
+                                                0.0, angle_tolerance)
 
         def evaluate(q_arm, solver_ok) -> IkResult:
             p = self.frame_pose(q_arm, frame).translation()
@@ -274,17 +308,18 @@ class ArmKinematics:
             ok = solver_ok and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance
             return IkResult(bool(ok), q_arm, pos_err, ang_err)
 
-        return self._solve_with_restarts(ik, q, q_seed, restarts, evaluate)
+        return self._solve_with_restarts(add_task, q_seed, restarts, evaluate, hand_pose_fixed=False)
 
     def solve(self, X_WG: RigidTransform, q_seed=None, frame: str = "gcp",
               position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2, restarts: int = 0) -> IkResult:
         """Arm joints that put `frame` at X_WG, within the tolerances, or success False."""
         frame_G = self.plant.GetFrameByName(frame)
-        ik, q = self._arm_ik(q_seed)
-        ik.AddPositionConstraint(frame_G, [0, 0, 0], self.plant.world_frame(),
-                                 X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
-        ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
-                                    X_WG.rotation(), angle_tolerance)
+
+        def add_task(ik: InverseKinematics) -> None:
+            ik.AddPositionConstraint(frame_G, [0, 0, 0], self.plant.world_frame(),
+                                     X_WG.translation() - position_tolerance, X_WG.translation() + position_tolerance)
+            ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(), self.plant.world_frame(),
+                                        X_WG.rotation(), angle_tolerance)
 
         def evaluate(q_arm, solver_ok) -> IkResult:
             X = self.frame_pose(q_arm, frame)
@@ -293,4 +328,4 @@ class ArmKinematics:
             ok = solver_ok and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance
             return IkResult(bool(ok), q_arm, pos_err, ang_err)
 
-        return self._solve_with_restarts(ik, q, q_seed, restarts, evaluate)
+        return self._solve_with_restarts(add_task, q_seed, restarts, evaluate, hand_pose_fixed=True)

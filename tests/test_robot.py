@@ -1,0 +1,85 @@
+"""Arm inverse kinematics with obstacles (vhgrasp.robot.ArmKinematics)."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+import vhgrasp.robot as robot
+from systems.station import StationConfig, station_obstacles
+from vhgrasp.robot import ArmKinematics, ObstacleBox
+
+# G's z (the approach) straight down, the fingers along world x.
+DOWN = RotationMatrix(np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]))
+
+
+@pytest.fixture(scope="module")
+def station_kinematics() -> ArmKinematics:
+    config = StationConfig()
+    return ArmKinematics(config.robot, station_obstacles(config))
+
+
+@pytest.fixture
+def solve_calls(monkeypatch) -> list[int]:
+    """The number of generic constraints of every program `ArmKinematics` hands to Drake's Solve
+    (the clearance constraint is one more than the task's)."""
+    calls = []
+    solve = robot.Solve
+
+    def counting(program, seed):
+        calls.append(len(program.generic_constraints()))
+        return solve(program, seed)
+
+    monkeypatch.setattr(robot, "Solve", counting)
+    return calls
+
+
+def test_a_grasp_above_the_table_is_solved_without_the_clearance_constraint(station_kinematics, solve_calls):
+    X_WG = RigidTransform(DOWN, [0.66, -0.20, 0.15])
+    result = station_kinematics.solve(X_WG, restarts=2)
+    assert result.success
+    assert station_kinematics.clearance_at(result.q_arm) >= station_kinematics.clearance
+    assert station_kinematics.frame_pose(result.q_arm).translation() == pytest.approx(X_WG.translation(), abs=2e-3)
+    assert solve_calls == [2]  # one solve, position and orientation only
+
+
+def test_a_grasp_that_puts_the_hand_into_the_table_is_refused_without_a_constrained_solve(
+        station_kinematics, solve_calls):
+    """The open thumb hangs 7.5 cm along the approach: a top-down grasp centre 5 cm above the
+    table puts it into the table whatever the arm does (the pose is reachable without the
+    table), so no solve with the clearance constraint is tried."""
+    X_WG = RigidTransform(DOWN, [0.55, -0.20, 0.05])
+    assert ArmKinematics(StationConfig().robot).solve(X_WG, restarts=2).success
+    solve_calls.clear()
+    result = station_kinematics.solve(X_WG, restarts=2)
+    assert not result.success
+    assert station_kinematics._arm_and_hand_clearance(result.q_arm)[1] < 0.0  # the hand is in the table
+    assert solve_calls and 3 not in solve_calls
+
+
+def test_an_arm_that_comes_too_close_is_solved_again_with_the_constraint(solve_calls):
+    """An obstacle where the unconstrained solution's forearm is: the solution returned keeps
+    the clearance (found by the constrained solve from the unconstrained one), and the grasp
+    pose is still reached."""
+    config = StationConfig()
+    X_WG = RigidTransform(DOWN, [0.66, -0.20, 0.15])
+    free = ArmKinematics(config.robot).solve(X_WG, restarts=2)
+    assert free.success
+    elbow = ArmKinematics(config.robot).frame_pose(free.q_arm, "t56").translation()
+    kinematics = ArmKinematics(config.robot, (ObstacleBox((0.05, 0.05, 0.05), tuple(elbow + [0, 0, 0.10])),))
+    assert kinematics.arm_clearance_at(free.q_arm) < kinematics.clearance  # the obstacle is in the way
+    solve_calls.clear()
+    result = kinematics.solve(X_WG, restarts=2)
+    assert result.success
+    assert kinematics.clearance_at(result.q_arm) >= kinematics.clearance - 1e-4
+    assert kinematics.frame_pose(result.q_arm).translation() == pytest.approx(X_WG.translation(), abs=2e-3)
+    assert 3 in solve_calls  # a solve with the clearance constraint ran
+
+
+def test_restart_seeds_do_not_repeat_home():
+    kinematics = ArmKinematics(StationConfig().robot)
+    home = np.asarray(kinematics.placement.arm_home, float)
+    seeds = kinematics.seeds(None, restarts=2)
+    assert len(seeds) == 3 and np.allclose(seeds[0], home)
+    assert not np.allclose(seeds[1], home)
+    given = home + 0.1
+    assert len(kinematics.seeds(given, restarts=2)) == 4 and np.allclose(kinematics.seeds(given, 2)[1], home)
