@@ -22,9 +22,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import enum
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -311,6 +313,22 @@ def object_keep_out(surface_points: np.ndarray) -> ObstacleBox:
     return ObstacleBox(tuple(hi - lo + 0.02), tuple((hi + lo) / 2))
 
 
+def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[object], bool]:
+    """`can_execute(task)` asked once per distinct task (equal fields, pickled), later answers
+    from memory. Valid for a run: the controller plans from home against fixed obstacles. Why:
+    dnn+check's eligibility (ScoringSystem) and S7 (the sequencer) ask about the same grasps,
+    and each answer is a motion plan (IK and a path check)."""
+    answers: dict[bytes, bool] = {}
+
+    def check(task) -> bool:
+        key = pickle.dumps(task)
+        if key not in answers:
+            answers[key] = bool(can_execute(task))
+        return answers[key]
+
+    return check
+
+
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     station = build_station(config.station, meshcat=meshcat)
     kinematics = ArmKinematics(config.station.robot, station_obstacles(config.station))
@@ -321,11 +339,12 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     fusion = builder.AddSystem(FusionSystem(config.gpis))
     planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot))
     controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
+    can_execute = answered_once_per_task(controller.can_execute)
     # dnn+check compares the best grasps the controller can execute: S7 can choose only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
-        eligible=lambda X_WG: controller.can_execute(GraspTask(X_WG)), max_examined=config.select_top_k))
-    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, controller.can_execute))
+        eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k))
+    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, can_execute))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))

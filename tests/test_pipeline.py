@@ -147,3 +147,20 @@ def test_dnn_check_lifts_the_can_with_a_checked_executable_grasp():
     assert selected.metadata["selection_value"] == pytest.approx(
         selected.metadata["p_g"] * selected.metadata["estimate_p_g"])
     assert result.lifted, result.outcome
+
+
+def test_the_controller_is_asked_once_per_grasp():
+    """dnn+check's eligibility and S7 ask about the same grasps: the motion plan runs once per pose."""
+    import numpy as np
+
+    from systems.control import GraspTask
+    from systems.pipeline import answered_once_per_task
+
+    asked = []
+    check = answered_once_per_task(lambda task: asked.append(task) or task.X_WG[2, 3] > 0.1)
+    high, low = np.eye(4), np.eye(4)
+    high[2, 3], low[2, 3] = 0.2, 0.05
+    assert check(GraspTask(high.copy())) and check(GraspTask(high.copy()))
+    assert not check(GraspTask(low)) and not check(GraspTask(low))
+    assert check(GraspTask(high, pregrasp_distance=0.1))  # another task: asked again
+    assert len(asked) == 3
