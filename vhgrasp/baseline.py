@@ -40,7 +40,7 @@ import trimesh
 
 from vhgrasp import armar6
 from vhgrasp.hand import KinematicHand, ObjectSdf, as_pose_batch, default_hand
-from vhgrasp.planners.common import GraspHypothesis, object_distance_field, stack_poses
+from vhgrasp.planners.common import GraspHypothesis, estimate_distance_field, stack_poses
 from vhgrasp.quality import ContactModel, force_closure_batch, grasp_wrench_space
 
 __all__ = ["BaselineConfig", "BaselineInputError", "baseline_scores", "score_with_baseline"]
@@ -97,16 +97,6 @@ def _poses_and_preshapes(grasps) -> tuple[np.ndarray, list[str]]:
     return poses, [h.preshape for h in grasps]
 
 
-def _estimate_sdf(estimate, spacing: float) -> ObjectSdf:
-    if isinstance(estimate, ObjectSdf):
-        return estimate
-    if isinstance(estimate, trimesh.Trimesh):
-        # Validates (empty, open, no volume: PlannerInputError with advice) and caches per mesh.
-        return object_distance_field(estimate, spacing)
-    raise BaselineInputError(f"the estimate must be a trimesh.Trimesh (the GPIS 0-level mesh) or an "
-                             f"ObjectSdf, got {type(estimate).__name__}")
-
-
 def baseline_scores(grasps: Sequence[GraspHypothesis] | np.ndarray, estimate: trimesh.Trimesh | ObjectSdf,
                     config: BaselineConfig = BaselineConfig(), hand: KinematicHand | None = None) -> np.ndarray:
     """The baseline score (Ferrari-Canny epsilon on the estimate) of N grasps, (N,) >= 0.
@@ -126,7 +116,7 @@ def baseline_scores(grasps: Sequence[GraspHypothesis] | np.ndarray, estimate: tr
         grasp, a pose that is not a rigid transform, an empty or open mesh.
     """
     poses, preshapes = _poses_and_preshapes(grasps)
-    sdf = _estimate_sdf(estimate, config.sdf_spacing)
+    sdf = estimate_distance_field(estimate, config.sdf_spacing, BaselineInputError)
     hand = hand or default_hand()
     scores = np.zeros(len(poses))
     if len(poses) == 0:

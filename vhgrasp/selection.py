@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import trimesh
 
 __all__ = ["EstimateCheck", "SelectionInputError", "estimate_p_g", "checked_selection_values", "score_order",
            "select_best"]
@@ -94,17 +93,11 @@ def estimate_p_g(X_WG: np.ndarray, estimate, check: EstimateCheck = EstimateChec
 
     `estimate` is the GPIS 0-level mesh (a watertight trimesh) or its `hand.ObjectSdf`.
     """
-    from vhgrasp.hand import ObjectSdf, grasp_quality_details
-    from vhgrasp.planners.common import object_distance_field
+    from vhgrasp.hand import grasp_quality_details
+    from vhgrasp.planners.common import estimate_distance_field
     from vhgrasp.quality import PoseUncertainty
 
-    if isinstance(estimate, trimesh.Trimesh):
-        sdf = object_distance_field(estimate, check.sdf_spacing)  # validates; PlannerInputError says why
-    elif isinstance(estimate, ObjectSdf):
-        sdf = estimate
-    else:
-        raise SelectionInputError(f"the estimate must be the GPIS 0-level mesh (trimesh.Trimesh) or its "
-                                  f"ObjectSdf, got {type(estimate).__name__}")
+    sdf = estimate_distance_field(estimate, check.sdf_spacing, SelectionInputError)
     X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
     rng = np.random.default_rng([int(check.seed), 7])
     return grasp_quality_details(X_WG, sdf, rng, PoseUncertainty(num_perturbations=int(check.perturbations)),

@@ -211,6 +211,20 @@ def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004):
         raise PlannerInputError(str(error)) from None
 
 
+def estimate_distance_field(estimate, spacing: float, error: type[Exception] = PlannerInputError):
+    """The `ObjectSdf` of an estimated surface given as its watertight mesh (e.g. the GPIS
+    0-level mesh: validated and built by `object_distance_field`, cached per mesh) or as the
+    ObjectSdf itself; anything else raises `error` (the caller's input error class)."""
+    from vhgrasp.hand import ObjectSdf
+
+    if isinstance(estimate, ObjectSdf):
+        return estimate
+    if isinstance(estimate, trimesh.Trimesh):
+        return object_distance_field(estimate, spacing)  # PlannerInputError says what is wrong with it
+    raise error(f"the estimate must be a trimesh.Trimesh (the GPIS 0-level mesh) or its ObjectSdf, "
+                f"got {type(estimate).__name__}")
+
+
 def distance_function(distance_field) -> Callable[[np.ndarray], np.ndarray]:
     """A signed-distance callable (> 0 outside) from an `ObjectSdf` or a callable."""
     if hasattr(distance_field, "distance"):
