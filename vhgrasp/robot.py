@@ -94,6 +94,12 @@ def arm_joint_limits(plant: MultibodyPlant, robot) -> tuple[np.ndarray, np.ndarr
             np.array([j.position_upper_limits()[0] for j in joints]))
 
 
+# How far the position (1 mm per axis) and orientation (0.01 rad, on a hand ~0.25 m long)
+# tolerances of a full-pose IK let the hand's surface move: a hand closer to an obstacle than
+# the clearance by less than this may still be cleared by the constrained solve.
+HAND_SLACK_UNDER_TOLERANCES = 0.005
+
+
 @dataclass
 class IkResult:
     success: bool
@@ -255,9 +261,11 @@ class ArmKinematics:
         of the constrained problem (the constraint is inactive at it, and the cost is the same).
         A solution whose arm comes too close is solved again with the constraint, from itself;
         one whose hand does, under a task that fixes the hand pose, is infeasible for every
-        seed. Why: Drake's minimum-distance constraint makes a solve 10-100x slower (6 ms
-        becomes 0.1-1.2 s, the slowest on poses that put the hand into the table), while most
-        grasps above a table keep the arm far from it (benchmarks/bench_robot.py).
+        seed (unless the hand misses the clearance by less than the task's tolerances can move
+        it, `HAND_SLACK_UNDER_TOLERANCES`: solved again too). Why: Drake's minimum-distance
+        constraint makes a solve 10-100x slower (6 ms becomes 0.1-1.2 s, the slowest on poses
+        that put the hand into the table), while most grasps above a table keep the arm far from
+        it (benchmarks/bench_robot.py).
         """
         q_now = self.plant.GetPositions(self.context)
         free_ik, q = self._arm_ik(q_seed, add_task, with_clearance=False)
@@ -270,7 +278,7 @@ class ArmKinematics:
             result = evaluate(solution.GetSolution(q)[self._arm_q_index], solution.is_success())
             if result.success and self.obstacles:
                 arm, hand = self._arm_and_hand_clearance(result.q_arm)
-                if hand < self.clearance and hand_pose_fixed:
+                if hand_pose_fixed and hand < self.clearance - HAND_SLACK_UNDER_TOLERANCES:
                     return IkResult(False, result.q_arm, result.position_error, result.angle_error)
                 if min(arm, hand) < self.clearance:
                     if constrained is None:
