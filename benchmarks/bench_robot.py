@@ -17,7 +17,7 @@ import argparse
 import time
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.solvers import Solve
 from scipy.spatial.transform import Rotation
 
@@ -45,35 +45,24 @@ def grasp_like_poses(count: int, seed: int = 0) -> list[RigidTransform]:
 
 
 def constrained_only(kinematics: ArmKinematics, X_WG: RigidTransform, restarts: int) -> bool:
-    """The former solve: every seed with the clearance constraint, the same task and tolerances."""
-    frame_G = kinematics.gcp
-
-    def add_task(ik) -> None:
-        ik.AddPositionConstraint(frame_G, [0, 0, 0], kinematics.plant.world_frame(),
-                                 X_WG.translation() - 1e-3, X_WG.translation() + 1e-3)
-        ik.AddOrientationConstraint(frame_G, RollPitchYaw(0, 0, 0).ToRotationMatrix(),
-                                    kinematics.plant.world_frame(), X_WG.rotation(), 1e-2)
-
+    """The former solve: every seed with the clearance constraint, `solve`'s own task and tolerances."""
+    add_task, evaluate = kinematics.pose_task(X_WG)
     ik, q = kinematics._arm_ik(None, add_task, with_clearance=True)
     q_now = kinematics.plant.GetPositions(kinematics.context)
     for seed_arm in kinematics.seeds(None, restarts):
         seed = q_now.copy()
         seed[kinematics._arm_q_index] = seed_arm
         solution = Solve(ik.prog(), seed)
-        q_arm = solution.GetSolution(q)[kinematics._arm_q_index]
-        X = kinematics.frame_pose(q_arm)
-        ok = (solution.is_success() and np.linalg.norm(X.translation() - X_WG.translation()) < 2e-3
-              and X.rotation().InvertAndCompose(X_WG.rotation()).ToAngleAxis().angle() < 2e-2)
-        if ok:
+        if evaluate(solution.GetSolution(q)[kinematics._arm_q_index], solution.is_success()).success:
             return True
     return False
 
 
-def _timed(function, poses) -> tuple[np.ndarray, list[bool]]:
+def _timed(function, poses) -> tuple[np.ndarray, list]:
     times, answers = [], []
     for X in poses:
         start = time.perf_counter()
-        answers.append(bool(function(X)))
+        answers.append(function(X))
         times.append(time.perf_counter() - start)
     return np.array(times), answers
 
@@ -86,10 +75,10 @@ def main() -> None:
     kinematics = ArmKinematics(config.robot, station_obstacles(config))
     poses = grasp_like_poses(args.poses)
     kinematics.solve(poses[0])  # warm-up (first-call set-up) outside the timings
-    new_t, new = _timed(lambda X: kinematics.solve(X, restarts=IK_RESTARTS).success, poses)
+    new_t, results = _timed(lambda X: kinematics.solve(X, restarts=IK_RESTARTS), poses)
     old_t, old = _timed(lambda X: constrained_only(kinematics, X, IK_RESTARTS), poses)
-    clear = [kinematics.clearance_at(kinematics.solve(X, restarts=IK_RESTARTS).q_arm) >= kinematics.clearance
-             for X, ok in zip(poses, new) if ok]
+    new = [r.success for r in results]
+    clear = [kinematics.clearance_at(r.q_arm) >= kinematics.clearance for r in results if r.success]
     print(f"ik_with_obstacles_median: {np.median(new_t) * 1e3:.1f} ms")
     print(f"ik_with_obstacles_mean: {np.mean(new_t) * 1e3:.1f} ms")
     print(f"ik_constrained_only_median: {np.median(old_t) * 1e3:.1f} ms")

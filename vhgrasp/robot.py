@@ -321,6 +321,12 @@ class ArmKinematics:
     def solve(self, X_WG: RigidTransform, q_seed=None, frame: str = "gcp",
               position_tolerance: float = 1e-3, angle_tolerance: float = 1e-2, restarts: int = 0) -> IkResult:
         """Arm joints that put `frame` at X_WG, within the tolerances, or success False."""
+        add_task, evaluate = self.pose_task(X_WG, frame, position_tolerance, angle_tolerance)
+        return self._solve_with_restarts(add_task, q_seed, restarts, evaluate, hand_pose_fixed=True)
+
+    def pose_task(self, X_WG: RigidTransform, frame: str = "gcp", position_tolerance: float = 1e-3,
+                  angle_tolerance: float = 1e-2):
+        """`solve`'s task: (add_task(ik), evaluate(q_arm, solver_ok) -> IkResult) for `frame` at X_WG."""
         frame_G = self.plant.GetFrameByName(frame)
 
         def add_task(ik: InverseKinematics) -> None:
@@ -336,4 +342,4 @@ class ArmKinematics:
             ok = solver_ok and pos_err < 2 * position_tolerance and ang_err < 2 * angle_tolerance
             return IkResult(bool(ok), q_arm, pos_err, ang_err)
 
-        return self._solve_with_restarts(add_task, q_seed, restarts, evaluate, hand_pose_fixed=True)
+        return add_task, evaluate
