@@ -115,10 +115,10 @@ def main() -> None:
     score(model, grids, codes, device="cpu")  # moves the model once
 
     t_build = median_time(lambda: FeatureExtractor(isp, observed, config), args.repeats, "cache_build")
-    t_extract = median_time(lambda: extractor.extract(poses), args.repeats, "extract_100_torch")
+    t_extract = median_time(lambda: extractor.extract(poses), args.repeats, "extract_100_compiled")
     extractor.interpolation = "scipy"
     t_extract_scipy = median_time(lambda: extractor.extract(poses), max(1, args.repeats // 2))
-    extractor.interpolation = "torch"
+    extractor.interpolation = "compiled"
     t_network = median_time(lambda: score(model, grids, codes, device="cpu"), args.repeats, "network_100")
     t_network_fp32 = median_time(
         lambda: score(model, grids, codes, device="cpu", precision="float32"), args.repeats, "network_100_float32"
@@ -135,8 +135,9 @@ def main() -> None:
     print(f"cache_points: {int(np.prod(extractor.cache_shape))} count")
     print(f"isp_points_per_cache_build: {isp_points_per_build} count")
     print(f"cache_build_s: {t_build:.4f} s")
-    print(f"extract_100_torch_s: {t_extract:.4f} s")
+    print(f"extract_100_compiled_s: {t_extract:.4f} s")
     print(f"extract_100_scipy_s: {t_extract_scipy:.4f} s")
+    print(f"extract_compiled_speedup_over_scipy: {t_extract_scipy / t_extract:.1f} x")
     print(f"network_100_s: {t_network:.4f} s")
     print(f"network_100_float32_s: {t_network_fp32:.4f} s")
     print(f"network_auto_precision_is_bfloat16: {int(cpu_has_fast_bfloat16())} bool")

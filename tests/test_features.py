@@ -183,16 +183,41 @@ def test_cache_is_evaluated_once_not_per_grasp():
     assert isp.calls == calls_after_build
 
 
-def test_torch_and_scipy_interpolation_agree(sphere_extractor):
-    poses = random_poses(4, seed=3)
-    torch_grids, codes = sphere_extractor.extract(poses)
+@pytest.mark.parametrize(
+    "poses",
+    [
+        random_poses(4, seed=3),
+        # Hands 25-40 cm from the sphere: their grids cross the cache's faces
+        # and corners, where the kernel leaves its all-corners-inside path.
+        np.stack([pose(Rotation.random(random_state=s).as_matrix(), CENTRE + offset)
+                  for s, offset in enumerate([(0.35, 0, 0), (0, -0.3, 0.1), (-0.25, 0.25, -0.25), (0, 0, 0.4)])]),
+    ],
+    ids=["near", "across_the_cache_boundary"],
+)
+def test_compiled_and_scipy_interpolation_agree(sphere_extractor, poses, request):
+    compiled_grids, codes = sphere_extractor.extract(poses)
     sphere_extractor.interpolation = "scipy"
     try:
         scipy_grids, codes2 = sphere_extractor.extract(poses)
     finally:
-        sphere_extractor.interpolation = "torch"
-    np.testing.assert_allclose(torch_grids, scipy_grids, atol=1e-5)
+        sphere_extractor.interpolation = "compiled"
+    np.testing.assert_allclose(compiled_grids, scipy_grids, atol=1e-5)
     np.testing.assert_array_equal(codes, codes2)
+    lower, upper = sphere_extractor.cache_bounds
+    centres = voxel_centres_W(poses, sphere_extractor.config).reshape(-1, 3)
+    # Voxels more than one cache cell beyond a face have no corner inside.
+    beyond = np.any((centres < lower - 0.01) | (centres > upper + 0.01), axis=1)
+    if "boundary" in request.node.callspec.id:
+        assert 0.05 < beyond.mean() < 0.95, "the poses no longer cross the cache's faces"
+    # There every channel takes its far value (the scaled ISP far value, distance 1).
+    far = sphere_extractor._cache.outside
+    values = np.moveaxis(compiled_grids, 1, -1).reshape(-1, len(far))
+    np.testing.assert_allclose(values[beyond], np.broadcast_to(far, values[beyond].shape), atol=1e-6)
+
+
+def test_unknown_interpolation_is_refused():
+    with pytest.raises(FeatureError, match="interpolation must be one of"):
+        FeatureExtractor(SphereIsp(), sphere_points(300), FeatureConfig(), interpolation="torch")
 
 
 def test_pose_encoding_is_top_three_rows_relative_to_centre():

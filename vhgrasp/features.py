@@ -25,9 +25,13 @@ Evaluating a GP afresh at 32^3 points for each of ~100 hypotheses (3.3 million
 points) takes seconds to tens of seconds on a CPU, so :class:`FeatureExtractor`
 samples the ISP and the distance field once per scene on a world-aligned cache
 around the object and then builds the grids of all hypotheses at once by
-trilinear interpolation (``torch.nn.functional.grid_sample``, measured 5-7x
-faster here than ``scipy.ndimage.map_coordinates``, which is kept as a
-reference; see ``benchmarks/bench_scorer.py``). The cache:
+trilinear interpolation. The interpolation is a compiled kernel
+(:func:`_interpolate_affine_grids`, numba) that walks each grid's affine
+lattice and gathers both channels of a voxel from one channel-last cache
+entry: measured 3x faster on 2 cores than ``torch.nn.functional.grid_sample``
+(whose 3D CPU kernel is not vectorised; used here before) and 25x faster than
+``scipy.ndimage.map_coordinates``, which is kept as the reference it is tested
+against (``benchmarks/bench_scorer.py``). The cache:
 
 * evaluates the ISP every `cache_spacing` (12.5 mm) within `cache_near_margin`
   of the object's bounds and `cache_far_factor` times coarser (5 cm) out to
@@ -53,9 +57,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numba
 import numpy as np
 import torch
-import torch.nn.functional as F
 from scipy import ndimage
 from scipy.interpolate import make_interp_spline
 from scipy.spatial import cKDTree
@@ -307,6 +311,12 @@ class _Cache:
     # cache, so zero padding in the interpolation gives the far value.
     values: np.ndarray
     outside: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # (C,)
+    # The same values as (X, Y, Z, C): one voxel's channels side by side, for
+    # the compiled kernel's gathers.
+    channels_last: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.channels_last = np.ascontiguousarray(np.moveaxis(self.values, 0, -1))
 
     @property
     def upper(self) -> np.ndarray:
@@ -331,8 +341,9 @@ class FeatureExtractor:
             box); default: the bounding box of `observed_points`.
         object_centre: p_WO for the pose code; default: the centre of the
             bounding box of `observed_points`.
-        interpolation: "torch" (grid_sample, multi-threaded) or "scipy"
-            (ndimage.map_coordinates); both trilinear, same values.
+        interpolation: "compiled" (the numba kernel, as many threads as
+            torch uses) or "scipy" (ndimage.map_coordinates, the reference);
+            both trilinear with zero padding, the same values.
         isp_chunk: how many points to pass to ``isp.mean`` per call.
         max_cache_growths: how often the cache may grow (by 1, 2, 4, ...
             margins) on sides where the ISP is still inside the object at its
@@ -347,15 +358,15 @@ class FeatureExtractor:
         *,
         bounds: np.ndarray | None = None,
         object_centre: np.ndarray | None = None,
-        interpolation: str = "torch",
+        interpolation: str = "compiled",
         isp_chunk: int = 65536,
         max_cache_growths: int = 3,
     ) -> None:
         self.config = config or FeatureConfig()
         if not callable(getattr(isp, "mean", None)):
             raise FeatureError(f"isp must have a mean(points) method (a GPIS), got {type(isp).__name__}")
-        if interpolation not in ("torch", "scipy"):
-            raise FeatureError(f"interpolation must be 'torch' or 'scipy', got {interpolation!r}")
+        if interpolation not in INTERPOLATIONS:
+            raise FeatureError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
         self.isp = isp
         self.interpolation = interpolation
         self.isp_chunk = int(isp_chunk)
@@ -519,8 +530,8 @@ class FeatureExtractor:
             n = self.config.grid_size
             empty = np.zeros((0, self.config.num_channels, n, n, n), np.float32)
             return empty, np.zeros((0, POSE_CODE_SIZE), np.float32)
-        if self.interpolation == "torch":
-            grids = self._interpolate_torch(poses)
+        if self.interpolation == "compiled":
+            grids = self._interpolate_compiled(poses)
         else:
             grids = self._interpolate_scipy(poses)
         if not np.all(np.isfinite(grids)):  # cheap insurance; the cache was checked
@@ -566,34 +577,73 @@ class FeatureExtractor:
         values = self._map_coordinates(index)  # (C, N * n^3)
         return np.ascontiguousarray(values.reshape(C, len(poses), n, n, n).transpose(1, 0, 2, 3, 4))
 
-    def _interpolate_torch(self, poses: np.ndarray) -> np.ndarray:
+    def _interpolate_compiled(self, poses: np.ndarray) -> np.ndarray:
         n, C = self.config.grid_size, self.config.num_channels
-        N = len(poses)
         cache = self._cache
-        # grid_sample(align_corners=True) maps normalised -1..1 onto lattice
-        # nodes 0..size-1 of the (D, H, W) = (X, Y, Z) cache, and its sample
-        # coordinates are ordered (W, H, D) = (z, y, x): flip the axes.
-        extent = (np.array(cache.shape) - 1) * cache.spacing
-        to_normalised = 2.0 / np.maximum(extent, 1e-12)  # world metres -> normalised units
-        half = (n - 1) / 2.0 * self.config.voxel_pitch  # affine_grid base -1..1 -> p_G metres
-        flip = np.eye(3)[::-1]
-        R = poses[:, :3, :3]
-        linear = flip @ (to_normalised[None, :, None] * R * half) @ flip
-        offset = ((poses[:, :3, 3] - cache.lower) * to_normalised - 1.0) @ flip.T
-        # The sample points are affine in the voxel index, so build them as
-        # offset + a_i + b_j + c_k with one broadcast add over the full grid
-        # (about 10x faster than F.affine_grid's batched matrix product).
-        base = torch.linspace(-1.0, 1.0, n, dtype=torch.float64) if n > 1 else torch.zeros(1, dtype=torch.float64)
-        linear_t = torch.from_numpy(linear)  # (N, 3 out, 3 in); input order (k, j, i)
-        along_i = base[None, :, None] * linear_t[:, None, :, 2]  # (N, n, 3)
-        along_j = base[None, :, None] * linear_t[:, None, :, 1]
-        along_k = base[None, :, None] * linear_t[:, None, :, 0]
-        plane = torch.from_numpy(offset)[:, None, None, :] + along_i[:, :, None, :] + along_j[:, None, :, :]
-        with torch.inference_mode():
-            sample_at = plane.float()[:, :, :, None, :] + along_k.float()[:, None, None, :, :]
-            # A stride-0 batch of the cache: no copy, and the output comes out
-            # as (N, C, n, n, n) without a transpose (measured faster).
-            source = torch.from_numpy(cache.values)[None].expand(N, -1, -1, -1, -1)
-            grids = F.grid_sample(source, sample_at, mode="bilinear", padding_mode="zeros", align_corners=True)
-            grids += torch.from_numpy(cache.outside).view(1, C, 1, 1, 1)
-        return grids.numpy()
+        # Voxel (i, j, k) of pose p sits at lattice index b_p + A_p @ (s_i, s_j, s_k).
+        steps = (np.arange(n) - (n - 1) / 2.0) * self.config.voxel_pitch
+        A = np.ascontiguousarray(poses[:, :3, :3] / cache.spacing)
+        b = np.ascontiguousarray((poses[:, :3, 3] - cache.lower) / cache.spacing)
+        # Written channel-last, the memory layout (torch's channels_last_3d)
+        # that the network's convolutions take without a transposing copy.
+        grids = np.empty((len(poses), n, n, n, C), np.float32)
+        # One thread count for the process: the one torch was given.
+        numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, torch.get_num_threads())))
+        _interpolate_affine_grids(cache.channels_last, cache.outside, A, b, steps, grids)
+        return np.moveaxis(grids, -1, 1)  # (N, C, n, n, n), a view
+
+
+INTERPOLATIONS = ("compiled", "scipy")
+
+
+@numba.njit(parallel=True, cache=True)
+def _interpolate_affine_grids(values, outside, A, b, steps, out):  # pragma: no cover (compiled)
+    """Trilinear samples of `values` (X, Y, Z, C) on N affine n^3 lattices.
+
+    Voxel (i, j, k) of grid p lies at lattice index x = b[p] + A[p] @ (steps[i],
+    steps[j], steps[k]); out[p, i, j, k, c] = trilinear(values[..., c], x) +
+    outside[c], where lattice nodes beyond the cache count as zero (what
+    grid_sample's zero padding and map_coordinates' grid-constant mode do).
+    """
+    X, Y, Z, C = values.shape
+    n = steps.shape[0]
+    for p in numba.prange(A.shape[0]):
+        for i in range(n):
+            for j in range(n):
+                row_x = b[p, 0] + A[p, 0, 0] * steps[i] + A[p, 0, 1] * steps[j]
+                row_y = b[p, 1] + A[p, 1, 0] * steps[i] + A[p, 1, 1] * steps[j]
+                row_z = b[p, 2] + A[p, 2, 0] * steps[i] + A[p, 2, 1] * steps[j]
+                for k in range(n):
+                    x = row_x + A[p, 0, 2] * steps[k]
+                    y = row_y + A[p, 1, 2] * steps[k]
+                    z = row_z + A[p, 2, 2] * steps[k]
+                    x0, y0, z0 = np.floor(x), np.floor(y), np.floor(z)
+                    ix, iy, iz = int(x0), int(y0), int(z0)
+                    tx, ty, tz = x - x0, y - y0, z - z0
+                    if 0 <= ix and 0 <= iy and 0 <= iz and ix + 1 < X and iy + 1 < Y and iz + 1 < Z:
+                        # All eight corners inside: the common case, no tests.
+                        for c in range(C):
+                            v00 = values[ix, iy, iz, c] * (1 - tz) + values[ix, iy, iz + 1, c] * tz
+                            v01 = values[ix, iy + 1, iz, c] * (1 - tz) + values[ix, iy + 1, iz + 1, c] * tz
+                            v10 = values[ix + 1, iy, iz, c] * (1 - tz) + values[ix + 1, iy, iz + 1, c] * tz
+                            v11 = values[ix + 1, iy + 1, iz, c] * (1 - tz) + values[ix + 1, iy + 1, iz + 1, c] * tz
+                            v0 = v00 * (1 - ty) + v01 * ty
+                            v1 = v10 * (1 - ty) + v11 * ty
+                            out[p, i, j, k, c] = v0 * (1 - tx) + v1 * tx + outside[c]
+                    else:
+                        for c in range(C):
+                            total = 0.0
+                            for dx in range(2):
+                                if ix + dx < 0 or ix + dx >= X:
+                                    continue
+                                wx = tx if dx else 1.0 - tx
+                                for dy in range(2):
+                                    if iy + dy < 0 or iy + dy >= Y:
+                                        continue
+                                    wy = ty if dy else 1.0 - ty
+                                    for dz in range(2):
+                                        if iz + dz < 0 or iz + dz >= Z:
+                                            continue
+                                        wz = tz if dz else 1.0 - tz
+                                        total += wx * wy * wz * values[ix + dx, iy + dy, iz + dz, c]
+                            out[p, i, j, k, c] = total + outside[c]

@@ -136,15 +136,21 @@ class GraspScorer(nn.Module):
     def __init__(self, config: ScorerConfig | None = None) -> None:
         super().__init__()
         self.config = config = config or ScorerConfig()
-        act = lambda: nn.LeakyReLU(config.leaky_slope)  # noqa: E731
+        # In place: the activations of the 3D convolutions are the largest
+        # tensors of a forward pass (35 MB for 100 grids), and a copy of them
+        # cost 17 % of a CPU forward pass (torch profiler).
+        act = lambda: nn.LeakyReLU(config.leaky_slope, inplace=True)  # noqa: E731
         d1, s1, f1 = config.conv1
         d2, s2, f2 = config.conv2
         self.grid_branch = nn.Sequential(
             nn.Conv3d(config.in_channels, f1, kernel_size=d1, stride=s1),
             act(),
             nn.Conv3d(f1, f2, kernel_size=d2, stride=s2),
-            act(),
+            # Pool, then activate: the same values as activate-then-pool (a
+            # leaky ReLU is increasing, so it commutes with max), on 1/pool^3
+            # of the voxels. The module indices, and so checkpoints, are unchanged.
             nn.MaxPool3d(config.pool),
+            act(),
             nn.Flatten(),
         )
         h1, h2 = config.pose_hidden
@@ -242,7 +248,9 @@ def score(
         device.type, dtype=torch.bfloat16, enabled=precision == "bfloat16"
     ):
         for start in range(0, len(grids), batch_size):
-            g = torch.from_numpy(np.ascontiguousarray(grids[start : start + batch_size], dtype=np.float32))
+            # Keep the grids' strides: channel-last ones (FeatureExtractor's)
+            # make the channels_last_3d conversion below free.
+            g = torch.from_numpy(grids[start : start + batch_size].astype(np.float32, copy=False))
             p = torch.from_numpy(np.ascontiguousarray(pose_codes[start : start + batch_size], dtype=np.float32))
             g = g.to(device).contiguous(memory_format=torch.channels_last_3d)
             probability = model.probability(g, p.to(device))
