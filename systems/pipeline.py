@@ -208,12 +208,7 @@ class PipelineSequencer(LeafSystem):
         elif stage == Stage.TOUCH:
             report = self._controller_in.Eval(context)
             if report.plan_id == state.plan.plan_id and report.phase in (Phase.DONE, Phase.FAILED):
-                state.report.contacts = [np.asarray(c) for c in report.contacts]
-                if report.phase == Phase.FAILED:
-                    self._fail(state, t, f"touch failed: {report.failure}")
-                else:
-                    self._enter(state, Stage.PLAN, t, note=f"{len(state.report.contacts)} contacts"
-                                + self._look_again(state, context))
+                self._touches_ended(state, context, t, report)
         elif stage == Stage.PLAN:
             self._plan_grasp(state, context, t)
         elif stage == Stage.GRASP:
@@ -238,12 +233,27 @@ class PipelineSequencer(LeafSystem):
         self._enter(state, Stage.PERCEIVE, t, wall=time.perf_counter() - start,
                     note=f"{len(state.surface)} surface points")
 
-    def _look_again(self, state: _SequencerState, context) -> str:
-        """After the touches: when the object moved, the new view and no contacts (a note on it)."""
+    def _touches_ended(self, state: _SequencerState, context, t: float, report):
+        state.report.contacts = [np.asarray(c) for c in report.contacts]
+        if report.phase == Phase.FAILED:
+            self._fail(state, t, f"touch failed: {report.failure}")
+            return
         try:
-            surface = self._surface_in.Eval(context)
-        except PerceptionError:
-            return ""  # not seen now (e.g. the hand in the view): keep what was seen before
+            moved = self._look_again(state, context)
+        except PerceptionError as error:
+            self._fail(state, t, f"the object is out of view after the touches: a touch pushed it away ({error})")
+            return
+        self._enter(state, Stage.PLAN, t, note=f"{len(state.report.contacts)} contacts" + moved)
+
+    def _look_again(self, state: _SequencerState, context) -> str:
+        """After the touches: when the object moved, the new view and no contacts (a note on it).
+
+        Raises:
+            PerceptionError: nothing stands on the table in view any more. The arm is home and
+                the camera drops the robot's own pixels, so the object has gone: a touch pushed
+                it (a ball rolls 40 cm), and a grasp planned on the first view would close on air.
+        """
+        surface = self._surface_in.Eval(context)
         shift = surface_shift(state.surface, surface)
         if shift <= self.config.moved_tolerance:
             return ""

@@ -135,6 +135,36 @@ def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped(
     np.testing.assert_allclose(state.surface.points, points + [0.03, 0.02, 0.0])
 
 
+def test_an_object_pushed_out_of_view_by_the_touches_ends_the_run_instead_of_a_grasp_on_air():
+    """A touched ball rolled out of the camera's view (lift evaluation, baseball trial 1): the
+    sequencer planned on the first view and closed the hand where the ball had been."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from systems.control import Phase
+    from systems.pipeline import PipelineSequencer, Stage, _SequencerState
+    from vhgrasp.perception import ObservedSurface, PerceptionError
+    from vhgrasp.robot import ArmKinematics
+
+    config = PipelineConfig()
+    sequencer = PipelineSequencer(config, ArmKinematics(config.station.robot), can_execute=lambda task: True)
+    context = sequencer.CreateDefaultContext()
+    points = np.random.default_rng(0).uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
+    state = _SequencerState(surface=ObservedSurface(points, np.tile([0.0, 0.0, 1.0], (100, 1)), np.zeros(3)))
+
+    def nothing_on_the_table(context):
+        raise PerceptionError("no object found", {"input": 307200, "above_plane": 0})
+
+    sequencer._surface_in = SimpleNamespace(Eval=nothing_on_the_table)
+    with pytest.raises(PerceptionError):
+        sequencer._look_again(state, context)
+    # At the touch stage's end: the run fails and says why; no grasp is planned.
+    sequencer._touches_ended(state, context, 15.0, SimpleNamespace(phase=Phase.DONE, contacts=[[0.7, -0.2, 0.04]]))
+    assert state.report.stage == Stage.FAILED
+    assert "out of view after the touches" in state.report.failure and "above_plane 0" in state.report.failure
+
+
 @pytest.mark.slow
 def test_dnn_check_lifts_the_can_with_a_checked_executable_grasp():
     """The shipped network with S7's estimate check, in the closed loop: the executed grasp is
