@@ -198,7 +198,7 @@ def score(
     model: GraspScorer,
     grids: np.ndarray,
     pose_codes: np.ndarray,
-    batch_size: int = 256,
+    batch_size: int = 64,
     device: torch.device | str | None = None,
     precision: str = "auto",
 ) -> np.ndarray:
@@ -210,7 +210,8 @@ def score(
     Args:
         grids: (N, C, n, n, n) from FeatureExtractor.extract.
         pose_codes: (N, 12).
-        batch_size: samples per forward pass.
+        batch_size: samples per forward pass (64: on 2 CPU cores 3-10 % faster than 256,
+            interleaved in one process, as the activations of fewer grids stay in cache).
         device: where to run; default CUDA when present, else CPU.
         precision: "float32"; "bfloat16" (autocast: the convolutions run in
             bfloat16, about twice as fast on a CPU with AMX; P_G changes by
