@@ -102,6 +102,21 @@ def test_score_is_independent_of_batch_size_and_matches_the_model():
     np.testing.assert_allclose(whole, direct, atol=1e-6)
 
 
+def test_score_takes_grids_in_any_memory_layout():
+    """Channel-last views (what FeatureExtractor gives), reversed views and float64 score alike."""
+    torch.manual_seed(2)
+    model = GraspScorer(ScorerConfig.for_features(SMALL_FEATURES)).eval()
+    grids, codes = random_batch(6, 16, seed=5)
+    expected = score(model, grids, codes, device="cpu", precision="float32")
+    channels_last = np.moveaxis(np.ascontiguousarray(np.moveaxis(grids, 1, -1)), -1, 1)
+    assert not channels_last.flags.c_contiguous
+    reversed_view = grids[::-1]
+    for layout, want in ((channels_last, expected), (reversed_view, expected[::-1]),
+                         (grids.astype(np.float64), expected)):
+        np.testing.assert_allclose(score(model, layout, codes if want is expected else codes[::-1],
+                                         device="cpu", precision="float32"), want, atol=1e-6)
+
+
 def test_bfloat16_scoring_is_close_to_float32():
     torch.manual_seed(4)
     model = GraspScorer(ScorerConfig.for_features(SMALL_FEATURES))

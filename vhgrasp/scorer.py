@@ -250,8 +250,12 @@ def score(
     ):
         for start in range(0, len(grids), batch_size):
             # Keep the grids' strides: channel-last ones (FeatureExtractor's)
-            # make the channels_last_3d conversion below free.
-            g = torch.from_numpy(grids[start : start + batch_size].astype(np.float32, copy=False))
+            # make the channels_last_3d conversion below free. torch cannot
+            # take negative strides (a reversed view): those are copied.
+            batch = grids[start : start + batch_size]
+            if batch.dtype != np.float32 or min(batch.strides) < 0:
+                batch = np.ascontiguousarray(batch, dtype=np.float32)
+            g = torch.from_numpy(batch)
             p = torch.from_numpy(np.ascontiguousarray(pose_codes[start : start + batch_size], dtype=np.float32))
             g = g.to(device).contiguous(memory_format=torch.channels_last_3d)
             probability = model.probability(g, p.to(device))
