@@ -42,7 +42,7 @@ from systems.planning import PlanningConfig, PlanningSystem
 from systems.reconstruct import perception_params_for
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem
-from systems.station import Station, StationConfig, build_station, station_obstacles
+from systems.station import Station, StationConfig, build_station, station_kinematics
 from vhgrasp.selection import select_best
 from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
 from vhgrasp.gpis import GpisConfig
@@ -341,7 +341,7 @@ def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[o
 
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     station = build_station(config.station, meshcat=meshcat)
-    kinematics = ArmKinematics(config.station.robot, station_obstacles(config.station))
+    kinematics = station_kinematics(config.station)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddSystem(PerceptionSystem(

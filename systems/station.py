@@ -49,7 +49,7 @@ from systems.hand_driver import HandDriver, HandDriverParams
 from vhgrasp import armar6
 from vhgrasp.config import load_yaml_overrides
 from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
-from vhgrasp.robot import ObstacleBox, RobotPlacement, add_armar6
+from vhgrasp.robot import ArmKinematics, ObstacleBox, RobotPlacement, add_armar6
 
 
 @dataclass
@@ -267,6 +267,11 @@ def station_obstacles(config: StationConfig) -> tuple[ObstacleBox, ...]:
     """What the arm must keep clear of, for ArmKinematics: the table."""
     sx, sy, sz = config.table.size
     return (ObstacleBox(tuple(config.table.size), (config.table.centre_xy[0], config.table.centre_xy[1], -sz / 2)),)
+
+
+def station_kinematics(config: StationConfig) -> ArmKinematics:
+    """The arm's IK at this station: placed as the robot stands, keeping clear of the table."""
+    return ArmKinematics(config.robot, station_obstacles(config))
 
 
 def _camera_look_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:

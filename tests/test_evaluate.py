@@ -155,6 +155,34 @@ def test_observation_cache_replays_the_same_trials(tmp_path):
     assert not (tmp_path / "b" / "trials.partial.csv").exists()
 
 
+def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
+    """`kinematics_fn` (the CLI passes systems.station.station_kinematics) decides S7's IK."""
+    from vhgrasp.robot import ArmKinematics, ObstacleBox
+
+    built = []
+
+    def walled_in(station_config):
+        built.append(station_config.object_name)
+        # A box over the sphere's place: no hand pose near the object keeps clear of it.
+        return ArmKinematics(obstacles=(ObstacleBox((0.5, 0.5, 0.6), (0.66, -0.20, 0.2)),))
+
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    common = ["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "5", "--scorer", "baseline",
+              "--reachability", "ik", "--top-k", "5", "--no-progress", "--cache", str(tmp_path / "cache")]
+
+    def trials(folder):
+        with open(tmp_path / folder / "trials.csv") as handle:
+            return list(csv.DictReader(handle))
+
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "free")]), fake_observe) == 0
+    assert any(t["selected_planner"] for t in trials("free"))
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "walled")]), fake_observe,
+                        kinematics_fn=walled_in) == 0
+    assert built == ["sphere"]  # once for the run, not per observation
+    assert all(not t["selected_planner"] and "reachable" in t["reason"] for t in trials("walled"))
+
+
 def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)

@@ -116,9 +116,9 @@ def _cmd_evaluate(args) -> int:
 
     if args.mode == "fc":
         from systems.reconstruct import observe
-        from systems.station import StationConfig
+        from systems.station import StationConfig, station_kinematics
 
-        return evaluate.run_evaluate(args, observe, station_config_fn=StationConfig)
+        return evaluate.run_evaluate(args, observe, station_config_fn=StationConfig, kinematics_fn=station_kinematics)
     from systems.lift_evaluation import evaluate_lift
 
     scorers = evaluate.parse_scorers(args.scorer)

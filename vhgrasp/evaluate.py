@@ -341,7 +341,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                      objects_dir: str | Path | None = None, dnn: DnnScorer | None = None,
                      station_config_fn: Callable | None = None, progress: bool = True,
                      log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
-                     on_observation: Callable[[list], None] | None = None) -> EvaluationResult:
+                     on_observation: Callable[[list], None] | None = None,
+                     kinematics_fn: Callable | None = None) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
@@ -366,6 +367,10 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             from the cached one; delete the cache when the code of S1..S3 changes.
         on_observation: called with the trial rows so far after every observation
             (e.g. to write a partial report).
+        kinematics_fn: ``fn(station_config)`` -> the `ArmKinematics` of S7's reachability
+            check, e.g. ``systems.station.station_kinematics`` (the arm kept clear of the
+            table, as the controller plans it); default: the arm alone, no obstacles.
+            Built once, at the first observation (the station is the same for all).
     """
     from tqdm.auto import tqdm
 
@@ -389,6 +394,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                 base = dict(mode=config.mode, object=name, trial=trial, object_seed=seed, touches=touches)
                 rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
                 try:
+                    if kinematics is None and kinematics_fn is not None and config.reachability == "ik":
+                        kinematics = kinematics_fn(station_config)
                     outcome = _one_observation(observe_fn, station_config, touches, seed, gpis_config, config,
                                                dnn, lambda: kinematics, cache_dir, name)
                     if outcome.get("kinematics") is not None:
@@ -814,8 +821,10 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
         writer.writerows(dataclasses.asdict(t) for t in trials)
 
 
-def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None) -> int:
-    """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` (wired by the CLI)."""
+def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None,
+                 kinematics_fn: Callable | None = None) -> int:
+    """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` and `kinematics_fn`
+    `systems.station.station_kinematics` (wired by the CLI)."""
     scorers = parse_scorers(args.scorer)
     config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
                               seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k,
@@ -829,7 +838,8 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
     result = evaluate_objects(objects, observe_fn, config, objects_dir=args.objects, dnn=dnn,
                               station_config_fn=station_config_fn, progress=not args.no_progress,
                               cache_dir=getattr(args, "cache", None),
-                              on_observation=lambda trials: write_partial_trials(trials, out))
+                              on_observation=lambda trials: write_partial_trials(trials, out),
+                              kinematics_fn=kinematics_fn)
     files = write_report(result, config, args.out)
     print(markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
