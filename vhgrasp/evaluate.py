@@ -370,7 +370,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         kinematics_fn: ``fn(station_config)`` -> the `ArmKinematics` of S7's reachability
             check, e.g. ``systems.station.station_kinematics`` (the arm kept clear of the
             table, as the controller plans it); default: the arm alone, no obstacles.
-            Built once, at the first observation (the station is the same for all).
+            Built once, at the first IK question (the station is the same for all).
     """
     from tqdm.auto import tqdm
 
@@ -381,6 +381,20 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     make_config = station_config_fn or station_config_type(observe_fn)
     gpis_config = dnn.gpis_config if dnn is not None else None
     kinematics = None
+
+    def get_kinematics():
+        """S7's IK, built at its first question and kept for the run (the station is the same
+        for all observations; `station_config` is the current one)."""
+        nonlocal kinematics
+        if kinematics is None:
+            if kinematics_fn is not None:
+                kinematics = kinematics_fn(station_config)
+            else:
+                from vhgrasp.robot import ArmKinematics
+
+                kinematics = ArmKinematics()
+        return kinematics
+
     trials: list[TrialResult] = []
     total = len(objects) * config.trials * len(config.touches)
     bar = tqdm(total=total, desc="evaluate", unit="observation", disable=not progress)
@@ -394,12 +408,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                 base = dict(mode=config.mode, object=name, trial=trial, object_seed=seed, touches=touches)
                 rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
                 try:
-                    if kinematics is None and kinematics_fn is not None and config.reachability == "ik":
-                        kinematics = kinematics_fn(station_config)
                     outcome = _one_observation(observe_fn, station_config, touches, seed, gpis_config, config,
-                                               dnn, lambda: kinematics, cache_dir, name)
-                    if outcome.get("kinematics") is not None:
-                        kinematics = outcome["kinematics"]
+                                               dnn, get_kinematics, cache_dir, name)
                     for scorer, row in rows.items():
                         for key, value in outcome["common"].items():
                             setattr(row, key, value)
@@ -543,7 +553,7 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
     common = {"contacts": prepared["contacts"], "hypotheses": prepared["hypotheses"], "after_filter": len(kept)}
-    result = {"common": common, "per_scorer": {}, "kinematics": None}
+    result = {"common": common, "per_scorer": {}}
     if not kept:
         common["reason"] = "no hypothesis passed S5 (direction, table)"
         return result
@@ -552,11 +562,6 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
     reachable = None
     if config.reachability == "ik":
         kinematics = get_kinematics()
-        if kinematics is None:
-            from vhgrasp.robot import ArmKinematics
-
-            kinematics = ArmKinematics()
-        result["kinematics"] = kinematics
 
         def reachable(index: int) -> bool:
             if index not in reach_cache:

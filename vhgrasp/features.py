@@ -202,10 +202,15 @@ class FeatureConfig:
         return {k: (mine[k], theirs[k]) for k in mine if mine[k] != theirs[k]}
 
 
+def grid_axis_G(config: FeatureConfig) -> np.ndarray:
+    """Voxel-centre coordinates along each axis of G: (n,), the same for x, y and z."""
+    n = config.grid_size
+    return (np.arange(n) - (n - 1) / 2.0) * config.voxel_pitch
+
+
 def grid_offsets_G(config: FeatureConfig) -> np.ndarray:
     """Voxel centres in the grasp frame G: (n, n, n, 3), index [i, j, k] -> p_G."""
-    n = config.grid_size
-    axis = (np.arange(n) - (n - 1) / 2.0) * config.voxel_pitch
+    axis = grid_axis_G(config)
     gx, gy, gz = np.meshgrid(axis, axis, axis, indexing="ij")
     return np.stack([gx, gy, gz], axis=-1)
 
@@ -581,7 +586,7 @@ class FeatureExtractor:
         n, C = self.config.grid_size, self.config.num_channels
         cache = self._cache
         # Voxel (i, j, k) of pose p sits at lattice index b_p + A_p @ (s_i, s_j, s_k).
-        steps = (np.arange(n) - (n - 1) / 2.0) * self.config.voxel_pitch
+        steps = grid_axis_G(self.config)
         A = np.ascontiguousarray(poses[:, :3, :3] / cache.spacing)
         b = np.ascontiguousarray((poses[:, :3, 3] - cache.lower) / cache.spacing)
         # Written channel-last, the memory layout (torch's channels_last_3d)
