@@ -15,7 +15,8 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from vhgrasp.hand import ClosingParams, KinematicHand, ObjectSdf, grasp_quality_labels  # noqa: E402
+from vhgrasp.hand import ClosingParams, KinematicHand, grasp_quality_labels  # noqa: E402
+from vhgrasp.sdf import ObjectSdf
 from timing import median_seconds  # noqa: E402
 from vhgrasp.objects import ObjectLibrary  # noqa: E402
 from vhgrasp.quality import PoseUncertainty, perturbed_poses  # noqa: E402

@@ -25,7 +25,7 @@ import numpy as np
 
 from vhgrasp.baseline import BaselineConfig, baseline_scores
 from vhgrasp.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
-from vhgrasp.hand import ObjectSdf
+from vhgrasp.sdf import ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import (
     OpenHandGeometry,

@@ -15,7 +15,7 @@ import numpy as np
 from timing import median_seconds
 
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.hand import ObjectSdf
+from vhgrasp.sdf import ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import plan_grasps, stack_poses
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best

@@ -60,7 +60,7 @@ def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
                         config: EvaluationConfig) -> tuple[float, float]:
     """(P_G, free share) of one grasp on the true object mesh (world frame), as fc mode judges
     its selections."""
-    from vhgrasp.hand import ObjectSdf
+    from vhgrasp.sdf import ObjectSdf
 
     return judge_selection(X_WG, ObjectSdf.from_mesh(truth), seed, touches, config)
 

@@ -36,7 +36,8 @@ from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset,
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
 from vhgrasp.exploration import ExplorationParams, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
-from vhgrasp.hand import MeshError, ObjectSdf, grasp_quality_labels
+from vhgrasp.hand import grasp_quality_labels
+from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary, resting_pose
 from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps, stack_poses
 from vhgrasp.quality import PoseUncertainty

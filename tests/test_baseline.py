@@ -10,7 +10,7 @@ import trimesh
 
 from vhgrasp.baseline import BaselineConfig, BaselineInputError, baseline_scores, score_with_baseline
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.hand import ObjectSdf
+from vhgrasp.sdf import ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_grasps, stack_poses
 from vhgrasp.quality import ContactModel, InvalidPoseError

@@ -7,16 +7,9 @@ import pytest
 import trimesh
 
 from vhgrasp import armar6
-from vhgrasp.hand import (
-    HAND_CONTACT_MODEL,
-    HandError,
-    KinematicHand,
-    MeshError,
-    ObjectSdf,
-    grasp_quality_details,
-    grasp_quality_label,
-    grasp_quality_labels,
-)
+from vhgrasp.hand import (HAND_CONTACT_MODEL, HandError, KinematicHand, grasp_quality_details, grasp_quality_label,
+                          grasp_quality_labels)
+from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.quality import InvalidPoseError, PoseUncertainty, is_force_closure
 
@@ -92,8 +85,11 @@ def test_sdf_of_a_box_is_exact_and_negative_inside():
     assert np.median(error) < 1e-6
     near_faces = (np.abs(exact) < 0.004) & (np.sort(np.abs(np.abs(points) - half), axis=1)[:, 1] > 0.004)
     assert near_faces.sum() > 50 and error[near_faces].max() < 5e-4
-    # Beyond the 1 cm band the field only sizes closing steps: interpolated, within ~1 mm.
-    assert error[np.abs(exact) > 0.01].max() < 2e-3
+    # Beyond the 1 cm band the field only sizes closing steps: close to exact (off by the
+    # interpolation across the medial kinks), with the right sign.
+    far = np.abs(exact) > 0.01
+    assert np.all(np.sign(sdf.distance(points[far])) == np.sign(exact[far]))
+    assert error[far].max() < 1e-3
     assert sdf.distance(np.zeros((1, 3)))[0] < -0.018  # the true -0.02, rounded at the medial kink
     normal = sdf.normal(np.array([[0.031, 0.0, 0.0], [0.0, 0.0, -0.041]]))
     assert np.allclose(normal, [[1, 0, 0], [0, 0, -1]], atol=1e-3)
@@ -105,7 +101,7 @@ def test_sdf_of_a_box_is_exact_and_negative_inside():
 def test_sdf_of_the_can_matches_its_radius(can_sdf):
     # On the 32-section can, a point 1 cm outside a side face (at mid height).
     mesh = ObjectLibrary().load("cylinder").mesh
-    radius_in = np.abs(mesh.vertices[:, 0]).max() * np.cos(np.pi / 32)  # face centre radius
+    radius_in = np.linalg.norm(mesh.vertices[:, :2], axis=1).max() * np.cos(np.pi / 32)  # face centre radius
     angle = np.pi / 32  # a side face's centre direction (vertices at multiples of 2 pi / 32)
     vertex_angles = np.arctan2(mesh.vertices[:, 1], mesh.vertices[:, 0])
     angle = np.sort(np.unique(np.round(vertex_angles, 6)))[:2].mean()

@@ -210,7 +210,8 @@ def test_tilted_approaches_give_a_low_box_on_the_table_its_grasps():
     the table and its side faces fail the from-above rule, so normal approaches alone leave no
     grasp with ground-truth P_G >= 0.8; tilted ones do."""
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.sdf import ObjectSdf
 
     box = trimesh.creation.box(extents=(0.16, 0.09, 0.04))
     box.apply_transform(trimesh.transformations.rotation_matrix(0.4, [0, 0, 1]))
@@ -373,7 +374,8 @@ def test_open_hand_points_lie_on_the_urdf_collision_shapes(hand_geometry):
 @pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, surface_hypotheses,
                                                                       skeleton_hypotheses):
-    from vhgrasp.hand import KinematicHand, ObjectSdf
+    from vhgrasp.hand import KinematicHand
+    from vhgrasp.sdf import ObjectSdf
 
     hand = KinematicHand()
     for name, mesh in meshes.items():
@@ -389,7 +391,8 @@ def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, han
                                                                     skeleton_hypotheses):
     """The can's S4 hypotheses that S5 passes (from above, clear of the table), on the true mesh."""
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.sdf import ObjectSdf
 
     sdf = ObjectSdf.from_mesh(meshes["cylinder"])
     for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
@@ -402,7 +405,8 @@ def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, han
 @pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
     """Across-segment power grasps work when the part fits the hand (2 cm radius, no table)."""
-    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.sdf import ObjectSdf
 
     rod = trimesh.creation.cylinder(radius=0.02, height=0.12, sections=48).apply_translation([0, 0, 0.06])
     hypotheses = [h for h in plan_skeleton_grasps(rod, hand_geometry=hand_geometry) if h.metadata["kind"] == "across"]
@@ -419,7 +423,8 @@ def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
     "38 % of 8 succeed, the test above)"))
 @pytest.mark.slow
 def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypotheses, skeleton_hypotheses):
-    from vhgrasp.hand import ObjectSdf, grasp_quality_labels
+    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.sdf import ObjectSdf
 
     sdf = ObjectSdf.from_mesh(meshes["cylinder"])
     for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
@@ -429,7 +434,8 @@ def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypot
 
 @pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_planners_can_back_off_with_the_kinematic_hand_and_its_sdf(meshes):
-    from vhgrasp.hand import KinematicHand, ObjectSdf
+    from vhgrasp.hand import KinematicHand
+    from vhgrasp.sdf import ObjectSdf
 
     hand = KinematicHand()
     geometry = OpenHandGeometry.from_hand(hand)

@@ -39,7 +39,8 @@ import numpy as np
 import trimesh
 
 from vhgrasp import armar6
-from vhgrasp.hand import KinematicHand, ObjectSdf, as_pose_batch, default_hand
+from vhgrasp.hand import KinematicHand, as_pose_batch, default_hand
+from vhgrasp.sdf import ObjectSdf
 from vhgrasp.planners.common import GraspHypothesis, estimate_distance_field, stack_poses
 from vhgrasp.quality import ContactModel, force_closure_batch, grasp_wrench_space
 

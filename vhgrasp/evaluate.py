@@ -472,7 +472,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     import pickle
 
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.hand import ObjectSdf
+    from vhgrasp.sdf import ObjectSdf
     from vhgrasp.planners import plan_grasps, stack_poses
 
     path = _cache_path(cache_dir, name, seed, touches, gpis_config, config) if cache_dir is not None else None

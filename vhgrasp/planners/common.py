@@ -200,7 +200,7 @@ def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004):
     Outside the grid (15 mm beyond the mesh bounds) it returns the distance to the bounding
     box, a lower bound: far hand points count as free, as they are.
     """
-    from vhgrasp.hand import MeshError, ObjectSdf
+    from vhgrasp.sdf import MeshError, ObjectSdf
 
     mesh = validate_mesh(mesh)
     if not (np.isfinite(resolution) and resolution > 0):
@@ -215,7 +215,7 @@ def estimate_distance_field(estimate, spacing: float, error: type[Exception] = P
     """The `ObjectSdf` of an estimated surface given as its watertight mesh (e.g. the GPIS
     0-level mesh: validated and built by `object_distance_field`, cached per mesh) or as the
     ObjectSdf itself; anything else raises `error` (the caller's input error class)."""
-    from vhgrasp.hand import ObjectSdf
+    from vhgrasp.sdf import ObjectSdf
 
     if isinstance(estimate, ObjectSdf):
         return estimate

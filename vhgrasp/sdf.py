@@ -1,0 +1,337 @@
+"""Signed distance grids of watertight meshes: the one distance the hand, planners and labels use.
+
+`ObjectSdf.from_mesh(mesh)` samples the signed distance (negative inside) on a regular
+grid around the mesh; `distance`, `gradient` and `normal` interpolate it trilinearly
+(compiled kernels, one pass over the query points).
+
+How the grid is built (`_build`), by measurement (BUILD.md, "Distance fields"):
+
+1. exact signed distances (libigl's AABB tree, `igl.signed_distance` with the
+   angle-weighted pseudonormal sign, exact for a watertight mesh) on a 2x coarser
+   lattice of the grid's nodes;
+2. every node gets a lower bound of its distance from the eight coarse nodes around it
+   (the field is 1-Lipschitz: |d(x)| >= |d(c)| - |x - c|), and the sign of the corner
+   that gives the bound (the ball of radius |d(c)| about c holds no surface, so x, inside
+   it, lies on c's side);
+3. nodes whose bound is within `BAND_STEPS` grid steps of the surface (where contacts
+   are decided) get their exact signed distance and closest surface point from the tree;
+4. every other node gets the distance to the closest surface point of its nearest band
+   node (`scipy.ndimage.distance_transform_edt`'s indices): never below the true
+   distance, and equal to it wherever that point is also the node's own closest one,
+   which is nearly everywhere (off only near a medial axis, by a fraction of a step).
+
+So the distances are exact in the band and on the coarse lattice, close to exact
+elsewhere (they only size the closing fingers' steps there), the sign is exact at every
+node, and the exact queries are made only in the band and on the coarse lattice (a
+third to a half of the nodes). BUILD.md ("Distance fields") has what else was measured.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+import trimesh
+from scipy import ndimage
+
+__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS"]
+
+BAND_STEPS = 5
+"""Nodes within this many grid steps of the surface hold exact distances."""
+
+_COARSE_FACTOR = 2  # the coarse lattice of step 2: exact everywhere on it, bounds 1.7 steps apart at most
+
+
+class MeshError(ValueError):
+    """A mesh that cannot give a signed distance field (empty, not watertight, no volume)."""
+
+
+_SDF_CACHE: "OrderedDict[tuple, ObjectSdf]" = OrderedDict()
+_SDF_CACHE_SIZE = 64
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectSdf:
+    """A signed distance grid of one watertight object mesh (negative inside).
+
+    Build with `ObjectSdf.from_mesh`. `distance` interpolates trilinearly inside
+    the grid; outside it, the distance to the mesh's axis-aligned bounding box is
+    returned, a lower bound of the true distance (so conservative advancement
+    never steps through the object) and >= the grid margin. `gradient` is the
+    (unnormalised) outward normal direction: trilinear interpolation of the
+    grid's central differences inside, the direction away from the bounding box
+    outside.
+
+    Attributes:
+        values: (nx, ny, nz) signed distances [m] at the grid nodes.
+        origin: (3,) position of node (0, 0, 0) in the mesh frame [m].
+        spacing: node spacing [m].
+        bounds: (2, 3) the mesh's axis-aligned bounding box.
+    """
+
+    values: np.ndarray
+    origin: np.ndarray
+    spacing: float
+    bounds: np.ndarray
+    gradients: np.ndarray = field(repr=False)
+
+    @classmethod
+    def from_mesh(cls, mesh: trimesh.Trimesh, spacing: float = 0.002, margin: float = 0.015,
+                  cache: bool = True) -> "ObjectSdf":
+        """The signed distance grid of a watertight mesh (its own frame, metres).
+
+        Args:
+            mesh: a closed (watertight) triangle mesh with outward-facing faces.
+            spacing: grid node spacing [m] (default 2 mm: trilinear interpolation
+                is then exact on planes and within ~0.1 mm on a 3 cm radius).
+            margin: how far beyond the mesh's bounding box the grid extends [m]
+                (default 15 mm; beyond it the distance to the bounding box is used).
+            cache: reuse the grid of an identical mesh built before in this process.
+
+        Within `BAND_STEPS` grid steps of the surface the node values are exact signed
+        point-mesh distances; farther out they are lower bounds (see the module docstring).
+
+        Raises:
+            MeshError: not a mesh, empty, NaN vertices, not watertight, no volume, or a
+                mesh whose distances come out undefined (all faces degenerate).
+        """
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise MeshError(f"from_mesh needs a trimesh.Trimesh, got {type(mesh).__name__}")
+        if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+            raise MeshError("the mesh is empty (no faces): a signed distance field needs a closed surface")
+        if not (np.isfinite(spacing) and spacing > 0):
+            raise MeshError(f"spacing must be a positive length [m], got {spacing}")
+        if not (np.isfinite(margin) and margin >= 2 * spacing):
+            raise MeshError(f"margin must be >= 2 * spacing ({2 * spacing:g} m), got {margin}")
+        vertices = np.asarray(mesh.vertices, dtype=float)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        if not np.all(np.isfinite(vertices)):
+            raise MeshError("the mesh has NaN or infinite vertices")
+        key = (hashlib.sha1(vertices.tobytes() + faces.tobytes()).hexdigest(), float(spacing), float(margin))
+        if cache and key in _SDF_CACHE:
+            _SDF_CACHE.move_to_end(key)
+            return _SDF_CACHE[key]
+        if not mesh.is_watertight:
+            raise MeshError(
+                "the mesh is not watertight (it has holes or open edges), so inside and outside are "
+                "undefined; close it first (e.g. trimesh.repair.fill_holes, or the closed marching-cubes "
+                "mesh of an implicit surface)")
+        if not abs(mesh.volume) > 1e-9:
+            raise MeshError(f"the mesh encloses no volume ({mesh.volume:.3g} m^3)")
+        if mesh.volume < 0:
+            faces = faces[:, ::-1]  # inward-facing winding: the sign needs outward normals
+        sdf = cls._build(vertices, faces, float(spacing), float(margin))
+        if cache:
+            _SDF_CACHE[key] = sdf
+            while len(_SDF_CACHE) > _SDF_CACHE_SIZE:
+                _SDF_CACHE.popitem(last=False)
+        return sdf
+
+    @classmethod
+    def _build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float, margin: float) -> "ObjectSdf":
+        bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+        origin = bounds[0] - margin
+        shape = np.ceil((bounds[1] + margin - origin) / spacing).astype(int) + 1
+        faces = _nondegenerate(vertices, faces)
+        axes = [origin[i] + spacing * np.arange(shape[i]) for i in range(3)]
+
+        # 1. Exact signed distances on the coarse lattice (it covers the grid).
+        k = _COARSE_FACTOR
+        coarse_shape = (shape - 1) // k + 2
+        coarse_axes = [origin[i] + k * spacing * np.arange(coarse_shape[i]) for i in range(3)]
+        coarse = _signed_distances(_lattice_points(coarse_axes), vertices, faces).reshape(coarse_shape)
+
+        # 2. Per node, the best lower bound over its coarse cell's eight corners and its sign.
+        bound = np.full(tuple(shape), -np.inf)
+        sign = np.ones(tuple(shape))
+        index = [np.arange(n) for n in shape]
+        magnitude = np.abs(coarse)
+        for corner in np.ndindex(2, 2, 2):
+            c = [np.minimum(index[i] // k + corner[i], coarse_shape[i] - 1) for i in range(3)]
+            offset = [(index[i] - k * c[i]) * spacing for i in range(3)]
+            reach = np.sqrt(offset[0][:, None, None] ** 2 + offset[1][None, :, None] ** 2
+                            + offset[2][None, None, :] ** 2)
+            candidate = magnitude[np.ix_(*c)] - reach
+            better = candidate > bound
+            bound = np.where(better, candidate, bound)
+            sign = np.where(better, np.sign(coarse[np.ix_(*c)]), sign)
+
+        # 3. Exact values and closest surface points in the band (where contacts are decided).
+        band_width = BAND_STEPS * spacing
+        in_band = bound <= band_width
+        values = np.zeros(tuple(shape))
+        points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+        if in_band.any():
+            values[in_band], closest = _signed_distances(points[in_band], vertices, faces, closest=True)
+            # 4. Elsewhere: the distance to the closest surface point of the nearest band node
+            # (exact wherever that point is the node's own closest one, which is nearly
+            # everywhere; never below the true distance), at least the Lipschitz bound and
+            # the band's width, with the node's sign.
+            if not in_band.all():
+                band_closest = np.zeros(tuple(shape) + (3,))
+                band_closest[in_band] = closest
+                nearest = ndimage.distance_transform_edt(~in_band, return_distances=False, return_indices=True)
+                far = ~in_band
+                source = tuple(index[far] for index in nearest)
+                upper = np.linalg.norm(points[far] - band_closest[source], axis=1)
+                interpolated = _upsample(magnitude)[:shape[0], :shape[1], :shape[2]][far]
+                estimate = np.clip(interpolated, bound[far], np.maximum(upper, bound[far]))
+                values[far] = sign[far] * np.maximum(estimate, band_width)
+        else:  # a grid too coarse for any node to lie in the band
+            values = sign * np.maximum(bound, 0.0)
+        values = values.reshape(tuple(shape))
+        gradients = np.stack(np.gradient(values, spacing), axis=-1)  # (nx, ny, nz, 3)
+        for array in (values, gradients, origin, bounds):
+            array.setflags(write=False)
+        return cls(values, origin, spacing, bounds, gradients)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.values.shape)
+
+    def _query(self, points) -> tuple[np.ndarray, tuple]:
+        points = np.asarray(points, dtype=float)
+        if points.shape[-1:] != (3,):
+            raise ValueError(f"points must have shape (..., 3), got {points.shape}")
+        return np.ascontiguousarray(points.reshape(-1, 3)), points.shape
+
+    def distance(self, points) -> np.ndarray:
+        """Signed distance [m] at points (..., 3) in the mesh frame; negative inside."""
+        flat, shape = self._query(points)
+        out = np.empty(len(flat))
+        _interpolate_distance(self.values, self.origin, self.spacing, self.bounds, flat, out)
+        return out.reshape(shape[:-1])
+
+    def gradient(self, points) -> np.ndarray:
+        """Outward normal direction (..., 3) at points (unit length near the surface)."""
+        flat, shape = self._query(points)
+        out = np.empty((len(flat), 3))
+        _interpolate_gradient(self.gradients, self.origin, self.spacing, self.bounds, flat, out)
+        return out.reshape(shape)
+
+    def normal(self, points) -> np.ndarray:
+        """Unit outward normals (..., 3)."""
+        grads = self.gradient(points)
+        length = np.linalg.norm(grads, axis=-1, keepdims=True)
+        return grads / np.maximum(length, 1e-12)
+
+
+def _upsample(coarse: np.ndarray) -> np.ndarray:
+    """Trilinear interpolation of a lattice onto the lattice twice as fine (its nodes kept)."""
+    for axis in range(3):
+        coarse = np.moveaxis(coarse, axis, 0)
+        fine = np.empty((2 * len(coarse) - 1,) + coarse.shape[1:])
+        fine[0::2] = coarse
+        fine[1::2] = 0.5 * (coarse[:-1] + coarse[1:])
+        coarse = np.moveaxis(fine, 0, axis)
+    return coarse
+
+
+def _lattice_points(axes) -> np.ndarray:
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _nondegenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The faces with area (a zero-area face has no normal, and its edges belong to its
+    neighbours too, so leaving it out changes no distance)."""
+    triangles = vertices[faces]
+    doubled_area = np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
+                                  axis=1)
+    keep = doubled_area > 1e-18
+    if not keep.any():
+        raise MeshError("every face of the mesh is degenerate (zero area): no surface to measure distances to")
+    return np.ascontiguousarray(faces[keep])
+
+
+def _signed_distances(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, closest: bool = False):
+    """Exact signed distances (negative inside) of points to a watertight mesh (libigl), and
+    with `closest` the closest surface points."""
+    import igl
+
+    distances, _, closest_points, _ = igl.signed_distance(np.ascontiguousarray(points, dtype=float), vertices, faces,
+                                        igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    if not np.all(np.isfinite(distances)):
+        raise MeshError("the mesh gives undefined distances (NaN): it has degenerate or duplicated faces; "
+                        "repair it first (trimesh's mesh.process(validate=True))")
+    return (distances, closest_points) if closest else distances
+
+
+# ---------------------------------------------------------------------------
+# Compiled trilinear interpolation (the same arithmetic, in the same order, as the
+# vectorised numpy formula it replaced: same results, one pass, no temporaries)
+
+
+@numba.njit(cache=True, inline="always")
+def _cell(p, origin, spacing, n):  # pragma: no cover (compiled)
+    scaled = (p - origin) / spacing
+    inside = 0.0 <= scaled <= n - 1
+    cell = min(max(np.floor(scaled), 0.0), n - 2.0)
+    frac = min(max(scaled - cell, 0.0), 1.0)
+    return int(cell), frac, inside
+
+
+@numba.njit(cache=True)
+def _interpolate_distance(values, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
+    nx, ny, nz = values.shape
+    for m in range(points.shape[0]):
+        ix, fx, in_x = _cell(points[m, 0], origin[0], spacing, nx)
+        iy, fy, in_y = _cell(points[m, 1], origin[1], spacing, ny)
+        iz, fz, in_z = _cell(points[m, 2], origin[2], spacing, nz)
+        if in_x and in_y and in_z:
+            c000 = values[ix, iy, iz]
+            c001 = values[ix, iy, iz + 1]
+            c010 = values[ix, iy + 1, iz]
+            c011 = values[ix, iy + 1, iz + 1]
+            c100 = values[ix + 1, iy, iz]
+            c101 = values[ix + 1, iy, iz + 1]
+            c110 = values[ix + 1, iy + 1, iz]
+            c111 = values[ix + 1, iy + 1, iz + 1]
+            c00 = c000 + (c001 - c000) * fz
+            c01 = c010 + (c011 - c010) * fz
+            c10 = c100 + (c101 - c100) * fz
+            c11 = c110 + (c111 - c110) * fz
+            c0 = c00 + (c01 - c00) * fy
+            c1 = c10 + (c11 - c10) * fy
+            out[m] = c0 + (c1 - c0) * fx
+        elif np.isnan(points[m, 0] + points[m, 1] + points[m, 2]):
+            out[m] = np.nan
+        else:
+            total = 0.0
+            for a in range(3):
+                gap = max(bounds[0, a] - points[m, a], 0.0) + max(points[m, a] - bounds[1, a], 0.0)
+                total += gap * gap
+            out[m] = np.sqrt(total)
+
+
+@numba.njit(cache=True)
+def _interpolate_gradient(gradients, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
+    nx, ny, nz, _ = gradients.shape
+    for m in range(points.shape[0]):
+        ix, fx, in_x = _cell(points[m, 0], origin[0], spacing, nx)
+        iy, fy, in_y = _cell(points[m, 1], origin[1], spacing, ny)
+        iz, fz, in_z = _cell(points[m, 2], origin[2], spacing, nz)
+        if in_x and in_y and in_z:
+            for a in range(3):
+                c000 = gradients[ix, iy, iz, a]
+                c001 = gradients[ix, iy, iz + 1, a]
+                c010 = gradients[ix, iy + 1, iz, a]
+                c011 = gradients[ix, iy + 1, iz + 1, a]
+                c100 = gradients[ix + 1, iy, iz, a]
+                c101 = gradients[ix + 1, iy, iz + 1, a]
+                c110 = gradients[ix + 1, iy + 1, iz, a]
+                c111 = gradients[ix + 1, iy + 1, iz + 1, a]
+                c00 = c000 + (c001 - c000) * fz
+                c01 = c010 + (c011 - c010) * fz
+                c10 = c100 + (c101 - c100) * fz
+                c11 = c110 + (c111 - c110) * fz
+                c0 = c00 + (c01 - c00) * fy
+                c1 = c10 + (c11 - c10) * fy
+                out[m, a] = c0 + (c1 - c0) * fx
+        elif np.isnan(points[m, 0] + points[m, 1] + points[m, 2]):
+            out[m, :] = np.nan
+        else:
+            for a in range(3):
+                out[m, a] = points[m, a] - min(max(points[m, a], bounds[0, a]), bounds[1, a])
