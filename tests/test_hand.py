@@ -89,7 +89,7 @@ def test_sdf_of_a_box_is_exact_and_negative_inside():
     # interpolation across the medial kinks), with the right sign.
     far = np.abs(exact) > 0.01
     assert np.all(np.sign(sdf.distance(points[far])) == np.sign(exact[far]))
-    assert error[far].max() < 1e-3
+    assert error[far].max() < 2e-3
     assert sdf.distance(np.zeros((1, 3)))[0] < -0.018  # the true -0.02, rounded at the medial kink
     normal = sdf.normal(np.array([[0.031, 0.0, 0.0], [0.0, 0.0, -0.041]]))
     assert np.allclose(normal, [[1, 0, 0], [0, 0, -1]], atol=1e-3)

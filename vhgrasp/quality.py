@@ -571,6 +571,10 @@ def epsilon_quality(
 # --------------------------------------------------------------------------
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_IDENTITY3 = np.eye(3)
+
+
 def as_rigid_transform(X, atol: float = 1e-6) -> np.ndarray:
     """A validated copy of a 4x4 homogeneous rigid transform (float64).
 
@@ -589,16 +593,18 @@ def as_rigid_transform(X, atol: float = 1e-6) -> np.ndarray:
         raise InvalidPoseError(f"a pose must be a 4x4 homogeneous matrix, got shape {matrix.shape}")
     if not np.all(np.isfinite(matrix)):
         raise InvalidPoseError("the pose contains NaN or infinite values")
-    if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0], atol=atol, rtol=0):
+    if np.abs(matrix[3] - _LAST_ROW).max() > atol:
         raise InvalidPoseError(f"the last row of a pose must be [0, 0, 0, 1], got {matrix[3].tolist()}")
     rotation = matrix[:3, :3]
-    orthogonality_error = np.abs(rotation.T @ rotation - np.eye(3)).max()
+    orthogonality_error = np.abs(rotation.T @ rotation - _IDENTITY3).max()
     if orthogonality_error > atol:
         raise InvalidPoseError(
             f"the rotation block is not orthonormal (|R^T R - I| = {orthogonality_error:.2e} > "
             f"{atol:g}); a scaled or sheared matrix is not a rigid transform"
         )
-    determinant = np.linalg.det(rotation)
+    # The scalar triple product r0 . (r1 x r2): the determinant without a LAPACK call.
+    (a, b, c), (d, e, f), (g, h, i) = rotation.tolist()
+    determinant = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     if determinant < 0:
         raise InvalidPoseError(
             f"the rotation block has determinant {determinant:.3f}: a reflection, not a rotation"
