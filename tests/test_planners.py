@@ -119,6 +119,33 @@ def test_back_off_moves_along_minus_approach_until_free():
     assert not never.any()
 
 
+def test_compiled_back_off_on_an_sdf_equals_the_generic_loop(meshes):
+    from dataclasses import dataclass
+
+    from vhgrasp.planners.common import OpenHandGeometry, back_off_open_hand, frames_from_approach_and_axis
+
+    @dataclass(frozen=True)
+    class Settings:
+        back_off_step: float = 0.005
+        max_back_off: float = 0.08
+        clearance: float = 0.003
+
+    field = object_distance_field(meshes["cylinder"], resolution=0.004)
+    hand = OpenHandGeometry.from_model()
+    rng = np.random.default_rng(4)
+    # Poses around and inside the can, approaching from random directions.
+    approach = rng.normal(size=(200, 3))
+    approach /= np.linalg.norm(approach, axis=1, keepdims=True)
+    start = frames_from_approach_and_axis(approach, rng.normal(size=(200, 3)),
+                                          rng.uniform([-0.05, -0.05, 0.0], [0.05, 0.05, 0.12], size=(200, 3)))
+    compiled = back_off_open_hand(start, hand, field, Settings())
+    generic = back_off_open_hand(start, hand, lambda p: field.distance(p), Settings())
+    assert 0 < compiled[2].sum() < 200  # some never free within 8 cm, most free
+    np.testing.assert_array_equal(compiled[2], generic[2])
+    np.testing.assert_array_equal(compiled[1], generic[1])
+    np.testing.assert_allclose(compiled[0], generic[0], atol=1e-15)
+
+
 def test_empty_mesh_is_refused():
     with pytest.raises(PlannerInputError, match="empty"):
         plan_surface_grasps(trimesh.Trimesh())

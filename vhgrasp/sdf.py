@@ -37,7 +37,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS"]
+__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "interpolate_distance_kernel"]
 
 BAND_STEPS = 5
 """Nodes within this many grid steps of the surface hold exact distances."""
@@ -202,7 +202,7 @@ class ObjectSdf:
         """Signed distance [m] at points (..., 3) in the mesh frame; negative inside."""
         flat, shape = self._query(points)
         out = np.empty(len(flat))
-        _interpolate_distance(self.values, self.origin, self.spacing, self.bounds, flat, out)
+        interpolate_distance_kernel(self.values, self.origin, self.spacing, self.bounds, flat, out)
         return out.reshape(shape[:-1])
 
     def gradient(self, points) -> np.ndarray:
@@ -261,7 +261,9 @@ def _signed_distances(points: np.ndarray, vertices: np.ndarray, faces: np.ndarra
 
 # ---------------------------------------------------------------------------
 # Compiled trilinear interpolation (the same arithmetic, in the same order, as the
-# vectorised numpy formula it replaced: same results, one pass, no temporaries)
+# vectorised numpy formula it replaced: same results, one pass, no temporaries).
+# `interpolate_distance_kernel(values, origin, spacing, bounds, points, out)` may be
+# called from other compiled code (the planners' back-off).
 
 
 @numba.njit(cache=True, inline="always")
@@ -274,7 +276,7 @@ def _cell(p, origin, spacing, n):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def _interpolate_distance(values, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
+def interpolate_distance_kernel(values, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
     nx, ny, nz = values.shape
     for m in range(points.shape[0]):
         ix, fx, in_x = _cell(points[m, 0], origin[0], spacing, nx)

@@ -13,10 +13,12 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Callable, Sequence
 
+import numba
 import numpy as np
 import trimesh
 
 from vhgrasp.quality import InvalidPoseError, as_rigid_transform
+from vhgrasp.sdf import MeshError, ObjectSdf, interpolate_distance_kernel
 
 __all__ = [
     "GraspHypothesis",
@@ -192,16 +194,12 @@ def _default_open_hand(spacing: float) -> OpenHandGeometry:
 
 
 def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004):
-    """The signed distance grid (`vhgrasp.hand.ObjectSdf`, cached per mesh) the planners use.
+    """The signed distance grid (`vhgrasp.sdf.ObjectSdf`, cached per mesh) the planners use.
 
-    One distance for planners, baseline score and closing hand: ObjectSdf measured more
-    accurate and faster than a sample-nearest grid (can and box, 4 mm grids: median error
-    near the surface 0.02 mm vs 0.06 mm, sign errors 0.6 % vs 1.1 %, build 190 ms vs 370 ms).
-    Outside the grid (15 mm beyond the mesh bounds) it returns the distance to the bounding
+    One distance for planners, baseline score and closing hand (exact within five grid
+    steps of the surface, see `vhgrasp.sdf`). Outside the grid (15 mm beyond the mesh bounds) it returns the distance to the bounding
     box, a lower bound: far hand points count as free, as they are.
     """
-    from vhgrasp.sdf import MeshError, ObjectSdf
-
     mesh = validate_mesh(mesh)
     if not (np.isfinite(resolution) and resolution > 0):
         raise PlannerInputError(f"distance resolution must be > 0 [m], got {resolution}")
@@ -215,8 +213,6 @@ def estimate_distance_field(estimate, spacing: float, error: type[Exception] = P
     """The `ObjectSdf` of an estimated surface given as its watertight mesh (e.g. the GPIS
     0-level mesh: validated and built by `object_distance_field`, cached per mesh) or as the
     ObjectSdf itself; anything else raises `error` (the caller's input error class)."""
-    from vhgrasp.sdf import ObjectSdf
-
     if isinstance(estimate, ObjectSdf):
         return estimate
     if isinstance(estimate, trimesh.Trimesh):
@@ -310,9 +306,59 @@ def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field,
 
 def back_off_open_hand(start: np.ndarray, hand_geometry: OpenHandGeometry, distance_field, config):
     """`back_off_until_free` of the open hand against the object, with a planner config's
-    `back_off_step`, `max_back_off` and `clearance`: (poses, distances, free)."""
-    in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
-    return back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
+    `back_off_step`, `max_back_off` and `clearance`: (poses, distances, free).
+
+    On an `ObjectSdf` all poses and back-off steps go through one compiled loop
+    (`_first_free_offsets`: per pose, the steps in order, the hand points in the order of
+    `hand_collision_check`, stopping at the first point closer than the clearance): the
+    same test as `back_off_until_free` with `hand_collision_check`, without a numpy pass
+    per step."""
+    if not isinstance(distance_field, ObjectSdf):
+        in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
+        return back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
+    if not (config.back_off_step > 0 and config.max_back_off >= 0):
+        raise PlannerInputError(f"back-off step must be > 0 and max >= 0, got {config.back_off_step}, "
+                                f"{config.max_back_off}")
+    X = np.array(start, float).reshape(-1, 4, 4)
+    offsets = np.arange(0.0, config.max_back_off + 1e-12, config.back_off_step)
+    points = hand_geometry.points_G
+    # Every 8th point first (where most colliding trials are caught), then the others.
+    order = np.concatenate([np.arange(0, len(points), 8), np.setdiff1d(np.arange(len(points)),
+                                                                       np.arange(0, len(points), 8))])
+    step = _first_free_offsets(np.ascontiguousarray(points[order]), np.ascontiguousarray(X), offsets,
+                               float(config.clearance), distance_field.values, distance_field.origin,
+                               distance_field.spacing, distance_field.bounds)
+    free = step >= 0
+    distances = np.where(free, offsets[np.maximum(step, 0)], offsets[-1] if len(offsets) else 0.0)
+    X[:, :3, 3] -= distances[:, None] * X[:, :3, 2]
+    return X, distances, free
+
+
+@numba.njit(cache=True)
+def _first_free_offsets(points_G, X, offsets, clearance, values, origin, spacing, bounds):  # pragma: no cover
+    """Index of the first offset at which no hand point is closer than `clearance` (-1: none)."""
+    n, m = X.shape[0], points_G.shape[0]
+    result = np.full(n, -1, np.int64)
+    p = np.empty((1, 3))
+    d = np.empty(1)
+    for i in range(n):
+        for k in range(offsets.shape[0]):
+            tx = X[i, 0, 3] - offsets[k] * X[i, 0, 2]
+            ty = X[i, 1, 3] - offsets[k] * X[i, 1, 2]
+            tz = X[i, 2, 3] - offsets[k] * X[i, 2, 2]
+            hit = False
+            for j in range(m):
+                p[0, 0] = X[i, 0, 0] * points_G[j, 0] + X[i, 0, 1] * points_G[j, 1] + X[i, 0, 2] * points_G[j, 2] + tx
+                p[0, 1] = X[i, 1, 0] * points_G[j, 0] + X[i, 1, 1] * points_G[j, 1] + X[i, 1, 2] * points_G[j, 2] + ty
+                p[0, 2] = X[i, 2, 0] * points_G[j, 0] + X[i, 2, 1] * points_G[j, 1] + X[i, 2, 2] * points_G[j, 2] + tz
+                interpolate_distance_kernel(values, origin, spacing, bounds, p, d)
+                if d[0] < clearance:
+                    hit = True
+                    break
+            if not hit:
+                result[i] = k
+                break
+    return result
 
 
 __all__ += ["hand_collision_check", "back_off_open_hand"]
