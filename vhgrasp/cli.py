@@ -13,6 +13,12 @@
 Errors the user can act on (an unknown object, a broken mesh, an unreachable
 pose, a bad configuration) end with a message and exit code 2, not a traceback;
 `run` exits 1 when the object was not lifted (the reason is printed).
+
+Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
+(the options live in vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate, none of
+which imports torch, pydrake, numba, matplotlib, trimesh or scipy at import time); each
+command imports what it runs. tests/test_cli_startup.py keeps it so,
+benchmarks/bench_startup.py times it.
 """
 
 from __future__ import annotations
@@ -178,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from vhgrasp.dataset import add_generate_arguments
     from vhgrasp.evaluate import add_evaluate_arguments
-    from vhgrasp.train import add_train_arguments
+    from vhgrasp.train_config import add_train_arguments
 
     generate = commands.add_parser("generate", help="training data: S1..S4 in simulation with ground-truth labels")
     add_generate_arguments(generate)
@@ -206,23 +212,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The errors a user can act on, as (module, class): they end with a message and exit code 2.
+USER_ERRORS = (
+    ("vhgrasp.objects", "ObjectError"),
+    ("vhgrasp.config", "ConfigError"),
+    ("systems.world", "UnreachableError"),
+    ("vhgrasp.perception", "PerceptionError"),
+    ("vhgrasp.gpis", "GpisError"),
+    ("vhgrasp.dataset", "DatasetError"),
+    ("vhgrasp.evaluate", "EvaluationError"),
+    ("vhgrasp.scorer", "CheckpointError"),
+    ("vhgrasp.train", "TrainingDataError"),
+)
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The classes of USER_ERRORS whose modules are imported. Looked up when an error has
+    happened instead of imported up front (systems.world is pydrake, vhgrasp.train torch):
+    an instance of a class whose module was never imported cannot have been raised."""
+    return tuple(getattr(sys.modules[module], name) for module, name in USER_ERRORS if module in sys.modules)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from systems.world import UnreachableError
-    from vhgrasp.config import ConfigError
-    from vhgrasp.dataset import DatasetError
-    from vhgrasp.evaluate import EvaluationError
-    from vhgrasp.gpis import GpisError
-    from vhgrasp.objects import ObjectError
-    from vhgrasp.perception import PerceptionError
-    from vhgrasp.scorer import CheckpointError
-    from vhgrasp.train import TrainingDataError
-
-    user_errors = (ObjectError, ConfigError, UnreachableError, PerceptionError, GpisError, DatasetError,
-                   EvaluationError, CheckpointError, TrainingDataError)
     try:
         return args.run(args)
-    except user_errors as error:
+    except Exception as error:
+        if not isinstance(error, user_errors()):
+            raise
         print(f"vhgrasp {args.command}: {error}", file=sys.stderr)
         return 2
 

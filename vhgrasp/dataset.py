@@ -59,11 +59,16 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vhgrasp.atomic import atomic_save_npz, atomic_write_text
-from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
+
+# vhgrasp.gpis (scipy, trimesh, scikit-image: about a second) is imported where it is used, so that
+# the `vhgrasp` parser (add_generate_arguments) imports numpy alone.
+if TYPE_CHECKING:
+    from vhgrasp.gpis import Gpis, GpisConfig
 
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
@@ -184,7 +189,13 @@ def synthetic_scene(spec: SceneSpec) -> dict:
     }
 
 
-synthetic_scene.settings = lambda: {"kind": "synthetic ball", "gpis": dataclasses.asdict(GpisConfig())}
+def _synthetic_scene_settings() -> dict:
+    from vhgrasp.gpis import GpisConfig
+
+    return {"kind": "synthetic ball", "gpis": dataclasses.asdict(GpisConfig())}
+
+
+synthetic_scene.settings = _synthetic_scene_settings
 
 
 # ---------------------------------------------------------------------------------------
@@ -241,6 +252,8 @@ def _assemble_shard(specs: Sequence[SceneSpec], records: list[dict | None], reas
 
 def run_shard(scene_fn: Callable[[SceneSpec], dict], specs: Sequence[SceneSpec]) -> dict:
     """Generate one shard's scenes in this process; scenes that raise SCENE_ERRORS are skipped."""
+    from vhgrasp.gpis import GpisDataWarning
+
     records, reasons = [], []
     for spec in specs:
         try:
@@ -299,6 +312,8 @@ def _scene_fn_settings(scene_fn) -> dict:
 
 
 def _manifest(specs: Sequence[SceneSpec], scene_fn, scenes_per_shard: int, generation: dict) -> dict:
+    from vhgrasp.gpis import GpisConfig
+
     settings = _scene_fn_settings(scene_fn)
     return {
         "format_version": FORMAT_VERSION,
@@ -516,6 +531,8 @@ class DatasetTables:
         return len(self.arrays["sample_label"])
 
     def gpis_config(self) -> GpisConfig:
+        from vhgrasp.gpis import GpisConfig
+
         return GpisConfig(**self.manifest["gpis_config"])
 
 
@@ -565,6 +582,8 @@ def scene_observed_points(tables: DatasetTables, scene_index: int) -> tuple[np.n
 
 def scene_gpis(tables: DatasetTables, scene_index: int) -> Gpis:
     """The GPIS of scene `scene_index`, rebuilt exactly as the scene function fitted it."""
+    from vhgrasp.gpis import Gpis, GpisDataWarning
+
     surface, normals, contacts = scene_observed_points(tables, scene_index)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too

@@ -67,7 +67,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from vhgrasp.features import FeatureConfig
+from vhgrasp.feature_config import FeatureConfig
 from vhgrasp.paths import MODELS_DIR
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best

@@ -39,12 +39,17 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from vhgrasp import paths
 from vhgrasp.atomic import atomic_write_text
+
+# trimesh (about a second with its scipy) is imported where a mesh is built or read, so that
+# listing the objects (`vhgrasp objects`, ObjectLibrary.names) imports numpy alone.
+if TYPE_CHECKING:
+    import trimesh
 
 
 __all__ = [
@@ -186,6 +191,8 @@ def _superquadric(half_extents: tuple[float, float, float], e1: float, e2: float
     function is homogeneous along rays from the centre), so the result keeps the
     icosphere's closed, consistently oriented topology.
     """
+    import trimesh
+
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
     d = np.asarray(sphere.vertices, dtype=float)
     a, b, c = half_extents
@@ -198,6 +205,8 @@ def _superquadric(half_extents: tuple[float, float, float], e1: float, e2: float
 def _cylinder_along(axis: str, radius: float, start: float, end: float,
                     offset: tuple[float, float, float], sections: int = 48) -> trimesh.Trimesh:
     """A cylinder whose axis is the world axis `axis`, spanning [start, end] on it."""
+    import trimesh
+
     cyl = trimesh.creation.cylinder(radius=radius, height=end - start, sections=sections)
     centre = np.array(offset, dtype=float)
     if axis == "x":
@@ -214,6 +223,8 @@ def _cylinder_along(axis: str, radius: float, start: float, end: float,
 
 def _box(extents: tuple[float, float, float], centre: tuple[float, float, float],
          tilt_about_y: float = 0.0) -> trimesh.Trimesh:
+    import trimesh
+
     box = trimesh.creation.box(extents=extents)
     if tilt_about_y:
         box.apply_transform(trimesh.transformations.rotation_matrix(tilt_about_y, [0, 1, 0]))
@@ -222,6 +233,8 @@ def _box(extents: tuple[float, float, float], centre: tuple[float, float, float]
 
 
 def _union(parts: list[trimesh.Trimesh]) -> trimesh.Trimesh:
+    import trimesh
+
     return trimesh.boolean.union(parts, engine="manifold")
 
 
@@ -236,6 +249,8 @@ def _drill() -> trimesh.Trimesh:
 
 def _spray_bottle() -> trimesh.Trimesh:
     """A spray-bottle-like union: bottle, neck, trigger head with nozzle, trigger."""
+    import trimesh
+
     bottle = _cylinder_along("z", 0.032, 0.0, 0.14, (0.0, 0.0, 0.0))
     shoulder = trimesh.creation.cone(radius=0.032, height=0.03, sections=48)
     shoulder.apply_translation([0.0, 0.0, 0.1395])
@@ -244,6 +259,13 @@ def _spray_bottle() -> trimesh.Trimesh:
     nozzle = _cylinder_along("x", 0.006, 0.04, 0.055, (0.0, 0.0, 0.195), sections=24)
     trigger = _box((0.012, 0.016, 0.04), (0.036, 0.0, 0.158), tilt_about_y=0.25)
     return _union([bottle, shoulder, neck, head, nozzle, trigger])
+
+
+def _primitive(kind: str, **kwargs) -> trimesh.Trimesh:
+    """`trimesh.creation.<kind>(**kwargs)`."""
+    import trimesh
+
+    return getattr(trimesh.creation, kind)(**kwargs)
 
 
 def _facet_down_ellipsoid(semi_axes: tuple[float, float, float], subdivisions: int = 3) -> trimesh.Trimesh:
@@ -256,6 +278,8 @@ def _facet_down_ellipsoid(semi_axes: tuple[float, float, float], subdivisions: i
     a few hundredths of a millimetre from the centre of mass; a ball dropped on such a
     facet kept rocking (24 mm/s after 1 s under lagged SAP), on this one it rests.
     """
+    import trimesh
+
     icosahedron = trimesh.creation.icosahedron()
     down = icosahedron.triangles_center[0] / np.linalg.norm(icosahedron.triangles_center[0])
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
@@ -277,8 +301,8 @@ _PROCEDURAL: dict[str, tuple[str, Callable[[], trimesh.Trimesh]]] = {
     # Soup-can-like: r = 0.034 m, h = 0.10 m; stands on an end cap. 32 sections (flat-to-flat
     # radius 0.0338 m): the contact cost grows with the cap triangles touching the table, and
     # 64 sections settled at a ~30 % lower real-time rate for no visible gain.
-    "cylinder": ("cylinder", lambda: trimesh.creation.cylinder(radius=0.034, height=0.10, sections=32)),
-    "box": ("box", lambda: trimesh.creation.box(extents=(0.10, 0.06, 0.04))),
+    "cylinder": ("cylinder", lambda: _primitive("cylinder", radius=0.034, height=0.10, sections=32)),
+    "box": ("box", lambda: _primitive("box", extents=(0.10, 0.06, 0.04))),
     "rounded_box": ("box", lambda: _superquadric((0.05, 0.035, 0.03), e1=0.25, e2=0.25)),
     "pillow": ("other", lambda: _superquadric((0.06, 0.045, 0.025), e1=0.8, e2=0.25)),
     "drill": ("complex", _drill),
@@ -297,6 +321,8 @@ def _centre_on_table(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 def _align_footprint(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Rotate in place about z so that the footprint's min-area rectangle is axis aligned,
     long side along x; then centre on the table."""
+    import trimesh
+
     hull_xy = np.asarray(mesh.convex_hull.vertices)[:, :2]
     to_obb, rect = trimesh.bounds.oriented_bounds_2D(hull_xy)
     angle = math.atan2(to_obb[1, 0], to_obb[0, 0])
@@ -316,6 +342,8 @@ class _StablePoses:
 def _procedural_base(name: str) -> tuple[trimesh.Trimesh, _StablePoses]:
     """The built mesh (arbitrary frame) and its stable poses; cached because the
     booleans and the stable-pose computation are the slow part."""
+    import trimesh
+
     _, build = _PROCEDURAL[name]
     mesh = build()
     if not mesh.is_watertight or mesh.volume <= _MIN_VOLUME_M3:
@@ -352,6 +380,8 @@ def _read_mesh_file(path: Path) -> trimesh.Trimesh:
 
 @functools.lru_cache(maxsize=64)
 def _read_mesh_cached(path_str: str, mtime_ns: int, size: int) -> trimesh.Trimesh:
+    import trimesh
+
     path = Path(path_str)
     try:
         loaded = trimesh.load(path_str, force="mesh")
@@ -473,6 +503,8 @@ class ObjectLibrary:
         scale_range, clamped so the smallest extent stays <= max_grasp_width_m and the
         largest >= min_extent_m.
         """
+        import trimesh
+
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise ObjectError(f"object {name!r}: seed must be an int or None, got {seed!r}")
         if name in _PROCEDURAL:
@@ -568,6 +600,8 @@ def mass_properties(mesh: trimesh.Trimesh, density: float = 500.0) -> tuple[floa
 
     An open (non-watertight) surface bounds no volume; its convex hull is used instead.
     """
+    import trimesh
+
     if not (np.isfinite(density) and density > 0.0):
         raise ObjectError(f"mass_properties: density must be positive, got {density}")
     if mesh is None or len(mesh.faces) == 0:
@@ -600,6 +634,8 @@ def obj_path(obj: GraspObject) -> Path:
     written once per distinct mesh and reused (with vertex normals: Drake's VTK renderer
     refuses an OBJ without them); writing goes through a temporary file and
     os.replace, so a concurrent reader never sees half a file."""
+    import trimesh
+
     folder = paths.cache_dir() / "meshes"
     folder.mkdir(parents=True, exist_ok=True)
     safe_name = re.sub(r"[^A-Za-z0-9_.-]+", "_", obj.name)[:60] or "object"

@@ -77,9 +77,9 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import nnls
-from scipy.spatial import ConvexHull, QhullError
-from scipy.spatial.transform import Rotation
+
+# scipy (optimize, spatial: about 0.6 s) is imported where it is used, so that importing this
+# module for SUCCESS_THRESHOLD (the `vhgrasp` parser, via vhgrasp.evaluate) stays light.
 
 __all__ = [
     "SUCCESS_THRESHOLD",
@@ -449,6 +449,8 @@ _ONE_SIDED = (
 
 def _zero_has_positive_combination(wrenches: np.ndarray) -> bool:
     """Some strictly positive combination of the rows is zero (one NNLS, module docstring)."""
+    from scipy.optimize import nnls
+
     columns = wrenches.T
     target = -columns.sum(axis=1)
     _, residual = nnls(columns, target)
@@ -535,6 +537,8 @@ def grasp_wrench_space(
     for ten contacts with 8 edges, about 4x less with 4; use
     `is_force_closure` where only the yes/no is needed). Arguments as `primitive_wrenches`.
     """
+    from scipy.spatial import ConvexHull, QhullError
+
     wrenches = primitive_wrenches(contacts, model, reference_point, characteristic_length)
     closure, rank, reason = _positively_spans(wrenches)
     if rank < 6:
@@ -681,6 +685,8 @@ def perturbed_poses(
         sigma_position: translation std per axis [m] (>= 0).
         sigma_angle: rotation angle std [rad] (>= 0).
     """
+    from scipy.spatial.transform import Rotation
+
     X = as_rigid_transform(X)
     PoseUncertainty(sigma_position, sigma_angle)  # validates the sigmas
     if int(n) != n or n < 0:

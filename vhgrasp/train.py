@@ -67,7 +67,7 @@ import platform
 import time
 import zlib
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -79,11 +79,11 @@ from vhgrasp.features import FeatureConfig, FeatureExtractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer import GraspScorer, ScorerConfig, default_device, load_checkpoint, save_checkpoint
+from vhgrasp.train_config import CLASS_WEIGHTING, TrainConfig, add_train_arguments  # noqa: F401  (re-export)
 
 TRAIN_STATE_FORMAT = "vhgrasp-train-state"
 TRAIN_STATE_VERSION = 1
 SHARD_PATTERN = "shard_*.npz"
-CLASS_WEIGHTING = ("auto", "none", "balanced")
 
 SCENE_KEYS = ("scene_object", "scene_seed", "scene_touches", "surface_points", "surface_normals",
               "surface_count", "contact_points", "contact_count", "camera_position", "object_centre")
@@ -478,85 +478,6 @@ class SceneFeatures:
 # ---------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training settings.
-
-    Args:
-        epochs: passes over the training scenes.
-        batch_size: samples per optimiser step.
-        learning_rate: Adam step size (paper: 1e-4).
-        dropout: dropout of the fusion layers (paper: 0.5).
-        scenes_per_group: scenes whose samples are shuffled together into batches.
-        class_weighting: "auto" (weight positives by (1 - m) / m when the mean label m
-            lies outside [0.3, 0.7]), "balanced" (always), "none". See the module docstring.
-        max_train_samples: at most this many training samples per epoch (whole scenes in
-            a seeded random order until the count is reached); None: all.
-        max_val_samples: validation on a fixed seeded subset of this many samples; None: all.
-        validation_fraction: share of objects for validation when one folder is split.
-        seed: shuffling, the validation subset, the split and the initial weights.
-        extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
-        val_extractor_cache: validation-scene extractors kept across epochs.
-        calibration_bins: equal-width bins of the reliability table / ECE.
-        feature_config: the features the network is trained on.
-        device: "cuda", "cpu" or None (CUDA when present, else CPU).
-        cpu_threads: torch threads on the CPU. On a machine shared with other busy
-            processes 1 is faster than 2 (measured here with a data generator on both
-            cores: 39 against 20 samples/s), on an idle 2-core machine 2 is.
-        log_every: batches between progress-bar loss updates.
-        ranking_weight: weight of the within-scene pairwise ranking loss added to the BCE
-            (see the module docstring); 0: BCE alone.
-        ranking_margin: the P_G difference above which a pair of one scene's samples is
-            ranked.
-        init_from: a scorer checkpoint (`vhgrasp.scorer` format, e.g. a shipped `scorer.pt`) whose
-            weights start the run instead of random ones: fine-tuning on new data. Its
-            feature settings and network shape must be this run's; the optimiser and the
-            epoch count start afresh. None: random initial weights.
-        keep_epochs: also write every epoch's checkpoint as epoch_NNN.pt (1-based), not only
-            the best one.
-    """
-
-    epochs: int = 10
-    batch_size: int = 32
-    learning_rate: float = 1e-4
-    dropout: float = 0.5
-    scenes_per_group: int = 4
-    class_weighting: str = "auto"
-    max_train_samples: int | None = None
-    max_val_samples: int | None = 4096
-    validation_fraction: float = 0.2
-    seed: int = 0
-    extractor_cache: int = 8
-    val_extractor_cache: int = 128
-    calibration_bins: int = 10
-    feature_config: FeatureConfig = field(default_factory=FeatureConfig)
-    device: str | None = None
-    cpu_threads: int = 2
-    log_every: int = 10
-    init_from: str | None = None
-    ranking_weight: float = 0.0
-    ranking_margin: float = 0.2
-    keep_epochs: bool = False
-
-    def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
-            raise ValueError("epochs, batch_size and scenes_per_group must be >= 1")
-        if self.class_weighting not in CLASS_WEIGHTING:
-            raise ValueError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
-        if not (self.ranking_weight >= 0 and 0 <= self.ranking_margin < 1):
-            raise ValueError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
-                             f"{self.ranking_weight} and {self.ranking_margin}")
-        if not 0 < self.validation_fraction < 1:
-            raise ValueError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
-
-    def to_dict(self) -> dict:
-        data = dataclasses.asdict(self)
-        data["feature_config"] = self.feature_config.to_dict()
-        return data
-
-
 def positive_weight(labels: np.ndarray, mode: str) -> float:
     """The BCE weight of the positive term (see the module docstring)."""
     mean = float(np.mean(labels)) if len(labels) else 0.5
@@ -926,39 +847,6 @@ def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> Non
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
-
-
-def add_train_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `vhgrasp train`."""
-    defaults = TrainConfig()
-    parser.add_argument("--data", type=Path, required=True, help="training dataset folder (vhgrasp generate)")
-    parser.add_argument("--val", type=Path, help="validation dataset folder with other objects "
-                        "(default: split --data by object)")
-    parser.add_argument("--epochs", type=int, default=defaults.epochs)
-    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
-    parser.add_argument("--out", type=Path, required=True, help="output folder (last.pt, best.pt, curves)")
-    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    parser.add_argument("--init", type=Path, default=None, metavar="CHECKPOINT",
-                        help="start from this scorer checkpoint's weights (fine-tuning), e.g. "
-                             "models/scorer/scorer.pt")
-    parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
-    parser.add_argument("--dropout", type=float, default=defaults.dropout)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--max-train-samples", type=int, default=None, help="per epoch (default: all)")
-    parser.add_argument("--max-val-samples", type=int, default=defaults.max_val_samples)
-    parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
-    parser.add_argument("--ranking-weight", type=float, default=defaults.ranking_weight,
-                        help="add the within-scene pairwise ranking loss with this weight (default 0: BCE only)")
-    parser.add_argument("--ranking-margin", type=float, default=defaults.ranking_margin,
-                        help="P_G difference above which two samples of one scene are ranked")
-    parser.add_argument("--device", choices=("cuda", "cpu"), default=None, help="default: CUDA when present")
-    parser.add_argument("--cpu-threads", type=int, default=defaults.cpu_threads,
-                        help="torch threads on the CPU (1 is faster when other jobs share the cores)")
-    parser.add_argument("--allow-object-overlap", action="store_true",
-                        help="accept objects present in both --data and --val")
-    parser.add_argument("--keep-epochs", action="store_true",
-                        help="also write every epoch's checkpoint (OUT/epoch_NNN.pt), e.g. for `vhgrasp average`")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run_train(args: argparse.Namespace) -> int:
