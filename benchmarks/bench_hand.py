@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import os
 
-for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "IGL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from vhgrasp.hand import ClosingParams, KinematicHand, grasp_quality_labels  # noqa: E402
-from vhgrasp.sdf import ObjectSdf
 from timing import median_seconds  # noqa: E402
+from vhgrasp.hand import ClosingParams, KinematicHand, grasp_quality_labels  # noqa: E402
 from vhgrasp.objects import ObjectLibrary  # noqa: E402
 from vhgrasp.quality import PoseUncertainty, perturbed_poses  # noqa: E402
+from vhgrasp.sdf import ObjectSdf  # noqa: E402
 
 REPEATS = 3
 

@@ -78,11 +78,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 from vhgrasp import armar6
-from vhgrasp.sdf import ObjectSdf
+from vhgrasp.sdf import ObjectSdf, distance_at
 from vhgrasp.quality import (
     ContactModel,
     Contacts,
@@ -512,50 +513,12 @@ class KinematicHand:
         collided = object_collision | table_collision
 
         moving = np.tile(q0 < self.upper - 1e-12, (n, 1)) & ~collided[:, None]
-        q_prev = q.copy()
-        d_prev = np.full((n, self.num_joints), np.inf)
-        moved = np.zeros((n, self.num_joints), dtype=bool)  # links moved by the last step
-        floor_step = np.full((n, len(self.finger_starts)), params.min_step)
-        iterations = 0
-        for iterations in range(1, params.max_iterations + 1):
-            active = np.flatnonzero(moving.any(axis=1))
-            if len(active) == 0:
-                iterations -= 1
-                break
-            q_a = q[active]
-            d_a, _ = self._link_distances(self.fk(q_a, X_WP[active]), sdf, table_z)
-            # A finger whose last step went deeper than the tolerance steps back and halves
-            # its smallest step (bisection onto the contact).
-            overshoot = np.maximum.reduceat(((d_a < -tol) & moved[active]).astype(np.int8),
-                                            self.finger_starts, axis=1) > 0
-            if overshoot.any():
-                back = overshoot[:, self.finger_of_joint]
-                q_a = np.where(back, q_prev[active], q_a)
-                d_a = np.where(back, d_prev[active], d_a)
-                floor_step[active] = np.where(overshoot, 0.5 * floor_step[active], floor_step[active])
-            touching = d_a <= tol
-            # Joint j stops when its link or a link distal to it touches.
-            blocked = (touching.astype(np.int8) @ self._moves.T.astype(np.int8)) > 0
-            moving_a = moving[active] & ~blocked
-            # Conservative advancement, one angle per finger.
-            lever = moving_a.astype(float) @ self._lever  # (A, 14): bound on link speed per rad
-            with np.errstate(divide="ignore", invalid="ignore"):
-                safe = np.where(lever > 0, (d_a - 0.5 * tol) / lever, np.inf)
-            finger_safe = np.minimum.reduceat(safe, self.finger_starts, axis=1)  # (A, 5)
-            finger_lever = np.maximum.reduceat(lever, self.finger_starts, axis=1)
-            with np.errstate(divide="ignore"):
-                no_penetration_step = np.where(finger_lever > 0, 0.5 * tol / finger_lever, params.max_step)
-            smallest = np.maximum(floor_step[active], no_penetration_step)
-            step = np.clip(finger_safe, smallest, params.max_step)[:, self.finger_of_joint]
-            step = np.minimum(step, self.upper - q_a)
-            q_new = np.where(moving_a, q_a + step, q_a)
-            at_limit = q_new >= self.upper - 1e-12
-            q_new = np.where(at_limit, self.upper, q_new)
-            q_prev[active] = q_a
-            d_prev[active] = d_a
-            q[active] = q_new
-            moved[active] = lever > 0
-            moving[active] = moving_a & ~at_limit
+        iterations = _close_fingers(
+            q, moving, np.ascontiguousarray(X_WP), self._fixed, self._parent, self.link_lengths, r,
+            self._sample_offset, self._link_sample_starts, self._link_sample_counts, self._near_distance,
+            self.finger_starts, self.finger_of_joint, self._moves, self._lever, self.upper,
+            sdf.values, sdf.origin, sdf.spacing, sdf.bounds, np.nan if table_z is None else float(table_z),
+            tol, params.min_step, params.max_step, params.max_iterations)
 
         # Contacts at the final configuration (object only).
         d_link, link_points = self._link_distances(self.fk(q, X_WP), sdf, None, object_only=True,
@@ -660,6 +623,153 @@ class KinematicHand:
         # lower bound that is > tol (no contact, no collision).
         best = np.where(np.isfinite(best), best, np.maximum(lower, 2 * tol))
         return best_point, best
+
+
+@numba.njit(cache=True)
+def _close_fingers(q, moving, X_WP, fixed, parent, lengths, radius, sample_offset, sample_starts,
+                   sample_counts, near_distance, finger_starts, finger_of_joint, moves, lever_bound, upper,
+                   values, origin, spacing, bounds, table_z, tol, min_step, max_step,
+                   max_iterations):  # pragma: no cover (compiled)
+    """The closing steps of `KinematicHand.close` (its docstring), pose by pose: q (N, 14)
+    is advanced in place from the preshape; `moving` (N, 14) marks the joints free to
+    move. Returns the number of steps of the pose that took the most (the vectorised
+    loop's count). Per pose and step: forward kinematics, each link's obstacle distance
+    (object, and the table unless `table_z` is NaN), a finger whose last step went deeper
+    than `tol` steps back and halves its smallest step, joints stop when their link or a
+    distal one touches, and each finger advances by its conservative bound."""
+    n, J = q.shape
+    F = finger_starts.shape[0]
+    finger_ends = np.empty(F, np.int64)
+    for f in range(F):
+        finger_ends[f] = finger_starts[f + 1] if f + 1 < F else J
+    has_table = not np.isnan(table_z)
+    poses = np.empty((J, 3, 4))
+    d = np.empty(J)
+    q_prev = np.empty(J)
+    d_prev = np.empty(J)
+    moved = np.empty(J, np.bool_)
+    floor_step = np.empty(F)
+    lever = np.empty(J)
+    live = np.empty(F, np.bool_)
+    most = 0
+    for i in range(n):
+        for j in range(J):
+            q_prev[j] = q[i, j]
+            d_prev[j] = np.inf
+            moved[j] = False
+        for f in range(F):
+            floor_step[f] = min_step
+        steps = 0
+        for _ in range(max_iterations):
+            any_moving = False
+            for j in range(J):
+                any_moving = any_moving or moving[i, j]
+            if not any_moving:
+                break
+            steps += 1
+            # A finger none of whose joints moves or moved in the last step keeps its poses and
+            # distances (and nothing below changes for it): only the others are recomputed.
+            for f in range(F):
+                live[f] = False
+                for j in range(finger_starts[f], finger_ends[f]):
+                    live[f] = live[f] or moving[i, j] or moved[j]
+            # Forward kinematics: pose_j = pose_parent (or X_WP) @ fixed_j @ RotX(q_j).
+            for j in range(J):
+                if not live[finger_of_joint[j]]:
+                    continue
+                c, s_ = np.cos(q[i, j]), np.sin(q[i, j])
+                for row in range(3):
+                    for col in range(4):
+                        if parent[j] < 0:
+                            acc = 0.0
+                            for k in range(4):
+                                acc += X_WP[i, row, k] * _local(fixed, j, k, col, c, s_)
+                        else:
+                            acc = 0.0
+                            for k in range(3):
+                                acc += poses[parent[j], row, k] * _local(fixed, j, k, col, c, s_)
+                            if col == 3:
+                                acc += poses[parent[j], row, 3]
+                        poses[j, row, col] = acc
+            # Link distances: the centre bound, or the axis samples for near links.
+            for j in range(J):
+                if not live[finger_of_joint[j]]:
+                    continue
+                ox, oy, oz = poses[j, 0, 3], poses[j, 1, 3], poses[j, 2, 3]
+                ux, uy, uz = poses[j, 0, 1], poses[j, 1, 1], poses[j, 2, 1]
+                half = 0.5 * lengths[j]
+                bound = distance_at(values, origin, spacing, bounds, ox - half * ux, oy - half * uy,
+                                    oz - half * uz) - half - radius
+                if bound <= near_distance:
+                    best = np.inf
+                    for k in range(sample_starts[j], sample_starts[j] + sample_counts[j]):
+                        t = sample_offset[k]
+                        px, py, pz = ox - t * ux, oy - t * uy, oz - t * uz
+                        value = distance_at(values, origin, spacing, bounds, px, py, pz)
+                        if has_table:
+                            value = min(value, pz - table_z)
+                        best = min(best, value)
+                    d[j] = best - radius
+                else:
+                    d[j] = bound
+                    if has_table:
+                        end_z = min(oz, oz - lengths[j] * uz)
+                        d[j] = min(d[j], end_z - radius - table_z)
+            # Overshoot: the finger steps back and halves its smallest step.
+            for f in range(F):
+                over = False
+                for j in range(finger_starts[f], finger_ends[f]):
+                    over = over or (d[j] < -tol and moved[j])
+                if over:
+                    for j in range(finger_starts[f], finger_ends[f]):
+                        q[i, j] = q_prev[j]
+                        d[j] = d_prev[j]
+                    floor_step[f] = 0.5 * floor_step[f]
+            # Joint j stops when its link or a link distal to it touches.
+            for j in range(J):
+                if moving[i, j]:
+                    for k in range(J):
+                        if moves[j, k] and d[k] <= tol:
+                            moving[i, j] = False
+                            break
+            for k in range(J):
+                total = 0.0
+                for j in range(J):
+                    if moving[i, j]:
+                        total += lever_bound[j, k]
+                lever[k] = total
+            for f in range(F):
+                finger_safe = np.inf
+                finger_lever = 0.0
+                for k in range(finger_starts[f], finger_ends[f]):
+                    if lever[k] > 0:
+                        finger_safe = min(finger_safe, (d[k] - 0.5 * tol) / lever[k])
+                    finger_lever = max(finger_lever, lever[k])
+                no_penetration = 0.5 * tol / finger_lever if finger_lever > 0 else max_step
+                smallest = max(floor_step[f], no_penetration)
+                step = min(max(finger_safe, smallest), max_step)
+                for j in range(finger_starts[f], finger_ends[f]):
+                    q_prev[j] = q[i, j]
+                    d_prev[j] = d[j]
+                    new = q[i, j] + min(step, upper[j] - q[i, j]) if moving[i, j] else q[i, j]
+                    if new >= upper[j] - 1e-12:
+                        new = upper[j]
+                        moving[i, j] = False
+                    q[i, j] = new
+            for k in range(J):
+                moved[k] = lever[k] > 0
+        most = max(most, steps)
+    return most
+
+
+@numba.njit(cache=True, inline="always")
+def _local(fixed, j, k, col, c, s):  # pragma: no cover (compiled)
+    """Entry (k, col) of fixed_j @ RotX(q_j), with c = cos q_j, s = sin q_j."""
+    if col == 1:
+        return c * fixed[j, k, 1] + s * fixed[j, k, 2]
+    if col == 2:
+        return -s * fixed[j, k, 1] + c * fixed[j, k, 2]
+    return fixed[j, k, col]
 
 
 def _box_surface_points(centre: np.ndarray, size: np.ndarray, spacing: float) -> np.ndarray:

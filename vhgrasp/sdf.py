@@ -37,7 +37,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "interpolate_distance_kernel"]
+__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "distance_at"]
 
 BAND_STEPS = 5
 """Nodes within this many grid steps of the surface hold exact distances."""
@@ -202,7 +202,7 @@ class ObjectSdf:
         """Signed distance [m] at points (..., 3) in the mesh frame; negative inside."""
         flat, shape = self._query(points)
         out = np.empty(len(flat))
-        interpolate_distance_kernel(self.values, self.origin, self.spacing, self.bounds, flat, out)
+        _interpolate_distance(self.values, self.origin, self.spacing, self.bounds, flat, out)
         return out.reshape(shape[:-1])
 
     def gradient(self, points) -> np.ndarray:
@@ -262,8 +262,6 @@ def _signed_distances(points: np.ndarray, vertices: np.ndarray, faces: np.ndarra
 # ---------------------------------------------------------------------------
 # Compiled trilinear interpolation (the same arithmetic, in the same order, as the
 # vectorised numpy formula it replaced: same results, one pass, no temporaries).
-# `interpolate_distance_kernel(values, origin, spacing, bounds, points, out)` may be
-# called from other compiled code (the planners' back-off).
 
 
 @numba.njit(cache=True, inline="always")
@@ -276,36 +274,41 @@ def _cell(p, origin, spacing, n):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def interpolate_distance_kernel(values, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
+def distance_at(values, origin, spacing, bounds, x, y, z):  # pragma: no cover (compiled)
+    """`ObjectSdf.distance` of one point, for compiled callers (the hand's closing, the
+    planners' back-off): ``distance_at(sdf.values, sdf.origin, sdf.spacing, sdf.bounds, x, y, z)``."""
     nx, ny, nz = values.shape
+    ix, fx, in_x = _cell(x, origin[0], spacing, nx)
+    iy, fy, in_y = _cell(y, origin[1], spacing, ny)
+    iz, fz, in_z = _cell(z, origin[2], spacing, nz)
+    if in_x and in_y and in_z:
+        c000 = values[ix, iy, iz]
+        c001 = values[ix, iy, iz + 1]
+        c010 = values[ix, iy + 1, iz]
+        c011 = values[ix, iy + 1, iz + 1]
+        c100 = values[ix + 1, iy, iz]
+        c101 = values[ix + 1, iy, iz + 1]
+        c110 = values[ix + 1, iy + 1, iz]
+        c111 = values[ix + 1, iy + 1, iz + 1]
+        c00 = c000 + (c001 - c000) * fz
+        c01 = c010 + (c011 - c010) * fz
+        c10 = c100 + (c101 - c100) * fz
+        c11 = c110 + (c111 - c110) * fz
+        c0 = c00 + (c01 - c00) * fy
+        c1 = c10 + (c11 - c10) * fy
+        return c0 + (c1 - c0) * fx
+    if np.isnan(x + y + z):
+        return np.nan
+    gx = max(bounds[0, 0] - x, 0.0) + max(x - bounds[1, 0], 0.0)
+    gy = max(bounds[0, 1] - y, 0.0) + max(y - bounds[1, 1], 0.0)
+    gz = max(bounds[0, 2] - z, 0.0) + max(z - bounds[1, 2], 0.0)
+    return np.sqrt(gx * gx + gy * gy + gz * gz)
+
+
+@numba.njit(cache=True)
+def _interpolate_distance(values, origin, spacing, bounds, points, out):  # pragma: no cover (compiled)
     for m in range(points.shape[0]):
-        ix, fx, in_x = _cell(points[m, 0], origin[0], spacing, nx)
-        iy, fy, in_y = _cell(points[m, 1], origin[1], spacing, ny)
-        iz, fz, in_z = _cell(points[m, 2], origin[2], spacing, nz)
-        if in_x and in_y and in_z:
-            c000 = values[ix, iy, iz]
-            c001 = values[ix, iy, iz + 1]
-            c010 = values[ix, iy + 1, iz]
-            c011 = values[ix, iy + 1, iz + 1]
-            c100 = values[ix + 1, iy, iz]
-            c101 = values[ix + 1, iy, iz + 1]
-            c110 = values[ix + 1, iy + 1, iz]
-            c111 = values[ix + 1, iy + 1, iz + 1]
-            c00 = c000 + (c001 - c000) * fz
-            c01 = c010 + (c011 - c010) * fz
-            c10 = c100 + (c101 - c100) * fz
-            c11 = c110 + (c111 - c110) * fz
-            c0 = c00 + (c01 - c00) * fy
-            c1 = c10 + (c11 - c10) * fy
-            out[m] = c0 + (c1 - c0) * fx
-        elif np.isnan(points[m, 0] + points[m, 1] + points[m, 2]):
-            out[m] = np.nan
-        else:
-            total = 0.0
-            for a in range(3):
-                gap = max(bounds[0, a] - points[m, a], 0.0) + max(points[m, a] - bounds[1, a], 0.0)
-                total += gap * gap
-            out[m] = np.sqrt(total)
+        out[m] = distance_at(values, origin, spacing, bounds, points[m, 0], points[m, 1], points[m, 2])
 
 
 @numba.njit(cache=True)

@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from vhgrasp.quality import InvalidPoseError, as_rigid_transform
-from vhgrasp.sdf import MeshError, ObjectSdf, interpolate_distance_kernel
+from vhgrasp.sdf import MeshError, ObjectSdf, distance_at
 
 __all__ = [
     "GraspHypothesis",
@@ -339,8 +339,6 @@ def _first_free_offsets(points_G, X, offsets, clearance, values, origin, spacing
     """Index of the first offset at which no hand point is closer than `clearance` (-1: none)."""
     n, m = X.shape[0], points_G.shape[0]
     result = np.full(n, -1, np.int64)
-    p = np.empty((1, 3))
-    d = np.empty(1)
     for i in range(n):
         for k in range(offsets.shape[0]):
             tx = X[i, 0, 3] - offsets[k] * X[i, 0, 2]
@@ -348,11 +346,10 @@ def _first_free_offsets(points_G, X, offsets, clearance, values, origin, spacing
             tz = X[i, 2, 3] - offsets[k] * X[i, 2, 2]
             hit = False
             for j in range(m):
-                p[0, 0] = X[i, 0, 0] * points_G[j, 0] + X[i, 0, 1] * points_G[j, 1] + X[i, 0, 2] * points_G[j, 2] + tx
-                p[0, 1] = X[i, 1, 0] * points_G[j, 0] + X[i, 1, 1] * points_G[j, 1] + X[i, 1, 2] * points_G[j, 2] + ty
-                p[0, 2] = X[i, 2, 0] * points_G[j, 0] + X[i, 2, 1] * points_G[j, 1] + X[i, 2, 2] * points_G[j, 2] + tz
-                interpolate_distance_kernel(values, origin, spacing, bounds, p, d)
-                if d[0] < clearance:
+                x = X[i, 0, 0] * points_G[j, 0] + X[i, 0, 1] * points_G[j, 1] + X[i, 0, 2] * points_G[j, 2] + tx
+                y = X[i, 1, 0] * points_G[j, 0] + X[i, 1, 1] * points_G[j, 1] + X[i, 1, 2] * points_G[j, 2] + ty
+                z = X[i, 2, 0] * points_G[j, 0] + X[i, 2, 1] * points_G[j, 1] + X[i, 2, 2] * points_G[j, 2] + tz
+                if distance_at(values, origin, spacing, bounds, x, y, z) < clearance:
                     hit = True
                     break
             if not hit:
