@@ -529,18 +529,29 @@ class KinematicHand:
         names = self.link_names + ["palm"]
         contacts, in_contact_links = [], []
         selected = all_points[in_contact]
+        validated = False
         if len(selected):
             normals = sdf.normal(selected)
             surface = selected - sdf.distance(selected)[:, None] * normals
+            # What the Contacts constructor checks and does, once for all sets.
+            inward = -normals
+            lengths = np.linalg.norm(inward, axis=1)
+            validated = bool(np.all(np.isfinite(surface)) and np.all(lengths >= 1e-12))
+            if validated:
+                inward = inward / lengths[:, None]
+                for array in (surface, inward):
+                    array.setflags(write=False)
         offsets = np.concatenate([[0], np.cumsum(in_contact.sum(axis=1))])
+        empty = Contacts.empty()
         for i in range(n):
             links = [names[k] for k in np.flatnonzero(in_contact[i])]
             in_contact_links.append(links)
             if links:
                 sl = slice(offsets[i], offsets[i + 1])
-                contacts.append(Contacts(surface[sl], -normals[sl], links))
+                contacts.append(Contacts.from_validated(surface[sl], inward[sl], tuple(links)) if validated
+                                else Contacts(surface[sl], -normals[sl], links))
             else:
-                contacts.append(Contacts.empty())
+                contacts.append(empty)
         return ClosingResult(q, contacts, collided, in_contact_links, object_collision, table_collision,
                              iterations)
 
@@ -552,43 +563,12 @@ class KinematicHand:
         A link far from the object gets the lower bound sdf(centre) - length / 2 - radius
         without sampling its axis (exact enough: it only sizes the next step).
         """
-        a = link_poses.shape[0]
-        r = self.phalanx_radius
-        origins = link_poses[..., :3, 3]
-        directions = link_poses[..., :3, 1]
-        centres = origins - 0.5 * self.link_lengths[:, None] * directions
-        bound = sdf.distance(centres) - 0.5 * self.link_lengths - r  # (A, 14)
-        near = bound <= self._near_distance
-        if points:
-            near[:] = True
-        distance = bound.copy()
-        best_points = centres.copy()
-        rows, links = np.nonzero(near)
-        if len(rows):
-            counts = self._link_sample_counts[links]
-            # Flat list of (row, sample) pairs for the near links.
-            pair_link = np.repeat(links, counts)
-            pair_row = np.repeat(rows, counts)
-            pair_offset = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-            sample = self._link_sample_starts[pair_link] + pair_offset
-            p = origins[pair_row, pair_link] - self._sample_offset[sample, None] * directions[pair_row, pair_link]
-            d = sdf.distance(p)
-            if table_z is not None and not object_only:
-                d = np.minimum(d, p[:, 2] - table_z)
-            starts = np.cumsum(counts) - counts
-            per_link = np.minimum.reduceat(d, starts)
-            distance[rows, links] = per_link - r
-            if points:
-                # argmin inside each segment: sort key trick on (segment, value).
-                seg = np.repeat(np.arange(len(rows)), counts)
-                order = np.lexsort((d, seg))
-                first = order[starts]
-                best_points[rows, links] = p[first]
-        if table_z is not None and not object_only:
-            far = ~near
-            if far.any():
-                ends_z = np.minimum(origins[..., 2], (origins - self.link_lengths[:, None] * directions)[..., 2])
-                distance = np.where(far, np.minimum(distance, ends_z - r - table_z), distance)
+        distance, best_points = _link_distances_kernel(
+            np.ascontiguousarray(link_poses[..., :3, 3]), np.ascontiguousarray(link_poses[..., :3, 1]),
+            self.link_lengths, self.phalanx_radius, self._sample_offset, self._link_sample_starts,
+            self._link_sample_counts, self._near_distance, points,
+            np.nan if (table_z is None or object_only) else float(table_z),
+            sdf.values, sdf.origin, sdf.spacing, sdf.bounds)
         return (distance, best_points) if points else (distance, None)
 
     def _palm_distance(self, X_WP: np.ndarray, sdf: ObjectSdf, tol: float):
@@ -597,32 +577,9 @@ class KinematicHand:
         Coarse samples first; the fine samples around a coarse one are evaluated only
         where the coarse distance is within their covering radius (+ tolerance).
         """
-        n = len(X_WP)
-        R, t = X_WP[:, :3, :3], X_WP[:, :3, 3]
-        coarse = np.einsum("nij,mj->nmi", R, self._palm_coarse) + t[:, None]
-        d_coarse = sdf.distance(coarse)  # (N, Mc)
-        need = d_coarse <= self._palm_cover_radius + tol
-        best = np.full(n, np.inf)
-        best_point = coarse[np.arange(n), np.argmin(d_coarse, axis=1)]
-        lower = d_coarse.min(axis=1) - self._palm_cover_radius
-        rows, parents = np.nonzero(need)
-        if len(rows):
-            counts = self._palm_children_counts[parents]
-            pair_row = np.repeat(rows, counts)
-            starts = np.cumsum(counts) - counts
-            child = self._palm_children[np.repeat(self._palm_children_starts[parents], counts)
-                                        + np.arange(counts.sum()) - np.repeat(starts, counts)]
-            p = np.einsum("kij,kj->ki", R[pair_row], self.palm_samples[child]) + t[pair_row]
-            d = sdf.distance(p)
-            order = np.lexsort((d, pair_row))
-            first_of_row = np.concatenate([[True], pair_row[order][1:] != pair_row[order][:-1]])
-            winners = order[first_of_row]
-            best[pair_row[winners]] = d[winners]
-            best_point[pair_row[winners]] = p[winners]
-        # Rows with no fine sample evaluated are farther than the cover radius: keep a
-        # lower bound that is > tol (no contact, no collision).
-        best = np.where(np.isfinite(best), best, np.maximum(lower, 2 * tol))
-        return best_point, best
+        return _palm_distance_kernel(np.ascontiguousarray(X_WP), self._palm_coarse, self.palm_samples,
+                                     self._palm_children, self._palm_children_starts, self._palm_children_counts,
+                                     self._palm_cover_radius, tol, sdf.values, sdf.origin, sdf.spacing, sdf.bounds)
 
 
 @numba.njit(cache=True)
@@ -770,6 +727,88 @@ def _local(fixed, j, k, col, c, s):  # pragma: no cover (compiled)
     if col == 2:
         return -s * fixed[j, k, 1] + c * fixed[j, k, 2]
     return fixed[j, k, col]
+
+
+@numba.njit(cache=True)
+def _link_distances_kernel(origins, directions, lengths, radius, sample_offset, sample_starts, sample_counts,
+                           near_distance, all_points, table_z, values, origin, spacing,
+                           bounds):  # pragma: no cover (compiled)
+    """`KinematicHand._link_distances` for link origins and axis directions (A, L, 3): the
+    capsule-obstacle distances (A, L) and each link's axis sample nearest to the object
+    (A, L, 3; the link centre where the axis was not sampled). A link whose centre bound
+    sdf(centre) - length / 2 - radius exceeds `near_distance` keeps that bound (unless
+    `all_points`); the table (`table_z`, NaN: none) bounds the axis samples, or the link's
+    lower end for unsampled links."""
+    A, L = origins.shape[0], origins.shape[1]
+    has_table = not np.isnan(table_z)
+    distance = np.empty((A, L))
+    best_points = np.empty((A, L, 3))
+    for a in range(A):
+        for j in range(L):
+            ox, oy, oz = origins[a, j, 0], origins[a, j, 1], origins[a, j, 2]
+            ux, uy, uz = directions[a, j, 0], directions[a, j, 1], directions[a, j, 2]
+            half = 0.5 * lengths[j]
+            cx, cy, cz = ox - half * ux, oy - half * uy, oz - half * uz
+            bound = distance_at(values, origin, spacing, bounds, cx, cy, cz) - half - radius
+            best_points[a, j, 0], best_points[a, j, 1], best_points[a, j, 2] = cx, cy, cz
+            if all_points or bound <= near_distance:
+                best = np.inf
+                for k in range(sample_starts[j], sample_starts[j] + sample_counts[j]):
+                    t = sample_offset[k]
+                    px, py, pz = ox - t * ux, oy - t * uy, oz - t * uz
+                    value = distance_at(values, origin, spacing, bounds, px, py, pz)
+                    if has_table:
+                        value = min(value, pz - table_z)
+                    if value < best:
+                        best = value
+                        best_points[a, j, 0], best_points[a, j, 1], best_points[a, j, 2] = px, py, pz
+                distance[a, j] = best - radius
+            else:
+                distance[a, j] = bound
+                if has_table:
+                    end_z = min(oz, oz - lengths[j] * uz)
+                    distance[a, j] = min(bound, end_z - radius - table_z)
+    return distance, best_points
+
+
+@numba.njit(cache=True)
+def _palm_distance_kernel(X_WP, coarse, samples, children, children_starts, children_counts, cover_radius, tol,
+                          values, origin, spacing, bounds):  # pragma: no cover (compiled)
+    """`KinematicHand._palm_distance`: the palm's smallest object distance (N,) and its
+    point (N, 3); the fine samples of a coarse sample are evaluated only where the coarse
+    distance is within their covering radius (+ tol)."""
+    n = X_WP.shape[0]
+    best = np.empty(n)
+    best_point = np.empty((n, 3))
+    for i in range(n):
+        lowest = np.inf
+        found = np.inf
+        for c in range(coarse.shape[0]):
+            x = X_WP[i, 0, 0] * coarse[c, 0] + X_WP[i, 0, 1] * coarse[c, 1] + X_WP[i, 0, 2] * coarse[c, 2] + X_WP[i, 0, 3]
+            y = X_WP[i, 1, 0] * coarse[c, 0] + X_WP[i, 1, 1] * coarse[c, 1] + X_WP[i, 1, 2] * coarse[c, 2] + X_WP[i, 1, 3]
+            z = X_WP[i, 2, 0] * coarse[c, 0] + X_WP[i, 2, 1] * coarse[c, 1] + X_WP[i, 2, 2] * coarse[c, 2] + X_WP[i, 2, 3]
+            d = distance_at(values, origin, spacing, bounds, x, y, z)
+            if d < lowest:
+                lowest = d
+                if found == np.inf:
+                    best_point[i, 0], best_point[i, 1], best_point[i, 2] = x, y, z
+            if d <= cover_radius + tol:
+                for k in range(children_starts[c], children_starts[c] + children_counts[c]):
+                    s = children[k]
+                    fx = (X_WP[i, 0, 0] * samples[s, 0] + X_WP[i, 0, 1] * samples[s, 1] + X_WP[i, 0, 2] * samples[s, 2]
+                          + X_WP[i, 0, 3])
+                    fy = (X_WP[i, 1, 0] * samples[s, 0] + X_WP[i, 1, 1] * samples[s, 1] + X_WP[i, 1, 2] * samples[s, 2]
+                          + X_WP[i, 1, 3])
+                    fz = (X_WP[i, 2, 0] * samples[s, 0] + X_WP[i, 2, 1] * samples[s, 1] + X_WP[i, 2, 2] * samples[s, 2]
+                          + X_WP[i, 2, 3])
+                    fd = distance_at(values, origin, spacing, bounds, fx, fy, fz)
+                    if fd < found:
+                        found = fd
+                        best_point[i, 0], best_point[i, 1], best_point[i, 2] = fx, fy, fz
+        # No fine sample evaluated: farther than the cover radius, a lower bound > tol
+        # (no contact, no collision), at the nearest coarse sample.
+        best[i] = found if found < np.inf else max(lowest - cover_radius, 2 * tol)
+    return best_point, best
 
 
 def _box_surface_points(centre: np.ndarray, size: np.ndarray, spacing: float) -> np.ndarray:

@@ -184,6 +184,18 @@ class Contacts:
         return cls(points, -_as_vectors(outward_normals, "outward_normals"), links)
 
     @classmethod
+    def from_validated(cls, points: np.ndarray, normals: np.ndarray, links: tuple[str, ...]) -> "Contacts":
+        """Contacts from arrays already in the constructor's normal form, without its checks:
+        finite float (K, 3) points, inward normals of unit length (as the constructor leaves
+        them), one link name each. For producers of many sets (the kinematic hand's closing),
+        which check their arrays once for all sets."""
+        contacts = object.__new__(cls)
+        object.__setattr__(contacts, "points", points)
+        object.__setattr__(contacts, "normals", normals)
+        object.__setattr__(contacts, "links", links)
+        return contacts
+
+    @classmethod
     def empty(cls) -> "Contacts":
         """No contact at all (never in force closure)."""
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), ())
