@@ -132,12 +132,14 @@ class _SequencerState:
 class PipelineSequencer(LeafSystem):
     """Moves the pipeline from stage to stage (see the module docstring)."""
 
-    def __init__(self, config: PipelineConfig, kinematics: ArmKinematics, can_execute, period: float = 0.05):
+    def __init__(self, config: PipelineConfig, kinematics: ArmKinematics, can_execute, admissible=None,
+                 period: float = 0.05):
         super().__init__()
         self.set_name("pipeline_sequencer")
         self.config = config
         self.kinematics = kinematics
         self._can_execute = can_execute  # the controller's own check that it can start a task
+        self._admissible = admissible  # S5's lazy reachability of a grasp (None: all passed S5)
         self._surface_in = self.DeclareAbstractInputPort(
             "observed_surface_live", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)),
                                                                         np.zeros(3))))
@@ -293,8 +295,9 @@ class PipelineSequencer(LeafSystem):
         # S7: the best-scored grasp that the controller can execute (its pre-grasp reachable
         # and a collision-free way there), trying at most `select_top_k` in score order.
         values = np.array([h.metadata[SELECTION_KEY] for h in scored])
+        admissible = None if self._admissible is None else (lambda i: bool(self._admissible(scored[i].X_WG)))
         best, checked = select_best(values, lambda i: self._can_execute(GraspTask(scored[i].X_WG)),
-                                    top_k=self.config.select_top_k)
+                                    top_k=self.config.select_top_k, admissible=admissible)
         state.report.stages[-1].wall = time.perf_counter() - start
         state.report.stages[-1].note += (f"; {len(scored)} hypotheses after filtering, "
                                          f"{checked} checked for execution")
@@ -347,14 +350,16 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     perception = builder.AddSystem(PerceptionSystem(
         params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
     fusion = builder.AddSystem(FusionSystem(config.gpis))
-    planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot))
+    planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot,
+                                                station=config.station))
     controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
     can_execute = answered_once_per_task(controller.can_execute)
     # dnn+check compares the best grasps the controller can execute: S7 can choose only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
-        eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k))
-    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, can_execute))
+        eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k,
+        admissible=planning.admissible))
+    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, can_execute, planning.admissible))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))

@@ -3,7 +3,9 @@
 Ports:
     input  gpis           (abstract vhgrasp.gpis.Gpis, world frame)
     output hypotheses     (abstract list of vhgrasp.planners.GraspHypothesis: those that
-                           pass the filter, input order, `score` = the baseline score)
+                           pass the filter, input order, `score` = the baseline score; with
+                           the lazy reachability of the default filter, S7 asks
+                           `PlanningSystem.admissible` about them in score order)
     output filter_report  (abstract vhgrasp.filtering.FilterReport: how many each rule removed)
     output estimate_mesh  (abstract trimesh.Trimesh: the GPIS 0-level mesh the grasps were
                            planned and scored on; S7's estimate check closes the hand on it)
@@ -26,7 +28,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from systems.station import StationConfig, station_obstacles
 from vhgrasp.baseline import BaselineConfig, score_with_baseline
-from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, filter_hypotheses
+from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, filter_hypotheses, ik_reachability
 from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis, SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
 from vhgrasp.robot import ArmKinematics, RobotPlacement
@@ -39,7 +41,7 @@ class PlanningConfig:
     """Args:
         surface, skeleton: the planners' configs (None leaves that planner out).
         filter: the S5 rules (default: table at z = 0, from above within 65 degrees,
-            reachability by IK).
+            reachability by IK asked lazily by S7, in score order: `PlanningSystem.admissible`).
         baseline: the baseline score (default: 4-edge cones at the pads' friction).
         mesh_resolution: grid cells per axis of the GPIS 0-level mesh. Default 64.
         seed: the surface planner's sampling seed. Default 0.
@@ -47,7 +49,7 @@ class PlanningConfig:
 
     surface: SurfacePlannerConfig | None = SurfacePlannerConfig()
     skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig()
-    filter: FilterConfig = FilterConfig()
+    filter: FilterConfig = FilterConfig(reachability="lazy")
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     mesh_resolution: int = 64
     seed: int = 0
@@ -99,6 +101,7 @@ class PlanningSystem(LeafSystem):
         self._station = station or StationConfig()
         self._placement = placement or self._station.robot
         self._reachability = reachability
+        self._admissible = None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._plan = self.DeclareCacheEntry(
             description="planned, filtered and scored grasps",
@@ -118,9 +121,21 @@ class PlanningSystem(LeafSystem):
             return None
         if self._reachability is None:
             kinematics = ArmKinematics(self._placement, obstacles=station_obstacles(self._station))
-            self._reachability = kinematics if mode == "ik" else ReachabilityMap(self._placement,
-                                                                                 kinematics=kinematics)
+            self._reachability = ReachabilityMap(self._placement, kinematics=kinematics) if mode == "map" \
+                else kinematics
         return self._reachability
+
+    def admissible(self, X_WG) -> bool:
+        """S5's reachability of one output hypothesis' X_WG, for S7 to ask in score order
+        (`select_best(admissible=)`): the IK rule in mode "lazy"; True otherwise (the
+        outputs already passed it, or the rule is off)."""
+        if self._config.filter.reachability != "lazy":
+            return True
+        if self._admissible is None:
+            kinematics = self.reachability()
+            self._admissible = ik_reachability(kinematics.kinematics if isinstance(kinematics, ReachabilityMap)
+                                               else kinematics)
+        return self._admissible(X_WG)
 
     def _calc_plan(self, context, value) -> None:
         gpis = self._gpis_port.Eval(context)

@@ -53,11 +53,13 @@ SCORERS = NETWORK_SCORERS + ("baseline",)
 
 def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None, estimate=None,
                      check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
-                     max_examined: int | None = None) -> tuple[list[GraspHypothesis], GraspHypothesis | None]:
+                     max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None
+                     ) -> tuple[list[GraspHypothesis], GraspHypothesis | None]:
     """Score `hypotheses` (copies with metadata["p_g"], ["selection_value"]) and pick the best;
     (scored, best or None). "dnn+check" needs `estimate` (the GPIS 0-level mesh) and checks
     the best `check.top_k` hypotheses whose X_WG `eligible` accepts (of at most `max_examined`;
-    None: all hypotheses are eligible)."""
+    None: all hypotheses are eligible). `admissible(X_WG)`: S5's lazy reachability
+    (`PlanningSystem.admissible`); hypotheses it rejects are passed over as if filtered out."""
     hypotheses = list(hypotheses)
     for index, hypothesis in enumerate(hypotheses):
         if not isinstance(hypothesis, GraspHypothesis):
@@ -80,14 +82,15 @@ def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | Non
         poses = stack_poses(hypotheses)
         order_by, on_estimate = checked_selection_values(
             values, poses, estimate, check, None if eligible is None else (lambda i: bool(eligible(poses[i]))),
-            max_examined)
+            max_examined, None if admissible is None else (lambda i: bool(admissible(poses[i]))))
     scored = []
     for hypothesis, value, key, on_est in zip(hypotheses, values, order_by, on_estimate):
         item = copy.copy(hypothesis)
         item.metadata = dict(hypothesis.metadata, **{SCORE_KEY: float(value), SELECTION_KEY: float(key),
                                                      ESTIMATE_KEY: float(on_est), "scorer": scorer})
         scored.append(item)
-    best, _ = select_best(order_by)
+    best, _ = select_best(order_by, admissible=None if admissible is None else
+                          (lambda i: bool(admissible(hypotheses[i].X_WG))))
     return scored, (scored[best] if best is not None else None)
 
 
@@ -104,11 +107,13 @@ class ScoringSystem(LeafSystem):
             execute them: the check then compares the best that S7 can actually choose. None:
             every input hypothesis is eligible (they passed S5's reachability).
         max_examined: ask `eligible` about at most this many, best first (None: all).
+        admissible: S5's lazy reachability of an X_WG (`PlanningSystem.admissible`); None:
+            the input hypotheses passed S5 whole.
     """
 
     def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None,
                  check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
-                 max_examined: int | None = None):
+                 max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None):
         super().__init__()
         if scorer not in SCORERS:
             raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
@@ -117,6 +122,7 @@ class ScoringSystem(LeafSystem):
         self._check = check
         self._eligible = eligible
         self._max_examined = max_examined
+        self._admissible = admissible
         self._dnn = DnnScorer(checkpoint, device=device) if scorer in NETWORK_SCORERS else None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._hypotheses_port = self.DeclareAbstractInputPort("hypotheses", AbstractValue.Make([]))
@@ -140,4 +146,4 @@ class ScoringSystem(LeafSystem):
             estimate = self._estimate_port.Eval(context)
         value.set_value(score_and_select(self._gpis_port.Eval(context), self._hypotheses_port.Eval(context),
                                          self._scorer, self._dnn, estimate, self._check, self._eligible,
-                                         self._max_examined))
+                                         self._max_examined, self._admissible))

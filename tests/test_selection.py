@@ -39,6 +39,38 @@ def test_select_best_tries_the_scores_in_order_until_one_is_reachable():
     assert select_best(np.zeros(0)) == (None, 0)
 
 
+def test_lazy_admissibility_selects_what_filtering_first_would():
+    # S5's reachability asked lazily (admissible) must give the selection of the list that
+    # S5 filtered first, checked counts and top_k included.
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 30))
+        scores = np.round(rng.uniform(size=n), 1)  # ties too
+        admissible = rng.uniform(size=n) < 0.5
+        executable = rng.uniform(size=n) < 0.4
+        top_k = [None, 1, 3][int(rng.integers(3))]
+        kept = np.flatnonzero(admissible)
+        first, first_checked = select_best(scores[kept], lambda i: bool(executable[kept[i]]), top_k)
+        asked = []
+        lazy, lazy_checked = select_best(scores, lambda i: bool(executable[i]), top_k,
+                                         admissible=lambda i: asked.append(i) or bool(admissible[i]))
+        assert (None if first is None else int(kept[first])) == lazy and first_checked == lazy_checked
+        assert len(set(asked)) == len(asked)  # each asked once, in score order
+
+
+def test_the_check_passes_over_inadmissible_hypotheses_as_if_filtered(can, can_grasps):
+    poses, _ = can_grasps
+    scores = np.array([0.90, 0.95, 0.50])
+    lazy, lazy_estimate = checked_selection_values(scores, poses, can, EstimateCheck(top_k=1), max_examined=1,
+                                                   admissible=lambda i: i != 1)
+    kept = [0, 2]
+    first, first_estimate = checked_selection_values(scores[kept], poses[kept], can, EstimateCheck(top_k=1),
+                                                     max_examined=1)
+    np.testing.assert_array_equal(lazy[kept], first)
+    np.testing.assert_array_equal(lazy_estimate[kept], first_estimate)
+    assert np.isnan(lazy_estimate[1])
+
+
 def test_estimate_p_g_tells_a_robust_grasp_from_one_on_the_edge(can_grasps):
     _, (p_g, free) = can_grasps
     assert p_g[0] >= 0.9 and p_g[1] <= 0.5 and p_g[2] <= 0.1

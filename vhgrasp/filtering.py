@@ -14,7 +14,10 @@ counts each removed hypothesis under the FIRST rule that removed it:
    a lazily filled, disk-cached grid over position x approach direction x roll
    whose cells hold the IK result at the cell centre; or direct IK per
    hypothesis; or off). A conservative reach sphere around the shoulder rejects
-   far poses without IK in both modes.
+   far poses without IK in both modes. Mode "lazy" leaves the rule to S7: the
+   selection asks `ik_reachability(kinematics)` about candidates in score order and
+   passes over the unreachable ones as if they had been filtered out here (the same
+   grasp is selected, with IK solved for the few best instead of every hypothesis).
 
 An empty result is not an error: the `FilterReport` says why everything went.
 """
@@ -38,9 +41,9 @@ from vhgrasp.quality import as_rigid_transform
 from vhgrasp.robot import ArmKinematics, RobotPlacement
 
 __all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses",
-           "approach_angles_from_down", "table_clearances"]
+           "approach_angles_from_down", "table_clearances", "ik_reachability"]
 
-REACHABILITY_MODES = ("map", "ik", "none")
+REACHABILITY_MODES = ("map", "ik", "lazy", "none")
 BOUNDARY = 2  # a reachability cell whose test poses disagree
 IK_RESTARTS = 2  # random IK seeds after the home pose (see ik_reachable)
 
@@ -55,7 +58,9 @@ class FilterConfig:
         reachability: "ik" (default: Drake IK per hypothesis that passed the other rules,
             home seed plus 2 restarts, ~7-20 ms each, exact), "map" (the cached
             `ReachabilityMap`: a win once its cells are on disk, e.g. for data generation
-            with objects in one table region) or "none".
+            with objects in one table region), "lazy" (not here: S7 asks
+            `ik_reachability` in score order, `vhgrasp.selection.select_best`'s `admissible`)
+            or "none".
     """
 
     table_z: float = 0.0
@@ -339,6 +344,22 @@ def ik_reachable(kinematics: ArmKinematics, X_WG: np.ndarray, restarts: int = IK
                                  restarts=restarts).success)
 
 
+def ik_reachability(kinematics: ArmKinematics):
+    """S5's reachability rule as a predicate on one X_WG (4x4): within the arm's reach and
+    reached by `ik_reachable`. Answers are remembered per pose (the same grasp asked again,
+    by S7 and the estimate check, costs nothing)."""
+    answers: dict[bytes, bool] = {}
+
+    def reachable(X_WG) -> bool:
+        X = np.asarray(X_WG, float).reshape(4, 4)
+        key = X.tobytes()
+        if key not in answers:
+            answers[key] = bool(within_reach(kinematics, X)[0]) and ik_reachable(kinematics, X)
+        return answers[key]
+
+    return reachable
+
+
 def _shoulder_and_reach(kinematics: ArmKinematics) -> tuple[np.ndarray, float]:
     cached = getattr(kinematics, "_vhgrasp_reach", None)
     if cached is None:
@@ -407,7 +428,7 @@ def filter_hypotheses(
         report.removed_table = int((~ok).sum())
         keep[index[~ok]] = False
 
-    if config.reachability != "none" and np.any(keep):
+    if config.reachability in ("map", "ik") and np.any(keep):
         index = np.flatnonzero(keep)
         if config.reachability == "map":
             reach_map = reachability if isinstance(reachability, ReachabilityMap) else ReachabilityMap(
@@ -416,8 +437,8 @@ def filter_hypotheses(
         else:
             kinematics = reachability if isinstance(reachability, ArmKinematics) else (
                 reachability.kinematics if isinstance(reachability, ReachabilityMap) else ArmKinematics())
-            ok = within_reach(kinematics, X[index])
-            ok[ok] = [ik_reachable(kinematics, X[i]) for i in index[ok]]
+            reachable = ik_reachability(kinematics)
+            ok = np.array([reachable(X[i]) for i in index], bool)
         report.removed_unreachable = int((~ok).sum())
         keep[index[~ok]] = False
 

@@ -37,17 +37,22 @@ class SelectionInputError(ValueError):
 
 
 def select_best(scores: np.ndarray, reachable: Callable[[int], bool] | None = None,
-                top_k: int | None = None) -> tuple[int | None, int]:
+                top_k: int | None = None, admissible: Callable[[int], bool] | None = None) -> tuple[int | None, int]:
     """Index of the highest score that is reachable (S7), and how many were checked.
 
     Candidates are tried in descending score order (ties: lower index first); at most
-    `top_k` are checked (None: all). Returns (None, checked) when none qualifies.
+    `top_k` are checked (None: all). `admissible` is S5's reachability asked lazily
+    (`filtering.ik_reachability`, mode "lazy"): a candidate it rejects is passed over
+    without being checked or counted, as if S5 had removed it. Returns (None, checked)
+    when none qualifies.
     """
     scores = np.asarray(scores, float)
-    if scores.size == 0:
-        return None, 0
     checked = 0
-    for index in score_order(scores)[:top_k]:
+    for index in score_order(scores):
+        if top_k is not None and checked >= top_k:
+            break
+        if admissible is not None and not admissible(int(index)):
+            continue
         checked += 1
         if reachable is None or reachable(int(index)):
             return int(index), checked
@@ -107,7 +112,8 @@ def estimate_p_g(X_WG: np.ndarray, estimate, check: EstimateCheck = EstimateChec
 def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,
                              check: EstimateCheck = EstimateCheck(),
                              eligible: Callable[[int], bool] | None = None,
-                             max_examined: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                             max_examined: int | None = None,
+                             admissible: Callable[[int], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Selection values for `select_best` and the estimate's P_G of the checked hypotheses.
 
     Args:
@@ -119,6 +125,8 @@ def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,
             `check.top_k` eligible ones by score are checked. None: all are eligible (the
             hypotheses already passed S5's reachability).
         max_examined: ask `eligible` about at most this many, best first (None: all).
+        admissible: S5's lazy reachability (as in `select_best`): hypotheses it rejects are
+            passed over without being examined or counted.
     Returns:
         values (N,): score x P_G on the estimate for the checked hypotheses; every other
         hypothesis keeps its score order, below all checked ones (score - 2);
@@ -134,7 +142,13 @@ def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,
     values = scores - 2.0
     on_estimate = np.full(len(scores), np.nan)
     chosen = []
-    for index in score_order(scores)[:max_examined]:
+    examined = 0
+    for index in score_order(scores):
+        if max_examined is not None and examined >= max_examined:
+            break
+        if admissible is not None and not admissible(int(index)):
+            continue
+        examined += 1
         if eligible is None or eligible(int(index)):
             chosen.append(int(index))
             if len(chosen) == check.top_k:
