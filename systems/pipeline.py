@@ -350,7 +350,10 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     perception = builder.AddSystem(PerceptionSystem(
         params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
     fusion = builder.AddSystem(FusionSystem(config.gpis))
-    planning = builder.AddSystem(PlanningSystem(config.planning, placement=config.station.robot,
+    # The baseline score (a hull per grasp in force closure) is made only for its scorer.
+    planning_config = config.planning if config.scorer == "baseline" else dataclasses.replace(config.planning,
+                                                                                            baseline=None)
+    planning = builder.AddSystem(PlanningSystem(planning_config, placement=config.station.robot,
                                                 station=config.station))
     controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
     can_execute = answered_once_per_task(controller.can_execute)

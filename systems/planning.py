@@ -42,7 +42,9 @@ class PlanningConfig:
         surface, skeleton: the planners' configs (None leaves that planner out).
         filter: the S5 rules (default: table at z = 0, from above within 65 degrees,
             reachability by IK asked lazily by S7, in score order: `PlanningSystem.admissible`).
-        baseline: the baseline score (default: 4-edge cones at the pads' friction).
+        baseline: the baseline score (default: 4-edge cones at the pads' friction); None:
+            not computed (`score` stays None; `build_pipeline` computes it only for the
+            baseline scorer).
         mesh_resolution: grid cells per axis of the GPIS 0-level mesh. Default 64.
         seed: the surface planner's sampling seed. Default 0.
     """
@@ -50,7 +52,7 @@ class PlanningConfig:
     surface: SurfacePlannerConfig | None = SurfacePlannerConfig()
     skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig()
     filter: FilterConfig = FilterConfig(reachability="lazy")
-    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    baseline: BaselineConfig | None = field(default_factory=BaselineConfig)
     mesh_resolution: int = 64
     seed: int = 0
 
@@ -75,7 +77,9 @@ def _plan_on_gpis(gpis: Gpis, config: PlanningConfig, reachability) -> tuple[lis
     mesh = gpis.surface_mesh(config.mesh_resolution)
     hypotheses = plan_grasps(mesh, config.surface, config.skeleton, seed=config.seed)
     kept, report = filter_hypotheses(hypotheses, config.filter, reachability=reachability)
-    return score_with_baseline(kept, mesh, config.baseline), report, mesh
+    if config.baseline is not None:
+        kept = score_with_baseline(kept, mesh, config.baseline)
+    return kept, report, mesh
 
 
 class PlanningSystem(LeafSystem):
