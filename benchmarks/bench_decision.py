@@ -1,0 +1,153 @@
+"""Sight to selected grasp: one grasp decision on a stored observation (issue 17).
+
+    .venv/bin/python benchmarks/bench_decision.py [--data data/observations_val24] [--scenes N]
+
+What `vhgrasp evaluate` does with one observation between the camera/touch points and the
+selected grasp (`evaluate._prepare` and `_one_observation`), on the stored observations of a
+`vhgrasp generate` folder (`dataset.scene_observed_points`: one scene per object):
+
+* `decision_gpis_fit`: S3, the GPIS fitted on the stored points (`dataset.scene_gpis`);
+* `decision_mesh`: its 0-level mesh at the evaluation's resolution (`EvaluationConfig().mesh_resolution`);
+* `decision_plan`: S4, both planners (`plan_grasps(mesh, seed=scene seed)`), the mesh's distance grid included;
+* `decision_filter`: S5's cheap rules (`filter_hypotheses(..., FilterConfig(reachability="none"))`);
+* `decision_dnn_score`: S6, the shipped network (`evaluate.DnnScorer()`, `score_poses`: features + network);
+* `decision_baseline_score`: S6, the baseline (`baseline.baseline_scores(kept, mesh)`: the estimate's 2 mm grid
+  and the hand closed on it);
+* `decision_select_dnn` / `decision_select_baseline`: S7, `selection.select_best` with the arm's IK asked lazily
+  in score order (`filtering.within_reach` + `filtering.ik_reachable` on
+  `systems.station.station_kinematics(StationConfig())`, the arm kept clear of the table; each decision asks
+  its own questions);
+* `decision_dnn_median` / `decision_baseline_median`: the whole decision with that scorer, the median of the
+  per-observation sums (S3..S5, the scorer, its S7).
+
+Built once outside the timing, as a running system holds them: the network (loaded checkpoint) and the
+arm's kinematics. Before the timing one decision runs untimed (numba compiles or loads its cache, lazy
+imports, the hand's geometry): on the first observation's points moved by 1 mm, so that no timed
+observation finds its mesh's distance grids in `ObjectSdf`'s per-mesh cache. Each timed observation
+runs once: the figures are medians over observations of different objects, not over repeats.
+
+Prints `name: value unit` lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+GENERATE = (".venv/bin/vhgrasp generate --split validation --scenes 24 --scenes-per-variant 1 --seed 17 "
+            "--max-samples-per-scene 1 --out data/observations_val24")
+WARM_UP_SHIFT = np.array([0.001, 0.001, 0.0])  # [m]
+STAGES = ("gpis_fit", "mesh", "plan", "filter", "dnn_score", "baseline_score", "select_dnn", "select_baseline")
+
+
+def _fit_gpis(tables, row: int, shift: np.ndarray | None):
+    from vhgrasp.dataset import scene_gpis, scene_observed_points
+    from vhgrasp.gpis import Gpis, GpisDataWarning
+
+    if shift is None:
+        return scene_gpis(tables, row)
+    surface, normals, contacts = scene_observed_points(tables, row)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GpisDataWarning)  # as scene_gpis
+        return Gpis.fit(surface + shift, normals, contacts=contacts + shift, config=tables.gpis_config())
+
+
+def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None) -> dict:
+    """One observation's decision with both scorers: seconds per stage, counts, selections."""
+    from vhgrasp.baseline import baseline_scores
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
+    from vhgrasp.planners import plan_grasps, stack_poses
+    from vhgrasp.selection import select_best
+
+    seconds: dict[str, float] = {}
+
+    def timed(stage, function):
+        start = time.perf_counter()
+        value = function()
+        seconds[stage] = time.perf_counter() - start
+        return value
+
+    seed = int(tables.scene_seed[row])
+    gpis = timed("gpis_fit", lambda: _fit_gpis(tables, row, shift))
+    mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
+    hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
+    kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
+    poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
+    scores = {"dnn": timed("dnn_score", lambda: dnn.score_poses(gpis, poses)),
+              "baseline": timed("baseline_score", lambda: baseline_scores(kept, mesh)) if kept else np.zeros(0)}
+    selected, asked = {}, {}
+    for scorer in ("dnn", "baseline"):
+        reach: dict[int, bool] = {}  # this decision's own IK answers
+
+        def reachable(index: int) -> bool:
+            if index not in reach:
+                X = poses[index]
+                reach[index] = bool(within_reach(kinematics, X)[0]) and bool(ik_reachable(kinematics, X))
+            return reach[index]
+
+        selected[scorer], _ = timed(f"select_{scorer}",
+                                    lambda: select_best(scores[scorer], reachable, config.top_k_reachability))
+        asked[scorer] = len(reach)
+    return {"seconds": seconds, "hypotheses": len(hypotheses), "kept": len(kept), "selected": selected,
+            "ik_asked": asked}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path("data/observations_val24"),
+                        help="a `vhgrasp generate` folder of stored observations")
+    parser.add_argument("--scenes", type=int, default=None, help="time the first N observations (default all)")
+    args = parser.parse_args(argv)
+    if not (args.data / "manifest.json").is_file():
+        print(f"{args.data}: no stored observations; make them with\n  {GENERATE}", file=sys.stderr)
+        return 2
+    if args.scenes is not None and args.scenes < 1:
+        print(f"--scenes must be >= 1, got {args.scenes}", file=sys.stderr)
+        return 2
+
+    from systems.station import StationConfig, station_kinematics
+    from vhgrasp.dataset import read_dataset
+    from vhgrasp.evaluate import DnnScorer, EvaluationConfig
+
+    tables = read_dataset(args.data)
+    rows = list(range(tables.num_scenes))[:args.scenes]
+    if not rows:
+        print(f"{args.data}: no scenes", file=sys.stderr)
+        return 2
+    if len(rows) < 10:
+        print(f"note: {len(rows)} observations (fewer than 10)", file=sys.stderr)
+    config = EvaluationConfig()
+    dnn = DnnScorer()
+    kinematics = station_kinematics(StationConfig())
+    decide(tables, rows[0], dnn, kinematics, config, shift=WARM_UP_SHIFT)  # untimed warm-up
+
+    results = [decide(tables, row, dnn, kinematics, config) for row in rows]
+    objects = {str(tables.scene_object[row]) for row in rows}
+    per_stage = {stage: [r["seconds"][stage] for r in results] for stage in STAGES}
+    common = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan", "filter")) for r in results]
+    dnn_total = [c + r["seconds"]["dnn_score"] + r["seconds"]["select_dnn"] for c, r in zip(common, results)]
+    baseline_total = [c + r["seconds"]["baseline_score"] + r["seconds"]["select_baseline"]
+                      for c, r in zip(common, results)]
+
+    print(f"decision_observations: {len(rows)} count ({len(objects)} objects, {args.data})")
+    print(f"decision_dnn_median: {statistics.median(dnn_total):.3f} s "
+          f"(min {min(dnn_total):.3f}, max {max(dnn_total):.3f})")
+    print(f"decision_baseline_median: {statistics.median(baseline_total):.3f} s "
+          f"(min {min(baseline_total):.3f}, max {max(baseline_total):.3f})")
+    for stage in STAGES:
+        print(f"decision_{stage}: {statistics.median(per_stage[stage]):.3f} s")
+    print(f"decision_hypotheses: {statistics.median(r['hypotheses'] for r in results):.0f} count (median; "
+          f"kept by S5: {statistics.median(r['kept'] for r in results):.0f})")
+    print(f"decision_ik_asked: {statistics.median(r['ik_asked']['dnn'] for r in results):.0f} count (median, dnn; "
+          f"baseline {statistics.median(r['ik_asked']['baseline'] for r in results):.0f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
