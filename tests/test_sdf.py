@@ -34,8 +34,11 @@ def test_sphere_nodes_are_exact_in_the_band_and_signed_right_everywhere(spacing)
     _, mesh_distance, _ = trimesh.proximity.closest_point(sphere, nodes[sample])
     assert np.abs(np.abs(values[sample]) - mesh_distance).max() < 2e-4  # the band accuracy
     assert np.abs(values[band] - analytic[band]).max() < 2e-4
-    # Beyond the band: close to exact (they only size closing steps), never inside the band.
-    assert np.abs(values[far] - analytic[far]).max() < 1.5 * spacing
+    # Beyond the band: close to exact (they only size closing steps), within 2.5 grid steps
+    # at the centre (the medial point, where interpolation cuts the cone's tip), never inside
+    # the band.
+    assert np.median(np.abs(values[far] - analytic[far])) < 0.05 * spacing
+    assert np.abs(values[far] - analytic[far]).max() < 2.5 * spacing
     assert np.all(np.abs(values[far]) >= BAND_STEPS * spacing - 1e-12)
 
 

@@ -7,23 +7,24 @@ grid around the mesh; `distance`, `gradient` and `normal` interpolate it triline
 How the grid is built (`_build`), by measurement (BUILD.md, "Distance fields"):
 
 1. exact signed distances (libigl's AABB tree, `igl.signed_distance` with the
-   angle-weighted pseudonormal sign, exact for a watertight mesh) on a 2x coarser
-   lattice of the grid's nodes;
+   angle-weighted pseudonormal sign, exact for a watertight mesh) on every third node
+   along each axis (a lattice of 1/27 of the nodes);
 2. every node gets a lower bound of its distance from the eight coarse nodes around it
-   (the field is 1-Lipschitz: |d(x)| >= |d(c)| - |x - c|), and the sign of the corner
-   that gives the bound (the ball of radius |d(c)| about c holds no surface, so x, inside
-   it, lies on c's side);
+   (the field is 1-Lipschitz: |d(x)| >= |d(c)| - |x - c|), the sign of the corner that
+   gives the bound (the ball of radius |d(c)| about c holds no surface, so x, inside it,
+   lies on c's side) and the trilinear interpolation of the corners' |d|;
 3. nodes whose bound is within `BAND_STEPS` grid steps of the surface (where contacts
    are decided) get their exact signed distance and closest surface point from the tree;
-4. every other node gets the distance to the closest surface point of its nearest band
-   node (`scipy.ndimage.distance_transform_edt`'s indices): never below the true
-   distance, and equal to it wherever that point is also the node's own closest one,
-   which is nearly everywhere (off only near a medial axis, by a fraction of a step).
+4. every other node gets the interpolation of step 2, clamped between the lower bound and
+   an upper one, the distance to the closest surface point of its nearest band node
+   (`scipy.ndimage.distance_transform_edt`'s indices), and at least the band's width.
+   Off only across the medial kinks (up to two grid steps low there: interpolation cuts
+   the kink), which is where these values only size the closing fingers' steps.
 
 So the distances are exact in the band and on the coarse lattice, close to exact
-elsewhere (they only size the closing fingers' steps there), the sign is exact at every
-node, and the exact queries are made only in the band and on the coarse lattice (a
-third to a half of the nodes). BUILD.md ("Distance fields") has what else was measured.
+elsewhere, the sign is exact at every node, and the exact queries are made only in the
+band and on the coarse lattice (a quarter to a half of the nodes), the rest in compiled
+loops. BUILD.md ("Distance fields") has what else was measured.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ __all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "distance_at"]
 BAND_STEPS = 5
 """Nodes within this many grid steps of the surface hold exact distances."""
 
-_COARSE_FACTOR = 2  # the coarse lattice of step 2: exact everywhere on it, bounds 1.7 steps apart at most
+_COARSE_FACTOR = 3  # exact values on every third node: bounds and interpolation for the others
 
 
 class MeshError(ValueError):
@@ -136,52 +137,39 @@ class ObjectSdf:
         origin = bounds[0] - margin
         shape = np.ceil((bounds[1] + margin - origin) / spacing).astype(int) + 1
         faces = _nondegenerate(vertices, faces)
-        axes = [origin[i] + spacing * np.arange(shape[i]) for i in range(3)]
+        shape = tuple(int(n) for n in shape)
 
         # 1. Exact signed distances on the coarse lattice (it covers the grid).
         k = _COARSE_FACTOR
-        coarse_shape = (shape - 1) // k + 2
+        coarse_shape = tuple((n - 1) // k + 2 for n in shape)
         coarse_axes = [origin[i] + k * spacing * np.arange(coarse_shape[i]) for i in range(3)]
         coarse = _signed_distances(_lattice_points(coarse_axes), vertices, faces).reshape(coarse_shape)
 
-        # 2. Per node, the best lower bound over its coarse cell's eight corners and its sign.
-        bound = np.full(tuple(shape), -np.inf)
-        sign = np.ones(tuple(shape))
-        index = [np.arange(n) for n in shape]
-        magnitude = np.abs(coarse)
-        for corner in np.ndindex(2, 2, 2):
-            c = [np.minimum(index[i] // k + corner[i], coarse_shape[i] - 1) for i in range(3)]
-            offset = [(index[i] - k * c[i]) * spacing for i in range(3)]
-            reach = np.sqrt(offset[0][:, None, None] ** 2 + offset[1][None, :, None] ** 2
-                            + offset[2][None, None, :] ** 2)
-            candidate = magnitude[np.ix_(*c)] - reach
-            better = candidate > bound
-            bound = np.where(better, candidate, bound)
-            sign = np.where(better, np.sign(coarse[np.ix_(*c)]), sign)
+        # 2. Per node, from its coarse cell's eight corners: the best Lipschitz lower bound, the
+        # sign of the corner that gives it, and the trilinear interpolation of |d|.
+        bound, sign, interpolated = _coarse_estimates(coarse, k, shape, spacing)
 
         # 3. Exact values and closest surface points in the band (where contacts are decided).
         band_width = BAND_STEPS * spacing
         in_band = bound <= band_width
-        values = np.zeros(tuple(shape))
-        points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-        if in_band.any():
-            values[in_band], closest = _signed_distances(points[in_band], vertices, faces, closest=True)
-            # 4. Elsewhere: the distance to the closest surface point of the nearest band node
-            # (exact wherever that point is the node's own closest one, which is nearly
-            # everywhere; never below the true distance), at least the Lipschitz bound and
-            # the band's width, with the node's sign.
-            if not in_band.all():
-                band_closest = np.zeros(tuple(shape) + (3,))
-                band_closest[in_band] = closest
+        band = np.flatnonzero(in_band)
+        values = np.empty(shape)
+        if len(band):
+            ii, jj, kk = np.unravel_index(band, shape)
+            nodes = origin + spacing * np.stack([ii, jj, kk], axis=1)
+            exact, closest = _signed_distances(nodes, vertices, faces, closest=True)
+            values.reshape(-1)[band] = exact
+            # 4. Elsewhere: the interpolation of step 2, between the Lipschitz bound and the
+            # distance to the closest surface point of the nearest band node (an upper bound,
+            # exact wherever that point is the node's own closest one), at least the band's
+            # width, with the node's sign.
+            if len(band) < values.size:
+                slot = np.full(shape, -1, np.int64)
+                slot.reshape(-1)[band] = np.arange(len(band))
                 nearest = ndimage.distance_transform_edt(~in_band, return_distances=False, return_indices=True)
-                far = ~in_band
-                source = tuple(index[far] for index in nearest)
-                upper = np.linalg.norm(points[far] - band_closest[source], axis=1)
-                interpolated = _upsample(magnitude)[:shape[0], :shape[1], :shape[2]][far]
-                estimate = np.clip(interpolated, bound[far], np.maximum(upper, bound[far]))
-                values[far] = sign[far] * np.maximum(estimate, band_width)
+                _far_values(values, slot, nearest, closest, origin, spacing, bound, sign, interpolated, band_width)
         else:  # a grid too coarse for any node to lie in the band
-            values = sign * np.maximum(bound, 0.0)
+            values[:] = sign * np.maximum(bound, 0.0)
         values = values.reshape(tuple(shape))
         gradients = np.stack(np.gradient(values, spacing), axis=-1)  # (nx, ny, nz, 3)
         for array in (values, gradients, origin, bounds):
@@ -219,17 +207,6 @@ class ObjectSdf:
         return grads / np.maximum(length, 1e-12)
 
 
-def _upsample(coarse: np.ndarray) -> np.ndarray:
-    """Trilinear interpolation of a lattice onto the lattice twice as fine (its nodes kept)."""
-    for axis in range(3):
-        coarse = np.moveaxis(coarse, axis, 0)
-        fine = np.empty((2 * len(coarse) - 1,) + coarse.shape[1:])
-        fine[0::2] = coarse
-        fine[1::2] = 0.5 * (coarse[:-1] + coarse[1:])
-        coarse = np.moveaxis(fine, 0, axis)
-    return coarse
-
-
 def _lattice_points(axes) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
@@ -257,6 +234,74 @@ def _signed_distances(points: np.ndarray, vertices: np.ndarray, faces: np.ndarra
         raise MeshError("the mesh gives undefined distances (NaN): it has degenerate or duplicated faces; "
                         "repair it first (trimesh's mesh.process(validate=True))")
     return (distances, closest_points) if closest else distances
+
+
+@numba.njit(cache=True)
+def _coarse_estimates(coarse, k, shape, spacing):  # pragma: no cover (compiled)
+    """Per node of the fine grid (`shape`, `spacing`) from the exact `coarse` values on every
+    k-th node: the best bound max_c(|d(c)| - |x - c|) over the cell's corners, the sign of
+    that corner, and the trilinear interpolation of |d|."""
+    nx, ny, nz = shape
+    cx, cy, cz = coarse.shape
+    bound = np.empty(shape)
+    sign = np.empty(shape)
+    interpolated = np.empty(shape)
+    for i in range(nx):
+        i0 = i // k
+        fx = (i - i0 * k) / k
+        for j in range(ny):
+            j0 = j // k
+            fy = (j - j0 * k) / k
+            for m in range(nz):
+                m0 = m // k
+                fz = (m - m0 * k) / k
+                best = -np.inf
+                best_sign = 1.0
+                total = 0.0
+                for dx in range(2):
+                    a = min(i0 + dx, cx - 1)
+                    wx = fx if dx else 1.0 - fx
+                    ox = (i - k * a) * spacing
+                    for dy in range(2):
+                        b = min(j0 + dy, cy - 1)
+                        wy = fy if dy else 1.0 - fy
+                        oy = (j - k * b) * spacing
+                        for dz in range(2):
+                            c = min(m0 + dz, cz - 1)
+                            wz = fz if dz else 1.0 - fz
+                            oz = (m - k * c) * spacing
+                            value = coarse[a, b, c]
+                            magnitude = abs(value)
+                            candidate = magnitude - np.sqrt(ox * ox + oy * oy + oz * oz)
+                            if candidate > best:
+                                best = candidate
+                                best_sign = 1.0 if value >= 0 else -1.0
+                            total += wx * wy * wz * magnitude
+                bound[i, j, m] = best
+                sign[i, j, m] = best_sign
+                interpolated[i, j, m] = total
+    return bound, sign, interpolated
+
+
+@numba.njit(cache=True)
+def _far_values(values, slot, nearest, closest, origin, spacing, bound, sign, interpolated,
+                band_width):  # pragma: no cover (compiled)
+    """Step 4 of the build for every node outside the band (`slot` < 0): `nearest` holds the
+    indices of its nearest band node (scipy's feature transform), `closest` the band nodes'
+    closest surface points, in band order."""
+    nx, ny, nz = values.shape
+    for i in range(nx):
+        for j in range(ny):
+            for m in range(nz):
+                if slot[i, j, m] >= 0:
+                    continue
+                source = slot[nearest[0, i, j, m], nearest[1, i, j, m], nearest[2, i, j, m]]
+                dx = origin[0] + spacing * i - closest[source, 0]
+                dy = origin[1] + spacing * j - closest[source, 1]
+                dz = origin[2] + spacing * m - closest[source, 2]
+                upper = max(np.sqrt(dx * dx + dy * dy + dz * dz), bound[i, j, m])
+                estimate = min(max(interpolated[i, j, m], bound[i, j, m]), upper)
+                values[i, j, m] = sign[i, j, m] * max(estimate, band_width)
 
 
 # ---------------------------------------------------------------------------
