@@ -25,8 +25,13 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/pytest -m slow
 
-bench: $(STAMP)
+bench: $(STAMP) data/observations_val24
 	@for b in benchmarks/bench_*.py; do echo "# $$b"; $(BIN)/python $$b || exit 1; done
+
+# The stored observations of benchmarks/bench_decision.py and scripts/compare_decisions.py.
+data/observations_val24: | $(STAMP)
+	$(BIN)/vhgrasp generate --split validation --scenes 24 --scenes-per-variant 1 --seed 17 \
+		--max-samples-per-scene 1 --out data/observations_val24
 
 clean:
 	rm -rf $(VENV) out cache *.egg-info
