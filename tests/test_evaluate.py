@@ -319,3 +319,73 @@ def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_
         assert float(rows["dnn+check"]["selected_score"]) == pytest.approx(scores[index], abs=1e-6)
         assert float(rows["dnn+check"]["selected_score"]) <= float(rows["dnn"]["selected_score"]) + 1e-9
         assert rows["dnn"]["estimate_p_g"] == "nan"
+
+
+def seen_with_one_touch(config: FakeStation, touches: int, seed: int = 0, gpis_config=None):
+    """fake_observe for one touch; any other count sees nothing (a pipeline failure, at once).
+    Module-level, so that worker processes unpickle it by reference."""
+    if touches != 1:
+        raise ValueError("nothing seen (fake)")
+    return fake_observe(config, touches, seed, gpis_config)
+
+
+def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tmp_path):
+    """Observations in 2 "spawn" workers (a DnnScorer built from the checkpoint path in the
+    worker): the same trial rows, every field but `seconds`, in the one-worker order; each
+    partial report in that order too (the instant failures usually finish before the
+    observation with a grasp); the worker writes the cache file."""
+    import dataclasses
+
+    from vhgrasp.evaluate import DnnScorer, evaluate_objects
+
+    dnn = DnnScorer(tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
+    # One observation with a grasp (a small marching-cubes grid, few perturbations), two without.
+    config = EvaluationConfig(touches=(0, 1, 2), trials=1, scorers=("dnn", "baseline"), seed=3, reachability="none",
+                              mesh_resolution=16, perturbations=20)
+    runs = {}
+    for workers in (1, 2):
+        partial, logged = [], []
+        result = evaluate_objects(["sphere"], seen_with_one_touch, config, dnn=dnn, progress=False,
+                                  log=logged.append, on_observation=partial.append, workers=workers,
+                                  cache_dir=tmp_path / "cache" if workers == 2 else None)
+        runs[workers] = dict(
+            # repr: NaN equals NaN, and a float only its exact self.
+            trials=[{k: repr(v) for k, v in dataclasses.asdict(t).items() if k != "seconds"} for t in result.trials],
+            partial=[[(t.touches, t.scorer) for t in rows] for rows in partial], log=sorted(logged), rows=result.rows)
+    one, two = runs[1], runs[2]
+    assert [(r["touches"], r["scorer"]) for r in one["trials"]] == [(repr(k), repr(s)) for k in (0, 1, 2)
+                                                                    for s in ("dnn", "baseline")]
+    assert [r["reason"] for r in one["trials"] if r["touches"] != "1"] == [repr("ValueError: nothing seen (fake)")] * 4
+    assert all(int(r["after_filter"]) > 0 and r["selected_pose"] != "''" and float(r["p_g"]) >= 0
+               for r in one["trials"] if r["touches"] == "1")
+    assert two["trials"] == one["trials"]  # every field, float for float, but the seconds
+    assert two["rows"] == one["rows"] and two["log"] == one["log"]  # results.csv; the log lines, in any order
+    # A partial report after each observation: the rows finished so far, in the one-worker order.
+    order = one["partial"][-1]
+    assert len(two["partial"]) == 3 and two["partial"][-1] == order
+    assert all(rows == sorted(rows, key=order.index) for rows in two["partial"])
+    assert len(list((tmp_path / "cache").glob("*.pkl"))) == 1  # the observation with a grasp
+
+
+def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
+    from vhgrasp.cli import main
+    from vhgrasp.evaluate import evaluate_objects, parse_workers
+
+    assert parse_workers("2") == 2 and parse_workers(1) == 1
+    for bad in ("0", "-1", "two", "1.5", "", 0, 1.5, True):
+        with pytest.raises(EvaluationError, match="--workers"):
+            parse_workers(bad)
+    for mode in ("fc", "lift"):
+        for bad in ("0", "two"):
+            code = main(["evaluate", "--mode", mode, "--workers", bad, "--out", str(tmp_path / "r"), "--no-progress"])
+            error = capsys.readouterr().err
+            assert code == 2 and error.count("\n") == 1 and error.startswith("vhgrasp evaluate: --workers")
+    assert not (tmp_path / "r").exists()
+    CALLS.clear()
+    with pytest.raises(EvaluationError, match="workers"):
+        evaluate_objects(["sphere"], fake_observe, EvaluationConfig(scorers=("baseline",)), workers=0)
+    # A function workers cannot import (a lambda) is refused before any observation too.
+    with pytest.raises(EvaluationError, match="module-level"):
+        evaluate_objects(["sphere"], fake_observe, EvaluationConfig(scorers=("baseline",), trials=2), workers=2,
+                         station_config_fn=lambda **kwargs: FakeStation(**kwargs), progress=False)
+    assert CALLS == []

@@ -8,6 +8,7 @@
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
+                     [--workers W]
     vhgrasp objects [--objects DIR]
 
 Errors the user can act on (an unknown object, a broken mesh, an unreachable
@@ -120,6 +121,7 @@ def _cmd_average(args) -> int:
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate
 
+    workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
     if args.mode == "fc":
         from systems.reconstruct import observe
         from systems.station import StationConfig, station_kinematics
@@ -135,7 +137,7 @@ def _cmd_evaluate(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, objects_dir=args.objects,
                            checkpoint=args.checkpoint if evaluate.uses_network(scorers) else None, progress=not args.no_progress,
-                           workers=args.workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
+                           workers=workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
     files = evaluate.write_report(result, config, args.out)
     print(evaluate.markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
@@ -202,8 +204,6 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--mode", choices=("fc", "lift"), default="fc",
                           help="fc: ground-truth force closure of the selected grasp (the paper); "
                                "lift: the full closed loop in contact, success = lifted and held")
-    evaluate.add_argument("--workers", type=int, default=1,
-                          help="lift mode: closed-loop runs in parallel processes (default 1)")
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")

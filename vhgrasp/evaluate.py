@@ -44,7 +44,9 @@ Cost: an observation takes 20-60 s on this 2-core machine, most of it the
 station render and the distance grids of the estimated and the true mesh
 (``ObjectSdf``); ``--cache DIR`` keeps the scorer-independent part of every
 observation, so a baseline-only run can prepare them while the network trains
-and the DNN run replays them in seconds.
+and the DNN run replays them in seconds. ``--workers N`` makes the observations in N
+"spawn" processes (one thread each; each loads its own network and arm kinematics once):
+the report is that of one worker, row for row and in its order, except the ``seconds``.
 
 Report folder: ``results.csv`` (one row per object, scorer and touch count,
 columns ``mode,object,scorer,touches,trials,successes,success_rate``, mode
@@ -57,8 +59,10 @@ count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
+import os
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -337,12 +341,187 @@ def station_config_type(observe_fn: Callable):
     return hinted
 
 
+def parse_workers(value) -> int:
+    """``--workers``: a whole number >= 1 (the processes that make the observations).
+
+    Raises:
+        EvaluationError: anything else ("0", "-1", "two", "1.5").
+    """
+    text = str(value).strip()
+    try:
+        if isinstance(value, (bool, float)):
+            raise ValueError
+        workers = int(text)
+    except ValueError:
+        raise EvaluationError(f"--workers {text!r} is not a whole number; give the number of worker "
+                              "processes, e.g. --workers 2 (default 1: this process)") from None
+    if workers < 1:
+        raise EvaluationError(f"--workers {text!r}: give at least 1 worker process (1: this process)")
+    return workers
+
+
+# Thread-count variables of the libraries an observation uses (BLAS/LAPACK of numpy and scipy,
+# OpenMP, numba's kernels, libigl's signed distances): one thread per worker process when
+# several workers share the cores. Set in the environment the workers are spawned with, so
+# they hold when each library loads (numpy is loaded before any initializer runs).
+WORKER_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "BLIS_NUM_THREADS",
+                           "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS",
+                           "IGL_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class _Observation:
+    """One observation of the run: its place in the one-worker loop's order and its trial."""
+
+    index: int
+    name: str
+    trial: int
+    object_seed: int
+    touches: int
+
+
+@dataclass(frozen=True)
+class _RunSettings:
+    """What every observation of a run shares; sent once to each worker process (picklable:
+    functions and classes by module-level reference, paths, dataclasses)."""
+
+    observe_fn: Callable
+    make_config: Callable
+    objects_dir: str | None
+    config: EvaluationConfig
+    gpis_config: dict | None
+    checkpoint: str | None  # the DNN's checkpoint (None: no network scorer)
+    device: str | None
+    kinematics_fn: Callable | None
+    cache_dir: Path | None
+
+
+def _observation_rows(settings: _RunSettings, job: _Observation, dnn: DnnScorer | None,
+                      get_kinematics: Callable) -> list[TrialResult]:
+    """The trial rows (one per scorer) of one observation; a pipeline failure (ValueError,
+    RuntimeError) fails the observation's trials with its reason."""
+    config = settings.config
+    started = time.perf_counter()
+    station_config = settings.make_config(object_name=job.name, objects_dir=settings.objects_dir,
+                                          object_seed=job.object_seed)
+    base = dict(mode=config.mode, object=job.name, trial=job.trial, object_seed=job.object_seed,
+                touches=job.touches)
+    rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
+    try:
+        outcome = _one_observation(settings.observe_fn, station_config, job.touches, job.object_seed,
+                                   settings.gpis_config, config, dnn, lambda: get_kinematics(station_config),
+                                   settings.cache_dir, job.name)
+        for scorer, row in rows.items():
+            for key, value in outcome["common"].items():
+                setattr(row, key, value)
+            for key, value in outcome["per_scorer"].get(scorer, {}).items():
+                setattr(row, key, value)
+    except (ValueError, RuntimeError) as error:  # pipeline failure: a failed trial
+        for row in rows.values():
+            row.reason = f"{type(error).__name__}: {str(error)[:160]}"
+    seconds = time.perf_counter() - started
+    for row in rows.values():
+        row.seconds = seconds
+    return list(rows.values())
+
+
+class _Kinematics:
+    """S7's IK, built at its first question and kept for the run (or, in a worker, for the
+    worker's observations): the station is the same for all observations."""
+
+    def __init__(self, kinematics_fn: Callable | None):
+        self.kinematics_fn, self.kinematics = kinematics_fn, None
+
+    def __call__(self, station_config):
+        if self.kinematics is None:
+            if self.kinematics_fn is not None:
+                self.kinematics = self.kinematics_fn(station_config)
+            else:
+                from vhgrasp.robot import ArmKinematics
+
+                self.kinematics = ArmKinematics()
+        return self.kinematics
+
+
+# A worker process's run: its settings, and its DnnScorer and kinematics once built.
+_WORKER: dict = {}
+
+
+def _start_worker(settings: _RunSettings, parent_pid: int) -> None:
+    """Worker initializer: one thread for torch (the environment did the rest) and an exit
+    when the parent dies."""
+    from vhgrasp.dataset import exit_with_parent
+
+    exit_with_parent(parent_pid)
+    if uses_network(settings.config.scorers):
+        import torch
+
+        torch.set_num_threads(1)
+    _WORKER.clear()
+    _WORKER.update(settings=settings, dnn=None, kinematics=_Kinematics(settings.kinematics_fn))
+
+
+def _worker_observation(job: _Observation) -> tuple[int, list[TrialResult]]:
+    """One observation in a worker; its DnnScorer (from the checkpoint path) is built at the
+    worker's first observation, its kinematics at its first IK question."""
+    settings = _WORKER["settings"]
+    if settings.checkpoint is not None and _WORKER["dnn"] is None:
+        _WORKER["dnn"] = DnnScorer(settings.checkpoint, device=settings.device)
+    return job.index, _observation_rows(settings, job, _WORKER["dnn"], _WORKER["kinematics"])
+
+
+@contextlib.contextmanager
+def _one_thread_each():
+    """The environment with WORKER_THREAD_VARIABLES at 1 while worker processes are spawned
+    (they keep it); restored afterwards."""
+    saved = {name: os.environ.get(name) for name in WORKER_THREAD_VARIABLES}
+    os.environ.update({name: "1" for name in WORKER_THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _run_in_workers(settings: _RunSettings, jobs: list[_Observation], workers: int, finished: Callable) -> None:
+    """`jobs` in `workers` "spawn" processes (Drake and torch are not fork-safe after import);
+    `finished(index, rows)` in this process as each observation ends, in any order."""
+    import multiprocessing
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    try:
+        pickle.dumps(settings)
+    except (pickle.PicklingError, AttributeError, TypeError) as error:
+        raise EvaluationError(
+            "--workers > 1 sends observe_fn, station_config_fn and kinematics_fn to worker processes: each must "
+            f"be a module-level function or class (not a lambda or a local one): {error}") from None
+    context = multiprocessing.get_context("spawn")
+    with _one_thread_each():  # the workers start within (at the first submits) and keep it
+        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_start_worker,
+                                   initargs=(settings, os.getpid()))
+        try:
+            futures = [pool.submit(_worker_observation, job) for job in jobs]
+            for future in as_completed(futures):
+                finished(*future.result())
+        except BaseException:
+            # Wait for the running observations only, not the queued ones (minutes each).
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        # Every result is in; the workers' exits (a second or more each with torch and numba
+        # loaded) need not hold up the report.
+        pool.shutdown(wait=False)
+
+
 def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: EvaluationConfig,
                      objects_dir: str | Path | None = None, dnn: DnnScorer | None = None,
                      station_config_fn: Callable | None = None, progress: bool = True,
                      log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
                      on_observation: Callable[[list], None] | None = None,
-                     kinematics_fn: Callable | None = None) -> EvaluationResult:
+                     kinematics_fn: Callable | None = None, workers: int = 1) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
@@ -353,81 +532,77 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             checkpoint records the training data's GPIS settings.
         config: the settings.
         objects_dir: the index.csv folder (None: procedural objects).
-        dnn: the DNN scorer (required when "dnn" is among the scorers).
+        dnn: the DNN scorer (required when "dnn" is among the scorers). Workers load their
+            own from ``dnn.checkpoint`` (on ``dnn.device``).
         station_config_fn: ``fn(object_name=, objects_dir=, object_seed=)`` -> the station
             config; default: the class `observe_fn`'s first parameter is annotated with.
         progress: a tqdm bar over the observations.
-        log: where one line per observation goes.
+        log: where one line per observation goes (with workers, in the order they finish).
         cache_dir: keep each observation's scorer-independent part here (the GPIS, the
             filtered hypotheses, the baseline scores, the true object's distance grid;
             pickles keyed by object, object seed, touches, GPIS settings, mesh resolution
             and run seed) and reuse it: a run with only the baseline can prepare the
             observations while the network trains, and the DNN run then only scores.
             The hypotheses and baseline scores are redone when `planning_key()` differs
-            from the cached one; delete the cache when the code of S1..S3 changes.
+            from the cached one; delete the cache when the code of S1..S3 changes. Each
+            observation writes its own file, atomically (workers share the folder).
         on_observation: called with the trial rows so far after every observation
-            (e.g. to write a partial report).
+            (e.g. to write a partial report), in the one-worker order.
         kinematics_fn: ``fn(station_config)`` -> the `ArmKinematics` of S7's reachability
             check, e.g. ``systems.station.station_kinematics`` (the arm kept clear of the
             table, as the controller plans it); default: the arm alone, no obstacles.
-            Built once, at the first IK question (the station is the same for all).
+            Built once, at the first IK question (the station is the same for all), once
+            per worker process with workers.
+        workers: the observations (object x trial x touch count) in this many "spawn"
+            processes, each with one thread per library (1: in this process). The rows, the
+            partial reports and the results are those of one worker, in its order; only
+            ``seconds`` differs. With workers, `observe_fn`, `station_config_fn` and
+            `kinematics_fn` must be module-level (they are pickled by reference).
     """
     from tqdm.auto import tqdm
 
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise EvaluationError(f"workers must be a whole number >= 1, got {workers!r}")
     cache_dir = Path(cache_dir) if cache_dir is not None else None
-
     if uses_network(config.scorers) and dnn is None:
         raise EvaluationError("the dnn scorers need a checkpoint (DnnScorer); pass dnn= or drop them from scorers")
-    make_config = station_config_fn or station_config_type(observe_fn)
-    gpis_config = dnn.gpis_config if dnn is not None else None
-    kinematics = None
-
-    def get_kinematics():
-        """S7's IK, built at its first question and kept for the run (the station is the same
-        for all observations; `station_config` is the current one)."""
-        nonlocal kinematics
-        if kinematics is None:
-            if kinematics_fn is not None:
-                kinematics = kinematics_fn(station_config)
-            else:
-                from vhgrasp.robot import ArmKinematics
-
-                kinematics = ArmKinematics()
-        return kinematics
-
-    trials: list[TrialResult] = []
-    total = len(objects) * config.trials * len(config.touches)
-    bar = tqdm(total=total, desc="evaluate", unit="observation", disable=not progress)
+    settings = _RunSettings(
+        observe_fn=observe_fn, make_config=station_config_fn or station_config_type(observe_fn),
+        objects_dir=None if objects_dir is None else str(objects_dir), config=config,
+        gpis_config=dnn.gpis_config if dnn is not None else None,
+        checkpoint=str(dnn.checkpoint) if dnn is not None and uses_network(config.scorers) else None,
+        device=dnn.device if dnn is not None else None,
+        kinematics_fn=kinematics_fn, cache_dir=cache_dir)
+    jobs = []  # the one-worker loop's order
     for name in objects:
         for trial in range(config.trials):
             seed = object_seed(config.seed, name, trial)
-            station_config = make_config(object_name=name, objects_dir=None if objects_dir is None
-                                         else str(objects_dir), object_seed=seed)
             for touches in config.touches:
-                started = time.perf_counter()
-                base = dict(mode=config.mode, object=name, trial=trial, object_seed=seed, touches=touches)
-                rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
-                try:
-                    outcome = _one_observation(observe_fn, station_config, touches, seed, gpis_config, config,
-                                               dnn, get_kinematics, cache_dir, name)
-                    for scorer, row in rows.items():
-                        for key, value in outcome["common"].items():
-                            setattr(row, key, value)
-                        for key, value in outcome["per_scorer"].get(scorer, {}).items():
-                            setattr(row, key, value)
-                except (ValueError, RuntimeError) as error:  # pipeline failure: a failed trial
-                    for row in rows.values():
-                        row.reason = f"{type(error).__name__}: {str(error)[:160]}"
-                for row in rows.values():
-                    row.seconds = time.perf_counter() - started
-                    trials.append(row)
-                if on_observation is not None:
-                    on_observation(trials)
-                bar.update(1)
-                log(f"{name} trial {trial} touches {touches}: " + ", ".join(
-                    f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
-                    for r in rows.values()))
-    bar.close()
+                jobs.append(_Observation(len(jobs), name, trial, seed, touches))
+
+    done: dict[int, list[TrialResult]] = {}
+    bar = tqdm(total=len(jobs), desc="evaluate", unit="observation", disable=not progress)
+
+    def finished(index: int, rows: list[TrialResult]) -> None:
+        done[index] = rows
+        if on_observation is not None:
+            on_observation([row for k in sorted(done) for row in done[k]])
+        bar.update(1)
+        job = jobs[index]
+        log(f"{job.name} trial {job.trial} touches {job.touches}: " + ", ".join(
+            f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
+            for r in rows))
+
+    try:
+        if workers == 1 or len(jobs) <= 1:
+            kinematics = _Kinematics(kinematics_fn)
+            for job in jobs:
+                finished(job.index, _observation_rows(settings, job, dnn, kinematics))
+        else:
+            _run_in_workers(settings, jobs, workers, finished)
+    finally:
+        bar.close()
+    trials = [row for k in sorted(done) for row in done[k]]
     return EvaluationResult(trials=trials, rows=summarise(trials, config))
 
 
@@ -784,6 +959,9 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="perturbed poses of the selected grasp's ground-truth P_G (fc mode)")
     parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
                         "observation here (see evaluate_objects)")
+    parser.add_argument("--workers", default="1", metavar="W",
+                        help="observations (fc mode) or closed-loop runs (lift mode) in this many parallel "
+                             "processes; the results do not depend on it (default 1: this process)")
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -830,6 +1008,7 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
                  kinematics_fn: Callable | None = None) -> int:
     """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` and `kinematics_fn`
     `systems.station.station_kinematics` (wired by the CLI)."""
+    workers = parse_workers(getattr(args, "workers", 1))
     scorers = parse_scorers(args.scorer)
     config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
                               seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k,
@@ -844,7 +1023,7 @@ def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_
                               station_config_fn=station_config_fn, progress=not args.no_progress,
                               cache_dir=getattr(args, "cache", None),
                               on_observation=lambda trials: write_partial_trials(trials, out),
-                              kinematics_fn=kinematics_fn)
+                              kinematics_fn=kinematics_fn, workers=workers)
     files = write_report(result, config, args.out)
     print(markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
