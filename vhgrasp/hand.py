@@ -599,7 +599,6 @@ def _close_fingers(q, moving, X_WP, fixed, parent, lengths, radius, sample_offse
     finger_ends = np.empty(F, np.int64)
     for f in range(F):
         finger_ends[f] = finger_starts[f + 1] if f + 1 < F else J
-    has_table = not np.isnan(table_z)
     poses = np.empty((J, 3, 4))
     d = np.empty(J)
     q_prev = np.empty(J)
@@ -650,28 +649,11 @@ def _close_fingers(q, moving, X_WP, fixed, parent, lengths, radius, sample_offse
                         poses[j, row, col] = acc
             # Link distances: the centre bound, or the axis samples for near links.
             for j in range(J):
-                if not live[finger_of_joint[j]]:
-                    continue
-                ox, oy, oz = poses[j, 0, 3], poses[j, 1, 3], poses[j, 2, 3]
-                ux, uy, uz = poses[j, 0, 1], poses[j, 1, 1], poses[j, 2, 1]
-                half = 0.5 * lengths[j]
-                bound = distance_at(values, origin, spacing, bounds, ox - half * ux, oy - half * uy,
-                                    oz - half * uz) - half - radius
-                if bound <= near_distance:
-                    best = np.inf
-                    for k in range(sample_starts[j], sample_starts[j] + sample_counts[j]):
-                        t = sample_offset[k]
-                        px, py, pz = ox - t * ux, oy - t * uy, oz - t * uz
-                        value = distance_at(values, origin, spacing, bounds, px, py, pz)
-                        if has_table:
-                            value = min(value, pz - table_z)
-                        best = min(best, value)
-                    d[j] = best - radius
-                else:
-                    d[j] = bound
-                    if has_table:
-                        end_z = min(oz, oz - lengths[j] * uz)
-                        d[j] = min(d[j], end_z - radius - table_z)
+                if live[finger_of_joint[j]]:
+                    d[j] = _link_distance(poses[j, 0, 3], poses[j, 1, 3], poses[j, 2, 3], poses[j, 0, 1],
+                                          poses[j, 1, 1], poses[j, 2, 1], j, lengths, radius, sample_offset,
+                                          sample_starts, sample_counts, near_distance, False, table_z, values,
+                                          origin, spacing, bounds)[0]
             # Overshoot: the finger steps back and halves its smallest step.
             for f in range(F):
                 over = False
@@ -730,6 +712,30 @@ def _local(fixed, j, k, col, c, s):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
+def _link_distance(ox, oy, oz, ux, uy, uz, j, lengths, radius, sample_offset, sample_starts, sample_counts,
+                   near_distance, all_points, table_z, values, origin, spacing, bounds):  # pragma: no cover
+    """One capsule's obstacle distance and its axis point nearest to the object: link j from
+    (ox, oy, oz) along -(ux, uy, uz) (see `_link_distances_kernel`)."""
+    half = 0.5 * lengths[j]
+    cx, cy, cz = ox - half * ux, oy - half * uy, oz - half * uz
+    bound = distance_at(values, origin, spacing, bounds, cx, cy, cz) - half - radius
+    if not (all_points or bound <= near_distance):
+        if not np.isnan(table_z):
+            bound = min(bound, min(oz, oz - lengths[j] * uz) - radius - table_z)
+        return bound, cx, cy, cz
+    best, bx, by, bz = np.inf, cx, cy, cz
+    for k in range(sample_starts[j], sample_starts[j] + sample_counts[j]):
+        t = sample_offset[k]
+        px, py, pz = ox - t * ux, oy - t * uy, oz - t * uz
+        value = distance_at(values, origin, spacing, bounds, px, py, pz)
+        if not np.isnan(table_z):
+            value = min(value, pz - table_z)
+        if value < best:
+            best, bx, by, bz = value, px, py, pz
+    return best - radius, bx, by, bz
+
+
+@numba.njit(cache=True)
 def _link_distances_kernel(origins, directions, lengths, radius, sample_offset, sample_starts, sample_counts,
                            near_distance, all_points, table_z, values, origin, spacing,
                            bounds):  # pragma: no cover (compiled)
@@ -740,34 +746,14 @@ def _link_distances_kernel(origins, directions, lengths, radius, sample_offset, 
     `all_points`); the table (`table_z`, NaN: none) bounds the axis samples, or the link's
     lower end for unsampled links."""
     A, L = origins.shape[0], origins.shape[1]
-    has_table = not np.isnan(table_z)
     distance = np.empty((A, L))
     best_points = np.empty((A, L, 3))
     for a in range(A):
         for j in range(L):
-            ox, oy, oz = origins[a, j, 0], origins[a, j, 1], origins[a, j, 2]
-            ux, uy, uz = directions[a, j, 0], directions[a, j, 1], directions[a, j, 2]
-            half = 0.5 * lengths[j]
-            cx, cy, cz = ox - half * ux, oy - half * uy, oz - half * uz
-            bound = distance_at(values, origin, spacing, bounds, cx, cy, cz) - half - radius
-            best_points[a, j, 0], best_points[a, j, 1], best_points[a, j, 2] = cx, cy, cz
-            if all_points or bound <= near_distance:
-                best = np.inf
-                for k in range(sample_starts[j], sample_starts[j] + sample_counts[j]):
-                    t = sample_offset[k]
-                    px, py, pz = ox - t * ux, oy - t * uy, oz - t * uz
-                    value = distance_at(values, origin, spacing, bounds, px, py, pz)
-                    if has_table:
-                        value = min(value, pz - table_z)
-                    if value < best:
-                        best = value
-                        best_points[a, j, 0], best_points[a, j, 1], best_points[a, j, 2] = px, py, pz
-                distance[a, j] = best - radius
-            else:
-                distance[a, j] = bound
-                if has_table:
-                    end_z = min(oz, oz - lengths[j] * uz)
-                    distance[a, j] = min(bound, end_z - radius - table_z)
+            distance[a, j], best_points[a, j, 0], best_points[a, j, 1], best_points[a, j, 2] = _link_distance(
+                origins[a, j, 0], origins[a, j, 1], origins[a, j, 2], directions[a, j, 0], directions[a, j, 1],
+                directions[a, j, 2], j, lengths, radius, sample_offset, sample_starts, sample_counts,
+                near_distance, all_points, table_z, values, origin, spacing, bounds)
     return distance, best_points
 
 

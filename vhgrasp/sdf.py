@@ -318,6 +318,26 @@ def _cell(p, origin, spacing, n):  # pragma: no cover (compiled)
     return int(cell), frac, inside
 
 
+@numba.njit(cache=True, inline="always")
+def _trilinear(table, ix, iy, iz, fx, fy, fz):  # pragma: no cover (compiled)
+    """Trilinear interpolation of the 3D `table` in cell (ix, iy, iz) at fractions f."""
+    c000 = table[ix, iy, iz]
+    c001 = table[ix, iy, iz + 1]
+    c010 = table[ix, iy + 1, iz]
+    c011 = table[ix, iy + 1, iz + 1]
+    c100 = table[ix + 1, iy, iz]
+    c101 = table[ix + 1, iy, iz + 1]
+    c110 = table[ix + 1, iy + 1, iz]
+    c111 = table[ix + 1, iy + 1, iz + 1]
+    c00 = c000 + (c001 - c000) * fz
+    c01 = c010 + (c011 - c010) * fz
+    c10 = c100 + (c101 - c100) * fz
+    c11 = c110 + (c111 - c110) * fz
+    c0 = c00 + (c01 - c00) * fy
+    c1 = c10 + (c11 - c10) * fy
+    return c0 + (c1 - c0) * fx
+
+
 @numba.njit(cache=True)
 def distance_at(values, origin, spacing, bounds, x, y, z):  # pragma: no cover (compiled)
     """`ObjectSdf.distance` of one point, for compiled callers (the hand's closing, the
@@ -327,21 +347,7 @@ def distance_at(values, origin, spacing, bounds, x, y, z):  # pragma: no cover (
     iy, fy, in_y = _cell(y, origin[1], spacing, ny)
     iz, fz, in_z = _cell(z, origin[2], spacing, nz)
     if in_x and in_y and in_z:
-        c000 = values[ix, iy, iz]
-        c001 = values[ix, iy, iz + 1]
-        c010 = values[ix, iy + 1, iz]
-        c011 = values[ix, iy + 1, iz + 1]
-        c100 = values[ix + 1, iy, iz]
-        c101 = values[ix + 1, iy, iz + 1]
-        c110 = values[ix + 1, iy + 1, iz]
-        c111 = values[ix + 1, iy + 1, iz + 1]
-        c00 = c000 + (c001 - c000) * fz
-        c01 = c010 + (c011 - c010) * fz
-        c10 = c100 + (c101 - c100) * fz
-        c11 = c110 + (c111 - c110) * fz
-        c0 = c00 + (c01 - c00) * fy
-        c1 = c10 + (c11 - c10) * fy
-        return c0 + (c1 - c0) * fx
+        return _trilinear(values, ix, iy, iz, fx, fy, fz)
     if np.isnan(x + y + z):
         return np.nan
     gx = max(bounds[0, 0] - x, 0.0) + max(x - bounds[1, 0], 0.0)
@@ -365,21 +371,7 @@ def _interpolate_gradient(gradients, origin, spacing, bounds, points, out):  # p
         iz, fz, in_z = _cell(points[m, 2], origin[2], spacing, nz)
         if in_x and in_y and in_z:
             for a in range(3):
-                c000 = gradients[ix, iy, iz, a]
-                c001 = gradients[ix, iy, iz + 1, a]
-                c010 = gradients[ix, iy + 1, iz, a]
-                c011 = gradients[ix, iy + 1, iz + 1, a]
-                c100 = gradients[ix + 1, iy, iz, a]
-                c101 = gradients[ix + 1, iy, iz + 1, a]
-                c110 = gradients[ix + 1, iy + 1, iz, a]
-                c111 = gradients[ix + 1, iy + 1, iz + 1, a]
-                c00 = c000 + (c001 - c000) * fz
-                c01 = c010 + (c011 - c010) * fz
-                c10 = c100 + (c101 - c100) * fz
-                c11 = c110 + (c111 - c110) * fz
-                c0 = c00 + (c01 - c00) * fy
-                c1 = c10 + (c11 - c10) * fy
-                out[m, a] = c0 + (c1 - c0) * fx
+                out[m, a] = _trilinear(gradients[:, :, :, a], ix, iy, iz, fx, fy, fz)
         elif np.isnan(points[m, 0] + points[m, 1] + points[m, 2]):
             out[m, :] = np.nan
         else:
