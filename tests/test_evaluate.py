@@ -28,6 +28,7 @@ from vhgrasp.evaluate import (
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
 from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.signed_files import read_signed
 
 TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
 
@@ -199,9 +200,37 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
                                         "--checkpoint", str(other)]), fake_observe)
 
 
-def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
+class _RunsCodeWhenLoaded:
+    """A pickle that creates a file when it is loaded (what a planted cache entry could do)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return open, (self.marker, "w")
+
+
+def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path, monkeypatch):
     import pickle
 
+    monkeypatch.setenv("VHGRASP_SIGNING_KEY", str(tmp_path / "key"))
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    common = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
+              "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    CALLS.clear()
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]), fake_observe) == 0
+    entry = next((tmp_path / "cache").glob("*.pkl"))
+    marker = tmp_path / "the planted file ran"
+    entry.write_bytes(pickle.dumps({"evil": _RunsCodeWhenLoaded(marker)}))
+    with pytest.warns(UserWarning, match="not signed"):
+        assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+    assert not marker.exists()
+    assert len(CALLS) == 2  # observed again, and the entry written again, signed
+    assert read_signed(entry)["kept"]
+
+
+def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
     from vhgrasp import evaluate, planners
 
     parser = argparse.ArgumentParser()
@@ -221,8 +250,7 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
     for out in ("c", "d"):
         assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]), fake_observe) == 0
     assert len(CALLS) == 1 and len(plans) == 2
-    with open(next((tmp_path / "cache").glob("*.pkl")), "rb") as handle:
-        assert pickle.load(handle)["planning_key"] == "other hand"
+    assert read_signed(next((tmp_path / "cache").glob("*.pkl")))["planning_key"] == "other hand"
 
 
 def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewhere(tmp_path, monkeypatch):
@@ -270,9 +298,7 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
         assert float(oracle["selected_score"]) >= max(float(rows[s]["p_g"]) for s in ("dnn", "baseline")) - 0.15
         assert float(oracle["p_g"]) >= float(oracle["selected_score"]) - 0.25
     # Without the arm check the oracle takes the survivor of the highest cached ground truth.
-    import pickle
-
-    best = sorted(max(pickle.load(open(p, "rb"))["oracle_scores"]) for p in (tmp_path / "cache").glob("*.pkl"))
+    best = sorted(max(read_signed(p)["oracle_scores"]) for p in (tmp_path / "cache").glob("*.pkl"))
     assert sorted(float(rows["oracle"]["selected_score"]) for rows in by_trial.values()) == pytest.approx(best)
     # The cached labels are reused (same perturbation count): the same selection again.
     assert run_evaluate(parser.parse_args(common + ["--scorer", "oracle", "--out", str(tmp_path / "again")]),
@@ -288,8 +314,6 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
 def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_path):
     """dnn+check selects max(network P_G x P_G on the estimate) among the network's best
     --check-top, recomputed here from the cached observation; its selected_score is the network's."""
-    import pickle
-
     from vhgrasp.evaluate import DnnScorer, parse_pose_text
     from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
@@ -306,7 +330,7 @@ def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_
     assert {t["scorer"] for t in trials} == {"dnn", "dnn+check"}
     dnn = DnnScorer(checkpoint, device="cpu")
     for path in sorted((tmp_path / "cache").glob("*.pkl")):
-        prepared = pickle.load(open(path, "rb"))
+        prepared = read_signed(path)
         seed = int(path.name.split("_")[1])
         rows = {t["scorer"]: t for t in trials if int(t["object_seed"]) == seed}
         scores = dnn.score_poses(prepared["gpis"], prepared["poses"])

@@ -540,7 +540,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         log: where one line per observation goes (with workers, in the order they finish).
         cache_dir: keep each observation's scorer-independent part here (the GPIS, the
             filtered hypotheses, the baseline scores, the true object's distance grid;
-            pickles keyed by object, object seed, touches, GPIS settings, mesh resolution
+            signed pickles (`vhgrasp.signed_files`) keyed by object, object seed, touches, GPIS
+            settings, mesh resolution
             and run seed) and reuse it: a run with only the baseline can prepare the
             observations while the network trains, and the DNN run then only scores.
             The hypotheses and baseline scores are redone when `planning_key()` differs
@@ -643,9 +644,10 @@ def _oracle_key(config: EvaluationConfig) -> str:
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
              cache_dir: Path | None, name: str) -> dict:
     """The scorer-independent part of one observation: S1..S5 (without IK), the baseline scores
-    and the true object's distance grid; read from / written to `cache_dir` when given."""
-    import pickle
-
+    and the true object's distance grid; read from / written to `cache_dir` when given, as
+    pickles signed with this user's key (`vhgrasp.signed_files`: a file someone else put
+    there is not loaded but recomputed)."""
+    from vhgrasp.signed_files import read_signed, write_signed
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
     from vhgrasp.sdf import ObjectSdf
     from vhgrasp.planners import plan_grasps, stack_poses
@@ -653,9 +655,9 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     path = _cache_path(cache_dir, name, seed, touches, gpis_config, config) if cache_dir is not None else None
     prepared, dirty = None, True
     if path is not None and path.is_file():
+        prepared = read_signed(path)
+    if prepared is not None:
         dirty = False
-        with open(path, "rb") as handle:
-            prepared = pickle.load(handle)
         # A trimesh's cached r-tree does not survive pickling (rays and closest points on the
         # unpickled mesh find nothing): rebuild the mesh from its arrays.
         import trimesh
@@ -700,10 +702,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
             uncertainty=config.ground_truth)
         prepared["oracle_key"] = _oracle_key(config)
     if path is not None and dirty:
-        from vhgrasp.atomic import atomic_open
-
-        with atomic_open(path, "wb") as handle:
-            pickle.dump(prepared, handle)
+        write_signed(path, prepared)
     return prepared
 
 
