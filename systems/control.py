@@ -415,8 +415,9 @@ class ArmHandController(LeafSystem):
         return True
 
     def _update(self, context, discrete_state):
-        old = self._state(context)
-        state = copy.deepcopy(old)
+        # The update's output already holds Drake's own (deep) copy of the context's state:
+        # it is changed in place, not copied again.
+        state = discrete_state.get_mutable_abstract_state(self._state_index).get_mutable_value()
         t = context.get_time()
         q_measured = self._arm_port.Eval(context)
         if not state.started:

@@ -200,7 +200,9 @@ class PipelineSequencer(LeafSystem):
         # What this update latches (the surface, the contacts) reaches the fusion system only
         # once it is in the context, so a stage that needs the GPIS of new data runs one update
         # after the data were latched.
-        state = copy.deepcopy(self._state(context))
+        # The update's output already holds Drake's own (deep) copy of the context's state:
+        # it is changed in place, not copied again.
+        state = state_out.get_mutable_abstract_state(self._state_index).get_mutable_value()
         t = context.get_time()
         stage = state.report.stage
         if stage == Stage.SETTLE and t >= self.config.settle_time:
