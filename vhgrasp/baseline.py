@@ -27,7 +27,7 @@ its worst direction; its edges are 4 of the 8-edge cone's, so its grasp wrench s
 lies inside the 8-edge one and the 4-edge epsilon never exceeds the 8-edge epsilon of the
 same contacts; tests/test_baseline.py checks this). Measured (benchmarks/bench_planners.py,
 one core): ~650 hypotheses of a GPIS can estimate scored in 0.25 s (4 edges; 0.31 s
-with 8), the estimate's 2 mm grid built once before in ~1.2 s.
+with 8), the estimate's 2 mm grid built once before in 0.2-0.9 s.
 """
 
 from __future__ import annotations

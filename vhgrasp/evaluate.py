@@ -40,11 +40,11 @@ pipeline fails before scoring (nothing seen, no GPIS inside, no hypothesis
 left) counts as a failure for every scorer, with its reason in the per-trial CSV;
 a scorer that fails on one scene (e.g. its features) fails that trial alone.
 
-Cost: an observation takes 20-60 s on this 2-core machine, most of it the
-station render and the distance grids of the estimated and the true mesh
-(``ObjectSdf``); ``--cache DIR`` keeps the scorer-independent part of every
-observation, so a baseline-only run can prepare them while the network trains
-and the DNN run replays them in seconds. ``--workers N`` makes the observations in N
+Cost: an observation takes 5-8 s on this 2-core machine with dnn and baseline (the
+oracle adds its labels), most of it the station's simulation, S4 and the network;
+``--cache DIR`` keeps the scorer-independent part of every observation, so a
+baseline-only run can prepare them while the network trains and the DNN run replays
+them in seconds. ``--workers N`` makes the observations in N
 "spawn" processes (one thread each; each loads its own network and arm kinematics once):
 the report is that of one worker, row for row and in its order, except the ``seconds``.
 

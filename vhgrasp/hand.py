@@ -67,10 +67,14 @@ the curling fingers sweep the region 0..8 cm ahead of G, so a hand-sized part
 with G on (or just inside) its surface is wrapped by the fingers while the
 thumb passes beside it (see `armar6.GCP_IN_PALM`).
 
-Speed (benchmarks/bench_hand.py, one core of this 2-core machine): ~2700
-closings/s of perturbed top-down can grasps, ~5000/s of surface-planner-like
-ones (batches of 1000); 250-300 ground-truth labels/s with 10 perturbations;
-SDF build 0.6 s for the can, 1.4 s for a 9.6k-face mesh (cached per mesh).
+The closing steps, link and palm distances run in compiled loops (`_close_fingers`,
+`_link_distances_kernel`, `_palm_distance_kernel`: numba, one pose at a time, the
+same arithmetic as the vectorised formulas they replaced). Speed
+(benchmarks/bench_hand.py, one core of this 2-core machine): 6-8k closings/s of
+perturbed top-down can grasps, 13-17k/s of surface-planner-like ones (batches of
+1000); 350-620 ground-truth labels/s with 10 perturbations (a third of that the
+force-closure test); SDF build 0.2 s for the can, 0.9 s for a 9.6k-face mesh
+(cached per mesh).
 """
 
 from __future__ import annotations
