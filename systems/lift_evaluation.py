@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable
@@ -26,7 +25,8 @@ from systems.pipeline import PipelineConfig, run_pipeline
 from systems.scoring import ESTIMATE_KEY, SCORE_KEY
 from systems.station import StationConfig
 from vhgrasp.evaluate import (
-    EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, pose_text, summarise,
+    EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, one_thread_per_worker, pose_text,
+    summarise,
 )
 
 
@@ -66,9 +66,8 @@ def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
 
 
 def _single_threaded_worker() -> None:
-    # Each run is one process's work; several BLAS or torch threads per process only fight
-    # over the cores.
-    os.environ["OMP_NUM_THREADS"] = "1"
+    # Each run is one process's work; several torch threads per process only fight over the
+    # cores (the other libraries' thread counts come from `one_thread_per_worker`).
     import torch
 
     torch.set_num_threads(1)
@@ -102,7 +101,8 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, objects_dir=None
                 finished(index, lift_trial(*run, config, objects_dir, checkpoint))
         else:
             context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=context, initializer=_single_threaded_worker) as pool:
+            with one_thread_per_worker(), ProcessPoolExecutor(workers, mp_context=context,
+                                                              initializer=_single_threaded_worker) as pool:
                 futures = {pool.submit(lift_trial, *run, config, objects_dir, checkpoint): index
                            for index, run in enumerate(runs)}
                 for future in as_completed(futures):

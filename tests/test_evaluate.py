@@ -200,6 +200,12 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
                                         "--checkpoint", str(other)]), fake_observe)
 
 
+def baseline_run_with_cache(tmp_path) -> list[str]:
+    """`vhgrasp evaluate` arguments of one baseline observation of the fake sphere, cached."""
+    return ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
+            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+
+
 class _RunsCodeWhenLoaded:
     """A pickle that creates a file when it is loaded (what a planted cache entry could do)."""
 
@@ -210,14 +216,12 @@ class _RunsCodeWhenLoaded:
         return open, (self.marker, "w")
 
 
-def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path, monkeypatch):
+def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
     import pickle
 
-    monkeypatch.setenv("VHGRASP_SIGNING_KEY", str(tmp_path / "key"))
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)
-    common = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
-              "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    common = baseline_run_with_cache(tmp_path)
     CALLS.clear()
     assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]), fake_observe) == 0
     entry = next((tmp_path / "cache").glob("*.pkl"))
@@ -235,8 +239,7 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
 
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)
-    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
-            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    args = baseline_run_with_cache(tmp_path)
     plans = []
     original_plan = planners.plan_grasps
     monkeypatch.setattr(planners, "plan_grasps", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
@@ -260,8 +263,7 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
 
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)
-    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
-            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+    args = baseline_run_with_cache(tmp_path)
     CALLS.clear()
     assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "a")]), fake_observe) == 0
     assert len(CALLS) == 1

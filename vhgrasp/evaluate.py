@@ -471,7 +471,7 @@ def _worker_observation(job: _Observation) -> tuple[int, list[TrialResult]]:
 
 
 @contextlib.contextmanager
-def _one_thread_each():
+def one_thread_per_worker():
     """The environment with WORKER_THREAD_VARIABLES at 1 while worker processes are spawned
     (they keep it); restored afterwards."""
     saved = {name: os.environ.get(name) for name in WORKER_THREAD_VARIABLES}
@@ -500,7 +500,7 @@ def _run_in_workers(settings: _RunSettings, jobs: list[_Observation], workers: i
             "--workers > 1 sends observe_fn, station_config_fn and kinematics_fn to worker processes: each must "
             f"be a module-level function or class (not a lambda or a local one): {error}") from None
     context = multiprocessing.get_context("spawn")
-    with _one_thread_each():  # the workers start within (at the first submits) and keep it
+    with one_thread_per_worker():  # the workers start within (at the first submits) and keep it
         pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_start_worker,
                                    initargs=(settings, os.getpid()))
         try:
@@ -722,7 +722,7 @@ def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
 def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
                      dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
     """S1..S7 and the ground truth of one observation for every scorer."""
-    from vhgrasp.filtering import ik_reachable, within_reach
+    from vhgrasp.filtering import ik_reachability
 
     prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
@@ -732,21 +732,17 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
         common["reason"] = "no hypothesis passed S5 (direction, table)"
         return result
 
-    reach_cache: dict[int, bool] = {}
     reachable = None
     if config.reachability == "ik":
-        kinematics = get_kinematics()
+        pose_reachable = ik_reachability(get_kinematics())  # S5's IK rule, answers remembered per pose
 
         def reachable(index: int) -> bool:
-            if index not in reach_cache:
-                X = poses[index]
-                reach_cache[index] = bool(within_reach(kinematics, X)[0]) and ik_reachable(kinematics, X)
-            return reach_cache[index]
+            return pose_reachable(poses[index])
 
     network_scores = None
     for scorer in config.scorers:
         on_estimate = None
-        asked: set[int] = set()  # this scorer's IK questions (answers are shared through reach_cache)
+        asked: set[int] = set()  # this scorer's IK questions (the answers are shared by all scorers)
 
         def reachable_for_scorer(index: int) -> bool:
             asked.add(index)

@@ -640,7 +640,7 @@ class PoseUncertainty:
     collides out of the ratio; here they count as failures (``exclude_invalid``
     False), because a P_G resting on the few free draws of a grasp whose hand
     penetrates the object rewards grasps that cannot be executed. Measured on the
-    1-touch evaluation (session 4): the DNN's selected drill grasp had 1 free pose of
+    1-touch evaluation: the DNN's selected drill grasp had 1 free pose of
     100 and P_G 1.0 under Simox's rule, and 3 of its 48 selections were free in
     fewer than half of their poses (the baseline's: none); on the 10 cm cylinder, G
     at 7 cm (palm on the lid in 83 % of the poses) gets 0.94 under Simox's rule.

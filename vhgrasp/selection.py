@@ -46,16 +46,11 @@ def select_best(scores: np.ndarray, reachable: Callable[[int], bool] | None = No
     without being checked or counted, as if S5 had removed it. Returns (None, checked)
     when none qualifies.
     """
-    scores = np.asarray(scores, float)
     checked = 0
-    for index in score_order(scores):
-        if top_k is not None and checked >= top_k:
-            break
-        if admissible is not None and not admissible(int(index)):
-            continue
+    for index in admissible_order(scores, admissible, top_k):
         checked += 1
-        if reachable is None or reachable(int(index)):
-            return int(index), checked
+        if reachable is None or reachable(index):
+            return index, checked
     return None, checked
 
 
@@ -63,6 +58,20 @@ def score_order(scores: np.ndarray) -> np.ndarray:
     """Indices by descending score, ties to the lower index, NaN last: S7's order."""
     scores = np.asarray(scores, float)
     return np.lexsort((np.arange(scores.size), -np.nan_to_num(scores, nan=-np.inf)))
+
+
+def admissible_order(scores: np.ndarray, admissible: Callable[[int], bool] | None = None,
+                     limit: int | None = None):
+    """The indices in S7's order (`score_order`) that `admissible` accepts (None: all), at most
+    `limit` (None: all), yielded lazily: `admissible` is asked about a candidate only when
+    the caller wants the next one."""
+    taken = 0
+    for index in score_order(scores):
+        if limit is not None and taken >= limit:
+            return
+        if admissible is None or admissible(int(index)):
+            taken += 1
+            yield int(index)
 
 
 @dataclass(frozen=True)
@@ -142,15 +151,9 @@ def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,
     values = scores - 2.0
     on_estimate = np.full(len(scores), np.nan)
     chosen = []
-    examined = 0
-    for index in score_order(scores):
-        if max_examined is not None and examined >= max_examined:
-            break
-        if admissible is not None and not admissible(int(index)):
-            continue
-        examined += 1
-        if eligible is None or eligible(int(index)):
-            chosen.append(int(index))
+    for index in admissible_order(scores, admissible, max_examined):
+        if eligible is None or eligible(index):
+            chosen.append(index)
             if len(chosen) == check.top_k:
                 break
     if chosen:

@@ -253,13 +253,11 @@ def back_off_until_free(
         (poses (N, 4, 4) at the first free distance, distances (N,), free (N,) bool); poses
         that never became free keep their last tried pose and free False.
     """
-    if not (step > 0 and max_distance >= 0):
-        raise PlannerInputError(f"back-off step must be > 0 and max >= 0, got {step}, {max_distance}")
+    offsets = _back_off_offsets(step, max_distance)
     X = np.array(X_WG, float).reshape(-1, 4, 4)
     distances = np.zeros(len(X))
     free = np.zeros(len(X), bool)
     active = np.arange(len(X))
-    offsets = np.arange(0.0, max_distance + 1e-12, step)
     start = X.copy()
     for offset in offsets:
         if len(active) == 0:
@@ -272,6 +270,13 @@ def back_off_until_free(
         free[active[~colliding]] = True
         active = active[colliding]
     return X, distances, free
+
+
+def _back_off_offsets(step: float, max_distance: float) -> np.ndarray:
+    """The back-off distances tried, 0, step, ... up to max_distance (at least 0)."""
+    if not (step > 0 and max_distance >= 0):
+        raise PlannerInputError(f"back-off step must be > 0 and max >= 0, got {step}, {max_distance}")
+    return np.arange(0.0, max_distance + 1e-12, step)
 
 
 def hand_collision_check(hand_geometry: OpenHandGeometry, distance_field,
@@ -316,11 +321,8 @@ def back_off_open_hand(start: np.ndarray, hand_geometry: OpenHandGeometry, dista
     if not isinstance(distance_field, ObjectSdf):
         in_collision = hand_collision_check(hand_geometry, distance_field, config.clearance)
         return back_off_until_free(start, in_collision, config.back_off_step, config.max_back_off)
-    if not (config.back_off_step > 0 and config.max_back_off >= 0):
-        raise PlannerInputError(f"back-off step must be > 0 and max >= 0, got {config.back_off_step}, "
-                                f"{config.max_back_off}")
+    offsets = _back_off_offsets(config.back_off_step, config.max_back_off)
     X = np.array(start, float).reshape(-1, 4, 4)
-    offsets = np.arange(0.0, config.max_back_off + 1e-12, config.back_off_step)
     points = hand_geometry.points_G
     # Every 8th point first (where most colliding trials are caught), then the others.
     order = np.concatenate([np.arange(0, len(points), 8), np.setdiff1d(np.arange(len(points)),
@@ -329,7 +331,7 @@ def back_off_open_hand(start: np.ndarray, hand_geometry: OpenHandGeometry, dista
                                float(config.clearance), distance_field.values, distance_field.origin,
                                distance_field.spacing, distance_field.bounds)
     free = step >= 0
-    distances = np.where(free, offsets[np.maximum(step, 0)], offsets[-1] if len(offsets) else 0.0)
+    distances = np.where(free, offsets[np.maximum(step, 0)], offsets[-1])  # never free: the last tried
     X[:, :3, 3] -= distances[:, None] * X[:, :3, 2]
     return X, distances, free
 
