@@ -30,6 +30,8 @@ from vhgrasp.gpis import Gpis
 from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
 from vhgrasp.signed_files import read_signed
 
+from planted_pickles import RunsCodeWhenLoaded
+
 TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
 
 
@@ -206,16 +208,6 @@ def baseline_run_with_cache(tmp_path) -> list[str]:
             "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
 
 
-class _RunsCodeWhenLoaded:
-    """A pickle that creates a file when it is loaded (what a planted cache entry could do)."""
-
-    def __init__(self, marker):
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return open, (self.marker, "w")
-
-
 def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
     import pickle
 
@@ -226,7 +218,7 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
     assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]), fake_observe) == 0
     entry = next((tmp_path / "cache").glob("*.pkl"))
     marker = tmp_path / "the planted file ran"
-    entry.write_bytes(pickle.dumps({"evil": _RunsCodeWhenLoaded(marker)}))
+    entry.write_bytes(pickle.dumps({"evil": RunsCodeWhenLoaded(marker)}))
     with pytest.warns(UserWarning, match="not signed"):
         assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]), fake_observe) == 0
     assert not marker.exists()

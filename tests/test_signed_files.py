@@ -5,20 +5,13 @@ import pickle
 import numpy as np
 import pytest
 
+from planted_pickles import RunsCodeWhenLoaded
 from vhgrasp.signed_files import MAGIC, read_signed, signing_key_path, write_signed
 
 
 @pytest.fixture(autouse=True)
 def key(tmp_path, monkeypatch):
     monkeypatch.setenv("VHGRASP_SIGNING_KEY", str(tmp_path / "keys" / "signing.key"))
-
-
-class _Marker:
-    def __init__(self, path):
-        self.path = str(path)
-
-    def __reduce__(self):
-        return open, (self.path, "w")
 
 
 def test_round_trip_and_an_owner_only_key(tmp_path):
@@ -30,13 +23,13 @@ def test_round_trip_and_an_owner_only_key(tmp_path):
 def test_unsigned_tampered_and_foreign_files_are_not_unpickled(tmp_path, monkeypatch):
     marker = tmp_path / "ran"
     planted = tmp_path / "planted.pkl"
-    planted.write_bytes(pickle.dumps(_Marker(marker)))
+    planted.write_bytes(pickle.dumps(RunsCodeWhenLoaded(marker)))
     with pytest.warns(UserWarning, match="not signed"):
         assert read_signed(planted) is None
     # A signed file whose payload was swapped.
     write_signed(tmp_path / "b.pkl", [1, 2, 3])
     data = (tmp_path / "b.pkl").read_bytes()
-    (tmp_path / "b.pkl").write_bytes(data[:len(MAGIC) + 32] + pickle.dumps(_Marker(marker)))
+    (tmp_path / "b.pkl").write_bytes(data[:len(MAGIC) + 32] + pickle.dumps(RunsCodeWhenLoaded(marker)))
     with pytest.warns(UserWarning, match="not signed"):
         assert read_signed(tmp_path / "b.pkl") is None
     # Signed with another user's key.
