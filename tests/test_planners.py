@@ -173,6 +173,21 @@ def test_hypothesis_refuses_a_pose_that_is_not_rigid():
         GraspHypothesis(np.eye(3))
 
 
+def test_a_batch_of_hypotheses_is_validated_as_one_by_one():
+    good = np.stack([np.eye(4), np.eye(4)])
+    good[1, :3, 3] = [0.1, 0.2, 0.3]
+    batch = GraspHypothesis.batch(good, [{"a": 1}, {"a": 2}], planner="surface")
+    assert [h.metadata["a"] for h in batch] == [1, 2] and all(h.planner == "surface" for h in batch)
+    np.testing.assert_array_equal(batch[1].X_WG, GraspHypothesis(good[1]).X_WG)
+    assert batch[1].X_WG is not good[1]  # a copy, as the constructor's
+    bad = good.copy()
+    bad[1] = np.diag([1.0, 1.0, -1.0, 1.0])
+    with pytest.raises(InvalidPoseError, match="reflection"):
+        GraspHypothesis.batch(bad, [{}, {}])
+    with pytest.raises(PlannerInputError, match="metadata"):
+        GraspHypothesis.batch(good, [{}])
+
+
 def test_bad_planner_config_is_refused():
     with pytest.raises(PlannerInputError):
         SurfacePlannerConfig(num_rolls=0)
@@ -287,6 +302,20 @@ def test_contraction_shrinks_a_cylinder_onto_its_axis(meshes):
     remeshed = trimesh.creation.cylinder(radius=0.03, height=0.15, sections=24).subdivide_to_size(0.01)
     contracted = contract_mesh(np.asarray(remeshed.vertices), np.asarray(remeshed.faces))
     assert np.abs(contracted[:, :2]).max() < 0.01 and np.ptp(contracted[:, 2]) > 0.06
+
+
+def test_contraction_solve_equals_a_general_sparse_solve():
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from vhgrasp.planners.skeleton import _solve_spd
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    L = cotangent_laplacian(sphere.vertices, sphere.faces)
+    lhs = (L.T @ L) * 30.0**2 + sp.diags(np.linspace(0.5, 2.0, len(sphere.vertices)))
+    rhs = np.asarray(sphere.vertices) * 2.0
+    expected = np.column_stack([spsolve(lhs.tocsc(), rhs[:, c]) for c in range(3)])
+    np.testing.assert_allclose(_solve_spd(lhs, rhs), expected, atol=1e-10, rtol=0)
 
 
 def test_skeleton_of_a_can_is_its_axis(skeletons):

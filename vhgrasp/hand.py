@@ -92,7 +92,7 @@ from vhgrasp.quality import (
     ContactModel,
     Contacts,
     PoseUncertainty,
-    as_rigid_transform,
+    as_rigid_transforms,
     force_closure_batch,
     is_success,
     perturbed_poses,
@@ -165,22 +165,7 @@ def as_pose_batch(X, name: str = "X_WG") -> tuple[np.ndarray, bool]:
         array = array[None]
     if array.ndim != 3 or array.shape[1:] != (4, 4):
         raise HandError(f"{name} must have shape (4, 4) or (N, 4, 4), got {np.shape(X)}")
-    if len(array) == 0:
-        return array.copy(), single
-    # All poses checked at once (as_rigid_transform's tests); the first bad one goes through
-    # as_rigid_transform, whose InvalidPoseError (a ValueError) says what is wrong with it.
-    atol = 1e-6
-    rotations = array[:, :3, :3]
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(array).all(axis=(1, 2))
-        bad |= np.abs(array[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > atol
-        bad |= np.abs(np.matmul(rotations.transpose(0, 2, 1), rotations) - np.eye(3)).max(axis=(1, 2)) > atol
-        bad |= np.einsum("ni,ni->n", rotations[:, 0], np.cross(rotations[:, 1], rotations[:, 2])) < 0
-    if bad.any():
-        as_rigid_transform(array[np.flatnonzero(bad)[0]])
-    poses = array.copy()
-    poses[:, 3] = [0.0, 0.0, 0.0, 1.0]
-    return poses, single
+    return as_rigid_transforms(array), single
 
 
 # ---------------------------------------------------------------------------

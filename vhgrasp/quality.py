@@ -629,6 +629,29 @@ def as_rigid_transform(X, atol: float = 1e-6) -> np.ndarray:
     return matrix
 
 
+def as_rigid_transforms(X, atol: float = 1e-6) -> np.ndarray:
+    """A validated (N, 4, 4) float64 copy of N rigid transforms, all checked at once.
+
+    The tests of `as_rigid_transform`, vectorised; the first bad pose goes through
+    `as_rigid_transform`, whose `InvalidPoseError` says what is wrong with it."""
+    array = np.asarray(X, dtype=float)
+    if array.ndim != 3 or array.shape[1:] != (4, 4):
+        raise InvalidPoseError(f"poses must have shape (N, 4, 4), got {array.shape}")
+    if len(array) == 0:
+        return array.copy()
+    rotations = array[:, :3, :3]
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(array).all(axis=(1, 2))
+        bad |= np.abs(array[:, 3] - _LAST_ROW).max(axis=1) > atol
+        bad |= np.abs(np.matmul(rotations.transpose(0, 2, 1), rotations) - _IDENTITY3).max(axis=(1, 2)) > atol
+        bad |= np.einsum("ni,ni->n", rotations[:, 0], np.cross(rotations[:, 1], rotations[:, 2])) < 0
+    if bad.any():
+        as_rigid_transform(array[np.flatnonzero(bad)[0]], atol)
+    poses = array.copy()
+    poses[:, 3] = _LAST_ROW
+    return poses
+
+
 @dataclass(frozen=True)
 class PoseUncertainty:
     """The pose perturbation of the ground truth P_G (see `perturbed_poses`).

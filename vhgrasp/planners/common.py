@@ -17,7 +17,7 @@ import numba
 import numpy as np
 import trimesh
 
-from vhgrasp.quality import InvalidPoseError, as_rigid_transform
+from vhgrasp.quality import InvalidPoseError, as_rigid_transform, as_rigid_transforms
 from vhgrasp.sdf import MeshError, ObjectSdf, distance_at
 
 __all__ = [
@@ -58,6 +58,22 @@ class GraspHypothesis:
 
     def __post_init__(self) -> None:
         self.X_WG = as_rigid_transform(self.X_WG)
+
+    @classmethod
+    def batch(cls, X_WG: np.ndarray, metadata: Sequence[dict], preshape: str = "power",
+              planner: str = "") -> list["GraspHypothesis"]:
+        """One hypothesis per pose of X_WG (N, 4, 4), with its metadata, the poses validated
+        at once (`quality.as_rigid_transforms`) rather than one by one."""
+        poses = as_rigid_transforms(X_WG)
+        if len(metadata) != len(poses):
+            raise PlannerInputError(f"{len(poses)} poses but {len(metadata)} metadata dicts")
+        hypotheses = []
+        for pose, info in zip(poses, metadata):
+            hypothesis = cls.__new__(cls)
+            hypothesis.X_WG, hypothesis.preshape, hypothesis.planner = pose, preshape, planner
+            hypothesis.score, hypothesis.metadata = None, info
+            hypotheses.append(hypothesis)
+        return hypotheses
 
     @property
     def p_WG(self) -> np.ndarray:
@@ -336,24 +352,42 @@ def back_off_open_hand(start: np.ndarray, hand_geometry: OpenHandGeometry, dista
     return X, distances, free
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _hand_point_clear(X, i, offset, point, clearance, values, origin, spacing, bounds):  # pragma: no cover
+    """Whether hand point `point` (hand frame) of pose i backed off by `offset` is >= clearance away."""
+    tx = X[i, 0, 3] - offset * X[i, 0, 2]
+    ty = X[i, 1, 3] - offset * X[i, 1, 2]
+    tz = X[i, 2, 3] - offset * X[i, 2, 2]
+    x = X[i, 0, 0] * point[0] + X[i, 0, 1] * point[1] + X[i, 0, 2] * point[2] + tx
+    y = X[i, 1, 0] * point[0] + X[i, 1, 1] * point[1] + X[i, 1, 2] * point[2] + ty
+    z = X[i, 2, 0] * point[0] + X[i, 2, 1] * point[1] + X[i, 2, 2] * point[2] + tz
+    return not distance_at(values, origin, spacing, bounds, x, y, z) < clearance
+
+
+@numba.njit(cache=True, parallel=True)
 def _first_free_offsets(points_G, X, offsets, clearance, values, origin, spacing, bounds):  # pragma: no cover
-    """Index of the first offset at which no hand point is closer than `clearance` (-1: none)."""
+    """Index of the first offset at which no hand point is closer than `clearance` (-1: none).
+
+    Poses run in parallel. At each offset the point that collided at the previous one is
+    tried first: a step of a few millimetres rarely frees it, so most colliding steps cost
+    one lookup. Whether a step is free does not depend on the order the points are tried in,
+    so the result is that of the plain scan."""
     n, m = X.shape[0], points_G.shape[0]
     result = np.full(n, -1, np.int64)
-    for i in range(n):
+    for i in numba.prange(n):
+        last = -1
         for k in range(offsets.shape[0]):
-            tx = X[i, 0, 3] - offsets[k] * X[i, 0, 2]
-            ty = X[i, 1, 3] - offsets[k] * X[i, 1, 2]
-            tz = X[i, 2, 3] - offsets[k] * X[i, 2, 2]
             hit = False
-            for j in range(m):
-                x = X[i, 0, 0] * points_G[j, 0] + X[i, 0, 1] * points_G[j, 1] + X[i, 0, 2] * points_G[j, 2] + tx
-                y = X[i, 1, 0] * points_G[j, 0] + X[i, 1, 1] * points_G[j, 1] + X[i, 1, 2] * points_G[j, 2] + ty
-                z = X[i, 2, 0] * points_G[j, 0] + X[i, 2, 1] * points_G[j, 1] + X[i, 2, 2] * points_G[j, 2] + tz
-                if distance_at(values, origin, spacing, bounds, x, y, z) < clearance:
-                    hit = True
-                    break
+            if last >= 0 and not _hand_point_clear(X, i, offsets[k], points_G[last], clearance,
+                                                   values, origin, spacing, bounds):
+                hit = True
+            else:
+                for j in range(m):
+                    if j != last and not _hand_point_clear(X, i, offsets[k], points_G[j], clearance,
+                                                           values, origin, spacing, bounds):
+                        hit = True
+                        last = j
+                        break
             if not hit:
                 result[i] = k
                 break

@@ -147,13 +147,12 @@ def plan_surface_grasps(
 
     poses, distances, free = back_off_open_hand(start, hand_geometry, distance_field, config)
 
-    hypotheses = []
-    for index in np.flatnonzero(free):
+    kept = np.flatnonzero(free)
+    metadata = []
+    for index in kept:
         point_index, rest = divmod(int(index), len(rolls) * len(tilts))
         roll_index, tilt_index = divmod(rest, len(tilts))
-        hypotheses.append(GraspHypothesis(
-            poses[index], preshape="power", planner="surface",
-            metadata={"surface_point": points[point_index].copy(), "surface_normal": normals[point_index].copy(),
-                      "roll": float(rolls[roll_index]), "tilt": float(tilts[tilt_index]),
-                      "back_off": float(distances[index])}))
-    return hypotheses
+        metadata.append({"surface_point": points[point_index].copy(), "surface_normal": normals[point_index].copy(),
+                         "roll": float(rolls[roll_index]), "tilt": float(tilts[tilt_index]),
+                         "back_off": float(distances[index])})
+    return GraspHypothesis.batch(poses[kept], metadata, preshape="power", planner="surface")
