@@ -47,9 +47,14 @@ from scipy.optimize import minimize
 
 from systems.hand_driver import HandDriver, HandDriverParams
 from vhgrasp import armar6
-from vhgrasp.config import load_yaml_overrides
+from vhgrasp.config import ConfigError, load_yaml_overrides, positive
 from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
 from vhgrasp.robot import ArmKinematics, ObstacleBox, RobotPlacement, add_armar6
+
+
+CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
+CONTACT_APPROXIMATIONS = ("sap", "lagged", "similar", "tamsi")
+MAX_TIME_STEP = 0.01  # s
 
 
 @dataclass
@@ -69,6 +74,14 @@ class TableConfig:
     resolution_hint: float = 0.05
     friction: float = 0.8
 
+    def __post_init__(self) -> None:
+        for i, extent in enumerate(self.size):
+            positive(extent, f"table.size[{i}]", "m")
+        positive(self.hydroelastic_modulus, "table.hydroelastic_modulus", "Pa")
+        positive(self.resolution_hint, "table.resolution_hint", "m")
+        if not self.friction >= 0:
+            raise ConfigError(f"'table.friction' must be >= 0, got {self.friction!r}")
+
 
 @dataclass
 class HeadCameraConfig:
@@ -87,6 +100,17 @@ class HeadCameraConfig:
     horizontal_fov_deg: float = 58.0
     depth_range: tuple[float, float] = (0.35, 3.5)
     look_at: tuple[float, float, float] | None = (0.66, -0.20, 0.03)
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"'camera.{name}' must be a positive number of pixels, got {value!r}")
+        if not 0 < self.horizontal_fov_deg < 180:
+            raise ConfigError(f"'camera.horizontal_fov_deg' must lie in (0, 180) degrees, got {self.horizontal_fov_deg!r}")
+        near, far = self.depth_range
+        if not 0 < near < far:
+            raise ConfigError(f"'camera.depth_range' must be [near, far] with 0 < near < far (m), got {list(self.depth_range)}")
 
     @property
     def vertical_fov(self) -> float:
@@ -137,6 +161,28 @@ class StationConfig:
     held_kd: float = 2.0e3
     hand: HandDriverParams = field(default_factory=HandDriverParams)
     meshcat: bool = False
+
+    def __post_init__(self) -> None:
+        positive(self.time_step, "time_step", "s")
+        if self.time_step > MAX_TIME_STEP:
+            raise ConfigError(f"'time_step' must be at most {MAX_TIME_STEP} s (the hand's contacts are "
+                              f"unstable beyond it), got {self.time_step!r}")
+        if self.contact_model not in CONTACT_MODELS:
+            raise ConfigError(f"'contact_model' must be one of {', '.join(CONTACT_MODELS)}, got {self.contact_model!r}")
+        if self.discrete_contact_approximation not in CONTACT_APPROXIMATIONS:
+            raise ConfigError(f"'discrete_contact_approximation' must be one of {', '.join(CONTACT_APPROXIMATIONS)}, "
+                              f"got {self.discrete_contact_approximation!r}")
+        if self.object_seed is not None and (isinstance(self.object_seed, bool) or not isinstance(self.object_seed, int)
+                                             or self.object_seed < 0):
+            raise ConfigError(f"'object_seed' must be null or an integer >= 0, got {self.object_seed!r}")
+        positive(self.object_density, "object_density", "kg/m^3")
+        for name in ("arm_kp", "arm_kd", "held_kp", "held_kd"):
+            positive(getattr(self, name), name)
+        (cx, cy), (sx, sy, _) = self.table.centre_xy, self.table.size
+        x, y = self.object_xy
+        if not (abs(x - cx) < sx / 2 and abs(y - cy) < sy / 2):
+            raise ConfigError(f"'object_xy' {[x, y]} is off the table top (x {cx - sx / 2:.2f}..{cx + sx / 2:.2f}, "
+                              f"y {cy - sy / 2:.2f}..{cy + sy / 2:.2f} m); put the object on the table")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "StationConfig":
