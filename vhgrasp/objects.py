@@ -75,6 +75,16 @@ DEFAULT_OBJECT = "cylinder"
 # A mesh enclosing less than this is refused as having no volume (1 mm^3).
 _MIN_VOLUME_M3 = 1e-9
 
+# The sizes the station takes (metres, checked on every load). Largest extent: below 2 cm the
+# fingers close past the object; above 40 cm it no longer fits the camera's region of
+# interest (0.5 m above the table) and half the table's depth (0.8 m). Smallest extent:
+# above 25 cm the open hand (palm 0.16 m, fingers ~0.1 m) cannot reach around it in any
+# direction. Every mesh of ../shared/objects (largest 0.043-0.34 m, smallest <= 0.21 m) and
+# every procedural object fits.
+MIN_LARGEST_EXTENT_M = 0.02
+MAX_LARGEST_EXTENT_M = 0.40
+MAX_SMALLEST_EXTENT_M = 0.25
+
 
 class ObjectError(ValueError):
     """A bad object: unknown name, unreadable or unusable mesh, malformed index.csv.
@@ -384,15 +394,39 @@ def _read_mesh_cached(path_str: str, mtime_ns: int, size: int) -> trimesh.Trimes
 
     path = Path(path_str)
     try:
-        loaded = trimesh.load(path_str, force="mesh")
+        # Unprocessed first: processing drops non-finite vertices without a word, and a mesh
+        # with a NaN vertex is broken, not smaller.
+        loaded = trimesh.load(path_str, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unparseable input
         raise ObjectError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from exc
     if not isinstance(loaded, trimesh.Trimesh):
         raise ObjectError(f"{path}: not a triangle mesh (trimesh gave {type(loaded).__name__})")
     if len(loaded.faces) == 0 or len(loaded.vertices) == 0:
         raise ObjectError(f"{path}: mesh is empty (no triangles)")
+    finite = np.isfinite(np.asarray(loaded.vertices, dtype=float)).all(axis=1)
+    if not finite.all():
+        raise ObjectError(f"{path}: {int((~finite).sum())} of {len(finite)} vertices are NaN or infinite "
+                          f"(the first: vertex {int(np.flatnonzero(~finite)[0])}); repair or re-export the mesh")
+    loaded.process()
     _check_volume(loaded, str(path))
     return _centre_on_table(loaded)
+
+
+def _check_size(mesh: trimesh.Trimesh, label: str) -> None:
+    """Refuse objects the hand and the table cannot take (the limits above), naming the size."""
+    extents = np.asarray(mesh.extents, dtype=float)
+    size = " x ".join(f"{e:.3g}" for e in extents) + " m"
+    largest, smallest = float(extents.max()), float(extents.min())
+    if largest > MAX_LARGEST_EXTENT_M:
+        raise ObjectError(f"{label}: the object is {size}, larger than the station takes (largest extent at most "
+                          f"{MAX_LARGEST_EXTENT_M} m); check the mesh's units (metres; a mesh in millimetres is "
+                          "1000 times too large)")
+    if largest < MIN_LARGEST_EXTENT_M:
+        raise ObjectError(f"{label}: the object is {size}, smaller than the hand can hold (largest extent at least "
+                          f"{MIN_LARGEST_EXTENT_M} m); check the mesh's units (metres)")
+    if smallest > MAX_SMALLEST_EXTENT_M:
+        raise ObjectError(f"{label}: the object is {size}, too wide for the hand in every direction (smallest extent "
+                          f"at most {MAX_SMALLEST_EXTENT_M} m); scale the mesh down or choose another object")
 
 
 def _check_volume(mesh: trimesh.Trimesh, label: str) -> None:
@@ -517,6 +551,7 @@ class ObjectLibrary:
 
         if seed is None:
             mesh = self._canonical_mesh(name, 0)
+            _check_size(mesh, f"object {name!r} ({source})")
             return GraspObject(name=name, mesh=mesh, category=category, source=source)
 
         rng = np.random.default_rng(int(seed))
@@ -533,6 +568,7 @@ class ObjectLibrary:
         mesh.apply_transform(trimesh.transformations.rotation_matrix(yaw, [0, 0, 1]))
         mesh.apply_scale(scale)
         _centre_on_table(mesh)
+        _check_size(mesh, f"object {name!r} ({source}, seed {int(seed)}, scale {scale:.3g})")
         return GraspObject(name=name, mesh=mesh, category=category, source=source, seed=int(seed),
                            scale=scale, yaw=yaw, stable_pose_index=pose_index)
 
