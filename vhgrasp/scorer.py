@@ -374,10 +374,21 @@ def load_checkpoint(
     try:
         feature_config = FeatureConfig.from_dict(payload["feature_config"])
         scorer_config = ScorerConfig.from_dict(payload["scorer_config"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path} is damaged or incomplete ({type(error).__name__}: {error})") from error
+    # The network's input must be what its features make: a mismatch would load and fail
+    # only when the first grasp is scored.
+    if (scorer_config.grid_size, scorer_config.in_channels) != (feature_config.grid_size, feature_config.num_channels):
+        raise CheckpointError(
+            f"{path} is inconsistent: its network takes {scorer_config.in_channels} x {scorer_config.grid_size}^3 "
+            f"grids but its feature settings make {feature_config.num_channels} x {feature_config.grid_size}^3; "
+            f"{HOW_TO_GET_A_CHECKPOINT}")
+    try:
         model = GraspScorer(scorer_config)
         model.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError) as error:
-        raise CheckpointError(f"{path} is damaged or incomplete ({type(error).__name__}: {error})") from error
+        raise CheckpointError(f"{path}: its weights do not fit its network {scorer_config} "
+                              f"({type(error).__name__}: {str(error)[:200]}); {HOW_TO_GET_A_CHECKPOINT}") from error
     # The grids are centred on the grasp frame G and the pose input is G's pose: a network
     # learnt for another G (armar6.GCP_IN_PALM) scores the wrong part of the hand's view.
     trained_frame = payload.get("grasp_frame_in_palm")
