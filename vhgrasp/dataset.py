@@ -56,6 +56,8 @@ import logging
 import os
 import time
 import warnings
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,7 +74,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
-    "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "run_generate",
+    "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
+    "read_shard", "run_generate",
     "source_scene_specs",
     "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
     "synthetic_scene",
@@ -274,14 +277,21 @@ def write_shard(path: Path, arrays: dict) -> None:
 
 def _shard_is_complete(path: Path, specs: Sequence[SceneSpec]) -> bool:
     """A shard on disk that holds exactly these scenes (done or skipped)."""
+    return _shard_problem(path, specs) is None
+
+
+def _shard_problem(path: Path, specs: Sequence[SceneSpec]) -> str | None:
+    """Why the shard at `path` is not the complete shard of `specs` (None: it is)."""
     if not path.is_file():
-        return False
+        return "missing"
     try:
-        with np.load(path) as data:
-            indices = np.concatenate([data["scene_index"], data["skipped_index"]])
-    except (OSError, KeyError, ValueError, EOFError):
-        return False  # unreadable: regenerated
-    return sorted(indices.tolist()) == [s.index for s in specs]
+        data = read_shard(path)
+    except DatasetError as error:
+        return str(error).split(";")[0]
+    indices = np.concatenate([data["scene_index"], data["skipped_index"]])
+    if sorted(indices.tolist()) != [s.index for s in specs]:
+        return f"shard {path} holds other scenes than planned"
+    return None
 
 
 # ---------------------------------------------------------------------------------------
@@ -331,6 +341,42 @@ _RESUME_KEYS = ("format_version", "scene_fn", "scenes_per_shard", "objects_dir",
                 "scenes_per_variant", "scene_settings", "gpis_config")
 
 
+def read_manifest(directory: str | Path) -> dict:
+    """DIR/manifest.json as a dict; DatasetError naming the file when it is missing or broken."""
+    path = Path(directory) / "manifest.json"
+    if not path.is_file():
+        raise DatasetError(f"{directory}: no manifest.json; is this a dataset folder? "
+                           "Make one with `vhgrasp generate --out DIR`")
+    try:
+        manifest = json.loads(path.read_text())
+    except (ValueError, OSError) as error:
+        raise DatasetError(f"{path} is broken ({type(error).__name__}: {error}): the settings of the shards next "
+                           "to it are unknown; delete it and run `vhgrasp generate` with the settings the shards "
+                           "were made with (they are kept), or generate into a new --out folder") from None
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} holds a {type(manifest).__name__}, not a dataset manifest; delete it and run "
+                           "`vhgrasp generate` with the settings the shards were made with")
+    return manifest
+
+
+def read_shard(path: str | Path) -> dict:
+    """All arrays of one shard file; DatasetError naming it when it is empty, truncated or not a shard."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as error:
+        size = path.stat().st_size if path.is_file() else 0
+        what = "empty (0 bytes)" if size == 0 else f"unreadable, {size} bytes ({type(error).__name__}: {error})"
+        raise DatasetError(f"shard {path} is {what}; resume the generation (`vhgrasp generate` with the same --out "
+                           "and settings) to regenerate it from its seed") from None
+    missing = [key for key in _SHARD_KEYS if key not in arrays]
+    if missing:
+        raise DatasetError(f"shard {path} lacks the arrays {', '.join(missing)} of the dataset format; resume the "
+                           "generation (`vhgrasp generate` with the same --out and settings) to regenerate it")
+    return arrays
+
+
 def _write_json_atomic(path: Path, data: dict) -> None:
     atomic_write_text(path, json.dumps(data, indent=1))
 
@@ -367,18 +413,25 @@ def generate_dataset(out_dir: str | Path, specs: Sequence[SceneSpec], scene_fn: 
     manifest = _normalised(_manifest(specs, scene_fn, scenes_per_shard, generation or {}))
     manifest_path = out / "manifest.json"
     if manifest_path.is_file():
-        previous = json.loads(manifest_path.read_text())
+        previous = read_manifest(out)
         differing = [k for k in _RESUME_KEYS if previous.get(k) != manifest.get(k)]
         if differing:
             raise DatasetError(f"{out} holds a dataset made with other settings ({', '.join(differing)} differ); "
                                "resume with the same settings or write to a new --out folder")
-    _write_json_atomic(manifest_path, manifest)
+        # A resume leaves the manifest as it is until the totals of the finished run are known.
+    else:
+        _write_json_atomic(manifest_path, manifest)  # a new folder: its settings, for a resume to compare
 
     shards = [list(specs[k:k + scenes_per_shard]) for k in range(0, len(specs), scenes_per_shard)]
-    pending = [k for k, shard in enumerate(shards) if not _shard_is_complete(shard_path(out, k), shard)]
+    problems = {k: _shard_problem(shard_path(out, k), shard) for k, shard in enumerate(shards)}
+    pending = [k for k, problem in problems.items() if problem is not None]
+    for k in pending:
+        if problems[k] != "missing":
+            log.warning("%s: regenerated from its seed", problems[k])
+            warnings.warn(f"{problems[k]}: regenerated from its seed", stacklevel=2)
+    reused = len(shards) - len(pending)
     if max_shards is not None:
         pending = pending[:max_shards]
-    reused = len(shards) - len([k for k, s in enumerate(shards) if not _shard_is_complete(shard_path(out, k), s)])
     log.info("%s: %d shards planned, %d present, %d to generate", out, len(shards), reused, len(pending))
 
     bar = _progress_bar(sum(len(shards[k]) for k in pending), progress)
@@ -486,12 +539,12 @@ def summarise(out: Path, shards, start: float) -> GenerateSummary:
         path = shard_path(out, k)
         if not path.is_file():
             continue
-        with np.load(path) as data:
-            done += len(data["scene_index"])
-            samples += len(data["sample_label"])
-            skipped_count += len(data["skipped_index"])
-            skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
-                        zip(data["skipped_index"], data["skipped_object"], data["skipped_reason"])]
+        data = read_shard(path)
+        done += len(data["scene_index"])
+        samples += len(data["sample_label"])
+        skipped_count += len(data["skipped_index"])
+        skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
+                    zip(data["skipped_index"], data["skipped_object"], data["skipped_reason"])]
     return GenerateSummary(out_dir=out, shards_total=len(shards), shards_written=0, shards_reused=0,
                            scenes_done=done, scenes_skipped=skipped_count, samples=samples,
                            seconds=time.perf_counter() - start, skipped=skipped)
@@ -539,16 +592,14 @@ class DatasetTables:
 _SCENE_KEYS = ("scene_index", "scene_object", "scene_object_seed", "scene_seed", "scene_touches", "surface_count",
                "contact_points", "contact_count", "camera_position", "object_centre")
 _SAMPLE_KEYS = ("sample_pose", "sample_label", "sample_planner", "sample_baseline")
+_SHARD_KEYS = _SCENE_KEYS + ("surface_points", "surface_normals", "sample_scene", "skipped_index",
+                             "skipped_object", "skipped_reason") + _SAMPLE_KEYS
 
 
 def read_dataset(directory: str | Path) -> DatasetTables:
     """Every shard of DIR, in shard order, concatenated (scene indices made global)."""
     directory = Path(directory)
-    manifest_path = directory / "manifest.json"
-    if not manifest_path.is_file():
-        raise DatasetError(f"{directory}: no manifest.json; is this a dataset folder? "
-                           "Make one with `vhgrasp generate --out DIR`")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = read_manifest(directory)
     if manifest.get("format_version") != FORMAT_VERSION:
         raise DatasetError(f"{directory}: format version {manifest.get('format_version')} is not "
                            f"{FORMAT_VERSION}; regenerate it")
@@ -557,8 +608,7 @@ def read_dataset(directory: str | Path) -> DatasetTables:
         raise DatasetError(f"{directory}: no shard_*.npz files yet")
     parts, skipped = [], []
     for path in paths:
-        with np.load(path) as data:
-            parts.append({k: data[k] for k in data.files})
+        parts.append(read_shard(path))
         skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
                     zip(parts[-1]["skipped_index"], parts[-1]["skipped_object"], parts[-1]["skipped_reason"])]
     width = max(p["surface_points"].shape[1] for p in parts)
@@ -626,6 +676,7 @@ def select_objects(objects_dir: str | Path | None, split: str, split_seed: int =
 
 def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `vhgrasp generate`."""
+    from vhgrasp.config import int_in_range
     from vhgrasp.paths import shared_objects_dir
 
     default_objects = shared_objects_dir()
@@ -636,11 +687,12 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="objects of ObjectLibrary.split(0.2, seed=0) over procedural + folder names")
     parser.add_argument("--scenes", type=int, default=None,
                         help="number of scenes (default 100; with --replan-from: the first N of DIR's, default all)")
-    parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    parser.add_argument("--seed", type=int_in_range(0), default=0, help="base seed (default 0)")
     parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
-    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    parser.add_argument("--scenes-per-shard", type=int, default=16, help="scenes per shard file (default 16)")
-    parser.add_argument("--scenes-per-variant", type=int, default=4,
+    parser.add_argument("--workers", type=int_in_range(1), default=1, help="local worker processes (default 1)")
+    parser.add_argument("--scenes-per-shard", type=int_in_range(1), default=16,
+                        help="scenes per shard file (default 16)")
+    parser.add_argument("--scenes-per-variant", type=int_in_range(1), default=4,
                         help="consecutive scenes sharing one object variant (default 4)")
     parser.add_argument("--replan-from", default=None, metavar="DIR",
                         help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
@@ -701,6 +753,8 @@ def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]
 
 def _generate_into(args: argparse.Namespace, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
     out = Path(args.out)
+    if (out / "manifest.json").is_file():
+        read_manifest(out)  # a resume with a broken manifest is refused before anything is written
     out.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(out / "generate.log")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))

@@ -65,6 +65,7 @@ import math
 import os
 import platform
 import time
+import zipfile
 import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -75,6 +76,7 @@ import numpy as np
 import torch
 
 from vhgrasp.atomic import atomic_open, atomic_write_text
+from vhgrasp.dataset import read_manifest
 from vhgrasp.features import FeatureConfig, FeatureExtractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
@@ -311,10 +313,9 @@ def read_scenes(root: str | os.PathLike) -> SceneTable:
     root = Path(root)
     if not root.is_dir():
         raise TrainingDataError(f"dataset folder {root} not found; generate one with `vhgrasp generate`")
-    manifest_path = root / "manifest.json"
-    if not manifest_path.is_file():
+    if not (root / "manifest.json").is_file():
         raise TrainingDataError(f"{root} has no manifest.json; is it a dataset made by `vhgrasp generate`?")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = read_manifest(root)  # a broken one: DatasetError naming it
     paths = _shard_paths(root)
     if not paths:
         raise TrainingDataError(f"{root} has no {SHARD_PATTERN} shards yet; wait for the generator or "
@@ -330,10 +331,12 @@ def read_scenes(root: str | os.PathLike) -> SceneTable:
                 if missing:
                     raise TrainingDataError(f"shard {path} lacks the arrays {missing} of the dataset format")
                 data = {k: shard[k] for k in SCENE_KEYS + SAMPLE_KEYS}
-        except (OSError, ValueError, zlib.error) as error:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
             if isinstance(error, TrainingDataError):
                 raise
-            raise TrainingDataError(f"shard {path} is unreadable ({type(error).__name__}: {error})") from error
+            what = "empty (0 bytes)" if path.stat().st_size == 0 else f"unreadable ({type(error).__name__}: {error})"
+            raise TrainingDataError(f"shard {path} is {what}; resume its generation (`vhgrasp generate` with the "
+                                    "same --out and settings) to regenerate it from its seed") from None
         S = len(data["scene_object"])
         for s in range(S):
             count, k = int(data["surface_count"][s]), int(data["contact_count"][s])
@@ -603,12 +606,11 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    data, val = Path(data), (Path(val) if val is not None else None)
+    train_table, val_table = _load_tables(data, val, config, allow_object_overlap)
     device = torch.device(config.device) if config.device else default_device()
     if device.type == "cpu":
         torch.set_num_threads(max(1, int(config.cpu_threads)))
-    data, val = Path(data), (Path(val) if val is not None else None)
-    train_table, val_table = _load_tables(data, val, config, allow_object_overlap)
 
     torch.manual_seed(config.seed)
     scorer_config = ScorerConfig.for_features(config.feature_config, dropout=config.dropout,
@@ -643,6 +645,7 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
         history = list(state["history"])
         start_epoch, best_loss, best_epoch = int(state["epoch"]) + 1, float(state["best_loss"]), int(state["best_epoch"])
         log(f"resuming after epoch {start_epoch - 1} from {state_path}")
+    out.mkdir(parents=True, exist_ok=True)  # after every input was read: a refused run leaves no folder
 
     weight = positive_weight(train_table.sample_label, config.class_weighting)
     if resume:  # the objective must not change when shards landed since
