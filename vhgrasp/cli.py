@@ -11,9 +11,14 @@
                      [--workers W]
     vhgrasp objects [--objects DIR]
 
-Errors the user can act on (an unknown object, a broken mesh, an unreachable
-pose, a bad configuration) end with a message and exit code 2, not a traceback;
-`run` exits 1 when the object was not lifted (the reason is printed).
+Exit codes: 0 done; 1 `run`/`demo` ran but the object was not lifted (the reason is
+printed); 2 bad input. Every bad input (an option out of its range, an output path that
+cannot be written, a YAML setting of the wrong type, an unknown object, a broken mesh or
+dataset shard, a checkpoint that does not fit its features, an unreachable pose) ends with
+one line on stderr naming what is wrong and what to do, and no traceback: argparse's
+errors through `OneLineErrorParser`, the rest as the exception classes of USER_ERRORS, which
+`main` turns into that line. Whatever can be checked without the work (options, paths,
+the configuration, the object's mesh) is checked before any simulation or training.
 
 Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
 (the options live in vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate, none of
@@ -25,17 +30,29 @@ benchmarks/bench_startup.py times it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
+import warnings
 from pathlib import Path
+
+from vhgrasp.config import check_output_file, check_output_folder, float_in_range, int_in_range
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """argparse's parser whose errors are one line on stderr (and exit code 2, as argparse's):
+    what is wrong and where the help is, without the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message}; see `{self.prog} --help`\n")
 
 
 def _add_object_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", help="object name (default: the procedural soup-can cylinder); "
                         "`vhgrasp objects` lists them")
     parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (the format of shared/objects)")
-    parser.add_argument("--seed", type=int, default=None,
-                        help="random stable pose, yaw and scale of the object (default: canonical)")
+    parser.add_argument("--seed", type=int_in_range(0), default=None,
+                        help="random stable pose, yaw and scale of the object (default: canonical); >= 0")
     parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields")
 
 
@@ -48,22 +65,37 @@ def _station_config(args):
         changes["object_name"] = args.object
     if args.objects:
         changes["objects_dir"] = str(args.objects)
-    return dataclasses.replace(config, **changes)
+    config = dataclasses.replace(config, **changes)
+    _check_object(config)
+    return config
+
+
+def _check_object(config) -> None:
+    """Loads the station's object as the station will (its mesh checked: readable, finite, a
+    volume, a size the hand and the table can take), before any simulation is built."""
+    from vhgrasp.objects import ObjectLibrary
+
+    if config.object_name is not None:
+        ObjectLibrary(config.objects_dir).load(config.object_name, seed=config.object_seed)
 
 
 def _cmd_world(args) -> int:
+    check_output_file(args.replay, "--replay")
+    config = _station_config(args)
     from systems.world import WorldScript, run_world
 
     script = dataclasses.replace(WorldScript(), grasp_yaw=args.grasp_yaw)
-    result = run_world(_station_config(args), script, replay=args.replay)
+    result = run_world(config, script, replay=args.replay)
     print(result.summary())
     return 0
 
 
 def _cmd_reconstruct(args) -> int:
+    check_output_folder(args.out, "--out")
+    config = _station_config(args)
     from systems.reconstruct import reconstruct, write_reconstruction
 
-    result = reconstruct(_station_config(args), touches=args.touches, seed=args.seed or 0)
+    result = reconstruct(config, touches=args.touches, seed=args.seed or 0)
     paths = write_reconstruction(result, args.out)
     print(result.summary())
     print(f"chamfer_distance: {result.chamfer * 1000:.2f} mm")
@@ -72,9 +104,16 @@ def _cmd_reconstruct(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    check_output_file(args.replay, "--replay")
+    station = _station_config(args)
+    if args.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
+        from vhgrasp.evaluate import DEFAULT_CHECKPOINT
+        from vhgrasp.scorer import load_checkpoint
+
+        load_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT)
     from systems.pipeline import PipelineConfig, run_pipeline
 
-    config = PipelineConfig(station=_station_config(args), touches=args.touches, scorer=args.scorer,
+    config = PipelineConfig(station=station, touches=args.touches, scorer=args.scorer,
                             checkpoint=str(args.checkpoint) if args.checkpoint else None, seed=args.seed or 0)
     result = run_pipeline(config, replay=args.replay)
     print(result.summary())
@@ -85,6 +124,7 @@ def _cmd_generate(args) -> int:
     from systems.scenes import ReplanScene, SceneGenerator, SceneSettings
     from vhgrasp.dataset import run_generate
 
+    check_output_folder(args.out, "--out")
     settings = SceneSettings(max_samples_per_scene=args.max_samples_per_scene)
 
     if args.replan_from:
@@ -103,12 +143,16 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_train(args) -> int:
+    from vhgrasp.train_config import check_train_inputs
+
+    check_train_inputs(args)  # before torch is imported
     from vhgrasp.train import run_train
 
     return run_train(args)
 
 
 def _cmd_average(args) -> int:
+    check_output_file(args.out, "--out")
     from vhgrasp.scorer import average_checkpoints, load_checkpoint
 
     path = average_checkpoints(args.checkpoints, args.out)
@@ -122,6 +166,7 @@ def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
+    check_output_folder(args.out, "--out")
     if args.mode == "fc":
         from systems.reconstruct import observe
         from systems.station import StationConfig, station_kinematics
@@ -153,18 +198,19 @@ def _cmd_objects(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vhgrasp", description=__doc__.split("\n\n")[0])
+    parser = OneLineErrorParser(prog="vhgrasp", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
     world = commands.add_parser("world", help="the station with a scripted grasp; writes a replay")
     _add_object_arguments(world)
-    world.add_argument("--grasp-yaw", type=float, default=0.0, help="hand rotation about the vertical (rad)")
+    world.add_argument("--grasp-yaw", type=float_in_range(), default=0.0, help="hand rotation about the vertical (rad)")
     world.add_argument("--replay", type=Path, help="write a self-contained HTML replay here")
     world.set_defaults(run=_cmd_world)
 
     rec = commands.add_parser("reconstruct", help="S1..S3: camera view, touches, GPIS; writes meshes and a PNG")
     _add_object_arguments(rec)
-    rec.add_argument("--touches", type=int, default=1, help="number of touches (0..5)")
+    rec.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
+                     help="number of touches (0..5)")
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
@@ -233,15 +279,36 @@ def user_errors() -> tuple[type[Exception], ...]:
     return tuple(getattr(sys.modules[module], name) for module, name in USER_ERRORS if module in sys.modules)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def one_line(text: str) -> str:
+    """A message as one line: its lines joined (some libraries' messages span several)."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+@contextlib.contextmanager
+def _one_line_warnings(command: str):
+    """Warnings (e.g. a mesh that is not watertight) as one line each, `vhgrasp CMD: warning: ...`,
+    instead of Python's two (the message and the line of code that warned)."""
+    previous = warnings.formatwarning
+    warnings.formatwarning = lambda message, category, *_, **__: f"vhgrasp {command}: warning: {one_line(message)}\n"
     try:
-        return args.run(args)
-    except Exception as error:
-        if not isinstance(error, user_errors()):
-            raise
-        print(f"vhgrasp {args.command}: {error}", file=sys.stderr)
-        return 2
+        yield
+    finally:
+        warnings.formatwarning = previous
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as stop:  # --help (0) or a bad option (2, its one line already written)
+        return stop.code if isinstance(stop.code, int) else 2
+    with _one_line_warnings(args.command):
+        try:
+            return args.run(args)
+        except Exception as error:
+            if not isinstance(error, user_errors()):
+                raise
+            print(f"vhgrasp {args.command}: {one_line(error)}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

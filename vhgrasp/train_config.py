@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vhgrasp.config import ConfigError, check_output_folder, float_in_range, int_in_range
 from vhgrasp.feature_config import FeatureConfig
 
 CLASS_WEIGHTING = ("auto", "none", "balanced")
@@ -77,17 +78,20 @@ class TrainConfig:
     keep_epochs: bool = False
 
     def __post_init__(self) -> None:
+        # ConfigError is a ValueError: a bad setting is exit code 2 in `vhgrasp train`.
         if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
-            raise ValueError("epochs, batch_size and scenes_per_group must be >= 1")
+            raise ConfigError("epochs, batch_size and scenes_per_group must be >= 1")
         if self.class_weighting not in CLASS_WEIGHTING:
-            raise ValueError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
+            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
         if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+            raise ConfigError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"dropout must lie in [0, 1), got {self.dropout}")
         if not (self.ranking_weight >= 0 and 0 <= self.ranking_margin < 1):
-            raise ValueError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
-                             f"{self.ranking_weight} and {self.ranking_margin}")
+            raise ConfigError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
+                              f"{self.ranking_weight} and {self.ranking_margin}")
         if not 0 < self.validation_fraction < 1:
-            raise ValueError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
+            raise ConfigError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
 
     def to_dict(self) -> dict:
         data = dataclasses.asdict(self)
@@ -101,28 +105,48 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, help="training dataset folder (vhgrasp generate)")
     parser.add_argument("--val", type=Path, help="validation dataset folder with other objects "
                         "(default: split --data by object)")
-    parser.add_argument("--epochs", type=int, default=defaults.epochs)
-    parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    parser.add_argument("--epochs", type=int_in_range(1), default=defaults.epochs)
+    parser.add_argument("--batch-size", type=int_in_range(1), default=defaults.batch_size)
     parser.add_argument("--out", type=Path, required=True, help="output folder (last.pt, best.pt, curves)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     parser.add_argument("--init", type=Path, default=None, metavar="CHECKPOINT",
                         help="start from this scorer checkpoint's weights (fine-tuning), e.g. "
                              "models/scorer/scorer.pt")
-    parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="Adam learning rate")
-    parser.add_argument("--dropout", type=float, default=defaults.dropout)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--max-train-samples", type=int, default=None, help="per epoch (default: all)")
-    parser.add_argument("--max-val-samples", type=int, default=defaults.max_val_samples)
+    parser.add_argument("--lr", type=float_in_range(0, low_open=True), default=defaults.learning_rate,
+                        help="Adam learning rate (> 0)")
+    parser.add_argument("--dropout", type=float_in_range(0, 1, high_open=True), default=defaults.dropout,
+                        help="in [0, 1)")
+    parser.add_argument("--seed", type=int_in_range(0), default=defaults.seed)
+    parser.add_argument("--max-train-samples", type=int_in_range(1), default=None, help="per epoch (default: all)")
+    parser.add_argument("--max-val-samples", type=int_in_range(1), default=defaults.max_val_samples)
     parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
-    parser.add_argument("--ranking-weight", type=float, default=defaults.ranking_weight,
+    parser.add_argument("--ranking-weight", type=float_in_range(0), default=defaults.ranking_weight,
                         help="add the within-scene pairwise ranking loss with this weight (default 0: BCE only)")
-    parser.add_argument("--ranking-margin", type=float, default=defaults.ranking_margin,
+    parser.add_argument("--ranking-margin", type=float_in_range(0, 1, high_open=True), default=defaults.ranking_margin,
                         help="P_G difference above which two samples of one scene are ranked")
     parser.add_argument("--device", choices=("cuda", "cpu"), default=None, help="default: CUDA when present")
-    parser.add_argument("--cpu-threads", type=int, default=defaults.cpu_threads,
+    parser.add_argument("--cpu-threads", type=int_in_range(1), default=defaults.cpu_threads,
                         help="torch threads on the CPU (1 is faster when other jobs share the cores)")
     parser.add_argument("--allow-object-overlap", action="store_true",
                         help="accept objects present in both --data and --val")
     parser.add_argument("--keep-epochs", action="store_true",
                         help="also write every epoch's checkpoint (OUT/epoch_NNN.pt), e.g. for `vhgrasp average`")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def check_train_inputs(args: argparse.Namespace) -> None:
+    """What `vhgrasp train` can check before torch is imported: the output folder, the
+    dataset folders (a manifest.json that is JSON) and the initial checkpoint's file. The
+    shards themselves are read (and each broken one named) by `vhgrasp.train.read_scenes`
+    before any output is written."""
+    from vhgrasp.dataset import read_manifest
+
+    check_output_folder(args.out, "--out")
+    for option, folder in (("--data", args.data), ("--val", args.val)):
+        if folder is None:
+            continue
+        if not Path(folder).is_dir():
+            raise ConfigError(f"{option} {folder}: no such dataset folder; make one with `vhgrasp generate --out DIR`")
+        read_manifest(folder)
+    if args.init is not None and not Path(args.init).is_file():
+        raise ConfigError(f"--init {args.init}: no such checkpoint file")
