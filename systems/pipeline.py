@@ -75,8 +75,8 @@ class PipelineConfig:
         timeout: simulated time after which the run is ended (s).
         controller: speeds and thresholds of touches and grasps.
         gpis: the GPIS settings.
-        exploration: S2 settings.
-        seed: seed of S1's sampling and S2's candidates.
+        exploration: S2 settings (its seed is replaced by `seed`).
+        seed: seed of S1's sampling and S2's candidates (`exploration_params`).
         select_top_k: how many of the best-scored grasps S7 checks for execution by the arm
             (20: since the check also keeps the forearm off the table it refuses more of them;
             at 10, 1 of 48 lift runs had found none).
@@ -271,8 +271,8 @@ class PipelineSequencer(LeafSystem):
             return
         start = time.perf_counter()
         gpis = self._gpis_in.Eval(context)  # the camera view alone: no contacts yet
-        touches = plan_touches(gpis, state.surface.camera_position, self.config.touches, self.config.exploration,
-                               feasible=self._touch_is_feasible)
+        touches = plan_touches(gpis, state.surface.camera_position, self.config.touches,
+                               exploration_params(self.config), feasible=self._touch_is_feasible)
         state.report.touches = touches
         note = f"{len(touches)} of {self.config.touches} touches reachable"
         if not touches:
@@ -310,6 +310,12 @@ class PipelineSequencer(LeafSystem):
         state.report.selected = selected
         state.plan = TaskPlan(state.plan.plan_id + 1, [GraspTask(selected.X_WG)])
         self._enter(state, Stage.GRASP, t)
+
+
+def exploration_params(config: PipelineConfig) -> ExplorationParams:
+    """S2's settings for a run: the run's seed draws its touch candidates (as it draws S1's
+    sampling), so one seed gives one run."""
+    return dataclasses.replace(config.exploration, seed=config.seed)
 
 
 @dataclass

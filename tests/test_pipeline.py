@@ -194,3 +194,35 @@ def test_the_controller_is_asked_once_per_grasp():
     assert not check(GraspTask(low)) and not check(GraspTask(low))
     assert check(GraspTask(high, pregrasp_distance=0.1))  # another task: asked again
     assert len(asked) == 3
+
+
+def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
+    """S2 draws its candidates with PipelineConfig.seed (not ExplorationParams' own default)."""
+    import types
+
+    import numpy as np
+
+    import systems.pipeline as pipeline
+    from vhgrasp.exploration import ExplorationParams
+
+    seen = []
+    monkeypatch.setattr(pipeline, "plan_touches", lambda gpis, camera, n, params, feasible: seen.append(params) or [])
+    config = PipelineConfig(seed=11, touches=2, exploration=ExplorationParams(seed=0, n_candidates=77))
+    sequencer = types.SimpleNamespace(config=config, _gpis_in=types.SimpleNamespace(Eval=lambda context: None),
+                                      _touch_is_feasible=lambda touch: True, _enter=lambda *args, **kwargs: None)
+    state = types.SimpleNamespace(surface=types.SimpleNamespace(camera_position=np.zeros(3)),
+                                  report=types.SimpleNamespace(touches=None))
+    pipeline.PipelineSequencer._plan_touches(sequencer, state, None, 0.0)
+    assert [(p.seed, p.n_candidates) for p in seen] == [(11, 77)]
+
+
+@pytest.mark.slow
+def test_the_same_seed_selects_the_same_grasp():
+    """Two runs of one seed (object variant, S1 sampling, S2 candidates) select one grasp."""
+    import numpy as np
+
+    config = dataclasses.replace(baseline_config(object_seed=3), seed=3)
+    first, second = run_pipeline(config), run_pipeline(config)
+    assert first.report.selected is not None, first.outcome
+    np.testing.assert_array_equal(first.report.selected.X_WG, second.report.selected.X_WG)
+    assert [t.start.tolist() for t in first.report.touches] == [t.start.tolist() for t in second.report.touches]
