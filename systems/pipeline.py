@@ -37,6 +37,7 @@ from systems.control import (
     ArmHandController, ControllerParams, ControllerReport, GraspTask, Phase, TaskPlan, TouchTask,
 )
 from systems.fusion import FusionSystem
+from systems.layers import RunKnowledge
 from systems.perception import PerceptionSystem
 from systems.planning import PlanningConfig, PlanningSystem
 from systems.reconstruct import perception_params_for
@@ -120,6 +121,7 @@ class PipelineReport:
     selected: object = None  # the GraspHypothesis chosen by S7
     failure: str | None = None
     controller: ControllerReport | None = None
+    knowledge: RunKnowledge = field(default_factory=RunKnowledge)  # what was known when (the replay's layers)
 
 
 @dataclass
@@ -236,9 +238,18 @@ class PipelineSequencer(LeafSystem):
             return
         self._enter(state, Stage.PERCEIVE, t, wall=time.perf_counter() - start,
                     note=f"{len(state.surface)} surface points")
+        self._learned_surface(state, t)
+
+    @staticmethod
+    def _learned_surface(state: _SequencerState, t: float):
+        state.report.knowledge = state.report.knowledge.learned(
+            surface_points=np.asarray(state.surface.points), surface_normals=np.asarray(state.surface.normals),
+            surface_time=t)
 
     def _touches_ended(self, state: _SequencerState, context, t: float, report):
         state.report.contacts = [np.asarray(c) for c in report.contacts]
+        state.report.knowledge = state.report.knowledge.learned(
+            contacts=np.asarray(state.report.contacts, float).reshape(-1, 3), contacts_time=t)
         if report.phase == Phase.FAILED:
             self._fail(state, t, f"touch failed: {report.failure}")
             return
@@ -263,6 +274,7 @@ class PipelineSequencer(LeafSystem):
             return ""
         state.surface = surface
         state.report.contacts = []
+        self._learned_surface(state, context.get_time())
         return f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts dropped"
 
     def _plan_touches(self, state: _SequencerState, context, t: float):
@@ -274,12 +286,15 @@ class PipelineSequencer(LeafSystem):
         touches = plan_touches(gpis, state.surface.camera_position, self.config.touches,
                                exploration_params(self.config), feasible=self._touch_is_feasible)
         state.report.touches = touches
+        max_travel = self.config.exploration.max_travel
+        state.report.knowledge = state.report.knowledge.with_estimate(t, gpis).learned(
+            touch_lines=tuple((tc.start, tc.start + max_travel * np.asarray(tc.direction)) for tc in touches),
+            touches_time=t)
         note = f"{len(touches)} of {self.config.touches} touches reachable"
         if not touches:
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
         self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
-        max_travel = self.config.exploration.max_travel
         state.plan = TaskPlan(1, [TouchTask(tc.start, tc.direction, max_travel=max_travel) for tc in touches])
 
     def _plan_grasp(self, state: _SequencerState, context, t: float):
@@ -290,13 +305,16 @@ class PipelineSequencer(LeafSystem):
             self._fail(state, t, f"planning failed: {error}")
             return
         state.report.hypotheses = len(scored)
+        values = np.array([h.metadata[SELECTION_KEY] for h in scored])
+        state.report.knowledge = state.report.knowledge.with_estimate(t, self._gpis_in.Eval(context)).learned(
+            hypothesis_poses=np.array([h.X_WG for h in scored]).reshape(-1, 4, 4), hypothesis_scores=values,
+            score_name=self.config.scorer, hypotheses_time=t)
         if not scored:
             state.report.stages[-1].wall = time.perf_counter() - start
             self._fail(state, t, "no grasp hypothesis survived the filter")
             return
         # S7: the best-scored grasp that the controller can execute (its pre-grasp reachable
         # and a collision-free way there), trying at most `select_top_k` in score order.
-        values = np.array([h.metadata[SELECTION_KEY] for h in scored])
         admissible = None if self._admissible is None else (lambda i: bool(self._admissible(scored[i].X_WG)))
         best, checked = select_best(values, lambda i: self._can_execute(GraspTask(scored[i].X_WG)),
                                     top_k=self.config.select_top_k, admissible=admissible)
@@ -308,7 +326,10 @@ class PipelineSequencer(LeafSystem):
             return
         selected = scored[best]
         state.report.selected = selected
-        state.plan = TaskPlan(state.plan.plan_id + 1, [GraspTask(selected.X_WG)])
+        task = GraspTask(selected.X_WG)
+        state.report.knowledge = state.report.knowledge.learned(
+            selected_pose=np.asarray(selected.X_WG), pregrasp_distance=task.pregrasp_distance, selected_time=t)
+        state.plan = TaskPlan(state.plan.plan_id + 1, [task])
         self._enter(state, Stage.GRASP, t)
 
 
@@ -466,6 +487,6 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> Pi
         report.failure = f"timeout after {config.timeout:.0f} s of simulated time"
     lift = object_height() - (object_height() if z_rest is None else z_rest)
     lifted = report.stage == Stage.FINISHED and lift >= 0.10
-    saved = recorder.save(replay) if recorder else None
+    saved = recorder.save(replay, knowledge=report.knowledge) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
                           wall_time=wall, replay=saved, truth_at_selection=truth_at_selection)

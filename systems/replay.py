@@ -6,6 +6,8 @@ viewer's JavaScript, so the file needs no server and no network.
 
 from __future__ import annotations
 
+import base64
+import re
 from pathlib import Path
 
 from pydrake.geometry import Meshcat
@@ -37,12 +39,50 @@ class ReplayRecorder:
         self.visualizer.StartRecording(set_transforms_while_recording=False)
         self._recording = True
 
-    def save(self, path: str | Path) -> Path:
-        """Stops recording, publishes the animation and writes the HTML file atomically."""
+    def save(self, path: str | Path, knowledge=None) -> Path:
+        """Stops recording, publishes the animation and writes the HTML file atomically.
+
+        With `knowledge` (a `systems.layers.RunKnowledge`) the replay also shows what the robot
+        knew, layer by layer from the time it knew it, with a colour legend, and opens looking
+        at the object."""
         if not self._recording:
             raise RuntimeError("ReplayRecorder.save() called before start()")
         self.visualizer.StopRecording()
+        shown = None
+        if knowledge is not None:
+            from systems.layers import draw_knowledge, frame_the_work
+
+            shown = draw_knowledge(self.meshcat, knowledge, self.visualizer.get_mutable_recording())
+            frame_the_work(self.meshcat, knowledge)
         self.visualizer.PublishRecording()
         self._recording = False
         html = self.meshcat.StaticHtml()
+        if shown is not None:
+            from systems.layers import with_legend
+
+            html = with_legend(html, shown)
         return atomic_write_text(path, html)
+
+
+def replay_commands(html: str) -> list[bytes]:
+    """The Meshcat commands a replay's HTML carries (msgpack bytes, in order): what a test or a
+    user can search for a path, e.g. ``any(b"/vhgrasp/estimate" in c for c in commands)``."""
+    return [base64.b64decode(blob) for blob in
+            re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)]
+
+
+def visibility_keys(html: str) -> dict[str, list[tuple[float, bool]]]:
+    """Per path, the (time [s], visible) keys of the replay's animation."""
+    import msgpack
+
+    keys: dict[str, list[tuple[float, bool]]] = {}
+    for command in replay_commands(html):
+        if b"set_animation" not in command:
+            continue
+        message = msgpack.unpackb(command, raw=False)
+        for animation in message.get("animations", []):
+            clip = animation["clip"]
+            for track in clip["tracks"]:
+                if track["name"] == ".visible":
+                    keys[animation["path"]] = [(key["time"] / clip["fps"], bool(key["value"])) for key in track["keys"]]
+    return keys

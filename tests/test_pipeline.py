@@ -59,6 +59,32 @@ def test_pipeline_writes_a_replay(can_run):
     assert "set_animation" in html and len(html) > 100_000
 
 
+def test_the_replay_shows_what_the_robot_knew_when_it_knew_it(can_run):
+    """Every layer under its fixed path, shown from the time it became known: the camera's points
+    at perception, the estimate replaced after the touch, the hypotheses and the selection at
+    the grasp; a colour legend in the page."""
+    from systems.layers import LAYERS, layer_path
+    from systems.replay import replay_commands, visibility_keys
+
+    html = can_run.replay.read_text()
+    commands = replay_commands(html)
+    for layer in LAYERS:
+        assert any(layer_path(layer).encode() in c and b"set_object" in c for c in commands), layer
+    keys = visibility_keys(html)
+    stages = {r.stage: r for r in can_run.report.stages}
+    first, fused = keys["/vhgrasp/estimate/0"], keys["/vhgrasp/estimate/1"]
+    assert first[0] == (0.0, False) and fused[0] == (0.0, False)
+    shown_first = [t for t, visible in first if visible][0]
+    hidden_first = [t for t, visible in first[1:] if not visible][0]
+    shown_fused = [t for t, visible in fused if visible][0]
+    assert stages["perceive"].sim_start <= shown_first < stages["touch"].sim_end
+    assert hidden_first == pytest.approx(shown_fused, abs=0.02)  # the touch's estimate replaces the first
+    assert stages["touch"].sim_end - 0.02 <= shown_fused <= stages["grasp"].sim_start + 0.02
+    selected = [t for t, visible in keys["/vhgrasp/selected"] if visible][0]
+    assert selected == pytest.approx(stages["grasp"].sim_start, abs=0.1)
+    assert "vhgrasp-legend" in html and "GPIS std" in html
+
+
 def test_empty_table_ends_with_no_object_found(capsys):
     assert main(["run", "--object", "none", "--touches", "0", "--scorer", "baseline"]) == 2  # unknown name
     result = run_pipeline(PipelineConfig(station=dataclasses.replace(StationConfig(), object_name=None),

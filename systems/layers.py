@@ -1,0 +1,244 @@
+"""What the robot knows, drawn in Meshcat under fixed paths, each shown from the simulated time
+it became known.
+
+Layers (each a folder of the Meshcat controls, so a user can toggle it):
+
+* `/vhgrasp/camera_points`: S1's object points and their normals (1 cm lines);
+* `/vhgrasp/touches`: S2's planned touch lines and the contact points the fingertip felt;
+* `/vhgrasp/estimate`: the GPIS 0-level surface coloured by its posterior standard deviation
+  (viridis: dark = certain), one mesh per estimate (`estimate/0` the camera's alone,
+  `estimate/1` with the touches), each visible while it is the current one;
+* `/vhgrasp/hypotheses`: the filtered hypotheses as approach arrows ending at the grasp centre,
+  coloured by S6's score (viridis, in bins), the best five larger;
+* `/vhgrasp/selected`: the selected grasp's hand frame (x red, y green, approach blue) and its
+  pre-grasp.
+
+`RunKnowledge` is what the pipeline's sequencer learned and when; `draw_knowledge` draws it into
+a Meshcat and, given the replay's animation, keys each layer's visibility to its time, so the
+replay tells the story in order. `legend_html` is the page's colour legend; `frame_the_work`
+points the viewer's camera at the table, the object and the hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+ROOT = "/vhgrasp"
+LAYERS = ("camera_points", "touches", "estimate", "hypotheses", "selected")
+SCORE_BINS = 8
+TOP_COUNT = 5
+ARROW_LENGTH = 0.04  # [m] of a hypothesis' approach arrow
+NORMAL_LENGTH = 0.01  # [m]
+MAX_NORMALS = 400  # normals drawn (evenly subsampled): more only clutter the view
+ESTIMATE_RESOLUTION = 40  # marching-cubes resolution of the drawn estimate
+
+
+def layer_path(layer: str) -> str:
+    if layer not in LAYERS:
+        raise ValueError(f"unknown layer {layer!r}; layers: {LAYERS}")
+    return f"{ROOT}/{layer}"
+
+
+@dataclass(frozen=True)
+class RunKnowledge:
+    """What a run knew, each with the simulated time [s] it became known (None: not yet).
+
+    Immutable and shared, not copied, by the copies of the report that carries it: what was
+    learned is only ever replaced (`learned`), never changed in place."""
+
+    surface_points: np.ndarray | None = None  # (N, 3) S1's object points, world frame
+    surface_normals: np.ndarray | None = None  # (N, 3)
+    surface_time: float | None = None
+    touch_lines: tuple = ()  # ((start (3,), end (3,)), ...) S2's planned touches
+    touches_time: float | None = None
+    contacts: np.ndarray | None = None  # (K, 3) felt contact points
+    contacts_time: float | None = None
+    estimates: tuple = ()  # ((time, Gpis), ...) in order
+    hypothesis_poses: np.ndarray | None = None  # (H, 4, 4) S5's kept hypotheses
+    hypothesis_scores: np.ndarray | None = None  # (H,) the values S7 ranks by
+    score_name: str = ""
+    hypotheses_time: float | None = None
+    selected_pose: np.ndarray | None = None  # (4, 4)
+    pregrasp_distance: float = 0.0
+    selected_time: float | None = None
+
+    def __deepcopy__(self, memo) -> "RunKnowledge":
+        return self
+
+    def learned(self, **changes) -> "RunKnowledge":
+        return dataclasses.replace(self, **changes)
+
+    def with_estimate(self, t: float, gpis) -> "RunKnowledge":
+        if self.estimates and self.estimates[-1][1] is gpis:
+            return self
+        return self.learned(estimates=self.estimates + ((float(t), gpis),))
+
+
+def _columns(points) -> np.ndarray:
+    return np.asfortranarray(np.asarray(points, float).reshape(-1, 3).T)
+
+
+def _viridis(values: np.ndarray) -> np.ndarray:
+    from matplotlib import colormaps
+
+    return colormaps["viridis"](np.clip(values, 0.0, 1.0))[:, :3]
+
+
+def _normalised(values: np.ndarray) -> tuple[np.ndarray, float, float]:
+    lo, hi = float(np.min(values)), float(np.max(values))
+    return (values - lo) / (hi - lo) if hi > lo else np.zeros_like(values), lo, hi
+
+
+def estimate_colours(gpis, vertices: np.ndarray, std_range: tuple[float, float]) -> np.ndarray:
+    """(N, 3) viridis colours of the posterior standard deviation at the vertices, on std_range."""
+    std = np.sqrt(np.maximum(gpis.variance(vertices), 0.0))
+    lo, hi = std_range
+    return _viridis((std - lo) / (hi - lo) if hi > lo else np.zeros_like(std))
+
+
+def _estimate_std_range(estimates) -> tuple[float, float]:
+    """One colour scale for all estimates (so the touch's effect shows as a change of colour)."""
+    values = []
+    for _, gpis in estimates:
+        mesh = gpis.surface_mesh(ESTIMATE_RESOLUTION)
+        values.append(np.sqrt(np.maximum(gpis.variance(np.asarray(mesh.vertices)), 0.0)))
+    if not values:
+        return 0.0, 0.0
+    joined = np.concatenate(values)
+    return float(joined.min()), float(joined.max())
+
+
+def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str, float | None]:
+    """Draws every known layer into `meshcat`; with the replay's `animation` (a MeshcatAnimation),
+    each is hidden until its time. Returns the drawn paths and the times they appear."""
+    from pydrake.geometry import Rgba, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.perception import BaseField, Fields, PointCloud
+
+    shown: dict[str, float | None] = {}
+
+    def show_from(path: str, t: float | None, until: float | None = None) -> None:
+        shown[path] = t
+        if animation is None:
+            return
+        animation.SetProperty(0, path, "visible", t is None or t <= 0.0)
+        if t is not None and t > 0.0:
+            animation.SetProperty(animation.frame(t), path, "visible", True)
+        if until is not None:
+            animation.SetProperty(animation.frame(until), path, "visible", False)
+
+    if knowledge.surface_points is not None and len(knowledge.surface_points):
+        path = layer_path("camera_points")
+        points = np.asarray(knowledge.surface_points, float)
+        cloud = PointCloud(len(points), Fields(BaseField.kXYZs))
+        cloud.mutable_xyzs()[:] = points.T
+        meshcat.SetObject(f"{path}/points", cloud, point_size=0.004, rgba=Rgba(1.0, 0.55, 0.0, 1.0))
+        if knowledge.surface_normals is not None:
+            every = max(1, len(points) // MAX_NORMALS)
+            start = points[::every]
+            end = start + NORMAL_LENGTH * np.asarray(knowledge.surface_normals, float)[::every]
+            meshcat.SetLineSegments(f"{path}/normals", _columns(start), _columns(end), 1.0,
+                                    Rgba(1.0, 0.75, 0.3, 1.0))
+        show_from(path, knowledge.surface_time)
+
+    if knowledge.touch_lines or (knowledge.contacts is not None and len(knowledge.contacts)):
+        path = layer_path("touches")
+        if knowledge.touch_lines:
+            starts = np.array([line[0] for line in knowledge.touch_lines])
+            ends = np.array([line[1] for line in knowledge.touch_lines])
+            meshcat.SetLineSegments(f"{path}/planned", _columns(starts), _columns(ends), 2.0, Rgba(0.1, 0.6, 1.0, 1.0))
+            show_from(f"{path}/planned", knowledge.touches_time)
+        if knowledge.contacts is not None:
+            for k, contact in enumerate(np.asarray(knowledge.contacts, float).reshape(-1, 3)):
+                meshcat.SetObject(f"{path}/contacts/{k}", Sphere(0.006), Rgba(0.0, 0.3, 1.0, 1.0))
+                meshcat.SetTransform(f"{path}/contacts/{k}", RigidTransform(contact))
+            show_from(f"{path}/contacts", knowledge.contacts_time)
+        shown[path] = knowledge.touches_time
+
+    if knowledge.estimates:
+        path = layer_path("estimate")
+        std_range = _estimate_std_range(knowledge.estimates)
+        for k, (t, gpis) in enumerate(knowledge.estimates):
+            mesh = gpis.surface_mesh(ESTIMATE_RESOLUTION)
+            vertices = np.asarray(mesh.vertices, float)
+            meshcat.SetTriangleColorMesh(f"{path}/{k}", _columns(vertices),
+                                         np.asfortranarray(np.asarray(mesh.faces, np.int32).T),
+                                         _columns(estimate_colours(gpis, vertices, std_range)))
+            until = knowledge.estimates[k + 1][0] if k + 1 < len(knowledge.estimates) else None
+            show_from(f"{path}/{k}", t, until)
+        shown[path] = knowledge.estimates[0][0]
+        shown["std_range"] = std_range
+
+    if knowledge.hypothesis_poses is not None and len(knowledge.hypothesis_poses):
+        path = layer_path("hypotheses")
+        poses = np.asarray(knowledge.hypothesis_poses, float)
+        scores = np.asarray(knowledge.hypothesis_scores, float)
+        level, lo, hi = _normalised(scores)
+        tips = poses[:, :3, 3]
+        tails = tips - ARROW_LENGTH * poses[:, :3, 2]
+        bins = np.minimum((level * SCORE_BINS).astype(int), SCORE_BINS - 1)
+        colours = _viridis((np.arange(SCORE_BINS) + 0.5) / SCORE_BINS)
+        for b in range(SCORE_BINS):
+            members = np.flatnonzero(bins == b)
+            if len(members):
+                meshcat.SetLineSegments(f"{path}/score_bin_{b}", _columns(tails[members]), _columns(tips[members]),
+                                        1.0, Rgba(*colours[b], 1.0))
+        for rank, index in enumerate(np.argsort(-scores, kind="stable")[:TOP_COUNT]):
+            colour = _viridis(np.array([level[index]]))[0]
+            meshcat.SetObject(f"{path}/top/{rank}", Sphere(0.005), Rgba(*colour, 1.0))
+            meshcat.SetTransform(f"{path}/top/{rank}", RigidTransform(tips[index]))
+            meshcat.SetLineSegments(f"{path}/top/{rank}_arrow", _columns(tails[index]), _columns(tips[index]), 3.0,
+                                    Rgba(*colour, 1.0))
+        show_from(path, knowledge.hypotheses_time)
+        shown["score_range"] = (lo, hi)
+
+    if knowledge.selected_pose is not None:
+        path = layer_path("selected")
+        X = np.asarray(knowledge.selected_pose, float)
+        origin = X[:3, 3]
+        for axis, colour in enumerate(((1.0, 0.1, 0.1), (0.1, 0.8, 0.1), (0.1, 0.3, 1.0))):
+            meshcat.SetLineSegments(f"{path}/grasp_axis_{'xyz'[axis]}", _columns(origin),
+                                    _columns(origin + 0.06 * X[:3, axis]), 4.0, Rgba(*colour, 1.0))
+        pregrasp = origin - knowledge.pregrasp_distance * X[:3, 2]
+        meshcat.SetObject(f"{path}/pregrasp", Sphere(0.008), Rgba(1.0, 0.2, 0.8, 1.0))
+        meshcat.SetTransform(f"{path}/pregrasp", RigidTransform(pregrasp))
+        meshcat.SetLineSegments(f"{path}/approach", _columns(pregrasp), _columns(origin), 2.0, Rgba(1.0, 0.2, 0.8, 1.0))
+        show_from(path, knowledge.selected_time)
+    return shown
+
+
+def frame_the_work(meshcat, knowledge: RunKnowledge) -> None:
+    """The viewer's camera in front of and above the object, looking at it and the space above
+    it where the hand works (the robot stands at -x, facing +x)."""
+    if knowledge.surface_points is None or not len(knowledge.surface_points):
+        return
+    target = np.asarray(knowledge.surface_points, float).mean(axis=0) + [0.0, 0.0, 0.05]
+    meshcat.SetCameraPose(target + np.array([-0.35, -0.75, 0.45]), target)
+
+
+def legend_html(shown: dict) -> str:
+    """A fixed box in the page's corner: what each layer is and its colour scales."""
+    rows = ["<b>vhgrasp layers</b> (toggle in Open Controls &gt; Scene &gt; vhgrasp)",
+            "<span style='color:#ff8c00'>&#9679;</span> camera_points: what S1 saw",
+            "<span style='color:#1a99ff'>&#9679;</span> touches: planned lines, felt contacts"]
+    gradient = "display:inline-block;width:90px;height:10px;background:linear-gradient(to right,#440154,#21918c,#fde725)"
+    if "std_range" in shown:
+        lo, hi = shown["std_range"]
+        rows.append(f"estimate: GPIS std {lo * 1000:.1f} <span style='{gradient}'></span> {hi * 1000:.1f} mm")
+    if "score_range" in shown:
+        lo, hi = shown["score_range"]
+        rows.append(f"hypotheses: score {lo:.2f} <span style='{gradient}'></span> {hi:.2f} (best five: dots)")
+    rows.append("<span style='color:#ff33cc'>&#9679;</span> selected: grasp frame and pre-grasp")
+    return ("<div id='vhgrasp-legend' style='position:fixed;left:8px;bottom:8px;z-index:10;padding:6px 8px;"
+            "background:rgba(255,255,255,0.85);font:12px sans-serif;border-radius:4px'>"
+            + "<br>".join(rows) + "</div>")
+
+
+def with_legend(html: str, shown: dict) -> str:
+    """The replay's HTML with the legend box added to its body."""
+    marker = "</body>"
+    legend = legend_html(shown)
+    return html.replace(marker, legend + marker, 1) if marker in html else html + legend
