@@ -107,8 +107,10 @@ def _estimate_std_range(estimates) -> tuple[float, float]:
         values.append(np.sqrt(np.maximum(gpis.variance(np.asarray(mesh.vertices)), 0.0)))
     if not values:
         return 0.0, 0.0
-    joined = np.concatenate(values)
-    return float(joined.min()), float(joined.max())
+    # The 2nd to 98th percentile: a few vertices far from every observation, at nearly the prior's
+    # std, would otherwise squeeze the rest of the surface into one colour.
+    lo, hi = np.percentile(np.concatenate(values), [2.0, 98.0])
+    return float(lo), float(hi)
 
 
 def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str, float | None]:
@@ -211,12 +213,12 @@ def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str
 
 
 def frame_the_work(meshcat, knowledge: RunKnowledge) -> None:
-    """The viewer's camera in front of and above the object, looking at it and the space above
-    it where the hand works (the robot stands at -x, facing +x)."""
+    """The viewer's camera beyond the object and to its side, above the table, looking back at
+    the object, the hand above it and the robot behind (the robot stands at -x, facing +x)."""
     if knowledge.surface_points is None or not len(knowledge.surface_points):
         return
     target = np.asarray(knowledge.surface_points, float).mean(axis=0) + [0.0, 0.0, 0.05]
-    meshcat.SetCameraPose(target + np.array([-0.35, -0.75, 0.45]), target)
+    meshcat.SetCameraPose(target + np.array([0.45, -0.75, 0.4]), target)
 
 
 def legend_html(shown: dict) -> str:
@@ -227,7 +229,7 @@ def legend_html(shown: dict) -> str:
     gradient = "display:inline-block;width:90px;height:10px;background:linear-gradient(to right,#440154,#21918c,#fde725)"
     if "std_range" in shown:
         lo, hi = shown["std_range"]
-        rows.append(f"estimate: GPIS std {lo * 1000:.1f} <span style='{gradient}'></span> {hi * 1000:.1f} mm")
+        rows.append(f"estimate: GPIS posterior std {lo:.2f} <span style='{gradient}'></span> {hi:.2f} (of f)")
     if "score_range" in shown:
         lo, hi = shown["score_range"]
         rows.append(f"hypotheses: score {lo:.2f} <span style='{gradient}'></span> {hi:.2f} (best five: dots)")

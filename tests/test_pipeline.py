@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from systems.pipeline import PipelineConfig, Stage, run_pipeline
@@ -82,7 +83,31 @@ def test_the_replay_shows_what_the_robot_knew_when_it_knew_it(can_run):
     assert stages["touch"].sim_end - 0.02 <= shown_fused <= stages["grasp"].sim_start + 0.02
     selected = [t for t, visible in keys["/vhgrasp/selected"] if visible][0]
     assert selected == pytest.approx(stages["grasp"].sim_start, abs=0.1)
-    assert "vhgrasp-legend" in html and "GPIS std" in html
+    assert "vhgrasp-legend" in html and "GPIS posterior std" in html
+
+
+def test_the_replay_plays_in_a_headless_browser(can_run, tmp_path):
+    """Debian's chromium (scripts/check_system_libs.sh installs it) opens the replay offline,
+    runs the viewer without a JavaScript error and draws a scene, not a blank page."""
+    import shutil
+    import subprocess
+
+    from matplotlib.image import imread
+
+    browser = shutil.which("chromium")
+    assert browser, "chromium is missing: run scripts/check_system_libs.sh (as root) or apt-get install chromium"
+    screenshot = tmp_path / "replay.png"
+    run = subprocess.run([browser, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                          "--enable-unsafe-swiftshader", "--window-size=800,600", "--virtual-time-budget=10000",
+                          "--enable-logging=stderr", "--v=0", f"--screenshot={screenshot}",
+                          can_run.replay.resolve().as_uri()], capture_output=True, text=True, timeout=120)
+    console = [line for line in run.stderr.splitlines() if ":CONSOLE" in line]
+    assert not [line for line in console if "Uncaught" in line or "Error" in line], console
+    image = imread(screenshot)[..., :3]
+    assert image.shape[:2] == (600, 800)
+    # A blank page is one colour; the scene has the table, the robot and the layers' colours.
+    assert image.reshape(-1, 3).std(axis=0).max() > 0.05
+    assert len(np.unique((image.reshape(-1, 3) * 15).round(), axis=0)) > 50
 
 
 def test_empty_table_ends_with_no_object_found(capsys):
