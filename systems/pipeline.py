@@ -455,11 +455,26 @@ class PipelineResult:
         return "\n".join(lines)
 
 
-def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> PipelineResult:
-    meshcat = make_meshcat() if replay else None
+def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshcat=None,
+                 realtime: bool = False) -> PipelineResult:
+    """One run of the pipeline until it finishes, fails or times out.
+
+    Args:
+        replay: write an offline HTML replay here (with the layers of `systems.layers`).
+        meshcat: a live Meshcat (`systems.replay.make_meshcat()`) to draw into as the run goes,
+            the layers each as soon as it is known; None: one is made only for a replay.
+        realtime: pace the simulation at real time (for watching it live).
+    """
+    from systems.layers import draw_knowledge, frame_the_work
+
+    live = meshcat is not None
+    if meshcat is None and replay:
+        meshcat = make_meshcat()
     pipeline = build_pipeline(config, meshcat=meshcat)
     context = pipeline.diagram.CreateDefaultContext()
     simulator = Simulator(pipeline.diagram, context)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
     recorder = ReplayRecorder(pipeline.station.visualizer, meshcat) if replay else None
     if recorder:
         recorder.start()
@@ -470,10 +485,15 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None) -> Pi
     def object_height() -> float:
         return 0.0 if station.object_body is None else float(station.object_pose(context).translation()[2])
 
-    z_rest, truth_at_selection = None, None
+    z_rest, truth_at_selection, drawn = None, None, None
     while context.get_time() < config.timeout:
         simulator.AdvanceTo(context.get_time() + 0.1)
         report = report_port.Eval(context)
+        if live and report.knowledge is not drawn:
+            if drawn is None or drawn.surface_time is None:
+                frame_the_work(meshcat, report.knowledge)
+            draw_knowledge(meshcat, report.knowledge)
+            drawn = report.knowledge
         if z_rest is None and report.stage >= Stage.PERCEIVE:
             z_rest = object_height()
         if truth_at_selection is None and report.selected is not None and station.object_body is not None:

@@ -16,8 +16,11 @@ from vhgrasp.atomic import atomic_write_text
 
 
 def make_meshcat() -> Meshcat:
-    """A Meshcat server on a free local port (only used while recording)."""
-    return Meshcat()
+    """A Meshcat server on a free port of this machine only (localhost: a recording or a live
+    view is not offered to the network)."""
+    from pydrake.geometry import MeshcatParams
+
+    return Meshcat(MeshcatParams(host="localhost", show_stats_plot=False))
 
 
 class ReplayRecorder:

@@ -115,10 +115,14 @@ def plan_scripted_grasp(kinematics: ArmKinematics, X_WG: RigidTransform, script:
 
 
 def run_world(config: StationConfig | None = None, script: WorldScript | None = None,
-              replay: str | Path | None = None, object_library=None) -> WorldResult:
+              replay: str | Path | None = None, object_library=None, meshcat=None,
+              realtime: bool = False) -> WorldResult:
+    """The scripted grasp; `meshcat`: a live view to draw into (else one only for a replay);
+    `realtime`: pace the simulation at real time."""
     config = config or StationConfig()
     script = script or WorldScript()
-    meshcat = make_meshcat() if replay else None
+    if meshcat is None and replay:
+        meshcat = make_meshcat()
     station = build_station(config, meshcat=meshcat, object_library=object_library)
     if station.object_body is None:
         raise ValueError("the world script needs an object on the table (object_name is None)")
@@ -130,6 +134,8 @@ def run_world(config: StationConfig | None = None, script: WorldScript | None = 
     diagram = station.diagram
     context = diagram.CreateDefaultContext()
     simulator = Simulator(diagram, context)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
     arm_in = diagram.GetInputPort("arm.position_command")
     hand_in = diagram.GetInputPort("hand.motor_command")
     hand_q = diagram.GetOutputPort("hand.joint_positions")

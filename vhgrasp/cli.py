@@ -1,9 +1,11 @@
 """The `vhgrasp` command line.
 
     vhgrasp world [--object NAME] [--objects DIR] [--seed S] [--config station.yaml] [--replay out.html]
+                  [--meshcat [--realtime]]
     vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
     vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|dnn+check|baseline --seed S --replay out.html
-    vhgrasp demo                 (run, default object, one touch, replay in out/demo.html)
+                [--meshcat [--realtime]]   (live: prints the Meshcat URL)
+    vhgrasp demo [--meshcat]     (run, default object, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
@@ -79,13 +81,31 @@ def _check_object(config) -> None:
         ObjectLibrary(config.objects_dir).load(config.object_name, seed=config.object_seed)
 
 
+def _live_meshcat(args):
+    """With --meshcat, a Meshcat on localhost, its URL printed (the view stays in the browser
+    after the run); without it, none (nothing listens on a port unless a replay is recorded)."""
+    if not args.meshcat:
+        return None
+    from systems.replay import make_meshcat
+
+    meshcat = make_meshcat()
+    print(f"meshcat: open {meshcat.web_url()} in a browser", flush=True)
+    return meshcat
+
+
+def _add_live_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--meshcat", action="store_true",
+                        help="show the simulation live in Meshcat (prints its URL; localhost only)")
+    parser.add_argument("--realtime", action="store_true", help="pace the simulation at real time (with --meshcat)")
+
+
 def _cmd_world(args) -> int:
     check_output_file(args.replay, "--replay")
     config = _station_config(args)
     from systems.world import WorldScript, run_world
 
     script = dataclasses.replace(WorldScript(), grasp_yaw=args.grasp_yaw)
-    result = run_world(config, script, replay=args.replay)
+    result = run_world(config, script, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
     print(result.summary())
     return 0
 
@@ -115,7 +135,7 @@ def _cmd_run(args) -> int:
 
     config = PipelineConfig(station=station, touches=args.touches, scorer=args.scorer,
                             checkpoint=str(args.checkpoint) if args.checkpoint else None, seed=args.seed or 0)
-    result = run_pipeline(config, replay=args.replay)
+    result = run_pipeline(config, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
     print(result.summary())
     return 0 if result.lifted else 1
 
@@ -205,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_object_arguments(world)
     world.add_argument("--grasp-yaw", type=float_in_range(), default=0.0, help="hand rotation about the vertical (rad)")
     world.add_argument("--replay", type=Path, help="write a self-contained HTML replay here")
+    _add_live_arguments(world)
     world.set_defaults(run=_cmd_world)
 
     rec = commands.add_parser("reconstruct", help="S1..S3: camera view, touches, GPIS; writes meshes and a PNG")
@@ -228,6 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
         run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
                          help="write a self-contained HTML replay here")
+        _add_live_arguments(run)
         run.set_defaults(run=_cmd_run)
 
     from vhgrasp.dataset import add_generate_arguments
