@@ -113,6 +113,8 @@ class Reconstruction:
     chamfer: float  # symmetric Chamfer distance estimate <-> truth (m)
     chamfer_without_touches: float
     timings: dict = field(default_factory=dict)
+    touch_lines: tuple = ()  # ((start (3,), end (3,)), ...) S2's planned touches, to their full travel
+    object_name: str = ""
 
     def summary(self) -> str:
         t = ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in self.timings.items())
@@ -124,7 +126,8 @@ class Reconstruction:
 
 def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
                 mesh_resolution: int = 64) -> Reconstruction:
-    observation = observe(config, touches, seed, gpis_config)
+    exploration = ExplorationParams()
+    observation = observe(config, touches, seed, gpis_config, exploration)
     start = time.perf_counter()
     camera_only = observation.gpis_camera_only.surface_mesh(mesh_resolution)
     estimate = observation.gpis.surface_mesh(mesh_resolution) if len(observation.contacts) else camera_only
@@ -132,11 +135,18 @@ def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config:
     return Reconstruction(surface=observation.surface, gpis=observation.gpis, contacts=observation.contacts,
                           truth=observation.truth, estimate=estimate,
                           chamfer=chamfer_distance(estimate, observation.truth),
-                          chamfer_without_touches=chamfer_distance(camera_only, observation.truth), timings=timings)
+                          chamfer_without_touches=chamfer_distance(camera_only, observation.truth), timings=timings,
+                          touch_lines=tuple((tc.start, tc.start + exploration.max_travel * np.asarray(tc.direction))
+                                            for tc in observation.touches),
+                          object_name=config.object_name or "")
 
 
 def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[str, Path]:
-    """DIR/estimate.ply, DIR/truth.ply (world frame) and DIR/reconstruction.png."""
+    """DIR/estimate.ply, DIR/truth.ply (world frame), DIR/reconstruction.png (the estimate beside the
+    truth) and DIR/figure.png (the estimate coloured by its posterior std, the camera's points and
+    the touches: `vhgrasp.figures.grasp_figure`, without hypotheses)."""
+    from vhgrasp.figures import grasp_figure
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -144,7 +154,8 @@ def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[st
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"estimate": out / "estimate.ply", "truth": out / "truth.ply", "figure": out / "reconstruction.png"}
+    paths = {"estimate": out / "estimate.ply", "truth": out / "truth.ply", "comparison": out / "reconstruction.png",
+             "figure": out / "figure.png"}
     result.estimate.export(paths["estimate"])
     result.truth.export(paths["truth"])
 
@@ -163,6 +174,13 @@ def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[st
         ax.set_title(title if i == 0 else f"{title}: Chamfer {result.chamfer * 1000:.1f} mm")
         ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
-    fig.savefig(paths["figure"], dpi=110)
+    fig.savefig(paths["comparison"], dpi=110)
     plt.close(fig)
+
+    touches = len(result.touch_lines)
+    grasp_figure(paths["figure"], result.gpis, points=result.surface.points, normals=result.surface.normals,
+                 touch_lines=result.touch_lines, contacts=result.contacts, camera_position=result.surface.camera_position,
+                 title=f"{result.object_name or 'object'}: the estimate after {touches} touch{'es' if touches != 1 else ''} "
+                       f"({len(result.contacts)} felt); Chamfer {result.chamfer * 1000:.1f} mm to the truth "
+                       f"(camera only {result.chamfer_without_touches * 1000:.1f} mm)")
     return paths

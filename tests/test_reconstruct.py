@@ -66,6 +66,36 @@ def test_cli_reconstruct_writes_meshes_and_figure(tmp_path, capsys):
     # Same world frame: the two meshes overlap.
     assert np.linalg.norm(estimate.centroid - truth.centroid) < 0.02
     assert (tmp_path / "reconstruction.png").stat().st_size > 10_000
+    assert (tmp_path / "figure.png").stat().st_size > 10_000
+    assert str(tmp_path / "figure.png") in out
+
+
+def test_write_reconstruction_writes_the_estimate_figure(tmp_path):
+    """From stored data alone (no simulation): a sphere seen from one side, one touch on the back."""
+    from matplotlib.image import imread
+
+    from systems.reconstruct import Reconstruction, write_reconstruction
+    from vhgrasp.geometry import fibonacci_sphere
+    from vhgrasp.gpis import Gpis
+    from vhgrasp.perception import ObservedSurface
+
+    centre, radius = np.array([0.6, -0.2, 0.05]), 0.04
+    directions = fibonacci_sphere(150)
+    seen = directions[directions[:, 0] < 0.2]
+    contact = centre + [radius, 0.0, 0.0]
+    surface = ObservedSurface(centre + radius * seen, seen, centre + [-0.5, 0.0, 0.2])
+    gpis = Gpis.fit(surface.points, surface.normals, contacts=[contact])
+    truth = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    truth.apply_translation(centre)
+    result = Reconstruction(surface=surface, gpis=gpis, contacts=contact[None], truth=truth,
+                            estimate=gpis.surface_mesh(32), chamfer=0.002, chamfer_without_touches=0.004,
+                            touch_lines=((contact + [0.08, 0.0, 0.0], contact - [0.02, 0.0, 0.0]),),
+                            object_name="sphere")
+    paths = write_reconstruction(result, tmp_path)
+    assert paths["figure"] == tmp_path / "figure.png"
+    assert set(paths) == {"estimate", "truth", "comparison", "figure"}
+    image = imread(paths["figure"])
+    assert image.shape[0] > 500 and np.any(image[:, :, :3] < 0.9, axis=2).mean() > 0.05
 
 
 def test_perception_and_fusion_systems_in_a_diagram_with_the_station_camera():

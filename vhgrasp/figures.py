@@ -69,6 +69,24 @@ def _touch_segments(touch_lines) -> np.ndarray:
     return lines
 
 
+def clipped_to_box(segments: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The parts of segments (S, 2, 3) inside the box [lower, upper] (Liang-Barsky), and which of
+    them keep their start; segments that miss the box are left out."""
+    starts, deltas = segments[:, 0], segments[:, 1] - segments[:, 0]
+    enter, leave = np.zeros(len(segments)), np.ones(len(segments))
+    for axis in range(3):
+        d = deltas[:, axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_low, t_high = (lower[axis] - starts[:, axis]) / d, (upper[axis] - starts[:, axis]) / d
+        parallel = np.abs(d) < 1e-15
+        near, far = np.minimum(t_low, t_high), np.maximum(t_low, t_high)
+        enter = np.where(parallel, enter, np.maximum(enter, near))
+        leave = np.where(parallel, leave, np.minimum(leave, far))
+    hits = leave >= enter
+    clipped = np.stack([starts + enter[:, None] * deltas, starts + leave[:, None] * deltas], axis=1)
+    return clipped[hits], (enter <= 0.0)[hits]
+
+
 def drawn_hypotheses(scores, top: int = DEFAULT_TOP, selected: int | None = None) -> np.ndarray:
     """The indices a figure draws: the `top` best scores, best first, then `selected` when it is
     not among them (S7 takes the best the arm can reach, which may rank lower)."""
@@ -228,6 +246,11 @@ def grasp_figure(path, gpis, *, points=None, normals=None, touch_lines=(), conta
                             left=0.05, right=0.92, top=0.9, bottom=0.14 if len(drawn) else 0.08,
                             hspace=0.16, wspace=0.1)
     fig.suptitle(title or "grasps on the GPIS estimate", fontsize=13, y=0.985)
+    # The view frames the object: touch lines (up to S2's full travel) are cut at a margin around it.
+    lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+    margin = 0.35 * float((upper - lower).max())
+    touches, touch_starts_shown = clipped_to_box(touches, lower - margin, upper + margin) if len(touches) else \
+        (touches, np.zeros(0, bool))
     extent = [vertices]
     for part in (points, contacts, touches.reshape(-1, 3), centres, tails):
         if part is not None and len(part):
@@ -260,8 +283,8 @@ def grasp_figure(path, gpis, *, points=None, normals=None, touch_lines=(), conta
                 if np.any(mask):
                     ax.add_collection3d(Line3DCollection(touches[mask], colors=TOUCH_COLOUR, linewidths=2.2,
                                                          linestyles=style, alpha=alpha, zorder=4))
-                    ax.scatter(*touches[mask, 0].T, s=18, c=TOUCH_COLOUR, marker="s", alpha=alpha,
-                               depthshade=False, zorder=4)
+                    starts = touches[mask & touch_starts_shown, 0]
+                    ax.scatter(*starts.T, s=18, c=TOUCH_COLOUR, marker="s", alpha=alpha, depthshade=False, zorder=4)
         if contact_normals is not None:
             facing = contact_normals @ towards_viewer > 0.0
             for mask, alpha in ((facing, 1.0), (~facing, 0.35)):
