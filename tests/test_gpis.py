@@ -244,3 +244,24 @@ def test_floor_z_closes_the_mesh_on_the_table():
     assert chamfer_distance(floored, truth) < chamfer_distance(free, truth)
     with pytest.raises(GpisError, match="floor_z"):
         Gpis.fit(points, normals, config=GpisConfig(floor_z=1.0)).bounds
+
+
+def test_the_covariance_is_factorised_on_one_blas_thread(monkeypatch):
+    """Small factorisations on one BLAS thread (the OpenMP threads of compiled kernels and torch
+    would otherwise make OpenBLAS's second thread wait): the fit's Cholesky runs inside the limit."""
+    from threadpoolctl import threadpool_info
+
+    from vhgrasp import gpis as gpis_module
+
+    seen = []
+    original = Gpis._cholesky
+
+    def recording(K):
+        seen.append({info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"})
+        return original(K)
+
+    monkeypatch.setattr(Gpis, "_cholesky", staticmethod(recording))
+    points, normals = sphere_data()
+    Gpis.fit(points, normals)
+    assert seen == [{1}]
+    assert gpis_module._BLAS_CONTROLLER is not None

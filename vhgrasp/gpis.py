@@ -53,6 +53,24 @@ from skimage.measure import marching_cubes
 from vhgrasp.geometry import chamfer_distance, fibonacci_sphere  # noqa: F401  (re-export)
 
 
+
+_BLAS_CONTROLLER = None
+
+
+def _one_blas_thread():
+    """A context in which BLAS and LAPACK run on one thread.
+
+    The covariance factorisation is small (a few hundred rows): a second BLAS thread saves
+    little even on an idle core, and right after a compiled or torch parallel region, whose
+    OpenMP threads still spin on both cores, OpenBLAS's threads wait on them: a 2 ms Cholesky
+    then takes up to 150 ms (measured in training-data generation)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
 class GpisError(ValueError):
     """The GPIS cannot be built or queried from the given data."""
 
@@ -347,13 +365,14 @@ class Gpis:
         K = self._train_covariance(V, G)
         K[np.diag_indices_from(K)] += np.concatenate([noise_v, noise_g])
         y = np.concatenate([y_v, y_g.ravel()])
-        L, report.jitter = self._cholesky(K)
+        with _one_blas_thread():
+            L, report.jitter = self._cholesky(K)
+            alpha = scipy.linalg.cho_solve((L, True), y)
         if report.jitter > 0:
             message = f"covariance needed jitter {report.jitter:.3g} for the Cholesky factor"
             report.messages.append(message)
             warnings.warn(message, GpisDataWarning, stacklevel=2)
         self._L = L
-        alpha = scipy.linalg.cho_solve((L, True), y)
         self._V, self._G = V, G
         self._alpha_v = alpha[: len(V)]
         self._alpha_g = alpha[len(V) :].reshape(-1, 3)
