@@ -277,3 +277,16 @@ def test_the_same_seed_selects_the_same_grasp():
     assert first.report.selected is not None, first.outcome
     np.testing.assert_array_equal(first.report.selected.X_WG, second.report.selected.X_WG)
     assert [t.start.tolist() for t in first.report.touches] == [t.start.tolist() for t in second.report.touches]
+
+
+def test_the_run_figure_marks_the_best_hypotheses_by_their_ground_truth(can_run, tmp_path):
+    from matplotlib.image import imread
+
+    from systems.figures import write_run_figure
+
+    run = write_run_figure(can_run, tmp_path / "run.png")
+    image = imread(run.path)
+    assert image.shape[:2] == (950, 1500) and np.any(image[:, :, :3] < 0.9, axis=2).mean() > 0.05
+    drawn = len(run.figure.drawn)
+    assert 1 <= drawn <= 11  # the best 10, and the selected grasp where it ranks lower
+    assert run.truth_quality.shape == (drawn,) and run.success.any(), "a lifted can had a good grasp among the best"

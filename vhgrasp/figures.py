@@ -172,9 +172,7 @@ def grasp_figure(path, gpis, *, points=None, normals=None, touch_lines=(), conta
         mesh: the estimate's mesh when the caller has it (else `gpis.surface_mesh(40)`).
         size_px: (width, height) of the PNG in pixels.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    # The Agg canvas of a bare Figure, not pyplot: a caller's backend (a notebook's inline one) stays as it is.
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
