@@ -125,6 +125,7 @@ def _cmd_reconstruct(args) -> int:
 
 def _cmd_run(args) -> int:
     check_output_file(args.replay, "--replay")
+    check_output_file(args.figure, "--figure")
     station = _station_config(args)
     if args.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
         from vhgrasp.evaluate import DEFAULT_CHECKPOINT
@@ -137,6 +138,11 @@ def _cmd_run(args) -> int:
                             checkpoint=str(args.checkpoint) if args.checkpoint else None, seed=args.seed or 0)
     result = run_pipeline(config, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
     print(result.summary())
+    if args.figure and result.report.knowledge.estimates:
+        from systems.figures import write_run_figure
+
+        drawn = write_run_figure(result, args.figure, object_name=station.object_name or "")
+        print(f"figure: {drawn.path}")
     return 0 if result.lifted else 1
 
 
@@ -249,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
         run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
                          help="write a self-contained HTML replay here")
+        run.add_argument("--figure", type=Path, default=Path("out/demo.png") if name == "demo" else None,
+                         help="write a PNG of the estimate, the touches and the best grasps with their ground "
+                              "truth (the paper's Fig. 7) here")
         _add_live_arguments(run)
         run.set_defaults(run=_cmd_run)
 
