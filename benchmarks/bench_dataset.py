@@ -2,13 +2,22 @@
 
     .venv/bin/python benchmarks/bench_dataset.py [--scenes N] [--dataset DIR]
 
-Runs `systems.scenes.generate_scene` on N planned scenes (one process, so the rate is per
-core; the first scene of each object variant also builds its ground-truth distance field),
+Runs `systems.scenes.generate_scene` on N planned scenes (one process pinned to one core and
+one thread, so the rate is per core; the first scene of each object variant also builds its ground-truth distance field),
 writes them as one shard, and reads a dataset folder back (default: data/train_v1 when
 present) for the bytes per sample of real shards. Medians over scenes.
 """
 
 from __future__ import annotations
+
+import os
+
+# One core, as a `vhgrasp generate --workers N` worker runs (evaluate.one_thread_per_worker): the
+# figures are per core, and a second thread of the compiled kernels only spins on a 2-core machine.
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "IGL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+if hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 import argparse
 import tempfile

@@ -493,14 +493,19 @@ def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
     import concurrent.futures
     import multiprocessing
 
+    from vhgrasp.evaluate import one_thread_per_worker
+
     context = multiprocessing.get_context("spawn")  # Drake and torch threads do not survive fork
     # A fresh pool every `workers x WORKER_SHARDS` shards bounds whatever the stages' caches
     # hold (a long run's workers were once OOM-killed at 7 GB each); the results do not depend
     # on what a worker has cached. (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
     batch = workers * WORKER_SHARDS
     for first in range(0, len(pending), batch):
-        with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                                    initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+        # One thread per worker (the workers take the environment at spawn): W workers on W cores,
+        # not W compiled kernels' and BLAS's thread pools spinning against each other.
+        with one_thread_per_worker(), concurrent.futures.ProcessPoolExecutor(
+                max_workers=workers, mp_context=context, initializer=exit_with_parent,
+                initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending[first:first + batch]}
             try:
                 for future in concurrent.futures.as_completed(futures):
