@@ -36,7 +36,6 @@ from vhgrasp.planners import (
     stack_poses,
 )
 from vhgrasp.quality import ContactModel
-from vhgrasp.robot import ArmKinematics
 
 OBJECT_XY = (0.66, -0.20)
 
@@ -89,7 +88,7 @@ def main() -> None:
         all_hypotheses += hypotheses
 
     from systems.reconstruct import observe
-    from systems.station import StationConfig
+    from systems.station import StationConfig, station_kinematics
 
     estimate = observe(StationConfig(), touches=1).gpis.surface_mesh()
     planned = plan_grasps(estimate)
@@ -106,18 +105,18 @@ def main() -> None:
     seconds, _ = _median_time(lambda: filter_hypotheses(all_hypotheses, without_direction, hand), args.repeats)
     print(f"filter_table_only: {n / seconds:.0f} hypotheses/s")
 
-    kinematics = ArmKinematics()
+    kinematics = station_kinematics(StationConfig())  # the pipeline's arm: S5's IK keeps clear of the table
     seconds, (kept_ik, report) = _median_time(
         lambda: filter_hypotheses(all_hypotheses, FilterConfig(reachability="ik"), hand, kinematics), 1)
     print(f"filter_with_ik: {n / seconds:.0f} hypotheses/s ({reach_input} reach IK: "
           f"{seconds / max(reach_input, 1) * 1000:.1f} ms each; {report})")
     with tempfile.TemporaryDirectory() as folder:
-        reach = ReachabilityMap(cache_path=Path(folder) / "map.npz", kinematics=kinematics)
+        reach = ReachabilityMap(kinematics, cache_path=Path(folder) / "map.npz")
         start = time.perf_counter()
         kept_map, _ = filter_hypotheses(all_hypotheses, FilterConfig(reachability="map"), hand, reach)
         cold = time.perf_counter() - start
         print(f"filter_with_map_cold: {n / cold:.0f} hypotheses/s ({reach.known_cells} cells, {reach.ik_calls} IK)")
-        warm_map = ReachabilityMap(cache_path=Path(folder) / "map.npz", kinematics=kinematics)
+        warm_map = ReachabilityMap(kinematics, cache_path=Path(folder) / "map.npz")
         seconds, _ = _median_time(
             lambda: filter_hypotheses(all_hypotheses, FilterConfig(reachability="map"), hand, warm_map), args.repeats)
         print(f"filter_with_map_warm: {n / seconds:.0f} hypotheses/s "

@@ -21,7 +21,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.solvers import Solve
 from scipy.spatial.transform import Rotation
 
-from systems.station import StationConfig, station_obstacles
+from systems.station import StationConfig, station_kinematics
 from vhgrasp.filtering import IK_RESTARTS
 from vhgrasp.robot import ArmKinematics
 
@@ -72,7 +72,7 @@ def main() -> None:
     parser.add_argument("--poses", type=int, default=60)
     args = parser.parse_args()
     config = StationConfig()
-    kinematics = ArmKinematics(config.robot, station_obstacles(config))
+    kinematics = station_kinematics(config)
     poses = grasp_like_poses(args.poses)
     kinematics.solve(poses[0])  # warm-up (first-call set-up) outside the timings
     new_t, results = _timed(lambda X: kinematics.solve(X, restarts=IK_RESTARTS), poses)

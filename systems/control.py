@@ -38,7 +38,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from vhgrasp import armar6
-from vhgrasp.robot import ArmKinematics, RobotPlacement
+from vhgrasp.robot import ArmKinematics
 
 
 class Phase(enum.IntEnum):
@@ -192,22 +192,24 @@ class ArmHandController(LeafSystem):
     the controller holds still until a plan arrives, runs it, and takes the next plan (a new
     plan_id) once done. A failed plan ends the controller's work (phase failed).
 
+    `kinematics`: the station's arm (`systems.station.station_kinematics`), which knows where
+    the robot stands and the table it plans around.
+
     Inputs: arm.position_measured (8), wrist.force_torque (6: torque, force on the arm, palm frame),
             controller.tasks (only with tasks=None).
     Outputs: arm.position_command (8), hand.motor_command (2), controller.phase (1),
              controller.report (abstract ControllerReport).
     """
 
-    def __init__(self, tasks: list | None, placement: RobotPlacement | None = None,
-                 params: ControllerParams | None = None, kinematics: ArmKinematics | None = None):
+    def __init__(self, tasks: list | None, kinematics: ArmKinematics, params: ControllerParams | None = None):
         super().__init__()
         self.set_name("arm_hand_controller")
         self.params = params or ControllerParams()
-        self.placement = placement or RobotPlacement()
-        self.kinematics = kinematics or ArmKinematics(self.placement)
-        if not self.kinematics.obstacles:
+        if not kinematics.obstacles:
             raise ValueError("ArmHandController needs kinematics that know the table: "
-                             "ArmKinematics(placement, obstacles=station_obstacles(config))")
+                             "systems.station.station_kinematics(config)")
+        self.kinematics = kinematics
+        self.placement = kinematics.placement
         self._q_home = np.asarray(self.placement.arm_home, float)
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
@@ -568,12 +570,12 @@ def build_closed_loop(station, tasks: list, params: ControllerParams | None = No
     """
     from pydrake.systems.framework import DiagramBuilder
 
-    from systems.station import station_obstacles
+    from systems.station import station_kinematics
 
-    kinematics = ArmKinematics(station.config.robot, station_obstacles(station.config) + tuple(keep_out))
+    kinematics = station_kinematics(station.config, extra_obstacles=keep_out)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    controller = builder.AddSystem(ArmHandController(tasks, station.config.robot, params, kinematics))
+    controller = builder.AddSystem(ArmHandController(tasks, kinematics, params))
     for name in ("arm.position_command", "hand.motor_command"):
         builder.Connect(controller.GetOutputPort(name), station.diagram.GetInputPort(name))
     for name in ("arm.position_measured", "wrist.force_torque"):

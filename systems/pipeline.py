@@ -373,7 +373,7 @@ def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[o
 
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     station = build_station(config.station, meshcat=meshcat)
-    kinematics = station_kinematics(config.station)
+    kinematics = station_kinematics(config.station)  # one arm, one table: the controller's, S5's, the sequencer's
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddSystem(PerceptionSystem(
@@ -382,9 +382,8 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     # The baseline score (a hull per grasp in force closure) is made only for its scorer.
     planning_config = config.planning if config.scorer == "baseline" else dataclasses.replace(config.planning,
                                                                                             baseline=None)
-    planning = builder.AddSystem(PlanningSystem(planning_config, placement=config.station.robot,
-                                                station=config.station))
-    controller = builder.AddSystem(ArmHandController(None, config.station.robot, config.controller, kinematics))
+    planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
+    controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
     can_execute = answered_once_per_task(controller.can_execute)
     # dnn+check compares the best grasps the controller can execute: S7 can choose only those.
     scoring = builder.AddSystem(ScoringSystem(

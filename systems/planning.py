@@ -26,12 +26,11 @@ from dataclasses import dataclass, field
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from systems.station import StationConfig, station_obstacles
 from vhgrasp.baseline import BaselineConfig, score_with_baseline
 from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, filter_hypotheses, ik_reachability
 from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis, SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
-from vhgrasp.robot import ArmKinematics, RobotPlacement
+from vhgrasp.robot import ArmKinematics
 
 __all__ = ["PlanningConfig", "PlanningSystem", "plan_scored_grasps"]
 
@@ -64,7 +63,9 @@ class PlanningConfig:
 def plan_scored_grasps(gpis: Gpis, config: PlanningConfig = PlanningConfig(),
                        reachability: ReachabilityMap | ArmKinematics | None = None
                        ) -> tuple[list[GraspHypothesis], FilterReport]:
-    """S4, S5 and the baseline on one GPIS: (kept hypotheses with `score`, filter report)."""
+    """S4, S5 and the baseline on one GPIS: (kept hypotheses with `score`, filter report).
+    `reachability`: the station's arm (`station_kinematics`) or a map on it, required by
+    the filter's modes "map" and "ik" (`filter_hypotheses`)."""
     kept, report, _ = _plan_on_gpis(gpis, config, reachability)
     return kept, report
 
@@ -87,24 +88,22 @@ class PlanningSystem(LeafSystem):
 
     Args:
         config: planners, filter, baseline.
-        placement: where the robot stands (for reachability); default the station's
-            (`StationConfig().robot`).
-        station: the station whose obstacles (the table) the IK keeps clear of;
-            default `StationConfig()`.
-        reachability: an `ArmKinematics` or `ReachabilityMap` to reuse; default: an
-            `ArmKinematics(placement, obstacles=station_obstacles(station))`, built on the
-            first evaluation that needs it (mode "ik"), or a `ReachabilityMap` on it (mode "map").
+        kinematics: the station's arm (`systems.station.station_kinematics`: where the robot
+            stands, the table it keeps clear of), shared with the controller in a pipeline.
+            Mode "ik" and "lazy" ask its IK; mode "map" a `ReachabilityMap` on it, built on the
+            first evaluation that needs it (or `reachability_map`).
+        reachability_map: a map on `kinematics` to reuse in mode "map".
     """
 
-    def __init__(self, config: PlanningConfig = PlanningConfig(), placement: RobotPlacement | None = None,
-                 station: StationConfig | None = None,
-                 reachability: ReachabilityMap | ArmKinematics | None = None):
+    def __init__(self, config: PlanningConfig = PlanningConfig(), *, kinematics: ArmKinematics,
+                 reachability_map: ReachabilityMap | None = None):
         super().__init__()
         self.set_name("planning")
+        if reachability_map is not None and reachability_map.kinematics is not kinematics:
+            raise ValueError("reachability_map must be built on the planning system's kinematics")
         self._config = config
-        self._station = station or StationConfig()
-        self._placement = placement or self._station.robot
-        self._reachability = reachability
+        self.kinematics = kinematics
+        self._reachability_map = reachability_map
         self._admissible = None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._plan = self.DeclareCacheEntry(
@@ -119,15 +118,15 @@ class PlanningSystem(LeafSystem):
                                        lambda context, output: output.set_value(self._plan.Eval(context)[2]))
 
     def reachability(self) -> ReachabilityMap | ArmKinematics | None:
-        """What answers the filter's reachability rule (built on first use; None for mode "none")."""
+        """What answers the filter's reachability rule (the map built on first use; None for mode "none")."""
         mode = self._config.filter.reachability
         if mode == "none":
             return None
-        if self._reachability is None:
-            kinematics = ArmKinematics(self._placement, obstacles=station_obstacles(self._station))
-            self._reachability = ReachabilityMap(self._placement, kinematics=kinematics) if mode == "map" \
-                else kinematics
-        return self._reachability
+        if mode == "map":
+            if self._reachability_map is None:
+                self._reachability_map = ReachabilityMap(self.kinematics)
+            return self._reachability_map
+        return self.kinematics
 
     def admissible(self, X_WG) -> bool:
         """S5's reachability of one output hypothesis' X_WG, for S7 to ask in score order
@@ -136,9 +135,7 @@ class PlanningSystem(LeafSystem):
         if self._config.filter.reachability != "lazy":
             return True
         if self._admissible is None:
-            kinematics = self.reachability()
-            self._admissible = ik_reachability(kinematics.kinematics if isinstance(kinematics, ReachabilityMap)
-                                               else kinematics)
+            self._admissible = ik_reachability(self.kinematics)
         return self._admissible(X_WG)
 
     def _calc_plan(self, context, value) -> None:

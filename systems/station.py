@@ -24,6 +24,7 @@ Exported ports:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -315,9 +316,12 @@ def station_obstacles(config: StationConfig) -> tuple[ObstacleBox, ...]:
     return (ObstacleBox(tuple(config.table.size), (config.table.centre_xy[0], config.table.centre_xy[1], -sz / 2)),)
 
 
-def station_kinematics(config: StationConfig) -> ArmKinematics:
-    """The arm's IK at this station: placed as the robot stands, keeping clear of the table."""
-    return ArmKinematics(config.robot, station_obstacles(config))
+def station_kinematics(config: StationConfig, extra_obstacles: Sequence[ObstacleBox] = ()) -> ArmKinematics:
+    """The arm's kinematics (FK, IK, differential IK, clearance) at this station: placed as the
+    robot stands, keeping clear of the table and of `extra_obstacles` (keep-out boxes such as
+    the estimated object's). The one place the product builds an `ArmKinematics`, so that the
+    controller, the planner's reachability, the sequencer and the evaluation see one table."""
+    return ArmKinematics(config.robot, station_obstacles(config) + tuple(extra_obstacles))
 
 
 def _camera_look_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:

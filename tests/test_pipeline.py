@@ -163,10 +163,10 @@ def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped(
 
     from systems.pipeline import PipelineSequencer, _SequencerState
     from vhgrasp.perception import ObservedSurface
-    from vhgrasp.robot import ArmKinematics
+    from systems.station import station_kinematics
 
     config = PipelineConfig()
-    sequencer = PipelineSequencer(config, ArmKinematics(config.station.robot), can_execute=lambda task: True)
+    sequencer = PipelineSequencer(config, station_kinematics(config.station), can_execute=lambda task: True)
     context = sequencer.CreateDefaultContext()
     rng = np.random.default_rng(0)
     points = rng.uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
@@ -196,10 +196,10 @@ def test_an_object_pushed_out_of_view_by_the_touches_ends_the_run_instead_of_a_g
     from systems.control import Phase
     from systems.pipeline import PipelineSequencer, Stage, _SequencerState
     from vhgrasp.perception import ObservedSurface, PerceptionError
-    from vhgrasp.robot import ArmKinematics
+    from systems.station import station_kinematics
 
     config = PipelineConfig()
-    sequencer = PipelineSequencer(config, ArmKinematics(config.station.robot), can_execute=lambda task: True)
+    sequencer = PipelineSequencer(config, station_kinematics(config.station), can_execute=lambda task: True)
     context = sequencer.CreateDefaultContext()
     points = np.random.default_rng(0).uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
     state = _SequencerState(surface=ObservedSurface(points, np.tile([0.0, 0.0, 1.0], (100, 1)), np.zeros(3)))
