@@ -25,6 +25,7 @@ from vhgrasp.evaluate import (
     summarise,
     write_report,
 )
+from systems.station import StationConfig, station_kinematics
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
 from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
@@ -60,6 +61,12 @@ def fake_observe(config: FakeStation, touches: int, seed: int = 0, gpis_config=N
     truth = trimesh.creation.icosphere(subdivisions=3, radius=radius)
     truth.apply_translation(centre)
     return SimpleNamespace(gpis=gpis, truth=truth, contacts=contacts.reshape(-1, 3))
+
+
+def station_arm(station_config: FakeStation):
+    """The evaluation's arm: the station's, with its table (the fake station places no robot).
+    Module-level, so that worker processes unpickle it by reference."""
+    return station_kinematics(StationConfig())
 
 
 def tiny_checkpoint(path, features=TINY_FEATURES):
@@ -115,7 +122,7 @@ def test_tiny_evaluation_end_to_end(tmp_path):
                               "--seed", "3", "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint),
                               "--reachability", "none", "--no-progress"])
     CALLS.clear()
-    assert run_evaluate(args, fake_observe) == 0
+    assert run_evaluate(args, fake_observe, kinematics_fn=station_arm) == 0
     # One observation per trial and touch count, shared by both scorers (paired).
     assert [c[2] for c in CALLS] == [0, 1] and CALLS[0][1] == CALLS[1][1]
     with open(tmp_path / "report" / "results.csv") as handle:
@@ -142,9 +149,10 @@ def test_observation_cache_replays_the_same_trials(tmp_path):
     CALLS.clear()
     # First the baseline alone fills the cache, then both scorers reuse it without observing again.
     assert run_evaluate(parser.parse_args(common + ["--scorer", "baseline", "--out", str(tmp_path / "a")]),
-                        fake_observe) == 0
+                        fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 1 and len(list((tmp_path / "cache").glob("*.pkl"))) == 1
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 1
 
     def rows(folder):
@@ -160,14 +168,14 @@ def test_observation_cache_replays_the_same_trials(tmp_path):
 
 def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
     """`kinematics_fn` (the CLI passes systems.station.station_kinematics) decides S7's IK."""
-    from vhgrasp.robot import ArmKinematics, ObstacleBox
+    from vhgrasp.robot import ObstacleBox
 
     built = []
 
     def walled_in(station_config):
         built.append(station_config.object_name)
         # A box over the sphere's place: no hand pose near the object keeps clear of it.
-        return ArmKinematics(obstacles=(ObstacleBox((0.5, 0.5, 0.6), (0.66, -0.20, 0.2)),))
+        return station_kinematics(StationConfig(), extra_obstacles=(ObstacleBox((0.5, 0.5, 0.6), (0.66, -0.20, 0.2)),))
 
     parser = argparse.ArgumentParser()
     add_evaluate_arguments(parser)
@@ -178,7 +186,8 @@ def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
         with open(tmp_path / folder / "trials.csv") as handle:
             return list(csv.DictReader(handle))
 
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "free")]), fake_observe) == 0
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "free")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     assert any(t["selected_planner"] for t in trials("free"))
     assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "walled")]), fake_observe,
                         kinematics_fn=walled_in) == 0
@@ -191,7 +200,8 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     add_evaluate_arguments(parser)
     base = ["--names", "sphere", "--out", str(tmp_path / "r"), "--no-progress"]
     with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
-        run_evaluate(parser.parse_args(base + ["--checkpoint", str(tmp_path / "none.pt")]), fake_observe)
+        run_evaluate(parser.parse_args(base + ["--checkpoint", str(tmp_path / "none.pt")]),
+                     fake_observe, kinematics_fn=station_arm)
     from vhgrasp.evaluate import DnnScorer
 
     other = tiny_checkpoint(tmp_path / "other.pt")
@@ -199,7 +209,7 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
         DnnScorer(other, expected_feature_config=FeatureConfig())
     with pytest.raises(EvaluationError, match="unknown object"):
         run_evaluate(parser.parse_args(["--names", "no-such-object", "--out", str(tmp_path / "r"),
-                                        "--checkpoint", str(other)]), fake_observe)
+                                        "--checkpoint", str(other)]), fake_observe, kinematics_fn=station_arm)
 
 
 def baseline_run_with_cache(tmp_path) -> list[str]:
@@ -215,12 +225,14 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
     add_evaluate_arguments(parser)
     common = baseline_run_with_cache(tmp_path)
     CALLS.clear()
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]), fake_observe) == 0
+    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     entry = next((tmp_path / "cache").glob("*.pkl"))
     marker = tmp_path / "the planted file ran"
     entry.write_bytes(pickle.dumps({"evil": RunsCodeWhenLoaded(marker)}))
     with pytest.warns(UserWarning, match="not signed"):
-        assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+        assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]),
+                            fake_observe, kinematics_fn=station_arm) == 0
     assert not marker.exists()
     assert len(CALLS) == 2  # observed again, and the entry written again, signed
     assert read_signed(entry)["kept"]
@@ -237,13 +249,15 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
     monkeypatch.setattr(planners, "plan_grasps", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
     CALLS.clear()
     for out in ("a", "b"):  # the second run replays the cache: no observation, no planning
-        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]), fake_observe) == 0
+        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]),
+                            fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 1 and len(plans) == 1
     # Other planning settings (a hand, planner or label change): the cached simulation is
     # reused and the hypotheses are planned again, once.
     monkeypatch.setattr(evaluate, "planning_key", lambda: "other hand")
     for out in ("c", "d"):
-        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]), fake_observe) == 0
+        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]),
+                            fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 1 and len(plans) == 2
     assert read_signed(next((tmp_path / "cache").glob("*.pkl")))["planning_key"] == "other hand"
 
@@ -257,7 +271,8 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
     add_evaluate_arguments(parser)
     args = baseline_run_with_cache(tmp_path)
     CALLS.clear()
-    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "a")]), fake_observe) == 0
+    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "a")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 1
 
     @dataclasses.dataclass
@@ -265,7 +280,8 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
         aim_at_observed_surface: bool = False
 
     monkeypatch.setattr(exploration, "ExplorationParams", OtherTouches)
-    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "b")]), fake_observe) == 0
+    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "b")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     assert len(CALLS) == 2 and len(list((tmp_path / "cache").glob("*.pkl"))) == 2
 
 
@@ -278,7 +294,8 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
     common = ["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "2", "--checkpoint", str(checkpoint),
               "--reachability", "none", "--no-progress", "--perturbations", "40", "--cache", str(tmp_path / "cache")]
     assert run_evaluate(parser.parse_args(common + ["--scorer", "dnn,baseline,oracle", "--out",
-                                                    str(tmp_path / "report")]), fake_observe) == 0
+                                                    str(tmp_path / "report")]),
+                        fake_observe, kinematics_fn=station_arm) == 0
     with open(tmp_path / "report" / "trials.csv") as handle:
         trials = list(csv.DictReader(handle))
     by_trial = {}
@@ -296,7 +313,7 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
     assert sorted(float(rows["oracle"]["selected_score"]) for rows in by_trial.values()) == pytest.approx(best)
     # The cached labels are reused (same perturbation count): the same selection again.
     assert run_evaluate(parser.parse_args(common + ["--scorer", "oracle", "--out", str(tmp_path / "again")]),
-                        fake_observe) == 0
+                        fake_observe, kinematics_fn=station_arm) == 0
     with open(tmp_path / "again" / "trials.csv") as handle:
         again = {r["trial"]: r for r in csv.DictReader(handle)}
     assert all(again[t]["selected_score"] == by_trial[t]["oracle"]["selected_score"] for t in by_trial)
@@ -318,7 +335,7 @@ def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_
                               str(checkpoint), "--reachability", "none", "--no-progress", "--check-top", "8",
                               "--scorer", "dnn,dnn+check", "--out", str(tmp_path / "report"),
                               "--cache", str(tmp_path / "cache")])
-    assert run_evaluate(args, fake_observe) == 0
+    assert run_evaluate(args, fake_observe, kinematics_fn=station_arm) == 0
     with open(tmp_path / "report" / "trials.csv") as handle:
         trials = list(csv.DictReader(handle))
     assert {t["scorer"] for t in trials} == {"dnn", "dnn+check"}
@@ -364,7 +381,8 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
     for workers in (1, 2):
         partial, logged = [], []
         result = evaluate_objects(["sphere"], seen_with_one_touch, config, dnn=dnn, progress=False,
-                                  log=logged.append, on_observation=partial.append, workers=workers,
+                                  kinematics_fn=station_arm, log=logged.append, on_observation=partial.append,
+                                  workers=workers,
                                   cache_dir=tmp_path / "cache" if workers == 2 else None)
         runs[workers] = dict(
             # repr: NaN equals NaN, and a float only its exact self.
@@ -401,9 +419,11 @@ def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
     CALLS.clear()
     with pytest.raises(EvaluationError, match="workers"):
-        evaluate_objects(["sphere"], fake_observe, EvaluationConfig(scorers=("baseline",)), workers=0)
+        evaluate_objects(["sphere"], fake_observe, EvaluationConfig(scorers=("baseline",)), workers=0,
+                         kinematics_fn=station_arm)
     # A function workers cannot import (a lambda) is refused before any observation too.
     with pytest.raises(EvaluationError, match="module-level"):
         evaluate_objects(["sphere"], fake_observe, EvaluationConfig(scorers=("baseline",), trials=2), workers=2,
-                         station_config_fn=lambda **kwargs: FakeStation(**kwargs), progress=False)
+                         station_config_fn=lambda **kwargs: FakeStation(**kwargs), progress=False,
+                         kinematics_fn=station_arm)
     assert CALLS == []

@@ -21,7 +21,7 @@ from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import GraspHypothesis, OpenHandGeometry, PlannerInputError, plan_surface_grasps, stack_poses
 from vhgrasp.planners.common import frames_from_approach_and_axis
 from vhgrasp.quality import InvalidPoseError
-from vhgrasp.robot import ArmKinematics
+from vhgrasp.robot import ArmKinematics, RobotPlacement
 
 OBJECT_XY = (0.66, -0.20)  # where the station puts the object (StationConfig.object_xy)
 
@@ -47,6 +47,13 @@ def can_hypotheses(hand_geometry):
 
 
 NO_REACH = FilterConfig(reachability="none")
+
+
+@pytest.fixture(scope="module")
+def free_arm() -> ArmKinematics:
+    """The arm alone, no table: the map's agreement with IK is a property of the map, and the
+    unconstrained IK keeps these tests short (the station's arm: tests/test_planning_system.py)."""
+    return ArmKinematics(RobotPlacement(), obstacles=())
 
 
 def test_planted_hypotheses_below_the_table_are_removed(hand_geometry):
@@ -98,17 +105,27 @@ def test_from_above_keeps_the_cone_around_down():
     assert len(kept) == 4 and report.removed_direction == 0
 
 
-def test_all_filtered_gives_an_empty_result_and_the_counts():
+def test_all_filtered_gives_an_empty_result_and_the_counts(free_arm):
     x, y = OBJECT_XY
     hypotheses = [GraspHypothesis(_pose([1, 0, 0], [0, 0, 1], [x, y, 0.3])),  # horizontal
                   GraspHypothesis(_top_down([x, y, -0.05])),                    # in the table
                   GraspHypothesis(_top_down([3.0, 3.0, 0.3]))]                  # 3 m away
-    kept, report = filter_hypotheses(hypotheses, FilterConfig(reachability="ik"))
+    kept, report = filter_hypotheses(hypotheses, FilterConfig(reachability="ik"), reachability=free_arm)
     assert kept == []
     assert (report.removed_direction, report.removed_table, report.removed_unreachable) == (1, 1, 1)
     assert report.total == 3 and report.kept == 0
     assert "0/3 kept" in str(report)
-    assert filter_hypotheses([], FilterConfig())[1] == FilterReport()
+    assert filter_hypotheses([], FilterConfig(), reachability=free_arm)[1] == FilterReport()
+
+
+def test_reachability_by_ik_or_map_needs_the_arm():
+    """No obstacle-free arm is built behind the caller's back: the modes that ask IK need one."""
+    x, y = OBJECT_XY
+    for mode in ("ik", "map"):
+        with pytest.raises(ValueError, match="needs the arm"):
+            filter_hypotheses([GraspHypothesis(_top_down([x, y, 0.25]))], FilterConfig(reachability=mode))
+    with pytest.raises(TypeError, match="ArmKinematics"):
+        ReachabilityMap(RobotPlacement(), persistent=False)
 
 
 def test_bad_input_is_refused():
@@ -127,8 +144,8 @@ def test_bad_input_is_refused():
 # --------------------------------------------------------------------------
 
 
-def test_cells_round_trip_through_their_centre_poses(tmp_path):
-    reach = ReachabilityMap(cache_path=tmp_path / "map.npz", persistent=False)
+def test_cells_round_trip_through_their_centre_poses(tmp_path, free_arm):
+    reach = ReachabilityMap(free_arm, cache_path=tmp_path / "map.npz", persistent=False)
     rng = np.random.default_rng(0)
     cells = rng.integers(0, np.prod(reach.grid.shape) * reach.grid.num_directions * reach.grid.num_rolls, 50)
     centres = np.stack([reach.cell_pose(c) for c in cells])
@@ -150,9 +167,9 @@ def _random_grasp_poses(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.stack(poses)
 
 
-def test_reachability_map_agrees_with_direct_ik(tmp_path):
-    kinematics = ArmKinematics()
-    reach = ReachabilityMap(cache_path=tmp_path / "map.npz", kinematics=kinematics)
+def test_reachability_map_agrees_with_direct_ik(tmp_path, free_arm):
+    kinematics = free_arm
+    reach = ReachabilityMap(kinematics, cache_path=tmp_path / "map.npz")
     poses = _random_grasp_poses(60, np.random.default_rng(7))
     from_map = reach.reachable(poses)
     direct = np.array([ik_reachable(kinematics, X) for X in poses])
@@ -161,24 +178,27 @@ def test_reachability_map_agrees_with_direct_ik(tmp_path):
     assert 0 < direct.sum() < len(direct)  # the sample has both kinds: agreement is informative
     # The cells were saved atomically: a fresh map reads them and computes no cell again (IK
     # only for query poses in boundary cells).
-    again = ReachabilityMap(cache_path=tmp_path / "map.npz", kinematics=kinematics)
+    again = ReachabilityMap(kinematics, cache_path=tmp_path / "map.npz")
     assert again.known_cells == reach.known_cells > 0
     np.testing.assert_array_equal(again.reachable(poses), from_map)
     assert again.ik_calls == again.boundary_queries < len(poses) / 2
     assert not list(tmp_path.glob("*.tmp*"))
 
 
-def test_reachability_map_key_depends_on_the_placement(tmp_path):
-    from vhgrasp.robot import RobotPlacement
+def test_reachability_map_key_depends_on_the_placement_and_the_obstacles(tmp_path, free_arm):
+    from systems.station import StationConfig, station_kinematics
 
-    a = ReachabilityMap(persistent=False)
-    b = ReachabilityMap(RobotPlacement(base_xyz=(0.1, 0.0, -0.8)), persistent=False)
-    c = ReachabilityMap(grid=ReachabilityGrid(position_step=0.05), persistent=False)
-    assert len({a.key(), b.key(), c.key()}) == 3
+    a = ReachabilityMap(free_arm, persistent=False)
+    b = ReachabilityMap(ArmKinematics(RobotPlacement(base_xyz=(0.1, 0.0, -0.8)), obstacles=()), persistent=False)
+    c = ReachabilityMap(free_arm, grid=ReachabilityGrid(position_step=0.05), persistent=False)
+    # The same placement with the table: other IK answers, so another cache file.
+    d = ReachabilityMap(station_kinematics(StationConfig()), persistent=False)
+    assert d.placement == a.placement
+    assert len({a.key(), b.key(), c.key(), d.key()}) == 4
 
 
-def test_filter_with_the_map_removes_unreachable_grasps(tmp_path, can_hypotheses, hand_geometry):
-    reach = ReachabilityMap(cache_path=tmp_path / "map.npz")
+def test_filter_with_the_map_removes_unreachable_grasps(tmp_path, can_hypotheses, hand_geometry, free_arm):
+    reach = ReachabilityMap(free_arm, cache_path=tmp_path / "map.npz")
     kept, report = filter_hypotheses(can_hypotheses, FilterConfig(reachability="map"), hand_geometry, reach)
     assert report.kept == len(kept) > 0
     assert report.removed_unreachable > 0  # some rolls of top grasps put the wrist out of range

@@ -11,11 +11,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from systems.planning import PlanningConfig, PlanningSystem, plan_scored_grasps
-from systems.station import StationConfig, station_obstacles
+from systems.station import StationConfig, TableConfig, station_kinematics, station_obstacles
 from vhgrasp.baseline import baseline_scores
 from vhgrasp.filtering import FilterConfig, FilterReport, filter_hypotheses
 from vhgrasp.planners import SurfacePlannerConfig, plan_grasps, stack_poses
-from vhgrasp.robot import ArmKinematics
 
 # Fewer surface samples than the default keep the IK of the filter short (~30 hypotheses).
 CONFIG = PlanningConfig(surface=SurfacePlannerConfig(num_points=32, num_rolls=4))
@@ -30,8 +29,7 @@ def gpis():
 
 @pytest.fixture(scope="module")
 def kinematics():
-    station = StationConfig()
-    return ArmKinematics(station.robot, obstacles=station_obstacles(station))
+    return station_kinematics(StationConfig())
 
 
 def _evaluate(gpis, system: PlanningSystem):
@@ -48,7 +46,7 @@ def _evaluate(gpis, system: PlanningSystem):
 
 
 def test_system_output_equals_the_functions_called_directly(gpis, kinematics):
-    hypotheses, report = _evaluate(gpis, PlanningSystem(CONFIG, reachability=kinematics))
+    hypotheses, report = _evaluate(gpis, PlanningSystem(CONFIG, kinematics=kinematics))
     # By hand: the mesh, both planners, S5 with IK, the baseline on the same mesh.
     mesh = gpis.surface_mesh(CONFIG.mesh_resolution)
     planned = plan_grasps(mesh, CONFIG.surface, CONFIG.skeleton, seed=CONFIG.seed)
@@ -65,9 +63,9 @@ def test_system_output_equals_the_functions_called_directly(gpis, kinematics):
     assert report.removed_direction > 0
 
 
-def test_all_filtered_gives_an_empty_list_and_the_report(gpis):
+def test_all_filtered_gives_an_empty_list_and_the_report(gpis, kinematics):
     above_everything = dataclasses.replace(CONFIG, filter=FilterConfig(table_z=1.0, reachability="none"))
-    hypotheses, report = _evaluate(gpis, PlanningSystem(above_everything))
+    hypotheses, report = _evaluate(gpis, PlanningSystem(above_everything, kinematics=kinematics))
     assert hypotheses == []
     assert isinstance(report, FilterReport) and report.kept == 0 and report.total > 0
     assert report.removed_direction + report.removed_table == report.total and report.removed_table > 0
@@ -78,3 +76,49 @@ def test_plan_scored_grasps_refuses_what_is_not_a_gpis():
         plan_scored_grasps(np.zeros((10, 3)))
     with pytest.raises(ValueError, match="mesh_resolution"):
         PlanningConfig(mesh_resolution=2)
+
+
+def test_the_map_mode_answers_from_a_map_on_the_systems_own_arm(kinematics):
+    by_map = dataclasses.replace(CONFIG, filter=FilterConfig(reachability="map"))
+    planning = PlanningSystem(by_map, kinematics=kinematics)
+    assert planning.reachability().kinematics is kinematics
+    assert PlanningSystem(CONFIG, kinematics=kinematics).reachability() is kinematics
+    with pytest.raises(TypeError, match="kinematics"):
+        PlanningSystem(CONFIG)
+
+
+def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tmp_path, monkeypatch):
+    """One robot: the controller's kinematics, the planning system's reachability (S5 and S7's
+    lazy IK), the sequencer's and the evaluation's IK are the station's arm, with its table.
+    The table is moved off its default, so that an arm built from a default StationConfig()
+    (a second table) fails here as an arm built without one does."""
+    from systems.pipeline import PipelineConfig, build_pipeline
+    from vhgrasp import evaluate
+    from vhgrasp.cli import main
+
+    station = dataclasses.replace(StationConfig(), table=TableConfig(centre_xy=(0.80, -0.10)))
+    table = station_obstacles(station)
+    assert table != station_obstacles(StationConfig())
+    pipeline = build_pipeline(PipelineConfig(station=station, touches=1, scorer="baseline"))
+    planning = pipeline.diagram.GetSubsystemByName("planning")
+    arms = {"controller": pipeline.controller.kinematics, "planning": planning.kinematics,
+            "planning reachability": planning.reachability(), "sequencer": pipeline.sequencer.kinematics}
+    for name, arm in arms.items():
+        assert arm.obstacles == table, f"the {name}'s arm does not see the station's table"
+        assert arm.placement == station.robot, name
+    assert len({id(arm) for arm in arms.values()}) == 1  # one arm, built once
+
+    # `vhgrasp evaluate` (fc mode) hands the evaluation the station's kinematics.
+    wired = {}
+
+    def record(args, observe_fn, station_config_fn=None, *, kinematics_fn):
+        wired.update(kinematics_fn=kinematics_fn, station_config_fn=station_config_fn)
+        return 0
+
+    monkeypatch.setattr(evaluate, "run_evaluate", record)
+    assert main(["evaluate", "--mode", "fc", "--out", str(tmp_path / "report"), "--no-progress"]) == 0
+    assert wired["station_config_fn"] is StationConfig
+    assert wired["kinematics_fn"](station).obstacles == table
+    with pytest.raises(TypeError, match="kinematics_fn"):
+        evaluate.evaluate_objects(["sphere"], lambda config, touches, seed=0: None, evaluate.EvaluationConfig(),
+                                  station_config_fn=StationConfig, progress=False)

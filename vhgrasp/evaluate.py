@@ -392,7 +392,7 @@ class _RunSettings:
     gpis_config: dict | None
     checkpoint: str | None  # the DNN's checkpoint (None: no network scorer)
     device: str | None
-    kinematics_fn: Callable | None
+    kinematics_fn: Callable
     cache_dir: Path | None
 
 
@@ -429,17 +429,12 @@ class _Kinematics:
     """S7's IK, built at its first question and kept for the run (or, in a worker, for the
     worker's observations): the station is the same for all observations."""
 
-    def __init__(self, kinematics_fn: Callable | None):
+    def __init__(self, kinematics_fn: Callable):
         self.kinematics_fn, self.kinematics = kinematics_fn, None
 
     def __call__(self, station_config):
         if self.kinematics is None:
-            if self.kinematics_fn is not None:
-                self.kinematics = self.kinematics_fn(station_config)
-            else:
-                from vhgrasp.robot import ArmKinematics
-
-                self.kinematics = ArmKinematics()
+            self.kinematics = self.kinematics_fn(station_config)
         return self.kinematics
 
 
@@ -521,7 +516,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                      station_config_fn: Callable | None = None, progress: bool = True,
                      log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
                      on_observation: Callable[[list], None] | None = None,
-                     kinematics_fn: Callable | None = None, workers: int = 1) -> EvaluationResult:
+                     *, kinematics_fn: Callable, workers: int = 1) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
@@ -550,8 +545,9 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         on_observation: called with the trial rows so far after every observation
             (e.g. to write a partial report), in the one-worker order.
         kinematics_fn: ``fn(station_config)`` -> the `ArmKinematics` of S7's reachability
-            check, e.g. ``systems.station.station_kinematics`` (the arm kept clear of the
-            table, as the controller plans it); default: the arm alone, no obstacles.
+            check: ``systems.station.station_kinematics`` (the arm kept clear of the table,
+            as the controller plans it). Required: an arm without its table reaches grasps
+            the robot cannot execute.
             Built once, at the first IK question (the station is the same for all), once
             per worker process with workers.
         workers: the observations (object x trial x touch count) in this many "spawn"
@@ -564,6 +560,9 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise EvaluationError(f"workers must be a whole number >= 1, got {workers!r}")
+    if not callable(kinematics_fn):
+        raise EvaluationError("kinematics_fn must build the station's arm from its config "
+                              f"(systems.station.station_kinematics), got {kinematics_fn!r}")
     cache_dir = Path(cache_dir) if cache_dir is not None else None
     if uses_network(config.scorers) and dnn is None:
         raise EvaluationError("the dnn scorers need a checkpoint (DnnScorer); pass dnn= or drop them from scorers")
@@ -1000,7 +999,7 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
 
 
 def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None,
-                 kinematics_fn: Callable | None = None) -> int:
+                 *, kinematics_fn: Callable) -> int:
     """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` and `kinematics_fn`
     `systems.station.station_kinematics` (wired by the CLI)."""
     workers = parse_workers(getattr(args, "workers", 1))

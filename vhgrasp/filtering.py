@@ -38,7 +38,7 @@ from vhgrasp.geometry import fibonacci_sphere
 from vhgrasp.paths import cache_dir
 from vhgrasp.planners.common import GraspHypothesis, OpenHandGeometry, PlannerInputError, stack_poses
 from vhgrasp.quality import as_rigid_transform
-from vhgrasp.robot import ArmKinematics, RobotPlacement
+from vhgrasp.robot import ArmKinematics
 
 __all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses",
            "approach_angles_from_down", "table_clearances", "ik_reachability"]
@@ -165,27 +165,28 @@ class ReachabilityMap:
     map (4 cm, 64 directions, 8 rolls) agreed with direct IK on only 85-90 % of random
     top grasps; interior cells are answered by the map alone. Cells are computed lazily
     on first query and saved atomically to `<cache_dir>/reachability/<key>.npz`, the key
-    hashing the placement, the grid, the sampling and the robot URDFs, so later
+    hashing the placement, the obstacles, the grid, the sampling and the robot URDFs, so later
     processes reuse them (a test checks the map against direct IK on random poses).
 
     Args:
-        placement: where the robot stands.
+        kinematics: the arm whose IK the cells record: where the robot stands and what it keeps
+            clear of (the station's, `systems.station.station_kinematics`); both are in the key.
         grid: the cells.
         cache_path: the .npz file (default under `paths.cache_dir()`); None with
             `persistent=False` keeps the map in memory only.
         persistent: read and write the disk cache.
-        kinematics: an `ArmKinematics` to reuse (default: built for `placement` on first IK).
         samples_per_cell: IK test poses per cell (>= 1; 1 = centre only, no boundary class).
         ik_restarts: random IK restarts after the home seed (`ik_reachable`).
     """
 
-    def __init__(self, placement: RobotPlacement | None = None, grid: ReachabilityGrid = ReachabilityGrid(),
-                 cache_path: Path | str | None = None, persistent: bool = True,
-                 kinematics: ArmKinematics | None = None, samples_per_cell: int = 4,
+    def __init__(self, kinematics: ArmKinematics, grid: ReachabilityGrid = ReachabilityGrid(),
+                 cache_path: Path | str | None = None, persistent: bool = True, samples_per_cell: int = 4,
                  ik_restarts: int = IK_RESTARTS):
-        self.placement = placement or RobotPlacement()
+        if not isinstance(kinematics, ArmKinematics):
+            raise TypeError(f"ReachabilityMap needs the arm's ArmKinematics, got {type(kinematics).__name__}")
+        self.kinematics = kinematics
+        self.placement = kinematics.placement
         self.grid = grid
-        self._kinematics = kinematics
         self.directions = fibonacci_sphere(grid.num_directions)
         self._y_reference = _reference_y(self.directions)
         self.samples_per_cell = int(samples_per_cell)
@@ -203,7 +204,11 @@ class ReachabilityMap:
     # -- identity and storage ------------------------------------------------------
 
     def key(self) -> str:
+        # The obstacles and the clearance decide IK answers as much as the placement does: a
+        # map computed without the table must not answer for an arm that keeps clear of it.
         description = json.dumps({"placement": asdict(self.placement), "grid": asdict(self.grid),
+                                  "obstacles": [asdict(box) for box in self.kinematics.obstacles],
+                                  "clearance": self.kinematics.clearance,
                                   "urdf": hashlib.sha256(armar6.robot_urdf().encode()).hexdigest(),
                                   "hand": hashlib.sha256(armar6.hand_urdf().encode()).hexdigest(),
                                   "samples_per_cell": self.samples_per_cell, "ik_restarts": self.ik_restarts,
@@ -233,12 +238,6 @@ class ReachabilityMap:
         return len(self._values)
 
     # -- cells -----------------------------------------------------------------------
-
-    @property
-    def kinematics(self) -> ArmKinematics:
-        if self._kinematics is None:
-            self._kinematics = ArmKinematics(self.placement)
-        return self._kinematics
 
     def cells(self, X_WG: np.ndarray) -> np.ndarray:
         """Cell index of each pose (N,), -1 where the position is outside the grid."""
@@ -401,12 +400,18 @@ def filter_hypotheses(
         config: the rules.
         hand_geometry: the open hand's surface in G (default `OpenHandGeometry.from_model()`,
             the kinematic hand's collision surface).
-        reachability: a `ReachabilityMap` (mode "map") or `ArmKinematics` (mode "ik");
-            default: one built for the default `RobotPlacement`.
+        reachability: the arm's `ArmKinematics` (the station's, `systems.station.station_kinematics`)
+            or a `ReachabilityMap` on it; required in modes "map" (a map built on the
+            kinematics when given those) and "ik", unused in "lazy" and "none".
     Raises:
         InvalidPoseError: a hypothesis' pose is not a rigid transform.
         PlannerInputError: an entry is not a GraspHypothesis.
+        ValueError: mode "map" or "ik" without `reachability`.
     """
+    if config.reachability in ("map", "ik") and not isinstance(reachability, (ReachabilityMap, ArmKinematics)):
+        raise ValueError(f'FilterConfig(reachability="{config.reachability}") needs the arm: pass reachability= '
+                         "an ArmKinematics (systems.station.station_kinematics) or a ReachabilityMap, "
+                         f"got {type(reachability).__name__}")
     hypotheses = list(hypotheses)
     for index, hypothesis in enumerate(hypotheses):
         if not isinstance(hypothesis, GraspHypothesis):
@@ -431,12 +436,10 @@ def filter_hypotheses(
     if config.reachability in ("map", "ik") and np.any(keep):
         index = np.flatnonzero(keep)
         if config.reachability == "map":
-            reach_map = reachability if isinstance(reachability, ReachabilityMap) else ReachabilityMap(
-                kinematics=reachability if isinstance(reachability, ArmKinematics) else None)
+            reach_map = reachability if isinstance(reachability, ReachabilityMap) else ReachabilityMap(reachability)
             ok = reach_map.reachable(X[index])
         else:
-            kinematics = reachability if isinstance(reachability, ArmKinematics) else (
-                reachability.kinematics if isinstance(reachability, ReachabilityMap) else ArmKinematics())
+            kinematics = reachability.kinematics if isinstance(reachability, ReachabilityMap) else reachability
             reachable = ik_reachability(kinematics)
             ok = np.array([reachable(X[i]) for i in index], bool)
         report.removed_unreachable = int((~ok).sum())
