@@ -18,7 +18,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from systems.replay import ReplayRecorder, make_meshcat
-from systems.station import Station, StationConfig, build_station
+from systems.station import Station, StationConfig, build_station, station_kinematics
 from vhgrasp.robot import ArmKinematics
 
 
@@ -37,7 +37,10 @@ class WorldScript:
         descend: down to the grasp pose.
         close: both motors closed.
         lift, hold: up by `lift_height`, then held still.
-        grasp_height_fraction: grasp centre height as a share of the object's height.
+        grasp_height_fraction: grasp centre height as a share of the object's height. Near
+            the top: the station's arm keeps the open hand, whose thumb hangs 7.5 cm below
+            the grasp centre, `clearance` away from the table (the can's 10 cm: 0.8 puts it
+            in the table, 0.9 leaves 1.7 cm).
         grasp_yaw: rotation of the hand about the vertical (rad).
     """
 
@@ -51,7 +54,7 @@ class WorldScript:
     hold: float = 1.0
     pregrasp_height: float = 0.12
     lift_height: float = 0.15
-    grasp_height_fraction: float = 0.6
+    grasp_height_fraction: float = 0.9
     grasp_yaw: float = 0.0
     command_period: float = 0.02
 
@@ -126,7 +129,7 @@ def run_world(config: StationConfig | None = None, script: WorldScript | None = 
     station = build_station(config, meshcat=meshcat, object_library=object_library)
     if station.object_body is None:
         raise ValueError("the world script needs an object on the table (object_name is None)")
-    kinematics = ArmKinematics(config.robot)
+    kinematics = station_kinematics(config)
     q_home = np.asarray(config.robot.arm_home, float)
     X_WG = top_down_grasp(station, script.grasp_height_fraction, script.grasp_yaw)
     q = plan_scripted_grasp(kinematics, X_WG, script, q_home)

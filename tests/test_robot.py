@@ -5,7 +5,8 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 import vhgrasp.robot as robot
-from systems.station import StationConfig, station_obstacles
+import systems.station
+from systems.station import StationConfig
 from vhgrasp.robot import ArmKinematics, ObstacleBox
 
 # G's z (the approach) straight down, the fingers along world x.
@@ -14,8 +15,13 @@ DOWN = RotationMatrix(np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1
 
 @pytest.fixture(scope="module")
 def station_kinematics() -> ArmKinematics:
-    config = StationConfig()
-    return ArmKinematics(config.robot, station_obstacles(config))
+    return systems.station.station_kinematics(StationConfig())
+
+
+def test_the_arm_is_built_with_its_obstacles_named():
+    """No obstacle-free default: an arm without a table is asked for, never fallen into."""
+    with pytest.raises(TypeError, match="obstacles"):
+        ArmKinematics(StationConfig().robot)
 
 
 @pytest.fixture
@@ -48,7 +54,7 @@ def test_a_grasp_that_puts_the_hand_into_the_table_is_refused_without_a_constrai
     table puts it into the table whatever the arm does (the pose is reachable without the
     table), so no solve with the clearance constraint is tried."""
     X_WG = RigidTransform(DOWN, [0.55, -0.20, 0.05])
-    assert ArmKinematics(StationConfig().robot).solve(X_WG, restarts=2).success
+    assert ArmKinematics(StationConfig().robot, obstacles=()).solve(X_WG, restarts=2).success
     solve_calls.clear()
     result = station_kinematics.solve(X_WG, restarts=2)
     assert not result.success
@@ -62,9 +68,10 @@ def test_an_arm_that_comes_too_close_is_solved_again_with_the_constraint(solve_c
     pose is still reached."""
     config = StationConfig()
     X_WG = RigidTransform(DOWN, [0.66, -0.20, 0.15])
-    free = ArmKinematics(config.robot).solve(X_WG, restarts=2)
+    free_arm = ArmKinematics(config.robot, obstacles=())
+    free = free_arm.solve(X_WG, restarts=2)
     assert free.success
-    elbow = ArmKinematics(config.robot).frame_pose(free.q_arm, "t56").translation()
+    elbow = free_arm.frame_pose(free.q_arm, "t56").translation()
     kinematics = ArmKinematics(config.robot, (ObstacleBox((0.05, 0.05, 0.05), tuple(elbow + [0, 0, 0.10])),))
     assert kinematics.arm_clearance_at(free.q_arm) < kinematics.clearance  # the obstacle is in the way
     solve_calls.clear()
@@ -76,7 +83,7 @@ def test_an_arm_that_comes_too_close_is_solved_again_with_the_constraint(solve_c
 
 
 def test_restart_seeds_do_not_repeat_home():
-    kinematics = ArmKinematics(StationConfig().robot)
+    kinematics = ArmKinematics(StationConfig().robot, obstacles=())
     home = np.asarray(kinematics.placement.arm_home, float)
     seeds = kinematics.seeds(None, restarts=2)
     assert len(seeds) == 3 and np.allclose(seeds[0], home)

@@ -38,7 +38,8 @@ def test_replay_holds_the_animation(world):
 
 
 def test_unreachable_object_is_reported():
-    far = dataclasses.replace(StationConfig(), object_xy=(1.15, 0.4))
+    # The table's far corner: even the scripted grasp near the can's top is out of reach there.
+    far = dataclasses.replace(StationConfig(), object_xy=(1.21, 0.4))
     with pytest.raises(UnreachableError, match="out of the arm's reach"):
         run_world(far)
 

@@ -7,7 +7,7 @@ they agree on where the robot stands and how its head looks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -125,13 +125,18 @@ class ArmKinematics:
     variables of the IK are the eight arm joints. With obstacles, `solve` keeps
     the arm and hand `clearance` away from them and `path_is_clear` checks a
     joint-space move.
+
+    Both are required: an arm without its table plans grasps through it. The product
+    builds its kinematics from the station's configuration only
+    (`systems.station.station_kinematics`); code under vhgrasp/ takes them as an argument.
     """
 
-    placement: RobotPlacement = field(default_factory=RobotPlacement)
-    obstacles: tuple[ObstacleBox, ...] = ()
+    placement: RobotPlacement
+    obstacles: tuple[ObstacleBox, ...]
     clearance: float = 0.01
 
     def __post_init__(self):
+        self.obstacles = tuple(self.obstacles)
         builder = DiagramBuilder()
         self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
         self.instances = add_armar6(self.plant, self.placement)
