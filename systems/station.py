@@ -46,9 +46,11 @@ from pydrake.systems.primitives import Demultiplexer, MatrixGain
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, PixelType, RgbdSensor
 from scipy.optimize import minimize
 
+from systems.depth_noise import DepthNoiseSystem
 from systems.hand_driver import HandDriver, HandDriverParams
 from vhgrasp import armar6
 from vhgrasp.config import ConfigError, load_yaml_overrides, positive
+from vhgrasp.depth_noise import DepthNoiseConfig
 from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
 from vhgrasp.robot import ArmKinematics, ObstacleBox, RobotPlacement, add_armar6
 
@@ -94,6 +96,8 @@ class HeadCameraConfig:
         depth_range: valid depth (m); outside it the depth image holds no return.
         look_at: world point the head turns to centre (neck yaw and pitch are solved
             for it within their limits); None keeps RobotPlacement's neck angles.
+        depth_noise: the structured-light sensor's depth noise (`vhgrasp.depth_noise`; on by
+            default; `enabled: false` gives the perfect rendering).
     """
 
     width: int = 640
@@ -101,6 +105,7 @@ class HeadCameraConfig:
     horizontal_fov_deg: float = 58.0
     depth_range: tuple[float, float] = (0.35, 3.5)
     look_at: tuple[float, float, float] | None = (0.66, -0.20, 0.03)
+    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -494,12 +499,17 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
         sensor.default_depth_render_camera().core().intrinsics(), PixelType.kDepth32F, 1.0, BaseField.kXYZs))
     self_filter = builder.AddNamedSystem("robot_self_filter", RobotSelfFilter(
         robot_bodies, cam.width, cam.height))
-    builder.Connect(sensor.depth_image_32F_output_port(), self_filter.GetInputPort("depth_image"))
+    intrinsics = sensor.default_depth_render_camera().core().intrinsics()
+    noise = builder.AddSystem(DepthNoiseSystem(
+        cam.depth_noise, (intrinsics.focal_x(), intrinsics.focal_y(), intrinsics.center_x(), intrinsics.center_y()),
+        cam.width, cam.height, scene_seed=config.object_seed or 0))
+    builder.Connect(sensor.depth_image_32F_output_port(), noise.GetInputPort("depth_image"))
+    builder.Connect(noise.GetOutputPort("depth_image"), self_filter.GetInputPort("depth_image"))
     builder.Connect(sensor.label_image_output_port(), self_filter.GetInputPort("label_image"))
     builder.Connect(self_filter.GetOutputPort("depth_image"), to_cloud.depth_image_input_port())
     builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
     builder.ExportOutput(sensor.color_image_output_port(), "camera.rgb_image")
-    builder.ExportOutput(sensor.depth_image_32F_output_port(), "camera.depth_image")
+    builder.ExportOutput(noise.GetOutputPort("depth_image"), "camera.depth_image")  # what the sensor reads
     builder.ExportOutput(sensor.label_image_output_port(), "camera.label_image")
     builder.ExportOutput(sensor.body_pose_in_world_output_port(), "camera.pose")
     builder.ExportOutput(to_cloud.point_cloud_output_port(), "camera.point_cloud")

@@ -262,7 +262,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     sequencer = types.SimpleNamespace(config=config, _gpis_in=types.SimpleNamespace(Eval=lambda context: None),
                                       _touch_is_feasible=lambda touch: True, _enter=lambda *args, **kwargs: None)
     state = types.SimpleNamespace(surface=types.SimpleNamespace(camera_position=np.zeros(3)),
-                                  report=types.SimpleNamespace(touches=None))
+                                  report=pipeline.PipelineReport())
     pipeline.PipelineSequencer._plan_touches(sequencer, state, None, 0.0)
     assert [(p.seed, p.n_candidates) for p in seen] == [(11, 77)]
 

@@ -78,7 +78,33 @@ def test_camera_sees_the_object_on_its_surface(settled):
     sx, sy, _ = station.config.table.size
     top = cloud[(np.abs(cloud[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(cloud[:, 1] - cy) < sy / 2 - 0.02)
                 & (np.linalg.norm(cloud[:, :2] - mesh.centroid[:2], axis=1) > 0.1)]
+    # The sensor's noise (vhgrasp.depth_noise): unbiased, within its spread at 0.6-1.4 m.
+    assert len(top) > 10000 and abs(np.median(top[:, 2])) < 0.001
+    assert np.percentile(np.abs(top[:, 2]), 99) < 0.008
+
+
+def test_without_depth_noise_the_camera_reads_the_rendering():
+    """The perfect rendering back-projected: the table top at z = 0 within 3 mm (the same
+    check with the noise on above allows its spread)."""
+    config = StationConfig()
+    quiet = dataclasses.replace(config, camera=dataclasses.replace(
+        config.camera, depth_noise=dataclasses.replace(config.camera.depth_noise, enabled=False)))
+    station, context, simulator = start(quiet)
+    simulator.AdvanceTo(0.2)
+    cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context).xyzs().T
+    cloud = cloud[np.all(np.isfinite(cloud), axis=1)]
+    cx, cy = config.table.centre_xy
+    sx, sy, _ = config.table.size
+    mesh = station.object_mesh_in_world(context)
+    top = cloud[(np.abs(cloud[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(cloud[:, 1] - cy) < sy / 2 - 0.02)
+                & (np.linalg.norm(cloud[:, :2] - mesh.centroid[:2], axis=1) > 0.1)]
     assert len(top) > 10000 and np.percentile(np.abs(top[:, 2]), 99) < 0.003
+    noisy_station, noisy_context, noisy_simulator = start(config)
+    noisy_simulator.AdvanceTo(0.2)
+    rendered = station.diagram.GetOutputPort("camera.depth_image").Eval(context).data
+    read = noisy_station.diagram.GetOutputPort("camera.depth_image").Eval(noisy_context).data
+    both = np.isfinite(rendered) & np.isfinite(read)
+    assert 0.0005 < np.std((read - rendered)[both]) < 0.01  # the noise is there, and of its size
 
 
 def test_every_robot_actuator_has_its_port(settled):

@@ -21,6 +21,10 @@ Pipeline of `observe_surface` (each step's point count is kept in
    camera with `FlipNormalsTowardPoint`: the seen side faces the camera, so
    this is the outward direction.
 8. reduce: farthest point sampling to `n_output_points` evenly spread points.
+9. smooth: each output point moved along its normal onto the plane through the centroid of
+   its `smooth_neighbors` nearest cloud points: the depth sensor's axial noise (1-2 mm at the
+   table, `vhgrasp.depth_noise`) averages out; on a 3 cm radius the plane of 10 points lies
+   0.2 mm inside the surface.
 """
 
 from __future__ import annotations
@@ -97,6 +101,8 @@ class PerceptionParams:
             mean + ratio * std over the cluster is dropped.
         normal_radius, normal_neighbors: local PCA support of the normals.
         n_output_points: size of the reduced surface (the paper: about 100).
+        smooth_neighbors: cloud points whose centroid each output point is projected to
+            along its normal (step 9; 0 or 1: not smoothed).
         seed: RANSAC and sampling seed.
     """
 
@@ -115,6 +121,7 @@ class PerceptionParams:
     normal_radius: float = 0.012
     normal_neighbors: int = 30
     n_output_points: int = 100
+    smooth_neighbors: int = 10
     seed: int = 0
 
 
@@ -298,8 +305,23 @@ def observe_surface_with_report(
 
     chosen = farthest_point_sampling(points, params.n_output_points)
     counts["output"] = len(chosen)
-    surface = ObservedSurface(points[chosen], normals[chosen], camera_position)
+    surface = ObservedSurface(smoothed_along_normals(points, points[chosen], normals[chosen],
+                                                     params.smooth_neighbors),
+                              normals[chosen], camera_position)
     return surface, report
+
+
+def smoothed_along_normals(cloud: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                           neighbors: int) -> np.ndarray:
+    """`points` each moved along its unit normal onto the plane through the centroid of its
+    `neighbors` nearest `cloud` points (step 9 of `observe_surface`)."""
+    if neighbors <= 1 or len(cloud) < neighbors:
+        return points.copy()
+    from scipy.spatial import cKDTree
+
+    _, index = cKDTree(cloud).query(points, k=neighbors)
+    offset = np.einsum("ij,ij->i", points - cloud[index].mean(axis=1), normals)
+    return points - offset[:, None] * normals
 
 
 def observe_surface(
