@@ -96,8 +96,8 @@ class HeadCameraConfig:
         depth_range: valid depth (m); outside it the depth image holds no return.
         look_at: world point the head turns to centre (neck yaw and pitch are solved
             for it within their limits); None keeps RobotPlacement's neck angles.
-        depth_noise: the structured-light sensor's depth noise (`vhgrasp.depth_noise`; on by
-            default; `enabled: false` gives the perfect rendering).
+        depth_noise: the structured-light sensor's depth noise (`vhgrasp.depth_noise`;
+            `enabled: true` turns it on; off by default, see DepthNoiseConfig).
     """
 
     width: int = 640
@@ -193,6 +193,12 @@ class StationConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> "StationConfig":
         return load_yaml_overrides(cls(), path)
+
+
+def station_config_from_yaml(path: str | Path, **fields) -> StationConfig:
+    """`StationConfig.from_yaml(path)` with `fields` replaced: a station factory that evaluation
+    workers can receive (a module function, picklable)."""
+    return dataclasses.replace(StationConfig.from_yaml(path), **fields)
 
 
 class WristForceTorqueSensor(LeafSystem):

@@ -9,7 +9,8 @@ import pytest
 from vhgrasp.depth_noise import DepthNoiseConfig, DepthNoiseError, axial_sigma, incidence_angles, noisy_depth
 
 INTRINSICS = (500.0, 500.0, 79.5, 59.5)  # a 160 x 120 image
-AXIAL_ONLY = DepthNoiseConfig(lateral_sigma_px=0.0, quantisation=0.0)
+SENSOR = DepthNoiseConfig(enabled=True)
+AXIAL_ONLY = DepthNoiseConfig(enabled=True, lateral_sigma_px=0.0, quantisation=0.0)
 
 
 def plane(depth_at_centre: float, tilt_deg: float = 0.0, shape=(120, 160)) -> np.ndarray:
@@ -33,7 +34,7 @@ def test_axial_noise_grows_with_the_square_of_the_distance():
 
 
 def test_depth_is_quantised_in_disparity_steps():
-    config = DepthNoiseConfig(lateral_sigma_px=0.0)
+    config = DepthNoiseConfig(enabled=True, lateral_sigma_px=0.0)
     noisy = noisy_depth(plane(1.0), INTRINSICS, np.random.default_rng(1), config)
     step = config.quantisation * 1.0**2
     assert step == pytest.approx(0.0029, abs=0.0001)
@@ -45,9 +46,9 @@ def test_depth_is_quantised_in_disparity_steps():
 
 def test_grazing_surfaces_give_no_return():
     rng = np.random.default_rng(2)
-    steep = noisy_depth(plane(1.0, tilt_deg=85.0), INTRINSICS, rng)
+    steep = noisy_depth(plane(1.0, tilt_deg=85.0), INTRINSICS, rng, SENSOR)
     assert np.isinf(steep[5:-5, 70:90]).all()  # about the optical axis, 83-87 degrees
-    facing = noisy_depth(plane(1.0, tilt_deg=30.0), INTRINSICS, rng)
+    facing = noisy_depth(plane(1.0, tilt_deg=30.0), INTRINSICS, rng, SENSOR)
     assert np.isfinite(facing[2:-2, 2:-2]).all()
     theta = incidence_angles(plane(1.0, tilt_deg=30.0), *INTRINSICS)
     assert np.nanmedian(theta) == pytest.approx(math.radians(30.0), abs=math.radians(3.0))
@@ -56,7 +57,7 @@ def test_grazing_surfaces_give_no_return():
 def test_lateral_noise_frays_depth_edges_only():
     depth = np.full((120, 160), 1.0)
     depth[:, 80:] = 1.5  # a step edge between columns 79 and 80
-    config = DepthNoiseConfig(axial_base=0.0, axial_quadratic=0.0, axial_angle=0.0, quantisation=0.0)
+    config = DepthNoiseConfig(enabled=True, axial_base=0.0, axial_quadratic=0.0, axial_angle=0.0, quantisation=0.0)
     noisy = noisy_depth(depth, INTRINSICS, np.random.default_rng(3), config)
     changed = noisy != depth
     assert changed[:, 77:83].mean() > 0.1  # pixels beside the edge read the other side
@@ -75,9 +76,9 @@ def test_no_return_stays_no_return_and_disabled_is_the_rendering():
 
 def test_one_seed_one_image():
     depth = plane(0.8).astype(np.float32)
-    a = noisy_depth(depth, INTRINSICS, np.random.default_rng(5))
-    b = noisy_depth(depth, INTRINSICS, np.random.default_rng(5))
-    c = noisy_depth(depth, INTRINSICS, np.random.default_rng(6))
+    a = noisy_depth(depth, INTRINSICS, np.random.default_rng(5), SENSOR)
+    b = noisy_depth(depth, INTRINSICS, np.random.default_rng(5), SENSOR)
+    c = noisy_depth(depth, INTRINSICS, np.random.default_rng(6), SENSOR)
     assert a.dtype == np.float32
     np.testing.assert_array_equal(a, b)
     assert (a != c).any()
@@ -86,6 +87,7 @@ def test_one_seed_one_image():
 @pytest.mark.parametrize("field, value", [("axial_base", -0.001), ("max_incidence_deg", 95.0), ("seed", -1),
                                           ("lateral_sigma_px", float("nan"))])
 def test_bad_settings_are_named(field, value):
+    assert not DepthNoiseConfig().enabled  # off unless asked for
     with pytest.raises(DepthNoiseError, match=field):
         DepthNoiseConfig(**{field: value})
     with pytest.raises(DepthNoiseError, match="H, W"):

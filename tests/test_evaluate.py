@@ -427,3 +427,42 @@ def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
                          station_config_fn=lambda **kwargs: FakeStation(**kwargs), progress=False,
                          kinematics_fn=station_arm)
     assert CALLS == []
+
+
+def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfect_view(tmp_path):
+    import dataclasses
+
+    from systems.station import StationConfig
+    from vhgrasp.evaluate import EvaluationConfig, _cache_path
+
+    plain = StationConfig()
+    noisy = dataclasses.replace(plain, camera=dataclasses.replace(
+        plain.camera, depth_noise=dataclasses.replace(plain.camera.depth_noise, enabled=True)))
+    config = EvaluationConfig()
+    paths = {_cache_path(tmp_path, "cylinder", 3, 1, None, config, station) for station in (plain, noisy, plain)}
+    assert len(paths) == 2
+
+
+def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, capsys, monkeypatch):
+    import functools
+
+    from vhgrasp import evaluate
+    from vhgrasp.cli import main
+
+    noisy = tmp_path / "noisy.yaml"
+    noisy.write_text("camera:\n  depth_noise:\n    enabled: true\n")
+    seen = {}
+
+    def recording_run(args, observe_fn, station_config_fn=None, *, kinematics_fn):
+        seen["station"] = station_config_fn(object_name="cylinder", objects_dir=None, object_seed=4)
+        assert isinstance(station_config_fn, functools.partial)  # workers can receive it
+        return 0
+
+    monkeypatch.setattr(evaluate, "run_evaluate", recording_run)
+    assert main(["evaluate", "--config", str(noisy), "--out", str(tmp_path / "report")]) == 0
+    assert seen["station"].camera.depth_noise.enabled and seen["station"].object_seed == 4
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("camera:\n  depth_noise:\n    axial_base: -1\n")
+    assert main(["evaluate", "--config", str(bad), "--out", str(tmp_path / "report2")]) == 2
+    assert "axial_base" in capsys.readouterr().err
+    assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--out", str(tmp_path / "r3")]) == 2

@@ -162,7 +162,7 @@ def test_real_object_render_meets_the_s1_accuracy_targets(name):
     assert accuracy.normal_angle_median_deg < 20.0
 
 
-def station_render(object_name=None, objects_dir=None):
+def station_render(object_name=None, objects_dir=None, depth_noise=False):
     """The settled station's head-camera cloud, the camera position and the true mesh."""
     import dataclasses
 
@@ -170,6 +170,8 @@ def station_render(object_name=None, objects_dir=None):
     from systems.station import StationConfig, build_station
 
     config = StationConfig()
+    config = dataclasses.replace(config, camera=dataclasses.replace(
+        config.camera, depth_noise=dataclasses.replace(config.camera.depth_noise, enabled=depth_noise)))
     if object_name is not None:
         config = dataclasses.replace(config, object_name=object_name, objects_dir=objects_dir)
     station = build_station(config)
@@ -179,8 +181,9 @@ def station_render(object_name=None, objects_dir=None):
     return cloud, p_WC, station.object_mesh_in_world(context), perception_params_for(config)
 
 
+@pytest.mark.parametrize("depth_noise", [False, True], ids=["rendering", "sensor_noise"])
 @pytest.mark.parametrize("object_name", [None, "cob-bakingsoda"], ids=["default_object", "real_object"])
-def test_station_render_meets_the_s1_accuracy_targets(object_name):
+def test_station_render_meets_the_s1_accuracy_targets(object_name, depth_noise):
     """Issue 3's check on the Drake station's RGB-D camera (VTK render, DepthImageToPointCloud)."""
     from vhgrasp.paths import shared_objects_dir
 
@@ -190,7 +193,7 @@ def test_station_render_meets_the_s1_accuracy_targets(object_name):
         if folder is None or not (folder / f"{object_name}.ply").is_file():
             pytest.skip("real object meshes (../shared/objects) are not available")
         objects_dir = str(folder)
-    cloud, p_WC, truth, params = station_render(object_name, objects_dir)
+    cloud, p_WC, truth, params = station_render(object_name, objects_dir, depth_noise)
     assert isinstance(cloud, PointCloud) and cloud.size() == 640 * 480
     accuracy = measure_perception_accuracy(cloud, p_WC, truth, params)
     assert accuracy.distance_p95 < 0.003

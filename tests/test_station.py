@@ -78,17 +78,19 @@ def test_camera_sees_the_object_on_its_surface(settled):
     sx, sy, _ = station.config.table.size
     top = cloud[(np.abs(cloud[:, 0] - cx) < sx / 2 - 0.02) & (np.abs(cloud[:, 1] - cy) < sy / 2 - 0.02)
                 & (np.linalg.norm(cloud[:, :2] - mesh.centroid[:2], axis=1) > 0.1)]
-    # The sensor's noise (vhgrasp.depth_noise): unbiased, within its spread at 0.6-1.4 m.
-    assert len(top) > 10000 and abs(np.median(top[:, 2])) < 0.001
-    assert np.percentile(np.abs(top[:, 2]), 99) < 0.008
+    assert len(top) > 10000 and np.percentile(np.abs(top[:, 2]), 99) < 0.003
 
 
-def test_without_depth_noise_the_camera_reads_the_rendering():
-    """The perfect rendering back-projected: the table top at z = 0 within 3 mm (the same
-    check with the noise on above allows its spread)."""
-    config = StationConfig()
-    quiet = dataclasses.replace(config, camera=dataclasses.replace(
-        config.camera, depth_noise=dataclasses.replace(config.camera.depth_noise, enabled=False)))
+def with_depth_noise(config: StationConfig, enabled: bool = True) -> StationConfig:
+    return dataclasses.replace(config, camera=dataclasses.replace(
+        config.camera, depth_noise=dataclasses.replace(config.camera.depth_noise, enabled=enabled)))
+
+
+def test_with_depth_noise_the_camera_reads_as_the_sensor_and_without_the_rendering():
+    """The perfect rendering back-projected: the table top at z = 0 within 3 mm; with the
+    sensor's noise, unbiased, within its spread at 0.6-1.4 m, and of its size."""
+    quiet = with_depth_noise(StationConfig(), enabled=False)
+    config = with_depth_noise(StationConfig(), enabled=True)
     station, context, simulator = start(quiet)
     simulator.AdvanceTo(0.2)
     cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context).xyzs().T
@@ -101,6 +103,13 @@ def test_without_depth_noise_the_camera_reads_the_rendering():
     assert len(top) > 10000 and np.percentile(np.abs(top[:, 2]), 99) < 0.003
     noisy_station, noisy_context, noisy_simulator = start(config)
     noisy_simulator.AdvanceTo(0.2)
+    noisy_cloud = noisy_station.diagram.GetOutputPort("camera.point_cloud").Eval(noisy_context).xyzs().T
+    noisy_cloud = noisy_cloud[np.all(np.isfinite(noisy_cloud), axis=1)]
+    noisy_top = noisy_cloud[(np.abs(noisy_cloud[:, 0] - cx) < sx / 2 - 0.02)
+                            & (np.abs(noisy_cloud[:, 1] - cy) < sy / 2 - 0.02)
+                            & (np.linalg.norm(noisy_cloud[:, :2] - mesh.centroid[:2], axis=1) > 0.1)]
+    assert len(noisy_top) > 10000 and abs(np.median(noisy_top[:, 2])) < 0.001
+    assert 0.003 < np.percentile(np.abs(noisy_top[:, 2]), 99) < 0.008
     rendered = station.diagram.GetOutputPort("camera.depth_image").Eval(context).data
     read = noisy_station.diagram.GetOutputPort("camera.depth_image").Eval(noisy_context).data
     both = np.isfinite(rendered) & np.isfinite(read)

@@ -38,7 +38,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from vhgrasp.config import check_output_file, check_output_folder, float_in_range, int_in_range
+from vhgrasp.config import ConfigError, check_output_file, check_output_folder, float_in_range, int_in_range
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -194,10 +194,19 @@ def _cmd_evaluate(args) -> int:
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
     check_output_folder(args.out, "--out")
     if args.mode == "fc":
-        from systems.reconstruct import observe
-        from systems.station import StationConfig, station_kinematics
+        import functools
 
-        return evaluate.run_evaluate(args, observe, station_config_fn=StationConfig, kinematics_fn=station_kinematics)
+        from systems.reconstruct import observe
+        from systems.station import StationConfig, station_config_from_yaml, station_kinematics
+
+        station_config_fn = StationConfig
+        if args.config:
+            StationConfig.from_yaml(args.config)  # a bad file is refused before any work
+            station_config_fn = functools.partial(station_config_from_yaml, str(args.config))
+        return evaluate.run_evaluate(args, observe, station_config_fn=station_config_fn,
+                                     kinematics_fn=station_kinematics)
+    if args.config:
+        raise ConfigError("--config applies to --mode fc; a lift evaluation runs the default station")
     from systems.lift_evaluation import evaluate_lift
 
     scorers = evaluate.parse_scorers(args.scorer)

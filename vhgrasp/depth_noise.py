@@ -35,10 +35,11 @@ class DepthNoiseError(ValueError):
 
 @dataclass(frozen=True)
 class DepthNoiseConfig:
-    """The sensor's noise; `enabled: False` gives the perfect rendering.
+    """The sensor's noise; `enabled: False` (the default) gives the perfect rendering.
 
     Args:
-        enabled: apply the noise.
+        enabled: apply the noise (off by default: the shipped scorer was trained on perfect
+            depth, and the station's default touch, planned on the noisy view, pushes the can).
         axial_base, axial_quadratic, axial_reference, axial_angle: a [m], b [m^-1], z0 [m] and
             c [m^1.5] of the axial standard deviation (module docstring).
         lateral_sigma_px: standard deviation of the lateral displacement [pixels].
@@ -47,7 +48,7 @@ class DepthNoiseConfig:
         seed: the noise's seed; a frame's noise also depends on its time (DepthNoiseSystem).
     """
 
-    enabled: bool = True
+    enabled: bool = False
     axial_base: float = 0.0012
     axial_quadratic: float = 0.0019
     axial_reference: float = 0.4

@@ -607,7 +607,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
 
 def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
-                config: EvaluationConfig) -> Path:
+                config: EvaluationConfig, station_config=None) -> Path:
     from vhgrasp.exploration import ExplorationParams
     from vhgrasp.gpis import GpisConfig
 
@@ -615,8 +615,10 @@ def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config
     # go (S2's defaults) is part of an observation with touches.
     settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
     exploration = repr(ExplorationParams()) if touches else ""
+    # The station (its camera and depth noise, table, robot) makes the observation too.
+    station = "" if station_config is None else repr(station_config)
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
-                exploration))
+                exploration) + ((station,) if station else ()))
     digest = f"{zlib.crc32(key.encode()):08x}"
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 
@@ -651,7 +653,8 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     from vhgrasp.sdf import ObjectSdf
     from vhgrasp.planners import plan_grasps, stack_poses
 
-    path = _cache_path(cache_dir, name, seed, touches, gpis_config, config) if cache_dir is not None else None
+    path = _cache_path(cache_dir, name, seed, touches, gpis_config, config, station_config) \
+        if cache_dir is not None else None
     prepared, dirty = None, True
     if path is not None and path.is_file():
         prepared = read_signed(path)
@@ -933,6 +936,8 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `vhgrasp evaluate`."""
     parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (default: procedural objects)")
     parser.add_argument("--names", help="comma-separated object names (default: every object of --objects)")
+    parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields, e.g. the camera's "
+                        "depth noise (camera: {depth_noise: {enabled: true}}); fc mode")
     parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
     parser.add_argument("--trials", type=int, default=5, help="random object poses per object")
     parser.add_argument("--scorer", default="dnn,baseline",
