@@ -218,7 +218,7 @@ def frame_the_work(meshcat, knowledge: RunKnowledge) -> None:
     if knowledge.surface_points is None or not len(knowledge.surface_points):
         return
     target = np.asarray(knowledge.surface_points, float).mean(axis=0) + [0.0, 0.0, 0.05]
-    meshcat.SetCameraPose(target + np.array([0.45, -0.75, 0.4]), target)
+    meshcat.SetCameraPose(target + np.array([0.3, -0.5, 0.28]), target)
 
 
 def legend_html(shown: dict) -> str:

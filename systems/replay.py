@@ -89,3 +89,48 @@ def visibility_keys(html: str) -> dict[str, list[tuple[float, bool]]]:
                 if track["name"] == ".visible":
                     keys[animation["path"]] = [(key["time"] / clip["fps"], bool(key["value"])) for key in track["keys"]]
     return keys
+
+
+CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                  "--enable-logging=stderr", "--v=0")
+
+
+def screenshot_replay(html: str | Path, png: str | Path, size: tuple[int, int] = (1280, 800),
+                      seconds: float = 10.0, browser: str | None = None) -> list[str]:
+    """A PNG of a replay as headless Chromium shows it after `seconds` of (virtual) playing.
+
+    Returns the page's console lines (JavaScript errors among them). Needs Debian's `chromium`
+    (scripts/check_system_libs.sh installs it)."""
+    import shutil
+    import subprocess
+
+    browser = browser or shutil.which("chromium")
+    if browser is None:
+        raise FileNotFoundError("chromium is missing: run scripts/check_system_libs.sh as root, or "
+                                "sudo apt-get install -y chromium")
+    html, png = Path(html).resolve(), Path(png)
+    run = subprocess.run([browser, *CHROMIUM_FLAGS, f"--window-size={size[0]},{size[1]}",
+                          f"--virtual-time-budget={int(seconds * 1000)}", f"--screenshot={png.resolve()}",
+                          html.as_uri()], capture_output=True, text=True, timeout=120)
+    if not png.is_file():
+        raise RuntimeError(f"chromium wrote no screenshot of {html} (exit {run.returncode}): {run.stderr[-300:]}")
+    return [line for line in run.stderr.splitlines() if ":CONSOLE" in line]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m systems.replay REPLAY.html OUT.png: a screenshot of a replay."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description="a screenshot of a replay (headless Chromium)")
+    parser.add_argument("html", type=Path)
+    parser.add_argument("png", type=Path)
+    parser.add_argument("--seconds", type=float, default=10.0, help="how long the replay plays first")
+    args = parser.parse_args(argv)
+    console = screenshot_replay(args.html, args.png, seconds=args.seconds)
+    errors = [line for line in console if "Uncaught" in line or "Error" in line]
+    print(f"wrote {args.png}" + (f"; JavaScript errors: {errors}" if errors else ""))
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

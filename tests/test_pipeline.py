@@ -89,19 +89,12 @@ def test_the_replay_shows_what_the_robot_knew_when_it_knew_it(can_run):
 def test_the_replay_plays_in_a_headless_browser(can_run, tmp_path):
     """Debian's chromium (scripts/check_system_libs.sh installs it) opens the replay offline,
     runs the viewer without a JavaScript error and draws a scene, not a blank page."""
-    import shutil
-    import subprocess
-
     from matplotlib.image import imread
 
-    browser = shutil.which("chromium")
-    assert browser, "chromium is missing: run scripts/check_system_libs.sh (as root) or apt-get install chromium"
+    from systems.replay import screenshot_replay
+
     screenshot = tmp_path / "replay.png"
-    run = subprocess.run([browser, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
-                          "--enable-unsafe-swiftshader", "--window-size=800,600", "--virtual-time-budget=10000",
-                          "--enable-logging=stderr", "--v=0", f"--screenshot={screenshot}",
-                          can_run.replay.resolve().as_uri()], capture_output=True, text=True, timeout=120)
-    console = [line for line in run.stderr.splitlines() if ":CONSOLE" in line]
+    console = screenshot_replay(can_run.replay, screenshot, size=(800, 600))
     assert not [line for line in console if "Uncaught" in line or "Error" in line], console
     image = imread(screenshot)[..., :3]
     assert image.shape[:2] == (600, 800)

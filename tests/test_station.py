@@ -113,7 +113,7 @@ def test_with_depth_noise_the_camera_reads_as_the_sensor_and_without_the_renderi
     rendered = station.diagram.GetOutputPort("camera.depth_image").Eval(context).data
     read = noisy_station.diagram.GetOutputPort("camera.depth_image").Eval(noisy_context).data
     both = np.isfinite(rendered) & np.isfinite(read)
-    assert 0.0005 < np.std((read - rendered)[both]) < 0.01  # the noise is there, and of its size
+    assert 0.0005 < np.std(read[both] - rendered[both]) < 0.01  # the noise is there, and of its size
 
 
 def test_every_robot_actuator_has_its_port(settled):
