@@ -117,7 +117,6 @@ def _child(args: argparse.Namespace) -> int:
             return 3
 
     import dataclasses
-    import warnings
 
     from systems.scenes import DEFAULT_SETTINGS, scene_station_config
     from systems.station import StationConfig, station_kinematics

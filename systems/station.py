@@ -35,7 +35,7 @@ from pydrake.geometry import (
     MeshcatVisualizer, MeshcatVisualizerParams, ProximityProperties, RenderCameraCore,
     RenderEngineVtkParams, Role, Box, AddCompliantHydroelasticProperties, AddContactMaterial,
 )
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import (
     AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig,
 )

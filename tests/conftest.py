@@ -1,4 +1,4 @@
-"""Fixtures every test gets."""
+"""Fixtures every test gets, and those several test modules share."""
 
 import pytest
 
@@ -11,3 +11,19 @@ def _signing_key_outside_the_home(tmp_path_factory):
     patch.setenv("VHGRASP_SIGNING_KEY", str(tmp_path_factory.mktemp("signing") / "signing.key"))
     yield
     patch.undo()
+
+
+@pytest.fixture(scope="module")
+def can():
+    """The procedural soup can (radius 3.38 cm, 10 cm high, standing on z = 0), one per module."""
+    from vhgrasp.objects import ObjectLibrary
+
+    return ObjectLibrary().load("cylinder").mesh
+
+
+@pytest.fixture(scope="module")
+def hand_geometry():
+    """The default hand's open geometry (the planners' collision points)."""
+    from vhgrasp.planners.common import OpenHandGeometry
+
+    return OpenHandGeometry.from_model()

@@ -11,16 +11,10 @@ import trimesh
 from vhgrasp.baseline import BaselineConfig, BaselineInputError, baseline_scores, score_with_baseline
 from vhgrasp.filtering import FilterConfig, filter_hypotheses
 from vhgrasp.sdf import ObjectSdf
-from vhgrasp.objects import ObjectLibrary
 from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_grasps, stack_poses
 from vhgrasp.quality import ContactModel, InvalidPoseError
 
 from grasp_frames import top_down
-
-
-@pytest.fixture(scope="module")
-def can():
-    return ObjectLibrary().load("cylinder").mesh  # radius 3.38 cm, 10 cm high, on z = 0
 
 
 @pytest.fixture(scope="module")

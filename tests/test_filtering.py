@@ -18,7 +18,7 @@ from vhgrasp.filtering import (
     table_clearances,
 )
 from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import GraspHypothesis, OpenHandGeometry, PlannerInputError, plan_surface_grasps, stack_poses
+from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_surface_grasps, stack_poses
 from vhgrasp.planners.common import frames_from_approach_and_axis
 from vhgrasp.quality import InvalidPoseError
 from vhgrasp.robot import ArmKinematics, RobotPlacement
@@ -33,11 +33,6 @@ def _pose(approach, y_axis, position) -> np.ndarray:
 
 def _top_down(position, yaw: float = 0.0) -> np.ndarray:
     return _pose([0, 0, -1], [np.cos(yaw), np.sin(yaw), 0], position)
-
-
-@pytest.fixture(scope="module")
-def hand_geometry():
-    return OpenHandGeometry.from_model()
 
 
 @pytest.fixture(scope="module")

@@ -46,11 +46,6 @@ def meshes():
 
 
 @pytest.fixture(scope="module")
-def hand_geometry():
-    return OpenHandGeometry.from_model()
-
-
-@pytest.fixture(scope="module")
 def fields(meshes):
     return {name: object_distance_field(mesh) for name, mesh in meshes.items()}
 

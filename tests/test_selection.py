@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vhgrasp.objects import ObjectLibrary
 from vhgrasp.selection import (
     EstimateCheck,
     SelectionInputError,
@@ -16,11 +15,6 @@ from vhgrasp.selection import (
 )
 
 from grasp_frames import top_down
-
-
-@pytest.fixture(scope="module")
-def can():
-    return ObjectLibrary().load("cylinder").mesh  # radius 3.38 cm, 10 cm high, on z = 0
 
 
 @pytest.fixture(scope="module")

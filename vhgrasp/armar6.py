@@ -206,7 +206,7 @@ def _segment_geometry(tip: np.ndarray, radius: float) -> tuple[str, np.ndarray, 
     """Origin (xyz rpy) of a capsule from the link origin to `tip`, and its length."""
     length = float(np.linalg.norm(tip))
     if length < 1e-9:
-        return f'<origin xyz="0 0 0" rpy="0 0 0"/>', np.zeros(3), 0.0
+        return '<origin xyz="0 0 0" rpy="0 0 0"/>', np.zeros(3), 0.0
     direction = tip / length
     # Rotate the capsule's z axis onto `direction`: pitch then yaw.
     pitch = math.acos(max(-1.0, min(1.0, direction[2])))

@@ -33,7 +33,6 @@ import csv
 import functools
 import hashlib
 import math
-import os
 import re
 import warnings
 from collections.abc import Callable

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 import trimesh
 
-from vhgrasp.quality import InvalidPoseError, as_rigid_transform, as_rigid_transforms
+from vhgrasp.quality import as_rigid_transform, as_rigid_transforms
 from vhgrasp.sdf import MeshError, ObjectSdf, distance_at
 
 __all__ = [
