@@ -935,7 +935,8 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `vhgrasp evaluate`."""
     parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (default: procedural objects)")
-    parser.add_argument("--names", help="comma-separated object names (default: every object of --objects)")
+    parser.add_argument("--names", help="comma-separated object names, or a CSV with a 'name' column "
+                        "(configs/paper_kinds.csv: the paper's Fig. 4 kinds); default: every object of --objects")
     parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields, e.g. the camera's "
                         "depth noise (camera: {depth_noise: {enabled: true}}); fc mode")
     parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
@@ -964,12 +965,28 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true")
 
 
+def names_from_csv(path: Path) -> list[str]:
+    """The `name` column of an object list (e.g. configs/paper_kinds.csv), in order."""
+    if not path.is_file():
+        raise EvaluationError(f"--names {path}: no such object list (a CSV with a 'name' column)")
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if "name" not in (reader.fieldnames or ()):
+            raise EvaluationError(f"--names {path} has no 'name' column (columns: {reader.fieldnames})")
+        names = [row["name"].strip() for row in reader if row["name"] and row["name"].strip()]
+    if not names:
+        raise EvaluationError(f"--names {path} lists no objects")
+    return names
+
+
 def resolve_objects(objects_dir: Path | None, names: str | None) -> list[str]:
     """The objects to evaluate: `names` (checked) or every mesh of the folder; each must load."""
     from vhgrasp.objects import PROCEDURAL_NAMES, ObjectError, ObjectLibrary
 
     library = ObjectLibrary(objects_dir)
-    if names:
+    if names and names.endswith(".csv"):
+        chosen = names_from_csv(Path(names))
+    elif names:
         chosen = [n.strip() for n in names.split(",") if n.strip()]
     elif objects_dir is not None:
         chosen = [n for n in library.names() if n not in PROCEDURAL_NAMES]
