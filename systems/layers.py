@@ -92,25 +92,29 @@ def _normalised(values: np.ndarray) -> tuple[np.ndarray, float, float]:
     return (values - lo) / (hi - lo) if hi > lo else np.zeros_like(values), lo, hi
 
 
-def estimate_colours(gpis, vertices: np.ndarray, std_range: tuple[float, float]) -> np.ndarray:
-    """(N, 3) viridis colours of the posterior standard deviation at the vertices, on std_range."""
-    std = np.sqrt(np.maximum(gpis.variance(vertices), 0.0))
-    lo, hi = std_range
-    return _viridis((std - lo) / (hi - lo) if hi > lo else np.zeros_like(std))
-
-
-def _estimate_std_range(estimates) -> tuple[float, float]:
-    """One colour scale for all estimates (so the touch's effect shows as a change of colour)."""
-    values = []
-    for _, gpis in estimates:
+def _estimate_surfaces(estimates) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per estimate: (time, the vertices and faces of its 0-level mesh at ESTIMATE_RESOLUTION,
+    the posterior standard deviation at the vertices)."""
+    surfaces = []
+    for t, gpis in estimates:
         mesh = gpis.surface_mesh(ESTIMATE_RESOLUTION)
-        values.append(np.sqrt(np.maximum(gpis.variance(np.asarray(mesh.vertices)), 0.0)))
-    if not values:
-        return 0.0, 0.0
+        vertices = np.asarray(mesh.vertices, float)
+        surfaces.append((t, vertices, np.asarray(mesh.faces), np.sqrt(np.maximum(gpis.variance(vertices), 0.0))))
+    return surfaces
+
+
+def _std_range(stds: list[np.ndarray]) -> tuple[float, float]:
+    """One colour scale for all estimates (so the touch's effect shows as a change of colour)."""
     # The 2nd to 98th percentile: a few vertices far from every observation, at nearly the prior's
     # std, would otherwise squeeze the rest of the surface into one colour.
-    lo, hi = np.percentile(np.concatenate(values), [2.0, 98.0])
+    lo, hi = np.percentile(np.concatenate(stds), [2.0, 98.0])
     return float(lo), float(hi)
+
+
+def estimate_colours(std: np.ndarray, std_range: tuple[float, float]) -> np.ndarray:
+    """(N, 3) viridis colours of posterior standard deviations on std_range."""
+    lo, hi = std_range
+    return _viridis((std - lo) / (hi - lo) if hi > lo else np.zeros_like(std))
 
 
 def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str, float | None]:
@@ -162,14 +166,12 @@ def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str
 
     if knowledge.estimates:
         path = layer_path("estimate")
-        std_range = _estimate_std_range(knowledge.estimates)
-        for k, (t, gpis) in enumerate(knowledge.estimates):
-            mesh = gpis.surface_mesh(ESTIMATE_RESOLUTION)
-            vertices = np.asarray(mesh.vertices, float)
-            meshcat.SetTriangleColorMesh(f"{path}/{k}", _columns(vertices),
-                                         np.asfortranarray(np.asarray(mesh.faces, np.int32).T),
-                                         _columns(estimate_colours(gpis, vertices, std_range)))
-            until = knowledge.estimates[k + 1][0] if k + 1 < len(knowledge.estimates) else None
+        surfaces = _estimate_surfaces(knowledge.estimates)
+        std_range = _std_range([std for _, _, _, std in surfaces])
+        for k, (t, vertices, faces, std) in enumerate(surfaces):
+            meshcat.SetTriangleColorMesh(f"{path}/{k}", _columns(vertices), np.asfortranarray(faces.astype(np.int32).T),
+                                         _columns(estimate_colours(std, std_range)))
+            until = surfaces[k + 1][0] if k + 1 < len(surfaces) else None
             show_from(f"{path}/{k}", t, until)
         shown[path] = knowledge.estimates[0][0]
         shown["std_range"] = std_range

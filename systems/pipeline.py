@@ -48,6 +48,7 @@ from vhgrasp.selection import select_best
 from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
+from vhgrasp.planners import stack_poses
 from vhgrasp.robot import ArmKinematics, ObstacleBox
 
 
@@ -307,7 +308,7 @@ class PipelineSequencer(LeafSystem):
         state.report.hypotheses = len(scored)
         values = np.array([h.metadata[SELECTION_KEY] for h in scored])
         state.report.knowledge = state.report.knowledge.with_estimate(t, self._gpis_in.Eval(context)).learned(
-            hypothesis_poses=np.array([h.X_WG for h in scored]).reshape(-1, 4, 4), hypothesis_scores=values,
+            hypothesis_poses=stack_poses(scored), hypothesis_scores=values,
             score_name=self.config.scorer, hypotheses_time=t)
         if not scored:
             state.report.stages[-1].wall = time.perf_counter() - start

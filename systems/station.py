@@ -195,12 +195,6 @@ class StationConfig:
         return load_yaml_overrides(cls(), path)
 
 
-def station_config_from_yaml(path: str | Path, **fields) -> StationConfig:
-    """`StationConfig.from_yaml(path)` with `fields` replaced: a station factory that evaluation
-    workers can receive (a module function, picklable)."""
-    return dataclasses.replace(StationConfig.from_yaml(path), **fields)
-
-
 class WristForceTorqueSensor(LeafSystem):
     """The F/T sensor at the palm weld: wrench of the hand on the arm, in the palm frame.
 
@@ -501,21 +495,25 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
         plant.GetBodyFrameIdOrThrow(camera_body.index()), RigidTransform(),
         ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*cam.depth_range))))
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    intrinsics = sensor.default_depth_render_camera().core().intrinsics()
     to_cloud = builder.AddNamedSystem("depth_to_point_cloud", DepthImageToPointCloud(
-        sensor.default_depth_render_camera().core().intrinsics(), PixelType.kDepth32F, 1.0, BaseField.kXYZs))
+        intrinsics, PixelType.kDepth32F, 1.0, BaseField.kXYZs))
     self_filter = builder.AddNamedSystem("robot_self_filter", RobotSelfFilter(
         robot_bodies, cam.width, cam.height))
-    intrinsics = sensor.default_depth_render_camera().core().intrinsics()
-    noise = builder.AddSystem(DepthNoiseSystem(
-        cam.depth_noise, (intrinsics.focal_x(), intrinsics.focal_y(), intrinsics.center_x(), intrinsics.center_y()),
-        cam.width, cam.height, scene_seed=config.object_seed or 0))
-    builder.Connect(sensor.depth_image_32F_output_port(), noise.GetInputPort("depth_image"))
-    builder.Connect(noise.GetOutputPort("depth_image"), self_filter.GetInputPort("depth_image"))
+    # What the sensor reads: the rendering, or the rendering with the sensor's noise.
+    depth_port = sensor.depth_image_32F_output_port()
+    if cam.depth_noise.enabled:
+        noise = builder.AddSystem(DepthNoiseSystem(
+            cam.depth_noise, (intrinsics.focal_x(), intrinsics.focal_y(), intrinsics.center_x(), intrinsics.center_y()),
+            cam.width, cam.height, scene_seed=config.object_seed or 0))
+        builder.Connect(depth_port, noise.GetInputPort("depth_image"))
+        depth_port = noise.GetOutputPort("depth_image")
+    builder.Connect(depth_port, self_filter.GetInputPort("depth_image"))
     builder.Connect(sensor.label_image_output_port(), self_filter.GetInputPort("label_image"))
     builder.Connect(self_filter.GetOutputPort("depth_image"), to_cloud.depth_image_input_port())
     builder.Connect(sensor.body_pose_in_world_output_port(), to_cloud.camera_pose_input_port())
     builder.ExportOutput(sensor.color_image_output_port(), "camera.rgb_image")
-    builder.ExportOutput(noise.GetOutputPort("depth_image"), "camera.depth_image")  # what the sensor reads
+    builder.ExportOutput(depth_port, "camera.depth_image")
     builder.ExportOutput(sensor.label_image_output_port(), "camera.label_image")
     builder.ExportOutput(sensor.body_pose_in_world_output_port(), "camera.pose")
     builder.ExportOutput(to_cloud.point_cloud_output_port(), "camera.point_cloud")

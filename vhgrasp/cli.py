@@ -197,12 +197,13 @@ def _cmd_evaluate(args) -> int:
         import functools
 
         from systems.reconstruct import observe
-        from systems.station import StationConfig, station_config_from_yaml, station_kinematics
+        from systems.station import StationConfig, station_kinematics
 
         station_config_fn = StationConfig
         if args.config:
-            StationConfig.from_yaml(args.config)  # a bad file is refused before any work
-            station_config_fn = functools.partial(station_config_from_yaml, str(args.config))
+            # Read (and a bad file refused) once, before any work; each observation's station is
+            # this one with its object (a partial of a module function: workers can receive it).
+            station_config_fn = functools.partial(dataclasses.replace, StationConfig.from_yaml(args.config))
         return evaluate.run_evaluate(args, observe, station_config_fn=station_config_fn,
                                      kinematics_fn=station_kinematics)
     if args.config:

@@ -607,7 +607,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
 
 def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
-                config: EvaluationConfig, station_config=None) -> Path:
+                config: EvaluationConfig, station_config) -> Path:
     from vhgrasp.exploration import ExplorationParams
     from vhgrasp.gpis import GpisConfig
 
@@ -616,9 +616,8 @@ def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config
     settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
     exploration = repr(ExplorationParams()) if touches else ""
     # The station (its camera and depth noise, table, robot) makes the observation too.
-    station = "" if station_config is None else repr(station_config)
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
-                exploration) + ((station,) if station else ()))
+                exploration, repr(station_config)))
     digest = f"{zlib.crc32(key.encode()):08x}"
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 
