@@ -212,27 +212,26 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
                                         "--checkpoint", str(other)]), fake_observe, kinematics_fn=station_arm)
 
 
-def baseline_run_with_cache(tmp_path) -> list[str]:
-    """`vhgrasp evaluate` arguments of one baseline observation of the fake sphere, cached."""
-    return ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
-            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
+def evaluate_cached_baseline(tmp_path, out: str) -> int:
+    """`vhgrasp evaluate` (run_evaluate) of one baseline observation of the fake sphere, cached in
+    tmp_path/cache, its report in tmp_path/out."""
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
+            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / out)]
+    return run_evaluate(parser.parse_args(args), fake_observe, kinematics_fn=station_arm)
 
 
 def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
     import pickle
 
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    common = baseline_run_with_cache(tmp_path)
     CALLS.clear()
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "a")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_cached_baseline(tmp_path, "a") == 0
     entry = next((tmp_path / "cache").glob("*.pkl"))
     marker = tmp_path / "the planted file ran"
     entry.write_bytes(pickle.dumps({"evil": RunsCodeWhenLoaded(marker)}))
     with pytest.warns(UserWarning, match="not signed"):
-        assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]),
-                            fake_observe, kinematics_fn=station_arm) == 0
+        assert evaluate_cached_baseline(tmp_path, "b") == 0
     assert not marker.exists()
     assert len(CALLS) == 2  # observed again, and the entry written again, signed
     assert read_signed(entry)["kept"]
@@ -241,23 +240,18 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
 def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
     from vhgrasp import evaluate, planners
 
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    args = baseline_run_with_cache(tmp_path)
     plans = []
     original_plan = planners.plan_grasps
     monkeypatch.setattr(planners, "plan_grasps", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
     CALLS.clear()
     for out in ("a", "b"):  # the second run replays the cache: no observation, no planning
-        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]),
-                            fake_observe, kinematics_fn=station_arm) == 0
+        assert evaluate_cached_baseline(tmp_path, out) == 0
     assert len(CALLS) == 1 and len(plans) == 1
     # Other planning settings (a hand, planner or label change): the cached simulation is
     # reused and the hypotheses are planned again, once.
     monkeypatch.setattr(evaluate, "planning_key", lambda: "other hand")
     for out in ("c", "d"):
-        assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / out)]),
-                            fake_observe, kinematics_fn=station_arm) == 0
+        assert evaluate_cached_baseline(tmp_path, out) == 0
     assert len(CALLS) == 1 and len(plans) == 2
     assert read_signed(next((tmp_path / "cache").glob("*.pkl")))["planning_key"] == "other hand"
 
@@ -267,12 +261,8 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
 
     from vhgrasp import exploration
 
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    args = baseline_run_with_cache(tmp_path)
     CALLS.clear()
-    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "a")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_cached_baseline(tmp_path, "a") == 0
     assert len(CALLS) == 1
 
     @dataclasses.dataclass
@@ -280,8 +270,7 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
         aim_at_observed_surface: bool = False
 
     monkeypatch.setattr(exploration, "ExplorationParams", OtherTouches)
-    assert run_evaluate(parser.parse_args(args + ["--out", str(tmp_path / "b")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_cached_baseline(tmp_path, "b") == 0
     assert len(CALLS) == 2 and len(list((tmp_path / "cache").glob("*.pkl"))) == 2
 
 
