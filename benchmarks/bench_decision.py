@@ -8,8 +8,8 @@ selected grasp (`evaluate._prepare` and `_one_observation`), on the stored obser
 
 * `decision_gpis_fit`: S3, the GPIS fitted on the stored points (`dataset.scene_gpis`);
 * `decision_mesh`: its 0-level mesh at the evaluation's resolution (`EvaluationConfig().mesh_resolution`);
-* `decision_plan`: S4, both planners (`plan_grasps(mesh, seed=scene seed)`), the mesh's distance grid included;
-* `decision_filter`: S5's cheap rules (`filter_hypotheses(..., FilterConfig(reachability="none"))`);
+* `decision_plan`: S4 and S5's cheap rules, `filtering.plan_and_filter(mesh, FilterConfig(reachability="none"),
+  seed=scene seed)` (both planners, the direction rule on their start poses, the mesh's distance grid included);
 * `decision_dnn_score`: S6, the shipped network (`evaluate.DnnScorer()`, `score_poses`: features + network);
 * `decision_baseline_score`: S6, the baseline (`baseline.baseline_scores(kept, mesh)`: the estimate's 2 mm grid
   and the hand closed on it);
@@ -43,7 +43,7 @@ import numpy as np
 GENERATE = (".venv/bin/vhgrasp generate --split validation --scenes 24 --scenes-per-variant 1 --seed 17 "
             "--max-samples-per-scene 1 --out data/observations_val24")
 WARM_UP_SHIFT = np.array([0.001, 0.001, 0.0])  # [m]
-STAGES = ("gpis_fit", "mesh", "plan", "filter", "dnn_score", "baseline_score", "select_dnn", "select_baseline")
+STAGES = ("gpis_fit", "mesh", "plan", "dnn_score", "baseline_score", "select_dnn", "select_baseline")
 
 
 def _fit_gpis(tables, row: int, shift: np.ndarray | None):
@@ -61,8 +61,8 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
 def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None) -> dict:
     """One observation's decision with both scorers: seconds per stage, counts, selections."""
     from vhgrasp.baseline import baseline_scores
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
-    from vhgrasp.planners import plan_grasps, stack_poses
+    from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
+    from vhgrasp.planners import stack_poses
     from vhgrasp.selection import select_best
 
     seconds: dict[str, float] = {}
@@ -76,8 +76,7 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
     seed = int(tables.scene_seed[row])
     gpis = timed("gpis_fit", lambda: _fit_gpis(tables, row, shift))
     mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
-    hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
-    kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
+    kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"), seed=seed))
     poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
     scores = {"dnn": timed("dnn_score", lambda: dnn.score_poses(gpis, poses)),
               "baseline": timed("baseline_score", lambda: baseline_scores(kept, mesh)) if kept else np.zeros(0)}
@@ -94,7 +93,7 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
         selected[scorer], _ = timed(f"select_{scorer}",
                                     lambda: select_best(scores[scorer], reachable, config.top_k_reachability))
         asked[scorer] = len(reach)
-    return {"seconds": seconds, "hypotheses": len(hypotheses), "kept": len(kept), "selected": selected,
+    return {"seconds": seconds, "hypotheses": report.total, "kept": len(kept), "selected": selected,
             "ik_asked": asked}
 
 
@@ -130,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [decide(tables, row, dnn, kinematics, config) for row in rows]
     objects = {str(tables.scene_object[row]) for row in rows}
     per_stage = {stage: [r["seconds"][stage] for r in results] for stage in STAGES}
-    common = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan", "filter")) for r in results]
+    common = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan")) for r in results]
     dnn_total = [c + r["seconds"]["dnn_score"] + r["seconds"]["select_dnn"] for c, r in zip(common, results)]
     baseline_total = [c + r["seconds"]["baseline_score"] + r["seconds"]["select_baseline"]
                       for c, r in zip(common, results)]
@@ -142,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
           f"(min {min(baseline_total):.3f}, max {max(baseline_total):.3f})")
     for stage in STAGES:
         print(f"decision_{stage}: {statistics.median(per_stage[stage]):.3f} s")
-    print(f"decision_hypotheses: {statistics.median(r['hypotheses'] for r in results):.0f} count (median; "
+    print(f"decision_hypotheses: {statistics.median(r['hypotheses'] for r in results):.0f} count (median, planned within S5's approach cone; "
           f"kept by S5: {statistics.median(r['kept'] for r in results):.0f})")
     print(f"decision_ik_asked: {statistics.median(r['ik_asked']['dnn'] for r in results):.0f} count (median, dnn; "
           f"baseline {statistics.median(r['ik_asked']['baseline'] for r in results):.0f})")

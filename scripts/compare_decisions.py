@@ -15,7 +15,8 @@ script's Python (the venv; the trees share its packages). Per scene, as `evaluat
 
 * S3: the GPIS fitted on the stored points (`dataset.scene_gpis`), its 0-level mesh at the
   evaluation's resolution (`EvaluationConfig().mesh_resolution`);
-* S4: `plan_grasps(mesh, seed=scene seed)`; S5: `filter_hypotheses(..., FilterConfig(reachability="none"))`;
+* S4 + S5: `filtering.plan_and_filter(mesh, FilterConfig(reachability="none"), seed=scene seed)` where
+  the tree has it, else `plan_grasps(mesh, seed=scene seed)` then `filter_hypotheses(...)`;
 * S6: the shipped network (`evaluate.DnnScorer()`, `score_poses`) and the baseline
   (`baseline.baseline_scores(kept, mesh)`);
 * S7: `selection.select_best(scores, reachable, EvaluationConfig().top_k_reachability)` with the
@@ -124,6 +125,10 @@ def _child(args: argparse.Namespace) -> int:
     from vhgrasp.dataset import read_dataset, scene_gpis, source_scene_specs
     from vhgrasp.evaluate import DnnScorer, EvaluationConfig
     from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
+    try:
+        from vhgrasp.filtering import plan_and_filter
+    except ImportError:  # a tree from before the one S4 + S5 composition
+        plan_and_filter = None
     from vhgrasp.hand import grasp_quality_details
     from vhgrasp.objects import ObjectLibrary, resting_pose
     from vhgrasp.planners import plan_grasps, stack_poses
@@ -161,8 +166,13 @@ def _child(args: argparse.Namespace) -> int:
         try:
             gpis = timed("gpis_fit", lambda: scene_gpis(tables, row))
             mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
-            hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
-            kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
+            if plan_and_filter is not None:  # S4 + S5 as one call, the direction rule inside S4
+                kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"),
+                                                                     seed=seed))
+                hypotheses, timings["filter"] = range(report.total), 0.0
+            else:
+                hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
+                kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
         except ValueError as error:
             scene["reason"] = f"{type(error).__name__}: {str(error)[:200]}"
             print(f"scene {spec.index} {spec.object_name}: {scene['reason']}", flush=True)

@@ -11,9 +11,8 @@ Ports:
                            planned and scored on; S7's estimate check closes the hand on it)
 
 A thin adapter of `plan_scored_grasps`: the GPIS 0-level mesh
-(`Gpis.surface_mesh`), both planners (`plan_grasps`), the S5 filter
-(`filter_hypotheses`: table top z = 0, from above, reachable by the arm) and the
-baseline (`vhgrasp.baseline.score_with_baseline` on the same mesh). The outputs
+(`Gpis.surface_mesh`), both planners and the S5 filter (`plan_and_filter`: table
+top z = 0, from above, reachable by the arm) and the baseline (`vhgrasp.baseline.score_with_baseline` on the same mesh). The outputs
 come from one cache entry, computed once per GPIS value; errors (an empty GPIS
 inside, an open mesh) propagate. An all-filtered scene gives an empty list and
 the report, not an error.
@@ -27,9 +26,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from vhgrasp.baseline import BaselineConfig, score_with_baseline
-from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, filter_hypotheses, ik_reachability
+from vhgrasp.filtering import FilterConfig, FilterReport, ReachabilityMap, ik_reachability, plan_and_filter
 from vhgrasp.gpis import Gpis
-from vhgrasp.planners import GraspHypothesis, SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
+from vhgrasp.planners import GraspHypothesis, SkeletonPlannerConfig, SurfacePlannerConfig
 from vhgrasp.robot import ArmKinematics
 
 __all__ = ["PlanningConfig", "PlanningSystem", "plan_scored_grasps"]
@@ -76,8 +75,8 @@ def _plan_on_gpis(gpis: Gpis, config: PlanningConfig, reachability) -> tuple[lis
     if not isinstance(gpis, Gpis):
         raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
     mesh = gpis.surface_mesh(config.mesh_resolution)
-    hypotheses = plan_grasps(mesh, config.surface, config.skeleton, seed=config.seed)
-    kept, report = filter_hypotheses(hypotheses, config.filter, reachability=reachability)
+    kept, report = plan_and_filter(mesh, config.filter, config.surface, config.skeleton, reachability=reachability,
+                                   seed=config.seed)
     if config.baseline is not None:
         kept = score_with_baseline(kept, mesh, config.baseline)
     return kept, report, mesh

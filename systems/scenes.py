@@ -33,13 +33,13 @@ import trimesh
 from systems.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
-from vhgrasp.filtering import FilterConfig, filter_hypotheses
+from vhgrasp.filtering import FilterConfig, plan_and_filter
 from vhgrasp.exploration import ExplorationParams, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.hand import grasp_quality_labels
 from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary, resting_pose
-from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps, stack_poses
+from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
 from vhgrasp.quality import PoseUncertainty
 
 PLANNER_CODES = {"surface": 0, "skeleton": 1}
@@ -200,8 +200,8 @@ def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random
                    settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
     """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
     mesh = gpis.surface_mesh(settings.mesh_resolution)
-    hypotheses = plan_grasps(mesh, surface=settings.surface_planner, seed=int(rng.integers(2**31 - 1)))
-    kept, _ = filter_hypotheses(hypotheses, settings.filter)
+    kept, _ = plan_and_filter(mesh, settings.filter, surface=settings.surface_planner,
+                              seed=int(rng.integers(2**31 - 1)))
     if len(kept) > settings.max_samples_per_scene:
         chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
         kept = [kept[i] for i in chosen]

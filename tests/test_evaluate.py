@@ -238,11 +238,11 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
 
 
 def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
-    from vhgrasp import evaluate, planners
+    from vhgrasp import evaluate, filtering
 
     plans = []
-    original_plan = planners.plan_grasps
-    monkeypatch.setattr(planners, "plan_grasps", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
+    original_plan = filtering.plan_and_filter
+    monkeypatch.setattr(filtering, "plan_and_filter", lambda *a, **k: plans.append(1) or original_plan(*a, **k))
     CALLS.clear()
     for out in ("a", "b"):  # the second run replays the cache: no observation, no planning
         assert evaluate_cached_baseline(tmp_path, out) == 0

@@ -15,10 +15,11 @@ from vhgrasp.filtering import (
     approach_angles_from_down,
     filter_hypotheses,
     ik_reachable,
+    plan_and_filter,
     table_clearances,
 )
 from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_surface_grasps, stack_poses
+from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_grasps, plan_surface_grasps, stack_poses
 from vhgrasp.planners.common import frames_from_approach_and_axis
 from vhgrasp.quality import InvalidPoseError
 from vhgrasp.robot import ArmKinematics, RobotPlacement
@@ -203,3 +204,23 @@ def test_filter_with_the_map_removes_unreachable_grasps(tmp_path, can_hypotheses
     kept_ik, _ = filter_hypotheses(can_hypotheses, FilterConfig(), hand_geometry, reach.kinematics)
     same = len({id(h) for h in kept} & {id(h) for h in kept_ik})
     assert same >= 0.8 * max(len(kept), len(kept_ik))
+
+
+@pytest.mark.parametrize("name, angle", [("drill", 65.0), ("spray_bottle", 30.0), ("box", 90.0)])
+def test_the_direction_rule_inside_s4_keeps_what_filtering_afterwards_keeps(name, angle, hand_geometry):
+    """plan_and_filter skips the start poses outside the cone before their back-off: the kept
+    hypotheses (poses, planners, metadata, order) are those of planning everything, then S5."""
+    mesh = ObjectLibrary().load(name).mesh.apply_translation([*OBJECT_XY, 0.0])
+    config = FilterConfig(max_approach_angle_deg=angle, reachability="none")
+    kept, report = plan_and_filter(mesh, config, hand_geometry=hand_geometry, seed=3)
+    everything = plan_grasps(mesh, hand_geometry=hand_geometry, seed=3)
+    expected, full_report = filter_hypotheses(everything, config, hand_geometry)
+    assert full_report.removed_direction > 0 and report.removed_direction == 0
+    assert len(kept) == len(expected) == report.kept > 0
+    np.testing.assert_array_equal(stack_poses(kept), stack_poses(expected))
+    assert [h.planner for h in kept] == [h.planner for h in expected]
+    assert {h.planner for h in everything} == {"surface", "skeleton"}  # both planners' skipping is checked
+    for ours, theirs in zip(kept, expected):
+        assert ours.metadata.keys() == theirs.metadata.keys()
+        for key in ours.metadata:
+            np.testing.assert_array_equal(ours.metadata[key], theirs.metadata[key])

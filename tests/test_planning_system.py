@@ -47,11 +47,16 @@ def _evaluate(gpis, system: PlanningSystem):
 
 def test_system_output_equals_the_functions_called_directly(gpis, kinematics):
     hypotheses, report = _evaluate(gpis, PlanningSystem(CONFIG, kinematics=kinematics))
-    # By hand: the mesh, both planners, S5 with IK, the baseline on the same mesh.
+    # By hand: the mesh, both planners on every direction, S5 with IK, the baseline on the same mesh.
     mesh = gpis.surface_mesh(CONFIG.mesh_resolution)
     planned = plan_grasps(mesh, CONFIG.surface, CONFIG.skeleton, seed=CONFIG.seed)
     kept, direct_report = filter_hypotheses(planned, CONFIG.filter, reachability=kinematics)
-    assert report == direct_report and report.total == len(planned)
+    # The system applies the direction rule inside S4 (plan_and_filter): the same hypotheses
+    # are kept; those the rule removes are never planned.
+    assert direct_report.removed_direction > 0 and report.removed_direction == 0
+    assert report.total == direct_report.total - direct_report.removed_direction
+    assert (report.removed_table, report.removed_unreachable, report.kept) == \
+        (direct_report.removed_table, direct_report.removed_unreachable, direct_report.kept)
     assert len(hypotheses) == len(kept) >= 5, report
     np.testing.assert_array_equal(stack_poses(hypotheses), stack_poses(kept))
     scores = np.array([h.score for h in hypotheses])
@@ -60,7 +65,7 @@ def test_system_output_equals_the_functions_called_directly(gpis, kinematics):
     # The filter's rules hold for what comes out: from above, reachable (IK ran).
     assert all(h.approach[2] <= -np.cos(np.deg2rad(CONFIG.filter.max_approach_angle_deg)) + 1e-9
                for h in hypotheses)
-    assert report.removed_direction > 0
+    assert [h.metadata.get("back_off") for h in hypotheses] == [h.metadata.get("back_off") for h in kept]
 
 
 def test_all_filtered_gives_an_empty_list_and_the_report(gpis, kinematics):
@@ -89,7 +94,8 @@ def test_the_map_mode_answers_from_a_map_on_the_systems_own_arm(kinematics):
 
 def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tmp_path, monkeypatch):
     """One robot: the controller's kinematics, the planning system's reachability (S5 and S7's
-    lazy IK), the sequencer's and the evaluation's IK are the station's arm, with its table.
+    lazy IK), the motion planning's (what S2 and S7 ask the controller can do) and the
+    evaluation's IK are the station's arm, with its table.
     The table is moved off its default, so that an arm built from a default StationConfig()
     (a second table) fails here as an arm built without one does."""
     from systems.pipeline import PipelineConfig, build_pipeline
@@ -102,7 +108,7 @@ def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tm
     pipeline = build_pipeline(PipelineConfig(station=station, touches=1, scorer="baseline"))
     planning = pipeline.diagram.GetSubsystemByName("planning")
     arms = {"controller": pipeline.controller.kinematics, "planning": planning.kinematics,
-            "planning reachability": planning.reachability(), "sequencer": pipeline.sequencer.kinematics}
+            "planning reachability": planning.reachability(), "motion planning": pipeline.controller.motion.kinematics}
     for name, arm in arms.items():
         assert arm.obstacles == table, f"the {name}'s arm does not see the station's table"
         assert arm.placement == station.robot, name

@@ -648,9 +648,9 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     pickles signed with this user's key (`vhgrasp.signed_files`: a file someone else put
     there is not loaded but recomputed)."""
     from vhgrasp.signed_files import read_signed, write_signed
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.filtering import FilterConfig, plan_and_filter
     from vhgrasp.sdf import ObjectSdf
-    from vhgrasp.planners import plan_grasps, stack_poses
+    from vhgrasp.planners import stack_poses
 
     path = _cache_path(cache_dir, name, seed, touches, gpis_config, config, station_config) \
         if cache_dir is not None else None
@@ -675,9 +675,8 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     if prepared.get("planning_key") != key:
         dirty = True
         mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
-        hypotheses = plan_grasps(mesh, seed=seed)
-        kept, _ = filter_hypotheses(hypotheses, FilterConfig(reachability="none"))
-        prepared.update(mesh=mesh, hypotheses=len(hypotheses), kept=kept, baseline_scores=None, planning_key=key,
+        kept, report = plan_and_filter(mesh, FilterConfig(reachability="none"), seed=seed)
+        prepared.update(mesh=mesh, hypotheses=report.total, kept=kept, baseline_scores=None, planning_key=key,
                         oracle_scores=None)
     if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
         from vhgrasp.baseline import baseline_scores

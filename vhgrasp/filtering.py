@@ -36,11 +36,13 @@ from vhgrasp import armar6
 from vhgrasp.atomic import atomic_save_npz
 from vhgrasp.geometry import fibonacci_sphere
 from vhgrasp.paths import cache_dir
-from vhgrasp.planners.common import GraspHypothesis, OpenHandGeometry, PlannerInputError, stack_poses
-from vhgrasp.quality import as_rigid_transform
+from vhgrasp.planners.common import (GraspHypothesis, OpenHandGeometry, PlannerInputError, approach_angles_from_down,
+                                     stack_poses, within_approach_cone)
+from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
+from vhgrasp.quality import as_rigid_transforms
 from vhgrasp.robot import ArmKinematics
 
-__all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses",
+__all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses", "plan_and_filter",
            "approach_angles_from_down", "table_clearances", "ik_reachability"]
 
 REACHABILITY_MODES = ("map", "ik", "lazy", "none")
@@ -94,12 +96,6 @@ class FilterReport:
     def __str__(self) -> str:
         return (f"{self.kept}/{self.total} kept; removed: direction {self.removed_direction}, "
                 f"table {self.removed_table}, unreachable {self.removed_unreachable}")
-
-
-def approach_angles_from_down(X_WG: np.ndarray) -> np.ndarray:
-    """Angle [rad] between each pose's approach (G's z) and the world's -z."""
-    approach = np.asarray(X_WG, float).reshape(-1, 4, 4)[:, :3, 2]
-    return np.arccos(np.clip(-approach[:, 2], -1.0, 1.0))
 
 
 def table_clearances(X_WG: np.ndarray, hand_geometry: OpenHandGeometry, table_z: float = 0.0) -> np.ndarray:
@@ -416,13 +412,14 @@ def filter_hypotheses(
     for index, hypothesis in enumerate(hypotheses):
         if not isinstance(hypothesis, GraspHypothesis):
             raise PlannerInputError(f"hypothesis {index} is a {type(hypothesis).__name__}, not a GraspHypothesis")
-        as_rigid_transform(hypothesis.X_WG)  # poses may have been edited after construction
     report = FilterReport(total=len(hypotheses))
     X = stack_poses(hypotheses)
+    if len(X):
+        as_rigid_transforms(X)  # poses may have been edited after construction: all checked at once
     keep = np.ones(len(hypotheses), bool)
 
     if config.from_above and len(X):
-        ok = approach_angles_from_down(X) <= np.deg2rad(config.max_approach_angle_deg) + 1e-12
+        ok = within_approach_cone(X, config.max_approach_angle_deg)
         report.removed_direction = int((keep & ~ok).sum())
         keep &= ok
 
@@ -447,3 +444,36 @@ def filter_hypotheses(
 
     report.kept = int(keep.sum())
     return [h for h, k in zip(hypotheses, keep) if k], report
+
+
+def plan_and_filter(
+    mesh,
+    config: FilterConfig = FilterConfig(),
+    surface: SurfacePlannerConfig | None = SurfacePlannerConfig(),
+    skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig(),
+    hand_geometry: OpenHandGeometry | None = None,
+    reachability: ReachabilityMap | ArmKinematics | None = None,
+    seed: int = 0,
+) -> tuple[list[GraspHypothesis], FilterReport]:
+    """S4 and S5 on one estimated surface: the hypotheses of both planners that pass the filter,
+    and the filter's report. The one composition of the two stages (the pipeline's planning
+    system, the evaluation and the data generation all call it).
+
+    The direction rule is applied in S4, to the planners' start poses (`within_approach_cone`),
+    because a back-off leaves a pose's direction as it is: the poses it rules out are not
+    backed off at all (about 70 % of the surface planner's), and the kept hypotheses are the
+    ones planning everything and filtering afterwards keeps. The report's `total` therefore
+    counts the hypotheses planned within the cone, and `removed_direction` is 0.
+
+    Args:
+        mesh: the estimate's watertight 0-level mesh (world frame).
+        config: S5's rules.
+        surface, skeleton: the planners' settings; None leaves that planner out.
+        hand_geometry: the open hand (default `OpenHandGeometry.from_model()`).
+        reachability: the arm, as `filter_hypotheses` takes it (modes "map" and "ik").
+        seed: the surface planner's sampling seed.
+    """
+    hand_geometry = hand_geometry or OpenHandGeometry.from_model()
+    cone = config.max_approach_angle_deg if config.from_above else None
+    hypotheses = plan_grasps(mesh, surface, skeleton, hand_geometry, seed=seed, max_approach_angle_deg=cone)
+    return filter_hypotheses(hypotheses, config, hand_geometry, reachability)

@@ -54,8 +54,11 @@ def plan_grasps(
     skeleton: SkeletonPlannerConfig | None = SkeletonPlannerConfig(),
     hand_geometry: OpenHandGeometry | None = None,
     seed: int = 0,
+    max_approach_angle_deg: float | None = None,
 ) -> list[GraspHypothesis]:
-    """Hypotheses of both planners on one mesh (surface first); None leaves a planner out."""
+    """Hypotheses of both planners on one mesh (surface first); None leaves a planner out.
+    `max_approach_angle_deg`: S5's direction rule on the planners' start poses (see
+    `plan_surface_grasps`); `vhgrasp.filtering.plan_and_filter` passes the filter's."""
     mesh = validate_mesh(mesh)
     hand_geometry = hand_geometry or OpenHandGeometry.from_model()
     resolution = min(c.distance_resolution for c in (surface, skeleton) if c is not None) \
@@ -63,7 +66,9 @@ def plan_grasps(
     distance_field = object_distance_field(mesh, resolution)
     hypotheses: list[GraspHypothesis] = []
     if surface is not None:
-        hypotheses += plan_surface_grasps(mesh, surface, hand_geometry, distance_field, seed=seed)
+        hypotheses += plan_surface_grasps(mesh, surface, hand_geometry, distance_field, seed=seed,
+                                          max_approach_angle_deg=max_approach_angle_deg)
     if skeleton is not None:
-        hypotheses += plan_skeleton_grasps(mesh, skeleton, hand_geometry, distance_field)
+        hypotheses += plan_skeleton_grasps(mesh, skeleton, hand_geometry, distance_field,
+                                           max_approach_angle_deg=max_approach_angle_deg)
     return hypotheses

@@ -86,6 +86,20 @@ class GraspHypothesis:
         return self.X_WG[:3, 2]
 
 
+def approach_angles_from_down(X_WG: np.ndarray) -> np.ndarray:
+    """Angle [rad] between each pose's approach (G's z) and the world's -z."""
+    approach = np.asarray(X_WG, float).reshape(-1, 4, 4)[:, :3, 2]
+    return np.arccos(np.clip(-approach[:, 2], -1.0, 1.0))
+
+
+def within_approach_cone(X_WG: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """S5's direction rule: per pose, whether its approach lies within `max_angle_deg` of
+    straight down. The planners apply it to their start poses when asked (a back-off moves a
+    pose along its approach and leaves the direction as it is, so what they skip is exactly
+    what the filter would remove)."""
+    return approach_angles_from_down(X_WG) <= np.deg2rad(max_angle_deg) + 1e-12
+
+
 def stack_poses(hypotheses: Sequence[GraspHypothesis]) -> np.ndarray:
     """The hypotheses' X_WG as one (N, 4, 4) array (N may be 0)."""
     if len(hypotheses) == 0:

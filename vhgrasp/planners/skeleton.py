@@ -65,6 +65,7 @@ from vhgrasp.planners.common import (
     frames_from_approach_and_axis,
     object_distance_field,
     validate_mesh,
+    within_approach_cone,
 )
 
 __all__ = ["SkeletonConfig", "Skeleton", "SkeletonPlannerConfig", "curve_skeleton", "contract_mesh",
@@ -442,6 +443,7 @@ def plan_skeleton_grasps(
     hand_geometry: OpenHandGeometry | None = None,
     distance_field=None,
     skeleton: Skeleton | None = None,
+    max_approach_angle_deg: float | None = None,
 ) -> list[GraspHypothesis]:
     """Power-grasp hypotheses across the curve-skeleton segments of a watertight mesh.
 
@@ -452,6 +454,9 @@ def plan_skeleton_grasps(
         distance_field: an `ObjectSdf` or a signed distance (> 0 outside) callable; default
             `object_distance_field(mesh, config.distance_resolution)`.
         skeleton: a precomputed `curve_skeleton(mesh)` (default: computed here).
+        max_approach_angle_deg: when given, S5's direction rule on the start poses
+            (`within_approach_cone`): those approaching farther from straight down are not
+            backed off nor returned, the rest come out as without it.
     Returns:
         Hypotheses (planner "skeleton", preshape "power"); metadata: segment (index),
         skeleton_point, axis, local_radius, kind ("across" or "end"), back_off [m] (from
@@ -511,6 +516,11 @@ def plan_skeleton_grasps(
     if not starts:
         return []
     starts = np.stack(starts)
+    if max_approach_angle_deg is not None:
+        candidates = np.flatnonzero(within_approach_cone(starts, max_approach_angle_deg))
+        starts, metadata = starts[candidates], [metadata[index] for index in candidates]
+        if not len(starts):
+            return []
     exit_distance = np.zeros(len(starts))
     if config.start_at_surface:
         exit_distance = _surface_exit_distances(distance_function(distance_field), starts[:, :3, 3],

@@ -32,6 +32,7 @@ from vhgrasp.planners.common import (
     frames_from_approach_and_axis,
     object_distance_field,
     validate_mesh,
+    within_approach_cone,
 )
 
 __all__ = ["SurfacePlannerConfig", "plan_surface_grasps"]
@@ -111,6 +112,7 @@ def plan_surface_grasps(
     hand_geometry: OpenHandGeometry | None = None,
     distance_field=None,
     seed: int = 0,
+    max_approach_angle_deg: float | None = None,
 ) -> list[GraspHypothesis]:
     """Surface-normal power-grasp hypotheses on a watertight mesh (world frame).
 
@@ -123,6 +125,9 @@ def plan_surface_grasps(
             points; default `object_distance_field(mesh, config.distance_resolution)` (pass one
             to reuse it across planners).
         seed: seed of the surface sampling.
+        max_approach_angle_deg: when given, S5's direction rule on the start poses
+            (`within_approach_cone`): those approaching farther from straight down are not
+            backed off nor returned, the rest come out as without it.
     Returns:
         Hypotheses (planner "surface", preshape "power") in point, roll, tilt order (tilt
         fastest); metadata: surface_point, surface_normal, roll [rad], tilt [rad], back_off [m].
@@ -145,14 +150,17 @@ def plan_surface_grasps(
     tilts = np.radians(np.asarray(config.tilts_deg))
     start = np.einsum("prij,tjk->prtik", rolled, _turns_about(1, tilts)).reshape(-1, 4, 4)
 
-    poses, distances, free = back_off_open_hand(start, hand_geometry, distance_field, config)
+    candidates = np.arange(len(start)) if max_approach_angle_deg is None else \
+        np.flatnonzero(within_approach_cone(start, max_approach_angle_deg))
+    poses, distances, free = back_off_open_hand(start[candidates], hand_geometry, distance_field, config)
 
-    kept = np.flatnonzero(free)
+    kept_rows = np.flatnonzero(free)
+    kept = candidates[kept_rows]
     metadata = []
-    for index in kept:
+    for row, index in zip(kept_rows, kept):
         point_index, rest = divmod(int(index), len(rolls) * len(tilts))
         roll_index, tilt_index = divmod(rest, len(tilts))
         metadata.append({"surface_point": points[point_index].copy(), "surface_normal": normals[point_index].copy(),
                          "roll": float(rolls[roll_index]), "tilt": float(tilts[tilt_index]),
-                         "back_off": float(distances[index])})
-    return GraspHypothesis.batch(poses[kept], metadata, preshape="power", planner="surface")
+                         "back_off": float(distances[row])})
+    return GraspHypothesis.batch(poses[kept_rows], metadata, preshape="power", planner="surface")
