@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -455,3 +456,16 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     assert main(["evaluate", "--config", str(bad), "--out", str(tmp_path / "report2")]) == 2
     assert "axial_base" in capsys.readouterr().err
     assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--out", str(tmp_path / "r3")]) == 2
+
+
+def test_observations_use_the_networks_gpis_settings_with_the_stations_table():
+    """The kernel and noises of the network's training data make the features; the support plane
+    bounds only the mesh, and is the station's table top whatever the training data recorded."""
+    from vhgrasp.evaluate import observation_gpis_config
+    from vhgrasp.gpis import GpisConfig
+
+    recorded = dict(dataclasses.asdict(GpisConfig()), floor_z=None, surface_noise=0.02)
+    used = observation_gpis_config(recorded)
+    assert used["floor_z"] == GpisConfig().floor_z == 0.0
+    assert used["surface_noise"] == 0.02 and recorded["floor_z"] is None  # the rest kept, the record untouched
+    assert observation_gpis_config(None) is None

@@ -236,8 +236,9 @@ def test_floor_z_closes_the_mesh_on_the_table():
     truth = ellipsoid_mesh((0.05, 0.04, 0.03), (0.0, 0.0, 0.03))
     camera = np.array([-0.5, 0.1, 0.35])
     points, normals = visible_surface_samples(truth, camera, 100, noise=0.001, seed=1)
-    free = Gpis.fit(points, normals).surface_mesh(40)
-    floored = Gpis.fit(points, normals, config=GpisConfig(floor_z=0.0)).surface_mesh(40)
+    free = Gpis.fit(points, normals, config=GpisConfig(floor_z=None)).surface_mesh(40)
+    floored = Gpis.fit(points, normals).surface_mesh(40)  # the default: the station's table top, z = 0
+    assert GpisConfig().floor_z == 0.0
     assert free.bounds[0, 2] < -0.005  # without the table the estimate bulges below it
     assert floored.bounds[0, 2] >= -1e-5
     assert floored.is_watertight

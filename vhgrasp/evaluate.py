@@ -312,6 +312,18 @@ class EvaluationResult:
     files: dict = field(default_factory=dict)
 
 
+def observation_gpis_config(recorded: dict | None) -> dict | None:
+    """The GpisConfig (as a dict) the evaluation's observations use: the network's training data's
+    (`DnnScorer.gpis_config`: the kernel and noises that make its features), with the station's
+    support plane (`GpisConfig().floor_z`). The plane only bounds the estimate's mesh (what S2,
+    S4 and the baseline work on); the GPIS mean, and so the features, is the same with any."""
+    if recorded is None:
+        return None
+    from vhgrasp.gpis import GpisConfig
+
+    return dict(recorded, floor_z=GpisConfig().floor_z)
+
+
 def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: dict | None):
     if gpis_config is None:
         return observe_fn(station_config, touches, seed)
@@ -569,7 +581,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     settings = _RunSettings(
         observe_fn=observe_fn, make_config=station_config_fn or station_config_type(observe_fn),
         objects_dir=None if objects_dir is None else str(objects_dir), config=config,
-        gpis_config=dnn.gpis_config if dnn is not None else None,
+        gpis_config=observation_gpis_config(dnn.gpis_config if dnn is not None else None),
         checkpoint=str(dnn.checkpoint) if dnn is not None and uses_network(config.scorers) else None,
         device=dnn.device if dnn is not None else None,
         kinematics_fn=kinematics_fn, cache_dir=cache_dir)

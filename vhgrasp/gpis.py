@@ -100,8 +100,14 @@ class GpisConfig:
         bounds_margin: `Gpis.bounds` is the data's box grown by this on each side.
         floor_z: world height of the supporting plane (metres) or None. When
             set, `Gpis.bounds` stops there, so the surface mesh is closed by a
-            flat bottom on the table instead of bulging below it. The GPIS
-            itself is unchanged (the paper's model has no table).
+            flat bottom on the table instead of bulging below it: the object
+            rests on the table, so nothing of it lies below. The GPIS itself
+            (its mean, variance and so the network's features) is unchanged.
+            Default 0.0, the station's table top (world z = 0). On the 12
+            objects of configs/paper_kinds.csv (2 poses each, one touch) it
+            takes the mesh's symmetric Chamfer distance to the truth from
+            11.3 mm to 5.3 mm (scripts/reconstruction_study.py); None for an
+            object that rests on nothing.
         min_points: fewer distinct surface points plus contacts is an error.
         duplicate_tolerance: points closer than this (metres) are one point.
         chunk_size: query points per block in batch evaluation (memory bound).
@@ -119,7 +125,7 @@ class GpisConfig:
     n_outside_points: int = 20
     outside_radius: float = 2.0
     bounds_margin: float = 1.0
-    floor_z: float | None = None
+    floor_z: float | None = 0.0
     min_points: int = 4
     duplicate_tolerance: float = 1e-5
     chunk_size: int = 4096
