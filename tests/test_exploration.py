@@ -85,10 +85,14 @@ def test_touches_never_come_from_under_the_table(object_on_table):
     assert np.all(cosine >= np.cos(np.radians(params.max_normal_angle_deg)) - 1e-12)
 
 
-def test_too_many_touches_for_the_candidates_is_a_clear_error(object_on_table):
+def test_more_touches_than_candidates_gives_the_candidates_there_are(object_on_table):
     _, gpis = object_on_table
-    with pytest.raises(ValueError, match="feasible touch candidates"):
-        plan_touches(gpis, CAMERA, 5, ExplorationParams(n_candidates=3))
+    few = ExplorationParams(n_candidates=3)
+    feasible, _, _ = touch_candidates(gpis, CAMERA, few)
+    touches = plan_touches(gpis, CAMERA, 5, few)
+    assert 0 < len(touches) == len(feasible) < 5
+    # Nothing feasible (every contact would have to lie 1 m above the table): no touch, no error.
+    assert plan_touches(gpis, CAMERA, 2, ExplorationParams(min_contact_height=1.0)) == []
 
 
 def test_simulate_touch_hits_the_true_surface_or_reports_a_miss():

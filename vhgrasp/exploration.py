@@ -162,22 +162,23 @@ def plan_touches(
         home_position: where the fingertip starts; default: `standoff` above
             the top centre of the observed points.
         feasible: optional predicate on a TouchCandidate (e.g. "the arm can make
-            this touch"); the best-scoring feasible candidate is taken each time,
-            and fewer than `n` touches are returned when no feasible one is left.
+            this touch"); the best-scoring feasible candidate is taken each time.
+
+    Returns:
+        Up to `n` touches: fewer (none at all on an object too low to touch above
+        `min_contact_height` on its unseen side, e.g. a 2 cm flat box) when the
+        candidates run out; S3 then goes on with what the camera saw.
 
     Raises:
-        ValueError: n < 0, or fewer feasible candidates than n.
+        ValueError: n < 0.
     """
     if n < 0:
         raise ValueError(f"number of touches must be >= 0, got {n}")
     if n == 0:
         return []
     points, normals, directions = touch_candidates(gpis, camera_position, params)
-    if len(points) < n:
-        raise ValueError(
-            f"only {len(points)} feasible touch candidates for {n} touches; lower "
-            "ExplorationParams.min_contact_height or set unseen_only=False"
-        )
+    if len(points) == 0:
+        return []
     observed = gpis.observed_points
     if home_position is None:
         home_position = np.array(
