@@ -23,7 +23,6 @@ from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
 from systems.scoring import ESTIMATE_KEY, SCORE_KEY
-from systems.station import StationConfig
 from vhgrasp.evaluate import (
     EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, one_thread_per_worker, pose_text,
     summarise,
@@ -31,14 +30,16 @@ from vhgrasp.evaluate import (
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
-               objects_dir=None, checkpoint=None) -> TrialResult:
-    """One closed-loop run: the object of (`config.seed`, name, trial) on the table, S1..S8."""
+               pipeline: PipelineConfig | None = None) -> TrialResult:
+    """One closed-loop run: the object of (`config.seed`, name, trial) on the table of
+    `pipeline.station` (its meshes from the station's `objects_dir`), S1..S8 with the rest of
+    `pipeline` (its network `pipeline.checkpoint`)."""
+    pipeline = pipeline or PipelineConfig()
     seed = object_seed(config.seed, name, trial)
-    station = dataclasses.replace(StationConfig(), object_name=name, object_seed=seed,
-                                  objects_dir=str(objects_dir) if objects_dir else None)
+    station = dataclasses.replace(pipeline.station, object_name=name, object_seed=seed)
     start = time.perf_counter()
-    result = run_pipeline(PipelineConfig(station=station, touches=touches, scorer=scorer,
-                                         checkpoint=str(checkpoint) if checkpoint else None, seed=config.seed))
+    result = run_pipeline(dataclasses.replace(pipeline, station=station, touches=touches, scorer=scorer,
+                                              seed=config.seed))
     report = result.report
     row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
@@ -73,12 +74,14 @@ def _single_threaded_worker() -> None:
     torch.set_num_threads(1)
 
 
-def evaluate_lift(objects: list[str], config: EvaluationConfig, objects_dir=None, checkpoint=None,
+def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: PipelineConfig | None = None,
                   progress: bool = True, workers: int = 1,
                   on_trial: Callable[[list[TrialResult]], None] | None = None) -> EvaluationResult:
     """Every (object, trial, touch count, scorer) run of `config`, in that order.
 
     Args:
+        pipeline: the station and pipeline each run starts from (`lift_trial`: the object,
+            touches, scorer and seed are the run's); default `PipelineConfig()`.
         workers: runs in parallel in this many "spawn" processes (<= 1: in this process). The
             runs are independent simulations, so the results do not depend on it.
         on_trial: called with the trials finished so far after each run (partial reports).
@@ -98,12 +101,12 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, objects_dir=None
     try:
         if workers <= 1:
             for index, run in enumerate(runs):
-                finished(index, lift_trial(*run, config, objects_dir, checkpoint))
+                finished(index, lift_trial(*run, config, pipeline))
         else:
             context = multiprocessing.get_context("spawn")
             with one_thread_per_worker(), ProcessPoolExecutor(workers, mp_context=context,
                                                               initializer=_single_threaded_worker) as pool:
-                futures = {pool.submit(lift_trial, *run, config, objects_dir, checkpoint): index
+                futures = {pool.submit(lift_trial, *run, config, pipeline): index
                            for index, run in enumerate(runs)}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())

@@ -46,7 +46,7 @@ PLANNER_CODES = {"surface": 0, "skeleton": 1}
 
 
 @dataclass(frozen=True)
-class SceneSettings:
+class SceneConfig:
     """How a training scene is made (recorded in the dataset manifest).
 
     Args:
@@ -77,11 +77,11 @@ class SceneSettings:
                     touch_contacts="middle fingertip ray against the true mesh (systems.reconstruct.observe)")
 
 
-DEFAULT_SETTINGS = SceneSettings()
+DEFAULT_SETTINGS = SceneConfig()
 
 
 def scene_station_config(spec: SceneSpec, rng: np.random.Generator,
-                         settings: SceneSettings = DEFAULT_SETTINGS) -> StationConfig:
+                         settings: SceneConfig = DEFAULT_SETTINGS) -> StationConfig:
     """The station of one scene: the object's variant, its table spot and its yaw."""
     base = StationConfig()
     offset = rng.uniform(-settings.xy_jitter, settings.xy_jitter, size=2)
@@ -147,7 +147,7 @@ def _variant_sdf(spec: SceneSpec) -> ObjectSdf:
     return variant["sdf"]
 
 
-def generate_scene(spec: SceneSpec, settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
+def generate_scene(spec: SceneSpec, settings: SceneConfig = DEFAULT_SETTINGS) -> dict:
     """The record of one scene (the per-scene and per-sample arrays of the dataset contract).
 
     Raises whatever a stage raises (PerceptionError: the object is not seen; GpisError;
@@ -187,7 +187,7 @@ class SceneGenerator:
     """The `scene_fn` of `vhgrasp generate`: `generate_scene` with `scene_settings`, which the
     dataset manifest records (a resumed run must use the same ones)."""
 
-    scene_settings: SceneSettings = DEFAULT_SETTINGS
+    scene_settings: SceneConfig = DEFAULT_SETTINGS
 
     def __call__(self, spec: SceneSpec) -> dict:
         return generate_scene(spec, self.scene_settings)
@@ -197,7 +197,7 @@ class SceneGenerator:
 
 
 def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,
-                   settings: SceneSettings = DEFAULT_SETTINGS) -> dict:
+                   settings: SceneConfig = DEFAULT_SETTINGS) -> dict:
     """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
     mesh = gpis.surface_mesh(settings.mesh_resolution)
     kept, _ = plan_and_filter(mesh, settings.filter, surface=settings.surface_planner,
@@ -249,7 +249,7 @@ class ReplanScene:
     """
 
     source: str
-    scene_settings: SceneSettings = DEFAULT_SETTINGS
+    scene_settings: SceneConfig = DEFAULT_SETTINGS
     retouch: bool = False
     relabel: bool = False
 
@@ -306,7 +306,7 @@ class ReplanScene:
         return settings
 
 
-def _touch_contacts(surface, normals, camera_position, touches: int, truth_W, settings: SceneSettings) -> np.ndarray:
+def _touch_contacts(surface, normals, camera_position, touches: int, truth_W, settings: SceneConfig) -> np.ndarray:
     """S2 on the camera-only GPIS of the stored points: the (K, 3) contacts of `touches` touches
     against the true surface `truth_W` (K < touches where a touch meets nothing)."""
     with warnings.catch_warnings():

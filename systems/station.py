@@ -6,6 +6,8 @@ hand, the table and the object; the arm's PD drives inside the plant with
 gravity compensation; the hand's tendon driver; the wrist force-torque
 sensor; the head RGB-D camera (VTK, headless) and its world-frame point
 cloud; Meshcat when asked. World frame: table top at z = 0, the robot faces +x.
+Its configuration, `StationConfig` (Drake's MultibodyPlantConfig and CameraConfig among
+its fields), is `vhgrasp.station_config`'s, so that vhgrasp/ can make one too.
 
 Exported ports:
     inputs:  arm.position_command (8), hand.motor_command (2: fingers, thumb closure 0..1)
@@ -25,174 +27,32 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    ClippingRange, CollisionFilterDeclaration, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
-    MeshcatVisualizer, MeshcatVisualizerParams, ProximityProperties, RenderCameraCore,
+    CollisionFilterDeclaration, MakeRenderEngineVtk, MeshcatVisualizer, MeshcatVisualizerParams, ProximityProperties,
     RenderEngineVtkParams, Role, Box, AddCompliantHydroelasticProperties, AddContactMaterial,
 )
 from pydrake.math import RigidTransform
-from pydrake.multibody.plant import (
-    AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig,
-)
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction
 from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer, MatrixGain
-from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageLabel16I, PixelType, RgbdSensor
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, PixelType, RgbdSensor
 from scipy.optimize import minimize
 
 from systems.depth_noise import DepthNoiseSystem
-from systems.hand_driver import HandDriver, HandDriverParams
+from systems.hand_driver import HandDriver
 from vhgrasp import armar6
-from vhgrasp.config import ConfigError, load_yaml_overrides, positive
-from vhgrasp.depth_noise import DepthNoiseConfig
-from vhgrasp.objects import DEFAULT_OBJECT, GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
-from vhgrasp.robot import ArmKinematics, ObstacleBox, RobotPlacement, add_armar6
+from vhgrasp.objects import GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
+from vhgrasp.robot import ArmKinematics, ObstacleBox, add_armar6
+from vhgrasp.station_config import HeadCameraConfig, StationConfig, TableConfig
 
-
-CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
-CONTACT_APPROXIMATIONS = ("sap", "lagged", "similar", "tamsi")
-MAX_TIME_STEP = 0.01  # s
-
-
-@dataclass
-class TableConfig:
-    """A fixed table; its top is the world's z = 0.
-
-    Args:
-        size: x, y, z extents (m).
-        centre_xy: the top's centre in the world (m).
-        hydroelastic_modulus: compliant-hydroelastic modulus of the top (Pa).
-        friction: Coulomb friction coefficient (static = dynamic).
-    """
-
-    size: tuple[float, float, float] = (0.8, 1.2, 0.05)
-    centre_xy: tuple[float, float] = (0.85, -0.15)
-    hydroelastic_modulus: float = 1.0e7
-    resolution_hint: float = 0.05
-    friction: float = 0.8
-
-    def __post_init__(self) -> None:
-        for i, extent in enumerate(self.size):
-            positive(extent, f"table.size[{i}]", "m")
-        positive(self.hydroelastic_modulus, "table.hydroelastic_modulus", "Pa")
-        positive(self.resolution_hint, "table.resolution_hint", "m")
-        if not self.friction >= 0:
-            raise ConfigError(f"'table.friction' must be >= 0, got {self.friction!r}")
-
-
-@dataclass
-class HeadCameraConfig:
-    """The PrimeSense-class RGB-D camera in ARMAR-6's head.
-
-    Args:
-        width, height: image size (pixels).
-        horizontal_fov_deg: horizontal field of view (degrees).
-        depth_range: valid depth (m); outside it the depth image holds no return.
-        look_at: world point the head turns to centre (neck yaw and pitch are solved
-            for it within their limits); None keeps RobotPlacement's neck angles.
-        depth_noise: the structured-light sensor's depth noise (`vhgrasp.depth_noise`;
-            `enabled: true` turns it on; off by default, see DepthNoiseConfig).
-    """
-
-    width: int = 640
-    height: int = 480
-    horizontal_fov_deg: float = 58.0
-    depth_range: tuple[float, float] = (0.35, 3.5)
-    look_at: tuple[float, float, float] | None = (0.66, -0.20, 0.03)
-    depth_noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
-
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"'camera.{name}' must be a positive number of pixels, got {value!r}")
-        if not 0 < self.horizontal_fov_deg < 180:
-            raise ConfigError(f"'camera.horizontal_fov_deg' must lie in (0, 180) degrees, got {self.horizontal_fov_deg!r}")
-        near, far = self.depth_range
-        if not 0 < near < far:
-            raise ConfigError(f"'camera.depth_range' must be [near, far] with 0 < near < far (m), got {list(self.depth_range)}")
-
-    @property
-    def vertical_fov(self) -> float:
-        focal = (self.width / 2) / np.tan(np.radians(self.horizontal_fov_deg) / 2)
-        return float(2 * np.arctan((self.height / 2) / focal))
-
-
-@dataclass
-class StationConfig:
-    """Everything that makes one station; `StationConfig.from_yaml(path)` overrides any field.
-
-    Args:
-        time_step: plant step (s); the hand driver works at this rate too. 2 ms keeps the
-            closing hand stable with SAP and doubles the real-time rate of 1 ms.
-        contact_model: MultibodyPlantConfig contact model.
-        discrete_contact_approximation: SAP family ("sap", "lagged", "similar"). "sap" is the one
-            under which light boxes and lying cylinders come to rest on the table at 2 ms
-            (measured after 1 s: box 0.1 mm/s, cob-pringles 0.01 mm/s; "lagged" leaves them
-            vibrating at 300 mm/s and 1.4 mm/s).
-        robot: where the robot stands and how it holds torso and head.
-        table, camera: see their dataclasses.
-        object_name: an object of the library (procedural names, or names in `objects_dir`).
-        objects_dir: a folder with index.csv (the format of shared/objects), or None.
-        object_seed: None for the canonical object; an int for a random stable pose, yaw and scale.
-        object_xy, object_yaw: where the object rests on the table (m, rad).
-        object_density: kg/m^3 for its mass and inertia.
-        arm_kp, arm_kd: PD gains of each arm joint (N m/rad, N m s/rad).
-        held_kp, held_kd: PD gains that hold torso and neck.
-        hand: the tendon transmission.
-        meshcat: add a Meshcat visualizer (see build_station's meshcat argument).
-    """
-
-    time_step: float = 2e-3
-    contact_model: str = "hydroelastic_with_fallback"
-    discrete_contact_approximation: str = "sap"
-    robot: RobotPlacement = field(default_factory=RobotPlacement)
-    table: TableConfig = field(default_factory=TableConfig)
-    camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)
-    object_name: str | None = DEFAULT_OBJECT
-    objects_dir: str | None = None
-    object_seed: int | None = None
-    object_xy: tuple[float, float] = (0.66, -0.20)
-    object_yaw: float = 0.0
-    object_density: float = 500.0
-    arm_kp: float = 4000.0
-    arm_kd: float = 120.0
-    held_kp: float = 1.0e5
-    held_kd: float = 2.0e3
-    hand: HandDriverParams = field(default_factory=HandDriverParams)
-    meshcat: bool = False
-
-    def __post_init__(self) -> None:
-        positive(self.time_step, "time_step", "s")
-        if self.time_step > MAX_TIME_STEP:
-            raise ConfigError(f"'time_step' must be at most {MAX_TIME_STEP} s (the hand's contacts are "
-                              f"unstable beyond it), got {self.time_step!r}")
-        if self.contact_model not in CONTACT_MODELS:
-            raise ConfigError(f"'contact_model' must be one of {', '.join(CONTACT_MODELS)}, got {self.contact_model!r}")
-        if self.discrete_contact_approximation not in CONTACT_APPROXIMATIONS:
-            raise ConfigError(f"'discrete_contact_approximation' must be one of {', '.join(CONTACT_APPROXIMATIONS)}, "
-                              f"got {self.discrete_contact_approximation!r}")
-        if self.object_seed is not None and (isinstance(self.object_seed, bool) or not isinstance(self.object_seed, int)
-                                             or self.object_seed < 0):
-            raise ConfigError(f"'object_seed' must be null or an integer >= 0, got {self.object_seed!r}")
-        positive(self.object_density, "object_density", "kg/m^3")
-        for name in ("arm_kp", "arm_kd", "held_kp", "held_kd"):
-            positive(getattr(self, name), name)
-        (cx, cy), (sx, sy, _) = self.table.centre_xy, self.table.size
-        x, y = self.object_xy
-        if not (abs(x - cx) < sx / 2 and abs(y - cy) < sy / 2):
-            raise ConfigError(f"'object_xy' {[x, y]} is off the table top (x {cx - sx / 2:.2f}..{cx + sx / 2:.2f}, "
-                              f"y {cy - sy / 2:.2f}..{cy + sy / 2:.2f} m); put the object on the table")
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "StationConfig":
-        return load_yaml_overrides(cls(), path)
+__all__ = ["HeadCameraConfig", "Station", "StationConfig", "TableConfig", "build_station", "station_kinematics",
+           "station_obstacles"]
 
 
 class WristForceTorqueSensor(LeafSystem):
@@ -392,9 +252,7 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     builder = DiagramBuilder()
 
     # 1. Plant and scene graph.
-    plant_config = MultibodyPlantConfig(time_step=config.time_step, contact_model=config.contact_model,
-                                        discrete_contact_approximation=config.discrete_contact_approximation)
-    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
+    plant, scene_graph = AddMultibodyPlant(config.plant, builder)
     plant.set_name("plant")
     scene_graph.set_name("scene_graph")
     instances = add_armar6(plant, config.robot)
@@ -463,9 +321,9 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
 
     hand_q = _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "q")
     hand_v = plant.num_positions(hand) + _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "v")
-    hand_params = dataclasses.replace(config.hand, update_period=config.time_step)
+    hand_config = dataclasses.replace(config.hand, update_period=config.plant.time_step)
     driver = builder.AddNamedSystem("hand_driver", HandDriver(
-        hand_params, num_state=plant.num_positions(hand) + plant.num_velocities(hand),
+        hand_config, num_state=plant.num_positions(hand) + plant.num_velocities(hand),
         position_indices=hand_q, velocity_indices=hand_v))
     builder.Connect(plant.get_state_output_port(hand), driver.GetInputPort("hand_state"))
     builder.Connect(driver.GetOutputPort("joint_torques"), plant.get_actuation_input_port(hand))
@@ -485,27 +343,28 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     builder.Connect(plant.get_reaction_forces_output_port(), wrist.get_input_port())
     builder.ExportOutput(wrist.get_output_port(), "wrist.force_torque")
 
-    # 5. The head camera and its world-frame point cloud.
+    # 5. The head camera and its world-frame point cloud (its images as Drake's CameraConfig
+    # makes them, mounted on the head's DepthCamera body).
     cam = config.camera
-    scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
-    core = RenderCameraCore("vtk", CameraInfo(cam.width, cam.height, cam.vertical_fov),
-                            ClippingRange(0.05, 6.0), RigidTransform())
+    width, height = cam.sensor.width, cam.sensor.height
+    scene_graph.AddRenderer(cam.sensor.renderer_name, MakeRenderEngineVtk(
+        RenderEngineVtkParams(default_clear_color=cam.sensor.background.rgba[:3])))
+    color_camera, depth_camera = cam.sensor.MakeCameras()
     camera_body = plant.GetBodyByName("DepthCamera", robot)
     sensor = builder.AddNamedSystem("head_camera", RgbdSensor(
-        plant.GetBodyFrameIdOrThrow(camera_body.index()), RigidTransform(),
-        ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*cam.depth_range))))
+        plant.GetBodyFrameIdOrThrow(camera_body.index()), RigidTransform(), color_camera, depth_camera))
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     intrinsics = sensor.default_depth_render_camera().core().intrinsics()
     to_cloud = builder.AddNamedSystem("depth_to_point_cloud", DepthImageToPointCloud(
         intrinsics, PixelType.kDepth32F, 1.0, BaseField.kXYZs))
     self_filter = builder.AddNamedSystem("robot_self_filter", RobotSelfFilter(
-        robot_bodies, cam.width, cam.height))
+        robot_bodies, width, height))
     # What the sensor reads: the rendering, or the rendering with the sensor's noise.
     depth_port = sensor.depth_image_32F_output_port()
     if cam.depth_noise.enabled:
         noise = builder.AddSystem(DepthNoiseSystem(
             cam.depth_noise, (intrinsics.focal_x(), intrinsics.focal_y(), intrinsics.center_x(), intrinsics.center_y()),
-            cam.width, cam.height, scene_seed=config.object_seed or 0))
+            width, height, scene_seed=config.object_seed or 0))
         builder.Connect(depth_port, noise.GetInputPort("depth_image"))
         depth_port = noise.GetOutputPort("depth_image")
     builder.Connect(depth_port, self_filter.GetInputPort("depth_image"))

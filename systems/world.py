@@ -26,8 +26,8 @@ class UnreachableError(RuntimeError):
     pass
 
 
-@dataclass
-class WorldScript:
+@dataclass(frozen=True)
+class WorldScriptConfig:
     """Timing and geometry of the scripted run (s, m).
 
     Args:
@@ -96,7 +96,7 @@ def top_down_grasp(station: Station, height_fraction: float, yaw: float) -> Rigi
     return RigidTransform(RotationMatrix.MakeZRotation(yaw) @ RotationMatrix.MakeXRotation(np.pi), centre)
 
 
-def plan_scripted_grasp(kinematics: ArmKinematics, X_WG: RigidTransform, script: WorldScript,
+def plan_scripted_grasp(kinematics: ArmKinematics, X_WG: RigidTransform, script: WorldScriptConfig,
                         q_home: np.ndarray) -> dict[str, np.ndarray]:
     """Arm joint values of pre-grasp, grasp and lift, each seeded from the last."""
     poses = {
@@ -117,13 +117,13 @@ def plan_scripted_grasp(kinematics: ArmKinematics, X_WG: RigidTransform, script:
     return solution
 
 
-def run_world(config: StationConfig | None = None, script: WorldScript | None = None,
+def run_world(config: StationConfig | None = None, script: WorldScriptConfig | None = None,
               replay: str | Path | None = None, object_library=None, meshcat=None,
               realtime: bool = False) -> WorldResult:
     """The scripted grasp; `meshcat`: a live view to draw into (else one only for a replay);
     `realtime`: pace the simulation at real time."""
     config = config or StationConfig()
-    script = script or WorldScript()
+    script = script or WorldScriptConfig()
     if meshcat is None and replay:
         meshcat = make_meshcat()
     station = build_station(config, meshcat=meshcat, object_library=object_library)

@@ -75,11 +75,16 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     (root / "a_file.txt").write_text("not a folder\n")
     (root / "a_folder").mkdir()
     yaml = {
-        "syntax.yaml": "time_step: [0.002\n",
-        "wrong_type.yaml": "time_step: fast\n",
-        "scalar_for_list.yaml": "camera:\n  depth_range: 0.5\n",
-        "negative_step.yaml": "time_step: -0.001\n",
-        "unknown_key.yaml": "time_stepp: 0.002\n",
+        "syntax.yaml": "plant:\n  time_step: [0.002\n",
+        "wrong_type.yaml": "plant:\n  time_step: fast\n",
+        "scalar_for_list.yaml": "camera:\n  look_at: 0.5\n",
+        "negative_step.yaml": "plant:\n  time_step: -0.001\n",
+        "unknown_key.yaml": "plant:\n  time_stepp: 0.002\n",
+        # scenarios
+        "scenario_unknown_key.yaml": "station:\n  object_nam: box\n",
+        "scenario_wrong_type.yaml": "pipeline:\n  touches: two\n",
+        "scenario_bad_range.yaml": "evaluation:\n  trials: 0\n",
+        "scenario_pipeline_station.yaml": "pipeline:\n  station:\n    object_name: box\n",
     }
     for name, text in yaml.items():
         (root / name).write_text(text)
@@ -126,13 +131,28 @@ CASES = [
     ("evaluate-out-is-a-file", "evaluate --out {file} --no-progress", "existing file"),
     # YAML configurations
     ("world-yaml-syntax", "world --config {syntax} --replay {out}", "not valid YAML"),
-    ("world-yaml-wrong-type", "world --config {wrong_type} --replay {out}", "'time_step'"),
+    ("world-yaml-wrong-type", "world --config {wrong_type} --replay {out}", "'plant.time_step'"),
     ("reconstruct-yaml-scalar-for-list", "reconstruct --config {scalar_for_list} --out {out}",
-     "'camera.depth_range'"),
-    ("reconstruct-yaml-negative-step", "reconstruct --config {negative_step} --out {out}", "'time_step'"),
-    ("run-yaml-wrong-type", "run --config {wrong_type} --scorer baseline --replay {out}", "'time_step'"),
-    ("run-yaml-unknown-key", "run --config {unknown_key} --scorer baseline --replay {out}", "time_stepp"),
+     "'camera.look_at' must be a list"),
+    ("reconstruct-yaml-negative-step", "reconstruct --config {negative_step} --out {out}", "'plant.time_step'"),
+    ("run-yaml-wrong-type", "run --config {wrong_type} --scorer baseline --replay {out}", "'plant.time_step'"),
+    ("run-yaml-unknown-key", "run --config {unknown_key} --scorer baseline --replay {out}", "'plant.time_stepp'"),
     ("run-yaml-missing-file", "run --config {root}/absent.yaml --scorer baseline --replay {out}", "not found"),
+    # scenarios (--scenario FILE, --scenario-text YAML)
+    ("run-scenario-syntax", "run --scenario {syntax} --replay {out}", "not valid YAML"),
+    ("run-scenario-unknown-key", "run --scenario {scenario_unknown_key} --replay {out}",
+     "unknown setting 'station.object_nam'"),
+    ("demo-scenario-wrong-type", "demo --scenario {scenario_wrong_type} --replay {out}",
+     "'pipeline.touches' must be an integer"),
+    ("world-scenario-missing-file", "world --scenario {root}/absent.yaml --replay {out}", "not found"),
+    ("reconstruct-scenario-pipeline-station", "reconstruct --scenario {scenario_pipeline_station} --out {out}",
+     "'pipeline.station' cannot be set"),
+    ("evaluate-scenario-bad-range", "evaluate --scenario {scenario_bad_range} --out {out} --no-progress",
+     "trials must be >= 1"),
+    ("evaluate-scenario-text-unknown-key", "evaluate --scenario-text {{\"evaluation\":{{\"trialz\":1}}}} --out {out}",
+     "--scenario-text: unknown setting 'evaluation.trialz'"),
+    ("run-scenario-text-not-a-mapping", "run --scenario-text [1,2] --replay {out}", "expected a mapping"),
+    ("world-scenario-text-syntax", "world --scenario-text {{station:[ --replay {out}", "not valid YAML"),
     # meshes
     ("world-mesh-nan", "world --objects {meshes} --object nan_box --replay {out}", "NaN"),
     ("reconstruct-mesh-nan", "reconstruct --objects {meshes} --object nan_box --out {out}", "NaN"),
@@ -258,20 +278,28 @@ def test_a_resume_that_fails_leaves_the_manifest_with_its_totals(tmp_path):
 
 def test_station_config_fields_are_checked_against_their_types(tmp_path):
     from systems.station import StationConfig
-    from vhgrasp.config import ConfigError
+    from vhgrasp.config import ConfigError, load_config
 
     good = tmp_path / "good.yaml"
-    good.write_text("time_step: 0.001\ncamera:\n  depth_range: [0.4, 3]\n  look_at: null\ntable:\n  friction: 1\n")
-    config = StationConfig.from_yaml(good)
-    assert config.time_step == 0.001 and config.camera.depth_range == (0.4, 3.0) and config.camera.look_at is None
+    good.write_text("plant:\n  time_step: 0.001\ncamera:\n  sensor:\n    z_near: 0.4\n    z_far: 3\n"
+                    "  look_at: null\ntable:\n  friction: 1\n")
+    config = load_config(StationConfig, filename=good)
+    assert config.plant.time_step == 0.001 and config.camera.look_at is None
+    assert (config.camera.sensor.z_near, config.camera.sensor.z_far) == (0.4, 3.0)
+    assert config.plant.contact_model == "hydroelastic_with_fallback"  # the rest of the plant as it was
     assert isinstance(config.table.friction, float)
     bad = tmp_path / "bad.yaml"
     for text, words in (("table:\n  size: [1, 2]\n", "'table.size' must be a list of 3"),
                         ("robot: 3\n", "'robot' is a group of settings"),
                         ("meshcat: 1\n", "'meshcat' must be true or false"),
                         ("object_xy: [3, 0]\n", "off the table"),
-                        ("contact_model: soft\n", "'contact_model' must be one of")):
+                        ("plant:\n  contact_model: soft\n", "'plant.contact_model' must be one of"),
+                        ("plant:\n  time_step: 0.05\n", "'plant.time_step' must be at most"),
+                        ("camera:\n  sensor:\n    fps: 30\n", "'camera.sensor.fps' does not apply"),
+                        ("camera:\n  sensor:\n    z_near: 4\n", "depth range"),
+                        ("camera:\n  sensor:\n    focal: !Fov {x: 50}\n", "unknown tag !Fov"),
+                        ("time_step: 0.001\n", "unknown setting 'time_step'")):
         bad.write_text(text)
         with pytest.raises(ConfigError, match=words) as error:
-            StationConfig.from_yaml(bad)
-        assert str(bad) in str(error.value)
+            load_config(StationConfig, filename=bad)
+        assert str(bad) in str(error.value) and "\n" not in str(error.value)

@@ -357,20 +357,18 @@ def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
 
 
 def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, monkeypatch):
-    import argparse
-
     make(tmp_path / "source", n=8)
     planned = []
-    monkeypatch.setattr(dataset, "_generate_into", lambda args, specs, scene_fn, generation: planned.append(specs) or 0)
+    monkeypatch.setattr(dataset, "_generate_into", lambda config, specs, scene_fn, generation: planned.append(specs) or 0)
     for scenes in (3, None):
-        args = argparse.Namespace(replan_from=str(tmp_path / "source"), scenes=scenes, out=str(tmp_path / "out"))
-        assert dataset.run_generate(args, scene_fn=None) == 0
+        config = dataset.GenerationConfig(out=str(tmp_path / "out"), replan_from=str(tmp_path / "source"), scenes=scenes)
+        assert dataset.run_generate(config, scene_fn=None) == 0
     stored = [s.index for s in dataset.source_scene_specs(read_dataset(tmp_path / "source"))]
     assert len(stored) > 3
     assert [s.index for s in planned[0]] == stored[:3]
     assert [s.index for s in planned[1]] == stored  # all of them by default
     with pytest.raises(DatasetError, match="--scenes"):
-        dataset.run_generate(argparse.Namespace(replan_from=str(tmp_path / "source"), scenes=0, out="x"), None)
+        dataset.GenerationConfig(out="x", replan_from=str(tmp_path / "source"), scenes=0)
 
 
 def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path, monkeypatch):
@@ -381,7 +379,7 @@ def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path,
     from vhgrasp.cli import main
 
     seen = []
-    monkeypatch.setattr(dataset_module, "run_generate", lambda args, scene_fn: seen.append(scene_fn) or 0)
+    monkeypatch.setattr(dataset_module, "run_generate", lambda config, scene_fn: seen.append(scene_fn) or 0)
     assert main(["generate", "--out", str(tmp_path / "a"), "--max-samples-per-scene", "37"]) == 0
     assert main(["generate", "--replan-from", str(tmp_path / "src"), "--out", str(tmp_path / "b"),
                  "--max-samples-per-scene", "41"]) == 0

@@ -19,10 +19,10 @@ from vhgrasp.evaluate import (
     EvaluationError,
     TrialResult,
     add_evaluate_arguments,
+    evaluation_config_from_arguments,
     parse_scorers,
     parse_touches,
     run_evaluate,
-    station_config_type,
     summarise,
     write_report,
 )
@@ -30,6 +30,7 @@ from systems.station import StationConfig, station_kinematics
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
 from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.selection import EstimateCheck
 from vhgrasp.signed_files import read_signed
 
 from planted_pickles import RunsCodeWhenLoaded
@@ -109,21 +110,34 @@ def test_results_csv_has_exactly_the_columns(tmp_path):
         assert files[name].is_file() and files[name].stat().st_size > 0
 
 
-def test_station_config_type_reads_the_annotation():
-    assert station_config_type(fake_observe) is FakeStation
-    with pytest.raises(EvaluationError, match="station_config_fn"):
-        station_config_type(lambda config, touches, seed: None)
+def evaluate_options(argv: list[str], observe_fn=fake_observe, kinematics_fn=station_arm) -> int:
+    """`vhgrasp evaluate ARGV` on the fake observations: the options read as the command reads
+    them over the default evaluation (`evaluation_config_from_arguments`), then `run_evaluate`."""
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    args = parser.parse_args(argv)
+    return run_evaluate(evaluation_config_from_arguments(args, EvaluationConfig()), observe_fn, objects=args.names,
+                        objects_dir=args.objects, out=args.out, kinematics_fn=kinematics_fn, checkpoint=args.checkpoint,
+                        station_config_fn=FakeStation, cache_dir=args.cache, progress=not args.no_progress)
+
+
+def test_the_options_over_a_scenario_change_only_what_they_name():
+    parser = argparse.ArgumentParser()
+    add_evaluate_arguments(parser)
+    base = EvaluationConfig(touches=(0, 1), trials=7, scorers=("dnn", "oracle"), seed=4)
+    assert evaluation_config_from_arguments(parser.parse_args([]), base) == base
+    changed = evaluation_config_from_arguments(parser.parse_args(["--trials", "2", "--check-top", "3",
+                                                                  "--scorer", "baseline"]), base)
+    assert changed == EvaluationConfig(touches=(0, 1), trials=2, scorers=("baseline",), seed=4,
+                                       estimate_check=EstimateCheck(top_k=3))
 
 
 def test_tiny_evaluation_end_to_end(tmp_path):
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    args = parser.parse_args(["--names", "sphere", "--touches", "0,1", "--trials", "1", "--scorer", "dnn,baseline",
-                              "--seed", "3", "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint),
-                              "--reachability", "none", "--no-progress"])
     CALLS.clear()
-    assert run_evaluate(args, fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(["--names", "sphere", "--touches", "0,1", "--trials", "1", "--scorer", "dnn,baseline",
+                             "--seed", "3", "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint),
+                             "--reachability", "none", "--no-progress"]) == 0
     # One observation per trial and touch count, shared by both scorers (paired).
     assert [c[2] for c in CALLS] == [0, 1] and CALLS[0][1] == CALLS[1][1]
     with open(tmp_path / "report" / "results.csv") as handle:
@@ -143,17 +157,13 @@ def test_tiny_evaluation_end_to_end(tmp_path):
 
 def test_observation_cache_replays_the_same_trials(tmp_path):
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
     common = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--checkpoint", str(checkpoint),
               "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache")]
     CALLS.clear()
     # First the baseline alone fills the cache, then both scorers reuse it without observing again.
-    assert run_evaluate(parser.parse_args(common + ["--scorer", "baseline", "--out", str(tmp_path / "a")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(common + ["--scorer", "baseline", "--out", str(tmp_path / "a")]) == 0
     assert len(CALLS) == 1 and len(list((tmp_path / "cache").glob("*.pkl"))) == 1
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "b")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(common + ["--out", str(tmp_path / "b")]) == 0
     assert len(CALLS) == 1
 
     def rows(folder):
@@ -178,8 +188,6 @@ def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
         # A box over the sphere's place: no hand pose near the object keeps clear of it.
         return station_kinematics(StationConfig(), extra_obstacles=(ObstacleBox((0.5, 0.5, 0.6), (0.66, -0.20, 0.2)),))
 
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
     common = ["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "5", "--scorer", "baseline",
               "--reachability", "ik", "--top-k", "5", "--no-progress", "--cache", str(tmp_path / "cache")]
 
@@ -187,40 +195,32 @@ def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
         with open(tmp_path / folder / "trials.csv") as handle:
             return list(csv.DictReader(handle))
 
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "free")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(common + ["--out", str(tmp_path / "free")]) == 0
     assert any(t["selected_planner"] for t in trials("free"))
-    assert run_evaluate(parser.parse_args(common + ["--out", str(tmp_path / "walled")]), fake_observe,
-                        kinematics_fn=walled_in) == 0
+    assert evaluate_options(common + ["--out", str(tmp_path / "walled")], kinematics_fn=walled_in) == 0
     assert built == ["sphere"]  # once for the run, not per observation
     assert all(not t["selected_planner"] and "reachable" in t["reason"] for t in trials("walled"))
 
 
 def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
     base = ["--names", "sphere", "--out", str(tmp_path / "r"), "--no-progress"]
     with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
-        run_evaluate(parser.parse_args(base + ["--checkpoint", str(tmp_path / "none.pt")]),
-                     fake_observe, kinematics_fn=station_arm)
+        evaluate_options(base + ["--checkpoint", str(tmp_path / "none.pt")])
     from vhgrasp.evaluate import DnnScorer
 
     other = tiny_checkpoint(tmp_path / "other.pt")
     with pytest.raises(FeatureConfigMismatchError, match="grid_size"):
         DnnScorer(other, expected_feature_config=FeatureConfig())
     with pytest.raises(EvaluationError, match="unknown object"):
-        run_evaluate(parser.parse_args(["--names", "no-such-object", "--out", str(tmp_path / "r"),
-                                        "--checkpoint", str(other)]), fake_observe, kinematics_fn=station_arm)
+        evaluate_options(["--names", "no-such-object", "--out", str(tmp_path / "r"), "--checkpoint", str(other)])
 
 
 def evaluate_cached_baseline(tmp_path, out: str) -> int:
     """`vhgrasp evaluate` (run_evaluate) of one baseline observation of the fake sphere, cached in
     tmp_path/cache, its report in tmp_path/out."""
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    args = ["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer", "baseline",
-            "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / out)]
-    return run_evaluate(parser.parse_args(args), fake_observe, kinematics_fn=station_arm)
+    return evaluate_options(["--names", "sphere", "--touches", "1", "--trials", "1", "--seed", "5", "--scorer",
+                             "baseline", "--reachability", "none", "--no-progress", "--cache", str(tmp_path / "cache"),
+                             "--out", str(tmp_path / out)])
 
 
 def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
@@ -266,7 +266,7 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
     assert evaluate_cached_baseline(tmp_path, "a") == 0
     assert len(CALLS) == 1
 
-    @dataclasses.dataclass
+    @dataclasses.dataclass(frozen=True)
     class OtherTouches(exploration.ExplorationParams):
         aim_at_observed_surface: bool = False
 
@@ -279,13 +279,9 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
     """The oracle picks the survivor of the highest true P_G: never worse than a scorer that
     does not see the truth, on the same observation; lift mode refuses it."""
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
     common = ["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "2", "--checkpoint", str(checkpoint),
               "--reachability", "none", "--no-progress", "--perturbations", "40", "--cache", str(tmp_path / "cache")]
-    assert run_evaluate(parser.parse_args(common + ["--scorer", "dnn,baseline,oracle", "--out",
-                                                    str(tmp_path / "report")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(common + ["--scorer", "dnn,baseline,oracle", "--out", str(tmp_path / "report")]) == 0
     with open(tmp_path / "report" / "trials.csv") as handle:
         trials = list(csv.DictReader(handle))
     by_trial = {}
@@ -302,8 +298,7 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
     best = sorted(max(read_signed(p)["oracle_scores"]) for p in (tmp_path / "cache").glob("*.pkl"))
     assert sorted(float(rows["oracle"]["selected_score"]) for rows in by_trial.values()) == pytest.approx(best)
     # The cached labels are reused (same perturbation count): the same selection again.
-    assert run_evaluate(parser.parse_args(common + ["--scorer", "oracle", "--out", str(tmp_path / "again")]),
-                        fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(common + ["--scorer", "oracle", "--out", str(tmp_path / "again")]) == 0
     with open(tmp_path / "again" / "trials.csv") as handle:
         again = {r["trial"]: r for r in csv.DictReader(handle)}
     assert all(again[t]["selected_score"] == by_trial[t]["oracle"]["selected_score"] for t in by_trial)
@@ -319,13 +314,10 @@ def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_
     from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
-    parser = argparse.ArgumentParser()
-    add_evaluate_arguments(parser)
-    args = parser.parse_args(["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "4", "--checkpoint",
-                              str(checkpoint), "--reachability", "none", "--no-progress", "--check-top", "8",
-                              "--scorer", "dnn,dnn+check", "--out", str(tmp_path / "report"),
-                              "--cache", str(tmp_path / "cache")])
-    assert run_evaluate(args, fake_observe, kinematics_fn=station_arm) == 0
+    assert evaluate_options(["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "4", "--checkpoint",
+                             str(checkpoint), "--reachability", "none", "--no-progress", "--check-top", "8",
+                             "--scorer", "dnn,dnn+check", "--out", str(tmp_path / "report"),
+                             "--cache", str(tmp_path / "cache")]) == 0
     with open(tmp_path / "report" / "trials.csv") as handle:
         trials = list(csv.DictReader(handle))
     assert {t["scorer"] for t in trials} == {"dnn", "dnn+check"}
@@ -436,6 +428,7 @@ def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfe
 def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, capsys, monkeypatch):
     import functools
 
+    from systems import lift_evaluation
     from vhgrasp import evaluate
     from vhgrasp.cli import main
 
@@ -443,7 +436,7 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     noisy.write_text("camera:\n  depth_noise:\n    enabled: true\n")
     seen = {}
 
-    def recording_run(args, observe_fn, station_config_fn=None, *, kinematics_fn):
+    def recording_run(config, observe_fn, *, station_config_fn, **kwargs):
         seen["station"] = station_config_fn(object_name="cylinder", objects_dir=None, object_seed=4)
         assert isinstance(station_config_fn, functools.partial)  # workers can receive it
         return 0
@@ -455,7 +448,14 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     bad.write_text("camera:\n  depth_noise:\n    axial_base: -1\n")
     assert main(["evaluate", "--config", str(bad), "--out", str(tmp_path / "report2")]) == 2
     assert "axial_base" in capsys.readouterr().err
-    assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--out", str(tmp_path / "r3")]) == 2
+    # The closed loop runs the same station: the scenario's pipeline, with the file's camera.
+    monkeypatch.setattr(lift_evaluation, "evaluate_lift", lambda objects, config, pipeline, **kwargs:
+                        seen.update(lift=pipeline) or SimpleNamespace(trials=[], rows=[]))
+    monkeypatch.setattr(evaluate, "write_report", lambda result, config, out: {})
+    monkeypatch.setattr(evaluate, "markdown_report", lambda result, config: "")
+    assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--names", "cylinder", "--scorer", "baseline",
+                 "--out", str(tmp_path / "r3")]) == 0
+    assert seen["lift"].station.camera.depth_noise.enabled
 
 
 def test_observations_use_the_networks_gpis_settings_with_the_stations_table():

@@ -21,7 +21,7 @@ from vhgrasp.objects import (
     GraspObject,
     ObjectError,
     ObjectLibrary,
-    RandomizationParams,
+    RandomizationConfig,
     add_object_to_plant,
     drop_on_table,
     mass_properties,
@@ -136,7 +136,7 @@ def test_same_seed_same_object_other_seed_other_object(library, name):
 
 def test_seeded_variants_scale_rotate_and_stay_on_the_table(library):
     canonical = library.load("box")
-    lo_scale, hi_scale = RandomizationParams().scale_range
+    lo_scale, hi_scale = RandomizationConfig().scale_range
     scales = []
     for seed in range(20):
         obj = library.load("box", seed=seed)
@@ -160,7 +160,7 @@ def test_seeded_scale_keeps_a_large_object_graspable(tmp_path):
     big = trimesh.creation.box(extents=(0.3, 0.2, 0.15))
     big.apply_translation([0, 0, 0.075])
     lib = ObjectLibrary(write_folder(tmp_path / "objs", {"crate": big}, {"crate": "box"}))
-    params = RandomizationParams()
+    params = RandomizationConfig()
     for seed in range(10):
         obj = lib.load("crate", seed=seed)
         assert obj.extents.min() <= params.max_grasp_width_m + 1e-9

@@ -117,13 +117,14 @@ def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tm
     # `vhgrasp evaluate` (fc mode) hands the evaluation the station's kinematics.
     wired = {}
 
-    def record(args, observe_fn, station_config_fn=None, *, kinematics_fn):
+    def record(config, observe_fn, *, station_config_fn, kinematics_fn, **kwargs):
         wired.update(kinematics_fn=kinematics_fn, station_config_fn=station_config_fn)
         return 0
 
     monkeypatch.setattr(evaluate, "run_evaluate", record)
     assert main(["evaluate", "--mode", "fc", "--out", str(tmp_path / "report"), "--no-progress"]) == 0
-    assert wired["station_config_fn"] is StationConfig
+    assert wired["station_config_fn"](object_name="box", objects_dir=None, object_seed=2) == dataclasses.replace(
+        StationConfig(), object_name="box", object_seed=2)
     assert wired["kinematics_fn"](station).obstacles == table
     with pytest.raises(TypeError, match="kinematics_fn"):
         evaluate.evaluate_objects(["sphere"], lambda config, touches, seed=0: None, evaluate.EvaluationConfig(),

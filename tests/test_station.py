@@ -8,6 +8,7 @@ import trimesh
 from pydrake.systems.analysis import Simulator
 
 from systems.station import StationConfig, build_station
+from vhgrasp.config import load_config
 from vhgrasp import armar6
 from vhgrasp.paths import shared_objects_dir
 
@@ -143,12 +144,12 @@ def test_shared_mesh_settles_in_the_station():
 def test_yaml_overrides_reach_the_station(tmp_path):
     path = tmp_path / "station.yaml"
     path.write_text("object_name: box\nobject_xy: [0.6, -0.25]\ntable:\n  friction: 0.5\n")
-    config = StationConfig.from_yaml(path)
+    config = load_config(StationConfig, filename=path)
     assert config.object_name == "box" and config.object_xy == (0.6, -0.25) and config.table.friction == 0.5
     bad = tmp_path / "bad.yaml"
     bad.write_text("objekt_name: box\n")
     with pytest.raises(ValueError, match="unknown setting 'objekt_name'"):
-        StationConfig.from_yaml(bad)
+        load_config(StationConfig, filename=bad)
 
 
 def test_the_camera_filters_the_robot_out_of_its_point_cloud():

@@ -243,7 +243,8 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
                                         0, out / "best.pt", out / "last.pt")
 
     monkeypatch.setattr(train_module, "train", fake_train)
-    assert train_module.run_train(args) == 0
+    assert train_module.run_train(train_module.train_config_from_arguments(args), args.data, args.out, val=args.val,
+                                  resume=args.resume) == 0
     assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
     assert seen["config"].ranking_weight == 0.5 and seen["config"].ranking_margin == 0.3
     assert seen["config"].keep_epochs is True

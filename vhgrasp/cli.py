@@ -5,13 +5,20 @@
     vhgrasp reconstruct [--object NAME] [--objects DIR] --touches N --seed S --out DIR
     vhgrasp run --object NAME [--objects DIR] --touches N --scorer dnn|dnn+check|baseline --seed S --replay out.html
                 [--meshcat [--realtime]]   (live: prints the Meshcat URL)
-    vhgrasp demo [--meshcat]     (run, default object, one touch, replay in out/demo.html)
+    vhgrasp demo [--meshcat]     (run on configs/demo.yaml: the can, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
                      [--workers W]
     vhgrasp objects [--objects DIR]
+
+Scenarios: world, reconstruct, run, demo and evaluate start from a `systems.scenario.Scenario`
+(the station, the pipeline, the evaluation): the defaults, then each `--scenario FILE` in
+order (configs/demo.yaml, configs/paper_evaluation.yaml, ...), then `--scenario-text
+'{...}'`, then the station file of `--config`, then the command's own options. Each
+command then calls a typed function with what it built (`run_pipeline(PipelineConfig)`,
+`evaluate.run_evaluate(EvaluationConfig, ...)`, ...).
 
 Exit codes: 0 done; 1 `run`/`demo` ran but the object was not lifted (the reason is
 printed); 2 bad input. Every bad input (an option out of its range, an output path that
@@ -20,12 +27,14 @@ dataset shard, a checkpoint that does not fit its features, an unreachable pose)
 one line on stderr naming what is wrong and what to do, and no traceback: argparse's
 errors through `OneLineErrorParser`, the rest as the exception classes of USER_ERRORS, which
 `main` turns into that line. Whatever can be checked without the work (options, paths,
-the configuration, the object's mesh) is checked before any simulation or training.
+the scenario and configuration files, the object's mesh) is checked before any simulation
+or training.
 
 Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
 (the options live in vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate, none of
-which imports torch, pydrake, numba, matplotlib, trimesh or scipy at import time); each
-command imports what it runs. tests/test_cli_startup.py keeps it so,
+which imports torch, pydrake, numba, matplotlib, trimesh or scipy at import time; the
+scenario schema, which holds Drake's structs, is imported by the commands that load one);
+each command imports what it runs. tests/test_cli_startup.py keeps it so,
 benchmarks/bench_startup.py times it.
 """
 
@@ -38,7 +47,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from vhgrasp.config import ConfigError, check_output_file, check_output_folder, float_in_range, int_in_range
+from vhgrasp.config import check_output_file, check_output_folder, float_in_range, int_in_range
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -49,27 +58,49 @@ class OneLineErrorParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message}; see `{self.prog} --help`\n")
 
 
+def _add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", type=Path, action="append", default=[], metavar="FILE",
+                        help="a scenario YAML file (station, pipeline, evaluation: systems/scenario.py), e.g. "
+                             "configs/demo.yaml; repeat it to layer files, each over the ones before")
+    parser.add_argument("--scenario-text", metavar="YAML",
+                        help="scenario settings over the files, e.g. '{station: {object_name: box}}'")
+
+
 def _add_object_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--object", help="object name (default: the procedural soup-can cylinder); "
+    _add_scenario_arguments(parser)
+    parser.add_argument("--object", help="object name (default: the scenario's, the procedural soup-can cylinder); "
                         "`vhgrasp objects` lists them")
     parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (the format of shared/objects)")
     parser.add_argument("--seed", type=int_in_range(0), default=None,
                         help="random stable pose, yaw and scale of the object (default: canonical); >= 0")
-    parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields")
+    parser.add_argument("--config", type=Path, help="YAML file of StationConfig settings over the scenario's station")
 
 
-def _station_config(args):
-    from systems.station import StationConfig
+def _scenario(args, files: tuple[Path, ...] = ()):
+    """The command's scenario: `files`, then the --scenario files in order, then
+    --scenario-text, then the station settings of --config (each over the ones before)."""
+    from systems.scenario import load_scenario
 
-    config = StationConfig.from_yaml(args.config) if args.config else StationConfig()
-    changes = {"object_seed": args.seed}
+    scenario = load_scenario([*files, *args.scenario], args.scenario_text)
+    if args.config:
+        from vhgrasp.config import load_config
+        from vhgrasp.station_config import StationConfig
+
+        scenario = dataclasses.replace(
+            scenario, station=load_config(StationConfig, filename=args.config, defaults=scenario.station))
+    return scenario
+
+
+def _with_object_options(scenario, args):
+    """The scenario with --object, --objects and --seed (the object's pose) put into its station."""
+    changes = {}
     if args.object:
         changes["object_name"] = args.object
     if args.objects:
         changes["objects_dir"] = str(args.objects)
-    config = dataclasses.replace(config, **changes)
-    _check_object(config)
-    return config
+    if args.seed is not None:
+        changes["object_seed"] = args.seed
+    return dataclasses.replace(scenario, station=dataclasses.replace(scenario.station, **changes))
 
 
 def _check_object(config) -> None:
@@ -101,21 +132,25 @@ def _add_live_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _cmd_world(args) -> int:
     check_output_file(args.replay, "--replay")
-    config = _station_config(args)
-    from systems.world import WorldScript, run_world
+    config = _with_object_options(_scenario(args), args).station
+    _check_object(config)
+    from systems.world import WorldScriptConfig, run_world
 
-    script = dataclasses.replace(WorldScript(), grasp_yaw=args.grasp_yaw)
-    result = run_world(config, script, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
+    result = run_world(config, WorldScriptConfig(grasp_yaw=args.grasp_yaw), replay=args.replay,
+                       meshcat=_live_meshcat(args), realtime=args.realtime)
     print(result.summary())
     return 0
 
 
 def _cmd_reconstruct(args) -> int:
     check_output_folder(args.out, "--out")
-    config = _station_config(args)
+    scenario = _with_object_options(_scenario(args), args)
+    _check_object(scenario.station)
     from systems.reconstruct import reconstruct, write_reconstruction
 
-    result = reconstruct(config, touches=args.touches, seed=args.seed or 0)
+    touches = scenario.pipeline.touches if args.touches is None else args.touches
+    seed = scenario.pipeline.seed if args.seed is None else args.seed
+    result = reconstruct(scenario.station, touches=touches, seed=seed)
     paths = write_reconstruction(result, args.out)
     print(result.summary())
     print(f"chamfer_distance: {result.chamfer * 1000:.2f} mm")
@@ -123,58 +158,70 @@ def _cmd_reconstruct(args) -> int:
     return 0
 
 
+def pipeline_config_from_arguments(args):
+    """The `PipelineConfig` that `vhgrasp run` (or `demo`: configs/demo.yaml first) runs: the
+    scenario, with --object, --objects, --seed (the object's pose and the pipeline's seed),
+    --touches, --scorer and --checkpoint put in."""
+    from vhgrasp.paths import CONFIGS_DIR
+
+    scenario = _with_object_options(_scenario(args, (CONFIGS_DIR / "demo.yaml",) if args.command == "demo" else ()),
+                                    args)
+    if args.checkpoint:
+        scenario = dataclasses.replace(scenario, checkpoint=str(args.checkpoint))
+    changes = {name: getattr(args, name) for name in ("touches", "scorer", "seed") if getattr(args, name) is not None}
+    return dataclasses.replace(scenario.pipeline, **changes)
+
+
 def _cmd_run(args) -> int:
     check_output_file(args.replay, "--replay")
     check_output_file(args.figure, "--figure")
-    station = _station_config(args)
-    if args.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
+    config = pipeline_config_from_arguments(args)
+    _check_object(config.station)
+    if config.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
         from vhgrasp.evaluate import DEFAULT_CHECKPOINT
         from vhgrasp.scorer import load_checkpoint
 
-        load_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT)
-    from systems.pipeline import PipelineConfig, run_pipeline
+        load_checkpoint(config.checkpoint or DEFAULT_CHECKPOINT)
+    from systems.pipeline import run_pipeline
 
-    config = PipelineConfig(station=station, touches=args.touches, scorer=args.scorer,
-                            checkpoint=str(args.checkpoint) if args.checkpoint else None, seed=args.seed or 0)
     result = run_pipeline(config, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
     print(result.summary())
     if args.figure and result.report.knowledge.estimates:
         from systems.figures import write_run_figure
 
-        drawn = write_run_figure(result, args.figure, object_name=station.object_name or "")
+        drawn = write_run_figure(result, args.figure, object_name=config.station.object_name or "")
         print(f"figure: {drawn.path}")
     return 0 if result.lifted else 1
 
 
 def _cmd_generate(args) -> int:
-    from systems.scenes import ReplanScene, SceneGenerator, SceneSettings
-    from vhgrasp.dataset import run_generate
+    from vhgrasp.dataset import DatasetError, generation_config_from_arguments, run_generate
 
     check_output_folder(args.out, "--out")
-    settings = SceneSettings(max_samples_per_scene=args.max_samples_per_scene)
+    config = generation_config_from_arguments(args)
+    from systems.scenes import ReplanScene, SceneConfig, SceneGenerator
 
-    if args.replan_from:
-        if Path(args.replan_from).resolve() == Path(args.out).resolve():
-            from vhgrasp.dataset import DatasetError
-
+    scene_config = SceneConfig(max_samples_per_scene=args.max_samples_per_scene)
+    if config.replan_from:
+        if Path(config.replan_from).resolve() == Path(config.out).resolve():
             raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
-        return run_generate(args, ReplanScene(str(Path(args.replan_from).resolve()), settings, retouch=args.retouch,
-                                              relabel=args.relabel))
+        return run_generate(config, ReplanScene(str(Path(config.replan_from).resolve()), scene_config,
+                                                retouch=args.retouch, relabel=args.relabel))
     if args.retouch or args.relabel:
-        from vhgrasp.dataset import DatasetError
-
         flag = "--retouch" if args.retouch else "--relabel"
         raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
-    return run_generate(args, SceneGenerator(settings))
+    return run_generate(config, SceneGenerator(scene_config))
 
 
 def _cmd_train(args) -> int:
-    from vhgrasp.train_config import check_train_inputs
+    from vhgrasp.train_config import check_train_inputs, train_config_from_arguments
 
     check_train_inputs(args)  # before torch is imported
+    config = train_config_from_arguments(args)
     from vhgrasp.train import run_train
 
-    return run_train(args)
+    return run_train(config, args.data, args.out, val=args.val, resume=args.resume, progress=not args.no_progress,
+                     allow_object_overlap=args.allow_object_overlap)
 
 
 def _cmd_average(args) -> int:
@@ -188,38 +235,54 @@ def _cmd_average(args) -> int:
     return 0
 
 
+def evaluation_scenario_from_arguments(args):
+    """The scenario that `vhgrasp evaluate` evaluates: the scenario files and text, the
+    station file of --config, then --objects (the station's mesh folder), --names (the
+    scenario's objects), --checkpoint and the protocol's options (its `evaluation`)."""
+    from vhgrasp import evaluate
+
+    scenario = _scenario(args)
+    changes = {"evaluation": evaluate.evaluation_config_from_arguments(args, scenario.evaluation)}
+    if args.objects:
+        changes["station"] = dataclasses.replace(scenario.station, objects_dir=str(args.objects))
+    if args.names:
+        names = [n.strip() for n in args.names.split(",") if n.strip()]
+        if not names:
+            raise evaluate.EvaluationError(f"--names {args.names!r} names no object")
+        changes["objects"] = tuple(names)
+    if args.checkpoint:
+        changes["checkpoint"] = str(args.checkpoint)
+    return dataclasses.replace(scenario, **changes)
+
+
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
-    check_output_folder(args.out, "--out")
-    if args.mode == "fc":
+    out = args.out or Path("out") / ("-".join(path.stem for path in args.scenario) or "evaluate")
+    check_output_folder(out, "--out")
+    scenario = evaluation_scenario_from_arguments(args)
+    config, station = scenario.evaluation, scenario.station
+    if config.mode == "fc":
         import functools
 
         from systems.reconstruct import observe
-        from systems.station import StationConfig, station_kinematics
+        from systems.station import station_kinematics
 
-        station_config_fn = StationConfig
-        if args.config:
-            # Read (and a bad file refused) once, before any work; each observation's station is
-            # this one with its object (a partial of a module function: workers can receive it).
-            station_config_fn = functools.partial(dataclasses.replace, StationConfig.from_yaml(args.config))
-        return evaluate.run_evaluate(args, observe, station_config_fn=station_config_fn,
-                                     kinematics_fn=station_kinematics)
-    if args.config:
-        raise ConfigError("--config applies to --mode fc; a lift evaluation runs the default station")
+        # Each observation's station is the scenario's with its object (a partial of a module
+        # function: workers can receive it).
+        return evaluate.run_evaluate(config, observe, objects=scenario.objects, objects_dir=station.objects_dir,
+                                     out=out, kinematics_fn=station_kinematics,
+                                     station_config_fn=functools.partial(dataclasses.replace, station),
+                                     checkpoint=scenario.checkpoint, cache_dir=args.cache, workers=workers,
+                                     progress=not args.no_progress)
     from systems.lift_evaluation import evaluate_lift
 
-    scorers = evaluate.parse_scorers(args.scorer)
-    config = evaluate.EvaluationConfig(touches=tuple(evaluate.parse_touches(args.touches)), trials=args.trials,
-                                       scorers=tuple(scorers), seed=args.seed, mode="lift")
-    objects = evaluate.resolve_objects(args.objects, args.names)
-    out = Path(args.out)
+    objects = evaluate.resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
     out.mkdir(parents=True, exist_ok=True)
-    result = evaluate_lift(objects, config, objects_dir=args.objects,
-                           checkpoint=args.checkpoint if evaluate.uses_network(scorers) else None, progress=not args.no_progress,
-                           workers=workers, on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
-    files = evaluate.write_report(result, config, args.out)
+    result = evaluate_lift(objects, config, scenario.pipeline, progress=not args.no_progress, workers=workers,
+                           on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
+    files = evaluate.write_report(result, config, out)
     print(evaluate.markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
@@ -246,22 +309,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     rec = commands.add_parser("reconstruct", help="S1..S3: camera view, touches, GPIS; writes meshes and a PNG")
     _add_object_arguments(rec)
-    rec.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
-                     help="number of touches (0..5)")
+    rec.add_argument("--touches", type=int, choices=range(6), metavar="0..5",
+                     help="number of touches (0..5; default: the scenario pipeline's, 1)")
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
     from vhgrasp.evaluate import NETWORK_SCORERS
 
     for name, help_text in (("run", "the whole pipeline S1..S8 in one Drake simulation"),
-                            ("demo", "`run` on the default procedural object with one touch and a replay")):
+                            ("demo", "`run` on configs/demo.yaml (the procedural can, one touch) with a replay and a figure")):
         run = commands.add_parser(name, help=help_text)
         _add_object_arguments(run)
-        run.add_argument("--touches", type=int, default=1, choices=range(6), metavar="0..5",
-                         help="exploration touches (0..5)")
-        run.add_argument("--scorer", choices=(*NETWORK_SCORERS, "baseline"), default="dnn",
+        run.add_argument("--touches", type=int, choices=range(6), metavar="0..5",
+                         help="exploration touches (0..5; default: the scenario's, 1)")
+        run.add_argument("--scorer", choices=(*NETWORK_SCORERS, "baseline"),
                          help="S6/S7: the network (paper), the network with its best few checked on the "
-                              "estimate (vhgrasp.selection), or the baseline wrench-space score")
+                              "estimate (vhgrasp.selection), or the baseline wrench-space score (default: "
+                              "the scenario's, dnn)")
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
         run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
                          help="write a self-contained HTML replay here")
@@ -288,9 +352,11 @@ def build_parser() -> argparse.ArgumentParser:
     average.set_defaults(run=_cmd_average)
     evaluate = commands.add_parser("evaluate", help="the paper's evaluation: DNN against the baseline")
     add_evaluate_arguments(evaluate)
-    evaluate.add_argument("--mode", choices=("fc", "lift"), default="fc",
-                          help="fc: ground-truth force closure of the selected grasp (the paper); "
-                               "lift: the full closed loop in contact, success = lifted and held")
+    _add_scenario_arguments(evaluate)
+    evaluate.add_argument("--mode", choices=("fc", "lift"),
+                          help="fc: ground-truth force closure of the selected grasp (the paper; default); "
+                               "lift: the full closed loop in contact of the scenario's pipeline, success = "
+                               "lifted and held")
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")

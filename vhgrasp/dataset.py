@@ -75,7 +75,7 @@ if TYPE_CHECKING:
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
     "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
-    "read_shard", "run_generate",
+    "read_shard", "run_generate", "GenerationConfig", "generation_config_from_arguments",
     "source_scene_specs",
     "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
     "synthetic_scene",
@@ -710,7 +710,7 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--relabel", action="store_true",
                         help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
                              "ground-truth labels (after a change to the labels alone)")
-    parser.add_argument("--max-samples-per-scene", type=int, default=200,
+    parser.add_argument("--max-samples-per-scene", type=int_in_range(1), default=200,
                         help="label at most this many of a scene's filtered hypotheses, a random subset "
                              "(default 200; a scene has 100-600 of them, and labels cost ~8 ms each against "
                              "a scene's ~10 s)")
@@ -727,37 +727,73 @@ def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
                       index=int(tables.scene_index[i])) for i in order]
 
 
-def run_generate(args: argparse.Namespace, scene_fn: Callable[[SceneSpec], dict]) -> int:
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What `vhgrasp generate` makes (`generation_config_from_arguments` reads its options).
+
+    Args:
+        out: the dataset folder (resumed if it holds a manifest).
+        objects: the mesh folder with index.csv (None: procedural objects only).
+        split: "train", "validation" or "all" of `ObjectLibrary.split(0.2, seed=0)`.
+        scenes: how many scenes (None: 100; with `replan_from`: all of the source's).
+        seed: the plan's base seed.
+        scenes_per_variant: consecutive scenes sharing one object variant.
+        replan_from: a stored dataset whose observations are replanned (no simulation); its
+            scenes, objects and seeds replace `objects`, `split` and `seed`.
+        scenes_per_shard, workers, backend, address: how the scenes are written and run.
+    """
+
+    out: str
+    objects: str | None = None
+    split: str = "train"
+    scenes: int | None = None
+    seed: int = 0
+    scenes_per_variant: int = 4
+    replan_from: str | None = None
+    scenes_per_shard: int = 16
+    workers: int = 1
+    backend: str = "local"
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.scenes is not None and self.scenes < 1:
+            raise DatasetError(f"--scenes must be >= 1, got {self.scenes}")
+        if self.address and self.backend != "ray":
+            raise DatasetError("--address is for --backend ray")
+
+
+def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConfig:
+    """The `GenerationConfig` of `vhgrasp generate`'s options."""
+    return GenerationConfig(out=str(args.out), objects=args.objects, split=args.split, scenes=args.scenes,
+                            seed=args.seed, scenes_per_variant=args.scenes_per_variant,
+                            replan_from=args.replan_from, scenes_per_shard=args.scenes_per_shard,
+                            workers=args.workers, backend=args.backend, address=args.address)
+
+
+def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]) -> int:
     """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
 
-    With ``args.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
+    With ``config.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
     expected to read their observations from there (`systems.scenes.ReplanScene`).
     """
-    if args.scenes is not None and args.scenes < 1:
-        raise DatasetError(f"--scenes must be >= 1, got {args.scenes}")
-    if getattr(args, "max_samples_per_scene", 1) < 1:
-        raise DatasetError(f"--max-samples-per-scene must be >= 1, got {args.max_samples_per_scene}")
-    if getattr(args, "replan_from", None):
-        source = read_dataset(args.replan_from)
-        specs = source_scene_specs(source)[:args.scenes]  # None: all of them
+    if config.replan_from:
+        source = read_dataset(config.replan_from)
+        specs = source_scene_specs(source)[:config.scenes]  # None: all of them
         generation = {key: source.manifest.get(key) for key in
                       ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
-        return _generate_into(args, specs, scene_fn, dict(generation, replanned_from=str(args.replan_from)))
-    scenes = 100 if args.scenes is None else args.scenes
-    if args.address and args.backend != "ray":
-        raise DatasetError("--address is for --backend ray")
-    objects = select_objects(args.objects, args.split)
+        return _generate_into(config, specs, scene_fn, dict(generation, replanned_from=str(config.replan_from)))
+    scenes = 100 if config.scenes is None else config.scenes
+    objects = select_objects(config.objects, config.split)
     if not objects:
-        raise DatasetError(f"split {args.split!r} of {args.objects} has no objects")
-    scenes_per_variant = getattr(args, "scenes_per_variant", 4)
-    specs = plan_scenes(objects, scenes, args.seed, args.objects, scenes_per_variant=scenes_per_variant)
-    generation = {"objects_dir": args.objects, "split": args.split, "objects": objects, "seed": args.seed,
-                  "touches": list(TOUCHES_RANGE), "scenes_per_variant": scenes_per_variant}
-    return _generate_into(args, specs, scene_fn, generation)
+        raise DatasetError(f"split {config.split!r} of {config.objects} has no objects")
+    specs = plan_scenes(objects, scenes, config.seed, config.objects, scenes_per_variant=config.scenes_per_variant)
+    generation = {"objects_dir": config.objects, "split": config.split, "objects": objects, "seed": config.seed,
+                  "touches": list(TOUCHES_RANGE), "scenes_per_variant": config.scenes_per_variant}
+    return _generate_into(config, specs, scene_fn, generation)
 
 
-def _generate_into(args: argparse.Namespace, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
-    out = Path(args.out)
+def _generate_into(config: GenerationConfig, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
+    out = Path(config.out)
     if (out / "manifest.json").is_file():
         read_manifest(out)  # a resume with a broken manifest is refused before anything is written
     out.mkdir(parents=True, exist_ok=True)
@@ -766,8 +802,8 @@ def _generate_into(args: argparse.Namespace, specs: list[SceneSpec], scene_fn, g
     log.addHandler(handler)
     log.setLevel(logging.INFO)
     try:
-        summary = generate_dataset(out, specs, scene_fn, scenes_per_shard=args.scenes_per_shard,
-                                   workers=args.workers, backend=args.backend, address=args.address,
+        summary = generate_dataset(out, specs, scene_fn, scenes_per_shard=config.scenes_per_shard,
+                                   workers=config.workers, backend=config.backend, address=config.address,
                                    generation=generation)
     finally:
         log.removeHandler(handler)

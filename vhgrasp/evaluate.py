@@ -216,7 +216,8 @@ class EvaluationConfig:
         perturbations: perturbed poses of the selected grasp's ground truth (default 100).
             The training labels use 10 (a soft target); judging P_G >= 0.8 from 10 draws
             would call a grasp of true P_G 0.8 a failure one time in three.
-        mode: the `mode` column (fc: force-closure ground truth, S8 replaced).
+        mode: "fc" (force-closure ground truth, S8 replaced) or "lift" (the closed loop in
+            contact, `systems.lift_evaluation`); the `mode` column.
         estimate_check: how the "dnn+check" scorer checks the network's best on the estimate
             (its seed is replaced by each observation's).
     """
@@ -247,6 +248,8 @@ class EvaluationConfig:
             raise EvaluationError("top_k_reachability must be >= 1")
         if self.perturbations < 1:
             raise EvaluationError(f"perturbations must be >= 1, got {self.perturbations}")
+        if self.mode not in ("fc", "lift"):
+            raise EvaluationError(f"mode must be 'fc' or 'lift', got {self.mode!r}")
         if ORACLE in self.scorers and self.mode != "fc":
             raise EvaluationError(f"the {ORACLE} scorer selects by the force-closure ground truth and exists only "
                                   f"in fc mode; drop it from --scorer for mode {self.mode!r}")
@@ -332,27 +335,6 @@ def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: d
     return observe_fn(station_config, touches, seed, gpis_config=GpisConfig(**gpis_config))
 
 
-def station_config_type(observe_fn: Callable):
-    """The station-config class `observe_fn` takes (its first parameter's annotation).
-
-    vhgrasp does not import `systems`; the class of `systems.reconstruct.observe`'s
-    `config` parameter is read from its type hints instead.
-    """
-    import inspect
-    import typing
-
-    try:
-        first = next(iter(inspect.signature(observe_fn).parameters))
-        hinted = typing.get_type_hints(observe_fn).get(first)
-    except (StopIteration, TypeError, ValueError, NameError):
-        hinted = None
-    if not isinstance(hinted, type):
-        raise EvaluationError(
-            f"cannot tell which station config {getattr(observe_fn, '__name__', observe_fn)!r} takes; "
-            "annotate its first parameter or pass station_config_fn (e.g. systems.station.StationConfig)")
-    return hinted
-
-
 def parse_workers(value) -> int:
     """``--workers``: a whole number >= 1 (the processes that make the observations).
 
@@ -393,7 +375,7 @@ class _Observation:
 
 
 @dataclass(frozen=True)
-class _RunSettings:
+class _RunConfig:
     """What every observation of a run shares; sent once to each worker process (picklable:
     functions and classes by module-level reference, paths, dataclasses)."""
 
@@ -408,7 +390,7 @@ class _RunSettings:
     cache_dir: Path | None
 
 
-def _observation_rows(settings: _RunSettings, job: _Observation, dnn: DnnScorer | None,
+def _observation_rows(settings: _RunConfig, job: _Observation, dnn: DnnScorer | None,
                       get_kinematics: Callable) -> list[TrialResult]:
     """The trial rows (one per scorer) of one observation; a pipeline failure (ValueError,
     RuntimeError) fails the observation's trials with its reason."""
@@ -454,7 +436,7 @@ class _Kinematics:
 _WORKER: dict = {}
 
 
-def _start_worker(settings: _RunSettings, parent_pid: int) -> None:
+def _start_worker(settings: _RunConfig, parent_pid: int) -> None:
     """Worker initializer: one thread for torch (the environment did the rest) and an exit
     when the parent dies."""
     from vhgrasp.dataset import exit_with_parent
@@ -493,7 +475,7 @@ def one_thread_per_worker():
                 os.environ[name] = value
 
 
-def _run_in_workers(settings: _RunSettings, jobs: list[_Observation], workers: int, finished: Callable) -> None:
+def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], workers: int, finished: Callable) -> None:
     """`jobs` in `workers` "spawn" processes (Drake and torch are not fork-safe after import);
     `finished(index, rows)` in this process as each observation ends, in any order."""
     import multiprocessing
@@ -523,6 +505,12 @@ def _run_in_workers(settings: _RunSettings, jobs: list[_Observation], workers: i
         pool.shutdown(wait=False)
 
 
+def _default_station_config() -> Callable:
+    from vhgrasp.station_config import StationConfig
+
+    return StationConfig
+
+
 def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: EvaluationConfig,
                      objects_dir: str | Path | None = None, dnn: DnnScorer | None = None,
                      station_config_fn: Callable | None = None, progress: bool = True,
@@ -542,7 +530,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         dnn: the DNN scorer (required when "dnn" is among the scorers). Workers load their
             own from ``dnn.checkpoint`` (on ``dnn.device``).
         station_config_fn: ``fn(object_name=, objects_dir=, object_seed=)`` -> the station
-            config; default: the class `observe_fn`'s first parameter is annotated with.
+            config; default `vhgrasp.station_config.StationConfig` (the default station),
+            e.g. ``functools.partial(dataclasses.replace, station)`` for another one.
         progress: a tqdm bar over the observations.
         log: where one line per observation goes (with workers, in the order they finish).
         cache_dir: keep each observation's scorer-independent part here (the GPIS, the
@@ -578,8 +567,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     cache_dir = Path(cache_dir) if cache_dir is not None else None
     if uses_network(config.scorers) and dnn is None:
         raise EvaluationError("the dnn scorers need a checkpoint (DnnScorer); pass dnn= or drop them from scorers")
-    settings = _RunSettings(
-        observe_fn=observe_fn, make_config=station_config_fn or station_config_type(observe_fn),
+    settings = _RunConfig(
+        observe_fn=observe_fn, make_config=station_config_fn or _default_station_config(),
         objects_dir=None if objects_dir is None else str(objects_dir), config=config,
         gpis_config=observation_gpis_config(dnn.gpis_config if dnn is not None else None),
         checkpoint=str(dnn.checkpoint) if dnn is not None and uses_network(config.scorers) else None,
@@ -943,36 +932,58 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
 
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `vhgrasp evaluate`."""
+    """The options of `vhgrasp evaluate`. Those of the protocol default to None: unset, they
+    leave the scenario's `EvaluationConfig` as it is (`evaluation_config_from_arguments`)."""
+    defaults = EvaluationConfig()
     parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (default: procedural objects)")
     parser.add_argument("--names", help="comma-separated object names, or a CSV with a 'name' column "
                         "(configs/paper_kinds.csv: the paper's Fig. 4 kinds); default: every object of --objects")
-    parser.add_argument("--config", type=Path, help="YAML file overriding StationConfig fields, e.g. the camera's "
-                        "depth noise (camera: {depth_noise: {enabled: true}}); fc mode")
-    parser.add_argument("--touches", default="1", help="one count (1), a list (0,1,5) or a range (0..5)")
-    parser.add_argument("--trials", type=int, default=5, help="random object poses per object")
-    parser.add_argument("--scorer", default="dnn,baseline",
+    parser.add_argument("--config", type=Path, help="YAML file of StationConfig settings, e.g. the camera's "
+                        "depth noise (camera: {depth_noise: {enabled: true}})")
+    parser.add_argument("--touches", help=f"one count (1), a list (0,1,5) or a range (0..5); default "
+                        f"{','.join(map(str, defaults.touches))}")
+    parser.add_argument("--trials", type=int, help=f"random object poses per object (default {defaults.trials})")
+    parser.add_argument("--scorer",
                         help="comma-separated: dnn (the paper's S7: the network's best), dnn+check (the "
                              "network's best few checked on the estimate, vhgrasp.selection), baseline; add "
-                             "oracle (fc mode) for the ceiling: selection by the ground truth")
-    parser.add_argument("--check-top", type=int, default=EstimateCheck.top_k,
-                        help="dnn+check: how many of the network's best are checked on the estimate")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, required=True, help="report folder")
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT,
+                             "oracle (fc mode) for the ceiling: selection by the ground truth (default "
+                             f"{','.join(defaults.scorers)})")
+    parser.add_argument("--check-top", type=int,
+                        help="dnn+check: how many of the network's best are checked on the estimate "
+                             f"(default {defaults.estimate_check.top_k})")
+    parser.add_argument("--seed", type=int, help=f"the run's seed (default {defaults.seed})")
+    parser.add_argument("--out", type=Path, help="report folder (default: out/ and the --scenario files' names "
+                        "joined by '-', or out/evaluate)")
+    parser.add_argument("--checkpoint", type=Path,
                         help=f"the DNN (default {DEFAULT_CHECKPOINT.relative_to(MODELS_DIR.parent)})")
-    parser.add_argument("--reachability", choices=("ik", "none"), default="ik",
-                        help="IK on the best candidates (default) or no arm check")
-    parser.add_argument("--top-k", type=int, default=EvaluationConfig.top_k_reachability,
-                        help="candidates per scorer checked by IK, best first")
-    parser.add_argument("--perturbations", type=int, default=EvaluationConfig.perturbations,
-                        help="perturbed poses of the selected grasp's ground-truth P_G (fc mode)")
+    parser.add_argument("--reachability", choices=("ik", "none"),
+                        help=f"IK on the best candidates or no arm check (default {defaults.reachability})")
+    parser.add_argument("--top-k", type=int, help=f"candidates per scorer checked by IK, best first (default "
+                        f"{defaults.top_k_reachability})")
+    parser.add_argument("--perturbations", type=int, help="perturbed poses of the selected grasp's ground-truth "
+                        f"P_G (fc mode; default {defaults.perturbations})")
     parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
                         "observation here (see evaluate_objects)")
     parser.add_argument("--workers", default="1", metavar="W",
                         help="observations (fc mode) or closed-loop runs (lift mode) in this many parallel "
                              "processes; the results do not depend on it (default 1: this process)")
     parser.add_argument("--no-progress", action="store_true")
+
+
+def evaluation_config_from_arguments(args: argparse.Namespace, base: EvaluationConfig) -> EvaluationConfig:
+    """`base` (a scenario's evaluation) with the protocol options that were given put in."""
+    changes = {}
+    if args.touches is not None:
+        changes["touches"] = tuple(parse_touches(args.touches))
+    if args.scorer is not None:
+        changes["scorers"] = tuple(parse_scorers(args.scorer))
+    if getattr(args, "check_top", None) is not None:
+        changes["estimate_check"] = dataclasses.replace(base.estimate_check, top_k=args.check_top)
+    for option, name in (("trials", "trials"), ("seed", "seed"), ("reachability", "reachability"),
+                         ("top_k", "top_k_reachability"), ("perturbations", "perturbations"), ("mode", "mode")):
+        if getattr(args, option, None) is not None:
+            changes[name] = getattr(args, option)
+    return dataclasses.replace(base, **changes)
 
 
 def names_from_csv(path: Path) -> list[str]:
@@ -989,15 +1000,20 @@ def names_from_csv(path: Path) -> list[str]:
     return names
 
 
-def resolve_objects(objects_dir: Path | None, names: str | None) -> list[str]:
-    """The objects to evaluate: `names` (checked) or every mesh of the folder; each must load."""
+def resolve_objects(objects_dir: Path | None, names: str | Sequence[str] | None) -> list[str]:
+    """The objects to evaluate: `names` (checked; comma-separated text or a sequence of
+    names, either also one CSV with a 'name' column) or every mesh of the folder; each must
+    load."""
     from vhgrasp.objects import PROCEDURAL_NAMES, ObjectError, ObjectLibrary
 
     library = ObjectLibrary(objects_dir)
-    if names and names.endswith(".csv"):
-        chosen = names_from_csv(Path(names))
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    names = list(names or ())
+    if len(names) == 1 and names[0].endswith(".csv"):
+        chosen = names_from_csv(Path(names[0]))
     elif names:
-        chosen = [n.strip() for n in names.split(",") if n.strip()]
+        chosen = names
     elif objects_dir is not None:
         chosen = [n for n in library.names() if n not in PROCEDURAL_NAMES]
         if not chosen:
@@ -1030,27 +1046,25 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
         writer.writerows(dataclasses.asdict(t) for t in trials)
 
 
-def run_evaluate(args: argparse.Namespace, observe_fn: Callable, station_config_fn: Callable | None = None,
-                 *, kinematics_fn: Callable) -> int:
-    """`vhgrasp evaluate`; `observe_fn` is `systems.reconstruct.observe` and `kinematics_fn`
-    `systems.station.station_kinematics` (wired by the CLI)."""
-    workers = parse_workers(getattr(args, "workers", 1))
-    scorers = parse_scorers(args.scorer)
-    config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials, scorers=tuple(scorers),
-                              seed=args.seed, reachability=args.reachability, top_k_reachability=args.top_k,
-                              perturbations=args.perturbations,
-                              estimate_check=EstimateCheck(top_k=args.check_top))
-    objects = resolve_objects(args.objects, args.names)
-    dnn = DnnScorer(args.checkpoint) if uses_network(scorers) else None
-    out = Path(args.out)
+def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,
+                 objects_dir: str | Path | None, out: str | Path, kinematics_fn: Callable,
+                 station_config_fn: Callable | None = None, checkpoint: str | Path | None = None,
+                 cache_dir: str | Path | None = None, workers: int = 1, progress: bool = True) -> int:
+    """`vhgrasp evaluate` in fc mode: `config` on `objects` (`resolve_objects`) of
+    `objects_dir`, the report written to `out` and printed. `observe_fn` is
+    `systems.reconstruct.observe`, `kinematics_fn` `systems.station.station_kinematics` and
+    `station_config_fn` the scenario's station with each object put in (wired by the CLI;
+    see `evaluate_objects`); `checkpoint`: the network (None: the shipped one)."""
+    objects = resolve_objects(Path(objects_dir) if objects_dir is not None else None, objects)
+    dnn = DnnScorer(checkpoint or DEFAULT_CHECKPOINT) if uses_network(config.scorers) else None
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
-    result = evaluate_objects(objects, observe_fn, config, objects_dir=args.objects, dnn=dnn,
-                              station_config_fn=station_config_fn, progress=not args.no_progress,
-                              cache_dir=getattr(args, "cache", None),
+    result = evaluate_objects(objects, observe_fn, config, objects_dir=objects_dir, dnn=dnn,
+                              station_config_fn=station_config_fn, progress=progress, cache_dir=cache_dir,
                               on_observation=lambda trials: write_partial_trials(trials, out),
                               kinematics_fn=kinematics_fn, workers=workers)
-    files = write_report(result, config, args.out)
+    files = write_report(result, config, out)
     print(markdown_report(result, config))
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0

@@ -35,7 +35,7 @@ from vhgrasp.gpis import Gpis
 from vhgrasp.perception import farthest_point_sampling
 
 
-@dataclass
+@dataclass(frozen=True)
 class ExplorationParams:
     """Parameters of `plan_touches`.
 

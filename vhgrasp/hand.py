@@ -101,7 +101,7 @@ from vhgrasp.quality import (
 
 __all__ = [
     "HAND_CONTACT_MODEL",
-    "ClosingParams",
+    "ClosingConfig",
     "ClosingResult",
     "HandError",
     "KinematicHand",
@@ -174,7 +174,7 @@ def as_pose_batch(X, name: str = "X_WG") -> tuple[np.ndarray, bool]:
 
 
 @dataclass(frozen=True)
-class ClosingParams:
+class ClosingConfig:
     """How `KinematicHand.close` closes the fingers (see the module docstring).
 
     Args:
@@ -254,7 +254,7 @@ class KinematicHand:
         X_PG, X_GP: the grasp frame in the palm frame and its inverse (4x4).
     """
 
-    def __init__(self, params: ClosingParams = ClosingParams(), axis_sample_spacing: float = 0.006,
+    def __init__(self, params: ClosingConfig = ClosingConfig(), axis_sample_spacing: float = 0.006,
                  palm_sample_spacing: float = 0.006):
         self.params = params
         self.joint_names = list(armar6.HAND_JOINT_NAMES)
@@ -462,7 +462,7 @@ class KinematicHand:
         return d_object, np.minimum(d_object, points[..., 2] - table_z)
 
     def close(self, X_WG, sdf: ObjectSdf, preshape="power", table_z: float | None = 0.0,
-              params: ClosingParams | None = None) -> ClosingResult:
+              params: ClosingConfig | None = None) -> ClosingResult:
         """Close the hand at N grasp poses against one object (see the module docstring).
 
         Args:

@@ -19,7 +19,7 @@ Two sources:
 
 `ObjectLibrary.load(name, seed)` gives the canonical object for `seed=None`, and for an
 integer seed a reproducible variant: a stable pose drawn among the likely ones (procedural
-objects only), a rotation about z, and a uniform scale (see `RandomizationParams`).
+objects only), a rotation about z, and a uniform scale (see `RandomizationConfig`).
 
 Drake: `add_object_to_plant` turns any `GraspObject` into a free body with mass and
 inertia from the mesh (`mass_properties`), visual and collision geometry from an `.obj`
@@ -60,7 +60,7 @@ __all__ = [
     "GraspObject",
     "ObjectError",
     "ObjectLibrary",
-    "RandomizationParams",
+    "RandomizationConfig",
     "add_object_to_plant",
     "mass_properties",
     "obj_path",
@@ -130,7 +130,7 @@ class GraspObject:
 
 
 @dataclass(frozen=True)
-class RandomizationParams:
+class RandomizationConfig:
     """How `ObjectLibrary.load(name, seed=int)` varies an object.
 
     Args:
@@ -153,11 +153,11 @@ class RandomizationParams:
     def __post_init__(self) -> None:
         lo, hi = self.scale_range
         if not (0.0 < lo <= hi):
-            raise ValueError(f"RandomizationParams.scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
+            raise ValueError(f"RandomizationConfig.scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
         if not (0.0 < self.min_extent_m < self.max_grasp_width_m):
-            raise ValueError("RandomizationParams: need 0 < min_extent_m < max_grasp_width_m")
+            raise ValueError("RandomizationConfig: need 0 < min_extent_m < max_grasp_width_m")
         if not (0.0 < self.pose_probability_ratio <= 1.0):
-            raise ValueError("RandomizationParams.pose_probability_ratio must lie in (0, 1]")
+            raise ValueError("RandomizationConfig.pose_probability_ratio must lie in (0, 1]")
 
 
 # Same physical object from two sources (../shared/objects/README.md): kept together by
@@ -501,7 +501,7 @@ class ObjectLibrary:
     """
 
     def __init__(self, objects_dir: Path | str | None = None, *,
-                 randomization: RandomizationParams = RandomizationParams()):
+                 randomization: RandomizationConfig = RandomizationConfig()):
         self.objects_dir = Path(objects_dir) if objects_dir is not None else None
         self.randomization = randomization
         self._entries: dict[str, _IndexEntry] = {}

@@ -1,4 +1,4 @@
-"""Where the project's files are: the repository root, models/, the cache."""
+"""Where the project's files are: the repository root, models/, configs/, the cache."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 PACKAGE_XML = MODELS_DIR / "package.xml"
 PACKAGE_NAME = "vhgrasp_models"
+CONFIGS_DIR = REPO_ROOT / "configs"  # the committed scenarios (systems/scenario.py)
 
 
 def cache_dir() -> Path:

@@ -26,7 +26,7 @@ from vhgrasp import armar6
 from vhgrasp.paths import PACKAGE_XML
 
 
-@dataclass
+@dataclass(frozen=True)
 class RobotPlacement:
     """Where ARMAR-6 stands relative to the table (world frame: table top at z = 0).
 

@@ -81,7 +81,9 @@ from vhgrasp.features import FeatureConfig, FeatureExtractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer import GraspScorer, ScorerConfig, default_device, load_checkpoint, save_checkpoint
-from vhgrasp.train_config import CLASS_WEIGHTING, TrainConfig, add_train_arguments  # noqa: F401  (re-export)
+from vhgrasp.train_config import (  # noqa: F401  (re-export)
+    CLASS_WEIGHTING, TrainConfig, add_train_arguments, check_train_inputs, train_config_from_arguments,
+)
 
 TRAIN_STATE_FORMAT = "vhgrasp-train-state"
 TRAIN_STATE_VERSION = 1
@@ -852,17 +854,11 @@ def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> Non
 # ---------------------------------------------------------------------------
 
 
-def run_train(args: argparse.Namespace) -> int:
-    """`vhgrasp train`; returns the exit code."""
-    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                         dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
-                         max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
-                         device=args.device, cpu_threads=args.cpu_threads,
-                         init_from=str(args.init) if args.init else None,
-                         ranking_weight=args.ranking_weight, ranking_margin=args.ranking_margin,
-                         keep_epochs=args.keep_epochs)
-    result = train(args.data, args.out, config, val=args.val, resume=args.resume,
-                   progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
+def run_train(config: TrainConfig, data: str | Path, out: str | Path, *, val: str | Path | None = None,
+              resume: bool = False, progress: bool = True, allow_object_overlap: bool = False) -> int:
+    """`vhgrasp train`: `train` with the best epoch's line printed; returns the exit code."""
+    result = train(data, out, config, val=val, resume=resume, progress=progress,
+                   allow_object_overlap=allow_object_overlap)
     best = result.history[[h["epoch"] for h in result.history].index(result.best_epoch)]
     print(f"best epoch {result.best_epoch + 1}: val loss {best['val_loss']:.4f}, AUC {best['val_auc']:.3f}, "
           f"ECE {best['val_ece']:.3f}; checkpoint {result.best_checkpoint}")
@@ -872,7 +868,10 @@ def run_train(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m vhgrasp.train", description=__doc__.split("\n\n")[0])
     add_train_arguments(parser)
-    return run_train(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    check_train_inputs(args)
+    return run_train(train_config_from_arguments(args), args.data, args.out, val=args.val, resume=args.resume,
+                     progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
 
 
 if __name__ == "__main__":

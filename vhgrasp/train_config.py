@@ -134,6 +134,17 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def train_config_from_arguments(args: argparse.Namespace) -> TrainConfig:
+    """The `TrainConfig` of `vhgrasp train`'s options."""
+    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+                       dropout=args.dropout, seed=args.seed, max_train_samples=args.max_train_samples,
+                       max_val_samples=args.max_val_samples, class_weighting=args.class_weighting,
+                       device=args.device, cpu_threads=args.cpu_threads,
+                       init_from=str(args.init) if args.init else None,
+                       ranking_weight=args.ranking_weight, ranking_margin=args.ranking_margin,
+                       keep_epochs=args.keep_epochs)
+
+
 def check_train_inputs(args: argparse.Namespace) -> None:
     """What `vhgrasp train` can check before torch is imported: the output folder, the
     dataset folders (a manifest.json that is JSON) and the initial checkpoint's file. The

@@ -1,0 +1,98 @@
+"""One scenario: the station, the pipeline and the evaluation of a run as one YAML document,
+as Drake's `examples/hardware_sim/hardware_sim.py` loads its `Scenario`.
+
+    station:                      # StationConfig (vhgrasp.station_config)
+      object_name: drill
+      plant: {time_step: 0.002}   # Drake's MultibodyPlantConfig
+      camera: {depth_noise: {enabled: true}}
+    pipeline: {touches: 2, scorer: baseline}   # PipelineConfig: `vhgrasp run` and `demo`
+    evaluation: {trials: 10, scorers: [dnn, baseline]}   # EvaluationConfig: `vhgrasp evaluate`
+    objects: [drill, ele-YcbMustardBottle]     # what `vhgrasp evaluate` evaluates
+    checkpoint: models/scorer/scorer.pt        # the network of run, demo and evaluate
+
+`load_scenario(files, text)` merges the files in order into the defaults, then the text
+(`--scenario FILE` and `--scenario-text '{...}'` of the commands), each with
+`vhgrasp.config.load_config` (`pydrake.common.yaml.yaml_load_typed`): a mapping changes
+only the settings it names. The commands then put their options over it. The committed
+scenarios are in configs/ (`configs/demo.yaml`, `configs/paper_evaluation.yaml`, ...).
+
+Here, in systems/, because the pipeline's configuration is a systems/ one; the station's
+and the evaluation's are vhgrasp/'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from systems.pipeline import PipelineConfig
+from vhgrasp.config import ConfigError, load_config
+from vhgrasp.evaluate import NETWORK_SCORERS, EvaluationConfig
+from vhgrasp.station_config import StationConfig
+
+__all__ = ["Scenario", "load_scenario"]
+
+PIPELINE_SCORERS = (*NETWORK_SCORERS, "baseline")
+MAX_PIPELINE_TOUCHES = 5
+
+# Settings a scenario document may not set: they are the scenario's own, set once.
+REFUSED = {
+    "pipeline.station": "the pipeline runs the scenario's station: set it under 'station:'",
+    "pipeline.checkpoint": "set the network once, as the scenario's 'checkpoint:'",
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What a run of the commands is made of.
+
+    Args:
+        station: the station (robot, table, camera, plant, object). `run`, `demo`, `world`
+            and `reconstruct` use it as it is; `evaluate` puts each of its objects into it
+            (name, pose seed) and reads the meshes of its `objects_dir`.
+        pipeline: S1..S8 of `run` and `demo` (touches, scorer, seed, controller, ...); its
+            `station` and `checkpoint` are the scenario's (set here, not in the pipeline).
+        evaluation: the protocol of `evaluate` (touch counts, trials, scorers, seed, mode).
+        objects: the objects `evaluate` evaluates: names (of `station.objects_dir` or the
+            procedural set), or one CSV with a `name` column (configs/paper_kinds.csv);
+            empty: every mesh of `station.objects_dir`, or the procedural set without one.
+        checkpoint: the scorer network of `run`, `demo` and `evaluate` (None: the shipped
+            models/scorer/scorer.pt).
+    """
+
+    station: StationConfig = field(default_factory=StationConfig)
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    objects: tuple[str, ...] = ()
+    checkpoint: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.pipeline.scorer not in PIPELINE_SCORERS:
+            raise ConfigError(f"'pipeline.scorer' must be one of {', '.join(PIPELINE_SCORERS)}, "
+                              f"got {self.pipeline.scorer!r}")
+        touches = self.pipeline.touches
+        if isinstance(touches, bool) or not isinstance(touches, int) or not 0 <= touches <= MAX_PIPELINE_TOUCHES:
+            raise ConfigError(f"'pipeline.touches' must be a count in 0..{MAX_PIPELINE_TOUCHES}, got {touches!r}")
+        csvs = [name for name in self.objects if name.endswith(".csv")]
+        if csvs and len(self.objects) > 1:
+            raise ConfigError(f"'objects' is either names or one CSV of names, got {list(self.objects)}")
+        object.__setattr__(self, "pipeline", dataclasses.replace(self.pipeline, station=self.station,
+                                                                 checkpoint=self.checkpoint))
+
+
+def load_scenario(files: Sequence[str | Path] = (), text: str | None = None,
+                  defaults: Scenario | None = None) -> Scenario:
+    """`defaults` (default `Scenario()`) with each file's settings, then `text`'s, put in.
+
+    Raises:
+        ConfigError: a missing file, bad YAML, a wrong key or type, a failed range check
+            (one line naming the file, or --scenario-text, and the setting).
+    """
+    scenario = Scenario() if defaults is None else defaults
+    for path in files:
+        scenario = load_config(Scenario, filename=path, defaults=scenario, refused=REFUSED)
+    if text is not None:
+        scenario = load_config(Scenario, data=text, defaults=scenario, refused=REFUSED, where="--scenario-text")
+    return scenario
