@@ -2,22 +2,22 @@
 
 `ArmHandController` is a LeafSystem that runs a list of tasks against the
 station's `arm.position_measured` and `wrist.force_torque` and drives its
-`arm.position_command` and `hand.motor_command`:
+`arm.position_command` and `hand.motor_command`. What each task does, and the
+way there, is planned by `vhgrasp.motion.MotionPlanner` (joint-space moves clear
+of the table, still waits, Cartesian motions, hand open and close, a load
+check); this system runs those segments in the loop:
 
-- `TouchTask` (S2): the open hand's middle fingertip goes to the touch's start,
-  pointing along the touch direction, waits still (the force sensor is tared),
-  then moves along the direction at constant Cartesian speed until the force
-  rises above a threshold; the fingertip position (from the measured joints)
-  is the contact; then it backs off to the start and goes back the way it came.
-- `GraspTask` (S8): joint-space move to the pre-grasp pose (the grasp backed
-  off along its approach), a still wait (tare), the approach along the
-  approach vector at constant Cartesian velocity until force is detected or
-  the planned distance is used up, both motors closed, a lift, a hold; the
-  wrist sensor then tells whether the object is still in the hand.
+- `TouchTask` (S2): the touch ends when the wrist force rises above a threshold; the
+  fingertip position (from the measured joints) is the contact; the finger backs off
+  along the touch line as far as it went, then goes back the way it came.
+- `GraspTask` (S8): the approach ends when force is detected or the planned distance is
+  used up; both motors close, the hand lifts and holds; the wrist sensor then tells
+  whether the object is still in the hand.
 
 Cartesian motion is velocity control: Drake's differential inverse kinematics
 turns the hand's desired spatial velocity into joint velocities (joint and
-speed limits respected), which are integrated into the position command.
+speed limits respected), which are integrated into the position command
+(`MotionPlanner.cartesian_step`, the step the planner checks grasps with).
 The controller knows only what the robot knows: its joint angles and the
 wrist wrench; it never reads the object's pose.
 
@@ -29,94 +29,20 @@ in the report: "unreachable", "no contact", "object slipped", "timeout".
 from __future__ import annotations
 
 import copy
-import enum
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
 from vhgrasp import armar6
+from vhgrasp.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, Segment, TouchTask
 from vhgrasp.robot import ArmKinematics
 
-
-class Phase(enum.IntEnum):
-    IDLE = 0
-    MOVE = 1
-    TOUCH = 2
-    RETRACT = 3
-    APPROACH = 4
-    CLOSE = 5
-    LIFT = 6
-    HOLD = 7
-    DONE = 8
-    FAILED = 9
-
-
-@dataclass
-class ControllerParams:
-    """Speeds, thresholds and timing of the controller.
-
-    Args:
-        period: control update period (s).
-        joint_speed: peak joint speed of free-space moves (rad/s); a move lasts
-            at least `min_move_time`.
-        settle_time: still wait before a force-watched motion; the wrist wrench at its end is
-            the tare.
-        touch_speed, touch_force_threshold: fingertip speed (m/s) and the force rise (N) that
-            ends a touch. Slow and light so the object is not knocked away.
-        approach_speed, approach_force_threshold: the same for the grasp approach.
-        close_time: time the motors get to close (the driver closes in 0.8 s).
-        lift_height, lift_speed: how far (m) and fast (m/s) the hand rises after closing.
-        hold_time: how long the object is held in the air (s).
-        min_held_load: wrist load (N, along gravity, above the tare) below which the object
-            counts as slipped out of the hand.
-        cartesian_joint_speed: joint speed limit of the differential IK (rad/s).
-        ik_restarts: random restarts of the inverse kinematics of a task's start pose.
-        touch_max_tilt: largest angle (rad) between the finger and the touch direction. The
-            fingertip is a hemisphere, so a tilted finger still leads with its tip; the contact
-            is taken as the tip centre plus its radius along the direction. Straight-on touches
-            of the object's far side are out of the arm's reach; tilted ones are not.
-        via_height: how far above a task's start pose the hand passes on its way there (m).
-    """
-
-    period: float = 0.01
-    joint_speed: float = 1.0
-    min_move_time: float = 1.0
-    settle_time: float = 0.3
-    touch_speed: float = 0.03
-    touch_force_threshold: float = 1.5
-    approach_speed: float = 0.04
-    approach_force_threshold: float = 3.0
-    close_time: float = 1.2
-    lift_height: float = 0.15
-    lift_speed: float = 0.1
-    hold_time: float = 2.0
-    min_held_load: float = 0.3
-    cartesian_joint_speed: float = 1.0
-    ik_restarts: int = 10
-    touch_max_tilt: float = 0.9
-    via_height: float = 0.2
-
-
-@dataclass
-class TouchTask:
-    """A straight fingertip touch: from `start` (m, world) along unit `direction` for at most `max_travel`."""
-
-    start: np.ndarray
-    direction: np.ndarray
-    max_travel: float = 0.15
-
-
-@dataclass
-class GraspTask:
-    """A power grasp at X_WG (grasp frame G: z = approach). The hand starts `pregrasp_distance`
-    back along the approach and may go `extra_travel` past the planned pose before closing."""
-
-    X_WG: np.ndarray
-    pregrasp_distance: float = 0.15
-    extra_travel: float = 0.02
+# The task types and the controller's settings are the motion planner's; they are named here
+# too because the controller's users (the pipeline, the world script, tests) build them.
+__all__ = ["ArmHandController", "ControllerConfig", "ControllerEvent", "ControllerReport", "GraspTask", "Phase",
+           "TaskPlan", "TouchTask", "build_closed_loop", "run_until_finished"]
 
 
 @dataclass
@@ -154,25 +80,10 @@ class ControllerReport:
 
 
 @dataclass
-class _Segment:
-    kind: str  # move, dwell, cartesian, close, open, check_load
-    phase: Phase
-    duration: float = 0.0
-    q_target: np.ndarray | None = None
-    velocity: np.ndarray | None = None  # hand frame's linear velocity (m/s, world)
-    distance: float = 0.0
-    frame: str = "gcp"
-    force_threshold: float | None = None
-    on_contact: str = ""  # "touch" (record, continue) or "grasp" (stop, continue)
-    tare: bool = False
-    task_index: int = 0
-
-
-@dataclass
 class _State:
     q_command: np.ndarray
     hand_command: np.ndarray
-    segments: list[_Segment]
+    segments: list[Segment]
     segment_start: float = 0.0
     q_at_segment_start: np.ndarray | None = None
     travelled: float = 0.0
@@ -192,8 +103,15 @@ class ArmHandController(LeafSystem):
     the controller holds still until a plan arrives, runs it, and takes the next plan (a new
     plan_id) once done. A failed plan ends the controller's work (phase failed).
 
-    `kinematics`: the station's arm (`systems.station.station_kinematics`), which knows where
-    the robot stands and the table it plans around.
+    Args:
+        tasks: the tasks to run, or None to take them from the `controller.tasks` input.
+        kinematics: the station's arm (`systems.station.station_kinematics`), which knows where
+            the robot stands and the table it plans around.
+        config: speeds, thresholds and timing.
+
+    Attributes:
+        motion: the `MotionPlanner` the tasks are expanded by; `motion.can_execute(task)` says
+            whether the controller could start a task from home.
 
     Inputs: arm.position_measured (8), wrist.force_torque (6: torque, force on the arm, palm frame),
             controller.tasks (only with tasks=None).
@@ -201,24 +119,20 @@ class ArmHandController(LeafSystem):
              controller.report (abstract ControllerReport).
     """
 
-    def __init__(self, tasks: list | None, kinematics: ArmKinematics, params: ControllerParams | None = None):
+    def __init__(self, tasks: list | None, kinematics: ArmKinematics, config: ControllerConfig = ControllerConfig()):
         super().__init__()
         self.set_name("arm_hand_controller")
-        self.params = params or ControllerParams()
-        if not kinematics.obstacles:
-            raise ValueError("ArmHandController needs kinematics that know the table: "
-                             "systems.station.station_kinematics(config)")
+        self.config = config
+        self.motion = MotionPlanner(kinematics, config)
         self.kinematics = kinematics
-        self.placement = kinematics.placement
-        self._q_home = np.asarray(self.placement.arm_home, float)
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
         self._plan_port = (self.DeclareAbstractInputPort("controller.tasks", AbstractValue.Make(TaskPlan()))
                            if tasks is None else None)
-        initial = _State(q_command=self._q_home.copy(), hand_command=np.zeros(2), segments=[],
+        initial = _State(q_command=self.motion.home.copy(), hand_command=np.zeros(2), segments=[],
                          tasks=list(tasks or []))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(self.params.period, 0.0, self._update)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.config.period, 0.0, self._update)
         state_only = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("arm.position_command", 8, self._calc_arm, prerequisites_of_calc=state_only)
         self.DeclareVectorOutputPort("hand.motor_command", 2, self._calc_hand, prerequisites_of_calc=state_only)
@@ -242,141 +156,6 @@ class ArmHandController(LeafSystem):
     def _calc_report(self, context, output):
         output.set_value(copy.deepcopy(self._state(context).report))
 
-    # --- planning of segments ---------------------------------------------------
-    def _move(self, q_from, q_to, phase: Phase, task_index: int) -> _Segment:
-        span = float(np.max(np.abs(np.asarray(q_to) - q_from)))
-        duration = max(self.params.min_move_time, 1.5 * span / self.params.joint_speed)
-        return _Segment("move", phase, duration=duration, q_target=np.asarray(q_to, float), task_index=task_index)
-
-    def _moves(self, q_from, q_to, task_index: int) -> list[_Segment] | None:
-        """Joint-space moves from q_from to q_to clear of the table: straight, else through home;
-        none when the arm is already there."""
-        if np.max(np.abs(np.asarray(q_to, float) - q_from)) < 1e-3:
-            return []
-        k = self.kinematics
-        for waypoints in ([q_from, q_to], [q_from, self._q_home, q_to]):
-            waypoints = [np.asarray(q, float) for q in waypoints]
-            if all(k.path_is_clear(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])):
-                return [self._move(a, b, Phase.MOVE, task_index) for a, b in zip(waypoints[:-1], waypoints[1:])]
-        return None
-
-    def _reach(self, solve, q_from, task_index: int) -> list[_Segment] | None:
-        """Moves to the configuration `solve(offset, seed)` gives for the task's start pose.
-
-        The hand first goes to the pose raised by `via_height` (seeded from where the arm is),
-        then down to the pose itself, seeded from the raised one: both on one IK branch, so the
-        last joint-space move is short and near-vertical, clear of the table and, coming from
-        above, of the object beside the pose.
-        """
-        raised = solve(np.array([0.0, 0.0, self.params.via_height]), q_from)
-        if raised.success:
-            target = solve(np.zeros(3), raised.q_arm)
-            if target.success and self.kinematics.path_is_clear(raised.q_arm, target.q_arm):
-                to_raised = self._moves(q_from, raised.q_arm, task_index)
-                if to_raised is not None:
-                    return to_raised + [self._move(raised.q_arm, target.q_arm, Phase.MOVE, task_index)]
-        # No way down from above: straight there (or through home), if that is clear.
-        direct = solve(np.zeros(3), q_from)
-        return self._moves(q_from, direct.q_arm, task_index) if direct.success else None
-
-    def _differential_ik_step(self, q_arm, velocity, dt: float, frame: str = "gcp"):
-        """One step of the Cartesian segments: `frame` moved at `velocity` (m/s) for `dt` by the
-        differential IK (limits, joint speed). (next arm joints, distance moved) or None when stuck."""
-        V_WE = np.concatenate([np.zeros(3), velocity])
-        qdot = self.kinematics.arm_velocity(q_arm, V_WE, dt, frame=frame,
-                                            joint_speed_limit=self.params.cartesian_joint_speed)
-        if qdot is None:
-            return None
-        q_next = q_arm + qdot * dt
-        return q_next, float(np.linalg.norm(self.kinematics.jacobian(q_next, frame)[3:] @ qdot)) * dt
-
-    def _cartesian_path_is_feasible(self, q_start, legs, step: float = 0.01) -> bool:
-        """Whether the gcp can follow `legs` [(velocity, distance), ...] one after the other from
-        `q_start` with the controller's own Cartesian step, at `step` (m) resolution: False when
-        the IK is stuck, makes less than half the commanded progress, or brings an arm link
-        into an obstacle (a forearm on the table stops the approach by its force, short of the
-        grasp, as if the object had been met)."""
-        q = np.asarray(q_start, float)
-        for velocity, distance in legs:
-            dt = step / float(np.linalg.norm(velocity))
-            travelled = 0.0
-            while travelled < distance - 1e-9:
-                moved = self._differential_ik_step(q, velocity, dt)
-                if moved is None or moved[1] < 0.5 * step:
-                    return False
-                q, achieved = moved
-                travelled += achieved
-                if self.kinematics.arm_clearance_at(q) <= 0.0:
-                    return False
-        return True
-
-    def can_execute(self, task, q_from=None) -> bool:
-        """Whether the controller can start `task` from `q_from` (default: home): its start pose
-        is reachable and a collision-free way there exists (the same planning as when it runs)."""
-        q_from = self._q_home if q_from is None else np.asarray(q_from, float)
-        return not isinstance(self._expand(task, 0, q_from), str)
-
-    def _expand(self, task, task_index: int, q_from: np.ndarray) -> list[_Segment] | str:
-        """The segments of one task, or the reason it cannot start."""
-        p = self.params
-        if isinstance(task, TouchTask):
-            direction = np.asarray(task.direction, float)
-            direction = direction / np.linalg.norm(direction)
-            # As straight as the arm allows: a tilted hand may lead with another finger.
-            moves = None
-            tip_start = task.start - armar6.PHALANX_RADIUS * direction
-            for tilt in (p.touch_max_tilt / 4, p.touch_max_tilt / 2, p.touch_max_tilt):
-                def solve(offset, seed, tilt=tilt):
-                    return self.kinematics.solve_pointing(tip_start + offset, direction, q_seed=seed,
-                                                          restarts=p.ik_restarts, angle_tolerance=tilt)
-                moves = self._reach(solve, q_from, task_index)
-                if moves is not None:
-                    break
-            if moves is None:
-                return "unreachable"
-            back = _Segment("cartesian", Phase.RETRACT, velocity=-direction * 2 * p.touch_speed, distance=0.0,
-                            frame=armar6.FINGERTIP_FRAME, task_index=task_index)
-            # Then the way in, backwards, to where the task began: the touch leaves the arm where
-            # the next task's planning (and the sequencer's feasibility checks) assume it is, and
-            # not beside the object, in the camera's view of it.
-            starts = [q_from] + [m.q_target for m in moves[:-1]]
-            way_back = [self._move(m.q_target, q, Phase.RETRACT, task_index) for m, q in zip(moves[::-1], starts[::-1])]
-            return moves + [
-                    _Segment("dwell", Phase.MOVE, duration=p.settle_time, tare=True, task_index=task_index),
-                    _Segment("cartesian", Phase.TOUCH, velocity=direction * p.touch_speed, distance=task.max_travel,
-                             frame=armar6.FINGERTIP_FRAME, force_threshold=p.touch_force_threshold,
-                             on_contact="touch", task_index=task_index),
-                    back] + way_back
-        if isinstance(task, GraspTask):
-            X_WG = RigidTransform(np.asarray(task.X_WG, float))
-            approach = X_WG.rotation().matrix()[:, 2]
-            pregrasp = RigidTransform(X_WG.rotation(), X_WG.translation() - task.pregrasp_distance * approach)
-            def solve(offset, seed):
-                return self.kinematics.solve(RigidTransform(pregrasp.rotation(), pregrasp.translation() + offset),
-                                             q_seed=seed, restarts=p.ik_restarts)
-            moves = self._reach(solve, q_from, task_index)
-            if moves is None:
-                return "unreachable"
-            # The straight approach and the lift are differential IK in the loop: check they do
-            # not run into a joint limit from where the moves end (else the grasp would fail
-            # "unreachable" halfway, after the object was already touched).
-            path = [(approach * p.approach_speed, task.pregrasp_distance + task.extra_travel),
-                    (np.array([0.0, 0.0, p.lift_speed]), p.lift_height)]
-            if not self._cartesian_path_is_feasible(moves[-1].q_target if moves else q_from, path):
-                return "unreachable"
-            return moves + [
-                    _Segment("open", Phase.MOVE, task_index=task_index),
-                    _Segment("dwell", Phase.MOVE, duration=p.settle_time, tare=True, task_index=task_index),
-                    _Segment("cartesian", Phase.APPROACH, velocity=approach * p.approach_speed,
-                             distance=task.pregrasp_distance + task.extra_travel,
-                             force_threshold=p.approach_force_threshold, on_contact="grasp", task_index=task_index),
-                    _Segment("close", Phase.CLOSE, duration=p.close_time, task_index=task_index),
-                    _Segment("cartesian", Phase.LIFT, velocity=np.array([0.0, 0.0, p.lift_speed]),
-                             distance=p.lift_height, task_index=task_index),
-                    _Segment("dwell", Phase.HOLD, duration=p.hold_time, task_index=task_index),
-                    _Segment("check_load", Phase.HOLD, task_index=task_index)]
-        raise TypeError(f"unknown task {task!r}: use TouchTask or GraspTask")
-
     # --- the update -----------------------------------------------------------------
     def _wrist_force_W(self, context, q_measured) -> np.ndarray:
         R_WP = self.kinematics.frame_pose(q_measured, "palm").rotation().matrix()
@@ -397,7 +176,7 @@ class ArmHandController(LeafSystem):
         tasks = state.tasks
         while task_index < len(tasks):
             task = tasks[task_index]
-            expanded = self._expand(task, task_index, state.q_command)
+            expanded = self.motion.expand(task, task_index, state.q_command)
             if isinstance(expanded, str):
                 if isinstance(task, TouchTask):  # a touch that cannot be made is skipped, and said so
                     state.report.touch_results.append(expanded)
@@ -411,7 +190,7 @@ class ArmHandController(LeafSystem):
         # All tasks done: after touches only, go home with the hand open (once).
         going_home = task_index > len(tasks)
         if not going_home and tasks and all(isinstance(task, TouchTask) for task in tasks):
-            state.segments = self._moves(state.q_command, self._q_home, len(tasks)) or []
+            state.segments = self.motion.moves(state.q_command, self.motion.home, len(tasks)) or []
             return True
         state.segments = []
         return True
@@ -465,7 +244,7 @@ class ArmHandController(LeafSystem):
     def _step(self, state: _State, context, t: float, q_measured):
         if not state.segments:
             return
-        p = self.params
+        p = self.config
         seg = state.segments[0]
         elapsed = t - state.segment_start
         if seg.kind == "move":
@@ -496,19 +275,19 @@ class ArmHandController(LeafSystem):
         elif seg.kind == "cartesian":
             self._cartesian_step(state, context, t, q_measured, seg)
 
-    def _cartesian_step(self, state: _State, context, t: float, q_measured, seg: _Segment):
-        p = self.params
-        if seg.phase == Phase.RETRACT:
-            seg.distance = state.touch_travel
+    def _cartesian_step(self, state: _State, context, t: float, q_measured, seg: Segment):
+        p = self.config
+        # A retract goes back as far as the touch before it went (the segment's own distance is 0).
+        distance = state.touch_travel if seg.phase == Phase.RETRACT else seg.distance
         if seg.force_threshold is not None and state.tare_W is not None:
             force_rise = np.linalg.norm(self._wrist_force_W(context, q_measured) - state.tare_W)
             if force_rise > seg.force_threshold:
                 self._on_contact(state, context, t, q_measured, seg)
                 return
-        if state.travelled >= seg.distance:
+        if state.travelled >= distance:
             if seg.on_contact == "touch":
                 state.report.touch_results.append("no contact")
-                self._log(state, t, seg.phase, f"touch {seg.task_index}: no contact within {seg.distance:.2f} m")
+                self._log(state, t, seg.phase, f"touch {seg.task_index}: no contact within {distance:.2f} m")
                 state.touch_travel = state.travelled
             elif seg.on_contact == "grasp":
                 # The planned distance is used up without a force: close anyway (S8 of the paper).
@@ -520,7 +299,7 @@ class ArmHandController(LeafSystem):
             state.grasp_tare_W = state.tare_W
         # Ramp the speed up over the first 0.1 s so the start does not jolt the wrist sensor.
         ramp = min(1.0, (t - state.segment_start) / 0.1 + p.period / 0.1)
-        moved = self._differential_ik_step(state.q_command, seg.velocity * ramp, p.period, seg.frame)
+        moved = self.motion.cartesian_step(state.q_command, seg.velocity * ramp, p.period, seg.frame)
         if moved is None:
             if seg.on_contact == "touch":
                 # A touch is information, not the task: one the arm cannot finish is given up
@@ -540,7 +319,7 @@ class ArmHandController(LeafSystem):
         state.q_command, achieved = moved
         state.travelled += achieved
 
-    def _on_contact(self, state: _State, context, t: float, q_measured, seg: _Segment):
+    def _on_contact(self, state: _State, context, t: float, q_measured, seg: Segment):
         tip = self.kinematics.frame_pose(q_measured, seg.frame).translation()
         if seg.on_contact == "touch":
             # The leading point of the fingertip's hemisphere (the frame is at its centre).
@@ -558,7 +337,7 @@ class ArmHandController(LeafSystem):
         self._finish_segment(state, context, t, q_measured)
 
 
-def build_closed_loop(station, tasks: list, params: ControllerParams | None = None,
+def build_closed_loop(station, tasks: list, config: ControllerConfig = ControllerConfig(),
                       keep_out: tuple = ()):
     """A Diagram of `station` driven by an ArmHandController running `tasks`.
 
@@ -575,7 +354,7 @@ def build_closed_loop(station, tasks: list, params: ControllerParams | None = No
     kinematics = station_kinematics(station.config, extra_obstacles=keep_out)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    controller = builder.AddSystem(ArmHandController(tasks, kinematics, params))
+    controller = builder.AddSystem(ArmHandController(tasks, kinematics, config))
     for name in ("arm.position_command", "hand.motor_command"):
         builder.Connect(controller.GetOutputPort(name), station.diagram.GetInputPort(name))
     for name in ("arm.position_measured", "wrist.force_torque"):

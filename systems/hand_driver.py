@@ -28,38 +28,14 @@ Chosen figures (the real hand's are not published):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from vhgrasp.armar6 import FINGER_CLOSED, FINGERS
+# The settings are part of the station's configuration, which vhgrasp/ holds.
+from vhgrasp.station_config import HandDriverConfig
 
-
-@dataclass
-class HandDriverParams:
-    """Tendon transmission of the ARMAR-6 hand (see the module docstring).
-
-    Args:
-        finger_moment_arms: r_j (m) of proximal, middle and distal joints of the four fingers.
-        thumb_moment_arms: r_j (m) of the thumb's two joints.
-        spring_per_moment_arm: kappa (N/rad); return spring k_j = kappa r_j.
-        tendon_stiffness: k_t (N/m).
-        tendon_damping: d_t (N s/m).
-        max_tension: T_max (N), the motor's force limit.
-        closing_time: seconds for a motor to go from open to closed.
-        update_period: period of the driver's motor update (s); use the plant's time step.
-    """
-
-    finger_moment_arms: tuple[float, float, float] = (0.010, 0.008, 0.006)
-    thumb_moment_arms: tuple[float, float] = (0.010, 0.006)
-    spring_per_moment_arm: float = 25.0
-    tendon_stiffness: float = 5000.0
-    tendon_damping: float = 20.0
-    max_tension: float = 80.0
-    closing_time: float = 0.8
-    update_period: float = 1e-3
-    finger_names: tuple[str, ...] = field(default_factory=lambda: tuple(f.name for f in FINGERS))
+__all__ = ["HandDriver", "HandDriverConfig"]
 
 
 class HandDriver(LeafSystem):
@@ -76,11 +52,11 @@ class HandDriver(LeafSystem):
         motor_excursion (2): finger and thumb motor excursion (m).
     """
 
-    def __init__(self, params: HandDriverParams | None = None, num_state: int | None = None,
+    def __init__(self, config: HandDriverConfig = HandDriverConfig(), num_state: int | None = None,
                  position_indices=None, velocity_indices=None):
         super().__init__()
-        self.params = params or HandDriverParams()
-        p = self.params
+        self.config = config
+        p = config
         self._arms = [np.asarray(p.finger_moment_arms if len(f.segments) == 3 else p.thumb_moment_arms)
                       for f in FINGERS]
         self._motor_of_finger = [0 if f.motor == "fingers" else 1 for f in FINGERS]
@@ -116,12 +92,12 @@ class HandDriver(LeafSystem):
     def _update_motors(self, context, discrete_state):
         # The command is read here only: torques follow the motors, not the command.
         m = context.get_discrete_state(self._motor_state).get_value()
-        step = self._motor_speed * self.params.update_period
+        step = self._motor_speed * self.config.update_period
         target = self._commanded(context)
         discrete_state.get_mutable_vector(self._motor_state).SetFromVector(m + np.clip(target - m, -step, step))
 
     def _tensions(self, context) -> tuple[np.ndarray, np.ndarray]:
-        p = self.params
+        p = self.config
         x = self._state_port.Eval(context)
         q, v = x[self._q_index], x[self._v_index]
         m = context.get_discrete_state(self._motor_state).get_value()
@@ -138,7 +114,7 @@ class HandDriver(LeafSystem):
         tau = np.empty(len(q))
         for f, arms in enumerate(self._arms):
             sl = slice(self._slices[f], self._slices[f + 1])
-            tau[sl] = arms * tensions[f] - self.params.spring_per_moment_arm * arms * q[sl]
+            tau[sl] = arms * tensions[f] - self.config.spring_per_moment_arm * arms * q[sl]
         output.SetFromVector(tau)
 
     def _calc_tension_output(self, context, output: BasicVector):

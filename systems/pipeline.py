@@ -1,20 +1,24 @@
 """The whole visuo-haptic grasping pipeline, S1..S8, as one Drake Diagram and one Simulator run.
 
     station.camera ──> PerceptionSystem (S1) ──> PipelineSequencer ──observed surface, contacts──>
-    FusionSystem (S3) ──gpis──> PlanningSystem (S4, S5) ──hypotheses──> ScoringSystem (S6, S7)
-    ──selected grasp──> PipelineSequencer ──task plans──> ArmHandController (S2 touches, S8 grasp)
+    FusionSystem (S3) ──gpis──> ExplorationSystem (S2) ──touches──> PipelineSequencer
+    FusionSystem ──gpis──> PlanningSystem (S4, S5) ──hypotheses──> ScoringSystem (S6, S7)
+    ──selected grasp──> PipelineSequencer ──task plans──> ArmHandController (touches, S8 grasp)
     ──arm and hand commands──> station; station.wrist, arm ──> ArmHandController
 
-The sequencer is the pipeline's clock: it lets the object settle, latches what the
-camera saw (so later frames, with the arm in view, do not change the model), asks
-S2 for touches the arm can make and hands them to the controller, looks again once the
-arm is back home (a touch that pushed the object makes its contacts stale: they are
-dropped, the new view replaces the old), feeds the touch contacts to the fusion, takes
-the selected grasp and hands it to the controller, and records each stage's time. The
-camera's cloud is self-filtered (`systems.station.RobotSelfFilter`), so the arm in view
-never becomes part of the object. It reads only what the robot can know (camera,
-joint angles, wrist wrench); the true object pose is used afterwards, by
-`run_pipeline`, to say whether the object was lifted.
+Every stage is its own system; the sequencer is the pipeline's clock and chooses
+nothing itself. It lets the object settle, latches what the camera saw (so later
+frames, with the arm in view, do not change the model), reads S2's touches and hands
+them to the controller, looks again once the arm is back home (a touch that pushed the
+object makes its contacts stale: they are dropped, the new view replaces the old),
+feeds the touch contacts to the fusion, reads S7's selected grasp and hands it to the
+controller, and records each stage's time. What the arm can do is asked of one place,
+the controller's motion planning (`ArmHandController.motion.can_execute`): S2 plans
+only touches it can make, S7 selects only a grasp it can execute. The camera's cloud is
+self-filtered (`systems.station.RobotSelfFilter`), so the arm in view never becomes
+part of the object. The pipeline reads only what the robot can know (camera, joint
+angles, wrist wrench); the true object pose is used afterwards, by `run_pipeline`, to
+say whether the object was lifted.
 """
 
 from __future__ import annotations
@@ -33,23 +37,20 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from systems.control import (
-    ArmHandController, ControllerParams, ControllerReport, GraspTask, Phase, TaskPlan, TouchTask,
-)
+from systems.control import ArmHandController, ControllerConfig, ControllerReport, GraspTask, Phase, TaskPlan, TouchTask
+from systems.exploration import ExplorationSystem
 from systems.fusion import FusionSystem
 from systems.layers import RunKnowledge
 from systems.perception import PerceptionSystem
 from systems.planning import PlanningConfig, PlanningSystem
 from systems.reconstruct import perception_params_for
 from systems.replay import ReplayRecorder, make_meshcat
-from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem
+from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem, Selection
 from systems.station import Station, StationConfig, build_station, station_kinematics
-from vhgrasp.selection import select_best
-from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
+from vhgrasp.exploration import ExplorationParams, TouchCandidate
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.planners import stack_poses
-from vhgrasp.robot import ArmKinematics, ObstacleBox
 
 
 class Stage(enum.IntEnum):
@@ -62,7 +63,7 @@ class Stage(enum.IntEnum):
     FAILED = 6
 
 
-@dataclass
+@dataclass(frozen=True)
 class PipelineConfig:
     """One run of the pipeline.
 
@@ -94,7 +95,7 @@ class PipelineConfig:
     checkpoint: str | None = None
     settle_time: float = 0.5
     timeout: float = 90.0
-    controller: ControllerParams = field(default_factory=ControllerParams)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
     gpis: GpisConfig = field(default_factory=GpisConfig)
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
     seed: int = 0
@@ -133,30 +134,31 @@ class _SequencerState:
 
 
 class PipelineSequencer(LeafSystem):
-    """Moves the pipeline from stage to stage (see the module docstring)."""
+    """Moves the pipeline from stage to stage (see the module docstring).
 
-    def __init__(self, config: PipelineConfig, kinematics: ArmKinematics, can_execute, admissible=None,
-                 period: float = 0.05):
+    Inputs: observed_surface_live (S1's surface of the current frame), gpis (S3), touches (S2's
+    TouchCandidate list), scored_hypotheses (S6), selected_grasp (S7's `Selection`),
+    controller.report. Outputs: observed_surface (the latched view), contacts (the touches'),
+    controller.tasks (a TaskPlan), pipeline.report.
+    """
+
+    def __init__(self, config: PipelineConfig, period: float = 0.05):
         super().__init__()
         self.set_name("pipeline_sequencer")
         self.config = config
-        self.kinematics = kinematics
-        self._can_execute = can_execute  # the controller's own check that it can start a task
-        self._admissible = admissible  # S5's lazy reachability of a grasp (None: all passed S5)
-        self._surface_in = self.DeclareAbstractInputPort(
-            "observed_surface_live", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)),
-                                                                        np.zeros(3))))
+        empty_surface = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
+        self._surface_in = self.DeclareAbstractInputPort("observed_surface_live", AbstractValue.Make(empty_surface))
         self._gpis_in = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
+        self._touches_in = self.DeclareAbstractInputPort("touches", AbstractValue.Make([]))
         self._scored_in = self.DeclareAbstractInputPort("scored_hypotheses", AbstractValue.Make([]))
+        self._selected_in = self.DeclareAbstractInputPort("selected_grasp", AbstractValue.Make(Selection(None, 0)))
         self._controller_in = self.DeclareAbstractInputPort("controller.report",
                                                             AbstractValue.Make(ControllerReport()))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_SequencerState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         state_only = {self.all_state_ticket()}
-        self.DeclareAbstractOutputPort(
-            "observed_surface", lambda: AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)),
-                                                                            np.zeros(3))),
-            self._calc_surface, prerequisites_of_calc=state_only)
+        self.DeclareAbstractOutputPort("observed_surface", lambda: AbstractValue.Make(empty_surface),
+                                       self._calc_surface, prerequisites_of_calc=state_only)
         self.DeclareAbstractOutputPort("contacts", lambda: AbstractValue.Make([]), self._calc_contacts,
                                        prerequisites_of_calc=state_only)
         self.DeclareAbstractOutputPort("controller.tasks", lambda: AbstractValue.Make(TaskPlan()),
@@ -193,11 +195,6 @@ class PipelineSequencer(LeafSystem):
         state.report.failure = reason
         self._enter(state, Stage.FAILED, t, note=reason)
         state.report.stages[-1].sim_end = t
-
-    def _touch_is_feasible(self, touch: TouchCandidate) -> bool:
-        """Whether the controller can make this touch (the same planning as when it runs: the
-        fingertip's start pose by IK and a collision-free way there)."""
-        return self._can_execute(TouchTask(touch.start, touch.direction, max_travel=self.config.exploration.max_travel))
 
     def _update(self, context, state_out):
         # What this update latches (the surface, the contacts) reaches the fusion system only
@@ -283,9 +280,8 @@ class PipelineSequencer(LeafSystem):
             self._enter(state, Stage.PLAN, t, note="no touches asked for")
             return
         start = time.perf_counter()
-        gpis = self._gpis_in.Eval(context)  # the camera view alone: no contacts yet
-        touches = plan_touches(gpis, state.surface.camera_position, self.config.touches,
-                               exploration_params(self.config), feasible=self._touch_is_feasible)
+        touches = list(self._touches_in.Eval(context))  # S2 on the camera view alone: no contacts yet
+        gpis = self._gpis_in.Eval(context)
         state.report.touches = touches
         max_travel = self.config.exploration.max_travel
         state.report.knowledge = state.report.knowledge.with_estimate(t, gpis).learned(
@@ -296,42 +292,43 @@ class PipelineSequencer(LeafSystem):
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
         self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
-        state.plan = TaskPlan(1, [TouchTask(tc.start, tc.direction, max_travel=max_travel) for tc in touches])
+        state.plan = TaskPlan(1, [touch_task(tc, self.config) for tc in touches])
 
     def _plan_grasp(self, state: _SequencerState, context, t: float):
         start = time.perf_counter()
         try:
             scored = self._scored_in.Eval(context)
+            selection = self._selected_in.Eval(context)  # S7, from the same evaluation as the scores
         except ValueError as error:  # e.g. the GPIS mesh could not be planned on
             self._fail(state, t, f"planning failed: {error}")
             return
+        state.report.stages[-1].wall = time.perf_counter() - start
         state.report.hypotheses = len(scored)
         values = np.array([h.metadata[SELECTION_KEY] for h in scored])
         state.report.knowledge = state.report.knowledge.with_estimate(t, self._gpis_in.Eval(context)).learned(
             hypothesis_poses=stack_poses(scored), hypothesis_scores=values,
             score_name=self.config.scorer, hypotheses_time=t)
         if not scored:
-            state.report.stages[-1].wall = time.perf_counter() - start
             self._fail(state, t, "no grasp hypothesis survived the filter")
             return
-        # S7: the best-scored grasp that the controller can execute (its pre-grasp reachable
-        # and a collision-free way there), trying at most `select_top_k` in score order.
-        admissible = None if self._admissible is None else (lambda i: bool(self._admissible(scored[i].X_WG)))
-        best, checked = select_best(values, lambda i: self._can_execute(GraspTask(scored[i].X_WG)),
-                                    top_k=self.config.select_top_k, admissible=admissible)
-        state.report.stages[-1].wall = time.perf_counter() - start
         state.report.stages[-1].note += (f"; {len(scored)} hypotheses after filtering, "
-                                         f"{checked} checked for execution")
-        if best is None:
-            self._fail(state, t, f"none of the {checked} best grasps can be executed by the arm")
+                                         f"{selection.examined} checked for execution")
+        if selection.grasp is None:
+            self._fail(state, t, f"none of the {selection.examined} best grasps can be executed by the arm")
             return
-        selected = scored[best]
+        selected = selection.grasp
         state.report.selected = selected
         task = GraspTask(selected.X_WG)
         state.report.knowledge = state.report.knowledge.learned(
             selected_pose=np.asarray(selected.X_WG), pregrasp_distance=task.pregrasp_distance, selected_time=t)
         state.plan = TaskPlan(state.plan.plan_id + 1, [task])
         self._enter(state, Stage.GRASP, t)
+
+
+def touch_task(touch: TouchCandidate, config: PipelineConfig) -> TouchTask:
+    """The controller's task for one of S2's touches: S2's feasibility check and the run ask
+    the motion planning about the same task."""
+    return TouchTask(touch.start, touch.direction, max_travel=config.exploration.max_travel)
 
 
 def exploration_params(config: PipelineConfig) -> ExplorationParams:
@@ -349,17 +346,10 @@ class Pipeline:
     controller: ArmHandController
 
 
-def object_keep_out(surface_points: np.ndarray) -> ObstacleBox:
-    """A box around what the camera saw, grown to the table: free-space moves keep out of it."""
-    lo, hi = surface_points.min(axis=0), surface_points.max(axis=0)
-    lo[2] = 0.0
-    return ObstacleBox(tuple(hi - lo + 0.02), tuple((hi + lo) / 2))
-
-
 def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[object], bool]:
     """`can_execute(task)` asked once per distinct task (equal fields, pickled), later answers
     from memory. Valid for a run: the controller plans from home against fixed obstacles. Why:
-    dnn+check's eligibility (ScoringSystem) and S7 (the sequencer) ask about the same grasps,
+    dnn+check's estimate check and S7 (both in the ScoringSystem) ask about the same grasps,
     and each answer is a motion plan (IK and a path check)."""
     answers: dict[bytes, bool] = {}
 
@@ -374,7 +364,7 @@ def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[o
 
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     station = build_station(config.station, meshcat=meshcat)
-    kinematics = station_kinematics(config.station)  # one arm, one table: the controller's, S5's, the sequencer's
+    kinematics = station_kinematics(config.station)  # one arm, one table: the controller's and S5's
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddSystem(PerceptionSystem(
@@ -385,13 +375,15 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
                                                                                             baseline=None)
     planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
-    can_execute = answered_once_per_task(controller.can_execute)
-    # dnn+check compares the best grasps the controller can execute: S7 can choose only those.
+    can_execute = answered_once_per_task(controller.motion.can_execute)
+    exploration = builder.AddSystem(ExplorationSystem(
+        config.touches, exploration_params(config), feasible=lambda touch: can_execute(touch_task(touch, config))))
+    # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
         eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k,
         admissible=planning.admissible))
-    sequencer = builder.AddSystem(PipelineSequencer(config, kinematics, can_execute, planning.admissible))
+    sequencer = builder.AddSystem(PipelineSequencer(config))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))
@@ -400,11 +392,15 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder.Connect(sequencer.GetOutputPort("observed_surface"), fusion.GetInputPort("observed_surface"))
     builder.Connect(sequencer.GetOutputPort("contacts"), fusion.GetInputPort("contacts"))
     builder.Connect(fusion.GetOutputPort("gpis"), sequencer.GetInputPort("gpis"))
+    builder.Connect(fusion.GetOutputPort("gpis"), exploration.GetInputPort("gpis"))
+    builder.Connect(sequencer.GetOutputPort("observed_surface"), exploration.GetInputPort("observed_surface"))
+    builder.Connect(exploration.GetOutputPort("touches"), sequencer.GetInputPort("touches"))
     builder.Connect(fusion.GetOutputPort("gpis"), planning.GetInputPort("gpis"))
     builder.Connect(fusion.GetOutputPort("gpis"), scoring.GetInputPort("gpis"))
     builder.Connect(planning.GetOutputPort("hypotheses"), scoring.GetInputPort("hypotheses"))
     builder.Connect(planning.GetOutputPort("estimate_mesh"), scoring.GetInputPort("estimate_mesh"))
     builder.Connect(scoring.GetOutputPort("scored_hypotheses"), sequencer.GetInputPort("scored_hypotheses"))
+    builder.Connect(scoring.GetOutputPort("selected_grasp"), sequencer.GetInputPort("selected_grasp"))
     builder.Connect(sequencer.GetOutputPort("controller.tasks"), controller.GetInputPort("controller.tasks"))
     builder.Connect(controller.GetOutputPort("controller.report"), sequencer.GetInputPort("controller.report"))
     for name in ("arm.position_command", "hand.motor_command"):

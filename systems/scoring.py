@@ -9,8 +9,8 @@ Ports:
     output scored_hypotheses  (abstract list of GraspHypothesis: copies of the inputs, in input
                                order, with metadata["p_g"] = the scorer's value and
                                metadata["selection_value"] = what S7 orders by)
-    output selected_grasp     (abstract GraspHypothesis of the highest selection value, or
-                               None for an empty list)
+    output selected_grasp     (abstract `Selection`: S7's grasp, one of scored_hypotheses, or
+                               None, and how many of the best were examined for it)
 
 Scorers:
     "dnn"       the network of a checkpoint (default models/scorer/scorer.pt) on the
@@ -23,6 +23,14 @@ Scorers:
                 wrench-space score on the GPIS mesh); metadata["p_g"] is that score (not a
                 probability); a hypothesis without a score ranks last.
 
+S7 (`vhgrasp.selection.select_best`) takes the hypothesis of the highest selection value
+that S5's lazy reachability admits and, with `eligible`, that the arm can execute, examining
+at most `max_examined` of the best. It lives here, in the one place of the Diagram that
+selects: the order it follows is the scorer's ("dnn+check" reorders the network's best by
+the estimate check), and that check compares only the grasps `eligible` accepts, so the check
+and the choice ask one predicate about one order. The pipeline's sequencer hands
+`selected_grasp` to the controller and chooses nothing itself.
+
 Both outputs come from one cache entry, computed once per input change. Ties go to
 the earlier hypothesis. A missing or mismatched checkpoint raises the scorer
 module's error when the system is built.
@@ -31,6 +39,7 @@ module's error when the system is built.
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -43,7 +52,7 @@ from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis, stack_poses
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
-__all__ = ["ScoringSystem", "score_and_select", "SCORERS"]
+__all__ = ["ScoringSystem", "Selection", "score_and_select", "SCORERS"]
 
 SCORE_KEY = "p_g"
 SELECTION_KEY = "selection_value"
@@ -51,15 +60,30 @@ ESTIMATE_KEY = "estimate_p_g"
 SCORERS = NETWORK_SCORERS + ("baseline",)
 
 
+@dataclass(frozen=True)
+class Selection:
+    """S7's choice.
+
+    Args:
+        grasp: the selected hypothesis (an item of the scored list), None when none qualifies.
+        examined: how many of the best admissible hypotheses S7 examined, the one it took
+            included (with `eligible`: how many it asked whether the arm can execute them).
+    """
+
+    grasp: GraspHypothesis | None
+    examined: int
+
+
 def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None, estimate=None,
                      check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
                      max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None
-                     ) -> tuple[list[GraspHypothesis], GraspHypothesis | None]:
-    """Score `hypotheses` (copies with metadata["p_g"], ["selection_value"]) and pick the best;
-    (scored, best or None). "dnn+check" needs `estimate` (the GPIS 0-level mesh) and checks
-    the best `check.top_k` hypotheses whose X_WG `eligible` accepts (of at most `max_examined`;
-    None: all hypotheses are eligible). `admissible(X_WG)`: S5's lazy reachability
-    (`PlanningSystem.admissible`); hypotheses it rejects are passed over as if filtered out."""
+                     ) -> tuple[list[GraspHypothesis], Selection]:
+    """Score `hypotheses` (copies with metadata["p_g"], ["selection_value"]) and select one (S7):
+    (scored, Selection). `eligible(X_WG)`: which grasps the arm can execute (None: all);
+    "dnn+check" checks the best `check.top_k` it accepts on `estimate` (the GPIS 0-level
+    mesh), and S7 takes the best it accepts; both ask it about at most `max_examined` (None:
+    all). `admissible(X_WG)`: S5's lazy reachability (`PlanningSystem.admissible`); hypotheses
+    it rejects are passed over as if filtered out, uncounted."""
     hypotheses = list(hypotheses)
     for index, hypothesis in enumerate(hypotheses):
         if not isinstance(hypothesis, GraspHypothesis):
@@ -74,24 +98,25 @@ def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | Non
         values = dnn.score_hypotheses(gpis, hypotheses) if hypotheses else np.zeros(0)
     else:
         values = np.array([-np.inf if h.score is None else float(h.score) for h in hypotheses])
+    poses = stack_poses(hypotheses) if hypotheses else np.zeros((0, 4, 4))
+    by_index = {name: None if predicate is None else (lambda i, predicate=predicate: bool(predicate(poses[i])))
+                for name, predicate in (("eligible", eligible), ("admissible", admissible))}
     order_by, on_estimate = values, np.full(len(values), np.nan)
     if scorer == DNN_CHECKED and hypotheses:
         if estimate is None:
             raise ValueError("the dnn+check scorer closes the hand on the estimate: connect the PlanningSystem's "
                              "estimate_mesh output to the scoring system's estimate_mesh input")
-        poses = stack_poses(hypotheses)
-        order_by, on_estimate = checked_selection_values(
-            values, poses, estimate, check, None if eligible is None else (lambda i: bool(eligible(poses[i]))),
-            max_examined, None if admissible is None else (lambda i: bool(admissible(poses[i]))))
+        order_by, on_estimate = checked_selection_values(values, poses, estimate, check, by_index["eligible"],
+                                                         max_examined, by_index["admissible"])
     scored = []
     for hypothesis, value, key, on_est in zip(hypotheses, values, order_by, on_estimate):
         item = copy.copy(hypothesis)
         item.metadata = dict(hypothesis.metadata, **{SCORE_KEY: float(value), SELECTION_KEY: float(key),
                                                      ESTIMATE_KEY: float(on_est), "scorer": scorer})
         scored.append(item)
-    best, _ = select_best(order_by, admissible=None if admissible is None else
-                          (lambda i: bool(admissible(hypotheses[i].X_WG))))
-    return scored, (scored[best] if best is not None else None)
+    best, examined = select_best(order_by, by_index["eligible"], top_k=max_examined,
+                                 admissible=by_index["admissible"])
+    return scored, Selection(scored[best] if best is not None else None, examined)
 
 
 class ScoringSystem(LeafSystem):
@@ -103,10 +128,12 @@ class ScoringSystem(LeafSystem):
             models/scorer/scorer.pt).
         device: where the network runs (default CUDA when present, else CPU).
         check: the estimate check of "dnn+check".
-        eligible: which grasps (X_WG) "dnn+check" may check, e.g. whether the controller can
-            execute them: the check then compares the best that S7 can actually choose. None:
-            every input hypothesis is eligible (they passed S5's reachability).
-        max_examined: ask `eligible` about at most this many, best first (None: all).
+        eligible: which grasps (X_WG) the arm can execute (the pipeline passes the controller's
+            motion planning): S7 selects only those, and "dnn+check" checks only those, so
+            the check compares the grasps S7 can choose. None: every input hypothesis is
+            eligible (they passed S5's reachability).
+        max_examined: ask `eligible` about at most this many, best first (None: all); S7
+            selects none when all of them are refused.
         admissible: S5's lazy reachability of an X_WG (`PlanningSystem.admissible`); None:
             the input hypotheses passed S5 whole.
     """
@@ -133,7 +160,7 @@ class ScoringSystem(LeafSystem):
             prerequisites_of_calc={self.all_input_ports_ticket()})
         self.DeclareAbstractOutputPort("scored_hypotheses", lambda: AbstractValue.Make([]),
                                        lambda context, output: output.set_value(self._result.Eval(context)[0]))
-        self.DeclareAbstractOutputPort("selected_grasp", lambda: AbstractValue.Make(object()),
+        self.DeclareAbstractOutputPort("selected_grasp", lambda: AbstractValue.Make(Selection(None, 0)),
                                        lambda context, output: output.set_value(self._result.Eval(context)[1]))
 
     @property

@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
 from systems.control import (
-    ControllerParams, GraspTask, Phase, TouchTask, build_closed_loop, run_until_finished,
+    ControllerConfig, GraspTask, Phase, TouchTask, build_closed_loop, run_until_finished,
 )
 from systems.station import StationConfig, build_station
 from systems.world import top_down_grasp
@@ -43,7 +43,7 @@ def good_grasp():
     """The top-down can grasp run by the controller, sampled every 10 ms."""
     station = build_station(StationConfig())
     X_WG = top_down_grasp(station, 0.6, 0.0)
-    params = ControllerParams()
+    params = ControllerConfig()
     diagram, controller = build_closed_loop(station, [GraspTask(X_WG.GetAsMatrix4())], params,
                                             keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
@@ -127,25 +127,6 @@ def test_touch_finds_the_surface_without_moving_the_object(start, direction):
     np.testing.assert_allclose(station.arm_positions(context), station.config.robot.arm_home, atol=0.02)
 
 
-def test_a_touch_goes_back_the_way_it_came():
-    """A touch's last moves are its first ones reversed, ending where the task began, so the
-    next task starts where its planning assumed (home), whether or not the straight way home
-    from beside the object is clear."""
-    station = build_station(StationConfig())
-    _, controller = build_closed_loop(station, [], keep_out=(object_box(station),))
-    q_home = np.asarray(station.config.robot.arm_home, float)
-    segments = controller._expand(TouchTask(np.array([0.75, -0.28, 0.03]), np.array([-0.69, 0.72, -0.06])), 0, q_home)
-    assert not isinstance(segments, str), segments
-    moves = [s for s in segments if s.kind == "move"]
-    touch = next(i for i, s in enumerate(segments) if s.phase == Phase.TOUCH)
-    way_in = [s.q_target for s in segments[:touch] if s.kind == "move"]
-    way_back = [s.q_target for s in segments[touch:] if s.kind == "move"]
-    assert len(way_back) == len(way_in) >= 1 and len(moves) == 2 * len(way_in)
-    np.testing.assert_allclose(way_back[-1], q_home)
-    for there, back in zip(way_in[:-1], way_back[-2::-1]):
-        np.testing.assert_allclose(back, there)
-
-
 def test_unreachable_grasp_fails_with_that_reason():
     station = build_station(StationConfig())
     X_WG = top_down_grasp(station, 0.6, 0.0)
@@ -156,64 +137,21 @@ def test_unreachable_grasp_fails_with_that_reason():
     assert report.failure == "unreachable"
 
 
-def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start():
-    """can_execute checks the straight approach and the lift with the loop's differential IK."""
-    def controller_with(params):
-        station = build_station(StationConfig())
-        X_WG = top_down_grasp(station, 0.6, 0.0).GetAsMatrix4()  # before the station joins a diagram
-        _, controller = build_closed_loop(station, [], params, keep_out=(object_box(station),))
-        return controller, X_WG
-
-    controller, X_WG = controller_with(ControllerParams())
-    assert controller.can_execute(GraspTask(X_WG))
-    q_home = controller.kinematics.placement.arm_home
-    assert controller._cartesian_path_is_feasible(q_home, [(np.array([0.0, 0.0, 0.05]), 0.05)])
-    # Two metres out along x is beyond the arm's reach: stuck at the limits on the way.
-    assert not controller._cartesian_path_is_feasible(q_home, [(np.array([0.1, 0.0, 0.0]), 2.0)])
-    # A lift far higher than the arm can rise makes the same grasp refused.
-    controller, X_WG = controller_with(ControllerParams(lift_height=1.5))
-    assert not controller.can_execute(GraspTask(X_WG))
-
-
-def test_an_approach_that_brings_the_forearm_into_an_obstacle_cannot_start():
-    """The straight-path check keeps the arm's links clear of the obstacles (a forearm on the
-    table would trigger the approach's force threshold short of the grasp); the hand itself may
-    go where it is sent, into an object's keep-out box."""
-    def controller_keeping_out_of(box):
-        _, controller = build_closed_loop(build_station(StationConfig()), [], ControllerParams(), keep_out=(box,))
-        return controller
-
-    down = [(np.array([0.0, 0.0, -0.05]), 0.30)]  # the gcp 30 cm straight down from home
-    probe = controller_keeping_out_of(ObstacleBox((0.01, 0.01, 0.01), (2.0, 2.0, 2.0)))  # far away
-    q_home = np.asarray(probe.kinematics.placement.arm_home, float)
-    assert probe._cartesian_path_is_feasible(q_home, down)
-    q = q_home
-    for _ in range(30):
-        q, _ = probe._differential_ik_step(q, np.array([0.0, 0.0, -0.05]), 0.2)
-    forearm_end, gcp_end = probe.kinematics.frame_pose(q, "t67").translation(), probe.kinematics.frame_pose(q).translation()
-    assert probe.kinematics.arm_clearance_at(q_home) > 0.1
-    around_the_hand = controller_keeping_out_of(ObstacleBox((0.06, 0.06, 0.06), tuple(gcp_end)))
-    assert around_the_hand._cartesian_path_is_feasible(q_home, down)
-    assert around_the_hand.kinematics.clearance_at(q) < 0.0 < around_the_hand.kinematics.arm_clearance_at(q)
-    around_the_forearm = controller_keeping_out_of(ObstacleBox((0.08, 0.08, 0.08), tuple(forearm_end)))
-    assert not around_the_forearm._cartesian_path_is_feasible(q_home, down)
-
-
 def _touch_in_the_air_with_stuck_ik(monkeypatch, stuck, max_travel):
     """Run one touch in free air along -y whose differential IK step returns None where
     `stuck(velocity @ direction, dt)` says so; the controller report."""
-    from systems import control
     from vhgrasp import armar6
+    from vhgrasp.motion import MotionPlanner
 
     direction = np.array([0.0, -1.0, 0.0])
-    step = control.ArmHandController._differential_ik_step
+    step = MotionPlanner.cartesian_step
 
     def patched(self, q_arm, velocity, dt, frame="gcp"):
         if frame == armar6.FINGERTIP_FRAME and stuck(velocity @ direction, dt):
             return None
         return step(self, q_arm, velocity, dt, frame)
 
-    monkeypatch.setattr(control.ArmHandController, "_differential_ik_step", patched)
+    monkeypatch.setattr(MotionPlanner, "cartesian_step", patched)
     station = build_station(StationConfig())
     in_the_air = TouchTask(np.array([0.6, -0.45, 0.25]), direction, max_travel=max_travel)
     diagram, _ = build_closed_loop(station, [in_the_air], keep_out=(object_box(station),))

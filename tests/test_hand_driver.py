@@ -9,7 +9,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from systems.hand_driver import HandDriver, HandDriverParams
+from systems.hand_driver import HandDriver, HandDriverConfig
 from systems.station import _instance_indices
 from vhgrasp import armar6
 from vhgrasp.robot import make_parser
@@ -32,7 +32,7 @@ def close_hand_on_stand(obstacle_in_palm: RigidTransform | None, obstacle_size=(
     plant.Finalize()
     nx = plant.num_positions(hand) + plant.num_velocities(hand)
     driver = builder.AddSystem(HandDriver(
-        HandDriverParams(update_period=TIME_STEP), num_state=nx,
+        HandDriverConfig(update_period=TIME_STEP), num_state=nx,
         position_indices=_instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "q"),
         velocity_indices=plant.num_positions(hand) + _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "v")))
     closed = builder.AddSystem(ConstantVectorSource([1.0]))
@@ -85,7 +85,7 @@ def test_non_finite_command_is_refused():
 
 
 def test_motor_moves_at_limited_speed():
-    params = HandDriverParams(closing_time=0.8, update_period=0.01)
+    params = HandDriverConfig(closing_time=0.8, update_period=0.01)
     driver = HandDriver(params)
     context = driver.CreateDefaultContext()
     driver.GetInputPort("finger_motor").FixValue(context, [1.0])

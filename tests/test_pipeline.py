@@ -156,10 +156,8 @@ def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped(
 
     from systems.pipeline import PipelineSequencer, _SequencerState
     from vhgrasp.perception import ObservedSurface
-    from systems.station import station_kinematics
 
-    config = PipelineConfig()
-    sequencer = PipelineSequencer(config, station_kinematics(config.station), can_execute=lambda task: True)
+    sequencer = PipelineSequencer(PipelineConfig())
     context = sequencer.CreateDefaultContext()
     rng = np.random.default_rng(0)
     points = rng.uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
@@ -189,10 +187,8 @@ def test_an_object_pushed_out_of_view_by_the_touches_ends_the_run_instead_of_a_g
     from systems.control import Phase
     from systems.pipeline import PipelineSequencer, Stage, _SequencerState
     from vhgrasp.perception import ObservedSurface, PerceptionError
-    from systems.station import station_kinematics
 
-    config = PipelineConfig()
-    sequencer = PipelineSequencer(config, station_kinematics(config.station), can_execute=lambda task: True)
+    sequencer = PipelineSequencer(PipelineConfig())
     context = sequencer.CreateDefaultContext()
     points = np.random.default_rng(0).uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
     state = _SequencerState(surface=ObservedSurface(points, np.tile([0.0, 0.0, 1.0], (100, 1)), np.zeros(3)))
@@ -241,23 +237,44 @@ def test_the_controller_is_asked_once_per_grasp():
 
 
 def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
-    """S2 draws its candidates with PipelineConfig.seed (not ExplorationParams' own default)."""
-    import types
-
+    """S2 draws its candidates with PipelineConfig.seed (not ExplorationParams' own default), and
+    its feasibility check asks the controller's motion planning about the task the controller
+    will be given."""
     import numpy as np
 
-    import systems.pipeline as pipeline
-    from vhgrasp.exploration import ExplorationParams
+    import systems.exploration
+    from systems.control import TouchTask
+    from systems.pipeline import build_pipeline
+    from vhgrasp.exploration import ExplorationParams, TouchCandidate
+    from vhgrasp.geometry import fibonacci_sphere
+    from vhgrasp.gpis import Gpis
+    from vhgrasp.motion import MotionPlanner
+    from vhgrasp.perception import ObservedSurface
 
+    asked = []
+    monkeypatch.setattr(MotionPlanner, "can_execute", lambda self, task: asked.append(task) or True)
+    config = PipelineConfig(seed=11, touches=2, scorer="baseline",
+                            exploration=ExplorationParams(seed=0, n_candidates=77, max_travel=0.12))
+    exploration = build_pipeline(config).diagram.GetSubsystemByName("exploration")
+    candidate = TouchCandidate(np.array([0.7, -0.2, 0.05]), np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.0)
     seen = []
-    monkeypatch.setattr(pipeline, "plan_touches", lambda gpis, camera, n, params, feasible: seen.append(params) or [])
-    config = PipelineConfig(seed=11, touches=2, exploration=ExplorationParams(seed=0, n_candidates=77))
-    sequencer = types.SimpleNamespace(config=config, _gpis_in=types.SimpleNamespace(Eval=lambda context: None),
-                                      _touch_is_feasible=lambda touch: True, _enter=lambda *args, **kwargs: None)
-    state = types.SimpleNamespace(surface=types.SimpleNamespace(camera_position=np.zeros(3)),
-                                  report=pipeline.PipelineReport())
-    pipeline.PipelineSequencer._plan_touches(sequencer, state, None, 0.0)
-    assert [(p.seed, p.n_candidates) for p in seen] == [(11, 77)]
+
+    def plan(gpis, camera, n, params, feasible):
+        seen.append((n, params.seed, params.n_candidates, feasible(candidate)))
+        return [candidate]
+
+    monkeypatch.setattr(systems.exploration, "plan_touches", plan)
+    context = exploration.CreateDefaultContext()
+    directions = fibonacci_sphere(40)
+    points = np.array([0.66, -0.2, 0.05]) + 0.04 * directions
+    exploration.GetInputPort("gpis").FixValue(context, Gpis.fit(points, directions))
+    exploration.GetInputPort("observed_surface").FixValue(
+        context, ObservedSurface(points, directions, np.array([0.3, -0.1, 0.5])))
+    assert exploration.GetOutputPort("touches").Eval(context) == [candidate]
+    assert seen == [(2, 11, 77, True)]
+    (task,) = asked
+    assert isinstance(task, TouchTask) and task.max_travel == 0.12
+    np.testing.assert_array_equal(task.start, candidate.start)
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis
 from vhgrasp.scorer import CheckpointNotFoundError, GraspScorer, ScorerConfig, save_checkpoint
 
-from systems.scoring import ScoringSystem, score_and_select
+from systems.scoring import ScoringSystem, Selection, score_and_select
 
 TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
 
@@ -50,8 +50,9 @@ def evaluate_system(system, gpis, hypotheses):
     system.GetInputPort("gpis").FixValue(system_context, gpis)
     system.GetInputPort("hypotheses").FixValue(system_context, hypotheses)
     scored = system.GetOutputPort("scored_hypotheses").Eval(system_context)
-    selected = system.GetOutputPort("selected_grasp").Eval(system_context)
-    return scored, selected
+    selection = system.GetOutputPort("selected_grasp").Eval(system_context)
+    assert selection.examined == (0 if selection.grasp is None else 1)  # nothing refused: the first is taken
+    return scored, selection.grasp
 
 
 def test_dnn_scoring_system_selects_the_highest_p_g(tmp_path):
@@ -80,7 +81,7 @@ def test_baseline_scoring_selects_the_highest_score_and_empty_gives_none():
     assert scored[2].metadata["p_g"] == -np.inf
     scored, selected = evaluate_system(ScoringSystem("baseline"), gpis, [])
     assert scored == [] and selected is None
-    assert score_and_select(gpis, [], "baseline") == ([], None)
+    assert score_and_select(gpis, [], "baseline") == ([], Selection(None, 0))
 
 
 def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
@@ -116,7 +117,7 @@ def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_pat
         system.GetOutputPort("selected_grasp").Eval(context)
     system.GetInputPort("estimate_mesh").FixValue(context, mesh)
     scored = system.GetOutputPort("scored_hypotheses").Eval(context)
-    selected = system.GetOutputPort("selected_grasp").Eval(context)
+    selected = system.GetOutputPort("selected_grasp").Eval(context).grasp
     p_g = np.array([h.metadata["p_g"] for h in scored])
     np.testing.assert_allclose(p_g, DnnScorer(path, device="cpu").score_hypotheses(gpis, hypotheses), atol=1e-6)
     on_estimate = np.array([h.metadata["estimate_p_g"] for h in scored])
@@ -146,7 +147,43 @@ def test_dnn_check_compares_only_the_eligible_grasps(tmp_path):
                                         eligible=lambda X: not np.allclose(X, refused))
     checked = {i for i, h in enumerate(scored) if np.isfinite(h.metadata["estimate_p_g"])}
     assert checked == {second, third}
-    assert selected is not scored[first]
+    assert selected.grasp is not scored[first]
+
+
+def test_s7_takes_the_best_grasp_the_arm_can_execute_among_the_best_examined():
+    """S7 (one place: the scoring system) walks the selection values best first, passes over
+    what S5's lazy reachability rejects without counting it, asks `eligible` (the pipeline: the
+    controller's motion planning) about at most `max_examined`, and takes the first it accepts."""
+    gpis = sphere_gpis()
+    scores = [0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
+    hypotheses = hypotheses_above(scores=scores)
+    poses = [h.X_WG for h in hypotheses]
+
+    def index_of(X):
+        return next(i for i, P in enumerate(poses) if np.array_equal(P, X))
+
+    asked = []
+
+    def executable(X):
+        asked.append(index_of(X))
+        return index_of(X) in (3, 5)
+
+    def admissible(X):
+        return index_of(X) != 1
+
+    scored, selection = score_and_select(gpis, hypotheses, "baseline", eligible=executable, admissible=admissible)
+    assert selection.grasp is scored[3] and selection.examined == 3 and asked == [0, 2, 3]
+    asked.clear()
+    _, selection = score_and_select(gpis, hypotheses, "baseline", eligible=executable, max_examined=2,
+                                    admissible=admissible)
+    assert selection == Selection(None, 2) and asked == [0, 2]  # 3 is executable but beyond the two examined
+    # The system's port gives the same choice.
+    system = ScoringSystem("baseline", eligible=executable, admissible=admissible)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("gpis").FixValue(context, gpis)
+    system.GetInputPort("hypotheses").FixValue(context, hypotheses)
+    scored = system.GetOutputPort("scored_hypotheses").Eval(context)
+    assert system.GetOutputPort("selected_grasp").Eval(context).grasp is scored[3]
 
 
 def dnn_scorer(path):

@@ -1,0 +1,74 @@
+"""S2 as a Drake LeafSystem: the estimate of what the camera saw in, the touches to make out.
+
+Ports:
+    input  gpis              (abstract vhgrasp.gpis.Gpis: the estimate the touches are chosen
+                              on; in the pipeline the fusion's, before any contact)
+    input  observed_surface  (abstract vhgrasp.perception.ObservedSurface: its camera
+                              position says which side went unseen)
+    output touches           (abstract list of vhgrasp.exploration.TouchCandidate, in the
+                              order to make them; fewer than asked when no candidate left
+                              is feasible)
+
+A thin adapter of `vhgrasp.exploration.plan_touches`, computed when the output is
+evaluated and cached by Drake until an input changes. In the pipeline the sequencer
+evaluates it once, on the camera-only estimate, at the end of perception: each
+candidate the planner takes is checked by `feasible`, a motion plan (IK with restarts,
+path checks), too costly to repeat when the estimate changes after the touches.
+With `touches=0` the output is empty and the inputs are not read.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
+from vhgrasp.gpis import Gpis
+from vhgrasp.perception import ObservedSurface
+
+__all__ = ["ExplorationSystem"]
+
+
+class ExplorationSystem(LeafSystem):
+    """Wraps `plan_touches`.
+
+    Args:
+        touches: how many touches to plan (>= 0).
+        params: S2's settings (candidates, standoff, travel, seed).
+        feasible: which candidates the arm can make (the pipeline passes the controller's
+            `MotionPlanner.can_execute` on the touch); None: every candidate.
+
+    Raises:
+        ValueError: `touches` < 0.
+    """
+
+    def __init__(self, touches: int, params: ExplorationParams = ExplorationParams(),
+                 feasible: Callable[[TouchCandidate], bool] | None = None):
+        super().__init__()
+        if isinstance(touches, bool) or int(touches) != touches or touches < 0:
+            raise ValueError(f"touches must be an integer >= 0, got {touches!r}")
+        self.set_name("exploration")
+        self.touches = int(touches)
+        self.params = params
+        self._feasible = feasible
+        self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
+        self._surface_port = self.DeclareAbstractInputPort(
+            "observed_surface", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))))
+        self.DeclareAbstractOutputPort("touches", lambda: AbstractValue.Make([]), self._calc_touches)
+
+    def _calc_touches(self, context, output):
+        if self.touches == 0:
+            output.set_value([])
+            return
+        gpis = self._gpis_port.Eval(context)
+        if not isinstance(gpis, Gpis):
+            raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
+        surface = self._surface_port.Eval(context)
+        if not isinstance(surface, ObservedSurface):
+            raise TypeError(f"observed_surface must be a vhgrasp.perception.ObservedSurface, "
+                            f"got {type(surface).__name__}")
+        output.set_value(plan_touches(gpis, surface.camera_position, self.touches, self.params,
+                                      feasible=self._feasible))

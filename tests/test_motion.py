@@ -1,0 +1,216 @@
+"""Motion planning of the controller's tasks (vhgrasp/motion.py), without a Simulator."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+
+from systems.station import StationConfig, station_kinematics
+from vhgrasp.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, TouchTask
+from vhgrasp.robot import ArmKinematics, ObstacleBox
+
+STATION = StationConfig()
+# The can of the default station: radius 3.38 cm, 10 cm high, at STATION.object_xy; its
+# keep-out box 1 cm larger, as the closed-loop tests give it.
+CAN_BOX = ObstacleBox((0.0776, 0.0776, 0.11), (*STATION.object_xy, 0.05))
+FAR_AWAY = ObstacleBox((0.01, 0.01, 0.01), (2.0, 2.0, 2.0))
+
+
+@pytest.fixture(scope="module")
+def planner():
+    """The station's arm (its table) with the can's keep-out box."""
+    return MotionPlanner(station_kinematics(STATION, extra_obstacles=(CAN_BOX,)))
+
+
+@pytest.fixture(scope="module")
+def at_the_table():
+    """The station's arm with its table only."""
+    return MotionPlanner(station_kinematics(STATION))
+
+
+@pytest.fixture(scope="module")
+def no_table():
+    """The same arm with nothing near it: what the table changes."""
+    return MotionPlanner(ArmKinematics(STATION.robot, (FAR_AWAY,)))
+
+
+def top_down_grasp_of_the_can() -> np.ndarray:
+    """X_WG of a top-down grasp at 60 % of the can's height, approach (z) straight down."""
+    X = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [*STATION.object_xy, 0.06])
+    return X.GetAsMatrix4()
+
+
+def test_an_arm_that_does_not_know_the_table_is_refused():
+    with pytest.raises(ValueError, match="know the table"):
+        MotionPlanner(ArmKinematics(STATION.robot, ()))
+
+
+def test_a_move_lasts_long_enough_for_the_joint_speed(planner):
+    q = planner.home
+    long_move = planner.move(q, q + [0.9, 0, 0, 0, 0, 0, 0, -0.3], Phase.MOVE, 2)
+    assert long_move.kind == "move" and long_move.task_index == 2
+    assert long_move.duration == pytest.approx(1.5 * 0.9 / ControllerConfig().joint_speed)
+    np.testing.assert_allclose(long_move.q_target, q + [0.9, 0, 0, 0, 0, 0, 0, -0.3])
+    assert planner.move(q, q + 0.01, Phase.MOVE, 0).duration == ControllerConfig().min_move_time
+
+
+def test_a_cartesian_step_moves_the_frame_by_velocity_times_dt(planner):
+    k = planner.kinematics
+    velocity = np.array([0.0, 0.03, -0.04])  # 5 cm/s
+    q_next, moved = planner.cartesian_step(planner.home, velocity, 0.1)
+    displacement = k.frame_pose(q_next).translation() - k.frame_pose(planner.home).translation()
+    np.testing.assert_allclose(displacement, velocity * 0.1, atol=2e-4)
+    assert moved == pytest.approx(0.005, rel=0.05)
+    # The hand's orientation is held while it translates.
+    rotation = k.frame_pose(q_next).rotation().InvertAndCompose(k.frame_pose(planner.home).rotation())
+    assert rotation.ToAngleAxis().angle() < 1e-3
+
+
+def test_a_cartesian_path_that_takes_the_arm_into_the_table_is_refused(at_the_table, no_table):
+    """Forward, left and down from home: the grasp centre stays above the table top for 0.7 m,
+    but by then the arm's links are in the table. The same path is feasible for an arm with
+    nothing near it, and its first 0.45 m are feasible at the station."""
+    velocity = np.array([0.05, 0.05, -0.03])
+    assert at_the_table.cartesian_path_is_feasible(at_the_table.home, [(velocity, 0.45)])
+    assert not at_the_table.cartesian_path_is_feasible(at_the_table.home, [(velocity, 0.70)])
+    assert no_table.cartesian_path_is_feasible(no_table.home, [(velocity, 0.70)])
+    # Where the path ends: the gcp above the table top, an arm link in the table.
+    q, travelled = at_the_table.home, 0.0
+    while travelled < 0.70:
+        q, moved = at_the_table.cartesian_step(q, velocity, 0.01 / np.linalg.norm(velocity))
+        travelled += moved
+    k = at_the_table.kinematics
+    assert k.frame_pose(q).translation()[2] > 0.0 > k.arm_clearance_at(q)
+
+
+def test_a_cartesian_path_beyond_the_arms_reach_is_refused(no_table):
+    home = no_table.home
+    assert no_table.cartesian_path_is_feasible(home, [(np.array([0.0, 0.0, 0.05]), 0.05)])
+    # Two metres out along x: stuck at the joint limits on the way.
+    assert not no_table.cartesian_path_is_feasible(home, [(np.array([0.1, 0.0, 0.0]), 2.0)])
+
+
+def test_the_hand_may_enter_a_keep_out_box_the_forearm_may_not():
+    """The straight-path check keeps the arm's links clear of the obstacles (a forearm on the
+    table would trigger the approach's force threshold short of the grasp); the hand itself
+    goes where it is sent, into an object's keep-out box."""
+    down = [(np.array([0.0, 0.0, -0.05]), 0.30)]  # the gcp 30 cm straight down from home
+    probe = MotionPlanner(ArmKinematics(STATION.robot, (FAR_AWAY,)))
+    q = probe.home
+    for _ in range(30):
+        q, _ = probe.cartesian_step(q, np.array([0.0, 0.0, -0.05]), 0.2)
+    forearm_end, gcp_end = probe.kinematics.frame_pose(q, "t67").translation(), probe.kinematics.frame_pose(q).translation()
+    around_the_hand = MotionPlanner(ArmKinematics(STATION.robot, (ObstacleBox((0.06, 0.06, 0.06), tuple(gcp_end)),)))
+    assert around_the_hand.kinematics.clearance_at(q) < 0.0 < around_the_hand.kinematics.arm_clearance_at(q)
+    assert around_the_hand.cartesian_path_is_feasible(around_the_hand.home, down)
+    around_the_forearm = MotionPlanner(ArmKinematics(STATION.robot, (ObstacleBox((0.08, 0.08, 0.08),
+                                                                                 tuple(forearm_end)),)))
+    assert not around_the_forearm.cartesian_path_is_feasible(around_the_forearm.home, down)
+
+
+def test_a_blocked_straight_move_goes_through_home(no_table):
+    """Joint-space moves: straight when clear, else through home; none when both are blocked;
+    nothing when the arm is already there."""
+    k = no_table.kinematics
+    q_from = k.solve(RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.55, -0.45, 0.12]),
+                     q_seed=no_table.home).q_arm
+    q_to = k.solve(RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.60, 0.05, 0.12]), q_seed=q_from).q_arm
+    assert no_table.moves(q_from, q_from + 1e-4, 0) == []
+    straight = no_table.moves(q_from, q_to, 3)
+    assert [s.kind for s in straight] == ["move"] and straight[0].task_index == 3
+    np.testing.assert_allclose(straight[0].q_target, q_to)
+    # A box where the hand passes halfway along the straight joint-space path.
+    halfway = k.frame_pose((q_from + q_to) / 2).translation()
+    box = ObstacleBox((0.05, 0.05, 0.05), tuple(halfway))
+    blocked = MotionPlanner(ArmKinematics(STATION.robot, (FAR_AWAY, box)))
+    assert not blocked.kinematics.path_is_clear(q_from, q_to)
+    via_home = blocked.moves(q_from, q_to, 0)
+    assert via_home is not None and len(via_home) == 2
+    np.testing.assert_allclose(via_home[0].q_target, blocked.home)
+    np.testing.assert_allclose(via_home[1].q_target, q_to)
+    # A second box where the hand passes on the way from home: no move is clear.
+    from_home = k.frame_pose((blocked.home + q_to) / 2).translation()
+    both = MotionPlanner(ArmKinematics(STATION.robot, (box, ObstacleBox((0.05, 0.05, 0.05), tuple(from_home)))))
+    assert both.moves(q_from, q_to, 0) is None
+
+
+def test_a_grasp_is_reached_from_above_then_approached_closed_lifted_and_checked(planner):
+    c = ControllerConfig()
+    X_WG = top_down_grasp_of_the_can()
+    segments = planner.expand(GraspTask(X_WG), 4, planner.home)
+    assert not isinstance(segments, str), segments
+    kinds = [s.kind for s in segments]
+    moves = kinds.index("open")
+    assert moves >= 2 and kinds[:moves] == ["move"] * moves
+    assert kinds[moves:] == ["open", "dwell", "cartesian", "close", "cartesian", "dwell", "check_load"]
+    assert all(s.task_index == 4 for s in segments)
+    # The last two moves: the pre-grasp raised by the via height, then the pre-grasp itself
+    # (15 cm back along the approach, above the can), the hand's orientation that of the grasp.
+    k = planner.kinematics
+    pregrasp = X_WG[:3, 3] + [0.0, 0.0, 0.15]
+    raised, there = (k.frame_pose(s.q_target) for s in segments[moves - 2:moves])
+    np.testing.assert_allclose(raised.translation(), pregrasp + [0.0, 0.0, c.via_height], atol=2e-3)
+    np.testing.assert_allclose(there.translation(), pregrasp, atol=2e-3)
+    assert there.rotation().InvertAndCompose(RotationMatrix(X_WG[:3, :3])).ToAngleAxis().angle() < 0.02
+    tare, approach, close, lift, hold = segments[moves + 1:moves + 6]
+    assert tare.tare and tare.duration == c.settle_time
+    assert approach.phase == Phase.APPROACH and approach.on_contact == "grasp"
+    np.testing.assert_allclose(approach.velocity, [0.0, 0.0, -c.approach_speed], atol=1e-12)
+    assert approach.distance == pytest.approx(0.15 + 0.02) and approach.force_threshold == c.approach_force_threshold
+    assert close.phase == Phase.CLOSE and close.duration == c.close_time
+    assert lift.phase == Phase.LIFT and lift.force_threshold is None and lift.distance == c.lift_height
+    np.testing.assert_allclose(lift.velocity, [0.0, 0.0, c.lift_speed])
+    assert hold.phase == Phase.HOLD and hold.duration == c.hold_time
+    assert planner.can_execute(GraspTask(X_WG))
+
+
+def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start(planner):
+    """can_execute checks the straight approach and the lift with the loop's differential IK."""
+    X_WG = top_down_grasp_of_the_can()
+    too_high = MotionPlanner(planner.kinematics, dataclasses.replace(ControllerConfig(), lift_height=1.5))
+    assert too_high.expand(GraspTask(X_WG), 0, too_high.home) == "unreachable"
+    assert not too_high.can_execute(GraspTask(X_WG))
+
+
+def test_a_grasp_out_of_reach_is_unreachable(planner):
+    far = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [1.8, 0.6, 0.1])  # 1.9 m from the shoulder
+    assert planner.expand(GraspTask(far.GetAsMatrix4()), 0, planner.home) == "unreachable"
+
+
+def test_a_touch_goes_back_the_way_it_came(planner):
+    """A touch's last moves are its first ones reversed, ending where the task began, so the
+    next task starts where its planning assumed (home), whether or not the straight way home
+    from beside the object is clear."""
+    c = ControllerConfig()
+    direction = np.array([-0.69, 0.72, -0.06])
+    touch = TouchTask(np.array([0.75, -0.28, 0.03]), direction, max_travel=0.12)
+    segments = planner.expand(touch, 1, planner.home)
+    assert not isinstance(segments, str), segments
+    moves = [s for s in segments if s.kind == "move"]
+    index = next(i for i, s in enumerate(segments) if s.phase == Phase.TOUCH)
+    way_in = [s.q_target for s in segments[:index] if s.kind == "move"]
+    way_back = [s.q_target for s in segments[index:] if s.kind == "move"]
+    assert len(way_back) == len(way_in) >= 1 and len(moves) == 2 * len(way_in)
+    np.testing.assert_allclose(way_back[-1], planner.home)
+    for there, back in zip(way_in[:-1], way_back[-2::-1]):
+        np.testing.assert_allclose(back, there)
+    # Before the touch: a tare; the touch itself along the direction, force-watched; then the
+    # retract back along it, twice as fast.
+    tare, run, retract = segments[index - 1:index + 2]
+    assert tare.kind == "dwell" and tare.tare
+    unit = direction / np.linalg.norm(direction)
+    np.testing.assert_allclose(run.velocity, unit * c.touch_speed)
+    assert run.on_contact == "touch" and run.distance == 0.12 and run.force_threshold == c.touch_force_threshold
+    assert retract.phase == Phase.RETRACT and retract.kind == "cartesian"
+    np.testing.assert_allclose(retract.velocity, -unit * 2 * c.touch_speed)
+    # The fingertip, where the touch begins, is a fingertip radius short of the start, pointing along it.
+    from vhgrasp import armar6
+
+    tip = planner.kinematics.frame_pose(way_in[-1], armar6.FINGERTIP_FRAME).translation()
+    np.testing.assert_allclose(tip, touch.start - armar6.PHALANX_RADIUS * unit, atol=2e-3)
+
+
+def test_an_unknown_task_is_a_type_error(planner):
+    with pytest.raises(TypeError, match="TouchTask or GraspTask"):
+        planner.expand("grasp", 0, planner.home)
