@@ -156,3 +156,17 @@ def test_touches_improve_the_estimate_of_a_flat_box():
     assert len(model.contact_points) == 3
     # Measured: 22.2 mm with the camera only, 9.7 mm with the three contacts.
     assert chamfer_distance(model.surface_mesh(40), truth) < 0.6 * before
+
+
+def test_candidates_lie_on_the_gpis_surface_not_on_the_cut_at_the_table(object_on_table):
+    """The support plane closes the estimate's mesh with a flat face at the table; S2 samples its
+    candidates on the GPIS's own 0-level surface, so they are those of a GPIS without the plane."""
+    import dataclasses
+
+    _, gpis = object_on_table
+    assert gpis.config.floor_z == 0.0 and gpis.surface_mesh(40).bounds[0, 2] >= -1e-6  # the mesh is cut
+    unfloored = Gpis.fit(gpis.surface_points, gpis.surface_normals, config=dataclasses.replace(gpis.config,
+                                                                                                floor_z=None))
+    assert gpis.unfloored_bounds[0, 2] < 0.0
+    for a, b in zip(touch_candidates(gpis, CAMERA), touch_candidates(unfloored, CAMERA)):
+        np.testing.assert_allclose(a, b, atol=1e-9)

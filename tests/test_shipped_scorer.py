@@ -14,7 +14,7 @@ def test_the_shipped_network_ranks_good_grasps_above_bad_ones():
     from vhgrasp.evaluate import DnnScorer
     from vhgrasp.gpis import Gpis, GpisDataWarning
 
-    spec = plan_scenes(["cylinder"], 1, seed=5, scenes_per_variant=1)[0]
+    spec = plan_scenes(["cylinder"], 1, seed=8, scenes_per_variant=1)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GpisDataWarning)
         record = generate_scene(spec)

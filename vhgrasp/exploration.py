@@ -102,7 +102,10 @@ def touch_candidates(
     """Feasible candidate contacts (C, 3) on the GPIS mean surface, their outward normals
     and the unit approach directions (C, 3) that reach them (see the module docstring)."""
     camera_position = np.asarray(camera_position, dtype=float).reshape(3)
-    mesh = gpis.surface_mesh(params.mesh_resolution)
+    # On the GPIS's own 0-level surface: the flat face the support plane cuts is no surface the
+    # GPIS estimates (its normals there are the GPIS gradient's, not the face's), and its area
+    # would skew the spread of the candidates.
+    mesh = gpis.surface_mesh(params.mesh_resolution, bounds=gpis.unfloored_bounds)
     samples, _ = trimesh.sample.sample_surface(
         mesh, 10 * params.n_candidates, seed=params.seed
     )

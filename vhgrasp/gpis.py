@@ -488,9 +488,9 @@ class Gpis:
 
     @property
     def bounds(self) -> np.ndarray:
-        """(2, 3) lower and upper corner of the default sampling box (world, metres)."""
-        margin = self.config.bounds_margin * self.scale
-        bounds = self._data_box + np.array([[-margin], [margin]])
+        """(2, 3) lower and upper corner of the default sampling box (world, metres), cut at
+        the support plane (`GpisConfig.floor_z`) when there is one."""
+        bounds = self.unfloored_bounds
         if self.config.floor_z is not None:
             if self.config.floor_z >= bounds[1, 2]:
                 raise GpisError(
@@ -499,6 +499,13 @@ class Gpis:
                 )
             bounds[0, 2] = max(bounds[0, 2], self.config.floor_z)
         return bounds
+
+    @property
+    def unfloored_bounds(self) -> np.ndarray:
+        """`bounds` without the support plane: the box around the whole 0-level surface of the
+        GPIS (S2 samples its touch candidates there: the flat cut on the table is no part of it)."""
+        margin = self.config.bounds_margin * self.scale
+        return self._data_box + np.array([[-margin], [margin]])
 
     # ---------------------------------------------------------------- queries
     def _normalise_queries(self, x) -> np.ndarray:
