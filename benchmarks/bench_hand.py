@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
 from timing import median_seconds  # noqa: E402
-from vhgrasp.hand import ClosingParams, KinematicHand, grasp_quality_labels  # noqa: E402
+from vhgrasp.hand import ClosingConfig, KinematicHand, grasp_quality_labels  # noqa: E402
 from vhgrasp.objects import ObjectLibrary  # noqa: E402
 from vhgrasp.quality import PoseUncertainty, perturbed_poses  # noqa: E402
 from vhgrasp.sdf import ObjectSdf  # noqa: E402
@@ -51,7 +51,7 @@ def planner_like_grasps(hand: KinematicHand, mesh: trimesh.Trimesh, sdf: ObjectS
     for offset in np.arange(0.0, 0.15, 0.005):
         trial = poses.copy()
         trial[:, :3, 3] = points - poses[:, :3, 2] * offset
-        free = ~hand.close(trial, sdf, table_z=None, params=ClosingParams(max_iterations=1)).initial_collision
+        free = ~hand.close(trial, sdf, table_z=None, params=ClosingConfig(max_iterations=1)).initial_collision
         offsets = np.where(np.isnan(offsets) & free, offset, offsets)
     offsets = np.nan_to_num(offsets, nan=0.15)
     poses[:, :3, 3] = points - poses[:, :3, 2] * offsets[:, None]

@@ -16,14 +16,14 @@ from pydrake.perception import PointCloud
 
 from timing import median_seconds
 from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
-from vhgrasp.perception import PerceptionParams, observe_surface_with_report
+from vhgrasp.perception import PerceptionConfig, observe_surface_with_report
 
 
 def main() -> None:
     camera = SyntheticCamera(position=(-0.45, 0.1, 0.40), target=(0.0, 0.0, 0.04))
     truth = ellipsoid_mesh((0.05, 0.035, 0.04), (0.0, 0.0, 0.04), subdivisions=3)
     cloud = render_point_cloud(truth, camera, seed=0)
-    params = PerceptionParams()
+    params = PerceptionConfig()
     _, report = observe_surface_with_report(cloud, camera.position, params)
     print(f"s1_input_points: {cloud.shape[1]} points")
     print(f"s1_finite_points: {report.counts['finite']} points")

@@ -10,14 +10,14 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from systems.station import StationConfig, build_station
-from systems.world import WorldScript, run_world
+from systems.world import WorldScriptConfig, run_world
 
 REPEATS = 3
 
 
 def closing_rates() -> tuple[float, float, float]:
     """Real-time rates of the world script's stages: hand closing in the air, on the can, whole run."""
-    script = WorldScript()
+    script = WorldScriptConfig()
     air, on_object, whole = [], [], []
     for _ in range(REPEATS):
         result = run_world(StationConfig(), script)

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp.exploration import ExplorationParams, TouchCandidate, plan_touches
+from vhgrasp.exploration import ExplorationConfig, TouchCandidate, plan_touches
 from vhgrasp.gpis import Gpis
 from vhgrasp.perception import ObservedSurface
 
@@ -45,7 +45,7 @@ class ExplorationSystem(LeafSystem):
         ValueError: `touches` < 0.
     """
 
-    def __init__(self, touches: int, params: ExplorationParams = ExplorationParams(),
+    def __init__(self, touches: int, params: ExplorationConfig = ExplorationConfig(),
                  feasible: Callable[[TouchCandidate], bool] | None = None):
         super().__init__()
         if isinstance(touches, bool) or int(touches) != touches or touches < 0:

@@ -21,7 +21,7 @@ from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp.perception import ObservedSurface, PerceptionParams, observe_surface
+from vhgrasp.perception import ObservedSurface, PerceptionConfig, observe_surface
 
 
 class PerceptionSystem(LeafSystem):
@@ -33,7 +33,7 @@ class PerceptionSystem(LeafSystem):
         params: S1 parameters.
     """
 
-    def __init__(self, camera_position=None, params: PerceptionParams = PerceptionParams()):
+    def __init__(self, camera_position=None, params: PerceptionConfig = PerceptionConfig()):
         super().__init__()
         self.set_name("perception")
         self._camera_position = (

@@ -43,11 +43,11 @@ from systems.fusion import FusionSystem
 from systems.layers import RunKnowledge
 from systems.perception import PerceptionSystem
 from systems.planning import PlanningConfig, PlanningSystem
-from systems.reconstruct import perception_params_for
+from systems.reconstruct import perception_config_for
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem, Selection
 from systems.station import Station, StationConfig, build_station, station_kinematics
-from vhgrasp.exploration import ExplorationParams, TouchCandidate
+from vhgrasp.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.planners import stack_poses
@@ -79,7 +79,7 @@ class PipelineConfig:
         controller: speeds and thresholds of touches and grasps.
         gpis: the GPIS settings.
         exploration: S2 settings (its seed is replaced by `seed`).
-        seed: seed of S1's sampling and S2's candidates (`exploration_params`).
+        seed: seed of S1's sampling and S2's candidates (`exploration_config`).
         select_top_k: how many of the best-scored grasps S7 checks for execution by the arm
             (20: since the check also keeps the forearm off the table it refuses more of them;
             at 10, 1 of 48 lift runs had found none).
@@ -97,7 +97,7 @@ class PipelineConfig:
     timeout: float = 90.0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     gpis: GpisConfig = field(default_factory=GpisConfig)
-    exploration: ExplorationParams = field(default_factory=ExplorationParams)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     seed: int = 0
     select_top_k: int = 20
     planning: PlanningConfig = field(default_factory=PlanningConfig)
@@ -331,7 +331,7 @@ def touch_task(touch: TouchCandidate, config: PipelineConfig) -> TouchTask:
     return TouchTask(touch.start, touch.direction, max_travel=config.exploration.max_travel)
 
 
-def exploration_params(config: PipelineConfig) -> ExplorationParams:
+def exploration_config(config: PipelineConfig) -> ExplorationConfig:
     """S2's settings for a run: the run's seed draws its touch candidates (as it draws S1's
     sampling), so one seed gives one run."""
     return dataclasses.replace(config.exploration, seed=config.seed)
@@ -368,7 +368,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     perception = builder.AddSystem(PerceptionSystem(
-        params=dataclasses.replace(perception_params_for(config.station), seed=config.seed)))
+        params=dataclasses.replace(perception_config_for(config.station), seed=config.seed)))
     fusion = builder.AddSystem(FusionSystem(config.gpis))
     # The baseline score (a hull per grasp in force closure) is made only for its scorer.
     planning_config = config.planning if config.scorer == "baseline" else dataclasses.replace(config.planning,
@@ -377,7 +377,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
     can_execute = answered_once_per_task(controller.motion.can_execute)
     exploration = builder.AddSystem(ExplorationSystem(
-        config.touches, exploration_params(config), feasible=lambda touch: can_execute(touch_task(touch, config))))
+        config.touches, exploration_config(config), feasible=lambda touch: can_execute(touch_task(touch, config))))
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,

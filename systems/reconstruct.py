@@ -20,17 +20,17 @@ import trimesh
 from pydrake.systems.analysis import Simulator
 
 from systems.station import Station, StationConfig, build_station
-from vhgrasp.exploration import ExplorationParams, touch_contacts
+from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.geometry import chamfer_distance
 from vhgrasp.gpis import Gpis, GpisConfig
-from vhgrasp.perception import ObservedSurface, PerceptionParams, observe_surface
+from vhgrasp.perception import ObservedSurface, PerceptionConfig, observe_surface
 
 
-def perception_params_for(config: StationConfig, height: float = 0.5) -> PerceptionParams:
+def perception_config_for(config: StationConfig, height: float = 0.5) -> PerceptionConfig:
     """S1 parameters whose region of interest is the station's table top (up to `height`)."""
     cx, cy = config.table.centre_xy
     sx, sy, _ = config.table.size
-    return PerceptionParams(roi_lower=(cx - sx / 2, cy - sy / 2, -0.05), roi_upper=(cx + sx / 2, cy + sy / 2, height))
+    return PerceptionConfig(roi_lower=(cx - sx / 2, cy - sy / 2, -0.05), roi_upper=(cx + sx / 2, cy + sy / 2, height))
 
 
 def settle(station: Station, duration: float = 0.5):
@@ -65,7 +65,7 @@ class Observation:
 
 
 def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
-            exploration: ExplorationParams | None = None, settle_time: float = 0.5) -> Observation:
+            exploration: ExplorationConfig | None = None, settle_time: float = 0.5) -> Observation:
     """S1..S3 for the station's object: camera view, `touches` touches, GPIS.
 
     Each touch's contact is where the middle fingertip, moving from the touch's start along
@@ -82,7 +82,7 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
     timings["station + render"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    params = dataclasses.replace(perception_params_for(config), seed=seed)
+    params = dataclasses.replace(perception_config_for(config), seed=seed)
     surface = observe_surface(cloud, camera_position, params)
     timings["S1 perception"] = time.perf_counter() - start
 
@@ -94,7 +94,7 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
     start = time.perf_counter()
     gpis = camera_only
     planned, contacts = touch_contacts(camera_only, camera_position, touches, truth,
-                                       exploration or ExplorationParams())
+                                       exploration or ExplorationConfig())
     for contact in contacts:
         gpis = gpis.add_contacts(contact[None, :])
     timings["S2 touches + refit"] = time.perf_counter() - start
@@ -126,7 +126,7 @@ class Reconstruction:
 
 def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
                 mesh_resolution: int = 64) -> Reconstruction:
-    exploration = ExplorationParams()
+    exploration = ExplorationConfig()
     observation = observe(config, touches, seed, gpis_config, exploration)
     start = time.perf_counter()
     camera_only = observation.gpis_camera_only.surface_mesh(mesh_resolution)

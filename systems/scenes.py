@@ -34,7 +34,7 @@ from systems.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
 from vhgrasp.filtering import FilterConfig, plan_and_filter
-from vhgrasp.exploration import ExplorationParams, touch_contacts
+from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.hand import grasp_quality_labels
 from vhgrasp.sdf import MeshError, ObjectSdf
@@ -300,7 +300,7 @@ class ReplanScene:
         settings = dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
                         object_pose="nominal resting pose (systems.scenes.ReplanScene)")
         if self.retouch:
-            settings["touches_redone"] = repr(ExplorationParams())
+            settings["touches_redone"] = repr(ExplorationConfig())
         if self.relabel:
             settings["labels_only"] = "observations and hypotheses as in the source, labels redone"
         return settings
@@ -312,5 +312,5 @@ def _touch_contacts(surface, normals, camera_position, touches: int, truth_W, se
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too
         gpis = Gpis.fit(surface, normals, config=settings.gpis)
-    return touch_contacts(gpis, camera_position, touches, truth_W, ExplorationParams())[1]
+    return touch_contacts(gpis, camera_position, touches, truth_W, ExplorationConfig())[1]
 

@@ -267,10 +267,10 @@ def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewher
     assert len(CALLS) == 1
 
     @dataclasses.dataclass(frozen=True)
-    class OtherTouches(exploration.ExplorationParams):
+    class OtherTouches(exploration.ExplorationConfig):
         aim_at_observed_surface: bool = False
 
-    monkeypatch.setattr(exploration, "ExplorationParams", OtherTouches)
+    monkeypatch.setattr(exploration, "ExplorationConfig", OtherTouches)
     assert evaluate_cached_baseline(tmp_path, "b") == 0
     assert len(CALLS) == 2 and len(list((tmp_path / "cache").glob("*.pkl"))) == 2
 

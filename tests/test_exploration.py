@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from vhgrasp.exploration import (
-    ExplorationParams,
+    ExplorationConfig,
     TouchCandidate,
     plan_touches,
     simulate_touch,
@@ -34,7 +34,7 @@ def test_zero_touches_and_negative_count(object_on_table):
 
 def test_five_touches_are_feasible_distinct_and_on_the_unseen_side(object_on_table):
     _, gpis = object_on_table
-    params = ExplorationParams()
+    params = ExplorationConfig()
     touches = plan_touches(gpis, CAMERA, 5, params)
     assert len(touches) == 5
     contacts = np.array([t.expected_contact for t in touches])
@@ -56,7 +56,7 @@ def test_five_touches_are_feasible_distinct_and_on_the_unseen_side(object_on_tab
 
 def test_first_touch_goes_to_the_most_uncertain_candidate(object_on_table):
     _, gpis = object_on_table
-    params = ExplorationParams(motion_cost_weight=0.0)
+    params = ExplorationConfig(motion_cost_weight=0.0)
     (touch,) = plan_touches(gpis, CAMERA, 1, params)
     points, _, _ = touch_candidates(gpis, CAMERA, params)
     assert touch.variance == pytest.approx(gpis.variance(points).max())
@@ -65,17 +65,17 @@ def test_first_touch_goes_to_the_most_uncertain_candidate(object_on_table):
 def test_motion_cost_pulls_the_touch_towards_the_hand(object_on_table):
     _, gpis = object_on_table
     home = np.array([0.2, 0.0, 0.05])
-    free = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=0.0), home)[0]
-    costly = plan_touches(gpis, CAMERA, 1, ExplorationParams(motion_cost_weight=1000.0), home)[0]
+    free = plan_touches(gpis, CAMERA, 1, ExplorationConfig(motion_cost_weight=0.0), home)[0]
+    costly = plan_touches(gpis, CAMERA, 1, ExplorationConfig(motion_cost_weight=1000.0), home)[0]
     assert costly.motion_cost < free.motion_cost
-    points, _, directions = touch_candidates(gpis, CAMERA, ExplorationParams())
+    points, _, directions = touch_candidates(gpis, CAMERA, ExplorationConfig())
     nearest = np.linalg.norm(points - 0.05 * directions - home, axis=1).min()
     assert costly.motion_cost == pytest.approx(nearest, abs=1e-3)
 
 
 def test_touches_never_come_from_under_the_table(object_on_table):
     _, gpis = object_on_table
-    params = ExplorationParams(unseen_only=False, n_candidates=300)
+    params = ExplorationConfig(unseen_only=False, n_candidates=300)
     points, normals, directions = touch_candidates(gpis, CAMERA, params)
     assert len(points) > 50
     assert np.all(points[:, 2] > params.min_contact_height)
@@ -87,12 +87,12 @@ def test_touches_never_come_from_under_the_table(object_on_table):
 
 def test_more_touches_than_candidates_gives_the_candidates_there_are(object_on_table):
     _, gpis = object_on_table
-    few = ExplorationParams(n_candidates=3)
+    few = ExplorationConfig(n_candidates=3)
     feasible, _, _ = touch_candidates(gpis, CAMERA, few)
     touches = plan_touches(gpis, CAMERA, 5, few)
     assert 0 < len(touches) == len(feasible) < 5
     # Nothing feasible (every contact would have to lie 1 m above the table): no touch, no error.
-    assert plan_touches(gpis, CAMERA, 2, ExplorationParams(min_contact_height=1.0)) == []
+    assert plan_touches(gpis, CAMERA, 2, ExplorationConfig(min_contact_height=1.0)) == []
 
 
 def test_simulate_touch_hits_the_true_surface_or_reports_a_miss():
@@ -139,8 +139,8 @@ def test_touches_aimed_behind_the_seen_surface_meet_a_flat_box(dims, yaw):
         assert len(touches) == 3
         return sum(simulate_touch(box, t, max_travel=params.max_travel) is not None for t in touches)
 
-    assert hits(ExplorationParams(aim_at_observed_surface=False)) <= 1
-    assert hits(ExplorationParams()) == 3
+    assert hits(ExplorationConfig(aim_at_observed_surface=False)) <= 1
+    assert hits(ExplorationConfig()) == 3
 
 
 def test_touches_improve_the_estimate_of_a_flat_box():

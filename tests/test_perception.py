@@ -9,7 +9,7 @@ from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
 from vhgrasp.perception import (
     ObservedSurface,
     PerceptionError,
-    PerceptionParams,
+    PerceptionConfig,
     farthest_point_sampling,
     measure_perception_accuracy,
     observe_surface,
@@ -86,7 +86,7 @@ def test_largest_cluster_is_kept_and_roi_crops():
     distance_big = np.abs(trimesh.proximity.signed_distance(big, surface.points))
     assert distance_big.max() < 0.005
     # With the ROI around the small box only, that one is found instead.
-    params = PerceptionParams(roi_lower=(0.0, 0.08, -0.05), roi_upper=(0.1, 0.2, 0.2))
+    params = PerceptionConfig(roi_lower=(0.0, 0.08, -0.05), roi_upper=(0.1, 0.2, 0.2))
     surface = observe_surface(cloud, CAMERA.position, params)
     assert np.abs(trimesh.proximity.signed_distance(small, surface.points)).max() < 0.005
 
@@ -119,7 +119,7 @@ def test_bad_shapes_and_roi_are_clear_errors():
     with pytest.raises(ValueError, match=r"\(3, N\) or \(N, 3\)"):
         observe_surface(np.zeros((4, 5)), CAMERA.position)
     with pytest.raises(ValueError, match="roi_lower"):
-        observe_surface(np.zeros((3, 5)), CAMERA.position, PerceptionParams(roi_lower=(1, 1, 1), roi_upper=(0, 0, 0)))
+        observe_surface(np.zeros((3, 5)), CAMERA.position, PerceptionConfig(roi_lower=(1, 1, 1), roi_upper=(0, 0, 0)))
 
 
 def test_farthest_point_sampling_spreads_evenly():
@@ -166,7 +166,7 @@ def station_render(object_name=None, objects_dir=None, depth_noise=False):
     """The settled station's head-camera cloud, the camera position and the true mesh."""
     import dataclasses
 
-    from systems.reconstruct import perception_params_for, settle
+    from systems.reconstruct import perception_config_for, settle
     from systems.station import StationConfig, build_station
 
     config = StationConfig()
@@ -178,7 +178,7 @@ def station_render(object_name=None, objects_dir=None, depth_noise=False):
     context = settle(station)
     cloud = station.diagram.GetOutputPort("camera.point_cloud").Eval(context)
     p_WC = station.diagram.GetOutputPort("camera.pose").Eval(context).translation()
-    return cloud, p_WC, station.object_mesh_in_world(context), perception_params_for(config)
+    return cloud, p_WC, station.object_mesh_in_world(context), perception_config_for(config)
 
 
 @pytest.mark.parametrize("depth_noise", [False, True], ids=["rendering", "sensor_noise"])

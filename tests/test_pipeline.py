@@ -237,7 +237,7 @@ def test_the_controller_is_asked_once_per_grasp():
 
 
 def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
-    """S2 draws its candidates with PipelineConfig.seed (not ExplorationParams' own default), and
+    """S2 draws its candidates with PipelineConfig.seed (not ExplorationConfig' own default), and
     its feasibility check asks the controller's motion planning about the task the controller
     will be given."""
     import numpy as np
@@ -245,7 +245,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     import systems.exploration
     from systems.control import TouchTask
     from systems.pipeline import build_pipeline
-    from vhgrasp.exploration import ExplorationParams, TouchCandidate
+    from vhgrasp.exploration import ExplorationConfig, TouchCandidate
     from vhgrasp.geometry import fibonacci_sphere
     from vhgrasp.gpis import Gpis
     from vhgrasp.motion import MotionPlanner
@@ -254,7 +254,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     asked = []
     monkeypatch.setattr(MotionPlanner, "can_execute", lambda self, task: asked.append(task) or True)
     config = PipelineConfig(seed=11, touches=2, scorer="baseline",
-                            exploration=ExplorationParams(seed=0, n_candidates=77, max_travel=0.12))
+                            exploration=ExplorationConfig(seed=0, n_candidates=77, max_travel=0.12))
     exploration = build_pipeline(config).diagram.GetSubsystemByName("exploration")
     candidate = TouchCandidate(np.array([0.7, -0.2, 0.05]), np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.0)
     seen = []

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from systems.reconstruct import camera_view, perception_params_for, reconstruct, settle
+from systems.reconstruct import camera_view, perception_config_for, reconstruct, settle
 from systems.station import StationConfig, build_station
 from vhgrasp.cli import main
 from vhgrasp.paths import shared_objects_dir
@@ -25,7 +25,7 @@ def station_render(config):
 def check_s1(config):
     station, context, cloud, camera = station_render(config)
     truth = station.object_mesh_in_world(context)
-    accuracy = measure_perception_accuracy(cloud, camera, truth, perception_params_for(config))
+    accuracy = measure_perception_accuracy(cloud, camera, truth, perception_config_for(config))
     assert accuracy.distance_p95 < 0.003, f"S1 points {accuracy.distance_p95 * 1000:.1f} mm off the surface"
     assert accuracy.n_far_points == 0, "table points remain"
     assert accuracy.normal_angle_median_deg < 20.0
@@ -46,7 +46,7 @@ def test_empty_table_says_no_object_found():
     config = dataclasses.replace(StationConfig(), object_name=None)
     _, _, cloud, camera = station_render(config)
     with pytest.raises(PerceptionError, match="no object found"):
-        observe_surface(cloud, camera, perception_params_for(config))
+        observe_surface(cloud, camera, perception_config_for(config))
 
 
 def test_one_touch_improves_the_estimate_of_a_box():
@@ -109,7 +109,7 @@ def test_perception_and_fusion_systems_in_a_diagram_with_the_station_camera():
     builder = DiagramBuilder()
     station = build_station(config)
     builder.AddSystem(station.diagram)
-    perception = builder.AddSystem(PerceptionSystem(params=perception_params_for(config)))
+    perception = builder.AddSystem(PerceptionSystem(params=perception_config_for(config)))
     fusion = builder.AddSystem(FusionSystem())
     builder.Connect(station.diagram.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))
     builder.Connect(station.diagram.GetOutputPort("camera.pose"), perception.GetInputPort("camera.pose"))

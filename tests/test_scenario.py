@@ -264,7 +264,7 @@ def _dataclasses_of(schema: type, seen: dict[type, None]) -> dict[type, None]:
 
 # Configuration dataclasses of the scenario that are not frozen yet, in files of other work
 # in progress (issue 18): this list only shrinks.
-NOT_FROZEN_YET = {"GpisConfig"}
+NOT_FROZEN_YET: set[str] = set()
 
 
 def test_every_configuration_of_a_scenario_is_frozen():

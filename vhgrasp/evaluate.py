@@ -609,13 +609,13 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
 def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
                 config: EvaluationConfig, station_config) -> Path:
-    from vhgrasp.exploration import ExplorationParams
+    from vhgrasp.exploration import ExplorationConfig
     from vhgrasp.gpis import GpisConfig
 
     # No recorded settings means observe's default GpisConfig(): the same key. Where the touches
     # go (S2's defaults) is part of an observation with touches.
     settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
-    exploration = repr(ExplorationParams()) if touches else ""
+    exploration = repr(ExplorationConfig()) if touches else ""
     # The station (its camera and depth noise, table, robot) makes the observation too.
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
                 exploration, repr(station_config)))

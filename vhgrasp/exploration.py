@@ -36,7 +36,7 @@ from vhgrasp.perception import farthest_point_sampling
 
 
 @dataclass(frozen=True)
-class ExplorationParams:
+class ExplorationConfig:
     """Parameters of `plan_touches`.
 
     Args:
@@ -97,7 +97,7 @@ class TouchCandidate:
 
 
 def touch_candidates(
-    gpis: Gpis, camera_position, params: ExplorationParams = ExplorationParams()
+    gpis: Gpis, camera_position, params: ExplorationConfig = ExplorationConfig()
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Feasible candidate contacts (C, 3) on the GPIS mean surface, their outward normals
     and the unit approach directions (C, 3) that reach them (see the module docstring)."""
@@ -131,7 +131,7 @@ def touch_candidates(
     return points[feasible], normals[feasible], direction[feasible]
 
 
-def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationParams) -> np.ndarray:
+def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationConfig) -> np.ndarray:
     """Unit approach directions (C, 3): from each candidate towards the observed point, moved
     `aim_depth` into the object, whose direction is closest to the candidate's -n without
     pointing up by more than `max_upward_direction` (see the module docstring)."""
@@ -151,7 +151,7 @@ def plan_touches(
     gpis: Gpis,
     camera_position,
     n: int,
-    params: ExplorationParams = ExplorationParams(),
+    params: ExplorationConfig = ExplorationConfig(),
     home_position=None,
     feasible=None,
 ) -> list[TouchCandidate]:
@@ -161,7 +161,7 @@ def plan_touches(
         gpis: the current shape estimate.
         camera_position: p_WC; touches go to the side the camera did not see.
         n: number of touches (0 gives an empty list).
-        params: see `ExplorationParams`.
+        params: see `ExplorationConfig`.
         home_position: where the fingertip starts; default: `standoff` above
             the top centre of the observed points.
         feasible: optional predicate on a TouchCandidate (e.g. "the arm can make
@@ -242,7 +242,7 @@ def simulate_touch(
 
 
 def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
-                   params: ExplorationParams = ExplorationParams()) -> tuple[list[TouchCandidate], np.ndarray]:
+                   params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], np.ndarray]:
     """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
     (K, 3) contacts where they meet `truth` within `params.max_travel` (K < n for misses)."""
     planned = plan_touches(gpis, camera_position, n, params)

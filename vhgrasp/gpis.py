@@ -79,7 +79,7 @@ class GpisDataWarning(UserWarning):
     """Some input data was dropped or merged while fitting a GPIS (see `Gpis.report`)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class GpisConfig:
     """GPIS parameters. Lengths are in normalised units (1 = half the data's box diagonal).
 

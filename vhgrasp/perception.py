@@ -76,8 +76,8 @@ class ObservedSurface:
         return len(self.points)
 
 
-@dataclass
-class PerceptionParams:
+@dataclass(frozen=True)
+class PerceptionConfig:
     """Parameters of S1 (`observe_surface`).
 
     Args:
@@ -151,7 +151,7 @@ def cloud_to_points(cloud) -> np.ndarray:
 
 
 def fit_supporting_plane(
-    points: np.ndarray, params: PerceptionParams, rng: np.random.Generator
+    points: np.ndarray, params: PerceptionConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, float, int] | None:
     """RANSAC plane (unit normal with n_z > 0, offset d: n . x = d) and its inlier count.
 
@@ -244,7 +244,7 @@ def _drake_cloud(points: np.ndarray, with_normals: bool = False) -> PointCloud:
 
 
 def observe_surface_with_report(
-    cloud, camera_position, params: PerceptionParams = PerceptionParams()
+    cloud, camera_position, params: PerceptionConfig = PerceptionConfig()
 ) -> tuple[ObservedSurface, PerceptionReport]:
     """`observe_surface` that also returns the per-step counts and the plane."""
     report = PerceptionReport()
@@ -258,7 +258,7 @@ def observe_surface_with_report(
         if len(points) < n_min:
             raise PerceptionError(
                 "no object found: check that the object is in view and inside "
-                "PerceptionParams.roi_lower/roi_upper",
+                "PerceptionConfig.roi_lower/roi_upper",
                 counts,
             )
 
@@ -325,7 +325,7 @@ def smoothed_along_normals(cloud: np.ndarray, points: np.ndarray, normals: np.nd
 
 
 def observe_surface(
-    cloud, camera_position, params: PerceptionParams = PerceptionParams()
+    cloud, camera_position, params: PerceptionConfig = PerceptionConfig()
 ) -> ObservedSurface:
     """S1: segment the object from a world-frame cloud and return ~100 points with normals.
 
@@ -333,7 +333,7 @@ def observe_surface(
         cloud: a pydrake PointCloud, or a (3, N) / (N, 3) array in the world
             frame; NaN rows (no return) are allowed.
         camera_position: p_WC, where the cloud was seen from (orients normals).
-        params: see `PerceptionParams`.
+        params: see `PerceptionConfig`.
 
     Raises:
         PerceptionError: "no object found", with the point count after each step.
@@ -373,7 +373,7 @@ def measure_perception_accuracy(
     cloud,
     camera_position,
     truth_mesh: trimesh.Trimesh,
-    params: PerceptionParams = PerceptionParams(),
+    params: PerceptionConfig = PerceptionConfig(),
     far_distance: float = 0.005,
 ) -> PerceptionAccuracy:
     """Run S1 on `cloud` and compare the result with `truth_mesh` (same frame).
