@@ -10,7 +10,7 @@ selected grasp (`evaluate._prepare` and `_one_observation`), on the stored obser
 * `decision_mesh`: its 0-level mesh at the evaluation's resolution (`EvaluationConfig().mesh_resolution`);
 * `decision_plan`: S4 and S5's cheap rules, `filtering.plan_and_filter(mesh, FilterConfig(reachability="none"),
   seed=scene seed)` (both planners, the direction rule on their start poses, the mesh's distance grid included);
-* `decision_dnn_score`: S6, the shipped network (`evaluate.DnnScorer()`, `score_poses`: features + network);
+* `decision_dnn_score`: S6, the shipped network (`scorer.DnnScorer()`, `score_poses`: features + network);
 * `decision_baseline_score`: S6, the baseline (`baseline.baseline_scores(kept, mesh)`: the estimate's 2 mm grid
   and the hand closed on it);
 * `decision_select_dnn` / `decision_select_baseline`: S7, `selection.select_best` with the arm's IK asked lazily
@@ -112,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.dataset import read_dataset
-    from vhgrasp.evaluate import DnnScorer, EvaluationConfig
+    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.scorer import DnnScorer
 
     tables = read_dataset(args.data)
     rows = list(range(tables.num_scenes))[:args.scenes]

@@ -17,7 +17,7 @@ script's Python (the venv; the trees share its packages). Per scene, as `evaluat
   evaluation's resolution (`EvaluationConfig().mesh_resolution`);
 * S4 + S5: `filtering.plan_and_filter(mesh, FilterConfig(reachability="none"), seed=scene seed)` where
   the tree has it, else `plan_grasps(mesh, seed=scene seed)` then `filter_hypotheses(...)`;
-* S6: the shipped network (`evaluate.DnnScorer()`, `score_poses`) and the baseline
+* S6: the shipped network (`scorer.DnnScorer()`, `score_poses`) and the baseline
   (`baseline.baseline_scores(kept, mesh)`);
 * S7: `selection.select_best(scores, reachable, EvaluationConfig().top_k_reachability)` with the
   arm's IK at the station (`filtering.within_reach` + `filtering.ik_reachable`,
@@ -123,7 +123,8 @@ def _child(args: argparse.Namespace) -> int:
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.baseline import baseline_scores
     from vhgrasp.dataset import read_dataset, scene_gpis, source_scene_specs
-    from vhgrasp.evaluate import DnnScorer, EvaluationConfig
+    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.scorer import DnnScorer
     from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
     try:
         from vhgrasp.filtering import plan_and_filter

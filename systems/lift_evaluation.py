@@ -25,8 +25,8 @@ from systems.pipeline import PipelineConfig, run_pipeline
 from systems.scoring import ESTIMATE_KEY, SCORE_KEY
 from vhgrasp.evaluate import (
     EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, one_thread_per_worker, pose_text,
-    summarise,
 )
+from vhgrasp.evaluation_report import summarise
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,

@@ -29,12 +29,12 @@ from pathlib import Path
 
 from systems.pipeline import PipelineConfig
 from vhgrasp.config import ConfigError, load_config
-from vhgrasp.evaluate import NETWORK_SCORERS, EvaluationConfig
+from vhgrasp.evaluate import EvaluationConfig
+from vhgrasp.scorer_names import PIPELINE_SCORERS
 from vhgrasp.station_config import StationConfig
 
 __all__ = ["Scenario", "load_scenario"]
 
-PIPELINE_SCORERS = (*NETWORK_SCORERS, "baseline")
 MAX_PIPELINE_TOUCHES = 5
 
 # Settings a scenario document may not set: they are the scenario's own, set once.

@@ -14,7 +14,7 @@ Ports:
 
 Scorers:
     "dnn"       the network of a checkpoint (default models/scorer/scorer.pt) on the
-                grasp-aligned features of the GPIS (`vhgrasp.evaluate.DnnScorer`);
+                grasp-aligned features of the GPIS (`vhgrasp.scorer.DnnScorer`);
                 metadata["p_g"] is its predicted P_G.
     "dnn+check" the network's P_G, and S7 of `vhgrasp.selection`: its best `EstimateCheck.top_k`
                 are closed on the estimate under pose perturbations and ordered by P_G x
@@ -47,7 +47,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from vhgrasp.evaluate import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, DnnScorer
+from vhgrasp.scorer import DnnScorer
+from vhgrasp.scorer_names import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, PIPELINE_SCORERS
 from vhgrasp.gpis import Gpis
 from vhgrasp.planners import GraspHypothesis, stack_poses
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
@@ -57,7 +58,7 @@ __all__ = ["ScoringSystem", "Selection", "score_and_select", "SCORERS"]
 SCORE_KEY = "p_g"
 SELECTION_KEY = "selection_value"
 ESTIMATE_KEY = "estimate_p_g"
-SCORERS = NETWORK_SCORERS + ("baseline",)
+SCORERS = PIPELINE_SCORERS
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 import none of the heavy libraries; each command imports what it runs.
 
 Each case runs in a fresh interpreter and reads its sys.modules at the end, so an import
-that comes back at the top of vhgrasp.cli, vhgrasp.evaluate, vhgrasp.dataset,
+that comes back at the top of vhgrasp.cli, vhgrasp.evaluate (and its evaluation_report,
+evaluation_cache and scorer_names), vhgrasp.dataset,
 vhgrasp.train_config, vhgrasp.feature_config, vhgrasp.quality, vhgrasp.selection or
 vhgrasp.objects fails here. (The wall time is benchmarks/bench_startup.py's.)
 """

@@ -14,7 +14,6 @@ import torch
 import trimesh
 
 from vhgrasp.evaluate import (
-    RESULT_COLUMNS,
     EvaluationConfig,
     EvaluationError,
     TrialResult,
@@ -23,9 +22,8 @@ from vhgrasp.evaluate import (
     parse_scorers,
     parse_touches,
     run_evaluate,
-    summarise,
-    write_report,
 )
+from vhgrasp.evaluation_report import RESULT_COLUMNS, summarise, write_report
 from systems.station import StationConfig, station_kinematics
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
@@ -206,7 +204,7 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     base = ["--names", "sphere", "--out", str(tmp_path / "r"), "--no-progress"]
     with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
         evaluate_options(base + ["--checkpoint", str(tmp_path / "none.pt")])
-    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.scorer import DnnScorer
 
     other = tiny_checkpoint(tmp_path / "other.pt")
     with pytest.raises(FeatureConfigMismatchError, match="grid_size"):
@@ -239,7 +237,7 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
 
 
 def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
-    from vhgrasp import evaluate, filtering
+    from vhgrasp import evaluation_cache, filtering
 
     plans = []
     original_plan = filtering.plan_and_filter
@@ -250,7 +248,7 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
     assert len(CALLS) == 1 and len(plans) == 1
     # Other planning settings (a hand, planner or label change): the cached simulation is
     # reused and the hypotheses are planned again, once.
-    monkeypatch.setattr(evaluate, "planning_key", lambda: "other hand")
+    monkeypatch.setattr(evaluation_cache, "planning_key", lambda: "other hand")
     for out in ("c", "d"):
         assert evaluate_cached_baseline(tmp_path, out) == 0
     assert len(CALLS) == 1 and len(plans) == 2
@@ -310,7 +308,8 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
 def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_path):
     """dnn+check selects max(network P_G x P_G on the estimate) among the network's best
     --check-top, recomputed here from the cached observation; its selected_score is the network's."""
-    from vhgrasp.evaluate import DnnScorer, parse_pose_text
+    from vhgrasp.evaluate import parse_pose_text
+    from vhgrasp.scorer import DnnScorer
     from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
@@ -353,7 +352,8 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
     observation with a grasp); the worker writes the cache file."""
     import dataclasses
 
-    from vhgrasp.evaluate import DnnScorer, evaluate_objects
+    from vhgrasp.evaluate import evaluate_objects
+    from vhgrasp.scorer import DnnScorer
 
     dnn = DnnScorer(tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
     # One observation with a grasp (a small marching-cubes grid, few perturbations), two without.
@@ -415,13 +415,14 @@ def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfe
     import dataclasses
 
     from systems.station import StationConfig
-    from vhgrasp.evaluate import EvaluationConfig, _cache_path
+    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.evaluation_cache import cache_path
 
     plain = StationConfig()
     noisy = dataclasses.replace(plain, camera=dataclasses.replace(
         plain.camera, depth_noise=dataclasses.replace(plain.camera.depth_noise, enabled=True)))
     config = EvaluationConfig()
-    paths = {_cache_path(tmp_path, "cylinder", 3, 1, None, config, station) for station in (plain, noisy, plain)}
+    paths = {cache_path(tmp_path, "cylinder", 3, 1, None, config, station) for station in (plain, noisy, plain)}
     assert len(paths) == 2
 
 
@@ -429,7 +430,7 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     import functools
 
     from systems import lift_evaluation
-    from vhgrasp import evaluate
+    from vhgrasp import evaluate, evaluation_report
     from vhgrasp.cli import main
 
     noisy = tmp_path / "noisy.yaml"
@@ -451,8 +452,8 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     # The closed loop runs the same station: the scenario's pipeline, with the file's camera.
     monkeypatch.setattr(lift_evaluation, "evaluate_lift", lambda objects, config, pipeline, **kwargs:
                         seen.update(lift=pipeline) or SimpleNamespace(trials=[], rows=[]))
-    monkeypatch.setattr(evaluate, "write_report", lambda result, config, out: {})
-    monkeypatch.setattr(evaluate, "markdown_report", lambda result, config: "")
+    monkeypatch.setattr(evaluation_report, "write_report", lambda result, config, out: {})
+    monkeypatch.setattr(evaluation_report, "markdown_report", lambda result, config: "")
     assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--names", "cylinder", "--scorer", "baseline",
                  "--out", str(tmp_path / "r3")]) == 0
     assert seen["lift"].station.camera.depth_noise.enabled

@@ -130,7 +130,8 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     import numpy as np
 
     from systems.lift_evaluation import evaluate_lift
-    from vhgrasp.evaluate import EvaluationConfig, write_report
+    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.evaluation_report import write_report
 
     config = EvaluationConfig(touches=(0,), trials=2, scorers=("baseline",), mode="lift")
     seen = []

@@ -66,7 +66,7 @@ def test_dnn_scoring_system_selects_the_highest_p_g(tmp_path):
     assert len(set(np.round(values, 6))) > 1  # distinct poses, distinct P_G
     assert selected is scored[int(np.argmax(values))]
     # The values are the network's, computed independently here.
-    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.scorer import DnnScorer
 
     direct = DnnScorer(path, device="cpu").score_hypotheses(gpis, hypotheses)
     np.testing.assert_allclose(values, direct, atol=1e-6)
@@ -100,7 +100,7 @@ def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_pat
     """ "dnn+check": metadata p_g stays the network's; the selection value of the best
     `top_k` is p_g x estimate_p_g (closed on the estimate mesh), the others rank behind them;
     without the estimate_mesh input it says what to connect."""
-    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.scorer import DnnScorer
     from vhgrasp.selection import EstimateCheck
 
     path = tiny_checkpoint(tmp_path / "tiny.pt")
@@ -187,6 +187,6 @@ def test_s7_takes_the_best_grasp_the_arm_can_execute_among_the_best_examined():
 
 
 def dnn_scorer(path):
-    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.scorer import DnnScorer
 
     return DnnScorer(path, device="cpu")

@@ -11,7 +11,7 @@ def test_the_shipped_network_ranks_good_grasps_above_bad_ones():
     and their best is a good grasp. Untrained weights rank at chance (AUC about 0.5)."""
     from systems.scenes import DEFAULT_SETTINGS, generate_scene
     from vhgrasp.dataset import plan_scenes
-    from vhgrasp.evaluate import DnnScorer
+    from vhgrasp.scorer import DnnScorer
     from vhgrasp.gpis import Gpis, GpisDataWarning
 
     spec = plan_scenes(["cylinder"], 1, seed=8, scenes_per_variant=1)[0]

@@ -178,8 +178,8 @@ def _cmd_run(args) -> int:
     config = pipeline_config_from_arguments(args)
     _check_object(config.station)
     if config.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
-        from vhgrasp.evaluate import DEFAULT_CHECKPOINT
         from vhgrasp.scorer import load_checkpoint
+        from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
 
         load_checkpoint(config.checkpoint or DEFAULT_CHECKPOINT)
     from systems.pipeline import run_pipeline
@@ -256,7 +256,7 @@ def evaluation_scenario_from_arguments(args):
 
 
 def _cmd_evaluate(args) -> int:
-    from vhgrasp import evaluate
+    from vhgrasp import evaluate, evaluation_report
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
     out = args.out or Path("out") / ("-".join(path.stem for path in args.scenario) or "evaluate")
@@ -281,10 +281,8 @@ def _cmd_evaluate(args) -> int:
     objects = evaluate.resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, scenario.pipeline, progress=not args.no_progress, workers=workers,
-                           on_trial=lambda trials: evaluate.write_partial_trials(trials, out))
-    files = evaluate.write_report(result, config, out)
-    print(evaluate.markdown_report(result, config))
-    print("wrote " + ", ".join(str(p) for p in files.values()))
+                           on_trial=lambda trials: evaluation_report.write_partial_trials(trials, out))
+    evaluation_report.write_and_print_report(result, config, out)
     return 0
 
 
@@ -314,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
-    from vhgrasp.evaluate import NETWORK_SCORERS
+    from vhgrasp.scorer_names import PIPELINE_SCORERS
 
     for name, help_text in (("run", "the whole pipeline S1..S8 in one Drake simulation"),
                             ("demo", "`run` on configs/demo.yaml (the procedural can, one touch) with a replay and a figure")):
@@ -322,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_object_arguments(run)
         run.add_argument("--touches", type=int, choices=range(6), metavar="0..5",
                          help="exploration touches (0..5; default: the scenario's, 1)")
-        run.add_argument("--scorer", choices=(*NETWORK_SCORERS, "baseline"),
+        run.add_argument("--scorer", choices=PIPELINE_SCORERS,
                          help="S6/S7: the network (paper), the network with its best few checked on the "
                               "estimate (vhgrasp.selection), or the baseline wrench-space score (default: "
                               "the scenario's, dnn)")

@@ -53,7 +53,9 @@ columns ``mode,object,scorer,touches,trials,successes,success_rate``, mode
 ``fc``: force-closure ground truth), ``trials.csv`` (one row per trial, touch
 count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
 (per object, DNN against baseline, like Fig. 5) and ``table1_success_by_touches.png``
-(success against touches per object and scorer, like Table I).
+(success against touches per object and scorer, like Table I), written by
+`vhgrasp.evaluation_report`; the cache is `vhgrasp.evaluation_cache`, the scorers' names
+`vhgrasp.scorer_names` and the network as a scorer `vhgrasp.scorer.DnnScorer`.
 """
 
 from __future__ import annotations
@@ -67,28 +69,23 @@ import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
-from vhgrasp.feature_config import FeatureConfig
+from vhgrasp import evaluation_cache
+from vhgrasp.evaluation_report import summarise, write_and_print_report, write_partial_trials
 from vhgrasp.paths import MODELS_DIR
 from vhgrasp.quality import SUCCESS_THRESHOLD
+from vhgrasp.scorer_names import (
+    DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, NETWORK_SCORERS, ORACLE, SCORERS, uses_network,
+)
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
 
-DEFAULT_CHECKPOINT = MODELS_DIR / "scorer" / "scorer.pt"
-SCORERS = ("dnn", "baseline")  # the paired comparison of the paper
-# The network's best few checked on the estimate before S7 (`vhgrasp.selection.EstimateCheck`).
-DNN_CHECKED = "dnn+check"
-NETWORK_SCORERS = ("dnn", DNN_CHECKED)
-ORACLE = "oracle"  # selects by the ground truth: the ceiling of the hypotheses (fc mode only)
-KNOWN_SCORERS = SCORERS + (DNN_CHECKED, ORACLE)
-RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
-TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
-                 "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
-                 "free_share", "success", "reason", "seconds", "selected_pose")
+if TYPE_CHECKING:
+    from vhgrasp.scorer import DnnScorer
+
 MAX_TOUCHES = 20
-PARTIAL_TRIALS = "trials.partial.csv"
 
 
 class EvaluationError(ValueError):
@@ -127,11 +124,6 @@ def parse_touches(text: str) -> list[int]:
     return counts
 
 
-def uses_network(scorers: Sequence[str]) -> bool:
-    """Whether any of `scorers` needs the network (a checkpoint)."""
-    return any(s in NETWORK_SCORERS for s in scorers)
-
-
 def parse_scorers(text: str) -> list[str]:
     names = [part.strip() for part in str(text).split(",") if part.strip()]
     unknown = [n for n in names if n not in KNOWN_SCORERS]
@@ -139,57 +131,6 @@ def parse_scorers(text: str) -> list[str]:
         raise EvaluationError(f"--scorer {text!r}: give distinct names from {', '.join(KNOWN_SCORERS)}, "
                               "e.g. dnn,baseline")
     return names
-
-
-# ---------------------------------------------------------------------------
-# Scoring (S6) and selection (S7)
-# ---------------------------------------------------------------------------
-
-
-class DnnScorer:
-    """The shipped (or a given) network as a scorer of grasp poses on one GPIS.
-
-    Args:
-        checkpoint: a checkpoint of `vhgrasp.scorer.save_checkpoint` (default the shipped
-            models/scorer/scorer.pt). A missing or mismatched file raises the scorer
-            module's CheckpointNotFoundError / FeatureConfigMismatchError, which say what to do.
-        expected_feature_config: refuse a checkpoint trained with other feature settings.
-        device: where the network runs (default CUDA when present, else CPU).
-    """
-
-    def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT,
-                 expected_feature_config: FeatureConfig | None = None, device: str | None = None):
-        from vhgrasp.scorer import default_device, load_checkpoint
-
-        self.device = device or str(default_device())
-        self.checkpoint = Path(checkpoint)
-        self.model, self.feature_config, self.meta = load_checkpoint(
-            self.checkpoint, map_location=self.device, expected_feature_config=expected_feature_config)
-
-    @property
-    def gpis_config(self) -> dict | None:
-        """The GpisConfig (as a dict) of the training data, if the checkpoint records it."""
-        return self.meta.get("extra", {}).get("gpis_config")
-
-    def score_poses(self, gpis, X_WG: np.ndarray) -> np.ndarray:
-        """P_G of (N, 4, 4) grasp poses on `gpis` (features as in training), (N,)."""
-        from vhgrasp.scorer import score
-        from vhgrasp.train import scene_extractor
-
-        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
-        if len(X_WG) == 0:
-            return np.zeros(0)
-        extractor = scene_extractor(gpis, gpis.observed_points, self.feature_config)
-        out = np.empty(len(X_WG))
-        for start in range(0, len(X_WG), 256):  # 256 grids are ~64 MB
-            grids, codes = extractor.extract(X_WG[start:start + 256])
-            out[start:start + len(grids)] = score(self.model, grids, codes, device=self.device)
-        return out
-
-    def score_hypotheses(self, gpis, hypotheses: Sequence) -> np.ndarray:
-        from vhgrasp.planners import stack_poses
-
-        return self.score_poses(gpis, stack_poses(list(hypotheses)))
 
 
 # ---------------------------------------------------------------------------
@@ -455,6 +396,8 @@ def _worker_observation(job: _Observation) -> tuple[int, list[TrialResult]]:
     worker's first observation, its kinematics at its first IK question."""
     settings = _WORKER["settings"]
     if settings.checkpoint is not None and _WORKER["dnn"] is None:
+        from vhgrasp.scorer import DnnScorer
+
         _WORKER["dnn"] = DnnScorer(settings.checkpoint, device=settings.device)
     return job.index, _observation_rows(settings, job, _WORKER["dnn"], _WORKER["kinematics"])
 
@@ -540,7 +483,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             settings, mesh resolution
             and run seed) and reuse it: a run with only the baseline can prepare the
             observations while the network trains, and the DNN run then only scores.
-            The hypotheses and baseline scores are redone when `planning_key()` differs
+            The hypotheses and baseline scores are redone when `evaluation_cache.planning_key()` differs
             from the cached one; delete the cache when the code of S1..S3 changes. Each
             observation writes its own file, atomically (workers share the folder).
         on_observation: called with the trial rows so far after every observation
@@ -607,72 +550,27 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     return EvaluationResult(trials=trials, rows=summarise(trials, config))
 
 
-def _cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config: dict | None,
-                config: EvaluationConfig, station_config) -> Path:
-    from vhgrasp.exploration import ExplorationConfig
-    from vhgrasp.gpis import GpisConfig
-
-    # No recorded settings means observe's default GpisConfig(): the same key. Where the touches
-    # go (S2's defaults) is part of an observation with touches.
-    settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
-    exploration = repr(ExplorationConfig()) if touches else ""
-    # The station (its camera and depth noise, table, robot) makes the observation too.
-    key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
-                exploration, repr(station_config)))
-    digest = f"{zlib.crc32(key.encode()):08x}"
-    return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
-
-
-def planning_key() -> str:
-    """What the cached hypotheses and baseline scores depend on besides the observation: the
-    hand's grasp frame and open geometry, the planner, S5 and baseline settings. (Not the
-    ground truth: it is computed afresh for every selection; the oracle's cached labels carry
-    their own key, `_oracle_key`.)"""
-    from vhgrasp import armar6
-    from vhgrasp.baseline import BaselineConfig
-    from vhgrasp.filtering import FilterConfig
-    from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig
-
-    return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
-                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig()))
-
-
-def _oracle_key(config: EvaluationConfig) -> str:
-    """What the oracle's cached labels depend on besides the hypotheses: the ground truth."""
-    return repr(config.ground_truth)
-
-
 def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
              cache_dir: Path | None, name: str) -> dict:
     """The scorer-independent part of one observation: S1..S5 (without IK), the baseline scores
-    and the true object's distance grid; read from / written to `cache_dir` when given, as
-    pickles signed with this user's key (`vhgrasp.signed_files`: a file someone else put
+    and the true object's distance grid; read from / written to `cache_dir` when given
+    (`vhgrasp.evaluation_cache`: pickles signed with this user's key, a file someone else put
     there is not loaded but recomputed)."""
-    from vhgrasp.signed_files import read_signed, write_signed
     from vhgrasp.filtering import FilterConfig, plan_and_filter
     from vhgrasp.sdf import ObjectSdf
     from vhgrasp.planners import stack_poses
 
-    path = _cache_path(cache_dir, name, seed, touches, gpis_config, config, station_config) \
+    path = evaluation_cache.cache_path(cache_dir, name, seed, touches, gpis_config, config, station_config) \
         if cache_dir is not None else None
-    prepared, dirty = None, True
-    if path is not None and path.is_file():
-        prepared = read_signed(path)
-    if prepared is not None:
-        dirty = False
-        # A trimesh's cached r-tree does not survive pickling (rays and closest points on the
-        # unpickled mesh find nothing): rebuild the mesh from its arrays.
-        import trimesh
-
-        truth = prepared["truth"]
-        prepared["truth"] = trimesh.Trimesh(np.asarray(truth.vertices), np.asarray(truth.faces), process=False)
+    prepared = evaluation_cache.read_prepared(path) if path is not None else None
+    dirty = prepared is None
     if prepared is None:
         observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
         prepared = {"gpis": observation.gpis, "truth": observation.truth,
                     "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
     # The observation (the simulation) is reused across hand and planner changes; what was
     # planned on it is redone when the planning settings differ from the cached ones.
-    key = planning_key()
+    key = evaluation_cache.planning_key()
     if prepared.get("planning_key") != key:
         dirty = True
         mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
@@ -692,7 +590,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         dirty = True
     prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
     if ORACLE in config.scorers and prepared["kept"] and (
-            prepared.get("oracle_scores") is None or prepared.get("oracle_key") != _oracle_key(config)):
+            prepared.get("oracle_scores") is None or prepared.get("oracle_key") != evaluation_cache.oracle_key(config)):
         from vhgrasp.hand import grasp_quality_labels
 
         dirty = True
@@ -701,9 +599,9 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
         prepared["oracle_scores"] = grasp_quality_labels(
             prepared["poses"], prepared["truth_sdf"], np.random.default_rng([int(seed), int(touches), 98]),
             uncertainty=config.ground_truth)
-        prepared["oracle_key"] = _oracle_key(config)
+        prepared["oracle_key"] = evaluation_cache.oracle_key(config)
     if path is not None and dirty:
-        write_signed(path, prepared)
+        evaluation_cache.write_prepared(path, prepared)
     return prepared
 
 
@@ -782,148 +680,6 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
                        selected_pose=pose_text(poses[index]))
         result["per_scorer"][scorer] = row
     return result
-
-
-def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
-    """results.csv rows: one per object, scorer and touch count (input order of objects)."""
-    rows = []
-    objects = list(dict.fromkeys(t.object for t in trials))
-    for name in objects:
-        for scorer in config.scorers:
-            for touches in config.touches:
-                chosen = [t for t in trials if t.object == name and t.scorer == scorer and t.touches == touches]
-                if not chosen:
-                    continue
-                successes = sum(t.success for t in chosen)
-                rows.append({"mode": config.mode, "object": name, "scorer": scorer, "touches": touches,
-                             "trials": len(chosen), "successes": successes,
-                             "success_rate": round(successes / len(chosen), 4)})
-    return rows
-
-
-# ---------------------------------------------------------------------------
-# Report
-# ---------------------------------------------------------------------------
-
-
-def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
-    rates = [r["success_rate"] for r in rows if r["scorer"] == scorer and r["touches"] == touches]
-    return float(np.mean(rates)) if rates else float("nan")
-
-
-def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
-    rows = result.rows
-    objects = list(dict.fromkeys(r["object"] for r in rows))
-    criterion = ("the object is >= 10 cm above the table and held after the 2 s hold" if config.mode == "lift"
-                 else f"ground-truth P_G >= {config.success_threshold}")
-    lines = [f"# Evaluation ({config.mode}: success when {criterion})", "",
-             f"{len(objects)} objects x {config.trials} trials; touches {list(config.touches)}; seed {config.seed}; "
-             f"scorers {list(config.scorers)}; reachability {config.reachability} "
-             f"(top {config.top_k_reachability}).", ""]
-    for touches in config.touches:
-        lines += [f"## {touches} touch{'es' if touches != 1 else ''}", "",
-                  "| object | " + " | ".join(config.scorers) + " |",
-                  "|---|" + "---|" * len(config.scorers)]
-        for name in objects:
-            cells = []
-            for scorer in config.scorers:
-                row = next((r for r in rows if r["object"] == name and r["scorer"] == scorer
-                            and r["touches"] == touches), None)
-                cells.append("-" if row is None else f"{row['successes']}/{row['trials']} ({row['success_rate']:.0%})")
-            lines.append(f"| {name} | " + " | ".join(cells) + " |")
-        lines.append("| **mean over objects** | " + " | ".join(
-            f"**{_mean_rate(rows, s, touches):.0%}**" for s in config.scorers) + " |")
-        failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
-                           and r["touches"] == touches) for s in config.scorers}
-        lines += ["", "Failures: " + ", ".join(f"{s} {n}" for s, n in failures.items()) + "."]
-        if ORACLE in config.scorers:
-            lines += ["", f"{ORACLE}: the survivor with the highest ground-truth P_G that the arm reaches; its rate "
-                      "is the ceiling of these hypotheses for any scorer."]
-        lines.append("")
-    lines += ["## Success against touches (mean over objects)", "",
-              "| scorer | " + " | ".join(str(t) for t in config.touches) + " |",
-              "|---|" + "---|" * len(config.touches)]
-    for scorer in config.scorers:
-        lines.append(f"| {scorer} | " + " | ".join(f"{_mean_rate(rows, scorer, t):.0%}" for t in config.touches) + " |")
-    reasons = {}
-    for trial in result.trials:
-        if trial.reason and not trial.success:
-            # fc: "why no grasp was selected"; lift: the outcome ("not lifted: object slipped")
-            key = trial.reason.removeprefix("not lifted: ").split(":")[0]
-            reasons[key] = reasons.get(key, 0) + 1
-    if reasons:
-        what = "Failed runs by outcome" if config.mode == "lift" else \
-            "Trials without a successful selection for a pipeline reason"
-        lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
-    return "\n".join(lines) + "\n"
-
-
-def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: str | Path) -> dict[str, Path]:
-    """results.csv, trials.csv, results.md and the two PNGs in `out_dir`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / PARTIAL_TRIALS).unlink(missing_ok=True)  # the whole report replaces the partial one
-    files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
-             "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
-    with open(files["results"], "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=RESULT_COLUMNS)
-        writer.writeheader()
-        writer.writerows(result.rows)
-    with open(files["trials"], "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-        writer.writeheader()
-        writer.writerows(dataclasses.asdict(t) for t in result.trials)
-    files["markdown"].write_text(markdown_report(result, config))
-
-    rows = result.rows
-    objects = list(dict.fromkeys(r["object"] for r in rows))
-    touches_for_bars = 1 if 1 in config.touches else config.touches[0]
-    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(objects) + 2), 4))
-    width = 0.8 / len(config.scorers)
-    colours = {"dnn": "tab:blue", DNN_CHECKED: "tab:cyan", "baseline": "tab:orange", ORACLE: "tab:gray"}
-    for k, scorer in enumerate(config.scorers):
-        rates = [next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
-                       and r["touches"] == touches_for_bars), np.nan) for n in objects]
-        ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, np.array(rates) * 100, width,
-               label=scorer.replace("dnn", "DNN"), color=colours.get(scorer))
-    ax.set_xticks(np.arange(len(objects)))
-    ax.set_xticklabels(objects, rotation=60, ha="right", fontsize=7)
-    ax.set_ylabel("success rate [%]")
-    ax.set_ylim(0, 105)
-    ax.set_title(f"success per object ({touches_for_bars} touch{'es' if touches_for_bars != 1 else ''}, "
-                 f"{config.trials} trials)")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # beside the bars, not over them
-    fig.tight_layout()
-    fig.savefig(files["fig5"], dpi=110)
-    plt.close(fig)
-
-    # One grid per scorer side by side; the object names label the first only.
-    fig, axes = plt.subplots(1, len(config.scorers), figsize=(3.5 + (0.9 + 0.6 * len(config.touches)) *
-                                                              len(config.scorers), 1.5 + 0.3 * len(objects)),
-                             squeeze=False)
-    for column, (ax, scorer) in enumerate(zip(axes[0], config.scorers)):
-        grid = np.array([[next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
-                                and r["touches"] == t), np.nan) for t in config.touches] for n in objects] +
-                        [[_mean_rate(rows, scorer, t) for t in config.touches]])
-        ax.imshow(grid * 100, vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
-        for (i, j), value in np.ndenumerate(grid):
-            ax.text(j, i, "-" if np.isnan(value) else f"{value:.0%}", ha="center", va="center", fontsize=7)
-        ax.set_xticks(range(len(config.touches)))
-        ax.set_xticklabels(config.touches)
-        ax.set_xlabel("touches")
-        ax.set_yticks(range(len(objects) + 1))
-        ax.set_yticklabels(objects + ["mean"] if column == 0 else [], fontsize=7)
-        ax.set_title(scorer)
-    fig.tight_layout()
-    fig.savefig(files["table1"], dpi=110)
-    plt.close(fig)
-    result.out_dir, result.files = out, files
-    return files
 
 
 # ---------------------------------------------------------------------------
@@ -1035,17 +791,6 @@ def resolve_objects(objects_dir: Path | None, names: str | Sequence[str] | None)
     return usable
 
 
-def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
-    """``trials.partial.csv`` with the trials so far: a long run can be read early (`write_report`
-    removes it)."""
-    from vhgrasp.atomic import atomic_open
-
-    with atomic_open(Path(out_dir) / PARTIAL_TRIALS, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-        writer.writeheader()
-        writer.writerows(dataclasses.asdict(t) for t in trials)
-
-
 def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,
                  objects_dir: str | Path | None, out: str | Path, kinematics_fn: Callable,
                  station_config_fn: Callable | None = None, checkpoint: str | Path | None = None,
@@ -1056,6 +801,8 @@ def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str
     `station_config_fn` the scenario's station with each object put in (wired by the CLI;
     see `evaluate_objects`); `checkpoint`: the network (None: the shipped one)."""
     objects = resolve_objects(Path(objects_dir) if objects_dir is not None else None, objects)
+    if uses_network(config.scorers):
+        from vhgrasp.scorer import DnnScorer
     dnn = DnnScorer(checkpoint or DEFAULT_CHECKPOINT) if uses_network(config.scorers) else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -1064,7 +811,5 @@ def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str
                               station_config_fn=station_config_fn, progress=progress, cache_dir=cache_dir,
                               on_observation=lambda trials: write_partial_trials(trials, out),
                               kinematics_fn=kinematics_fn, workers=workers)
-    files = write_report(result, config, out)
-    print(markdown_report(result, config))
-    print("wrote " + ", ".join(str(p) for p in files.values()))
+    write_and_print_report(result, config, out)
     return 0

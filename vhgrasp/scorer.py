@@ -30,6 +30,7 @@ import datetime
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -38,6 +39,7 @@ from torch import nn
 from vhgrasp import armar6
 from vhgrasp.atomic import atomic_open
 from vhgrasp.features import POSE_CODE_SIZE, FeatureConfig, FeatureError
+from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
 
 CHECKPOINT_FORMAT = "vhgrasp-grasp-scorer"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -468,3 +470,46 @@ def average_checkpoints(paths: list[str | os.PathLike], out: str | os.PathLike) 
     if gpis_configs:
         extra["gpis_config"] = next(iter(gpis_configs.values()))
     return save_checkpoint(out, averaged, first_features, extra=extra)
+
+
+class DnnScorer:
+    """The shipped (or a given) network as a scorer of grasp poses on one GPIS.
+
+    Args:
+        checkpoint: a checkpoint of `vhgrasp.scorer.save_checkpoint` (default the shipped
+            models/scorer/scorer.pt). A missing or mismatched file raises
+            CheckpointNotFoundError / FeatureConfigMismatchError, which say what to do.
+        expected_feature_config: refuse a checkpoint trained with other feature settings.
+        device: where the network runs (default CUDA when present, else CPU).
+    """
+
+    def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT,
+                 expected_feature_config: FeatureConfig | None = None, device: str | None = None):
+        self.device = device or str(default_device())
+        self.checkpoint = Path(checkpoint)
+        self.model, self.feature_config, self.meta = load_checkpoint(
+            self.checkpoint, map_location=self.device, expected_feature_config=expected_feature_config)
+
+    @property
+    def gpis_config(self) -> dict | None:
+        """The GpisConfig (as a dict) of the training data, if the checkpoint records it."""
+        return self.meta.get("extra", {}).get("gpis_config")
+
+    def score_poses(self, gpis, X_WG: np.ndarray) -> np.ndarray:
+        """P_G of (N, 4, 4) grasp poses on `gpis` (features as in training), (N,)."""
+        from vhgrasp.train import scene_extractor
+
+        X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+        if len(X_WG) == 0:
+            return np.zeros(0)
+        extractor = scene_extractor(gpis, gpis.observed_points, self.feature_config)
+        out = np.empty(len(X_WG))
+        for start in range(0, len(X_WG), 256):  # 256 grids are ~64 MB
+            grids, codes = extractor.extract(X_WG[start:start + 256])
+            out[start:start + len(grids)] = score(self.model, grids, codes, device=self.device)
+        return out
+
+    def score_hypotheses(self, gpis, hypotheses: Sequence) -> np.ndarray:
+        from vhgrasp.planners import stack_poses
+
+        return self.score_poses(gpis, stack_poses(list(hypotheses)))
