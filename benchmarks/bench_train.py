@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_train.py [--scenes 40] [--samples 1024] [--epochs 3] [--threads 2]
 
-A training step is the feature grids of a batch (`train.SceneFeatures`: one
+A training step is the feature grids of a batch (`train_data.SceneFeatures`: one
 FeatureExtractor per scene, its GPIS fitted and cached when the scene first comes up)
 plus the network's forward and backward pass and the Adam step. The scenes are
 `dataset.synthetic_scene` records (a ball's camera points, contacts and grasp poses, in
@@ -23,7 +23,8 @@ import tempfile
 from pathlib import Path
 
 from vhgrasp.dataset import generate_dataset, plan_scenes, read_dataset, synthetic_scene
-from vhgrasp.train import TrainConfig, train
+from vhgrasp.train import train
+from vhgrasp.train_config import TrainConfig
 
 
 def main() -> None:

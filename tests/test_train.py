@@ -11,18 +11,10 @@ import torch
 
 from vhgrasp.features import FeatureConfig
 from vhgrasp.scorer import load_checkpoint
-from vhgrasp.train import (
-    TrainConfig,
-    TrainingDataError,
-    bce_with_soft_targets,
-    calibration,
-    check_object_disjoint,
-    positive_weight,
-    read_scenes,
-    roc_auc,
-    split_by_object,
-    train,
-)
+from vhgrasp.train import positive_weight, train
+from vhgrasp.train_config import TrainConfig
+from vhgrasp.train_data import TrainingDataError, check_object_disjoint, read_scenes, split_by_object
+from vhgrasp.train_metrics import bce_with_soft_targets, calibration, roc_auc
 
 # Small grids keep the tests fast; the network adapts to the feature config.
 TINY_FEATURES = FeatureConfig(grid_size=16, side=0.30, cache_spacing=0.02, cache_margin=0.12,
@@ -300,7 +292,7 @@ def test_the_ranking_loss_orders_pairs_within_a_scene_only():
 
 
 def test_within_scene_auc_ignores_the_order_across_scenes():
-    from vhgrasp.train import roc_auc, within_scene_auc
+    from vhgrasp.train_metrics import roc_auc, within_scene_auc
 
     positive = np.array([1, 0, 1, 0, 1, 1], bool)
     scenes = np.array([0, 0, 1, 1, 2, 2])  # scene 2 has one class only: left out

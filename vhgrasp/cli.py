@@ -373,7 +373,7 @@ USER_ERRORS = (
     ("vhgrasp.dataset", "DatasetError"),
     ("vhgrasp.evaluate", "EvaluationError"),
     ("vhgrasp.scorer", "CheckpointError"),
-    ("vhgrasp.train", "TrainingDataError"),
+    ("vhgrasp.train_data", "TrainingDataError"),
 )
 
 

@@ -497,7 +497,7 @@ class DnnScorer:
 
     def score_poses(self, gpis, X_WG: np.ndarray) -> np.ndarray:
         """P_G of (N, 4, 4) grasp poses on `gpis` (features as in training), (N,)."""
-        from vhgrasp.train import scene_extractor
+        from vhgrasp.train_data import scene_extractor
 
         X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
         if len(X_WG) == 0:

@@ -1,0 +1,319 @@
+"""The scorer's training data: dataset folders read as scene tables, object-disjoint splits, features.
+
+Data: dataset folders in the format of ``vhgrasp.dataset`` (``manifest.json`` and
+``shard_*.npz``; each shard holds whole scenes: the observed surface points and
+normals, the touch contacts, the object centre, and per sample a grasp pose
+X_WG with its ground-truth P_G). The shards are read directly (`read_scenes`), one by
+one, so a dataset that is still being generated can be trained on (`vhgrasp.train`
+scans the folders again at the start of every epoch).
+
+Features are built on the fly (`SceneFeatures`): the GPIS of a scene is refitted exactly
+as the contract says (``Gpis.fit`` with the manifest's ``gpis_config``), and one
+:class:`~vhgrasp.features.FeatureExtractor` per scene (`scene_extractor`, the same way
+in training and evaluation) is kept in a small LRU cache.
+
+Split: object-disjoint. Either two folders (training and validation; an object present
+in both is refused, `check_object_disjoint`) or one folder split by ``scene_object``
+with ``ObjectLibrary.split`` semantics (`split_by_object`: the "same physical object"
+pairs stay together).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import zipfile
+import zlib
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vhgrasp.dataset import read_manifest
+from vhgrasp.features import FeatureConfig, FeatureExtractor
+from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.quality import SUCCESS_THRESHOLD
+from vhgrasp.train_config import TrainConfig
+
+SHARD_PATTERN = "shard_*.npz"
+
+SCENE_KEYS = ("scene_object", "scene_seed", "scene_touches", "surface_points", "surface_normals",
+              "surface_count", "contact_points", "contact_count", "camera_position", "object_centre")
+SAMPLE_KEYS = ("sample_scene", "sample_pose", "sample_label", "sample_planner")
+
+
+class TrainingDataError(ValueError):
+    """A dataset folder that cannot be trained on; the message says what is wrong."""
+
+
+@dataclass
+class SceneTable:
+    """The scenes and samples of one dataset folder (all complete shards, scenes numbered globally).
+
+    Attributes:
+        root: the folder.
+        manifest: its manifest.json.
+        shards: the shard file names read, in order.
+        scene_object, scene_seed, scene_touches: (S,) per scene.
+        surface_points, surface_normals: per scene (P_s, 3) arrays (padding removed).
+        contact_points: per scene (K_s, 3).
+        object_centre: (S, 3).
+        sample_scene: (N,) scene index of each sample.
+        sample_pose: (N, 4, 4) X_WG.
+        sample_label: (N,) ground-truth P_G.
+        sample_planner: (N,) 0 surface, 1 skeleton.
+    """
+
+    root: Path
+    manifest: dict
+    shards: list[str]
+    scene_object: np.ndarray
+    scene_seed: np.ndarray
+    scene_touches: np.ndarray
+    surface_points: list[np.ndarray]
+    surface_normals: list[np.ndarray]
+    contact_points: list[np.ndarray]
+    object_centre: np.ndarray
+    sample_scene: np.ndarray
+    sample_pose: np.ndarray
+    sample_label: np.ndarray
+    sample_planner: np.ndarray
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.scene_object)
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.sample_label)
+
+    def objects(self) -> list[str]:
+        return sorted(set(self.scene_object.tolist()))
+
+    def gpis_config(self) -> GpisConfig:
+        return GpisConfig(**self.manifest.get("gpis_config", {}))
+
+    def subset(self, scene_mask: np.ndarray) -> "SceneTable":
+        """The scenes where `scene_mask` is True with their samples, renumbered."""
+        scene_mask = np.asarray(scene_mask, bool)
+        new_index = np.cumsum(scene_mask) - 1
+        keep = scene_mask[self.sample_scene]
+        pick = lambda items: [items[i] for i in np.flatnonzero(scene_mask)]  # noqa: E731
+        return dataclasses.replace(
+            self, scene_object=self.scene_object[scene_mask], scene_seed=self.scene_seed[scene_mask],
+            scene_touches=self.scene_touches[scene_mask], surface_points=pick(self.surface_points),
+            surface_normals=pick(self.surface_normals), contact_points=pick(self.contact_points),
+            object_centre=self.object_centre[scene_mask], sample_scene=new_index[self.sample_scene[keep]],
+            sample_pose=self.sample_pose[keep], sample_label=self.sample_label[keep],
+            sample_planner=self.sample_planner[keep])
+
+    def scene_gpis(self, scene: int) -> Gpis:
+        """The scene's GPIS, refitted as the dataset contract prescribes."""
+        return Gpis.fit(self.surface_points[scene], self.surface_normals[scene],
+                        contacts=self.contact_points[scene], config=self.gpis_config())
+
+    def observed_points(self, scene: int) -> np.ndarray:
+        return np.vstack([self.surface_points[scene], self.contact_points[scene]])
+
+    def describe(self) -> dict:
+        labels = self.sample_label
+        return {"folder": str(self.root), "shards": len(self.shards), "scenes": self.num_scenes,
+                "samples": self.num_samples, "objects": self.objects(),
+                "touches": sorted(set(int(t) for t in self.scene_touches)),
+                "mean_label": float(labels.mean()) if labels.size else None,
+                "success_share": float((labels >= SUCCESS_THRESHOLD).mean()) if labels.size else None}
+
+
+def shard_paths(root: Path) -> list[Path]:
+    return sorted(p for p in root.glob(SHARD_PATTERN) if p.is_file())
+
+
+def read_scenes(root: str | os.PathLike) -> SceneTable:
+    """All complete shards of a dataset folder as one :class:`SceneTable`.
+
+    Raises:
+        TrainingDataError: no folder, no manifest, no shards, or a shard without the contract's arrays.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise TrainingDataError(f"dataset folder {root} not found; generate one with `vhgrasp generate`")
+    if not (root / "manifest.json").is_file():
+        raise TrainingDataError(f"{root} has no manifest.json; is it a dataset made by `vhgrasp generate`?")
+    manifest = read_manifest(root)  # a broken one: DatasetError naming it
+    paths = shard_paths(root)
+    if not paths:
+        raise TrainingDataError(f"{root} has no {SHARD_PATTERN} shards yet; wait for the generator or "
+                                "check the folder")
+    parts: dict[str, list] = {k: [] for k in ("object", "seed", "touches", "centre", "scene", "pose", "label",
+                                              "planner")}
+    surface, normals, contacts = [], [], []
+    offset = 0
+    for path in paths:
+        try:
+            with np.load(path, allow_pickle=False) as shard:
+                missing = [k for k in SCENE_KEYS + SAMPLE_KEYS if k not in shard.files]
+                if missing:
+                    raise TrainingDataError(f"shard {path} lacks the arrays {missing} of the dataset format")
+                data = {k: shard[k] for k in SCENE_KEYS + SAMPLE_KEYS}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+            if isinstance(error, TrainingDataError):
+                raise
+            what = "empty (0 bytes)" if path.stat().st_size == 0 else f"unreadable ({type(error).__name__}: {error})"
+            raise TrainingDataError(f"shard {path} is {what}; resume its generation (`vhgrasp generate` with the "
+                                    "same --out and settings) to regenerate it from its seed") from None
+        S = len(data["scene_object"])
+        for s in range(S):
+            count, k = int(data["surface_count"][s]), int(data["contact_count"][s])
+            surface.append(np.asarray(data["surface_points"][s, :count], float))
+            normals.append(np.asarray(data["surface_normals"][s, :count], float))
+            contacts.append(np.asarray(data["contact_points"][s, :k], float).reshape(-1, 3))
+        scene = np.asarray(data["sample_scene"], np.int64)
+        if scene.size and (scene.min() < 0 or scene.max() >= S):
+            raise TrainingDataError(f"shard {path}: sample_scene indexes outside its {S} scenes")
+        parts["object"].append(np.asarray(data["scene_object"]).astype(str))
+        parts["seed"].append(np.asarray(data["scene_seed"], np.int64))
+        parts["touches"].append(np.asarray(data["scene_touches"], np.int64))
+        parts["centre"].append(np.asarray(data["object_centre"], float).reshape(S, 3))
+        parts["scene"].append(scene + offset)
+        parts["pose"].append(np.asarray(data["sample_pose"], np.float64).reshape(-1, 4, 4))
+        parts["label"].append(np.asarray(data["sample_label"], np.float64))
+        parts["planner"].append(np.asarray(data["sample_planner"], np.uint8))
+        offset += S
+    label = np.concatenate(parts["label"])
+    if label.size and (not np.all(np.isfinite(label)) or label.min() < 0 or label.max() > 1):
+        raise TrainingDataError(f"{root}: sample_label must be P_G values in [0, 1]")
+    return SceneTable(
+        root=root, manifest=manifest, shards=[p.name for p in paths],
+        scene_object=np.concatenate(parts["object"]), scene_seed=np.concatenate(parts["seed"]),
+        scene_touches=np.concatenate(parts["touches"]), surface_points=surface, surface_normals=normals,
+        contact_points=contacts, object_centre=np.concatenate(parts["centre"]),
+        sample_scene=np.concatenate(parts["scene"]), sample_pose=np.concatenate(parts["pose"]),
+        sample_label=label, sample_planner=np.concatenate(parts["planner"]))
+
+
+def object_groups(names: list[str]) -> dict[str, str]:
+    """Each object name's group: the "same physical object" pairs share one."""
+    from vhgrasp.objects import SAME_PHYSICAL_OBJECT
+
+    partner = {}
+    for a, b in SAME_PHYSICAL_OBJECT:
+        partner[a], partner[b] = a, a
+    return {name: partner.get(name, name) for name in names}
+
+
+def split_by_object(table: SceneTable, validation_fraction: float, seed: int) -> tuple[SceneTable, SceneTable]:
+    """An object-disjoint (train, validation) split of one folder's scenes.
+
+    Uses `ObjectLibrary.split` (per category, pairs of the same physical object kept
+    together) when the manifest's objects folder is readable; otherwise a seeded
+    split of the object groups.
+    """
+    names = table.objects()
+    if len(names) < 2:
+        raise TrainingDataError(f"{table.root} holds scenes of only {names}; an object-disjoint split needs "
+                                "two objects or more (or pass --val with another folder)")
+    validation: list[str] | None = None
+    try:
+        from vhgrasp.objects import ObjectLibrary
+
+        objects_dir = table.manifest.get("objects_dir")
+        library = ObjectLibrary(objects_dir if objects_dir and Path(objects_dir).is_dir() else None)
+        _, validation = library.split(validation_fraction, seed=seed, names=names)
+    except ValueError:  # objects unknown to the library here: split the groups ourselves
+        validation = None
+    if not validation:
+        groups = sorted(set(object_groups(names).values()))
+        rng = np.random.default_rng(seed)
+        count = min(max(1, int(round(validation_fraction * len(groups)))), len(groups) - 1)
+        chosen = {groups[i] for i in rng.permutation(len(groups))[:count]}
+        validation = [n for n, g in object_groups(names).items() if g in chosen]
+    is_val = np.isin(table.scene_object, validation)
+    if is_val.all() or not is_val.any():
+        raise TrainingDataError(f"the split of {names} left one side empty; pass --val with another folder")
+    return table.subset(~is_val), table.subset(is_val)
+
+
+def check_object_disjoint(train: SceneTable, validation: SceneTable) -> None:
+    """Refuse a validation set that shares objects (or same-physical-object partners) with training."""
+    groups = object_groups(train.objects() + validation.objects())
+    shared = sorted({groups[n] for n in train.objects()} & {groups[n] for n in validation.objects()})
+    if shared:
+        raise TrainingDataError(
+            f"training ({train.root}) and validation ({validation.root}) share the objects {shared}; "
+            "validation must use objects never trained on (generate it from the other side of "
+            "ObjectLibrary.split, or pass --allow-object-overlap to accept it knowingly)")
+
+
+def scene_extractor(gpis, observed_points: np.ndarray, feature_config: FeatureConfig,
+                    object_centre: np.ndarray | None = None) -> FeatureExtractor:
+    """The FeatureExtractor of one scene, the same way in training and evaluation.
+
+    A GPIS fitted on one side of an object can stay "inside" (f > 0) far beyond the
+    observations; the extractor then grows its cache, and in some scenes the grown cache
+    exceeds `max_cache_points` (FeatureError). Those scenes fall back to the cache around
+    the observed points and `cache_margin` only (no growth): beyond it the ISP takes its far
+    value, which only touches grid voxels more than `cache_margin` (20 cm) from every
+    observation, i.e. outside the hand's neighbourhood for grasps near the object.
+    """
+    from vhgrasp.features import FeatureError
+
+    try:
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre)
+    except FeatureError as error:
+        if "max_cache_points" not in str(error):
+            raise
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre,
+                                max_cache_growths=0)
+
+
+class SceneFeatures:
+    """Feature grids of a table's samples, one cached FeatureExtractor per scene (LRU)."""
+
+    def __init__(self, table: SceneTable, feature_config: FeatureConfig, cache_size: int = 8):
+        self.table = table
+        self.feature_config = feature_config
+        self.cache_size = max(1, int(cache_size))
+        self._extractors: OrderedDict[int, FeatureExtractor] = OrderedDict()
+
+    def extractor(self, scene: int) -> FeatureExtractor:
+        if scene in self._extractors:
+            self._extractors.move_to_end(scene)
+            return self._extractors[scene]
+        extractor = scene_extractor(self.table.scene_gpis(scene), self.table.observed_points(scene),
+                                    self.feature_config, object_centre=self.table.object_centre[scene])
+        self._extractors[scene] = extractor
+        while len(self._extractors) > self.cache_size:
+            self._extractors.popitem(last=False)
+        return extractor
+
+    def features(self, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(grids (M, C, n, n, n), pose codes (M, 12)) of the given sample indices, in their order."""
+        samples = np.asarray(samples, np.int64)
+        cfg = self.feature_config
+        n = cfg.grid_size
+        grids = np.empty((len(samples), cfg.num_channels, n, n, n), np.float32)
+        codes = np.empty((len(samples), 12), np.float32)
+        scenes = self.table.sample_scene[samples]
+        for scene in np.unique(scenes):
+            rows = np.flatnonzero(scenes == scene)
+            grids[rows], codes[rows] = self.extractor(int(scene)).extract(self.table.sample_pose[samples[rows]])
+        return grids, codes
+
+
+def load_tables(data: Path, val: Path | None, config: TrainConfig,
+                allow_overlap: bool) -> tuple[SceneTable, SceneTable]:
+    """The (training, validation) tables: `data` split by object (`config.validation_fraction`,
+    `config.seed`) when `val` is None, else `data` and `val`, refused when they share objects
+    unless `allow_overlap`."""
+    table = read_scenes(data)
+    if val is None:
+        train, validation = split_by_object(table, config.validation_fraction, config.seed)
+    else:
+        train, validation = table, read_scenes(val)
+        if not allow_overlap:
+            check_object_disjoint(train, validation)
+    if train.num_samples == 0 or validation.num_samples == 0:
+        raise TrainingDataError(f"no samples to train ({train.num_samples}) or validate "
+                                f"({validation.num_samples}) on")
+    return train, validation
