@@ -148,7 +148,7 @@ def train_config_from_arguments(args: argparse.Namespace) -> TrainConfig:
 def check_train_inputs(args: argparse.Namespace) -> None:
     """What `vhgrasp train` can check before torch is imported: the output folder, the
     dataset folders (a manifest.json that is JSON) and the initial checkpoint's file. The
-    shards themselves are read (and each broken one named) by `vhgrasp.train.read_scenes`
+    shards themselves are read (and each broken one named) by `vhgrasp.train_data.read_scenes`
     before any output is written."""
     from vhgrasp.dataset import read_manifest
 
