@@ -70,6 +70,7 @@ from vhgrasp.feature_config import (  # noqa: F401  (re-export: the settings liv
     FeatureConfig,
     FeatureError,
 )
+from vhgrasp.quality import InvalidPoseError, as_rigid_transforms
 
 POSE_CODE_SIZE = 12
 
@@ -131,23 +132,17 @@ def pose_encoding(X_WG: np.ndarray, object_centre: np.ndarray) -> np.ndarray:
 
 
 def _as_poses(X_WG: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) rigid transforms from one (4, 4) or N, checked by `quality.as_rigid_transforms`
+    (at 1e-4: poses stored as float32 in datasets keep their rotations orthonormal to ~1e-7)."""
     poses = np.asarray(X_WG, dtype=float)
     if poses.ndim == 2:
         poses = poses[None]
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
         raise FeatureError(f"grasp poses must be (4, 4) or (N, 4, 4) matrices, got shape {np.shape(X_WG)}")
-    if not np.all(np.isfinite(poses)):
-        bad = np.flatnonzero(~np.isfinite(poses).all(axis=(1, 2)))
-        raise FeatureError(f"grasp poses {bad[:10].tolist()} contain NaN or inf")
-    R = poses[:, :3, :3]
-    orthonormal_error = np.abs(np.einsum("nab,nac->nbc", R, R) - np.eye(3)).max(axis=(1, 2))
-    bad = np.flatnonzero((orthonormal_error > 1e-4) | (np.linalg.det(R) < 0))
-    if bad.size:
-        raise FeatureError(
-            f"grasp poses {bad[:10].tolist()} do not have a rotation in their top-left 3x3 "
-            "(not orthonormal or a reflection); pass rigid transforms X_WG"
-        )
-    return poses
+    try:
+        return as_rigid_transforms(poses, atol=1e-4)
+    except InvalidPoseError as error:
+        raise FeatureError(f"grasp poses must be rigid transforms X_WG: {error}") from None
 
 
 def _validate_points(points: np.ndarray, name: str) -> np.ndarray:
