@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_dataset.py [--scenes N] [--dataset DIR]
 
-Runs `systems.scenes.generate_scene` on N planned scenes (one process pinned to one core and
+Runs `apps.scenes.generate_scene` on N planned scenes (one process pinned to one core and
 one thread, so the rate is per core; the first scene of each object variant also builds its ground-truth distance field),
 writes them as one shard, and reads a dataset folder back (default: data/train_v1 when
 present) for the bytes per sample of real shards. Medians over scenes.
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from systems.scenes import generate_scene
+from apps.scenes import generate_scene
 from vhgrasp import dataset
 from vhgrasp.dataset import plan_scenes, read_dataset, shard_path, write_shard
 from vhgrasp.gpis import GpisDataWarning

@@ -10,7 +10,7 @@ Baseline figures (`vhgrasp.baseline`): grasps scored per second by closing the
 hand on the mesh and the epsilon of those in force closure, the mesh's 2 mm grid
 built beforehand (`baseline_sdf_*`), with the default 4-edge cones and, as the
 reference, 8; `baseline_gpis_*` on the GPIS estimate of the station's can after
-one touch (`systems.reconstruct.observe`), all planned and the S5-filtered ones.
+one touch (`apps.reconstruct.observe`), all planned and the S5-filtered ones.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def main() -> None:
         _baseline_figures(name, mesh, all_hypotheses[first_of_object:] + hypotheses, args.repeats)
         all_hypotheses += hypotheses
 
-    from systems.reconstruct import observe
+    from apps.reconstruct import observe
     from systems.station import StationConfig, station_kinematics
 
     estimate = observe(StationConfig(), touches=1).gpis.surface_mesh()

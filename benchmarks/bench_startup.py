@@ -3,7 +3,7 @@
 Run: .venv/bin/python benchmarks/bench_startup.py [--repeats N]
 
 Runs `vhgrasp --help`, `vhgrasp objects` and `vhgrasp evaluate --help` (the console script
-beside this interpreter, else `python -m vhgrasp.cli`), each in a fresh subprocess, the three
+beside this interpreter, else `python -m apps.cli`), each in a fresh subprocess, the three
 in turn `repeats` times (default 7, at least 5), so that a load on the machine falls on all
 of them alike; a bare `python -c pass` runs in the same rounds as the floor. Prints one line
 per figure, `name: value unit`, the median over the rounds. The target is 1.5 s on a 2-core
@@ -34,7 +34,7 @@ COMMANDS = {
 def vhgrasp_command() -> list[str]:
     """The installed console script next to this interpreter, else the module."""
     script = Path(sys.executable).with_name("vhgrasp")
-    return [str(script)] if script.is_file() else [sys.executable, "-m", "vhgrasp.cli"]
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "apps.cli"]
 
 
 def wall_seconds(argv: list[str]) -> float:

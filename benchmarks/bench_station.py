@@ -9,8 +9,8 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
+from apps.world import WorldScriptConfig, run_world
 from systems.station import StationConfig, build_station
-from systems.world import WorldScriptConfig, run_world
 
 REPEATS = 3
 

@@ -25,7 +25,7 @@ script's Python (the venv; the trees share its packages). Per scene, as `evaluat
 * the ground truth of each selection (`evaluate.judge_selection`'s recipe): P_G under
   `EvaluationConfig().ground_truth` with rng ``default_rng([scene seed, touches, 99])`` on the TRUE
   mesh's distance field (`ObjectSdf.from_mesh(truth)`); the true mesh is rebuilt as
-  `systems.scenes.ReplanScene` does: the variant's mesh at the scene's nominal resting pose.
+  `apps.scenes.ReplanScene` does: the variant's mesh at the scene's nominal resting pose.
 
 The JSON holds per scene the object, the counts of hypotheses and of those kept by S5, the
 kept poses and both scorers' scores, and per scorer the selected index, its pose (4x4), its
@@ -119,7 +119,12 @@ def _child(args: argparse.Namespace) -> int:
 
     import dataclasses
 
-    from systems.scenes import DEFAULT_SETTINGS, scene_station_config
+    try:
+        from apps.scenes import DEFAULT_SETTINGS, scene_station_config
+    except ModuleNotFoundError as missing:  # a tree from before apps/: the scenes were systems/scenes.py
+        if missing.name != "apps":
+            raise
+        from systems.scenes import DEFAULT_SETTINGS, scene_station_config
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.baseline import baseline_scores
     from vhgrasp.dataset import read_dataset, scene_gpis, source_scene_specs
@@ -191,7 +196,7 @@ def _child(args: argparse.Namespace) -> int:
                 scene[f"{scorer}_scores"] = None
                 scene[f"{scorer}_reason"] = f"{type(error).__name__}: {str(error)[:200]}"
 
-        # The true mesh as systems.scenes.ReplanScene rebuilds it: the variant at its nominal resting pose.
+        # The true mesh as apps.scenes.ReplanScene rebuilds it: the variant at its nominal resting pose.
         rng = np.random.default_rng(spec.seed)
         station = scene_station_config(spec, rng, settings)
         variant = ObjectLibrary(spec.objects_dir).load(spec.object_name, seed=int(spec.object_seed))

@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--csv", type=Path)
     args = parser.parse_args(argv)
 
-    from systems.reconstruct import observe
+    from apps.reconstruct import observe
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.evaluate import EvaluationConfig, names_from_csv, object_seed
     from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach

@@ -4,7 +4,7 @@
         [--objects ../shared/objects] [--touches 0,1] [--gpis-text '{floor_z: 0.0}'] [--csv out/rec.csv]
 
 For every object of the list and object seed 0..S-1 (the stable pose, yaw and scale of `vhgrasp
-evaluate`'s trials), `systems.reconstruct.observe` with the station's camera and N touches, the
+evaluate`'s trials), `apps.reconstruct.observe` with the station's camera and N touches, the
 GPIS's 0-level mesh at the evaluation's resolution and its symmetric Chamfer distance to the
 true mesh (`geometry.chamfer_distance`). `--gpis-text` overrides GpisConfig fields (YAML flow
 mapping) to compare settings on the same scenes. Prints per object and touch count the mean
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import yaml
 
-    from systems.reconstruct import observe
+    from apps.reconstruct import observe
     from systems.station import StationConfig
     from vhgrasp.evaluate import EvaluationConfig, names_from_csv
     from vhgrasp.geometry import chamfer_distance

@@ -11,6 +11,9 @@ Ports:
 The output is computed on demand (and cached by Drake until the inputs
 change); a `PerceptionError` ("no object found") raised by S1 propagates out
 of the output evaluation.
+
+`perception_config_for(station_config)`: S1's parameters for the station's table top (the
+pipeline's and `vhgrasp reconstruct`'s).
 """
 
 from __future__ import annotations
@@ -22,6 +25,14 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
 from vhgrasp.perception import ObservedSurface, PerceptionConfig, observe_surface
+from vhgrasp.station_config import StationConfig
+
+
+def perception_config_for(config: StationConfig, height: float = 0.5) -> PerceptionConfig:
+    """S1 parameters whose region of interest is the station's table top (up to `height`)."""
+    cx, cy = config.table.centre_xy
+    sx, sy, _ = config.table.size
+    return PerceptionConfig(roi_lower=(cx - sx / 2, cy - sy / 2, -0.05), roi_upper=(cx + sx / 2, cy + sy / 2, height))
 
 
 class PerceptionSystem(LeafSystem):

@@ -41,9 +41,8 @@ from systems.control import ArmHandController, ControllerConfig, ControllerRepor
 from systems.exploration import ExplorationSystem
 from systems.fusion import FusionSystem
 from systems.layers import RunKnowledge
-from systems.perception import PerceptionSystem
+from systems.perception import PerceptionSystem, perception_config_for
 from systems.planning import PlanningConfig, PlanningSystem
-from systems.reconstruct import perception_config_for
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem, Selection
 from systems.station import Station, StationConfig, build_station, station_kinematics

@@ -1,6 +1,6 @@
 """Every bad input is one clear line on stderr and exit code 2, before the work starts.
 
-The table below runs the `vhgrasp` command in this process (`vhgrasp.cli.main`) on one bad
+The table below runs the `vhgrasp` command in this process (`apps.cli.main`) on one bad
 input of each kind for each command it applies to (options out of range, output paths that
 cannot be written, broken YAML configurations, broken meshes, broken datasets, checkpoints
 that do not fit their features) and checks: exit code 2, exactly one line on stderr naming
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp import cli
+from apps import cli
 from vhgrasp.dataset import generate_dataset, plan_scenes, read_dataset, shard_path, synthetic_scene
 
 # Seconds within which an up-front check answers (imports of pydrake and torch included;
@@ -200,7 +200,7 @@ def test_a_bad_option_is_one_line_in_a_subprocess_too(tmp_path):
     import subprocess
     import sys
 
-    result = subprocess.run([sys.executable, "-m", "vhgrasp.cli", "reconstruct", "--touches", "-1"],
+    result = subprocess.run([sys.executable, "-m", "apps.cli", "reconstruct", "--touches", "-1"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "--touches" in result.stderr and "usage" not in result.stderr
@@ -211,7 +211,7 @@ def test_a_mesh_that_is_not_watertight_is_one_warning_line(inputs):
     import subprocess
     import sys
 
-    code = ("from vhgrasp import cli\nfrom vhgrasp.objects import ObjectLibrary\n"
+    code = ("from apps import cli\nfrom vhgrasp.objects import ObjectLibrary\n"
             f"with cli._one_line_warnings('world'):\n    ObjectLibrary({str(inputs['meshes'])!r}).load('open_box')\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr

@@ -20,7 +20,7 @@ from grasp_frames import top_down
 @pytest.fixture(scope="module")
 def estimate():
     """The GPIS estimate of the station's can after one touch, its 0-level mesh and filtered grasps."""
-    from systems.reconstruct import observe
+    from apps.reconstruct import observe
     from systems.station import StationConfig
 
     observation = observe(StationConfig(), touches=1)

@@ -2,7 +2,7 @@
 import none of the heavy libraries; each command imports what it runs.
 
 Each case runs in a fresh interpreter and reads its sys.modules at the end, so an import
-that comes back at the top of vhgrasp.cli, vhgrasp.evaluate (and its evaluation_report,
+that comes back at the top of apps.cli, vhgrasp.evaluate (and its evaluation_report,
 evaluation_cache and scorer_names), vhgrasp.dataset,
 vhgrasp.train_config, vhgrasp.feature_config, vhgrasp.quality, vhgrasp.selection or
 vhgrasp.objects fails here. (The wall time is benchmarks/bench_startup.py's.)
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from vhgrasp.cli import USER_ERRORS, build_parser, main
+from apps.cli import USER_ERRORS, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 # torch, pydrake, numba, matplotlib, and trimesh and scipy (a second each with their
@@ -30,7 +30,7 @@ _PROBE = """
 import json, sys
 {body}
 heavy = sorted({{name.split(".")[0] for name in sys.modules}} & set({heavy!r}))
-print(json.dumps({{"heavy": heavy, "vhgrasp": sorted(n for n in sys.modules if n.startswith(("vhgrasp", "systems")))}}))
+print(json.dumps({{"heavy": heavy, "vhgrasp": sorted(n for n in sys.modules if n.startswith(("vhgrasp", "systems", "apps")))}}))
 """
 
 
@@ -44,7 +44,7 @@ def _imports_after(body: str) -> dict:
 
 def _main_body(argv: list[str]) -> str:
     """Run `vhgrasp ARGV` in the probe (--help exits 0 through SystemExit)."""
-    return ("from vhgrasp.cli import main\n"
+    return ("from apps.cli import main\n"
             "try:\n"
             f"    code = main({argv!r})\n"
             "except SystemExit as exit:\n"
@@ -59,9 +59,11 @@ def _subcommands() -> list[str]:
 
 
 def test_the_parser_imports_no_heavy_library():
-    imported = _imports_after("import vhgrasp.cli\nvhgrasp.cli.build_parser()")
+    imported = _imports_after("import apps.cli\napps.cli.build_parser()")
     assert imported["heavy"] == [], imported
     assert not [name for name in imported["vhgrasp"] if name.startswith("systems")], imported
+    # of the applications, the command line alone (each command imports its own module)
+    assert [name for name in imported["vhgrasp"] if name.startswith("apps")] == ["apps", "apps.cli"], imported
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["objects"]] + [[name, "--help"] for name in _subcommands()],

@@ -9,8 +9,8 @@ from pydrake.systems.analysis import Simulator
 from systems.control import (
     ControllerConfig, GraspTask, Phase, TouchTask, build_closed_loop, run_until_finished,
 )
+from apps.world import top_down_grasp
 from systems.station import StationConfig, build_station
-from systems.world import top_down_grasp
 from vhgrasp.robot import ObstacleBox
 
 

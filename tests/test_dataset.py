@@ -201,7 +201,7 @@ def test_real_split_is_object_disjoint_and_keeps_pairs():
 @pytest.mark.slow
 def test_real_scene_record_rebuilds_its_gpis(tmp_path):
     """generate_scene on the procedural can: the record's GPIS is the generation's, labels in [0, 1]."""
-    from systems import scenes
+    from apps import scenes
 
     fitted = {}
     original_fit = scenes.Gpis.fit
@@ -245,7 +245,7 @@ def test_a_longer_run_extends_a_shorter_one(tmp_path):
 
 def _perfect_observation_dataset(out, spec):
     """A one-scene dataset whose observation is the true mesh's surface at the scene's nominal pose."""
-    from systems import scenes
+    from apps import scenes
     from vhgrasp.objects import ObjectLibrary, resting_pose
 
     config = scenes.scene_station_config(spec, np.random.default_rng(spec.seed))
@@ -269,7 +269,7 @@ def _perfect_observation_dataset(out, spec):
 
 def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
     """ReplanScene plans on the stored observation and labels on the object at the scene's pose."""
-    from systems.scenes import ReplanScene
+    from apps.scenes import ReplanScene
     from vhgrasp.dataset import source_scene_specs
 
     spec = plan_scenes(["cylinder"], 1, seed=4)[0]
@@ -292,14 +292,14 @@ def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
     assert np.quantile(distance, 0.95) < 0.02 and distance.max() < 0.15
     assert (tables.sample_label >= 0.8).mean() > 0.1
     # A folder cannot be replanned into itself from the command line.
-    from vhgrasp.cli import main
+    from apps.cli import main
 
     assert main(["generate", "--replan-from", str(source), "--out", str(source)]) == 2
 
 
 def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
     """--retouch: S2 is redone on the stored camera points; the contacts lie on the true surface."""
-    from systems.scenes import ReplanScene
+    from apps.scenes import ReplanScene
     from vhgrasp.dataset import source_scene_specs
 
     spec = dataclasses.replace(plan_scenes(["cylinder"], 1, seed=4)[0], touches=2)
@@ -314,7 +314,7 @@ def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
     contacts = tables.contact_points[0, :2].astype(float)
     assert np.all(np.abs(trimesh.proximity.signed_distance(truth, contacts)) < 2e-3)
     assert "touches_redone" in tables.manifest["scene_settings"]
-    from vhgrasp.cli import main
+    from apps.cli import main
 
     assert main(["generate", "--retouch", "--out", str(tmp_path / "x")]) == 2
 
@@ -322,7 +322,7 @@ def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
 def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
     """--relabel: the stored poses and planners stay, the labels are the current ground truth
     of those poses (here: against the truth, whatever the stored labels said)."""
-    from systems.scenes import ReplanScene
+    from apps.scenes import ReplanScene
     from vhgrasp.dataset import source_scene_specs
 
     spec = plan_scenes(["cylinder"], 1, seed=4)[0]
@@ -351,7 +351,7 @@ def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
     assert abs(labels.mean() - truth.mean()) < 0.05 and np.corrcoef(labels, truth)[0, 1] > 0.8
     with pytest.raises(DatasetError, match="choose one"):
         ReplanScene(str(source), retouch=True, relabel=True)
-    from vhgrasp.cli import main
+    from apps.cli import main
 
     assert main(["generate", "--relabel", "--out", str(tmp_path / "x")]) == 2
 
@@ -374,9 +374,9 @@ def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, 
 def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path, monkeypatch):
     """--max-samples-per-scene reaches the scene function (simulated and replanned) and its
     recorded settings, so that a resumed run with another cap is refused; 0 is refused."""
-    from systems.scenes import ReplanScene, SceneGenerator
+    from apps.cli import main
+    from apps.scenes import ReplanScene, SceneGenerator
     from vhgrasp import dataset as dataset_module
-    from vhgrasp.cli import main
 
     seen = []
     monkeypatch.setattr(dataset_module, "run_generate", lambda config, scene_fn: seen.append(scene_fn) or 0)

@@ -386,7 +386,7 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
 
 
 def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
-    from vhgrasp.cli import main
+    from apps.cli import main
     from vhgrasp.evaluate import evaluate_objects, parse_workers
 
     assert parse_workers("2") == 2 and parse_workers(1) == 1
@@ -429,9 +429,9 @@ def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfe
 def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, capsys, monkeypatch):
     import functools
 
-    from systems import lift_evaluation
+    from apps import lift_evaluation
+    from apps.cli import main
     from vhgrasp import evaluate, evaluation_report
-    from vhgrasp.cli import main
 
     noisy = tmp_path / "noisy.yaml"
     noisy.write_text("camera:\n  depth_noise:\n    enabled: true\n")

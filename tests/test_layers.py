@@ -93,7 +93,7 @@ def test_legend_names_the_colour_scales(knowledge):
 
 
 def test_the_live_view_is_opt_in_and_prints_its_url(capsys):
-    from vhgrasp.cli import _live_meshcat, build_parser
+    from apps.cli import _live_meshcat, build_parser
 
     assert _live_meshcat(argparse.Namespace(meshcat=False)) is None
     meshcat = _live_meshcat(argparse.Namespace(meshcat=True))

@@ -166,7 +166,8 @@ def station_render(object_name=None, objects_dir=None, depth_noise=False):
     """The settled station's head-camera cloud, the camera position and the true mesh."""
     import dataclasses
 
-    from systems.reconstruct import perception_config_for, settle
+    from apps.reconstruct import settle
+    from systems.perception import perception_config_for
     from systems.station import StationConfig, build_station
 
     config = StationConfig()

@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from apps.cli import main
 from systems.pipeline import PipelineConfig, Stage, run_pipeline
 from systems.planning import PlanningConfig
 from systems.station import StationConfig
-from vhgrasp.cli import main
 from vhgrasp.filtering import FilterConfig
 
 
@@ -41,7 +41,7 @@ def test_the_lifted_grasp_is_judged_on_the_object_where_it_lay(can_run):
     moved object) would give no contact at all."""
     import numpy as np
 
-    from systems.lift_evaluation import static_ground_truth
+    from apps.lift_evaluation import static_ground_truth
     from vhgrasp.evaluate import EvaluationConfig, parse_pose_text, pose_text
 
     truth = can_run.truth_at_selection
@@ -129,7 +129,7 @@ def test_object_out_of_reach_is_reported():
 def test_lift_evaluation_writes_the_results_table(tmp_path):
     import numpy as np
 
-    from systems.lift_evaluation import evaluate_lift
+    from apps.lift_evaluation import evaluate_lift
     from vhgrasp.evaluate import EvaluationConfig
     from vhgrasp.evaluation_report import write_report
 

@@ -22,7 +22,7 @@ CONFIG = PlanningConfig(surface=SurfacePlannerConfig(num_points=32, num_rolls=4)
 
 @pytest.fixture(scope="module")
 def gpis():
-    from systems.reconstruct import observe
+    from apps.reconstruct import observe
 
     return observe(StationConfig(), touches=1).gpis
 
@@ -98,9 +98,9 @@ def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tm
     evaluation's IK are the station's arm, with its table.
     The table is moved off its default, so that an arm built from a default StationConfig()
     (a second table) fails here as an arm built without one does."""
+    from apps.cli import main
     from systems.pipeline import PipelineConfig, build_pipeline
     from vhgrasp import evaluate
-    from vhgrasp.cli import main
 
     station = dataclasses.replace(StationConfig(), table=TableConfig(centre_xy=(0.80, -0.10)))
     table = station_obstacles(station)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from systems.reconstruct import camera_view, perception_config_for, reconstruct, settle
+from apps.cli import main
+from apps.reconstruct import camera_view, reconstruct, settle
+from systems.perception import perception_config_for
 from systems.station import StationConfig, build_station
-from vhgrasp.cli import main
 from vhgrasp.paths import shared_objects_dir
 from vhgrasp.perception import PerceptionError, measure_perception_accuracy, observe_surface
 
@@ -74,7 +75,7 @@ def test_write_reconstruction_writes_the_estimate_figure(tmp_path):
     """From stored data alone (no simulation): a sphere seen from one side, one touch on the back."""
     from matplotlib.image import imread
 
-    from systems.reconstruct import Reconstruction, write_reconstruction
+    from apps.reconstruct import Reconstruction, write_reconstruction
     from vhgrasp.geometry import fibonacci_sphere
     from vhgrasp.gpis import Gpis
     from vhgrasp.perception import ObservedSurface

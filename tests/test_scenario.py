@@ -19,9 +19,9 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
+from apps import cli
 from systems.pipeline import PipelineConfig
 from systems.scenario import Scenario, load_scenario
-from vhgrasp import cli
 from vhgrasp.config import ConfigError, load_config
 from vhgrasp.depth_noise import DepthNoiseConfig
 from vhgrasp.evaluate import EvaluationConfig
@@ -97,7 +97,7 @@ def test_a_station_file_of_config_goes_over_the_scenarios_station(tmp_path):
 
 
 def test_world_and_reconstruct_run_the_scenarios_station(monkeypatch, tmp_path):
-    from systems import reconstruct, world
+    from apps import reconstruct, world
 
     seen = {}
 

@@ -9,7 +9,7 @@ def test_the_shipped_network_ranks_good_grasps_above_bad_ones():
     """One generated scene of the can (S1..S4 in the station, ground-truth labels): the shipped
     weights rank its hypotheses of P_G >= 0.8 above those of P_G < 0.2 (pairwise, as an AUC),
     and their best is a good grasp. Untrained weights rank at chance (AUC about 0.5)."""
-    from systems.scenes import DEFAULT_SETTINGS, generate_scene
+    from apps.scenes import DEFAULT_SETTINGS, generate_scene
     from vhgrasp.dataset import plan_scenes
     from vhgrasp.scorer import DnnScorer
     from vhgrasp.gpis import Gpis, GpisDataWarning

@@ -155,7 +155,7 @@ def test_yaml_overrides_reach_the_station(tmp_path):
 def test_the_camera_filters_the_robot_out_of_its_point_cloud():
     """A hand beside the object (where a touch leaves it) must not become part of the seen
     object: S1 on the cloud gives the same surface as with the arm at home."""
-    from systems.reconstruct import perception_config_for
+    from systems.perception import perception_config_for
     from systems.station import station_obstacles
     from vhgrasp.perception import observe_surface, surface_shift
     from vhgrasp.robot import ArmKinematics

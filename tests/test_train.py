@@ -192,7 +192,7 @@ def test_resume_refuses_other_settings_and_missing_state(datasets, tmp_path):
 def test_kept_epochs_are_the_weights_of_each_epoch_and_average_into_one_scorer(datasets, tmp_path):
     """--keep-epochs writes every epoch's checkpoint (the last is last.pt's weights); `vhgrasp
     average` of them holds the mean weights; without the flag only best.pt is written."""
-    from vhgrasp.cli import main as cli_main
+    from apps.cli import main as cli_main
     from vhgrasp.train import epoch_checkpoint_path
 
     train_dir, val_dir = datasets

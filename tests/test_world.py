@@ -4,10 +4,10 @@ import dataclasses
 
 import pytest
 
+from apps.cli import main
+from apps.world import UnreachableError, run_world
 from systems.station import StationConfig
-from systems.world import UnreachableError, run_world
 from vhgrasp import armar6
-from vhgrasp.cli import main
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ names, a list replaces the list; Drake's own structs such as `MultibodyPlantConf
   ValueError there is reported with the file and the setting too).
 
 The command line's own checks are here as well, so that every bad input ends as a
-`ConfigError` (exit code 2 in `vhgrasp.cli`) before any work: `int_in_range` and
+`ConfigError` (exit code 2 in `apps.cli`) before any work: `int_in_range` and
 `float_in_range` (argparse types), `check_output_folder` and `check_output_file`.
 Nothing here imports pydrake before a file is loaded (the `vhgrasp` parser imports this
 module).

@@ -41,8 +41,8 @@ tasks, and shows a tqdm progress bar over scenes. A scene whose stages raise one
 MeshError, ObjectError) is recorded as skipped with the reason (in its shard, the log and
 the final manifest); anything else stops the run.
 
-Layering: vhgrasp never imports `systems`. The scene function is passed in
-(``systems.scenes.generate_scene`` for the real data; `synthetic_scene` here is a cheap
+Layering: vhgrasp never imports `systems` or `apps`. The scene function is passed in
+(``apps.scenes.generate_scene`` for the real data; `synthetic_scene` here is a cheap
 stand-in for tests and benchmarks); it must be a module-level function so that it pickles
 by reference.
 """
@@ -774,7 +774,7 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
     """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
 
     With ``config.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
-    expected to read their observations from there (`systems.scenes.ReplanScene`).
+    expected to read their observations from there (`apps.scenes.ReplanScene`).
     """
     if config.replan_from:
         source = read_dataset(config.replan_from)

@@ -149,7 +149,7 @@ class EvaluationConfig:
             estimate check of `vhgrasp.selection`) and "oracle" (fc mode: the ceiling).
         seed: the run's seed (object poses, planners, ground-truth perturbations).
         mesh_resolution: marching-cubes resolution of the GPIS mesh the planners use
-            (48: as the training data of systems/scenes.py).
+            (48: as the training data of apps/scenes.py).
         reachability: "ik" (lazy IK on the best candidates, see the module docstring) or
             "none" (skip the arm; for tests and speed).
         top_k_reachability: at most this many candidates per scorer get the IK check.
@@ -158,7 +158,7 @@ class EvaluationConfig:
             The training labels use 10 (a soft target); judging P_G >= 0.8 from 10 draws
             would call a grasp of true P_G 0.8 a failure one time in three.
         mode: "fc" (force-closure ground truth, S8 replaced) or "lift" (the closed loop in
-            contact, `systems.lift_evaluation`); the `mode` column.
+            contact, `apps.lift_evaluation`); the `mode` column.
         estimate_check: how the "dnn+check" scorer checks the network's best on the estimate
             (its seed is replaced by each observation's).
     """
@@ -466,7 +466,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         objects: object names.
         observe_fn: ``observe_fn(station_config, touches, seed[, gpis_config=])`` -> an
             observation with ``gpis``, ``truth`` (the world-frame true mesh) and ``contacts``,
-            e.g. ``systems.reconstruct.observe``. `gpis_config` is passed when the
+            e.g. ``apps.reconstruct.observe``. `gpis_config` is passed when the
             checkpoint records the training data's GPIS settings.
         config: the settings.
         objects_dir: the index.csv folder (None: procedural objects).
@@ -797,7 +797,7 @@ def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str
                  cache_dir: str | Path | None = None, workers: int = 1, progress: bool = True) -> int:
     """`vhgrasp evaluate` in fc mode: `config` on `objects` (`resolve_objects`) of
     `objects_dir`, the report written to `out` and printed. `observe_fn` is
-    `systems.reconstruct.observe`, `kinematics_fn` `systems.station.station_kinematics` and
+    `apps.reconstruct.observe`, `kinematics_fn` `systems.station.station_kinematics` and
     `station_config_fn` the scenario's station with each object put in (wired by the CLI;
     see `evaluate_objects`); `checkpoint`: the network (None: the shipped one)."""
     objects = resolve_objects(Path(objects_dir) if objects_dir is not None else None, objects)

@@ -1,6 +1,6 @@
 """The evaluation's report: results.csv, trials.csv, results.md and the figures of Fig. 5 and Table I.
 
-From the trial rows of `vhgrasp.evaluate` (fc mode) or `systems.lift_evaluation` (lift mode):
+From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (lift mode):
 
 * ``results.csv``: one row per object, scorer and touch count (`summarise`, RESULT_COLUMNS);
 * ``trials.csv``: one row per trial, touch count and scorer (TRIAL_COLUMNS, the fields of

@@ -19,18 +19,12 @@ import numpy as np
 import trimesh
 from pydrake.systems.analysis import Simulator
 
+from systems.perception import perception_config_for
 from systems.station import Station, StationConfig, build_station
 from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.geometry import chamfer_distance
 from vhgrasp.gpis import Gpis, GpisConfig
-from vhgrasp.perception import ObservedSurface, PerceptionConfig, observe_surface
-
-
-def perception_config_for(config: StationConfig, height: float = 0.5) -> PerceptionConfig:
-    """S1 parameters whose region of interest is the station's table top (up to `height`)."""
-    cx, cy = config.table.centre_xy
-    sx, sy, _ = config.table.size
-    return PerceptionConfig(roi_lower=(cx - sx / 2, cy - sy / 2, -0.05), roi_upper=(cx + sx / 2, cy + sy / 2, height))
+from vhgrasp.perception import ObservedSurface, observe_surface
 
 
 def settle(station: Station, duration: float = 0.5):

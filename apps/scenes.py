@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from systems.reconstruct import observe
+from apps.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
 from vhgrasp.filtering import FilterConfig, plan_and_filter
@@ -74,7 +74,7 @@ class SceneConfig:
                               "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
                     labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
                             "success_threshold": 0.8},
-                    touch_contacts="middle fingertip ray against the true mesh (systems.reconstruct.observe)")
+                    touch_contacts="middle fingertip ray against the true mesh (apps.reconstruct.observe)")
 
 
 DEFAULT_SETTINGS = SceneConfig()
@@ -241,7 +241,7 @@ class ReplanScene:
     With `retouch`, S2 is redone as well, after a change to where touches go: the stored
     camera points make the camera-only GPIS, `plan_touches` chooses the scene's touches on
     it and each contact is where the touch meets the true mesh at the nominal pose, as
-    `systems.reconstruct.observe` does (`--replan-from DIR --retouch`).
+    `apps.reconstruct.observe` does (`--replan-from DIR --retouch`).
 
     With `relabel`, only the ground truth is redone, after a change to the labels alone: the
     stored observations, hypotheses and planners are kept, each stored pose gets its P_G
@@ -298,7 +298,7 @@ class ReplanScene:
 
     def settings(self) -> dict:
         settings = dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
-                        object_pose="nominal resting pose (systems.scenes.ReplanScene)")
+                        object_pose="nominal resting pose (apps.scenes.ReplanScene)")
         if self.retouch:
             settings["touches_redone"] = repr(ExplorationConfig())
         if self.relabel:

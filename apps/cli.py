@@ -134,7 +134,7 @@ def _cmd_world(args) -> int:
     check_output_file(args.replay, "--replay")
     config = _with_object_options(_scenario(args), args).station
     _check_object(config)
-    from systems.world import WorldScriptConfig, run_world
+    from apps.world import WorldScriptConfig, run_world
 
     result = run_world(config, WorldScriptConfig(grasp_yaw=args.grasp_yaw), replay=args.replay,
                        meshcat=_live_meshcat(args), realtime=args.realtime)
@@ -146,7 +146,7 @@ def _cmd_reconstruct(args) -> int:
     check_output_folder(args.out, "--out")
     scenario = _with_object_options(_scenario(args), args)
     _check_object(scenario.station)
-    from systems.reconstruct import reconstruct, write_reconstruction
+    from apps.reconstruct import reconstruct, write_reconstruction
 
     touches = scenario.pipeline.touches if args.touches is None else args.touches
     seed = scenario.pipeline.seed if args.seed is None else args.seed
@@ -199,7 +199,7 @@ def _cmd_generate(args) -> int:
 
     check_output_folder(args.out, "--out")
     config = generation_config_from_arguments(args)
-    from systems.scenes import ReplanScene, SceneConfig, SceneGenerator
+    from apps.scenes import ReplanScene, SceneConfig, SceneGenerator
 
     scene_config = SceneConfig(max_samples_per_scene=args.max_samples_per_scene)
     if config.replan_from:
@@ -266,7 +266,7 @@ def _cmd_evaluate(args) -> int:
     if config.mode == "fc":
         import functools
 
-        from systems.reconstruct import observe
+        from apps.reconstruct import observe
         from systems.station import station_kinematics
 
         # Each observation's station is the scenario's with its object (a partial of a module
@@ -276,7 +276,7 @@ def _cmd_evaluate(args) -> int:
                                      station_config_fn=functools.partial(dataclasses.replace, station),
                                      checkpoint=scenario.checkpoint, cache_dir=args.cache, workers=workers,
                                      progress=not args.no_progress)
-    from systems.lift_evaluation import evaluate_lift
+    from apps.lift_evaluation import evaluate_lift
 
     objects = evaluate.resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
     out.mkdir(parents=True, exist_ok=True)
@@ -367,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
 USER_ERRORS = (
     ("vhgrasp.objects", "ObjectError"),
     ("vhgrasp.config", "ConfigError"),
-    ("systems.world", "UnreachableError"),
+    ("apps.world", "UnreachableError"),
     ("vhgrasp.perception", "PerceptionError"),
     ("vhgrasp.gpis", "GpisError"),
     ("vhgrasp.dataset", "DatasetError"),
@@ -379,7 +379,7 @@ USER_ERRORS = (
 
 def user_errors() -> tuple[type[Exception], ...]:
     """The classes of USER_ERRORS whose modules are imported. Looked up when an error has
-    happened instead of imported up front (systems.world is pydrake, vhgrasp.train torch):
+    happened instead of imported up front (apps.world is pydrake, vhgrasp.train torch):
     an instance of a class whose module was never imported cannot have been raised."""
     return tuple(getattr(sys.modules[module], name) for module, name in USER_ERRORS if module in sys.modules)
 
