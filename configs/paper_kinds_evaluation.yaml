@@ -1,5 +1,5 @@
 # The force-closure evaluation on the paper's Fig. 4 kinds (models/scorer/MODEL_CARD.md): per
-# kind the closest unseen object, as configs/paper_kinds.csv lists them (and why), x 5
+# kind the closest unseen object, as configs/paper_kinds.csv lists them (and why), x 10
 # random stable poses, 1 touch, the four scorers, seed 0.
 #   vhgrasp evaluate --scenario configs/paper_kinds_evaluation.yaml --workers 2
 # Paths are as on the command line: relative to the working directory (the repository root).
@@ -9,6 +9,6 @@ objects: [configs/paper_kinds.csv]
 evaluation:
   mode: fc
   touches: [1]
-  trials: 5
+  trials: 10
   scorers: [dnn, dnn+check, baseline, oracle]
   seed: 0

@@ -57,7 +57,7 @@ def test_the_paper_evaluation_scenario_holds_the_protocol_and_the_twelve_objects
     assert scenario.station == dataclasses.replace(StationConfig(), objects_dir="../shared/objects")
     assert scenario.pipeline == PipelineConfig(station=scenario.station)
     kinds = load_scenario([CONFIGS_DIR / "paper_kinds_evaluation.yaml"])
-    assert kinds.evaluation == dataclasses.replace(scenario.evaluation, trials=5)
+    assert kinds.evaluation == scenario.evaluation
     assert kinds.objects == ("configs/paper_kinds.csv",) and (REPO_ROOT / kinds.objects[0]).is_file()
 
 
@@ -150,10 +150,9 @@ def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch
     assert scenario.evaluation == card.evaluation
     assert scenario.objects == card.objects == PAPER_OBJECTS
     assert scenario.station == card.station and scenario.checkpoint == card.checkpoint
-    # The Fig. 4 kinds: the same command with --names configs/paper_kinds.csv and 5 trials.
+    # The Fig. 4 kinds: the same command with --names configs/paper_kinds.csv.
     argv = model_card_command()
     argv[argv.index("--names") + 1] = "configs/paper_kinds.csv"
-    argv[argv.index("--trials") + 1] = "5"
     kinds = cli.evaluation_scenario_from_arguments(parse(["evaluate", "--scenario",
                                                           "configs/paper_kinds_evaluation.yaml"]))
     assert kinds == cli.evaluation_scenario_from_arguments(parse(argv))
