@@ -15,8 +15,9 @@ import statistics
 import time
 
 
+from systems.settling import drop_on_table
 from vhgrasp import objects, paths
-from vhgrasp.objects import ObjectLibrary, drop_on_table
+from vhgrasp.objects import ObjectLibrary
 
 DEFAULT_SHARED = ("cob-pringles", "ele-YcbMasterChefCan", "gag-ddg-ycb_003_cracker_box")
 

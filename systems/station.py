@@ -42,13 +42,12 @@ from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer, MatrixGain
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, PixelType, RgbdSensor
-from scipy.optimize import minimize
 
 from systems.depth_noise import DepthNoiseSystem
 from systems.hand_driver import HandDriver
 from vhgrasp import armar6
 from vhgrasp.objects import GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
-from vhgrasp.robot import ArmKinematics, ObstacleBox, add_armar6
+from vhgrasp.robot import ArmKinematics, ObstacleBox, add_armar6, neck_angles_looking_at
 from vhgrasp.station_config import HeadCameraConfig, StationConfig, TableConfig
 
 __all__ = ["HeadCameraConfig", "Station", "StationConfig", "TableConfig", "build_station", "station_kinematics",
@@ -189,25 +188,6 @@ def station_kinematics(config: StationConfig, extra_obstacles: Sequence[Obstacle
     return ArmKinematics(config.robot, station_obstacles(config) + tuple(extra_obstacles))
 
 
-def _camera_look_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:
-    """Neck yaw and pitch (within limits) that point the camera's optical axis at `target`."""
-    yaw_joint, pitch_joint = plant.GetJointByName("neck_yaw", robot), plant.GetJointByName("neck_pitch", robot)
-    camera = plant.GetFrameByName("DepthCamera", robot)
-
-    def misalignment(angles):
-        yaw_joint.set_angle(plant_context, angles[0])
-        pitch_joint.set_angle(plant_context, angles[1])
-        X = camera.CalcPoseInWorld(plant_context)
-        direction = target - X.translation()
-        return -float(X.rotation().matrix()[:, 2] @ (direction / np.linalg.norm(direction)))
-
-    bounds = [(armar6.NECK_YAW_LIMIT * -1, armar6.NECK_YAW_LIMIT),
-              (-armar6.NECK_PITCH_LIMIT, armar6.NECK_PITCH_LIMIT)]
-    best = min((minimize(misalignment, x0, bounds=bounds, method="L-BFGS-B") for x0 in
-                ([0.0, 0.0], [-0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [0.5, 0.5])), key=lambda r: r.fun)
-    return float(best.x[0]), float(best.x[1])
-
-
 def _add_table(plant, config: TableConfig):
     sx, sy, sz = config.size
     X_WT = RigidTransform([config.centre_xy[0], config.centre_xy[1], -sz / 2])
@@ -295,7 +275,7 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     if config.camera.look_at is not None:
         probe = plant.CreateDefaultContext()
         plant.GetJointByName("torso", robot).set_translation(probe, config.robot.torso_height)
-        held[1:] = _camera_look_at(plant, probe, robot, np.asarray(config.camera.look_at, float))
+        held[1:] = neck_angles_looking_at(plant, probe, robot, np.asarray(config.camera.look_at, float))
     for name, value in zip(armar6.HELD_JOINT_NAMES, held):
         plant.GetJointByName(name, robot).set_default_positions([value])
 

@@ -12,6 +12,7 @@ import pytest
 import trimesh
 from scipy.spatial import Delaunay
 
+from systems.settling import drop_on_table
 from vhgrasp import paths
 from vhgrasp.objects import (
     CATEGORIES,
@@ -23,7 +24,6 @@ from vhgrasp.objects import (
     ObjectLibrary,
     RandomizationConfig,
     add_object_to_plant,
-    drop_on_table,
     mass_properties,
     obj_path,
     resting_pose,

@@ -90,3 +90,36 @@ def test_restart_seeds_do_not_repeat_home():
     assert not np.allclose(seeds[1], home)
     given = home + 0.1
     assert len(kinematics.seeds(given, restarts=2)) == 4 and np.allclose(kinematics.seeds(given, 2)[1], home)
+
+
+@pytest.mark.parametrize("target, at_pitch_limit", [((0.80, -0.35, 0.10), False), ((1.00, 0.05, 0.20), False),
+                                                    ((0.66, -0.20, 0.03), True)])
+def test_the_neck_points_the_head_camera_at_the_target(target, at_pitch_limit):
+    """The station's neck solve: after it the camera's optical axis points at a target the neck
+    can face; for one closer below (the station's default, the table in front of the robot) the
+    pitch stops at its limit, and no other yaw there points closer."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from vhgrasp import armar6
+    from vhgrasp.robot import RobotPlacement, add_armar6, neck_angles_looking_at
+
+    plant = MultibodyPlant(0.0)
+    instance = add_armar6(plant, RobotPlacement()).robot
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    target = np.asarray(target, float)
+    yaw, pitch = neck_angles_looking_at(plant, context, instance, target)
+    assert abs(yaw) <= armar6.NECK_YAW_LIMIT + 1e-9 and abs(pitch) <= armar6.NECK_PITCH_LIMIT + 1e-9
+
+    def alignment(yaw_angle: float) -> float:
+        plant.GetJointByName("neck_yaw", instance).set_angle(context, yaw_angle)
+        plant.GetJointByName("neck_pitch", instance).set_angle(context, pitch)
+        X = plant.GetFrameByName("DepthCamera", instance).CalcPoseInWorld(context)
+        direction = (target - X.translation()) / np.linalg.norm(target - X.translation())
+        return float(X.rotation().matrix()[:, 2] @ direction)
+
+    if at_pitch_limit:
+        assert abs(pitch) == pytest.approx(armar6.NECK_PITCH_LIMIT)
+        assert alignment(yaw) >= max(alignment(yaw - 0.05), alignment(yaw + 0.05))
+    else:
+        assert alignment(yaw) > 0.9999

@@ -21,6 +21,7 @@ from pydrake.geometry import Box, CollisionFilterDeclaration
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction, MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.solvers import Solve
+from scipy.optimize import minimize
 
 from vhgrasp import armar6
 from vhgrasp.paths import PACKAGE_XML
@@ -348,3 +349,26 @@ class ArmKinematics:
             return IkResult(bool(ok), q_arm, pos_err, ang_err)
 
         return add_task, evaluate
+
+
+def neck_angles_looking_at(plant, plant_context, robot, target: np.ndarray) -> tuple[float, float]:
+    """Neck yaw and pitch (within the joint limits) that point the head camera's optical axis
+    (the `DepthCamera` frame's z) at `target` (world, m), for ARMAR-6 (`robot`, its model
+    instance) in `plant` at the other joint values of `plant_context` (which this sets the neck
+    joints of). The best of five L-BFGS-B starts of the cosine between the axis and the target
+    direction; a target outside the neck's reach gets the closest axis."""
+    yaw_joint, pitch_joint = plant.GetJointByName("neck_yaw", robot), plant.GetJointByName("neck_pitch", robot)
+    camera = plant.GetFrameByName("DepthCamera", robot)
+
+    def misalignment(angles):
+        yaw_joint.set_angle(plant_context, angles[0])
+        pitch_joint.set_angle(plant_context, angles[1])
+        X = camera.CalcPoseInWorld(plant_context)
+        direction = target - X.translation()
+        return -float(X.rotation().matrix()[:, 2] @ (direction / np.linalg.norm(direction)))
+
+    bounds = [(armar6.NECK_YAW_LIMIT * -1, armar6.NECK_YAW_LIMIT),
+              (-armar6.NECK_PITCH_LIMIT, armar6.NECK_PITCH_LIMIT)]
+    best = min((minimize(misalignment, x0, bounds=bounds, method="L-BFGS-B") for x0 in
+                ([0.0, 0.0], [-0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [0.5, 0.5])), key=lambda r: r.fun)
+    return float(best.x[0]), float(best.x[1])
