@@ -36,7 +36,7 @@ from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset,
 from vhgrasp.filtering import FilterConfig, plan_and_filter
 from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
-from vhgrasp.hand import grasp_quality_labels
+from vhgrasp.ground_truth import grasp_quality_labels
 from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary, resting_pose
 from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses

@@ -135,7 +135,10 @@ def _child(args: argparse.Namespace) -> int:
         from vhgrasp.filtering import plan_and_filter
     except ImportError:  # a tree from before the one S4 + S5 composition
         plan_and_filter = None
-    from vhgrasp.hand import grasp_quality_details
+    try:
+        from vhgrasp.ground_truth import grasp_quality_details
+    except ImportError:  # a tree from before vhgrasp/ground_truth.py
+        from vhgrasp.hand import grasp_quality_details
     from vhgrasp.objects import ObjectLibrary, resting_pose
     from vhgrasp.planners import plan_grasps, stack_poses
     from vhgrasp.selection import select_best

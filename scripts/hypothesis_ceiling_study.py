@@ -7,7 +7,7 @@ take the paper's objects (issue "The paper's objects", item 2).
 On the observations `vhgrasp evaluate --touches 1 --seed 0` makes (the same object seeds, S1..S3 in
 the station, `observe`), per variant: S4 + S5 (`filtering.plan_and_filter`, reachability left to
 S7) with the variant's approach cone and open hand, the ground truth of every kept hypothesis on
-the TRUE mesh (`hand.grasp_quality_labels`, the evaluation's `ground_truth`, each hypothesis closed
+the TRUE mesh (`ground_truth.grasp_quality_labels`, the evaluation's `ground_truth`, each hypothesis closed
 from its own preshape), and the oracle's selection: the best label whose pose the arm reaches
 (within reach and Drake IK clear of the table, top `top_k_reachability` asked, as S7). A trial
 succeeds when that label is >= 0.8. (The evaluation judges the selection again with fresh
@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.evaluate import EvaluationConfig, names_from_csv, object_seed
     from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
-    from vhgrasp.hand import default_hand, grasp_quality_labels
+    from vhgrasp.ground_truth import grasp_quality_labels
+    from vhgrasp.hand import default_hand
     from vhgrasp.planners import OpenHandGeometry, stack_poses
     from vhgrasp.sdf import ObjectSdf
 

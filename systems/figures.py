@@ -1,7 +1,7 @@
 """The Fig. 7-style PNG of a pipeline run: what it knew (`systems.layers.RunKnowledge`) and the
 ground truth of its best hypotheses on the true object where it lay when S7 selected.
 
-Ground truth is the evaluation's: `hand.grasp_quality_labels` on the true mesh's distance field
+Ground truth is the evaluation's: `ground_truth.grasp_quality_labels` on the true mesh's distance field
 under `EvaluationConfig().ground_truth` (100 pose perturbations), success when P_G >= 0.8. The
 perturbations come from a fixed seed, so one run gives one figure.
 """
@@ -36,7 +36,7 @@ class RunFigure:
 def ground_truth_of(poses: np.ndarray, truth_mesh, seed: int = GROUND_TRUTH_SEED) -> tuple[np.ndarray, np.ndarray]:
     """(P_G (D,), success (D,)) of grasps `poses` (D, 4, 4) on the true mesh (world frame)."""
     from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.ground_truth import grasp_quality_labels
     from vhgrasp.sdf import ObjectSdf
 
     config = EvaluationConfig()

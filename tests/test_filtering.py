@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 
 import numpy as np
 import pytest
@@ -73,7 +72,6 @@ def test_every_kept_hand_is_above_the_table(can_hypotheses, hand_geometry):
     assert table_clearances(stack_poses(removed), hand_geometry).max() < 0.005
 
 
-@pytest.mark.skipif(importlib.util.find_spec("vhgrasp.hand") is None, reason="vhgrasp.hand not available")
 def test_kept_hands_do_not_cut_the_table_by_the_kinematic_hand(can_hypotheses, hand_geometry):
     from vhgrasp.hand import KinematicHand
 

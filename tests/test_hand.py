@@ -7,8 +7,8 @@ import pytest
 import trimesh
 
 from vhgrasp import armar6
-from vhgrasp.hand import (HAND_CONTACT_MODEL, HandError, KinematicHand, grasp_quality_details, grasp_quality_label,
-                          grasp_quality_labels)
+from vhgrasp.ground_truth import grasp_quality_details, grasp_quality_label, grasp_quality_labels
+from vhgrasp.hand import HAND_CONTACT_MODEL, HandError, KinematicHand
 from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.quality import InvalidPoseError, PoseUncertainty, is_force_closure

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 
 import numpy as np
 import pytest
@@ -26,17 +25,6 @@ from vhgrasp.planners import (
 from vhgrasp.planners.common import back_off_until_free
 from vhgrasp.planners.skeleton import contract_mesh, cotangent_laplacian
 from vhgrasp.quality import InvalidPoseError
-
-
-def _hand_module_available() -> bool:
-    if importlib.util.find_spec("vhgrasp.hand") is None:
-        return False
-    import vhgrasp.hand as hand
-
-    return all(hasattr(hand, name) for name in ("KinematicHand", "ObjectSdf", "grasp_quality_labels"))
-
-
-HAND_AVAILABLE = _hand_module_available()
 
 
 @pytest.fixture(scope="module")
@@ -247,7 +235,7 @@ def test_tilted_approaches_give_a_low_box_on_the_table_its_grasps():
     the table and its side faces fail the from-above rule, so normal approaches alone leave no
     grasp with ground-truth P_G >= 0.8; tilted ones do."""
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.ground_truth import grasp_quality_labels
     from vhgrasp.sdf import ObjectSdf
 
     box = trimesh.creation.box(extents=(0.16, 0.09, 0.04))
@@ -422,7 +410,6 @@ def test_open_hand_points_lie_on_the_urdf_collision_shapes(hand_geometry):
     assert bodies <= set(hand_geometry.links)  # every collision body is sampled
 
 
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, surface_hypotheses,
                                                                       skeleton_hypotheses):
     from vhgrasp.hand import KinematicHand
@@ -437,12 +424,11 @@ def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, su
             assert result.initial_object_collision.mean() <= 0.03
 
 
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, hand_geometry, surface_hypotheses,
                                                                     skeleton_hypotheses):
     """The can's S4 hypotheses that S5 passes (from above, clear of the table), on the true mesh."""
     from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.ground_truth import grasp_quality_labels
     from vhgrasp.sdf import ObjectSdf
 
     sdf = ObjectSdf.from_mesh(meshes["cylinder"])
@@ -453,10 +439,9 @@ def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, han
         assert (labels >= 0.8).mean() >= 0.3, hypotheses[0].planner
 
 
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
     """Across-segment power grasps work when the part fits the hand (2 cm radius, no table)."""
-    from vhgrasp.hand import grasp_quality_labels
+    from vhgrasp.ground_truth import grasp_quality_labels
     from vhgrasp.sdf import ObjectSdf
 
     rod = trimesh.creation.cylinder(radius=0.02, height=0.12, sections=48).apply_translation([0, 0, 0.06])
@@ -466,24 +451,6 @@ def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
     assert (labels >= 0.8).mean() >= 0.3
 
 
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
-@pytest.mark.xfail(strict=False, reason=(
-    "unfiltered, most of the can's hypotheses approach from the side or below, and the open ARMAR-6 hand "
-    "(12 cm wide palm) then cuts the table or cannot wrap the 3.38 cm radius: measured 6 % (surface) and "
-    "5 % (skeleton) succeed with the table, 29 % and 10 % without it; S5 keeps those from above (43 % of 72 and "
-    "38 % of 8 succeed, the test above)"))
-@pytest.mark.slow
-def test_at_least_30_percent_of_all_can_hypotheses_succeed(meshes, surface_hypotheses, skeleton_hypotheses):
-    from vhgrasp.hand import grasp_quality_labels
-    from vhgrasp.sdf import ObjectSdf
-
-    sdf = ObjectSdf.from_mesh(meshes["cylinder"])
-    for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
-        labels = grasp_quality_labels(stack_poses(hypotheses), sdf, np.random.default_rng(0))
-        assert (labels >= 0.8).mean() >= 0.3
-
-
-@pytest.mark.skipif(not HAND_AVAILABLE, reason="vhgrasp.hand (kinematic hand) is not available")
 def test_planners_can_back_off_with_the_kinematic_hand_and_its_sdf(meshes):
     from vhgrasp.hand import KinematicHand
     from vhgrasp.sdf import ObjectSdf

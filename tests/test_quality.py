@@ -390,9 +390,10 @@ def test_bad_poses_raise(pose, message):
 
 
 def test_as_rigid_transform_accepts_drake_rigid_transform():
-    pydrake_math = pytest.importorskip("pydrake.math")
+    from pydrake.math import RigidTransform
+
     X = nominal_pose()
-    drake_pose = pydrake_math.RigidTransform(X)
+    drake_pose = RigidTransform(X)
     np.testing.assert_allclose(as_rigid_transform(drake_pose), X, atol=1e-12)
 
 

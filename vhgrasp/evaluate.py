@@ -32,7 +32,7 @@ and the GPIS S3), and on it:
   observation) and exists only in fc mode;
 * S8 replaced by the ground truth, as the paper does: P_G of the selected grasp
   closed against the TRUE mesh under pose perturbations
-  (``hand.grasp_quality_details``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
+  (``ground_truth.grasp_quality_details``, 100 perturbations); success when P_G >= 0.8. Both scorers draw the
   perturbations from the same seed, so the same grasp gets the same P_G.
 
 Both scorers see the same observation (a paired comparison). A trial whose
@@ -591,7 +591,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
     if ORACLE in config.scorers and prepared["kept"] and (
             prepared.get("oracle_scores") is None or prepared.get("oracle_key") != evaluation_cache.oracle_key(config)):
-        from vhgrasp.hand import grasp_quality_labels
+        from vhgrasp.ground_truth import grasp_quality_labels
 
         dirty = True
         # Its own perturbation seed: the selected grasp is judged afresh below with the seed all
@@ -611,7 +611,7 @@ def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
     field (`hand.ObjectSdf`, world frame) under `config.ground_truth`. The perturbations come
     from the observation's seed alone, so every scorer (and a lift trial's static check) that
     selects the same grasp gets the same P_G."""
-    from vhgrasp.hand import grasp_quality_details
+    from vhgrasp.ground_truth import grasp_quality_details
 
     rng = np.random.default_rng([int(seed), int(touches), 99])
     p_g, free = grasp_quality_details(np.asarray(X_WG)[None], truth_sdf, rng, uncertainty=config.ground_truth)

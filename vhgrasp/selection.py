@@ -9,7 +9,7 @@ one ranked 2nd to 5th.
 
 `EstimateCheck` is a second, independent opinion on the few best: each of the best `top_k`
 by score that the arm can reach is closed on the ESTIMATED surface (the GPIS 0-level mesh) under the ground
-truth's pose perturbations (`hand.grasp_quality_details`, the function that labels the
+truth's pose perturbations (`ground_truth.grasp_quality_details`, the function that labels the
 training data, applied to the estimate instead of the true mesh). Its share in force
 closure, P_G on the estimate, multiplies the score: a grasp the network likes but whose
 contacts slip off an edge or whose open hand grazes the estimate under a few millimetres
@@ -107,7 +107,7 @@ def estimate_p_g(X_WG: np.ndarray, estimate, check: EstimateCheck = EstimateChec
 
     `estimate` is the GPIS 0-level mesh (a watertight trimesh) or its `hand.ObjectSdf`.
     """
-    from vhgrasp.hand import grasp_quality_details
+    from vhgrasp.ground_truth import grasp_quality_details
     from vhgrasp.planners.common import estimate_distance_field
     from vhgrasp.quality import PoseUncertainty
 
