@@ -309,6 +309,16 @@ def load_config(schema: type[T], *, filename: str | Path | None = None, data: st
         raise ConfigError(f"{where}: {' '.join(str(error).split())}") from None
 
 
+def dataclass_from_dict(cls: type[T], data: dict, error: type[Exception] = ConfigError) -> T:
+    """`cls(**data)` for a dataclass stored as a plain mapping (a checkpoint's settings), refusing
+    keys that are not its fields with `error`, which names them and the known ones."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise error(f"unknown {cls.__name__} fields {sorted(unknown)}; known: {sorted(names)}")
+    return cls(**data)
+
+
 def positive(value: float, name: str, unit: str = "") -> None:
     """ConfigError unless `value` is a finite number > 0 (for __post_init__ checks)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:

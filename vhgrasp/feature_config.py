@@ -130,11 +130,9 @@ class FeatureConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "FeatureConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise FeatureError(f"unknown FeatureConfig fields {sorted(unknown)}; known: {sorted(names)}")
-        return cls(**data)
+        from vhgrasp.config import dataclass_from_dict
+
+        return dataclass_from_dict(cls, data, FeatureError)
 
     def differences(self, other: "FeatureConfig") -> dict[str, tuple]:
         """Fields whose values differ, as {name: (self value, other value)}."""

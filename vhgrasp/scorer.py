@@ -120,11 +120,9 @@ class ScorerConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "ScorerConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown ScorerConfig fields {sorted(unknown)}; known: {sorted(names)}")
-        return cls(**data)
+        from vhgrasp.config import dataclass_from_dict
+
+        return dataclass_from_dict(cls, data, ValueError)
 
     @classmethod
     def for_features(cls, feature_config: FeatureConfig, **overrides) -> "ScorerConfig":
