@@ -178,16 +178,17 @@ def _child(args: argparse.Namespace) -> int:
             if plan_and_filter is not None:  # S4 + S5 as one call, the direction rule inside S4
                 kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"),
                                                                      seed=seed))
-                hypotheses, timings["filter"] = range(report.total), 0.0
+                planned, timings["filter"] = report.total, 0.0
             else:
                 hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
                 kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
+                planned = len(hypotheses)
         except ValueError as error:
             scene["reason"] = f"{type(error).__name__}: {str(error)[:200]}"
             print(f"scene {spec.index} {spec.object_name}: {scene['reason']}", flush=True)
             continue
         poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
-        scene.update(hypotheses=len(hypotheses), kept=len(kept), kept_poses=poses.tolist(),
+        scene.update(hypotheses=planned, kept=len(kept), kept_poses=poses.tolist(),
                      kept_planners=[str(h.planner) for h in kept])
         scores = {}
         for scorer, function in (("dnn", lambda: dnn.score_poses(gpis, poses)),
@@ -245,7 +246,7 @@ def _child(args: argparse.Namespace) -> int:
                               p_g=float(p_g[0]), free_share=float(free[0]))
             scene["selection"][scorer] = choice
         timings["total"] = time.perf_counter() - started
-        print(f"scene {spec.index} {spec.object_name}: {len(hypotheses)} hypotheses, {len(kept)} kept; " + ", ".join(
+        print(f"scene {spec.index} {spec.object_name}: {planned} hypotheses, {len(kept)} kept; " + ", ".join(
             f"{s} #{c.get('index')} P_G {c.get('p_g', float('nan')):.3f}" for s, c in scene["selection"].items())
               + f" ({timings['total']:.1f} s)", flush=True)
 

@@ -21,7 +21,6 @@ far below the palm), the same poses planned for that hand; `both<A>` the hypothe
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import re
 import statistics
@@ -46,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from apps.reconstruct import observe
     from systems.station import StationConfig, station_kinematics
+    from vhgrasp.atomic import atomic_write_csv
     from vhgrasp.evaluate import EvaluationConfig, names_from_csv, object_seed
     from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
     from vhgrasp.ground_truth import grasp_quality_labels
@@ -129,10 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ceiling_study_time: {time.perf_counter() - started:.0f} s")
     if args.csv:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(args.csv, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        atomic_write_csv(args.csv, rows[0], rows)
     return 0
 
 

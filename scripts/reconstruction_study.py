@@ -15,7 +15,6 @@ many objects the touches made worse.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import statistics
 import sys
@@ -42,17 +41,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--csv", type=Path, help="write the per-scene rows here")
     args = parser.parse_args(argv)
 
-    import yaml
-
     from apps.reconstruct import observe
     from systems.station import StationConfig
+    from vhgrasp.atomic import atomic_write_csv
+    from vhgrasp.config import load_config
     from vhgrasp.evaluate import EvaluationConfig, names_from_csv
     from vhgrasp.geometry import chamfer_distance
     from vhgrasp.gpis import GpisConfig
 
     names = names_from_csv(args.names)
     touches = [int(t) for t in args.touches.split(",")]
-    gpis_config = dataclasses.replace(GpisConfig(), **(yaml.safe_load(args.gpis_text) or {}))
+    gpis_config = load_config(GpisConfig, data=args.gpis_text, where="--gpis-text")
     resolution = args.mesh_resolution or EvaluationConfig().mesh_resolution
     rows = []
     started = time.perf_counter()
@@ -84,10 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"reconstruction_study_time: {time.perf_counter() - started:.0f} s ({len(rows)} reconstructions)")
     if args.csv:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
-        with open(args.csv, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        atomic_write_csv(args.csv, rows[0], rows)
     return 0
 
 

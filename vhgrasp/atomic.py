@@ -39,6 +39,17 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
+def atomic_write_csv(path: str | Path, fieldnames, rows) -> Path:
+    """A CSV of `rows` (mappings) under the header `fieldnames`, written atomically."""
+    import csv
+
+    with atomic_open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(fieldnames))
+        writer.writeheader()
+        writer.writerows(rows)
+    return Path(path)
+
+
 def atomic_save_npz(path: str | Path, compressed: bool = False, **arrays) -> Path:
     with atomic_open(path, "wb") as handle:
         (np.savez_compressed if compressed else np.savez)(handle, **arrays)

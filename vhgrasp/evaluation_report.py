@@ -13,13 +13,13 @@ From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (l
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from vhgrasp.atomic import atomic_write_csv
 from vhgrasp.scorer_names import DNN_CHECKED, ORACLE
 
 if TYPE_CHECKING:
@@ -113,14 +113,8 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     (out / PARTIAL_TRIALS).unlink(missing_ok=True)  # the whole report replaces the partial one
     files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
              "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
-    with open(files["results"], "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=RESULT_COLUMNS)
-        writer.writeheader()
-        writer.writerows(result.rows)
-    with open(files["trials"], "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-        writer.writeheader()
-        writer.writerows(dataclasses.asdict(t) for t in result.trials)
+    atomic_write_csv(files["results"], RESULT_COLUMNS, result.rows)
+    atomic_write_csv(files["trials"], TRIAL_COLUMNS, (dataclasses.asdict(t) for t in result.trials))
     files["markdown"].write_text(markdown_report(result, config))
 
     rows = result.rows
@@ -181,9 +175,4 @@ def write_and_print_report(result: EvaluationResult, config: EvaluationConfig, o
 def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
     """``trials.partial.csv`` with the trials so far: a long run can be read early (`write_report`
     removes it)."""
-    from vhgrasp.atomic import atomic_open
-
-    with atomic_open(Path(out_dir) / PARTIAL_TRIALS, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRIAL_COLUMNS)
-        writer.writeheader()
-        writer.writerows(dataclasses.asdict(t) for t in trials)
+    atomic_write_csv(Path(out_dir) / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
