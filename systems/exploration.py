@@ -38,15 +38,16 @@ class ExplorationSystem(LeafSystem):
     Args:
         touches: how many touches to plan (>= 0).
         params: S2's settings (candidates, standoff, travel, seed).
-        feasible: which candidates the arm can make (the pipeline passes the controller's
-            `MotionPlanner.can_execute` on the touch); None: every candidate.
+        feasible: `feasible(candidate, gpis)`, which candidates the arm can make on this
+            estimate (the pipeline: the controller's `MotionPlanner.can_execute` on the touch,
+            and the fingertip, not another finger, meets the estimate first); None: every candidate.
 
     Raises:
         ValueError: `touches` < 0.
     """
 
     def __init__(self, touches: int, params: ExplorationConfig = ExplorationConfig(),
-                 feasible: Callable[[TouchCandidate], bool] | None = None):
+                 feasible: Callable[[TouchCandidate, Gpis], bool] | None = None):
         super().__init__()
         if isinstance(touches, bool) or int(touches) != touches or touches < 0:
             raise ValueError(f"touches must be an integer >= 0, got {touches!r}")
@@ -70,5 +71,5 @@ class ExplorationSystem(LeafSystem):
         if not isinstance(surface, ObservedSurface):
             raise TypeError(f"observed_surface must be a vhgrasp.perception.ObservedSurface, "
                             f"got {type(surface).__name__}")
-        output.set_value(plan_touches(gpis, surface.camera_position, self.touches, self.params,
-                                      feasible=self._feasible))
+        feasible = None if self._feasible is None else (lambda candidate: self._feasible(candidate, gpis))
+        output.set_value(plan_touches(gpis, surface.camera_position, self.touches, self.params, feasible=feasible))

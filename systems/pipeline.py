@@ -13,8 +13,9 @@ them to the controller, looks again once the arm is back home (a touch that push
 object makes its contacts stale: they are dropped, the new view replaces the old),
 feeds the touch contacts to the fusion, reads S7's selected grasp and hands it to the
 controller, and records each stage's time. What the arm can do is asked of one place,
-the controller's motion planning (`ArmHandController.motion.can_execute`): S2 plans
-only touches it can make, S7 selects only a grasp it can execute. The camera's cloud is
+the controller's motion planning (`ArmHandController.motion`): S2 plans only touches it
+can make with the fingertip leading (no other finger meets the estimate first, to push the
+object and record a contact in the air), S7 selects only a grasp it can execute. The camera's cloud is
 self-filtered (`systems.station.RobotSelfFilter`), so the arm in view never becomes
 part of the object. The pipeline reads only what the robot can know (camera, joint
 angles, wrist wrench); the true object pose is used afterwards, by `run_pipeline`, to
@@ -51,6 +52,7 @@ from vhgrasp.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.planners import stack_poses
+from vhgrasp.planners.common import object_distance_field
 
 
 class Stage(enum.IntEnum):
@@ -142,10 +144,13 @@ class PipelineSequencer(LeafSystem):
     controller.tasks (a TaskPlan), pipeline.report.
     """
 
-    def __init__(self, config: PipelineConfig, period: float = 0.05):
+    def __init__(self, config: PipelineConfig, period: float = 0.05, refused_touches: list | None = None):
         super().__init__()
         self.set_name("pipeline_sequencer")
         self.config = config
+        # S2's feasibility check appends the link that would have met the object before the
+        # fingertip for each candidate it refuses for that; the touch stage's note counts them.
+        self._refused_touches = refused_touches if refused_touches is not None else []
         empty_surface = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self._surface_in = self.DeclareAbstractInputPort("observed_surface_live", AbstractValue.Make(empty_surface))
         self._gpis_in = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
@@ -288,6 +293,10 @@ class PipelineSequencer(LeafSystem):
             touch_lines=tuple((tc.start, tc.start + max_travel * np.asarray(tc.direction)) for tc in touches),
             touches_time=t)
         note = f"{len(touches)} of {self.config.touches} touches reachable"
+        if self._refused_touches:
+            leaders = sorted(set(self._refused_touches))
+            note += (f"; {len(self._refused_touches)} candidates refused: another finger would meet the object "
+                     f"before the fingertip ({', '.join(leaders)})")
         if not touches:
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
@@ -329,6 +338,34 @@ def touch_task(touch: TouchCandidate, config: PipelineConfig) -> TouchTask:
     """The controller's task for one of S2's touches: S2's feasibility check and the run ask
     the motion planning about the same task."""
     return TouchTask(touch.start, touch.direction, max_travel=config.exploration.max_travel)
+
+
+def touch_feasibility(motion, config: PipelineConfig):
+    """S2's check of a touch candidate on an estimate: the controller can start the touch
+    (`MotionPlanner.touch_start`, the planning it runs with) and, along the touch line, the hand
+    meets the estimate with the touching fingertip first (`MotionPlanner.touch_leading_link` on
+    the estimate's 0-level mesh at S2's resolution and its 4 mm distance grid, built once per
+    estimate). The names of the links that would have led are kept in `feasibility.refused`."""
+    estimate: list = []  # [(gpis, its signed distance)]: S2 plans on one estimate at a time
+
+    def distance_to(gpis):
+        if not estimate or estimate[0][0] is not gpis:
+            mesh = gpis.surface_mesh(config.exploration.mesh_resolution)
+            estimate[:] = [(gpis, object_distance_field(mesh).distance)]
+        return estimate[0][1]
+
+    def feasible(touch: TouchCandidate, gpis) -> bool:
+        task = touch_task(touch, config)
+        q_start = motion.touch_start(task)
+        if q_start is None:
+            return False
+        leader = motion.touch_leading_link(task, q_start, distance_to(gpis))
+        if leader is not None:
+            feasible.refused.append(leader)
+        return leader is None
+
+    feasible.refused = []
+    return feasible
 
 
 def exploration_config(config: PipelineConfig) -> ExplorationConfig:
@@ -376,14 +413,15 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
     can_execute = answered_once_per_task(controller.motion.can_execute)
-    exploration = builder.AddSystem(ExplorationSystem(
-        config.touches, exploration_config(config), feasible=lambda touch: can_execute(touch_task(touch, config))))
+    touch_feasible = touch_feasibility(controller.motion, config)
+    exploration = builder.AddSystem(ExplorationSystem(config.touches, exploration_config(config),
+                                                      feasible=touch_feasible))
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
         eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k,
         admissible=planning.admissible))
-    sequencer = builder.AddSystem(PipelineSequencer(config))
+    sequencer = builder.AddSystem(PipelineSequencer(config, refused_touches=touch_feasible.refused))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))

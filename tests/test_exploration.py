@@ -7,6 +7,7 @@ import trimesh
 from vhgrasp.exploration import (
     ExplorationConfig,
     TouchCandidate,
+    leading_link,
     plan_touches,
     simulate_touch,
     touch_candidates,
@@ -170,3 +171,23 @@ def test_candidates_lie_on_the_gpis_surface_not_on_the_cut_at_the_table(object_o
     assert gpis.unfloored_bounds[0, 2] < 0.0
     for a, b in zip(touch_candidates(gpis, CAMERA), touch_candidates(unfloored, CAMERA)):
         np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_the_link_that_meets_the_estimate_before_the_fingertip_is_named():
+    """A touch straight down onto a 5 cm ball: a point 2 cm beside the tip and 1 cm below it
+    comes within the clearance before the tip meets the ball; 2 cm above the tip it does not.
+    Points of the touching link itself may meet it; a touch that misses checks its whole travel."""
+    def ball(points):
+        return np.linalg.norm(points, axis=1) - 0.05
+
+    tip = np.array([0.0, 0.0, 0.08])  # meets the ball after 3 cm
+    down = np.array([0.0, 0.0, -2.0])  # normalised inside
+    below = np.array([[0.03, 0.0, 0.07], [0.0, 0.0, 0.09]])
+    assert leading_link(below, ["ring", "tip"], tip, down, ball, 0.15, touching_link="tip") == "ring"
+    above = np.array([[0.03, 0.0, 0.10], [0.0, 0.0, 0.09]])
+    assert leading_link(above, ["ring", "tip"], tip, down, ball, 0.15, touching_link="tip") is None
+    assert leading_link(below, ["tip", "tip"], tip, down, ball, 0.15, touching_link="tip") is None
+    # The tip passes beside the ball (it misses): a finger whose line crosses it is named.
+    beside = np.array([0.07, 0.0, 0.08])
+    assert leading_link(np.array([[0.0, 0.0, 0.09]]), ["ring"], beside, down, ball, 0.15, touching_link="tip") == "ring"
+    assert leading_link(np.array([[0.0, 0.0, 0.09]]), ["ring"], beside, down, ball, 0.01, touching_link="tip") is None

@@ -240,6 +240,42 @@ def test_a_touch_is_planned_as_straight_as_the_arm_allows_and_an_unreachable_one
     assert tilts and set(tilts) == {c.touch_max_tilt}
 
 
+def test_a_touch_starts_where_its_moves_end_and_leads_with_the_fingertip_or_says_which_link_leads(planner):
+    """`touch_start` is the joints the way in ends at (the tared wait's); the lead check sweeps the
+    open hand from there along the touch: on the can's side, where the task aims, the middle
+    fingertip meets it first; a ball on the ring fingertip's line, the ring finger does."""
+    from vhgrasp import armar6
+
+    direction = np.array([-0.69, 0.72, -0.06])
+    touch = TouchTask(np.array([0.75, -0.28, 0.03]), direction, max_travel=0.12)
+    segments = planner.expand(touch, 0, planner.home)
+    q = planner.touch_start(touch)
+    dwell = next(i for i, s in enumerate(segments) if s.kind == "dwell")
+    np.testing.assert_array_equal(q, segments[dwell - 1].q_target)
+    assert planner.touch_start(TouchTask(np.array([0.75, -0.28, -0.30]), np.array([0.0, 0.0, 1.0]))) is None
+
+    unit = direction / np.linalg.norm(direction)
+    centre, radius = np.array([*STATION.object_xy, 0.05]), 0.0338
+
+    def can(points):  # the can's side (a cylinder without ends)
+        return np.linalg.norm((points - centre)[:, :2], axis=1) - radius
+
+    assert planner.touch_leading_link(touch, q, can) is None
+    # A ball 2 cm ahead of the ring fingertip on its line: the ring finger meets it first.
+    from vhgrasp.planners.common import OpenHandGeometry
+
+    hand = OpenHandGeometry.from_model()
+    points = hand.in_world(planner.kinematics.frame_pose(q, "gcp").GetAsMatrix4())[0]
+    ring = points[np.array(hand.links) == "ring_link_3"]
+    ring_tip = ring[np.argmax(ring @ unit)]
+    ball = ring_tip + 0.03 * unit
+
+    def ahead_of_the_ring(points):
+        return np.linalg.norm(points - ball, axis=1) - 0.01
+
+    assert planner.touch_leading_link(touch, q, ahead_of_the_ring) == "ring_link_3"
+
+
 def test_an_unknown_task_is_a_type_error(planner):
     with pytest.raises(TypeError, match="TouchTask or GraspTask"):
         planner.expand("grasp", 0, planner.home)

@@ -26,11 +26,10 @@ def test_pipeline_touches_plans_and_lifts_the_can(can_run):
     report = can_run.report
     assert [r.stage for r in report.stages][:4] == ["perceive", "touch", "plan", "grasp"]
     assert report.controller.touch_results == ["contact"], "one touch asked for, one contact"
-    # The contact is kept unless the touch pushed the can: then the camera's second look says so
-    # and the plan is made on the new view without it (the can of its category's density, 0.24 kg,
-    # settles so that S2 picks a touch that pushes it 8 cm; docs/experiments/2026-12-22-*.md).
-    moved = "the object moved" in report.stages[2].note
-    assert len(report.contacts) == (0 if moved else 1)
+    # The middle fingertip, not a finger beside it, meets the can: the can stays where it stood
+    # (a ring finger leading tipped it over) and the contact is kept.
+    assert "the object moved" not in report.stages[2].note
+    assert len(report.contacts) == 1
     assert report.hypotheses > 0 and report.selected is not None
     assert can_run.lifted, can_run.outcome
     assert can_run.lift_height > 0.10
@@ -274,7 +273,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     from vhgrasp.perception import ObservedSurface
 
     asked = []
-    monkeypatch.setattr(MotionPlanner, "can_execute", lambda self, task: asked.append(task) or True)
+    monkeypatch.setattr(MotionPlanner, "touch_start", lambda self, task: asked.append(task))  # None: cannot start
     config = PipelineConfig(seed=11, touches=2, scorer="baseline",
                             exploration=ExplorationConfig(seed=0, n_candidates=77, max_travel=0.12))
     exploration = build_pipeline(config).diagram.GetSubsystemByName("exploration")
@@ -293,7 +292,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     exploration.GetInputPort("observed_surface").FixValue(
         context, ObservedSurface(points, directions, np.array([0.3, -0.1, 0.5])))
     assert exploration.GetOutputPort("touches").Eval(context) == [candidate]
-    assert seen == [(2, 11, 77, True)]
+    assert seen == [(2, 11, 77, False)]
     (task,) = asked
     assert isinstance(task, TouchTask) and task.max_travel == 0.12
     np.testing.assert_array_equal(task.start, candidate.start)

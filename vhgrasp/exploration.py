@@ -249,3 +249,46 @@ def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
     contacts = [c for c in (simulate_touch(truth, t, max_travel=params.max_travel) for t in planned)
                 if c is not None]
     return planned, np.array(contacts).reshape(-1, 3)
+
+
+def leading_link(hand_points_W: np.ndarray, hand_links, lead_point_W, direction, distance, max_travel: float,
+                 touching_link: str, clearance: float = 0.005, step: float = 0.002) -> str | None:
+    """Which part of the hand, other than `touching_link`, would meet the estimate first when the
+    hand translates along `direction` from where its points are; None when the fingertip leads.
+
+    The touch's contact is recorded where the fingertip is when the wrist force rises, so a touch
+    is only as true as the fingertip's lead: a hand tilted towards the object may reach it with a
+    neighbouring finger first, push it (or tip a light, tall one over) and record a point in the
+    air. Along the line, the fingertip's leading point `lead_point_W` travels until the estimate's
+    signed distance `distance` (a callable, > 0 outside) drops to 0, or `max_travel` when it misses;
+    every other hand point must keep more than `clearance` (the estimate is that far off, or more)
+    from the estimate over that travel.
+
+    Args:
+        hand_points_W: (M, 3) points on the hand's collision surfaces at the touch's start.
+        hand_links: (M,) the link name of each point.
+        lead_point_W: (3,) the fingertip's leading point at the start.
+        direction: (3,) the touch direction (normalised here).
+        distance: signed distance to the estimate, (K, 3) -> (K,).
+        max_travel: how far the touch goes at most [m].
+        touching_link: the link that touches (its points may meet the estimate).
+    Returns:
+        The name of the first other link that comes within `clearance` of the estimate (the one
+        at the shortest travel), or None.
+    """
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    travels = np.arange(0.0, float(max_travel) + step, step)
+    tip = np.asarray(lead_point_W, float).reshape(1, 3) + travels[:, None] * d
+    met = np.flatnonzero(np.asarray(distance(tip)) <= 0.0)
+    travels = travels[: (met[0] + 1 if len(met) else len(travels))]
+    links = np.asarray(hand_links)
+    others = np.asarray(hand_points_W, float)[links != touching_link]
+    if len(others) == 0:
+        return None
+    swept = others[None, :, :] + travels[:, None, None] * d  # (K, M, 3)
+    close = np.asarray(distance(swept.reshape(-1, 3))).reshape(len(travels), len(others)) <= clearance
+    if not close.any():
+        return None
+    first_step = np.argmax(close.any(axis=1))
+    return str(links[links != touching_link][np.flatnonzero(close[first_step])[0]])

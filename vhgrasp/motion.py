@@ -256,6 +256,31 @@ class MotionPlanner:
         q_from = self.home if q_from is None else np.asarray(q_from, float)
         return not isinstance(self.expand(task, 0, q_from), str)
 
+    def touch_start(self, task: TouchTask, q_from=None) -> np.ndarray | None:
+        """The arm's joints where `task` starts (after the moves there, before the touch), as the
+        controller will run it from `q_from` (default home); None when it cannot start."""
+        segments = self.expand(task, 0, self.home if q_from is None else np.asarray(q_from, float))
+        if isinstance(segments, str):
+            return None
+        dwell = next(i for i, segment in enumerate(segments) if segment.kind == "dwell")
+        return segments[dwell - 1].q_target if dwell else (self.home if q_from is None else np.asarray(q_from, float))
+
+    def touch_leading_link(self, task: TouchTask, q_start, distance, clearance: float = 0.005) -> str | None:
+        """Which hand link other than the touching fingertip's would meet the estimate first on
+        `task`'s touch line, the arm at `q_start` (`touch_start`) and the hand open
+        (`vhgrasp.exploration.leading_link` on the open hand's collision surface); None when the
+        fingertip leads. `distance`: the estimate's signed distance, (K, 3) -> (K,)."""
+        from vhgrasp.exploration import leading_link
+        from vhgrasp.planners.common import OpenHandGeometry
+
+        direction = np.asarray(task.direction, float) / np.linalg.norm(task.direction)
+        hand = OpenHandGeometry.from_model()
+        points_W = hand.in_world(self.kinematics.frame_pose(q_start, "gcp").GetAsMatrix4())[0]
+        lead = (self.kinematics.frame_pose(q_start, armar6.FINGERTIP_FRAME).translation()
+                + armar6.PHALANX_RADIUS * direction)
+        return leading_link(points_W, hand.links, lead, direction, distance, task.max_travel,
+                            touching_link=armar6.FINGERTIP_LINK, clearance=clearance)
+
     def expand(self, task, task_index: int, q_from) -> list[Segment] | str:
         """The segments of one task started at `q_from`, or the reason it cannot start
         ("unreachable")."""
