@@ -10,6 +10,7 @@
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
+                     [--resume]   (lift mode: go on from an unfinished run in --out)
                      [--workers W]
     vhgrasp objects [--objects DIR]
 
@@ -255,6 +256,33 @@ def evaluation_scenario_from_arguments(args):
     return dataclasses.replace(scenario, **changes)
 
 
+def _unfinished_lift_trials(out: Path, settings: str, resume: bool) -> list:
+    """The partial trials in `out` a lift evaluation with `settings` goes on from (with --resume),
+    or [] for a fresh start; refuses (exit code 2) to overwrite an unfinished evaluation without
+    --resume, and to resume one made with other settings."""
+    from vhgrasp.config import ConfigError
+    from vhgrasp.evaluation_report import PARTIAL_TRIALS, read_partial_trials
+
+    try:
+        trials, made_with = read_partial_trials(out)
+    except ValueError as error:
+        raise ConfigError(f"--out {out}: {error}; remove it or choose another --out") from None
+    if not resume:
+        if trials:
+            raise ConfigError(f"--out {out} holds an unfinished lift evaluation ({len(trials)} runs in "
+                              f"{PARTIAL_TRIALS}); add --resume to go on with it, or choose another --out")
+        return []
+    if not trials:
+        print(f"--resume: no unfinished evaluation in {out}; starting from the first run")
+        return []
+    if made_with != settings:
+        raise ConfigError(f"--resume: the {len(trials)} runs in {out / PARTIAL_TRIALS} were made with other "
+                          "settings (scenario, seed, pipeline or network weights); resume with the settings "
+                          "they were made with, or choose another --out")
+    print(f"--resume: {len(trials)} runs done in {out}; running the rest")
+    return trials
+
+
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate, evaluation_report
 
@@ -264,6 +292,11 @@ def _cmd_evaluate(args) -> int:
     scenario = evaluation_scenario_from_arguments(args)
     config, station = scenario.evaluation, scenario.station
     if config.mode == "fc":
+        if args.resume:
+            from vhgrasp.config import ConfigError
+
+            raise ConfigError("--resume goes on with a lift evaluation (--mode lift); in fc mode --cache DIR keeps "
+                              "each observation, and a second run reuses them")
         import functools
 
         from apps.reconstruct import observe
@@ -276,12 +309,15 @@ def _cmd_evaluate(args) -> int:
                                      station_config_fn=functools.partial(dataclasses.replace, station),
                                      checkpoint=scenario.checkpoint, cache_dir=args.cache, workers=workers,
                                      progress=not args.no_progress)
-    from apps.lift_evaluation import evaluate_lift
+    from apps.lift_evaluation import evaluate_lift, lift_settings
 
     objects = evaluate.resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
+    settings = lift_settings(config, scenario.pipeline)
+    done = _unfinished_lift_trials(out, settings, args.resume)
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, scenario.pipeline, progress=not args.no_progress, workers=workers,
-                           on_trial=lambda trials: evaluation_report.write_partial_trials(trials, out))
+                           on_trial=lambda trials: evaluation_report.write_partial_trials(trials, out, settings),
+                           done=done)
     evaluation_report.write_and_print_report(result, config, out)
     return 0
 
@@ -356,6 +392,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="fc: ground-truth force closure of the selected grasp (the paper; default); "
                                "lift: the full closed loop in contact of the scenario's pipeline, success = "
                                "lifted and held")
+    evaluate.add_argument("--resume", action="store_true",
+                          help="lift mode: go on from the unfinished evaluation in --out (its trials.partial.csv, "
+                               "made with the same settings), running only the runs it lacks")
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")

@@ -16,7 +16,8 @@ import dataclasses
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable
+from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -80,9 +81,33 @@ def _single_threaded_worker() -> None:
     torch.set_num_threads(1)
 
 
+def lift_settings(config: EvaluationConfig, pipeline: PipelineConfig | None = None) -> str:
+    """A fingerprint of everything a lift run's result depends on besides its own key (object,
+    trial, touch count, scorer): the evaluation's seed and judging settings, the station and
+    pipeline, and the network's weights (the file's content, not its path). Two evaluations with
+    equal fingerprints make equal runs, so one may go on from the other's partial trials
+    (`vhgrasp evaluate --mode lift --resume`), with more trials, objects, touch counts or scorers."""
+    import hashlib
+
+    from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
+
+    pipeline = pipeline or PipelineConfig()
+    judged = dataclasses.replace(config, mode="lift", trials=1, touches=(0,), scorers=("baseline",))
+    checkpoint = Path(pipeline.checkpoint or DEFAULT_CHECKPOINT)
+    weights = hashlib.sha256(checkpoint.read_bytes()).hexdigest() if checkpoint.is_file() else "missing"
+    text = f"{judged!r}\n{dataclasses.replace(pipeline, checkpoint=None)!r}\nweights {weights}"
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def run_key(trial: TrialResult) -> tuple[str, int, int, str]:
+    """What names one lift run among an evaluation's: (object, trial, touches, scorer)."""
+    return trial.object, int(trial.trial), int(trial.touches), trial.scorer
+
+
 def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: PipelineConfig | None = None,
                   progress: bool = True, workers: int = 1,
-                  on_trial: Callable[[list[TrialResult]], None] | None = None) -> EvaluationResult:
+                  on_trial: Callable[[list[TrialResult]], None] | None = None,
+                  done: Sequence[TrialResult] = ()) -> EvaluationResult:
     """Every (object, trial, touch count, scorer) run of `config`, in that order.
 
     Args:
@@ -91,12 +116,16 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
         workers: runs in parallel in this many "spawn" processes (<= 1: in this process). The
             runs are independent simulations, so the results do not depend on it.
         on_trial: called with the trials finished so far after each run (partial reports).
+        done: runs already made with the same settings (`lift_settings`; e.g. the partial trials
+            of an interrupted evaluation): those of this evaluation are taken as they are, not run
+            again; the others are left out.
     """
     config = dataclasses.replace(config, mode="lift")
     runs = [(name, trial, touches, scorer) for name in objects for trial in range(config.trials)
             for touches in config.touches for scorer in config.scorers]
-    results: dict[int, TrialResult] = {}
-    bar = tqdm(total=len(runs), desc="lift evaluation", unit="run", disable=not progress)
+    made = {run_key(trial): trial for trial in done}
+    results: dict[int, TrialResult] = {index: made[run] for index, run in enumerate(runs) if run in made}
+    bar = tqdm(total=len(runs), initial=len(results), desc="lift evaluation", unit="run", disable=not progress)
 
     def finished(index: int, trial: TrialResult) -> None:
         results[index] = trial
@@ -105,15 +134,15 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
             on_trial([results[k] for k in sorted(results)])
 
     try:
+        to_run = [(index, run) for index, run in enumerate(runs) if index not in results]
         if workers <= 1:
-            for index, run in enumerate(runs):
+            for index, run in to_run:
                 finished(index, lift_trial(*run, config, pipeline))
         else:
             context = multiprocessing.get_context("spawn")
             with one_thread_per_worker(), ProcessPoolExecutor(workers, mp_context=context,
                                                               initializer=_single_threaded_worker) as pool:
-                futures = {pool.submit(lift_trial, *run, config, pipeline): index
-                           for index, run in enumerate(runs)}
+                futures = {pool.submit(lift_trial, *run, config, pipeline): index for index, run in to_run}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
     finally:

@@ -172,6 +172,42 @@ def test_a_lift_run_the_station_cannot_take_fails_alone_with_its_reason(monkeypa
     assert result.rows[0]["successes"] == 0 and result.rows[0]["trials"] == 2
 
 
+def test_an_interrupted_lift_evaluation_resumes_with_the_runs_it_lacks(monkeypatch, tmp_path, capsys):
+    """`vhgrasp evaluate --mode lift --resume` takes the partial trials as they are and runs the
+    rest; without --resume an unfinished evaluation is not overwritten, and one made with other
+    settings (here another seed) is not resumed. Runs are faked: the resume is what is tested."""
+    from apps import lift_evaluation
+
+    made = []
+
+    def fake_run(name, trial, touches, scorer, config, pipeline=None):
+        if len(made) == 3 and not fake_run.resumed:
+            raise KeyboardInterrupt  # the machine goes away after three runs
+        made.append((name, trial))
+        return lift_evaluation.TrialResult(mode="lift", object=name, trial=trial, object_seed=7 * trial,
+                                           touches=touches, scorer=scorer, success=trial % 2 == 0, p_g=0.25,
+                                           reason="lifted" if trial % 2 == 0 else "not lifted: object slipped",
+                                           seconds=1.5, selected_pose="1 0 0 0.5 0 1 0 0 0 0 1 0.1")
+
+    fake_run.resumed = False
+    monkeypatch.setattr(lift_evaluation, "lift_trial", fake_run)
+    out = tmp_path / "lift"
+    command = ["evaluate", "--mode", "lift", "--names", "cylinder,sphere", "--trials", "2", "--touches", "0",
+               "--scorer", "baseline", "--no-progress", "--out", str(out)]
+    with pytest.raises(KeyboardInterrupt):
+        main(command)
+    assert (out / "trials.partial.csv").is_file() and (out / "trials.partial.settings").is_file()
+    assert main(command) == 2 and "add --resume" in capsys.readouterr().err
+    assert main(command + ["--resume", "--seed", "5"]) == 2 and "other settings" in capsys.readouterr().err
+    fake_run.resumed = True
+    assert main(command + ["--resume"]) == 0
+    assert made == [("cylinder", 0), ("cylinder", 1), ("sphere", 0), ("sphere", 1)]  # each run once
+    lines = (out / "trials.csv").read_text().splitlines()
+    assert len(lines) == 5 and ",cylinder,1,7,0,baseline," in lines[2] and lines[2].endswith("0 0 1 0.1")
+    assert "1.5" in lines[1].split(",") and not (out / "trials.partial.csv").exists()
+    assert "successes" in (out / "results.csv").read_text() and ",2,1,0.5" in (out / "results.csv").read_text()
+
+
 def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped():
     import numpy as np
 

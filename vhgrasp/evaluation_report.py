@@ -5,7 +5,9 @@ From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (l
 * ``results.csv``: one row per object, scorer and touch count (`summarise`, RESULT_COLUMNS);
 * ``trials.csv``: one row per trial, touch count and scorer (TRIAL_COLUMNS, the fields of
   `vhgrasp.evaluate.TrialResult`); ``trials.partial.csv`` the rows so far during a run
-  (`write_partial_trials`), removed when the whole report is written;
+  (`write_partial_trials`; in lift mode with ``trials.partial.settings``, what made them, so
+  that `vhgrasp evaluate --mode lift --resume` goes on from them), removed when the whole
+  report is written;
 * ``results.md``: the tables (`markdown_report`, also printed by `vhgrasp evaluate`); in lift
   mode also the two judges set against each other (`judges_agreement`: the static ground
   truth's P_G >= the threshold against lifted, per trial of an executed grasp);
@@ -21,7 +23,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from vhgrasp.atomic import atomic_write_csv
+from vhgrasp.atomic import atomic_write_csv, atomic_write_text
 from vhgrasp.scorer_names import DNN_CHECKED, ORACLE
 
 if TYPE_CHECKING:
@@ -32,6 +34,7 @@ TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", 
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", "seconds", "selected_pose")
 PARTIAL_TRIALS = "trials.partial.csv"
+PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
 
 def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
@@ -186,7 +189,8 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / PARTIAL_TRIALS).unlink(missing_ok=True)  # the whole report replaces the partial one
+    for partial in (PARTIAL_TRIALS, PARTIAL_SETTINGS):  # the whole report replaces the partial one
+        (out / partial).unlink(missing_ok=True)
     files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
              "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
     atomic_write_csv(files["results"], RESULT_COLUMNS, result.rows)
@@ -248,7 +252,40 @@ def write_and_print_report(result: EvaluationResult, config: EvaluationConfig, o
     return files
 
 
-def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path) -> None:
-    """``trials.partial.csv`` with the trials so far: a long run can be read early (`write_report`
-    removes it)."""
-    atomic_write_csv(Path(out_dir) / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
+def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path, settings: str | None = None) -> None:
+    """``trials.partial.csv`` with the trials so far: a long run can be read early, and a lift
+    evaluation goes on from it (`read_partial_trials`; `write_report` removes both files).
+    `settings`: the fingerprint of what made the trials (`apps.lift_evaluation.lift_settings`),
+    kept beside them in ``trials.partial.settings``."""
+    out = Path(out_dir)
+    if settings is not None:
+        atomic_write_text(out / PARTIAL_SETTINGS, settings + "\n")
+    atomic_write_csv(out / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
+
+
+def read_partial_trials(out_dir: Path) -> tuple[list[TrialResult], str | None]:
+    """The trials of an unfinished run in `out_dir` (``trials.partial.csv``, typed as
+    `TrialResult`) and the settings fingerprint written with them (None when absent); ([], None)
+    when there is no partial file. A file that is not a trials table raises ValueError."""
+    import csv
+
+    from vhgrasp.evaluate import TrialResult
+
+    out = Path(out_dir)
+    if not (out / PARTIAL_TRIALS).is_file():
+        return [], None
+    types = {f.name: f.type for f in dataclasses.fields(TrialResult)}
+    parse = {"int": int, "float": float, "str": str, "bool": lambda text: text == "True"}
+    trials = []
+    with open(out / PARTIAL_TRIALS, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
+            raise ValueError(f"{out / PARTIAL_TRIALS} has columns {reader.fieldnames}, not a trials table's "
+                             f"{list(TRIAL_COLUMNS)}")
+        for line, row in enumerate(reader, start=2):
+            try:
+                trials.append(TrialResult(**{k: parse[types[k]](v) for k, v in row.items()}))
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"{out / PARTIAL_TRIALS} line {line}: {error}") from None
+    settings_file = out / PARTIAL_SETTINGS
+    return trials, settings_file.read_text().strip() if settings_file.is_file() else None
