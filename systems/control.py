@@ -88,6 +88,7 @@ class _State:
     q_at_segment_start: np.ndarray | None = None
     travelled: float = 0.0
     tare_W: np.ndarray | None = None  # wrist force in the world at the last tare
+    tare_samples: list = field(default_factory=list)  # wrist forces (world) of the tared wait so far
     grasp_tare_W: np.ndarray | None = None
     contact_position: np.ndarray | None = None
     touch_travel: float = 0.0  # how far the last touch went: its retract goes back as far
@@ -125,6 +126,7 @@ class ArmHandController(LeafSystem):
         self.config = config
         self.motion = MotionPlanner(kinematics, config)
         self.kinematics = kinematics
+        self._tare_window = max(2, int(round(config.tare_window / config.period)))
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
         self._plan_port = (self.DeclareAbstractInputPort("controller.tasks", AbstractValue.Make(TaskPlan()))
@@ -157,6 +159,19 @@ class ArmHandController(LeafSystem):
         output.set_value(copy.deepcopy(self._state(context).report))
 
     # --- the update -----------------------------------------------------------------
+    def _steady_force(self, samples: list) -> np.ndarray | None:
+        """The mean wrist force of the last `tare_window` (s) of a still wait, or None while it
+        still varies by more than `tare_steadiness` (N, any component). Why: a move ends with
+        the hand ringing on the arm by up to 1 N for a second; one sample of that as the tare
+        offsets every force threshold after it and the held load, by more than a light object
+        weighs (a 39 g plum held in the air read 0.26 N against the 0.3 N of an empty hand)."""
+        if len(samples) < self._tare_window:
+            return None
+        window = np.asarray(samples[-self._tare_window:])
+        if np.max(np.ptp(window, axis=0)) > self.config.tare_steadiness:
+            return None
+        return window.mean(axis=0)
+
     def _wrist_force_W(self, context, q_measured) -> np.ndarray:
         R_WP = self.kinematics.frame_pose(q_measured, "palm").rotation().matrix()
         return R_WP @ self._wrist_port.Eval(context)[3:]
@@ -227,6 +242,7 @@ class ArmHandController(LeafSystem):
 
     def _begin(self, state: _State, t: float, q_measured):
         state.segment_start = t
+        state.tare_samples = []
         state.q_at_segment_start = state.q_command.copy()
         state.travelled = 0.0
         if state.segments:
@@ -254,9 +270,15 @@ class ArmHandController(LeafSystem):
             if s >= 1.0:
                 self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "dwell":
+            if seg.tare:
+                state.tare_samples.append(self._wrist_force_W(context, q_measured))
+                del state.tare_samples[:-self._tare_window]
             if elapsed >= seg.duration:
                 if seg.tare:
-                    state.tare_W = self._wrist_force_W(context, q_measured)
+                    steady = self._steady_force(state.tare_samples)
+                    if steady is None and elapsed < p.max_settle_time:
+                        return  # the hand still rings from the move there: wait on
+                    state.tare_W = steady if steady is not None else np.mean(state.tare_samples, axis=0)
                 self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "open":
             state.hand_command = np.zeros(2)

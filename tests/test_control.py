@@ -71,7 +71,10 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
     can_weight = good_grasp["station"].plant.CalcTotalMass(
         good_grasp["station"].plant_context(good_grasp["context"]),
         [good_grasp["station"].object_body.model_instance()]) * 9.81
-    assert report.held_load == pytest.approx(can_weight, rel=0.3)
+    # The tare is the still hand's steady force, so the held load is the can's weight to a few
+    # hundredths of a newton (one ringing sample as the tare was off by up to a newton).
+    print(f"held load {report.held_load:.4f} N, can weight {can_weight:.4f} N")
+    assert report.held_load == pytest.approx(can_weight, abs=0.05)
 
 
 def test_approach_stops_within_5_mm_after_first_contact(good_grasp):
@@ -106,6 +109,8 @@ def test_grasp_beside_the_object_is_reported_as_slipped():
     report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=25.0)
     assert report.phase == Phase.FAILED and report.failure == "object slipped"
     assert not report.succeeded
+    print(f"empty hand's held load {report.held_load:.4f} N")
+    assert abs(report.held_load) < 0.05, "an empty hand reads its tare"
 
 
 @pytest.mark.parametrize("start, direction", [((0.66, -0.30, 0.05), (0.0, 1.0, 0.0)),

@@ -62,8 +62,9 @@ class ControllerConfig:
         period: control update period (s).
         joint_speed: peak joint speed of free-space moves (rad/s); a move lasts
             at least `min_move_time`.
-        settle_time: still wait before a force-watched motion; the wrist wrench at its end is
-            the tare.
+        settle_time: still wait before a force-watched motion: at least this long, and on
+            until the wrist force has varied by at most `tare_steadiness` (N) over the last
+            `tare_window` (s), or `max_settle_time` (s) has passed; the tare is that window's mean.
         touch_speed, touch_force_threshold: fingertip speed (m/s) and the force rise (N) that
             ends a touch. Slow and light so the object is not knocked away.
         approach_speed, approach_force_threshold: the same for the grasp approach.
@@ -71,7 +72,8 @@ class ControllerConfig:
         lift_height, lift_speed: how far (m) and fast (m/s) the hand rises after closing.
         hold_time: how long the object is held in the air (s).
         min_held_load: wrist load (N, along gravity, above the tare) below which the object
-            counts as slipped out of the hand.
+            counts as slipped out of the hand: an empty closed hand reads its tare within
+            0.02 N, so 0.1 N (a 10 g object) tells them apart.
         cartesian_joint_speed: joint speed limit of the differential IK (rad/s).
         ik_restarts: random restarts of the inverse kinematics of a task's start pose.
         touch_max_tilt: largest angle (rad) between the finger and the touch direction. The
@@ -85,6 +87,9 @@ class ControllerConfig:
     joint_speed: float = 1.0
     min_move_time: float = 1.0
     settle_time: float = 0.3
+    tare_window: float = 0.2
+    tare_steadiness: float = 0.05
+    max_settle_time: float = 2.0
     touch_speed: float = 0.03
     touch_force_threshold: float = 1.5
     approach_speed: float = 0.04
@@ -93,7 +98,7 @@ class ControllerConfig:
     lift_height: float = 0.15
     lift_speed: float = 0.1
     hold_time: float = 2.0
-    min_held_load: float = 0.3
+    min_held_load: float = 0.1
     cartesian_joint_speed: float = 1.0
     ik_restarts: int = 10
     touch_max_tilt: float = 0.9
@@ -125,8 +130,9 @@ class Segment:
 
     kind:
         "move": joint-space move to `q_target` in `duration` (a cosine profile).
-        "dwell": a still wait of `duration`; with `tare`, the wrist wrench at its end is the
-            reference of the next force-watched motion.
+        "dwell": a still wait of `duration`; with `tare`, longer while the wrist force still
+            varies (`ControllerConfig.settle_time`), and its steady mean is the reference of
+            the next force-watched motion and of the held load.
         "cartesian": `frame` moved at the linear `velocity` (m/s, world) for `distance` (m),
             ended early when the wrist force rises by `force_threshold` (N) above the tare;
             `on_contact` says what the contact means: "touch" (a contact point is recorded)
