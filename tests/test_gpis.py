@@ -11,7 +11,7 @@ from vhgrasp.geometry import (
     fibonacci_sphere,
     visible_surface_samples,
 )
-from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning, GpisError
+from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning, GpisError, closed_triangle_mesh
 
 CENTRE = np.array([0.4, -0.1, 0.08])
 
@@ -266,3 +266,21 @@ def test_the_covariance_is_factorised_on_one_blas_thread(monkeypatch):
     Gpis.fit(points, normals)
     assert seen == [{1}]
     assert gpis_module._BLAS_CONTROLLER is not None
+
+
+def test_a_closed_surface_stays_closed_where_its_vertices_nearly_meet():
+    # Two closed boxes 5e-9 m apart: trimesh's processing merges the vertices of the faces that
+    # nearly meet, and each edge of that square is then shared by four faces (what a grid node
+    # whose mean is within ~1e-8 of the level does to a marching-cubes surface).
+    left = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    right = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    right.apply_translation((1.0 + 5e-9, 0.0, 0.0))
+    vertices = np.vstack([left.vertices, right.vertices])
+    faces = np.vstack([left.faces, right.faces + len(left.vertices)])
+    assert not trimesh.Trimesh(vertices, faces, process=True).is_watertight
+    mesh = closed_triangle_mesh(vertices, faces)
+    assert mesh.is_watertight and mesh.volume == pytest.approx(2.0)
+    # A mesh that processing leaves closed is the processed one (duplicate vertices merged).
+    doubled = np.vstack([left.vertices, left.vertices])
+    processed = closed_triangle_mesh(doubled, left.faces + len(left.vertices))
+    assert len(processed.vertices) == 8 and processed.is_watertight

@@ -71,6 +71,22 @@ def _one_blas_thread():
         _BLAS_CONTROLLER = ThreadpoolController()
     return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
 
+
+def closed_triangle_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    """A marching-cubes surface as a trimesh, closed as marching cubes made it.
+
+    trimesh's processing merges vertices closer than 1e-8 m. Where the mean at a grid node is
+    within about 1e-8 of the level, the vertices on the node's edges lie that close, and merged
+    they can leave an edge shared by four faces: an open mesh the planners refuse. The
+    unprocessed mesh (marching cubes shares the vertices already, and closes the surface by
+    construction) is kept then."""
+    mesh = trimesh.Trimesh(vertices, faces, process=True)
+    if not mesh.is_watertight:
+        unmerged = trimesh.Trimesh(vertices, faces, process=False)
+        if unmerged.is_watertight:
+            return unmerged
+    return mesh
+
 class GpisError(ValueError):
     """The GPIS cannot be built or queried from the given data."""
 
@@ -658,7 +674,7 @@ class Gpis:
         padded = np.pad(grid.values, 1, constant_values=outside)
         vertices, faces, _, _ = marching_cubes(padded, level=0.0, spacing=tuple(grid.spacing))
         vertices += grid.origin - grid.spacing  # undo the one-cell padding
-        mesh = trimesh.Trimesh(vertices, faces, process=True)
+        mesh = closed_triangle_mesh(vertices, faces)
         if mesh.volume < 0:
             mesh.invert()
         return mesh
