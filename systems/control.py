@@ -322,6 +322,12 @@ class ArmHandController(LeafSystem):
         # Ramp the speed up over the first 0.1 s so the start does not jolt the wrist sensor.
         ramp = min(1.0, (t - state.segment_start) / 0.1 + p.period / 0.1)
         moved = self.motion.cartesian_step(state.q_command, seg.velocity * ramp, p.period, seg.frame)
+        if moved is None and seg.required_distance is not None and state.travelled >= seg.required_distance:
+            # Past the part that must be made (a grasp's planned pose): a joint limit ends the
+            # optional rest as the used-up distance would.
+            self._log(state, t, seg.phase, f"stopped by the arm's reach {state.travelled:.3f} m in: closing")
+            self._finish_segment(state, context, t, q_measured)
+            return
         if moved is None:
             if seg.on_contact == "touch":
                 # A touch is information, not the task: one the arm cannot finish is given up

@@ -91,6 +91,21 @@ def test_a_cartesian_path_beyond_the_arms_reach_is_refused(no_table):
     assert not no_table.cartesian_path_is_feasible(home, [(np.array([0.1, 0.0, 0.0]), 2.0)])
 
 
+def test_the_path_check_takes_the_controllers_steps_to_a_joint_limit(no_table):
+    """Near a joint limit the differential IK's progress shrinks step by step: the controller's
+    steps (its period at the leg's speed) get stuck 0.61 m along this diagonal, 1 cm steps only
+    after 0.71 m. The check answers as the controller's steps do."""
+    velocity = np.array([0.04, 0.04, -0.04])
+    dt = no_table.config.period
+    q, travelled = no_table.home, 0.0
+    while (moved := no_table.cartesian_step(q, velocity, dt)) is not None and moved[1] >= 0.5 * np.linalg.norm(velocity) * dt:
+        q, achieved = moved
+        travelled += achieved
+    assert 0.58 < travelled < 0.64
+    assert no_table.cartesian_path_is_feasible(no_table.home, [(velocity, travelled - 0.02)])
+    assert not no_table.cartesian_path_is_feasible(no_table.home, [(velocity, travelled + 0.06)])
+
+
 def test_the_hand_may_enter_a_keep_out_box_the_forearm_may_not():
     """The straight-path check keeps the arm's links clear of the obstacles (a forearm on the
     table would trigger the approach's force threshold short of the grasp); the hand itself

@@ -138,6 +138,9 @@ class Segment:
             `on_contact` says what the contact means: "touch" (a contact point is recorded)
             or "grasp" (the hand closes next). A retract's distance is 0 here: it goes back
             as far as the touch before it went, which is known only once that touch ended.
+            With `required_distance` (< `distance`), the rest is optional: the arm stopped
+            by a joint limit beyond it ends the motion as if the distance were used up (a
+            grasp approach's extra travel past the planned pose).
         "open", "close": the hand's motors (a close lasts `duration`).
         "check_load": whether the wrist still carries the object.
     phase: reported while the segment runs. task_index: the task it belongs to.
@@ -154,6 +157,7 @@ class Segment:
     on_contact: str = ""
     tare: bool = False
     task_index: int = 0
+    required_distance: float | None = None
 
 
 class MotionPlanner:
@@ -234,25 +238,39 @@ class MotionPlanner:
         q_next = q_arm + qdot * dt
         return q_next, float(np.linalg.norm(self.kinematics.jacobian(q_next, frame)[3:] @ qdot)) * dt
 
-    def cartesian_path_is_feasible(self, q_start, legs, step: float = 0.01) -> bool:
+    def cartesian_path_is_feasible(self, q_start, legs, clearance_step: float = 0.01) -> bool:
         """Whether the gcp can follow `legs` [(velocity, distance), ...] one after the other from
-        `q_start` with the controller's own Cartesian step, at `step` (m) resolution: False when
-        the IK is stuck, makes less than half the commanded progress, or brings an arm link
-        into an obstacle (a forearm on the table stops the approach by its force, short of the
-        grasp, as if the object had been met). The hand itself may go where it is sent: into an
-        object's keep-out box, along a grasp approach."""
+        `q_start` with the controller's own Cartesian steps (`cartesian_step` every
+        `ControllerConfig.period` at each leg's speed): False when the IK is stuck, a step makes
+        less than half its commanded progress (a leg (velocity, distance, required) may stop so
+        after its first `required` metres: the next leg starts where it stopped), or an arm link
+        comes into an obstacle (checked
+        every `clearance_step` (m) of travel and at each leg's end: a forearm on the table stops
+        the approach by its force, short of the grasp, as if the object had been met). The hand
+        itself may go where it is sent: into an object's keep-out box, along a grasp approach.
+
+        The controller's step, not a coarser one: near a joint limit the differential IK's
+        progress shrinks step by step until it is stuck, and a path that 1 cm steps got through
+        stopped the loop 15 cm into a 17 cm approach (a drill grasp of the paper-kind lift)."""
         q = np.asarray(q_start, float)
-        for velocity, distance in legs:
-            dt = step / float(np.linalg.norm(velocity))
-            travelled = 0.0
+        dt = self.config.period
+        for velocity, distance, *required in legs:
+            required = required[0] if required else distance
+            step = float(np.linalg.norm(velocity)) * dt
+            travelled, since_check = 0.0, 0.0
             while travelled < distance - 1e-9:
                 moved = self.cartesian_step(q, velocity, dt)
                 if moved is None or moved[1] < 0.5 * step:
+                    if travelled >= required - 1e-9:
+                        break
                     return False
                 q, achieved = moved
                 travelled += achieved
-                if self.kinematics.arm_clearance_at(q) <= 0.0:
-                    return False
+                since_check += achieved
+                if since_check >= clearance_step or travelled >= distance - 1e-9:
+                    if self.kinematics.arm_clearance_at(q) <= 0.0:
+                        return False
+                    since_check = 0.0
         return True
 
     # --- tasks --------------------------------------------------------------------------
@@ -350,14 +368,18 @@ class MotionPlanner:
         # "unreachable" halfway, after the object was already touched).
         approach_distance = task.pregrasp_distance + task.extra_travel
         lift_velocity = np.array([0.0, 0.0, c.lift_speed])
-        path = [(approach * c.approach_speed, approach_distance), (lift_velocity, c.lift_height)]
+        # The extra travel past the planned pose is optional: where a joint limit ends it,
+        # the hand closes there (`Segment.required_distance`) and lifts from there.
+        path = [(approach * c.approach_speed, approach_distance, task.pregrasp_distance),
+                (lift_velocity, c.lift_height)]
         if not self.cartesian_path_is_feasible(moves[-1].q_target if moves else q_from, path):
             return "unreachable"
         return moves + [
             Segment("open", Phase.MOVE, task_index=task_index),
             Segment("dwell", Phase.MOVE, duration=c.settle_time, tare=True, task_index=task_index),
             Segment("cartesian", Phase.APPROACH, velocity=approach * c.approach_speed, distance=approach_distance,
-                    force_threshold=c.approach_force_threshold, on_contact="grasp", task_index=task_index),
+                    force_threshold=c.approach_force_threshold, on_contact="grasp", task_index=task_index,
+                    required_distance=task.pregrasp_distance),
             Segment("close", Phase.CLOSE, duration=c.close_time, task_index=task_index),
             Segment("cartesian", Phase.LIFT, velocity=lift_velocity, distance=c.lift_height, task_index=task_index),
             Segment("dwell", Phase.HOLD, duration=c.hold_time, task_index=task_index),
