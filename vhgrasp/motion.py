@@ -159,6 +159,11 @@ class Segment:
     task_index: int = 0
     required_distance: float | None = None
 
+    def __deepcopy__(self, memo) -> "Segment":
+        # Immutable (its arrays are never changed in place): Drake copies the controller's state
+        # at every 10 ms update, and the copies share the remaining segments.
+        return self
+
 
 class MotionPlanner:
     """Plans the controller's tasks for one arm (see the module docstring).
