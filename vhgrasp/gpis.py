@@ -87,6 +87,7 @@ def closed_triangle_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Tri
             return unmerged
     return mesh
 
+
 class GpisError(ValueError):
     """The GPIS cannot be built or queried from the given data."""
 

@@ -249,10 +249,10 @@ class MotionPlanner:
         `ControllerConfig.period` at each leg's speed): False when the IK is stuck, a step makes
         less than half its commanded progress (a leg (velocity, distance, required) may stop so
         after its first `required` metres: the next leg starts where it stopped), or an arm link
-        comes into an obstacle (checked
-        every `clearance_step` (m) of travel and at each leg's end: a forearm on the table stops
-        the approach by its force, short of the grasp, as if the object had been met). The hand
-        itself may go where it is sent: into an object's keep-out box, along a grasp approach.
+        comes into an obstacle (checked every `clearance_step` (m) of travel and at each leg's
+        end: a forearm on the table stops the approach by its force, short of the grasp, as if
+        the object had been met). The hand itself may go where it is sent: into an object's
+        keep-out box, along a grasp approach.
 
         The controller's step, not a coarser one: near a joint limit the differential IK's
         progress shrinks step by step until it is stuck, and a path that 1 cm steps got through
@@ -288,11 +288,12 @@ class MotionPlanner:
     def touch_start(self, task: TouchTask, q_from=None) -> np.ndarray | None:
         """The arm's joints where `task` starts (after the moves there, before the touch), as the
         controller will run it from `q_from` (default home); None when it cannot start."""
-        segments = self.expand(task, 0, self.home if q_from is None else np.asarray(q_from, float))
+        q_from = self.home if q_from is None else np.asarray(q_from, float)
+        segments = self.expand(task, 0, q_from)
         if isinstance(segments, str):
             return None
         dwell = next(i for i, segment in enumerate(segments) if segment.kind == "dwell")
-        return segments[dwell - 1].q_target if dwell else (self.home if q_from is None else np.asarray(q_from, float))
+        return segments[dwell - 1].q_target if dwell else q_from
 
     def touch_leading_link(self, task: TouchTask, q_start, distance, clearance: float = 0.005) -> str | None:
         """Which hand link other than the touching fingertip's would meet the estimate first on
