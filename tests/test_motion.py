@@ -250,9 +250,33 @@ def test_a_touch_is_planned_as_straight_as_the_arm_allows_and_an_unreachable_one
     along = reachable.direction / np.linalg.norm(reachable.direction)
     assert np.arccos(np.clip(palm_x @ along, -1.0, 1.0)) < 2 * chosen  # IkResult's acceptance
     tilts.clear()
-    below_the_table = TouchTask(np.array([0.75, -0.28, -0.30]), np.array([0.0, 0.0, 1.0]), max_travel=0.12)
-    assert planner.expand(below_the_table, 0, planner.home) == "unreachable"
+    beyond_the_arm = TouchTask(np.array([1.60, -0.28, 0.30]), np.array([1.0, 0.0, 0.0]), max_travel=0.12)
+    assert planner.expand(beyond_the_arm, 0, planner.home) == "unreachable"
     assert tilts and set(tilts) == {c.touch_max_tilt}
+
+
+def test_a_touch_whose_fingertip_cannot_keep_clear_of_the_table_is_refused_without_ik(planner, monkeypatch):
+    """A fingertip started 4 mm above the table cannot keep the arm's 1 cm clearance in any
+    configuration (its tip ball alone is closer): refused with no IK solve, the answer the IK
+    gives. One started 3 cm up is asked of the IK."""
+    from vhgrasp import armar6
+
+    direction = np.array([-0.69, 0.72, 0.06])
+    unit = direction / np.linalg.norm(direction)
+    low = TouchTask(np.array([0.75, -0.28, 0.0]) + (0.004 + armar6.PHALANX_RADIUS) * np.array([0, 0, 1.0])
+                    + armar6.PHALANX_RADIUS * unit, direction, max_travel=0.12)
+    solve_pointing = planner.kinematics.solve_pointing
+    asked = []
+    monkeypatch.setattr(planner.kinematics, "solve_pointing",
+                        lambda *args, **kwargs: asked.append(args) or solve_pointing(*args, **kwargs))
+    assert planner.expand(low, 0, planner.home) == "unreachable"
+    assert asked == []
+    # The IK agrees (every restart's constrained solve fails), at the tip's target itself.
+    tip = low.start - armar6.PHALANX_RADIUS * unit
+    assert not solve_pointing(tip, unit, q_seed=planner.home, restarts=1, angle_tolerance=0.9).success
+    higher = TouchTask(low.start + np.array([0.0, 0.0, 0.03]), direction, max_travel=0.12)
+    planner.expand(higher, 0, planner.home)
+    assert asked
 
 
 def test_a_touch_starts_where_its_moves_end_and_leads_with_the_fingertip_or_says_which_link_leads(planner):

@@ -82,6 +82,15 @@ def test_an_arm_that_comes_too_close_is_solved_again_with_the_constraint(solve_c
     assert 3 in solve_calls  # a solve with the clearance constraint ran
 
 
+def test_obstacle_distance_is_the_signed_distance_to_the_nearest_box():
+    from vhgrasp.robot import ObstacleBox
+
+    kinematics = ArmKinematics(StationConfig().robot, obstacles=(ObstacleBox((1.0, 2.0, 0.5), (1.0, 0.0, -0.25)),))
+    points = np.array([[1.0, 0.0, 0.1], [1.0, 0.0, -0.05], [1.8, 0.0, 0.3], [0.9, 0.1, -0.25]])
+    np.testing.assert_allclose(kinematics.obstacle_distance(points), [0.1, -0.05, np.hypot(0.3, 0.3), -0.25])
+    assert kinematics.obstacle_distance([1.0, 0.0, 0.2]).shape == (1,)
+
+
 def test_restart_seeds_do_not_repeat_home():
     kinematics = ArmKinematics(StationConfig().robot, obstacles=())
     home = np.asarray(kinematics.placement.arm_home, float)
@@ -90,6 +99,8 @@ def test_restart_seeds_do_not_repeat_home():
     assert not np.allclose(seeds[1], home)
     given = home + 0.1
     assert len(kinematics.seeds(given, restarts=2)) == 4 and np.allclose(kinematics.seeds(given, 2)[1], home)
+    # Given home, home is solved once (the same program from the same seed: the same answer).
+    assert len(kinematics.seeds(home, restarts=2)) == 3 and np.allclose(kinematics.seeds(home, 2)[0], home)
 
 
 @pytest.mark.parametrize("target, at_pitch_limit", [((0.80, -0.35, 0.10), False), ((1.00, 0.05, 0.20), False),

@@ -38,6 +38,8 @@ from vhgrasp.robot import ArmKinematics, IkResult
 
 __all__ = ["ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask"]
 
+TOUCH_POSITION_TOLERANCE = 1e-3  # m, per axis: the fingertip's start pose in the touch's IK
+
 
 class Phase(enum.IntEnum):
     """What the arm and hand are doing (the controller's `controller.phase` output)."""
@@ -327,10 +329,13 @@ class MotionPlanner:
         direction = direction / np.linalg.norm(direction)
         # The fingertip frame is the tip's centre: it starts a radius short of the touch's start.
         tip_start = np.asarray(task.start, float) - armar6.PHALANX_RADIUS * direction
+        if not self._fingertip_can_keep_clear(tip_start):
+            return "unreachable"
         def reach_within(tilt):
             def solve(offset, seed):
                 return self.kinematics.solve_pointing(tip_start + offset, direction, q_seed=seed,
-                                                      restarts=c.ik_restarts, angle_tolerance=tilt)
+                                                      restarts=c.ik_restarts, angle_tolerance=tilt,
+                                                      position_tolerance=TOUCH_POSITION_TOLERANCE)
             return self.reach(solve, q_from, task_index)
 
         # As straight as the arm allows: a tilted hand may lead with another finger. The
@@ -355,6 +360,17 @@ class MotionPlanner:
                     frame=armar6.FINGERTIP_FRAME, force_threshold=c.touch_force_threshold,
                     on_contact="touch", task_index=task_index),
             back] + way_back
+
+    def _fingertip_can_keep_clear(self, tip_start: np.ndarray) -> bool:
+        """False where no arm configuration puts the fingertip frame at `tip_start` with the hand
+        `kinematics.clearance` away from the obstacles: the tip's ball (PHALANX_RADIUS about the
+        frame, inside its capsule whatever the hand's orientation) is closer than that to one, the
+        IK's position tolerance and its solver's feasibility tolerance granted. Such a touch would
+        be refused anyway, after every restart's constrained solve (seconds each for a touch start
+        just above the table, the lowest of S2's candidates); the answer is the same, without IK."""
+        tolerance = np.sqrt(3) * TOUCH_POSITION_TOLERANCE + 1e-4
+        best_clearance = float(self.kinematics.obstacle_distance(tip_start)[0]) - armar6.PHALANX_RADIUS + tolerance
+        return best_clearance >= self.kinematics.clearance
 
     def _expand_grasp(self, task: GraspTask, task_index: int, q_from: np.ndarray) -> list[Segment] | str:
         c = self.config

@@ -223,6 +223,18 @@ class ArmKinematics:
                 arm = min(arm, pair.distance)
         return arm, hand
 
+    def obstacle_distance(self, points_W) -> np.ndarray:
+        """Signed distances (m) of world points, (3,) or (K, 3), to the nearest obstacle box
+        (negative inside one; inf without obstacles): a bound the IK cannot beat, cheaply, where
+        a frame's position is fixed (`MotionPlanner`'s touch refusal)."""
+        points = np.atleast_2d(np.asarray(points_W, float))
+        distance = np.full(len(points), np.inf)
+        for box in self.obstacles:
+            offset = np.abs(points - np.asarray(box.centre, float)) - np.asarray(box.size, float) / 2
+            outside = np.linalg.norm(np.maximum(offset, 0.0), axis=1)
+            distance = np.minimum(distance, outside + np.minimum(offset.max(axis=1), 0.0))
+        return distance
+
     def path_is_clear(self, q_from, q_to, step: float = 0.05) -> bool:
         """Whether the straight joint-space path stays clear of the obstacles (sampled every `step` rad)."""
         q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
@@ -230,11 +242,12 @@ class ArmKinematics:
         return all(self.clearance_at(q_from + s * (q_to - q_from)) > 0.0 for s in np.linspace(0, 1, n))
 
     def seeds(self, q_seed, restarts: int) -> list[np.ndarray]:
-        """The seed (when given), home, then `restarts` random configurations (fixed generator:
-        reproducible)."""
+        """The seed (when given and not home), home, then `restarts` random configurations
+        (fixed generator: reproducible). Home is not repeated: the same program solved from the
+        same seed gives the same answer."""
         rng = np.random.default_rng(0)
         seeds = [np.asarray(self.placement.arm_home, float)]
-        if q_seed is not None:
+        if q_seed is not None and not np.array_equal(np.asarray(q_seed, float), seeds[0]):
             seeds.insert(0, np.asarray(q_seed, float))
         lo, hi = np.maximum(self.lower, -np.pi), np.minimum(self.upper, np.pi)
         seeds += [rng.uniform(lo, hi) for _ in range(restarts)]
