@@ -37,6 +37,7 @@ from vhgrasp.filtering import FilterConfig, plan_and_filter
 from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.ground_truth import grasp_quality_labels
+from vhgrasp.hand import ClosingConfig
 from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary, resting_pose
 from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
@@ -73,7 +74,7 @@ class SceneConfig:
                     planners={"surface": dataclasses.asdict(self.surface_planner),
                               "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
                     labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
-                            "success_threshold": 0.8},
+                            "success_threshold": 0.8, "closing": dataclasses.asdict(ClosingConfig())},
                     touch_contacts="middle fingertip ray against the true mesh (apps.reconstruct.observe)")
 
 

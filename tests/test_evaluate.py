@@ -492,3 +492,21 @@ def test_observations_use_the_networks_gpis_settings_with_the_stations_table():
     assert used["floor_z"] == GpisConfig().floor_z == 0.0
     assert used["surface_noise"] == 0.02 and recorded["floor_z"] is None  # the rest kept, the record untouched
     assert observation_gpis_config(None) is None
+
+
+def test_cached_baseline_scores_and_oracle_labels_carry_the_hands_closing_rule(monkeypatch):
+    """A cache written while the fingers stopped at the table must not serve its baseline scores
+    and oracle labels to a hand whose fingers slide along it (and the other way round)."""
+    import functools
+
+    from vhgrasp import hand
+    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.evaluation_cache import oracle_key, planning_key
+
+    config = EvaluationConfig()
+    sliding = (planning_key(), oracle_key(config))
+    monkeypatch.setattr(hand, "ClosingConfig", functools.partial(hand.ClosingConfig, fingers_stop_at_table=True))
+    stopping = (planning_key(), oracle_key(config))
+    assert sliding[0] != stopping[0] and sliding[1] != stopping[1]
+    monkeypatch.undo()
+    assert (planning_key(), oracle_key(config)) == sliding

@@ -209,6 +209,43 @@ def test_initial_collision_inside_the_object(hand, can_sdf):
     assert not no_table.initial_collision[0]
 
 
+def _rotation(rows) -> np.ndarray:
+    u, _, vt = np.linalg.svd(np.array(rows))  # the nearest rotation to 3-decimal rows
+    return u @ vt
+
+
+@pytest.mark.parametrize("shape, R_WG, p_WG", [
+    # A 4.6 cm ball (the plum) from above the side, and a 13 x 11 x 3 cm box lying flat
+    # (the milk-rice box), grasped as S7 selected them in the paper-kind lift, which held both.
+    ("ball", [[0.507, 0.621, -0.598], [0.751, -0.659, -0.049], [-0.424, -0.424, -0.8]], [0.0125, 0.0006, 0.0389]),
+    ("box", [[0.612, 0.707, -0.355], [0.612, -0.707, -0.354], [-0.501, 0.0, -0.865]], [0.0208, -0.0072, 0.031]),
+])
+def test_the_closing_fingers_slide_along_the_table_as_the_simulated_ones_do(hand, shape, R_WG, p_WG):
+    """Fingers that meet the table on their way slide on to the object: the wrap the
+    simulated lift held is in force closure. Stopped at the table (the older rule), the same
+    fingers end short of the object: no force closure. Either way the open hand is clear."""
+    from vhgrasp.hand import ClosingConfig
+
+    if shape == "ball":
+        mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.023)
+        mesh.apply_translation([0.0, 0.0, 0.023])
+    else:
+        mesh = trimesh.creation.box([0.131, 0.108, 0.031])
+        mesh.apply_translation([0.0, 0.0, 0.0155])
+    sdf = ObjectSdf.from_mesh(mesh)
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = _rotation(R_WG), p_WG
+    sliding = hand.close(X, sdf)
+    stopped = KinematicHand(ClosingConfig(fingers_stop_at_table=True)).close(X, sdf)
+    assert not sliding.initial_collision[0] and not stopped.initial_collision[0]
+    assert is_force_closure(sliding.contacts[0], HAND_CONTACT_MODEL)
+    assert not is_force_closure(stopped.contacts[0], HAND_CONTACT_MODEL)
+    # The wrap reaches the object with a link the stopped hand does not bring to it.
+    assert set(sliding.in_contact_links[0]) > set(stopped.in_contact_links[0])
+    # No contact lies below the table: the object rests on it.
+    assert sliding.contacts[0].points[:, 2].min() >= -1e-3
+
+
 def test_non_rigid_pose_raises(hand, can_sdf):
     scaled = top_down(0.11)
     scaled[:3, :3] *= 1.1

@@ -7,8 +7,9 @@ space is scored. Here that is:
 
 1. close the kinematic hand (`vhgrasp.hand.KinematicHand.close`, all grasps in
    one vectorised call) against the signed distance grid (`ObjectSdf`) of the
-   estimated mesh (the GPIS 0-level mesh), from the grasp's preshape, with the
-   table as an obstacle for the fingers (`BaselineConfig.table_z`);
+   estimated mesh (the GPIS 0-level mesh), from the grasp's preshape, the open hand
+   clear of the table (`BaselineConfig.table_z`; the closing fingers slide along it, as
+   the ground truth's do);
 2. score the contacts with the Ferrari-Canny L1 epsilon (`quality.grasp_wrench_space`);
    the score is 0 where the open hand already collides with the estimate (or the
    table) and where the contacts are not in force closure.
@@ -63,8 +64,8 @@ class BaselineConfig:
             4 cone edges (for speed, see the module docstring), 1 cm soft-finger patch.
         sdf_spacing: grid spacing of the estimate's signed distance [m] when a mesh is
             given. Default 2 mm (the closing hand's contact accuracy, as for ground truth).
-        table_z: height of the table top, an obstacle for the closing fingers and a
-            collision for the open hand; None: no table. Default 0.
+        table_z: height of the table top, a collision for the open hand (the closing
+            fingers slide along it: `vhgrasp.hand`); None: no table. Default 0.
     """
 
     model: ContactModel = field(default_factory=_baseline_contact_model)

@@ -47,16 +47,20 @@ def planning_key() -> str:
     from vhgrasp import armar6
     from vhgrasp.baseline import BaselineConfig
     from vhgrasp.filtering import FilterConfig
+    from vhgrasp.hand import ClosingConfig
     from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig
 
+    # ClosingConfig: how the baseline's kinematic hand closes (its rule at the table included).
     return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
-                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig()))
+                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig(), ClosingConfig()))
 
 
 def oracle_key(config) -> str:
     """What the oracle's cached labels depend on besides the hypotheses: the ground truth
-    (`EvaluationConfig.ground_truth`)."""
-    return repr(config.ground_truth)
+    (`EvaluationConfig.ground_truth`) and how its kinematic hand closes."""
+    from vhgrasp.hand import ClosingConfig
+
+    return repr((config.ground_truth, ClosingConfig()))
 
 
 def read_prepared(path: Path) -> dict | None:

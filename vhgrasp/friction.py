@@ -11,7 +11,7 @@ the same contacts only if they use the same friction, so both read `FrictionConf
   to agree with it (before this table the plant's pads had 1.0 and its objects 0.8, so the
   plant's pad-object pair had 0.889 while the ground truth had 1.0).
 * `object_table` and `pad_table` are the simulation's alone (the ground truth has no table
-  friction: the table is an obstacle for the closing fingers there). 0.8 each: the
+  friction: its closing fingers slide along the table, `vhgrasp.hand`). 0.8 each: the
   object-table pair the station had before (objects 0.8 on a 0.8 table); pad-table was 0.889.
 
 Drake gives each geometry one coefficient and combines two touching geometries' as

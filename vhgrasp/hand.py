@@ -23,8 +23,18 @@ every joint of a finger advances by the same angle per step (in free space the
 return springs k_j = kappa r_j make all joints of a finger bend equally), until
 contact. The stopping rule, per joint j of a finger:
 
-    joint j stops once its own phalanx or any phalanx distal to it touches an
-    obstacle (the object, or the table when `table_z` is given), or at its limit.
+    joint j stops once its own phalanx or any phalanx distal to it touches the
+    object, or at its limit.
+
+The table (`table_z`) invalidates an open hand that cuts it, but does not stop
+the closing fingers: the simulated ones, driven by the tendon and compliant at
+the pads, slide along the table top under their own force and go on closing
+until the object stops them (they pinch a flat box between the pads and the palm,
+or reach under a small ball's equator). Stopped at the table, the kinematic
+fingers disagreed with the simulated lift on 14 of 59 grasps of the paper-kind
+lift evaluation, every one a grasp the lift held; a finger's path through the
+table top only ends in contacts on the object, which rests above it
+(`ClosingConfig.fingers_stop_at_table` keeps the older rule, for comparisons).
 
 So a blocked proximal phalanx lets the middle and distal joints go on and wrap
 (the adaptive behaviour of the tendon hand: the tension keeps rising and the
@@ -175,6 +185,9 @@ class ClosingConfig:
         collision_tolerance: the open hand collides when any of its samples is deeper
             than this inside the object or below the table [m] (default 0: any
             penetration, as Simox).
+        fingers_stop_at_table: the table also stops the closing fingers (a link touching
+            it stops its joint and the joints before it). Default False: the simulated
+            fingers slide along the table (module docstring).
     """
 
     contact_tolerance: float = 0.0005
@@ -182,6 +195,7 @@ class ClosingConfig:
     min_step: float = 0.02
     max_iterations: int = 300
     collision_tolerance: float = 0.0
+    fingers_stop_at_table: bool = False
 
     def __post_init__(self) -> None:
         if not (self.contact_tolerance > 0 and np.isfinite(self.contact_tolerance)):
@@ -455,8 +469,9 @@ class KinematicHand:
                 (the world, for a mesh placed in the world).
             sdf: the object's `ObjectSdf`.
             preshape: a name of `preshapes` or a (14,) joint vector: the open hand.
-            table_z: height of the table top in that frame, an obstacle for the
-                fingers and a collision for the open hand; None: no table.
+            table_z: height of the table top in that frame: an open hand that cuts it
+                collides (and, with `params.fingers_stop_at_table`, it stops the
+                closing fingers); None: no table.
             params: overrides `self.params`.
         """
         params = params or self.params
@@ -491,7 +506,8 @@ class KinematicHand:
             q, moving, np.ascontiguousarray(X_WP), self._fixed, self._parent, self.link_lengths, r,
             self._sample_offset, self._link_sample_starts, self._link_sample_counts, self._near_distance,
             self.finger_starts, self.finger_of_joint, self._moves, self._lever, self.upper,
-            sdf.values, sdf.origin, sdf.spacing, sdf.bounds, np.nan if table_z is None else float(table_z),
+            sdf.values, sdf.origin, sdf.spacing, sdf.bounds,
+            float(table_z) if table_z is not None and params.fingers_stop_at_table else np.nan,
             tol, params.min_step, params.max_step, params.max_iterations)
 
         # Contacts at the final configuration (object only).

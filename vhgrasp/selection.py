@@ -82,7 +82,8 @@ class EstimateCheck:
             2.5 degrees, `quality.PoseUncertainty`).
         sdf_spacing: grid spacing of the estimate's signed distance [m] (the baseline's, so
             both share one cached grid).
-        table_z: the table top, an obstacle for the fingers and the open hand; None: none.
+        table_z: the table top, a collision for the open hand (the closing fingers slide
+            along it: `vhgrasp.hand`); None: none.
         seed: the perturbations' seed (the same hypotheses get the same check).
     """
 
