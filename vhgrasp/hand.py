@@ -30,11 +30,11 @@ The table (`table_z`) invalidates an open hand that cuts it, but does not stop
 the closing fingers: the simulated ones, driven by the tendon and compliant at
 the pads, slide along the table top under their own force and go on closing
 until the object stops them (they pinch a flat box between the pads and the palm,
-or reach under a small ball's equator). Stopped at the table, the kinematic
-fingers disagreed with the simulated lift on 14 of 59 grasps of the paper-kind
-lift evaluation, every one a grasp the lift held; a finger's path through the
-table top only ends in contacts on the object, which rests above it
-(`ClosingConfig.fingers_stop_at_table` keeps the older rule, for comparisons).
+or reach under a small ball's equator). Of the 59 grasps of a paper-kind lift
+evaluation, the lift held 14 that the fingers stopped at the table judged below
+P_G 0.8, and 1 that the sliding ones do. A finger's path through the table top
+ends in contacts on the object only, which rests above it.
+`ClosingConfig.fingers_stop_at_table` keeps the older rule, for comparisons.
 
 So a blocked proximal phalanx lets the middle and distal joints go on and wrap
 (the adaptive behaviour of the tendon hand: the tension keeps rising and the
