@@ -34,7 +34,8 @@ or reach under a small ball's equator). Of the 59 grasps of a paper-kind lift
 evaluation, the lift held 14 that the fingers stopped at the table judged below
 P_G 0.8, and 1 that the sliding ones do. A finger's path through the table top
 ends in contacts on the object only, which rests above it.
-`ClosingConfig.fingers_stop_at_table` keeps the older rule, for comparisons.
+`ClosingConfig.fingers_stop_at_table` stops them at the table instead (the rule the shipped
+network's labels were made with), for comparisons.
 
 So a blocked proximal phalanx lets the middle and distal joints go on and wrap
 (the adaptive behaviour of the tendon hand: the tension keeps rising and the
