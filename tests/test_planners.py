@@ -465,3 +465,26 @@ def test_planners_can_back_off_with_the_kinematic_hand_and_its_sdf(meshes):
     assert len(hypotheses) >= 50
     result = hand.close(stack_poses(hypotheses), sdf, table_z=None)
     assert not result.initial_object_collision.any()  # the same points and distances: exact agreement
+
+
+@pytest.mark.parametrize("size, share", [((0.09, 0.07, 0.03), 0.3), ((0.12, 0.07, 0.02), 0.0)])
+def test_a_box_lying_flat_gets_a_hypothesis_in_force_closure(size, share):
+    """The paper's jello box and candy tin kinds, lying flat on the table: S4 + S5 on the true
+    mesh give hypotheses with ground-truth P_G >= 0.8 (on the 3 cm box two thirds of them), the
+    fingers sliding along the table as the simulated ones do; with the fingers stopped at the
+    table neither box gets one."""
+    from vhgrasp.filtering import FilterConfig, plan_and_filter
+    from vhgrasp.ground_truth import grasp_quality_labels
+    from vhgrasp.hand import ClosingConfig, KinematicHand
+    from vhgrasp.sdf import ObjectSdf
+
+    box = trimesh.creation.box(size)
+    box.apply_translation([0.66, -0.2, size[2] / 2])
+    kept, _ = plan_and_filter(box, FilterConfig(reachability="none"), seed=0)
+    poses = stack_poses(kept)
+    sdf = ObjectSdf.from_mesh(box)
+    sliding = grasp_quality_labels(poses, sdf, np.random.default_rng(0), table_z=0.0)
+    assert sliding.max() >= 0.8 and (sliding >= 0.8).mean() >= share
+    stopping = grasp_quality_labels(poses, sdf, np.random.default_rng(0), table_z=0.0,
+                                    hand=KinematicHand(ClosingConfig(fingers_stop_at_table=True)))
+    assert stopping.max() < 0.8
