@@ -13,7 +13,7 @@ from vhgrasp.sdf import MeshError, ObjectSdf
 from vhgrasp.objects import ObjectLibrary
 from vhgrasp.quality import InvalidPoseError, PoseUncertainty, is_force_closure
 
-from grasp_frames import top_down
+from grasp_frames import MILK_RICE_GRASP, PLUM_GRASP, top_down
 
 
 @pytest.fixture(scope="module")
@@ -209,18 +209,8 @@ def test_initial_collision_inside_the_object(hand, can_sdf):
     assert not no_table.initial_collision[0]
 
 
-def _rotation(rows) -> np.ndarray:
-    u, _, vt = np.linalg.svd(np.array(rows))  # the nearest rotation to 3-decimal rows
-    return u @ vt
-
-
-@pytest.mark.parametrize("shape, R_WG, p_WG", [
-    # A 4.6 cm ball (the plum) from above the side, and a 13 x 11 x 3 cm box lying flat
-    # (the milk-rice box), grasped as S7 selected them in the paper-kind lift, which held both.
-    ("ball", [[0.507, 0.621, -0.598], [0.751, -0.659, -0.049], [-0.424, -0.424, -0.8]], [0.0125, 0.0006, 0.0389]),
-    ("box", [[0.612, 0.707, -0.355], [0.612, -0.707, -0.354], [-0.501, 0.0, -0.865]], [0.0208, -0.0072, 0.031]),
-])
-def test_the_closing_fingers_slide_along_the_table_as_the_simulated_ones_do(hand, shape, R_WG, p_WG):
+@pytest.mark.parametrize("shape, X_WG", [("ball", PLUM_GRASP), ("box", MILK_RICE_GRASP)])
+def test_the_closing_fingers_slide_along_the_table_as_the_simulated_ones_do(hand, shape, X_WG):
     """Fingers that meet the table on their way slide on to the object: the wrap the
     simulated lift held is in force closure. Stopped at the table (the older rule), the same
     fingers end short of the object: no force closure. Either way the open hand is clear."""
@@ -233,10 +223,8 @@ def test_the_closing_fingers_slide_along_the_table_as_the_simulated_ones_do(hand
         mesh = trimesh.creation.box([0.131, 0.108, 0.031])
         mesh.apply_translation([0.0, 0.0, 0.0155])
     sdf = ObjectSdf.from_mesh(mesh)
-    X = np.eye(4)
-    X[:3, :3], X[:3, 3] = _rotation(R_WG), p_WG
-    sliding = hand.close(X, sdf)
-    stopped = KinematicHand(ClosingConfig(fingers_stop_at_table=True)).close(X, sdf)
+    sliding = hand.close(X_WG, sdf)
+    stopped = KinematicHand(ClosingConfig(fingers_stop_at_table=True)).close(X_WG, sdf)
     assert not sliding.initial_collision[0] and not stopped.initial_collision[0]
     assert is_force_closure(sliding.contacts[0], HAND_CONTACT_MODEL)
     assert not is_force_closure(stopped.contacts[0], HAND_CONTACT_MODEL)

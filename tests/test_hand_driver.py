@@ -17,18 +17,16 @@ from vhgrasp.robot import make_parser
 TIME_STEP = 2e-3
 
 
-def close_hand_on_stand(obstacle_in_palm: RigidTransform | None, obstacle_size=(0.02, 0.01, 0.03),
-                        duration: float = 1.5) -> dict[str, float]:
-    """The hand welded palm-down in the air, both motors closed; final joint angles by name."""
+def close_hand(X_WP: RigidTransform, world_geometries=(), duration: float = 1.5) -> dict[str, float]:
+    """The hand welded with its palm at X_WP, fixed world geometries [(name, X_WG, shape,
+    friction)] around it, both motors closed for `duration`; final joint angles by name."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged",
                                                       contact_model="hydroelastic_with_fallback"), builder)
     hand = make_parser(plant).AddModelsFromUrl(armar6.HAND_URL)[0]
-    X_WP = RigidTransform(RollPitchYaw(np.pi / 2, 0, 0), [0, 0, 0.5])
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("palm"), X_WP)
-    if obstacle_in_palm is not None:
-        plant.RegisterCollisionGeometry(plant.world_body(), X_WP @ obstacle_in_palm, Box(*obstacle_size),
-                                        "obstacle", CoulombFriction(1.0, 1.0))
+    for name, X_WG, shape, friction in world_geometries:
+        plant.RegisterCollisionGeometry(plant.world_body(), X_WG, shape, name, CoulombFriction(friction, friction))
     plant.Finalize()
     nx = plant.num_positions(hand) + plant.num_velocities(hand)
     driver = builder.AddSystem(HandDriver(
@@ -45,6 +43,14 @@ def close_hand_on_stand(obstacle_in_palm: RigidTransform | None, obstacle_size=(
     simulator.AdvanceTo(duration)
     context = plant.GetMyContextFromRoot(simulator.get_context())
     return {name: plant.GetJointByName(name).get_angle(context) for name in armar6.HAND_JOINT_NAMES}
+
+
+def close_hand_on_stand(obstacle_in_palm: RigidTransform | None, obstacle_size=(0.02, 0.01, 0.03),
+                        duration: float = 1.5) -> dict[str, float]:
+    """The hand welded palm-down in the air, both motors closed; final joint angles by name."""
+    X_WP = RigidTransform(RollPitchYaw(np.pi / 2, 0, 0), [0, 0, 0.5])
+    obstacles = [] if obstacle_in_palm is None else [("obstacle", X_WP @ obstacle_in_palm, Box(*obstacle_size), 1.0)]
+    return close_hand(X_WP, obstacles, duration)
 
 
 def test_free_hand_reaches_closed_limits():
@@ -95,54 +101,25 @@ def test_motor_moves_at_limited_speed():
     np.testing.assert_allclose(m, driver.motor_closed * 0.01 / 0.8)
 
 
-def _rotation(rows) -> np.ndarray:
-    u, _, vt = np.linalg.svd(np.array(rows))  # the nearest rotation to 3-decimal rows
-    return u @ vt
-
-
 def test_the_simulated_and_the_kinematic_hand_close_on_a_small_ball_beside_the_table_alike():
     """A 4.6 cm ball (fixed) on the table, grasped from above its side as S7 selected a plum in the
     paper-kind lift: the tendon hand in Drake (its pads against the table at the station's 0.8)
     ends with the same phalanges on the ball as the kinematic hand whose fingers slide along the
     table (a link counts as touching within 2 mm of the ball: the pads are compliant), and the
     kinematic hand whose fingers stop at the table misses one of them."""
+    import trimesh
     from pydrake.geometry import Sphere
 
+    from grasp_frames import PLUM_GRASP
     from vhgrasp.hand import ClosingConfig, KinematicHand
     from vhgrasp.sdf import ObjectSdf
-    import trimesh
 
     radius, centre = 0.023, np.array([0.0, 0.0, 0.023])
-    X_WG = np.eye(4)
-    X_WG[:3, :3] = _rotation([[0.507, 0.621, -0.598], [0.751, -0.659, -0.049], [-0.424, -0.424, -0.8]])
-    X_WG[:3, 3] = [0.0125, 0.0006, 0.0389]
     kinematic = KinematicHand()
-    X_WP = kinematic.palm_pose(X_WG)
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged",
-                                                      contact_model="hydroelastic_with_fallback"), builder)
-    hand = make_parser(plant).AddModelsFromUrl(armar6.HAND_URL)[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("palm"), RigidTransform(X_WP))
-    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(centre), Sphere(radius), "ball",
-                                    CoulombFriction(1.0, 1.0))
-    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0.0, 0.0, -0.05]), Box(1.0, 1.0, 0.1),
-                                    "table", CoulombFriction(2.0 / 3.0, 2.0 / 3.0))
-    plant.Finalize()
-    nx = plant.num_positions(hand) + plant.num_velocities(hand)
-    driver = builder.AddSystem(HandDriver(
-        HandDriverConfig(update_period=TIME_STEP), num_state=nx,
-        position_indices=_instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "q"),
-        velocity_indices=plant.num_positions(hand) + _instance_indices(plant, hand, armar6.HAND_JOINT_NAMES, "v")))
-    closed = builder.AddSystem(ConstantVectorSource([1.0]))
-    builder.Connect(closed.get_output_port(), driver.GetInputPort("finger_motor"))
-    builder.Connect(closed.get_output_port(), driver.GetInputPort("thumb_motor"))
-    builder.Connect(plant.get_state_output_port(hand), driver.GetInputPort("hand_state"))
-    builder.Connect(driver.GetOutputPort("joint_torques"), plant.get_actuation_input_port(hand))
-    simulator = Simulator(builder.Build())
-    simulator.AdvanceTo(1.5)
-    context = plant.GetMyContextFromRoot(simulator.get_context())
-    q_sim = np.array([plant.GetJointByName(name).get_angle(context) for name in armar6.HAND_JOINT_NAMES])
+    X_WP = kinematic.palm_pose(PLUM_GRASP)
+    q = close_hand(RigidTransform(X_WP), [("ball", RigidTransform(centre), Sphere(radius), 1.0),
+                                           ("table", RigidTransform([0.0, 0.0, -0.05]), Box(1.0, 1.0, 0.1), 2.0 / 3.0)])
+    q_sim = np.array([q[name] for name in armar6.HAND_JOINT_NAMES])
 
     start, end, r = kinematic.capsules(q_sim, X_WP)
     t = np.clip(np.einsum("kj,kj->k", centre - start, end - start) / np.einsum("kj,kj->k", end - start, end - start),
@@ -153,8 +130,8 @@ def test_the_simulated_and_the_kinematic_hand_close_on_a_small_ball_beside_the_t
     ball = trimesh.creation.icosphere(subdivisions=4, radius=radius)
     ball.apply_translation(centre)
     sdf = ObjectSdf.from_mesh(ball)
-    sliding = set(kinematic.close(X_WG, sdf).in_contact_links[0]) - {"palm"}
-    stopped = set(KinematicHand(ClosingConfig(fingers_stop_at_table=True)).close(X_WG, sdf).in_contact_links[0])
+    sliding = set(kinematic.close(PLUM_GRASP, sdf).in_contact_links[0]) - {"palm"}
+    stopped = set(KinematicHand(ClosingConfig(fingers_stop_at_table=True)).close(PLUM_GRASP, sdf).in_contact_links[0])
     assert len(simulated) >= 3
     assert sliding == simulated
     assert simulated - stopped
