@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from scipy.stats import binomtest
 
 from vhgrasp.evaluate import (
     EvaluationConfig,
@@ -23,7 +24,9 @@ from vhgrasp.evaluate import (
     parse_touches,
     run_evaluate,
 )
-from vhgrasp.evaluation_report import RESULT_COLUMNS, judges_agreement, markdown_report, summarise, write_report
+from vhgrasp.evaluation_report import (
+    RESULT_COLUMNS, judges_agreement, markdown_report, paired_comparisons, summarise, write_report,
+)
 from systems.station import StationConfig, station_kinematics
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
@@ -102,10 +105,38 @@ def test_results_csv_has_exactly_the_columns(tmp_path):
         header = next(reader)
         rows = list(reader)
     assert tuple(header) == RESULT_COLUMNS == ("mode", "object", "scorer", "touches", "trials", "successes",
-                                               "success_rate")
-    assert len(rows) == 4 and rows[0] == ["fc", "box", "dnn", "0", "2", "1", "0.5"]
-    for name in ("trials", "markdown", "fig5", "table1"):
+                                               "success_rate", "ci_low", "ci_high")
+    assert len(rows) == 4 and rows[0] == ["fc", "box", "dnn", "0", "2", "1", "0.5", "0.0945", "0.9055"]
+    for name in ("comparisons", "trials", "markdown", "fig5", "table1"):
         assert files[name].is_file() and files[name].stat().st_size > 0
+
+
+def test_the_report_pairs_scorers_and_touch_counts_on_the_same_trials(tmp_path):
+    """20 object poses; at 1 touch the network fails 7 (trials 0..6) where it succeeded without
+    a touch and the baseline fails the first 2: each comparison is McNemar's exact test on the
+    (object, trial) pairs, with Newcombe's interval (`vhgrasp.success_statistics`)."""
+    config = EvaluationConfig(touches=(0, 1), trials=20, scorers=("dnn", "baseline"))
+    trials = [TrialResult("fc", "box", t, 7, k, s, success=not (s == "dnn" and k == 1 and t < 7)
+                          and not (s == "baseline" and t < 2)) for k in (0, 1) for t in range(20)
+              for s in ("dnn", "baseline")]
+    comparisons = {(c["scorer_a"], c["touches_a"], c["scorer_b"], c["touches_b"]): c
+                   for c in paired_comparisons(trials, config)}
+    assert set(comparisons) == {("dnn", 0, "baseline", 0), ("dnn", 1, "baseline", 1), ("dnn", 1, "dnn", 0),
+                                ("baseline", 1, "baseline", 0)}
+    touch = comparisons[("dnn", 1, "dnn", 0)]
+    assert (touch["pairs"], touch["a_only"], touch["b_only"], touch["difference"]) == (20, 0, 7, -0.35)
+    assert touch["mcnemar_p"] == pytest.approx(binomtest(0, 7).pvalue, rel=1e-3) and touch["ci_high"] < 0
+    sight = comparisons[("dnn", 0, "baseline", 0)]
+    assert (sight["a_only"], sight["b_only"], sight["mcnemar_p"]) == (2, 0, 0.5) and sight["ci_low"] < 0
+    assert comparisons[("baseline", 1, "baseline", 0)]["difference"] == 0
+    result = SimpleNamespace(trials=trials, rows=summarise(trials, config), out_dir=None, files={})
+    report = markdown_report(result, config)
+    assert "| dnn @ 1 | dnn @ 0 | 20 | 0 | 7 | -35.0 [" in report
+    assert "Resolution: 20 paired trials per cell" in report and "30.0 points (6 one-way discordant" in report
+    assert "13/20 (65%) [43, 82]" in report  # the network at 1 touch with its Wilson interval
+    files = write_report(result, config, tmp_path)
+    with open(files["comparisons"]) as handle:
+        assert len(list(csv.DictReader(handle))) == 4
 
 
 def test_the_lift_report_sets_the_static_judge_against_the_lift():

@@ -141,7 +141,8 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     seen = []
     result = evaluate_lift(["cylinder"], config, progress=False, workers=2, on_trial=lambda t: seen.append(len(t)))
     (row,) = result.rows
-    assert list(row) == ["mode", "object", "scorer", "touches", "trials", "successes", "success_rate"]
+    assert list(row) == ["mode", "object", "scorer", "touches", "trials", "successes", "success_rate", "ci_low",
+                         "ci_high"]
     assert row["mode"] == "lift" and row["trials"] == 2
     assert seen == [1, 2] and [t.trial for t in result.trials] == [0, 1]  # plan order, whatever finished first
     assert all(t.reason for t in result.trials)  # lifted or not, with the reason
@@ -150,7 +151,7 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
             assert len(t.selected_pose.split()) == 12 and 0.0 <= t.p_g <= 1.0 and np.isfinite(t.selected_score)
     files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
-        "mode,object,scorer,touches,trials,successes,success_rate"
+        "mode,object,scorer,touches,trials,successes,success_rate,ci_low,ci_high"
     # The report names the lift criterion, not the force-closure one.
     heading = files["markdown"].read_text().splitlines()[0]
     assert "10 cm above the table" in heading and "P_G" not in heading

@@ -8,11 +8,17 @@ From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (l
   (`write_partial_trials`; in lift mode with ``trials.partial.settings``, what made them, so
   that `vhgrasp evaluate --mode lift --resume` goes on from them), removed when the whole
   report is written;
-* ``results.md``: the tables (`markdown_report`, also printed by `vhgrasp evaluate`); in lift
-  mode also the two judges set against each other (`judges_agreement`: the static ground
-  truth's P_G >= the threshold against lifted, per trial of an executed grasp);
+* ``comparisons.csv``: the paired comparisons (`paired_comparisons`): each two scorers at each
+  touch count, and each touch count against the first and the previous one for each scorer, on
+  the trials both have (the same object poses), with the difference's 95% interval and
+  McNemar's exact p-value (`vhgrasp.success_statistics`);
+* ``results.md``: the tables with each rate's 95% Wilson interval, the paired comparisons and
+  the smallest difference the run resolves (`markdown_report`, also printed by `vhgrasp
+  evaluate`); in lift mode also the two judges set against each other (`judges_agreement`: the
+  static ground truth's P_G >= the threshold against lifted, per trial of an executed grasp);
 * ``fig5_success_by_object.png`` (per object, like Fig. 5) and ``table1_success_by_touches.png``
-  (success against touches per object and scorer, like Table I).
+  (success against touches per object and scorer, like Table I, and the mean over objects
+  against touches), both with the Wilson intervals as error bars.
 """
 
 from __future__ import annotations
@@ -25,11 +31,17 @@ import numpy as np
 
 from vhgrasp.atomic import atomic_write_csv, atomic_write_text
 from vhgrasp.scorer_names import DNN_CHECKED, ORACLE
+from vhgrasp.success_statistics import (
+    CONFIDENCE, fewest_significant_discordant, paired_comparison, smallest_resolvable_difference, wilson_interval,
+)
 
 if TYPE_CHECKING:
     from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult
 
-RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate")
+RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate", "ci_low",
+                  "ci_high")
+COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b", "touches_b", "pairs", "rate_a",
+                      "rate_b", "a_only", "b_only", "difference", "ci_low", "ci_high", "mcnemar_p")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", "seconds", "selected_pose")
@@ -48,10 +60,79 @@ def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[d
                 if not chosen:
                     continue
                 successes = sum(t.success for t in chosen)
+                low, high = wilson_interval(successes, len(chosen))
                 rows.append({"mode": config.mode, "object": name, "scorer": scorer, "touches": touches,
                              "trials": len(chosen), "successes": successes,
-                             "success_rate": round(successes / len(chosen), 4)})
+                             "success_rate": round(successes / len(chosen), 4), "ci_low": round(low, 4),
+                             "ci_high": round(high, 4)})
     return rows
+
+
+def _outcomes(trials: Sequence[TrialResult], scorer: str, touches: int) -> dict[tuple[str, int], bool]:
+    """(object, trial) -> success of one scorer at one touch count: the pairing key, since the
+    object's pose (and, with nested touches, its view) is that of the (object, trial)."""
+    return {(t.object, int(t.trial)): bool(t.success) for t in trials if t.scorer == scorer and t.touches == touches}
+
+
+def _comparison_row(mode: str, kind: str, trials, a: tuple[str, int], b: tuple[str, int]) -> dict | None:
+    first, second = _outcomes(trials, *a), _outcomes(trials, *b)
+    keys = [k for k in first if k in second]
+    if not keys:
+        return None
+    c = paired_comparison([first[k] for k in keys], [second[k] for k in keys])
+    return {"mode": mode, "comparison": kind, "scorer_a": a[0], "touches_a": a[1], "scorer_b": b[0],
+            "touches_b": b[1], "pairs": c.pairs, "rate_a": round(c.rate_a, 4), "rate_b": round(c.rate_b, 4),
+            "a_only": c.only_a, "b_only": c.only_b, "difference": round(c.difference, 4),
+            "ci_low": round(c.low, 4), "ci_high": round(c.high, 4), "mcnemar_p": float(f"{c.p_value:.4g}")}
+
+
+def paired_comparisons(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
+    """comparisons.csv rows over all objects, each on the (object, trial) pairs both sides have:
+
+    * ``scorers``: each two scorers at each touch count (A before B in `config.scorers`' order);
+    * ``touches``: for each scorer, each touch count against the first one (Table I's gain of
+      touching) and, where different, against the previous one (the gain of that touch)."""
+    rows = []
+    for touches in config.touches:
+        for i, a in enumerate(config.scorers):
+            for b in config.scorers[i + 1:]:
+                rows.append(_comparison_row(config.mode, "scorers", trials, (a, touches), (b, touches)))
+    for scorer in config.scorers:
+        for k, touches in enumerate(config.touches[1:], start=1):
+            rows.append(_comparison_row(config.mode, "touches", trials, (scorer, touches),
+                                        (scorer, config.touches[0])))
+            if k > 1:
+                rows.append(_comparison_row(config.mode, "touches", trials, (scorer, touches),
+                                            (scorer, config.touches[k - 1])))
+    return [r for r in rows if r is not None]
+
+
+def _pooled(rows: list[dict], scorer: str, touches: int) -> tuple[int, int]:
+    chosen = [r for r in rows if r["scorer"] == scorer and r["touches"] == touches]
+    return sum(r["successes"] for r in chosen), sum(r["trials"] for r in chosen)
+
+
+def _interval_text(low: float, high: float) -> str:
+    return f"[{low * 100:.0f}, {high * 100:.0f}]"
+
+
+def resolution_line(rows: list[dict], config: EvaluationConfig) -> str:
+    """What the run can tell apart: the paired trials of one cell (all objects), the fewest
+    one-way discordant trials McNemar's exact test needs, and the interval of a single rate."""
+    cells = [_pooled(rows, s, t) for s in config.scorers for t in config.touches]
+    pairs = max((n for _, n in cells), default=0)
+    if pairs == 0:
+        return ""
+    needed = fewest_significant_discordant()
+    resolvable = smallest_resolvable_difference(pairs)
+    successes = sum(k for k, _ in cells) / max(1, sum(n for _, n in cells)) * pairs
+    low, high = wilson_interval(round(successes), pairs)
+    difference = (f"a paired difference of {resolvable * 100:.1f} points ({needed} one-way discordant trials) is "
+                  "the smallest that reaches p < 0.05" if resolvable == resolvable else
+                  f"too few for any paired difference to reach p < 0.05 (that needs {needed} discordant trials)")
+    return (f"Resolution: {pairs} paired trials per cell over all objects; {difference}; a single rate near "
+            f"the run's mean ({successes / pairs:.0%}) has a {CONFIDENCE:.0%} interval of "
+            f"{_interval_text(low, high)} %.")
 
 
 # Lift outcomes of a selected grasp that was never closed on the object (`systems.control`).
@@ -131,6 +212,28 @@ def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
     return float(np.mean(rates)) if rates else float("nan")
 
 
+def _mean_cell(rows: list[dict], scorer: str, touches: int) -> str:
+    """The mean over objects and the Wilson interval of all their trials (the same rate when
+    every object has as many trials, as the protocol runs them)."""
+    successes, trials = _pooled(rows, scorer, touches)
+    if not trials:
+        return "-"
+    return f"**{_mean_rate(rows, scorer, touches):.1%}** {_interval_text(*wilson_interval(successes, trials))}"
+
+
+def _comparison_lines(comparisons: list[dict]) -> list[str]:
+    if not comparisons:
+        return []
+    lines = ["", f"## Paired comparisons (same object poses; difference A - B with its {CONFIDENCE:.0%} interval, "
+             "McNemar's exact p)", "",
+             "| A (scorer @ touches) | B | pairs | A only | B only | A - B [points] | p |", "|---|---|---|---|---|---|---|"]
+    for c in comparisons:
+        lines.append(f"| {c['scorer_a']} @ {c['touches_a']} | {c['scorer_b']} @ {c['touches_b']} | "
+                     f"{c['pairs']} | {c['a_only']} | {c['b_only']} | {c['difference'] * 100:+.1f} "
+                     f"[{c['ci_low'] * 100:+.1f}, {c['ci_high'] * 100:+.1f}] | {c['mcnemar_p']:.3g} |")
+    return lines
+
+
 def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
     rows = result.rows
     objects = list(dict.fromkeys(r["object"] for r in rows))
@@ -139,7 +242,7 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
     lines = [f"# Evaluation ({config.mode}: success when {criterion})", "",
              f"{len(objects)} objects x {config.trials} trials; touches {list(config.touches)}; seed {config.seed}; "
              f"scorers {list(config.scorers)}; reachability {config.reachability} "
-             f"(top {config.top_k_reachability}).", ""]
+             f"(top {config.top_k_reachability}). Rates with their {CONFIDENCE:.0%} Wilson intervals [%].", ""]
     for touches in config.touches:
         lines += [f"## {touches} touch{'es' if touches != 1 else ''}", "",
                   "| object | " + " | ".join(config.scorers) + " |",
@@ -149,10 +252,11 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
             for scorer in config.scorers:
                 row = next((r for r in rows if r["object"] == name and r["scorer"] == scorer
                             and r["touches"] == touches), None)
-                cells.append("-" if row is None else f"{row['successes']}/{row['trials']} ({row['success_rate']:.0%})")
+                cells.append("-" if row is None else f"{row['successes']}/{row['trials']} ({row['success_rate']:.0%}) "
+                             f"{_interval_text(row['ci_low'], row['ci_high'])}")
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
-        lines.append("| **mean over objects** | " + " | ".join(
-            f"**{_mean_rate(rows, s, touches):.0%}**" for s in config.scorers) + " |")
+        lines.append("| **mean over objects** | " + " | ".join(_mean_cell(rows, s, touches) for s in config.scorers)
+                     + " |")
         failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
                            and r["touches"] == touches) for s in config.scorers}
         lines += ["", "Failures: " + ", ".join(f"{s} {n}" for s, n in failures.items()) + "."]
@@ -164,7 +268,11 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
               "| scorer | " + " | ".join(str(t) for t in config.touches) + " |",
               "|---|" + "---|" * len(config.touches)]
     for scorer in config.scorers:
-        lines.append(f"| {scorer} | " + " | ".join(f"{_mean_rate(rows, scorer, t):.0%}" for t in config.touches) + " |")
+        lines.append(f"| {scorer} | " + " | ".join(_mean_cell(rows, scorer, t) for t in config.touches) + " |")
+    lines += _comparison_lines(paired_comparisons(result.trials, config))
+    resolution = resolution_line(rows, config)
+    if resolution:
+        lines += ["", resolution]
     reasons = {}
     for trial in result.trials:
         if trial.reason and not trial.success:
@@ -191,9 +299,11 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     out.mkdir(parents=True, exist_ok=True)
     for partial in (PARTIAL_TRIALS, PARTIAL_SETTINGS):  # the whole report replaces the partial one
         (out / partial).unlink(missing_ok=True)
-    files = {"results": out / "results.csv", "trials": out / "trials.csv", "markdown": out / "results.md",
-             "fig5": out / "fig5_success_by_object.png", "table1": out / "table1_success_by_touches.png"}
+    files = {"results": out / "results.csv", "comparisons": out / "comparisons.csv", "trials": out / "trials.csv",
+             "markdown": out / "results.md", "fig5": out / "fig5_success_by_object.png",
+             "table1": out / "table1_success_by_touches.png"}
     atomic_write_csv(files["results"], RESULT_COLUMNS, result.rows)
+    atomic_write_csv(files["comparisons"], COMPARISON_COLUMNS, paired_comparisons(result.trials, config))
     atomic_write_csv(files["trials"], TRIAL_COLUMNS, (dataclasses.asdict(t) for t in result.trials))
     files["markdown"].write_text(markdown_report(result, config))
 
@@ -204,24 +314,28 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     width = 0.8 / len(config.scorers)
     colours = {"dnn": "tab:blue", DNN_CHECKED: "tab:cyan", "baseline": "tab:orange", ORACLE: "tab:gray"}
     for k, scorer in enumerate(config.scorers):
-        rates = [next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
-                       and r["touches"] == touches_for_bars), np.nan) for n in objects]
-        ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, np.array(rates) * 100, width,
+        chosen = [next((r for r in rows if r["object"] == n and r["scorer"] == scorer
+                        and r["touches"] == touches_for_bars), None) for n in objects]
+        rates, low, high = (np.array([np.nan if r is None else r[key] for r in chosen]) * 100
+                            for key in ("success_rate", "ci_low", "ci_high"))
+        ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, rates, width,
+               yerr=np.vstack([rates - low, high - rates]), capsize=1.5, error_kw={"elinewidth": 0.6},
                label=scorer.replace("dnn", "DNN"), color=colours.get(scorer))
     ax.set_xticks(np.arange(len(objects)))
     ax.set_xticklabels(objects, rotation=60, ha="right", fontsize=7)
     ax.set_ylabel("success rate [%]")
     ax.set_ylim(0, 105)
     ax.set_title(f"success per object ({touches_for_bars} touch{'es' if touches_for_bars != 1 else ''}, "
-                 f"{config.trials} trials)")
+                 f"{config.trials} trials; {CONFIDENCE:.0%} Wilson intervals)")
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # beside the bars, not over them
     fig.tight_layout()
     fig.savefig(files["fig5"], dpi=110)
     plt.close(fig)
 
-    # One grid per scorer side by side; the object names label the first only.
-    fig, axes = plt.subplots(1, len(config.scorers), figsize=(3.5 + (0.9 + 0.6 * len(config.touches)) *
-                                                              len(config.scorers), 1.5 + 0.3 * len(objects)),
+    # One grid per scorer side by side (the object names label the first only), then the mean
+    # over objects against touches with its intervals.
+    fig, axes = plt.subplots(1, len(config.scorers) + 1, figsize=(7.5 + (0.9 + 0.6 * len(config.touches)) *
+                                                                  len(config.scorers), 1.5 + 0.3 * len(objects)),
                              squeeze=False)
     for column, (ax, scorer) in enumerate(zip(axes[0], config.scorers)):
         grid = np.array([[next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
@@ -236,6 +350,21 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
         ax.set_yticks(range(len(objects) + 1))
         ax.set_yticklabels(objects + ["mean"] if column == 0 else [], fontsize=7)
         ax.set_title(scorer)
+    ax = axes[0][-1]
+    for k, scorer in enumerate(config.scorers):
+        pooled = [_pooled(rows, scorer, t) for t in config.touches]
+        means = np.array([_mean_rate(rows, scorer, t) for t in config.touches]) * 100
+        bounds = np.array([wilson_interval(s, n) for s, n in pooled]).reshape(-1, 2) * 100
+        offset = (k - (len(config.scorers) - 1) / 2) * 0.06  # the intervals side by side, not on top
+        ax.errorbar(np.arange(len(config.touches)) + offset, means,
+                    yerr=np.vstack([means - bounds[:, 0], bounds[:, 1] - means]), marker="o", markersize=3,
+                    capsize=2, label=scorer, color=colours.get(scorer))
+    ax.set_xticks(range(len(config.touches)))
+    ax.set_xticklabels(config.touches)
+    ax.set_xlabel("touches")
+    ax.set_ylabel("mean success [%]")
+    ax.set_title(f"mean over objects ({CONFIDENCE:.0%} interval)")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(files["table1"], dpi=110)
     plt.close(fig)
