@@ -10,7 +10,7 @@
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
-                     [--resume]   (lift mode: go on from an unfinished run in --out)
+                     [--resume]   (go on from an unfinished run in --out)
                      [--workers W]
     vhgrasp objects [--objects DIR]
 
@@ -32,8 +32,9 @@ the scenario and configuration files, the object's mesh) is checked before any s
 or training.
 
 Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
-(the options live in vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate, none of
-which imports torch, pydrake, numba, matplotlib, trimesh or scipy at import time; the
+(the options live in apps.generate, apps.train and apps.evaluate; they and the settings
+they take from vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate import no
+torch, pydrake, numba, matplotlib, trimesh or scipy at import time; the
 scenario schema, which holds Drake's structs, is imported by the commands that load one);
 each command imports what it runs. tests/test_cli_startup.py keeps it so,
 benchmarks/bench_startup.py times it.
@@ -48,7 +49,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from vhgrasp.config import check_output_file, check_output_folder, float_in_range, int_in_range
+from apps.argument_types import float_in_range, int_in_range
+from vhgrasp.config import check_output_file, check_output_folder
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -196,7 +198,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_generate(args) -> int:
-    from vhgrasp.dataset import DatasetError, generation_config_from_arguments, run_generate
+    from apps.generate import generation_config_from_arguments
+    from vhgrasp.dataset import DatasetError, run_generate
 
     check_output_folder(args.out, "--out")
     config = generation_config_from_arguments(args)
@@ -215,9 +218,10 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    from vhgrasp.train_config import check_train_inputs, train_config_from_arguments
+    from apps.train import train_config_from_arguments
+    from vhgrasp.train_config import check_train_inputs
 
-    check_train_inputs(args)  # before torch is imported
+    check_train_inputs(data=args.data, out=args.out, val=args.val, init=args.init)  # before torch is imported
     config = train_config_from_arguments(args)
     from vhgrasp.train import run_train
 
@@ -240,10 +244,11 @@ def evaluation_scenario_from_arguments(args):
     """The scenario that `vhgrasp evaluate` evaluates: the scenario files and text, the
     station file of --config, then --objects (the station's mesh folder), --names (the
     scenario's objects), --checkpoint and the protocol's options (its `evaluation`)."""
+    from apps.evaluate import evaluation_config_from_arguments
     from vhgrasp import evaluate
 
     scenario = _scenario(args)
-    changes = {"evaluation": evaluate.evaluation_config_from_arguments(args, scenario.evaluation)}
+    changes = {"evaluation": evaluation_config_from_arguments(args, scenario.evaluation)}
     if args.objects:
         changes["station"] = dataclasses.replace(scenario.station, objects_dir=str(args.objects))
     if args.names:
@@ -256,10 +261,11 @@ def evaluation_scenario_from_arguments(args):
     return dataclasses.replace(scenario, **changes)
 
 
-def _unfinished_lift_trials(out: Path, settings: str, resume: bool) -> list:
-    """The partial trials in `out` a lift evaluation with `settings` goes on from (with --resume),
-    or [] for a fresh start; refuses (exit code 2) to overwrite an unfinished evaluation without
-    --resume, and to resume one made with other settings."""
+def _unfinished_trials(out: Path, settings: str, resume: bool) -> list:
+    """The partial trials in `out` an evaluation with `settings` (`vhgrasp.evaluate.fc_settings`,
+    `apps.lift_evaluation.lift_settings`) goes on from (with --resume), or [] for a fresh start;
+    refuses (exit code 2) to overwrite an unfinished evaluation without --resume, and to resume
+    one made with other settings."""
     from vhgrasp.config import ConfigError
     from vhgrasp.evaluation_report import PARTIAL_TRIALS, read_partial_trials
 
@@ -269,17 +275,17 @@ def _unfinished_lift_trials(out: Path, settings: str, resume: bool) -> list:
         raise ConfigError(f"--out {out}: {error}; remove it or choose another --out") from None
     if not resume:
         if trials:
-            raise ConfigError(f"--out {out} holds an unfinished lift evaluation ({len(trials)} runs in "
+            raise ConfigError(f"--out {out} holds an unfinished evaluation ({len(trials)} trial rows in "
                               f"{PARTIAL_TRIALS}); add --resume to go on with it, or choose another --out")
         return []
     if not trials:
         print(f"--resume: no unfinished evaluation in {out}; starting from the first run")
         return []
     if made_with != settings:
-        raise ConfigError(f"--resume: the {len(trials)} runs in {out / PARTIAL_TRIALS} were made with other "
+        raise ConfigError(f"--resume: the {len(trials)} trial rows in {out / PARTIAL_TRIALS} were made with other "
                           "settings (scenario, seed, pipeline or network weights); resume with the settings "
                           "they were made with, or choose another --out")
-    print(f"--resume: {len(trials)} runs done in {out}; running the rest")
+    print(f"--resume: {len(trials)} trial rows done in {out}; running the rest")
     return trials
 
 
@@ -292,28 +298,26 @@ def _cmd_evaluate(args) -> int:
     scenario = evaluation_scenario_from_arguments(args)
     config, station = scenario.evaluation, scenario.station
     if config.mode == "fc":
-        if args.resume:
-            from vhgrasp.config import ConfigError
-
-            raise ConfigError("--resume goes on with a lift evaluation (--mode lift); in fc mode --cache DIR keeps "
-                              "each observation, and a second run reuses them")
         import functools
 
         from apps.reconstruct import observe
         from systems.station import station_kinematics
 
+        settings = evaluate.fc_settings(config, station, scenario.checkpoint)
+        made = _unfinished_trials(out, settings, args.resume)
         # Each observation's station is the scenario's with its object (a partial of a module
         # function: workers can receive it).
         return evaluate.run_evaluate(config, observe, objects=scenario.objects, objects_dir=station.objects_dir,
                                      out=out, kinematics_fn=station_kinematics,
                                      station_config_fn=functools.partial(dataclasses.replace, station),
                                      checkpoint=scenario.checkpoint, cache_dir=args.cache, workers=workers,
-                                     progress=not args.no_progress)
+                                     progress=not args.no_progress, settings=settings, made=made)
     from apps.lift_evaluation import evaluate_lift, lift_settings
+    from vhgrasp.objects import resolve_objects
 
-    objects = evaluate.resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
+    objects = resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
     settings = lift_settings(config, scenario.pipeline)
-    done = _unfinished_lift_trials(out, settings, args.resume)
+    done = _unfinished_trials(out, settings, args.resume)
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, scenario.pipeline, progress=not args.no_progress, workers=workers,
                            on_trial=lambda trials: evaluation_report.write_partial_trials(trials, out, settings),
@@ -370,9 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
         _add_live_arguments(run)
         run.set_defaults(run=_cmd_run)
 
-    from vhgrasp.dataset import add_generate_arguments
-    from vhgrasp.evaluate import add_evaluate_arguments
-    from vhgrasp.train_config import add_train_arguments
+    from apps.evaluate import add_evaluate_arguments
+    from apps.generate import add_generate_arguments
+    from apps.train import add_train_arguments
 
     generate = commands.add_parser("generate", help="training data: S1..S4 in simulation with ground-truth labels")
     add_generate_arguments(generate)
@@ -393,8 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
                                "lift: the full closed loop in contact of the scenario's pipeline, success = "
                                "lifted and held")
     evaluate.add_argument("--resume", action="store_true",
-                          help="lift mode: go on from the unfinished evaluation in --out (its trials.partial.csv, "
-                               "made with the same settings), running only the runs it lacks")
+                          help="go on from the unfinished evaluation in --out (its trials.partial.csv, made with "
+                               "the same settings), making only the observations (fc) or runs (lift) it lacks")
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")

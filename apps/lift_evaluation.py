@@ -13,9 +13,8 @@ modes see the same objects.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -24,10 +23,9 @@ from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
 from systems.scoring import ESTIMATE_KEY, SCORE_KEY
-from vhgrasp.evaluate import (
-    EvaluationConfig, EvaluationResult, TrialResult, judge_selection, object_seed, one_thread_per_worker, pose_text,
-)
-from vhgrasp.evaluation_report import summarise
+from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text
+from vhgrasp.evaluation_report import EvaluationResult, TrialResult, summarise
+from vhgrasp.workers import exit_with_parent, run_in_workers
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
@@ -73,9 +71,11 @@ def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
     return judge_selection(X_WG, ObjectSdf.from_mesh(truth), seed, touches, config)
 
 
-def _single_threaded_worker() -> None:
-    # Each run is one process's work; several torch threads per process only fight over the
-    # cores (the other libraries' thread counts come from `one_thread_per_worker`).
+def _start_worker(parent_pid: int) -> None:
+    """A lift worker's start: it exits when the evaluation's process is gone, and runs torch on
+    one thread (each run is one process's work; several torch threads per process only fight
+    over the cores; the other libraries' counts come from `vhgrasp.workers.run_in_workers`)."""
+    exit_with_parent(parent_pid)
     import torch
 
     torch.set_num_threads(1)
@@ -139,12 +139,9 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
             for index, run in to_run:
                 finished(index, lift_trial(*run, config, pipeline))
         else:
-            context = multiprocessing.get_context("spawn")
-            with one_thread_per_worker(), ProcessPoolExecutor(workers, mp_context=context,
-                                                              initializer=_single_threaded_worker) as pool:
-                futures = {pool.submit(lift_trial, *run, config, pipeline): index for index, run in to_run}
-                for future in as_completed(futures):
-                    finished(futures[future], future.result())
+            run_in_workers(lift_trial, [(*run, config, pipeline) for _, run in to_run], workers,
+                           lambda job, trial: finished(to_run[job][0], trial),
+                           initializer=_start_worker, initargs=(os.getpid(),))
     finally:
         bar.close()
     trials = [results[k] for k in sorted(results)]

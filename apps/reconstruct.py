@@ -21,7 +21,7 @@ from pydrake.systems.analysis import Simulator
 
 from systems.perception import perception_config_for
 from systems.station import Station, StationConfig, build_station
-from vhgrasp.exploration import ExplorationConfig, touch_contacts
+from vhgrasp.exploration import ExplorationConfig, touch_outcomes
 from vhgrasp.geometry import chamfer_distance
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.perception import ObservedSurface, observe_surface
@@ -56,6 +56,23 @@ class Observation:
     gpis: Gpis  # S3 with all contacts
     gpis_camera_only: Gpis
     timings: dict = field(default_factory=dict)
+    # felt[i]: the (3,) contact of touches[i], or None for a miss; gpis_after[k]: S3 after the
+    # first k touches (gpis_after[0] the camera's, gpis_after[-1] `gpis`).
+    felt: tuple = ()
+    gpis_after: tuple = ()
+    touches_asked: int = 0  # S2 was asked for this many (`touches` may hold fewer)
+
+    def after_touches(self, k: int) -> Observation:
+        """The observation of the same view with only the first `k` touches of this one's sequence:
+        what `observe(config, k, seed)` gives, since S2's plan is greedy (the first k of n
+        touches are the k-touch plan) and each contact refits the GPIS of those before it."""
+        if not 0 <= k <= self.touches_asked:
+            raise ValueError(f"touch count {k} outside 0..{self.touches_asked}, the touches of this observation")
+        felt = self.felt[:k]  # all of them where S2 ran out of candidates before k
+        return dataclasses.replace(self, touches=self.touches[:k], felt=felt, gpis_after=self.gpis_after[:k + 1],
+                                   touches_asked=k,
+                                   contacts=np.array([c for c in felt if c is not None]).reshape(-1, 3),
+                                   gpis=self.gpis_after[len(felt)])
 
 
 def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
@@ -86,15 +103,15 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
     timings["S3 fit (camera)"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    gpis = camera_only
-    planned, contacts = touch_contacts(camera_only, camera_position, touches, truth,
-                                       exploration or ExplorationConfig())
-    for contact in contacts:
-        gpis = gpis.add_contacts(contact[None, :])
+    planned, felt = touch_outcomes(camera_only, camera_position, touches, truth, exploration or ExplorationConfig())
+    gpis_after = [camera_only]
+    for contact in felt:
+        gpis_after.append(gpis_after[-1] if contact is None else gpis_after[-1].add_contacts(contact[None, :]))
     timings["S2 touches + refit"] = time.perf_counter() - start
     return Observation(config=config, truth=truth, camera_position=camera_position, surface=surface,
-                       touches=planned, contacts=contacts, gpis=gpis,
-                       gpis_camera_only=camera_only, timings=timings)
+                       touches=planned, contacts=np.array([c for c in felt if c is not None]).reshape(-1, 3),
+                       gpis=gpis_after[-1], gpis_camera_only=camera_only, timings=timings, felt=tuple(felt),
+                       gpis_after=tuple(gpis_after), touches_asked=int(touches))
 
 
 @dataclass

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-# One core, as a `vhgrasp generate --workers N` worker runs (evaluate.one_thread_per_worker): the
+# One core, as a `vhgrasp generate --workers N` worker runs (workers.one_thread_per_worker): the
 # figures are per core, and a second thread of the compiled kernels only spins on a 2-core machine.
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "IGL_NUM_THREADS", "NUMBA_NUM_THREADS"):
     os.environ.setdefault(_name, "1")

@@ -46,10 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     from apps.reconstruct import observe
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.atomic import atomic_write_csv
-    from vhgrasp.evaluate import EvaluationConfig, names_from_csv, object_seed
+    from vhgrasp.evaluate import EvaluationConfig, object_seed
     from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
     from vhgrasp.ground_truth import grasp_quality_labels
     from vhgrasp.hand import default_hand
+    from vhgrasp.objects import names_from_csv
     from vhgrasp.planners import OpenHandGeometry, stack_poses
     from vhgrasp.sdf import ObjectSdf
 

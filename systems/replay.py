@@ -115,22 +115,3 @@ def screenshot_replay(html: str | Path, png: str | Path, size: tuple[int, int] =
     if not png.is_file():
         raise RuntimeError(f"chromium wrote no screenshot of {html} (exit {run.returncode}): {run.stderr[-300:]}")
     return [line for line in run.stderr.splitlines() if ":CONSOLE" in line]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """python -m systems.replay REPLAY.html OUT.png: a screenshot of a replay."""
-    import argparse
-
-    parser = argparse.ArgumentParser(description="a screenshot of a replay (headless Chromium)")
-    parser.add_argument("html", type=Path)
-    parser.add_argument("png", type=Path)
-    parser.add_argument("--seconds", type=float, default=10.0, help="how long the replay plays first")
-    args = parser.parse_args(argv)
-    console = screenshot_replay(args.html, args.png, seconds=args.seconds)
-    errors = [line for line in console if "Uncaught" in line or "Error" in line]
-    print(f"wrote {args.png}" + (f"; JavaScript errors: {errors}" if errors else ""))
-    return 1 if errors else 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

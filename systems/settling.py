@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vhgrasp.objects import GraspObject, add_object_to_plant, resting_pose
+from vhgrasp.object_bodies import add_object_to_plant
+from vhgrasp.objects import GraspObject, resting_pose
 
 __all__ = ["DropResult", "drop_on_table"]
 

@@ -48,7 +48,8 @@ from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, PixelType, Rgb
 from systems.depth_noise import DepthNoiseSystem
 from systems.hand_driver import HandDriver
 from vhgrasp import armar6
-from vhgrasp.objects import GraspObject, ObjectLibrary, add_object_to_plant, resting_pose
+from vhgrasp.object_bodies import add_object_to_plant
+from vhgrasp.objects import GraspObject, ObjectLibrary, resting_pose
 from vhgrasp.robot import ArmKinematics, ObstacleBox, add_armar6, neck_angles_looking_at
 from vhgrasp.station_config import HeadCameraConfig, StationConfig, TableConfig
 

@@ -2,8 +2,9 @@
 import none of the heavy libraries; each command imports what it runs.
 
 Each case runs in a fresh interpreter and reads its sys.modules at the end, so an import
-that comes back at the top of apps.cli, vhgrasp.evaluate (and its evaluation_report,
-evaluation_cache and scorer_names), vhgrasp.dataset,
+that comes back at the top of apps.cli, the commands' options (apps.generate, apps.train,
+apps.evaluate, apps.argument_types), vhgrasp.evaluate (and its evaluation_report,
+evaluation_cache and scorer_names), vhgrasp.dataset, vhgrasp.workers,
 vhgrasp.train_config, vhgrasp.feature_config, vhgrasp.quality, vhgrasp.selection or
 vhgrasp.objects fails here. (The wall time is benchmarks/bench_startup.py's.)
 """
@@ -62,8 +63,10 @@ def test_the_parser_imports_no_heavy_library():
     imported = _imports_after("import apps.cli\napps.cli.build_parser()")
     assert imported["heavy"] == [], imported
     assert not [name for name in imported["vhgrasp"] if name.startswith("systems")], imported
-    # of the applications, the command line alone (each command imports its own module)
-    assert [name for name in imported["vhgrasp"] if name.startswith("apps")] == ["apps", "apps.cli"], imported
+    # of the applications, the command line and the commands' options alone (each command
+    # imports its own module)
+    assert [name for name in imported["vhgrasp"] if name.startswith("apps")] == [
+        "apps", "apps.argument_types", "apps.cli", "apps.evaluate", "apps.generate", "apps.train"], imported
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["objects"]] + [[name, "--help"] for name in _subcommands()],

@@ -407,20 +407,3 @@ def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path,
     assert isinstance(replanned, ReplanScene) and replanned.settings()["max_samples_per_scene"] == 41
     monkeypatch.undo()
     assert main(["generate", "--out", str(tmp_path / "c"), "--max-samples-per-scene", "0"]) == 2
-
-
-def test_a_worker_exits_when_its_parent_is_gone():
-    """Workers of a killed `vhgrasp generate` must not go on with their queued shards."""
-    import subprocess
-    import sys
-    import time
-
-    code = ("import time; from vhgrasp.dataset import exit_with_parent; "
-            "exit_with_parent(-1, poll_seconds=0.05); time.sleep(60)")  # -1: never this process's parent
-    started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", code], timeout=30)
-    assert done.returncode == 3 and time.perf_counter() - started < 25
-    # With its real parent alive it keeps running.
-    code = ("import os, time; from vhgrasp.dataset import exit_with_parent; "
-            "exit_with_parent(os.getppid(), poll_seconds=0.05); time.sleep(0.5); print('alive')")
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30).stdout.strip() == "alive"

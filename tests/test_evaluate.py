@@ -17,19 +17,18 @@ from scipy.stats import binomtest
 from vhgrasp.evaluate import (
     EvaluationConfig,
     EvaluationError,
-    TrialResult,
-    add_evaluate_arguments,
-    evaluation_config_from_arguments,
     parse_scorers,
     parse_touches,
     run_evaluate,
 )
+from apps.evaluate import add_evaluate_arguments, evaluation_config_from_arguments
 from vhgrasp.evaluation_report import (
-    RESULT_COLUMNS, judges_agreement, markdown_report, paired_comparisons, summarise, write_report,
+    RESULT_COLUMNS, TrialResult, judges_agreement, markdown_report, paired_comparisons, summarise, write_report,
 )
 from systems.station import StationConfig, station_kinematics
 from vhgrasp.features import FeatureConfig
 from vhgrasp.gpis import Gpis
+from vhgrasp.objects import ObjectError
 from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
 from vhgrasp.selection import EstimateCheck
 from vhgrasp.signed_files import read_signed
@@ -50,8 +49,13 @@ CALLS = []
 
 
 def fake_observe(config: FakeStation, touches: int, seed: int = 0, gpis_config=None):
-    """A sphere on the table seen from above, with `touches` contacts on its lower half."""
+    """A sphere on the table seen from above, with `touches` contacts on its lower half; its
+    `after_touches(k)` is the fake of k touches (not an observation of its own: no CALLS)."""
     CALLS.append((config.object_name, config.object_seed, touches, seed))
+    return fake_observation(config, touches)
+
+
+def fake_observation(config: FakeStation, touches: int):
     rng = np.random.default_rng(config.object_seed)
     radius = 0.035 + 0.01 * rng.random()
     centre = np.array([0.66, -0.20, radius])
@@ -63,7 +67,8 @@ def fake_observe(config: FakeStation, touches: int, seed: int = 0, gpis_config=N
     gpis = Gpis.fit(centre + radius * directions, directions, contacts=contacts.reshape(-1, 3))
     truth = trimesh.creation.icosphere(subdivisions=3, radius=radius)
     truth.apply_translation(centre)
-    return SimpleNamespace(gpis=gpis, truth=truth, contacts=contacts.reshape(-1, 3))
+    return SimpleNamespace(gpis=gpis, truth=truth, contacts=contacts.reshape(-1, 3),
+                           after_touches=lambda k: fake_observation(config, k))
 
 
 def station_arm(station_config: FakeStation):
@@ -189,8 +194,9 @@ def test_tiny_evaluation_end_to_end(tmp_path):
     assert evaluate_options(["--names", "sphere", "--touches", "0,1", "--trials", "1", "--scorer", "dnn,baseline",
                              "--seed", "3", "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint),
                              "--reachability", "none", "--no-progress"]) == 0
-    # One observation per trial and touch count, shared by both scorers (paired).
-    assert [c[2] for c in CALLS] == [0, 1] and CALLS[0][1] == CALLS[1][1]
+    # One observation per trial, with the most touches: each touch count takes its first k
+    # touches, and both scorers share it (paired).
+    assert [c[2] for c in CALLS] == [1]
     with open(tmp_path / "report" / "results.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert [(r["scorer"], r["touches"]) for r in rows] == [("dnn", "0"), ("dnn", "1"), ("baseline", "0"),
@@ -262,7 +268,7 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     other = tiny_checkpoint(tmp_path / "other.pt")
     with pytest.raises(FeatureConfigMismatchError, match="grid_size"):
         DnnScorer(other, expected_feature_config=FeatureConfig())
-    with pytest.raises(EvaluationError, match="unknown object"):
+    with pytest.raises(ObjectError, match="unknown object"):
         evaluate_options(["--names", "no-such-object", "--out", str(tmp_path / "r"), "--checkpoint", str(other)])
 
 
@@ -390,10 +396,10 @@ def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_
         assert rows["dnn"]["estimate_p_g"] == "nan"
 
 
-def seen_with_one_touch(config: FakeStation, touches: int, seed: int = 0, gpis_config=None):
-    """fake_observe for one touch; any other count sees nothing (a pipeline failure, at once).
-    Module-level, so that worker processes unpickle it by reference."""
-    if touches != 1:
+def seen_only_as_a_box(config: FakeStation, touches: int, seed: int = 0, gpis_config=None):
+    """fake_observe of the object named "box"; any other object is not seen (a pipeline failure,
+    at once). Module-level, so that worker processes unpickle it by reference."""
+    if config.object_name != "box":
         raise ValueError("nothing seen (fake)")
     return fake_observe(config, touches, seed, gpis_config)
 
@@ -410,32 +416,33 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
 
     dnn = DnnScorer(tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
     # One observation with a grasp (a small marching-cubes grid, few perturbations), two without.
-    config = EvaluationConfig(touches=(0, 1, 2), trials=1, scorers=("dnn", "baseline"), seed=3, reachability="none",
+    config = EvaluationConfig(touches=(0, 1), trials=1, scorers=("dnn", "baseline"), seed=3, reachability="none",
                               mesh_resolution=16, perturbations=20)
     runs = {}
     for workers in (1, 2):
         partial, logged = [], []
-        result = evaluate_objects(["sphere"], seen_with_one_touch, config, dnn=dnn, progress=False,
+        result = evaluate_objects(["sphere", "box", "cylinder"], seen_only_as_a_box, config, dnn=dnn, progress=False,
                                   kinematics_fn=station_arm, log=logged.append, on_observation=partial.append,
                                   workers=workers,
                                   cache_dir=tmp_path / "cache" if workers == 2 else None)
         runs[workers] = dict(
             # repr: NaN equals NaN, and a float only its exact self.
             trials=[{k: repr(v) for k, v in dataclasses.asdict(t).items() if k != "seconds"} for t in result.trials],
-            partial=[[(t.touches, t.scorer) for t in rows] for rows in partial], log=sorted(logged), rows=result.rows)
+            partial=[[(t.object, t.touches, t.scorer) for t in rows] for rows in partial], log=sorted(logged), rows=result.rows)
     one, two = runs[1], runs[2]
-    assert [(r["touches"], r["scorer"]) for r in one["trials"]] == [(repr(k), repr(s)) for k in (0, 1, 2)
-                                                                    for s in ("dnn", "baseline")]
-    assert [r["reason"] for r in one["trials"] if r["touches"] != "1"] == [repr("ValueError: nothing seen (fake)")] * 4
+    assert [(r["object"], r["touches"], r["scorer"]) for r in one["trials"]] == [
+        (repr(name), repr(k), repr(s)) for name in ("sphere", "box", "cylinder") for k in (0, 1)
+        for s in ("dnn", "baseline")]
+    assert [r["reason"] for r in one["trials"] if r["object"] != "'box'"] == [repr("ValueError: nothing seen (fake)")] * 8
     assert all(int(r["after_filter"]) > 0 and r["selected_pose"] != "''" and float(r["p_g"]) >= 0
-               for r in one["trials"] if r["touches"] == "1")
+               for r in one["trials"] if r["object"] == "'box'")
     assert two["trials"] == one["trials"]  # every field, float for float, but the seconds
     assert two["rows"] == one["rows"] and two["log"] == one["log"]  # results.csv; the log lines, in any order
     # A partial report after each observation: the rows finished so far, in the one-worker order.
     order = one["partial"][-1]
     assert len(two["partial"]) == 3 and two["partial"][-1] == order
     assert all(rows == sorted(rows, key=order.index) for rows in two["partial"])
-    assert len(list((tmp_path / "cache").glob("*.pkl"))) == 1  # the observation with a grasp
+    assert len(list((tmp_path / "cache").glob("*.pkl"))) == 2  # the observation with a grasp, at 0 and 1 touch
 
 
 def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
@@ -541,3 +548,83 @@ def test_cached_baseline_scores_and_oracle_labels_carry_the_hands_closing_rule(m
     assert sliding[0] != stopping[0] and sliding[1] != stopping[1]
     monkeypatch.undo()
     assert (planning_key(), oracle_key(config)) == sliding
+
+
+class Interrupted(Exception):
+    """A run ending in the middle (kill -9 leaves what the partial report had written)."""
+
+
+def test_an_fc_run_resumed_from_its_partial_trials_equals_an_uninterrupted_one(tmp_path):
+    """The partial trials are written (atomically) after each observation; a run killed after its
+    second goes on from `trials.partial.csv` (`made`), observing only the third, and its report
+    equals the uninterrupted run's, row for row but the seconds."""
+    from vhgrasp.evaluate import evaluate_objects
+    from vhgrasp.evaluation_report import read_partial_trials, write_partial_trials
+
+    config = EvaluationConfig(touches=(0, 1), trials=3, scorers=("baseline",), seed=2, reachability="none",
+                              mesh_resolution=16, perturbations=10)
+    run = dict(progress=False, log=lambda line: None, kinematics_fn=station_arm)
+    CALLS.clear()
+    whole = evaluate_objects(["sphere"], fake_observe, config, **run)
+    assert len(CALLS) == 3
+
+    def partial_then_die(trials):
+        write_partial_trials(trials, tmp_path, "settings")
+        if len(trials) == 4:  # two observations of two touch counts
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        evaluate_objects(["sphere"], fake_observe, config, on_observation=partial_then_die, **run)
+    made, settings = read_partial_trials(tmp_path)
+    assert settings == "settings" and [(t.trial, t.touches) for t in made] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    CALLS.clear()
+    resumed = evaluate_objects(["sphere"], fake_observe, config, made=made, **run)
+    assert [c[1] for c in CALLS] == [whole.trials[-1].object_seed]  # the third observation only
+    strip = lambda trials: [{k: repr(v) for k, v in dataclasses.asdict(t).items() if k != "seconds"} for t in trials]
+    assert strip(resumed.trials) == strip(whole.trials) and resumed.rows == whole.rows
+    # With another scorer the made rows are incomplete: every observation is made again.
+    CALLS.clear()
+    evaluate_objects(["sphere"], fake_observe, dataclasses.replace(config, scorers=("baseline", "oracle")),
+                     made=made, **run)
+    assert len(CALLS) == 3
+
+
+def test_vhgrasp_evaluate_resumes_an_interrupted_fc_run(monkeypatch, tmp_path, capsys):
+    """`vhgrasp evaluate --resume` in fc mode: the run dies (KeyboardInterrupt, the machine going
+    away) at its third observation; without --resume its folder is not overwritten, with another
+    seed it is not resumed, and with --resume only the missing observation is made and
+    results.csv and trials.csv equal those of an uninterrupted run (but the seconds)."""
+    from apps import reconstruct
+    from apps.cli import main
+
+    calls = []
+
+    def observe_until_killed(config, touches, seed=0, gpis_config=None):
+        if len(calls) == 2 and not observe_until_killed.resumed:
+            raise KeyboardInterrupt
+        calls.append(config.object_seed)
+        return fake_observation(config, touches)
+
+    observe_until_killed.resumed = False
+    monkeypatch.setattr(reconstruct, "observe", observe_until_killed)
+    command = ["evaluate", "--names", "sphere", "--trials", "3", "--touches", "0,1", "--scorer", "baseline",
+               "--reachability", "none", "--perturbations", "10", "--seed", "2", "--no-progress"]
+    out = tmp_path / "fc"
+    with pytest.raises(KeyboardInterrupt):
+        main(command + ["--out", str(out)])
+    assert (out / "trials.partial.csv").is_file() and (out / "trials.partial.settings").is_file()
+    capsys.readouterr()
+    assert main(command + ["--out", str(out)]) == 2 and "add --resume" in capsys.readouterr().err
+    assert main(command + ["--out", str(out), "--resume", "--seed", "5"]) == 2
+    assert "other settings" in capsys.readouterr().err
+    observe_until_killed.resumed = True
+    assert main(command + ["--out", str(out), "--resume"]) == 0
+    assert len(calls) == 3 and not (out / "trials.partial.csv").exists()
+    assert main(command + ["--out", str(tmp_path / "whole")]) == 0
+
+    def table(path):
+        with open(path) as handle:
+            return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(handle)]
+
+    for name in ("results.csv", "trials.csv", "comparisons.csv"):
+        assert table(out / name) == table(tmp_path / "whole" / name), name

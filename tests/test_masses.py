@@ -9,7 +9,8 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from vhgrasp import masses, paths
 from vhgrasp.masses import CATEGORY_DENSITY, MASSES_CSV, object_mass, read_masses
-from vhgrasp.objects import ObjectError, ObjectLibrary, add_object_to_plant
+from vhgrasp.object_bodies import add_object_to_plant
+from vhgrasp.objects import ObjectError, ObjectLibrary
 
 SHARED = paths.shared_objects_dir()
 needs_shared = pytest.mark.skipif(SHARED is None, reason="../shared/objects is absent")

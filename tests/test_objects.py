@@ -14,6 +14,7 @@ from scipy.spatial import Delaunay
 
 from systems.settling import drop_on_table
 from vhgrasp import paths
+from vhgrasp.object_bodies import add_object_to_plant
 from vhgrasp.objects import (
     CATEGORIES,
     DEFAULT_OBJECT,
@@ -24,7 +25,6 @@ from vhgrasp.objects import (
     ObjectError,
     ObjectLibrary,
     RandomizationConfig,
-    add_object_to_plant,
     mass_properties,
     obj_path,
     resting_pose,

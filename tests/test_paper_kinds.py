@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from vhgrasp.evaluate import EvaluationError, names_from_csv
+from vhgrasp.objects import ObjectError, names_from_csv
 from vhgrasp.paths import REPO_ROOT, shared_objects_dir
 
 PAPER_KINDS = REPO_ROOT / "configs" / "paper_kinds.csv"
@@ -31,7 +31,7 @@ def test_every_fig4_kind_has_one_unseen_object_with_a_reason():
 def test_a_names_file_must_have_a_name_column(tmp_path):
     bad = tmp_path / "objects.csv"
     bad.write_text("object\ndrill\n")
-    with pytest.raises(EvaluationError, match="'name' column"):
+    with pytest.raises(ObjectError, match="'name' column"):
         names_from_csv(bad)
-    with pytest.raises(EvaluationError, match="no such object list"):
+    with pytest.raises(ObjectError, match="no such object list"):
         names_from_csv(tmp_path / "missing.csv")

@@ -130,3 +130,27 @@ def test_perception_and_fusion_systems_in_a_diagram_with_the_station_camera():
     assert np.percentile(distance, 95) < 0.003
     assert gpis.mean(truth.centroid[None, :])[0] > 0
     assert np.abs(gpis.mean(surface.points)).max() < 0.05
+
+
+def test_the_first_k_touches_of_one_observation_are_the_k_touch_observation():
+    """Table I's touch counts come from one touch sequence per trial (`Observation.after_touches`):
+    for the same seed, the first k touches of a 3-touch observation give the GPIS, the touches
+    and the contacts that observing with k touches gives, number for number."""
+    from apps.reconstruct import observe
+
+    config = dataclasses.replace(StationConfig(), object_name="spray_bottle", object_seed=4)
+    sequence = observe(config, 3, seed=4)
+    assert len(sequence.touches) == 3 and len(sequence.gpis_after) == 4
+    low, high = sequence.truth.bounds
+    probes = np.random.default_rng(0).uniform(low - 0.02, high + 0.02, size=(200, 3))
+    for k in range(4):
+        alone, nested = observe(config, k, seed=4), sequence.after_touches(k)
+        assert [t.expected_contact.tolist() for t in nested.touches] == \
+            [t.expected_contact.tolist() for t in alone.touches]
+        assert np.array_equal(nested.contacts, alone.contacts)
+        assert np.array_equal(nested.gpis.observed_points, alone.gpis.observed_points)
+        assert np.array_equal(nested.gpis.mean(probes), alone.gpis.mean(probes))
+        assert np.array_equal(nested.gpis.variance(probes), alone.gpis.variance(probes))
+    assert len(sequence.contacts) >= 2  # the touches met the object: the refits are compared
+    with pytest.raises(ValueError, match="outside 0..3"):
+        sequence.after_touches(4)

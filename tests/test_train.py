@@ -268,10 +268,11 @@ def test_kept_epochs_are_the_weights_of_each_epoch_and_average_into_one_scorer(d
 def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     import argparse
 
+    from apps.train import add_train_arguments, train_config_from_arguments
     from vhgrasp import train as train_module
 
     parser = argparse.ArgumentParser()
-    train_module.add_train_arguments(parser)
+    add_train_arguments(parser)
     args = parser.parse_args(["--data", str(datasets[0]), "--val", str(datasets[1]), "--epochs", "3",
                               "--batch-size", "8", "--out", str(tmp_path), "--resume",
                               "--ranking-weight", "0.5", "--ranking-margin", "0.3", "--keep-epochs"])
@@ -283,7 +284,7 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
                                         0, out / "best.pt", out / "last.pt")
 
     monkeypatch.setattr(train_module, "train", fake_train)
-    assert train_module.run_train(train_module.train_config_from_arguments(args), args.data, args.out, val=args.val,
+    assert train_module.run_train(train_config_from_arguments(args), args.data, args.out, val=args.val,
                                   resume=args.resume) == 0
     assert seen["config"].epochs == 3 and seen["config"].batch_size == 8 and seen["resume"] is True
     assert seen["config"].ranking_weight == 0.5 and seen["config"].ranking_margin == 0.3

@@ -18,16 +18,16 @@ names, a list replaces the list; Drake's own structs such as `MultibodyPlantConf
   dataclasses are then built from the twin, so each `__post_init__` range check runs (a
   ValueError there is reported with the file and the setting too).
 
-The command line's own checks are here as well, so that every bad input ends as a
-`ConfigError` (exit code 2 in `apps.cli`) before any work: `int_in_range` and
-`float_in_range` (argparse types), `check_output_folder` and `check_output_file`.
+The checks of the values a user passes in are here as well, so that every bad input ends as
+a `ConfigError` (exit code 2 in `apps.cli`) before any work: `parse_int_in_range` and
+`parse_float_in_range` (a number in its range; `apps.argument_types` makes the options' types
+of them), `check_output_folder` and `check_output_file`.
 Nothing here imports pydrake before a file is loaded (the `vhgrasp` parser imports this
 module).
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import functools
@@ -329,40 +329,32 @@ def positive(value: float, name: str, unit: str = "") -> None:
 # Command-line values
 
 
-def int_in_range(low: int | None = None, high: int | None = None):
-    """An argparse type: an integer in [low, high] (None: unbounded)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise argparse.ArgumentTypeError(f"{value} is outside {_range_text(low, high)}")
-        return value
-
-    parse.__name__ = "integer"
-    return parse
+def parse_int_in_range(text: str, low: int | None = None, high: int | None = None) -> int:
+    """`text` as an integer in [low, high] (None: unbounded); ConfigError saying what is wrong
+    otherwise."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise ConfigError(f"expected an integer, got {text!r}") from None
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ConfigError(f"{value} is outside {_range_text(low, high)}")
+    return value
 
 
-def float_in_range(low: float | None = None, high: float | None = None, *, low_open: bool = False,
-                   high_open: bool = False):
-    """An argparse type: a finite number in the range (open ends where asked)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        bad = not math.isfinite(value)
-        bad |= low is not None and (value <= low if low_open else value < low)
-        bad |= high is not None and (value >= high if high_open else value > high)
-        if bad:
-            raise argparse.ArgumentTypeError(f"{text} is outside {_range_text(low, high, low_open, high_open)}")
-        return value
-
-    parse.__name__ = "number"
-    return parse
+def parse_float_in_range(text: str, low: float | None = None, high: float | None = None, *,
+                         low_open: bool = False, high_open: bool = False) -> float:
+    """`text` as a finite number in the range (open ends where asked); ConfigError saying what is
+    wrong otherwise."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"expected a number, got {text!r}") from None
+    bad = not math.isfinite(value)
+    bad |= low is not None and (value <= low if low_open else value < low)
+    bad |= high is not None and (value >= high if high_open else value > high)
+    if bad:
+        raise ConfigError(f"{text} is outside {_range_text(low, high, low_open, high_open)}")
+    return value
 
 
 def _range_text(low, high, low_open: bool = False, high_open: bool = False) -> str:

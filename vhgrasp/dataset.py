@@ -49,7 +49,6 @@ by reference.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import logging
@@ -66,17 +65,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vhgrasp.atomic import atomic_save_npz, atomic_write_text
+from vhgrasp.workers import exit_with_parent, run_in_workers
 
 # vhgrasp.gpis (scipy, trimesh, scikit-image: about a second) is imported where it is used, so that
-# the `vhgrasp` parser (add_generate_arguments) imports numpy alone.
+# the `vhgrasp` parser (apps.generate: GenerationConfig) imports numpy alone.
 if TYPE_CHECKING:
     from vhgrasp.gpis import Gpis, GpisConfig
 
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
-    "SceneSpec", "add_generate_arguments", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
-    "read_shard", "run_generate", "GenerationConfig", "generation_config_from_arguments",
-    "source_scene_specs",
+    "SceneSpec", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
+    "read_shard", "run_generate", "GenerationConfig", "source_scene_specs",
     "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
     "synthetic_scene",
 ]
@@ -473,47 +472,17 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, unit="scene", desc="generate", disable=not enabled, smoothing=0.05)
 
 
-def exit_with_parent(parent_pid: int, poll_seconds: float = 1.0, exit_code: int = 3) -> None:
-    """Make this process exit when `parent_pid` is no longer its parent (a worker initializer).
-
-    A `vhgrasp generate` killed by a signal gets no chance to shut its pool down, and spawned
-    workers would go on with the shards already queued for them, minutes of both cores each
-    (seen here: two orphans ran for 30 min). A daemon thread notices the re-parenting."""
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(poll_seconds)
-        os._exit(exit_code)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
 def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
-    import concurrent.futures
-    import multiprocessing
-
-    from vhgrasp.evaluate import one_thread_per_worker
-
-    context = multiprocessing.get_context("spawn")  # Drake and torch threads do not survive fork
     # A fresh pool every `workers x WORKER_SHARDS` shards bounds whatever the stages' caches
-    # hold (a long run's workers were once OOM-killed at 7 GB each); the results do not depend
-    # on what a worker has cached. (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
+    # hold (a long run's workers were once OOM-killed at 7 GB each), each pool's workers gone
+    # before the next one starts; the results do not depend on what a worker has cached.
+    # (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
     batch = workers * WORKER_SHARDS
     for first in range(0, len(pending), batch):
-        # One thread per worker (the workers take the environment at spawn): W workers on W cores,
-        # not W compiled kernels' and BLAS's thread pools spinning against each other.
-        with one_thread_per_worker(), concurrent.futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=context, initializer=exit_with_parent,
-                initargs=(os.getpid(),)) as pool:
-            futures = {pool.submit(run_shard, scene_fn, shards[k]): k for k in pending[first:first + batch]}
-            try:
-                for future in concurrent.futures.as_completed(futures):
-                    finish(futures[future], future.result())
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+        indices = pending[first:first + batch]
+        run_in_workers(run_shard, [(scene_fn, shards[k]) for k in indices], workers,
+                       lambda job, arrays: finish(indices[job], arrays),
+                       initializer=exit_with_parent, initargs=(os.getpid(),))
 
 
 def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
@@ -655,7 +624,7 @@ def scene_feature_extractor(tables: DatasetTables, scene_index: int, config=None
 
 
 # ---------------------------------------------------------------------------------------
-# Command line
+# Generation runs (`vhgrasp generate`)
 
 
 def select_objects(objects_dir: str | Path | None, split: str, split_seed: int = 0,
@@ -679,48 +648,6 @@ def select_objects(objects_dir: str | Path | None, split: str, split_seed: int =
     raise DatasetError(f"split must be train, validation or all, got {split!r}")
 
 
-def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `vhgrasp generate`."""
-    from vhgrasp.config import int_in_range
-    from vhgrasp.paths import shared_objects_dir
-
-    default_objects = shared_objects_dir()
-    parser.add_argument("--objects", default=str(default_objects) if default_objects else None,
-                        help="mesh folder with index.csv (default: ../shared/objects if present; "
-                             "procedural shapes are always included)")
-    parser.add_argument("--split", choices=("train", "validation", "all"), default="train",
-                        help="objects of ObjectLibrary.split(0.2, seed=0) over procedural + folder names")
-    parser.add_argument("--names", default=None,
-                        help="comma-separated object names, or a CSV with a 'name' column, instead of --split "
-                             "(e.g. the training shapes of `vhgrasp objects --training-shapes`)")
-    parser.add_argument("--scenes", type=int, default=None,
-                        help="number of scenes (default 100; with --replan-from: the first N of DIR's, default all)")
-    parser.add_argument("--seed", type=int_in_range(0), default=0, help="base seed (default 0)")
-    parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
-    parser.add_argument("--workers", type=int_in_range(1), default=1, help="local worker processes (default 1)")
-    parser.add_argument("--scenes-per-shard", type=int_in_range(1), default=16,
-                        help="scenes per shard file (default 16)")
-    parser.add_argument("--scenes-per-variant", type=int_in_range(1), default=4,
-                        help="consecutive scenes sharing one object variant (default 4)")
-    parser.add_argument("--replan-from", default=None, metavar="DIR",
-                        help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
-                             "(after a hand, planner or label change; no simulation): the scenes, "
-                             "objects and seeds are DIR's (--scenes N: its first N), --objects/--split/--seed "
-                             "are ignored")
-    parser.add_argument("--retouch", action="store_true",
-                        help="with --replan-from: redo the touches (S2) on DIR's camera points as well, "
-                             "against the true object (after a change to where touches go)")
-    parser.add_argument("--relabel", action="store_true",
-                        help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
-                             "ground-truth labels (after a change to the labels alone)")
-    parser.add_argument("--max-samples-per-scene", type=int_in_range(1), default=200,
-                        help="label at most this many of a scene's filtered hypotheses, a random subset "
-                             "(default 200; a scene has 100-600 of them, and labels cost ~8 ms each against "
-                             "a scene's ~10 s)")
-    parser.add_argument("--backend", choices=("local", "ray"), default="local")
-    parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
-
-
 def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
     """The specs of the scenes a dataset holds (skipped ones left out), in plan order."""
     folder = tables.manifest.get("objects_dir")
@@ -732,7 +659,7 @@ def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """What `vhgrasp generate` makes (`generation_config_from_arguments` reads its options).
+    """What `vhgrasp generate` makes (`apps.generate` reads it from the options).
 
     Args:
         out: the dataset folder (resumed if it holds a manifest).
@@ -768,15 +695,6 @@ class GenerationConfig:
             raise DatasetError("--address is for --backend ray")
 
 
-def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConfig:
-    """The `GenerationConfig` of `vhgrasp generate`'s options."""
-    return GenerationConfig(out=str(args.out), objects=args.objects, split=args.split, names=args.names,
-                            scenes=args.scenes,
-                            seed=args.seed, scenes_per_variant=args.scenes_per_variant,
-                            replan_from=args.replan_from, scenes_per_shard=args.scenes_per_shard,
-                            workers=args.workers, backend=args.backend, address=args.address)
-
-
 def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]) -> int:
     """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
 
@@ -791,7 +709,7 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
         return _generate_into(config, specs, scene_fn, dict(generation, replanned_from=str(config.replan_from)))
     scenes = 100 if config.scenes is None else config.scenes
     if config.names:
-        from vhgrasp.evaluate import resolve_objects
+        from vhgrasp.objects import resolve_objects
 
         objects = resolve_objects(Path(config.objects) if config.objects else None, config.names)
     else:

@@ -3,9 +3,11 @@
 For every object of a folder in the ``index.csv`` format (or procedural names) and
 every trial, the object rests on the table in a random stable pose, yaw and scale
 (``StationConfig.object_seed``, drawn from the run's seed, the object and the trial);
-for every touch count of ``--touches`` one observation is made
+one observation is made with the most touches of ``--touches``
 (``observe_fn(StationConfig, touches, seed)``: the camera view S1, the touches S2
-and the GPIS S3), and on it:
+and the GPIS S3), and each touch count k takes the first k touches of its sequence
+(``observation.after_touches(k)``; S2's plan is greedy, so this is the k-touch observation):
+the touch counts of a trial are paired, sharing the view and S2's plan. On each:
 
 * S4: both planners on the GPIS 0-level mesh (``Gpis.surface_mesh``);
 * S5, cheap rules first: approach from above and the open hand clear of the
@@ -60,27 +62,27 @@ count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import csv
 import dataclasses
 import os
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from vhgrasp import evaluation_cache
-from vhgrasp.evaluation_report import summarise, write_and_print_report, write_partial_trials
-from vhgrasp.paths import MODELS_DIR
+from vhgrasp.evaluation_report import (
+    EvaluationResult, TrialResult, summarise, write_and_print_report, write_partial_trials,
+)
+from vhgrasp.objects import resolve_objects
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer_names import (
     DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, NETWORK_SCORERS, ORACLE, SCORERS, uses_network,
 )
 from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+from vhgrasp.workers import run_in_workers
 
 if TYPE_CHECKING:
     from vhgrasp.scorer import DnnScorer
@@ -209,33 +211,6 @@ def object_seed(seed: int, name: str, trial: int) -> int:
     return int(state[0] % (2**31 - 1))
 
 
-@dataclass
-class TrialResult:
-    """One row of trials.csv."""
-
-    mode: str
-    object: str
-    trial: int
-    object_seed: int
-    touches: int
-    scorer: str
-    contacts: int = 0
-    hypotheses: int = 0
-    after_filter: int = 0
-    ik_checked: int = 0
-    selected_planner: str = ""
-    selected_score: float = float("nan")
-    # "dnn+check": the selected grasp's P_G on the ESTIMATE (`selection.estimate_p_g`); NaN otherwise.
-    estimate_p_g: float = float("nan")
-    p_g: float = float("nan")
-    free_share: float = float("nan")  # of the selected grasp's perturbed poses, the share whose open hand is free
-    success: bool = False
-    reason: str = ""
-    seconds: float = 0.0
-    # The selected X_WG's top three rows, row-major, 12 numbers (`pose_text`); "" when none.
-    selected_pose: str = ""
-
-
 def pose_text(X: np.ndarray) -> str:
     """A grasp pose for trials.csv: the top three rows of the 4x4 X, row-major, space-separated
     (`parse_pose_text` reads it back)."""
@@ -246,14 +221,6 @@ def parse_pose_text(text: str) -> np.ndarray:
     X = np.eye(4)
     X[:3] = np.array(text.split(), float).reshape(3, 4)
     return X
-
-
-@dataclass
-class EvaluationResult:
-    trials: list[TrialResult]
-    rows: list[dict]
-    out_dir: Path | None = None
-    files: dict = field(default_factory=dict)
 
 
 def observation_gpis_config(recorded: dict | None) -> dict | None:
@@ -295,24 +262,16 @@ def parse_workers(value) -> int:
     return workers
 
 
-# Thread-count variables of the libraries an observation uses (BLAS/LAPACK of numpy and scipy,
-# OpenMP, numba's kernels, libigl's signed distances): one thread per worker process when
-# several workers share the cores. Set in the environment the workers are spawned with, so
-# they hold when each library loads (numpy is loaded before any initializer runs).
-WORKER_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "BLIS_NUM_THREADS",
-                           "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS", "NUMBA_NUM_THREADS",
-                           "IGL_NUM_THREADS")
-
-
 @dataclass(frozen=True)
 class _Observation:
-    """One observation of the run: its place in the one-worker loop's order and its trial."""
+    """One observation of the run (an object pose, its view and one touch sequence, judged at
+    each touch count): its place in the one-worker loop's order and its trial."""
 
     index: int
     name: str
     trial: int
     object_seed: int
-    touches: int
+    touches: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -331,33 +290,66 @@ class _RunConfig:
     cache_dir: Path | None
 
 
+class _TouchSequence:
+    """The one observation of a trial, made at the first touch count that needs it (one not
+    cached) with the trial's most touches; each touch count then takes the first k touches of
+    its sequence (`after_touches`), so the touch counts of a trial share the view and S2's plan."""
+
+    def __init__(self, observe_fn, station_config, most_touches: int, seed: int, gpis_config: dict | None):
+        self.make = lambda: _observe(observe_fn, station_config, most_touches, seed, gpis_config)
+        self.observation, self.failure, self.seconds = None, None, 0.0
+
+    def __call__(self, touches: int):
+        if self.failure is not None:  # the observation failed for every touch count: not made again
+            raise self.failure
+        if self.observation is None:
+            started = time.perf_counter()
+            try:
+                self.observation = self.make()
+            except (ValueError, RuntimeError) as error:
+                self.failure = error
+                raise
+            finally:
+                self.seconds = time.perf_counter() - started
+        return self.observation.after_touches(touches)
+
+
 def _observation_rows(settings: _RunConfig, job: _Observation, dnn: DnnScorer | None,
                       get_kinematics: Callable) -> list[TrialResult]:
-    """The trial rows (one per scorer) of one observation; a pipeline failure (ValueError,
-    RuntimeError) fails the observation's trials with its reason."""
+    """The trial rows (one per touch count and scorer, in that order) of one observation; a
+    pipeline failure (ValueError, RuntimeError) fails the trials of its touch count with its
+    reason (those of every touch count when the observation itself fails). Each row's
+    ``seconds``: its touch count's S4..S7 and judge, and an equal share of the observation."""
     config = settings.config
-    started = time.perf_counter()
     station_config = settings.make_config(object_name=job.name, objects_dir=settings.objects_dir,
                                           object_seed=job.object_seed)
-    base = dict(mode=config.mode, object=job.name, trial=job.trial, object_seed=job.object_seed,
-                touches=job.touches)
-    rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
-    try:
-        outcome = _one_observation(settings.observe_fn, station_config, job.touches, job.object_seed,
-                                   settings.gpis_config, config, dnn, lambda: get_kinematics(station_config),
-                                   settings.cache_dir, job.name)
-        for scorer, row in rows.items():
-            for key, value in outcome["common"].items():
-                setattr(row, key, value)
-            for key, value in outcome["per_scorer"].get(scorer, {}).items():
-                setattr(row, key, value)
-    except (ValueError, RuntimeError) as error:  # pipeline failure: a failed trial
-        for row in rows.values():
-            row.reason = f"{type(error).__name__}: {str(error)[:160]}"
-    seconds = time.perf_counter() - started
-    for row in rows.values():
-        row.seconds = seconds
-    return list(rows.values())
+    sequence = _TouchSequence(settings.observe_fn, station_config, max(job.touches), job.object_seed,
+                              settings.gpis_config)
+    all_rows, own_seconds = [], []
+    for touches in job.touches:
+        started, observing = time.perf_counter(), sequence.seconds
+        base = dict(mode=config.mode, object=job.name, trial=job.trial, object_seed=job.object_seed,
+                    touches=touches)
+        rows = {s: TrialResult(scorer=s, **base) for s in config.scorers}
+        try:
+            outcome = _one_observation(sequence, station_config, touches, job.object_seed, settings.gpis_config,
+                                       config, dnn, lambda: get_kinematics(station_config), settings.cache_dir,
+                                       job.name)
+            for scorer, row in rows.items():
+                for key, value in outcome["common"].items():
+                    setattr(row, key, value)
+                for key, value in outcome["per_scorer"].get(scorer, {}).items():
+                    setattr(row, key, value)
+        except (ValueError, RuntimeError) as error:  # pipeline failure: a failed trial
+            for row in rows.values():
+                row.reason = f"{type(error).__name__}: {str(error)[:160]}"
+        all_rows.append(list(rows.values()))
+        own_seconds.append(time.perf_counter() - started - (sequence.seconds - observing))
+    share = sequence.seconds / len(job.touches)
+    for rows, seconds in zip(all_rows, own_seconds):
+        for row in rows:
+            row.seconds = seconds + share
+    return [row for rows in all_rows for row in rows]
 
 
 class _Kinematics:
@@ -380,7 +372,7 @@ _WORKER: dict = {}
 def _start_worker(settings: _RunConfig, parent_pid: int) -> None:
     """Worker initializer: one thread for torch (the environment did the rest) and an exit
     when the parent dies."""
-    from vhgrasp.dataset import exit_with_parent
+    from vhgrasp.workers import exit_with_parent
 
     exit_with_parent(parent_pid)
     if uses_network(settings.config.scorers):
@@ -402,28 +394,11 @@ def _worker_observation(job: _Observation) -> tuple[int, list[TrialResult]]:
     return job.index, _observation_rows(settings, job, _WORKER["dnn"], _WORKER["kinematics"])
 
 
-@contextlib.contextmanager
-def one_thread_per_worker():
-    """The environment with WORKER_THREAD_VARIABLES at 1 while worker processes are spawned
-    (they keep it); restored afterwards."""
-    saved = {name: os.environ.get(name) for name in WORKER_THREAD_VARIABLES}
-    os.environ.update({name: "1" for name in WORKER_THREAD_VARIABLES})
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-
-
 def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], workers: int, finished: Callable) -> None:
-    """`jobs` in `workers` "spawn" processes (Drake and torch are not fork-safe after import);
-    `finished(index, rows)` in this process as each observation ends, in any order."""
-    import multiprocessing
+    """`jobs` in `workers` "spawn" processes (`vhgrasp.workers`: Drake and torch are not
+    fork-safe after import); `finished(index, rows)` in this process as each observation ends,
+    in any order."""
     import pickle
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     try:
         pickle.dumps(settings)
@@ -431,21 +406,10 @@ def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], workers: int
         raise EvaluationError(
             "--workers > 1 sends observe_fn, station_config_fn and kinematics_fn to worker processes: each must "
             f"be a module-level function or class (not a lambda or a local one): {error}") from None
-    context = multiprocessing.get_context("spawn")
-    with one_thread_per_worker():  # the workers start within (at the first submits) and keep it
-        pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_start_worker,
-                                   initargs=(settings, os.getpid()))
-        try:
-            futures = [pool.submit(_worker_observation, job) for job in jobs]
-            for future in as_completed(futures):
-                finished(*future.result())
-        except BaseException:
-            # Wait for the running observations only, not the queued ones (minutes each).
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        # Every result is in; the workers' exits (a second or more each with torch and numba
-        # loaded) need not hold up the report.
-        pool.shutdown(wait=False)
+    # Every result is in when it returns: the workers' exits need not hold up the report.
+    run_in_workers(_worker_observation, [(job,) for job in jobs], min(workers, len(jobs)),
+                   lambda _, observation: finished(*observation), initializer=_start_worker,
+                   initargs=(settings, os.getpid()), wait_for_exits=False)
 
 
 def _default_station_config() -> Callable:
@@ -459,14 +423,16 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                      station_config_fn: Callable | None = None, progress: bool = True,
                      log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
                      on_observation: Callable[[list], None] | None = None,
-                     *, kinematics_fn: Callable, workers: int = 1) -> EvaluationResult:
+                     *, kinematics_fn: Callable, workers: int = 1,
+                     made: Sequence[TrialResult] = ()) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
         objects: object names.
         observe_fn: ``observe_fn(station_config, touches, seed[, gpis_config=])`` -> an
-            observation with ``gpis``, ``truth`` (the world-frame true mesh) and ``contacts``,
-            e.g. ``apps.reconstruct.observe``. `gpis_config` is passed when the
+            observation with ``gpis``, ``truth`` (the world-frame true mesh), ``contacts`` and
+            ``after_touches(k)`` (the same observation with its first k touches), e.g.
+            ``apps.reconstruct.observe``; called once per object and trial, with the most touches. `gpis_config` is passed when the
             checkpoint records the training data's GPIS settings.
         config: the settings.
         objects_dir: the index.csv folder (None: procedural objects).
@@ -494,11 +460,14 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             the robot cannot execute.
             Built once, at the first IK question (the station is the same for all), once
             per worker process with workers.
-        workers: the observations (object x trial x touch count) in this many "spawn"
+        workers: the observations (object x trial, each judged at every touch count) in this many "spawn"
             processes, each with one thread per library (1: in this process). The rows, the
             partial reports and the results are those of one worker, in its order; only
             ``seconds`` differs. With workers, `observe_fn`, `station_config_fn` and
             `kinematics_fn` must be module-level (they are pickled by reference).
+        made: trial rows already made with the same settings (`fc_settings`; the partial trials
+            of an interrupted run): an observation whose rows (every touch count and scorer)
+            are all among them is taken as it is, not observed again; the other rows are left out.
     """
     from tqdm.auto import tqdm
 
@@ -520,12 +489,15 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     jobs = []  # the one-worker loop's order
     for name in objects:
         for trial in range(config.trials):
-            seed = object_seed(config.seed, name, trial)
-            for touches in config.touches:
-                jobs.append(_Observation(len(jobs), name, trial, seed, touches))
+            jobs.append(_Observation(len(jobs), name, trial, object_seed(config.seed, name, trial), config.touches))
 
+    by_key = {(t.object, int(t.trial), int(t.touches), t.scorer): t for t in made}
     done: dict[int, list[TrialResult]] = {}
-    bar = tqdm(total=len(jobs), desc="evaluate", unit="observation", disable=not progress)
+    for job in jobs:
+        keys = [(job.name, job.trial, touches, scorer) for touches in job.touches for scorer in config.scorers]
+        if all(key in by_key for key in keys):
+            done[job.index] = [by_key[key] for key in keys]
+    bar = tqdm(total=len(jobs), initial=len(done), desc="evaluate", unit="observation", disable=not progress)
 
     def finished(index: int, rows: list[TrialResult]) -> None:
         done[index] = rows
@@ -533,26 +505,29 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             on_observation([row for k in sorted(done) for row in done[k]])
         bar.update(1)
         job = jobs[index]
-        log(f"{job.name} trial {job.trial} touches {job.touches}: " + ", ".join(
-            f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
-            for r in rows))
+        for touches in job.touches:
+            log(f"{job.name} trial {job.trial} touches {touches}: " + ", ".join(
+                f"{r.scorer} P_G {r.p_g:.2f}{' ok' if r.success else ''}{' (' + r.reason + ')' if r.reason else ''}"
+                for r in rows if r.touches == touches))
 
     try:
-        if workers == 1 or len(jobs) <= 1:
+        to_run = [job for job in jobs if job.index not in done]
+        if workers == 1 or len(to_run) <= 1:
             kinematics = _Kinematics(kinematics_fn)
-            for job in jobs:
+            for job in to_run:
                 finished(job.index, _observation_rows(settings, job, dnn, kinematics))
-        else:
-            _run_in_workers(settings, jobs, workers, finished)
+        elif to_run:
+            _run_in_workers(settings, to_run, workers, finished)
     finally:
         bar.close()
     trials = [row for k in sorted(done) for row in done[k]]
     return EvaluationResult(trials=trials, rows=summarise(trials, config))
 
 
-def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
+def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
              cache_dir: Path | None, name: str) -> dict:
-    """The scorer-independent part of one observation: S1..S5 (without IK), the baseline scores
+    """The scorer-independent part of one observation after `touches` touches (``observed(touches)``,
+    made only when the cache lacks it): S1..S5 (without IK), the baseline scores
     and the true object's distance grid; read from / written to `cache_dir` when given
     (`vhgrasp.evaluation_cache`: pickles signed with this user's key, a file someone else put
     there is not loaded but recomputed)."""
@@ -565,7 +540,7 @@ def _prepare(observe_fn, station_config, touches: int, seed: int, gpis_config, c
     prepared = evaluation_cache.read_prepared(path) if path is not None else None
     dirty = prepared is None
     if prepared is None:
-        observation = _observe(observe_fn, station_config, touches, seed, gpis_config)
+        observation = observed(touches)
         prepared = {"gpis": observation.gpis, "truth": observation.truth,
                     "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
     # The observation (the simulation) is reused across hand and planner changes; what was
@@ -618,12 +593,13 @@ def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
     return float(p_g[0]), float(free[0])
 
 
-def _one_observation(observe_fn, station_config, touches, seed, gpis_config, config: EvaluationConfig,
+def _one_observation(observed: Callable, station_config, touches, seed, gpis_config, config: EvaluationConfig,
                      dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
-    """S1..S7 and the ground truth of one observation for every scorer."""
+    """S1..S7 and the ground truth of the observation after `touches` touches (``observed(touches)``)
+    for every scorer."""
     from vhgrasp.filtering import ik_reachability
 
-    prepared = _prepare(observe_fn, station_config, touches, seed, gpis_config, config, cache_dir, name)
+    prepared = _prepare(observed, station_config, touches, seed, gpis_config, config, cache_dir, name)
     kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
     common = {"contacts": prepared["contacts"], "hypotheses": prepared["hypotheses"], "after_filter": len(kept)}
     result = {"common": common, "per_scorer": {}}
@@ -682,124 +658,38 @@ def _one_observation(observe_fn, station_config, touches, seed, gpis_config, con
     return result
 
 
-# ---------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------
+def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path | None = None) -> str:
+    """A fingerprint of everything an fc observation's rows depend on besides its key (object,
+    trial, touch count, scorer): the evaluation's seed and judging settings, the station
+    (`station_config`, the scenario's: its camera and depth noise, table, robot), S2's settings,
+    the planning and oracle keys of `vhgrasp.evaluation_cache` and the network's weights (the
+    file's content, not its path). Equal fingerprints make equal rows, so one run may go on from
+    another's partial trials (`vhgrasp evaluate --resume`), with more trials, objects, touch
+    counts or scorers."""
+    import hashlib
 
+    from vhgrasp.exploration import ExplorationConfig
 
-def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `vhgrasp evaluate`. Those of the protocol default to None: unset, they
-    leave the scenario's `EvaluationConfig` as it is (`evaluation_config_from_arguments`)."""
-    defaults = EvaluationConfig()
-    parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (default: procedural objects)")
-    parser.add_argument("--names", help="comma-separated object names, or a CSV with a 'name' column "
-                        "(configs/paper_kinds.csv: the paper's Fig. 4 kinds); default: every object of --objects")
-    parser.add_argument("--config", type=Path, help="YAML file of StationConfig settings, e.g. the camera's "
-                        "depth noise (camera: {depth_noise: {enabled: true}})")
-    parser.add_argument("--touches", help=f"one count (1), a list (0,1,5) or a range (0..5); default "
-                        f"{','.join(map(str, defaults.touches))}")
-    parser.add_argument("--trials", type=int, help=f"random object poses per object (default {defaults.trials})")
-    parser.add_argument("--scorer",
-                        help="comma-separated: dnn (the paper's S7: the network's best), dnn+check (the "
-                             "network's best few checked on the estimate, vhgrasp.selection), baseline; add "
-                             "oracle (fc mode) for the ceiling: selection by the ground truth (default "
-                             f"{','.join(defaults.scorers)})")
-    parser.add_argument("--check-top", type=int,
-                        help="dnn+check: how many of the network's best are checked on the estimate "
-                             f"(default {defaults.estimate_check.top_k})")
-    parser.add_argument("--seed", type=int, help=f"the run's seed (default {defaults.seed})")
-    parser.add_argument("--out", type=Path, help="report folder (default: out/ and the --scenario files' names "
-                        "joined by '-', or out/evaluate)")
-    parser.add_argument("--checkpoint", type=Path,
-                        help=f"the DNN (default {DEFAULT_CHECKPOINT.relative_to(MODELS_DIR.parent)})")
-    parser.add_argument("--reachability", choices=("ik", "none"),
-                        help=f"IK on the best candidates or no arm check (default {defaults.reachability})")
-    parser.add_argument("--top-k", type=int, help=f"candidates per scorer checked by IK, best first (default "
-                        f"{defaults.top_k_reachability})")
-    parser.add_argument("--perturbations", type=int, help="perturbed poses of the selected grasp's ground-truth "
-                        f"P_G (fc mode; default {defaults.perturbations})")
-    parser.add_argument("--cache", type=Path, help="reuse / keep the scorer-independent part of each "
-                        "observation here (see evaluate_objects)")
-    parser.add_argument("--workers", default="1", metavar="W",
-                        help="observations (fc mode) or closed-loop runs (lift mode) in this many parallel "
-                             "processes; the results do not depend on it (default 1: this process)")
-    parser.add_argument("--no-progress", action="store_true")
-
-
-def evaluation_config_from_arguments(args: argparse.Namespace, base: EvaluationConfig) -> EvaluationConfig:
-    """`base` (a scenario's evaluation) with the protocol options that were given put in."""
-    changes = {}
-    if args.touches is not None:
-        changes["touches"] = tuple(parse_touches(args.touches))
-    if args.scorer is not None:
-        changes["scorers"] = tuple(parse_scorers(args.scorer))
-    if getattr(args, "check_top", None) is not None:
-        changes["estimate_check"] = dataclasses.replace(base.estimate_check, top_k=args.check_top)
-    for option, name in (("trials", "trials"), ("seed", "seed"), ("reachability", "reachability"),
-                         ("top_k", "top_k_reachability"), ("perturbations", "perturbations"), ("mode", "mode")):
-        if getattr(args, option, None) is not None:
-            changes[name] = getattr(args, option)
-    return dataclasses.replace(base, **changes)
-
-
-def names_from_csv(path: Path) -> list[str]:
-    """The `name` column of an object list (e.g. configs/paper_kinds.csv), in order."""
-    if not path.is_file():
-        raise EvaluationError(f"--names {path}: no such object list (a CSV with a 'name' column)")
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if "name" not in (reader.fieldnames or ()):
-            raise EvaluationError(f"--names {path} has no 'name' column (columns: {reader.fieldnames})")
-        names = [row["name"].strip() for row in reader if row["name"] and row["name"].strip()]
-    if not names:
-        raise EvaluationError(f"--names {path} lists no objects")
-    return names
-
-
-def resolve_objects(objects_dir: Path | None, names: str | Sequence[str] | None) -> list[str]:
-    """The objects to evaluate: `names` (checked; comma-separated text or a sequence of
-    names, either also one CSV with a 'name' column) or every mesh of the folder; each must
-    load."""
-    from vhgrasp.objects import PROCEDURAL_NAMES, ObjectError, ObjectLibrary
-
-    library = ObjectLibrary(objects_dir)
-    if isinstance(names, str):
-        names = [n.strip() for n in names.split(",") if n.strip()]
-    names = list(names or ())
-    if len(names) == 1 and names[0].endswith(".csv"):
-        chosen = names_from_csv(Path(names[0]))
-    elif names:
-        chosen = names
-    elif objects_dir is not None:
-        chosen = [n for n in library.names() if n not in PROCEDURAL_NAMES]
-        if not chosen:
-            raise EvaluationError(f"{objects_dir}/index.csv lists no objects; give a folder with meshes")
-    else:
-        chosen = list(PROCEDURAL_NAMES)
-    usable, broken = [], []
-    for name in chosen:
-        try:
-            library.load(name)
-            usable.append(name)
-        except ObjectError as error:
-            broken.append(f"{name} ({error})")
-    if not usable:
-        where = objects_dir if objects_dir is not None else "the procedural set"
-        raise EvaluationError(f"no usable mesh among {chosen} in {where}: {'; '.join(broken)[:600]}")
-    if broken:
-        raise EvaluationError(f"unusable objects: {'; '.join(broken)[:600]}; drop them from --names")
-    return usable
+    judged = dataclasses.replace(config, trials=1, touches=(0,), scorers=("baseline",))
+    network = Path(checkpoint or DEFAULT_CHECKPOINT)
+    weights = hashlib.sha256(network.read_bytes()).hexdigest() if network.is_file() else "missing"
+    text = "\n".join((repr(judged), repr(station_config), repr(ExplorationConfig()), evaluation_cache.planning_key(),
+                      evaluation_cache.oracle_key(config), f"weights {weights}"))
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
 
 
 def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,
                  objects_dir: str | Path | None, out: str | Path, kinematics_fn: Callable,
                  station_config_fn: Callable | None = None, checkpoint: str | Path | None = None,
-                 cache_dir: str | Path | None = None, workers: int = 1, progress: bool = True) -> int:
+                 cache_dir: str | Path | None = None, workers: int = 1, progress: bool = True,
+                 settings: str | None = None, made: Sequence[TrialResult] = ()) -> int:
     """`vhgrasp evaluate` in fc mode: `config` on `objects` (`resolve_objects`) of
     `objects_dir`, the report written to `out` and printed. `observe_fn` is
     `apps.reconstruct.observe`, `kinematics_fn` `systems.station.station_kinematics` and
     `station_config_fn` the scenario's station with each object put in (wired by the CLI;
-    see `evaluate_objects`); `checkpoint`: the network (None: the shipped one)."""
+    see `evaluate_objects`); `checkpoint`: the network (None: the shipped one). `settings`
+    (`fc_settings`) is kept beside the partial trials written after each observation, and
+    `made` are the partial trials of an interrupted run with those settings, not made again."""
     objects = resolve_objects(Path(objects_dir) if objects_dir is not None else None, objects)
     if uses_network(config.scorers):
         from vhgrasp.scorer import DnnScorer
@@ -809,7 +699,7 @@ def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str
 
     result = evaluate_objects(objects, observe_fn, config, objects_dir=objects_dir, dnn=dnn,
                               station_config_fn=station_config_fn, progress=progress, cache_dir=cache_dir,
-                              on_observation=lambda trials: write_partial_trials(trials, out),
-                              kinematics_fn=kinematics_fn, workers=workers)
+                              on_observation=lambda trials: write_partial_trials(trials, out, settings),
+                              kinematics_fn=kinematics_fn, workers=workers, made=made)
     write_and_print_report(result, config, out)
     return 0

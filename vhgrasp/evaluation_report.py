@@ -4,7 +4,7 @@ From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (l
 
 * ``results.csv``: one row per object, scorer and touch count (`summarise`, RESULT_COLUMNS);
 * ``trials.csv``: one row per trial, touch count and scorer (TRIAL_COLUMNS, the fields of
-  `vhgrasp.evaluate.TrialResult`); ``trials.partial.csv`` the rows so far during a run
+  `TrialResult`); ``trials.partial.csv`` the rows so far during a run
   (`write_partial_trials`; in lift mode with ``trials.partial.settings``, what made them, so
   that `vhgrasp evaluate --mode lift --resume` goes on from them), removed when the whole
   report is written;
@@ -24,6 +24,7 @@ From the trial rows of `vhgrasp.evaluate` (fc mode) or `apps.lift_evaluation` (l
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -36,7 +37,42 @@ from vhgrasp.success_statistics import (
 )
 
 if TYPE_CHECKING:
-    from vhgrasp.evaluate import EvaluationConfig, EvaluationResult, TrialResult
+    from vhgrasp.evaluate import EvaluationConfig
+
+@dataclass
+class TrialResult:
+    """One row of trials.csv."""
+
+    mode: str
+    object: str
+    trial: int
+    object_seed: int
+    touches: int
+    scorer: str
+    contacts: int = 0
+    hypotheses: int = 0
+    after_filter: int = 0
+    ik_checked: int = 0
+    selected_planner: str = ""
+    selected_score: float = float("nan")
+    # "dnn+check": the selected grasp's P_G on the ESTIMATE (`selection.estimate_p_g`); NaN otherwise.
+    estimate_p_g: float = float("nan")
+    p_g: float = float("nan")
+    free_share: float = float("nan")  # of the selected grasp's perturbed poses, the share whose open hand is free
+    success: bool = False
+    reason: str = ""
+    seconds: float = 0.0
+    # The selected X_WG's top three rows, row-major, 12 numbers (`pose_text`); "" when none.
+    selected_pose: str = ""
+
+
+@dataclass
+class EvaluationResult:
+    trials: list[TrialResult]
+    rows: list[dict]
+    out_dir: Path | None = None
+    files: dict = field(default_factory=dict)
+
 
 RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate", "ci_low",
                   "ci_high")
@@ -397,8 +433,6 @@ def read_partial_trials(out_dir: Path) -> tuple[list[TrialResult], str | None]:
     `TrialResult`) and the settings fingerprint written with them (None when absent); ([], None)
     when there is no partial file. A file that is not a trials table raises ValueError."""
     import csv
-
-    from vhgrasp.evaluate import TrialResult
 
     out = Path(out_dir)
     if not (out / PARTIAL_TRIALS).is_file():

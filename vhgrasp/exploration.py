@@ -245,10 +245,17 @@ def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
                    params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], np.ndarray]:
     """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
     (K, 3) contacts where they meet `truth` within `params.max_travel` (K < n for misses)."""
+    planned, felt = touch_outcomes(gpis, camera_position, n, truth, params)
+    return planned, np.array([c for c in felt if c is not None]).reshape(-1, 3)
+
+
+def touch_outcomes(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
+                   params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], list]:
+    """`touch_contacts` touch by touch: the planned touches and, for each, its (3,) contact or
+    None for a miss. The plan is greedy, so the first k of n touches are the k-touch plan: one
+    sequence serves every touch count up to n."""
     planned = plan_touches(gpis, camera_position, n, params)
-    contacts = [c for c in (simulate_touch(truth, t, max_travel=params.max_travel) for t in planned)
-                if c is not None]
-    return planned, np.array(contacts).reshape(-1, 3)
+    return planned, [simulate_touch(truth, t, max_travel=params.max_travel) for t in planned]
 
 
 def leading_link(hand_points_W: np.ndarray, hand_links, lead_point_W, direction, distance, max_travel: float,

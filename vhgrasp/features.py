@@ -472,6 +472,26 @@ class FeatureExtractor:
         return np.moveaxis(grids, -1, 1)  # (N, C, n, n, n), a view
 
 
+def scene_extractor(gpis, observed_points: np.ndarray, feature_config: FeatureConfig,
+                    object_centre: np.ndarray | None = None) -> FeatureExtractor:
+    """The FeatureExtractor of one scene, the same way in training and evaluation.
+
+    A GPIS fitted on one side of an object can stay "inside" (f > 0) far beyond the
+    observations; the extractor then grows its cache, and in some scenes the grown cache
+    exceeds `max_cache_points` (FeatureError). Those scenes fall back to the cache around
+    the observed points and `cache_margin` only (no growth): beyond it the ISP takes its far
+    value, which only touches grid voxels more than `cache_margin` (20 cm) from every
+    observation, i.e. outside the hand's neighbourhood for grasps near the object.
+    """
+    try:
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre)
+    except FeatureError as error:
+        if "max_cache_points" not in str(error):
+            raise
+        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre,
+                                max_cache_growths=0)
+
+
 INTERPOLATIONS = ("compiled", "scipy")
 
 

@@ -19,7 +19,7 @@ Until this table every object got a uniform 500 kg/m^3 (a 24 cm cereal box 1.1 k
 A seeded variant (`ObjectLibrary.load(name, seed)`) is the canonical mesh scaled uniformly by
 `obj.scale`: its mass is the table's x scale^3 (the density's case scales with the volume by
 itself). Inertia follows from the mass and the mesh as a solid of uniform density
-(`objects.add_object_to_plant`).
+(`object_bodies.add_object_to_plant`).
 
 The ground truth does not use the mass (force closure of the contacts alone); the simulated
 station does (touches push the object, the lift holds it against gravity).

@@ -23,11 +23,13 @@ Two sources:
 integer seed a reproducible variant: a stable pose drawn among the likely ones (procedural
 objects only), a rotation about z, and a uniform scale (see `RandomizationConfig`).
 
-Drake: `add_object_to_plant` turns any `GraspObject` into a free body with its real mass
-(`vhgrasp.masses`) and the inertia of the mesh as a uniform solid (`mass_properties`), the
-object coefficient of the friction table (`vhgrasp.friction`), visual and collision geometry
-from an `.obj` copy of the mesh (`obj_path`; Drake's `Mesh` does not read `.ply`), rigid
-hydroelastic where the mesh is watertight, point contact otherwise.
+`resolve_objects` checks the objects a command is given (`--names`: names, or an object list
+such as configs/paper_kinds.csv, `names_from_csv`).
+
+Physics: the mass properties of a mesh as a uniform solid (`mass_properties`), an `.obj` copy
+of the mesh for Drake (`obj_path`; Drake's `Mesh` does not read `.ply`) and the pose resting on
+the table (`resting_pose`); the Drake body with the object's real mass is
+`vhgrasp.object_bodies.add_object_to_plant`.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ import hashlib
 import math
 import re
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -65,9 +67,10 @@ __all__ = [
     "ObjectError",
     "ObjectLibrary",
     "RandomizationConfig",
-    "add_object_to_plant",
     "mass_properties",
+    "names_from_csv",
     "obj_path",
+    "resolve_objects",
     "resting_pose",
 ]
 
@@ -650,6 +653,57 @@ class ObjectLibrary:
 
 
 # --------------------------------------------------------------------------------------
+# Object lists: the objects a command runs on (`vhgrasp generate --names`, `vhgrasp evaluate`)
+
+
+def names_from_csv(path: Path) -> list[str]:
+    """The `name` column of an object list (e.g. configs/paper_kinds.csv), in order."""
+    if not path.is_file():
+        raise ObjectError(f"--names {path}: no such object list (a CSV with a 'name' column)")
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if "name" not in (reader.fieldnames or ()):
+            raise ObjectError(f"--names {path} has no 'name' column (columns: {reader.fieldnames})")
+        names = [row["name"].strip() for row in reader if row["name"] and row["name"].strip()]
+    if not names:
+        raise ObjectError(f"--names {path} lists no objects")
+    return names
+
+
+def resolve_objects(objects_dir: Path | None, names: str | Sequence[str] | None) -> list[str]:
+    """The objects to run on: `names` (checked; comma-separated text or a sequence of
+    names, either also one CSV with a 'name' column) or every mesh of the folder; each must
+    load."""
+    library = ObjectLibrary(objects_dir)
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    names = list(names or ())
+    if len(names) == 1 and names[0].endswith(".csv"):
+        chosen = names_from_csv(Path(names[0]))
+    elif names:
+        chosen = names
+    elif objects_dir is not None:
+        chosen = [n for n in library.names() if n not in PROCEDURAL_NAMES]
+        if not chosen:
+            raise ObjectError(f"{objects_dir}/index.csv lists no objects; give a folder with meshes")
+    else:
+        chosen = list(PROCEDURAL_NAMES)
+    usable, broken = [], []
+    for name in chosen:
+        try:
+            library.load(name)
+            usable.append(name)
+        except ObjectError as error:
+            broken.append(f"{name} ({error})")
+    if not usable:
+        where = objects_dir if objects_dir is not None else "the procedural set"
+        raise ObjectError(f"no usable mesh among {chosen} in {where}: {'; '.join(broken)[:600]}")
+    if broken:
+        raise ObjectError(f"unusable objects: {'; '.join(broken)[:600]}; drop them from --names")
+    return usable
+
+
+# --------------------------------------------------------------------------------------
 # Physics
 
 
@@ -704,97 +758,6 @@ def obj_path(obj: GraspObject) -> Path:
     text = trimesh.exchange.obj.export_obj(obj.mesh, include_normals=True, include_color=False,
                                            include_texture=False, digits=9)
     return atomic_write_text(target, text)
-
-
-_CATEGORY_COLOURS = {
-    "ball": (0.85, 0.45, 0.15, 1.0),
-    "cylinder": (0.75, 0.15, 0.15, 1.0),
-    "box": (0.20, 0.45, 0.80, 1.0),
-    "complex": (0.95, 0.75, 0.10, 1.0),
-    "other": (0.35, 0.65, 0.35, 1.0),
-}
-
-
-def add_object_to_plant(plant, obj: GraspObject, *, density: float | None = None, friction: float | None = None,
-                        name: str | None = None, hydroelastic_modulus: float | None = None,
-                        resolution_hint: float = 0.01, hunt_crossley_dissipation: float | None = None,
-                        color: tuple[float, float, float, float] | None = None):
-    """Add `obj` to `plant` (before Finalize) as a free body in its own model instance.
-
-    The body frame is the object frame O. Model instance and body are named `name`
-    (default obj.name). Mass and inertia come from `mass_properties(obj.mesh, density)`, a
-    solid of uniform density; `density` None (default) is the one that gives the object its
-    real mass, `masses.object_mass(obj)` (the published mass of a YCB object, else a density of
-    its category; x scale^3 for a scaled variant), a number (kg/m^3) is used as given.
-    Visual and collision geometry are the mesh itself (`obj_path`).
-
-    Contact:
-        - watertight mesh, hydroelastic_modulus None (default): rigid hydroelastic. A rigid
-          hydroelastic Mesh uses the true (non-convex) surface, so it makes real contact
-          patches against the compliant table and compliant finger pads. Against other
-          rigid geometry (and for plants without hydroelastic contact) Drake falls back to
-          point contact, which treats a Mesh as its convex hull.
-        - watertight mesh, hydroelastic_modulus given (Pa): compliant hydroelastic with that
-          modulus and `resolution_hint`; Drake builds the compliant field of an .obj Mesh
-          on its convex hull, so use it for (nearly) convex objects.
-        - not watertight: point contact only (no hydroelastic properties): a hydroelastic
-          representation needs a closed surface to tell inside from outside.
-    Friction is CoulombFriction(friction, friction), the object's own coefficient, which Drake
-    combines with the other geometry's as 2 mu1 mu2 / (mu1 + mu2); None (default) is the
-    object coefficient of the default friction table (`friction.FrictionConfig`: 1.0, so that
-    the hand's pads, 1.0, give the ground truth's pad-object 1.0 and the table, 2/3, the
-    object-table 0.8). `hunt_crossley_dissipation` (s/m) defaults to the plant's.
-
-    Returns the RigidBody.
-    """
-    from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
-                                  AddRigidHydroelasticProperties, Mesh,
-                                  ProximityProperties)
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import CoulombFriction
-    from pydrake.multibody.tree import RotationalInertia, SpatialInertia
-
-    from vhgrasp.friction import FrictionConfig
-    from vhgrasp.masses import object_mass
-
-    if friction is None:
-        friction = FrictionConfig().geometry_coefficients().object
-    if plant.is_finalized():
-        raise ObjectError(f"add_object_to_plant({obj.name!r}): the plant is already finalized; "
-                          "add objects before plant.Finalize()")
-    if not (np.isfinite(friction) and friction >= 0.0):
-        raise ObjectError(f"add_object_to_plant({obj.name!r}): friction must be >= 0, got {friction}")
-    instance_name = name or obj.name
-    if plant.HasModelInstanceNamed(instance_name):
-        raise ObjectError(f"add_object_to_plant: a model instance named {instance_name!r} already "
-                          "exists; pass a different name=")
-
-    if density is None:
-        volume, _, _ = mass_properties(obj.mesh, 1.0)
-        density = object_mass(obj) / volume
-    mass, p_OBcm, I_Bcm_O = mass_properties(obj.mesh, density)
-    rotational = RotationalInertia(I_Bcm_O[0, 0], I_Bcm_O[1, 1], I_Bcm_O[2, 2],
-                                   I_Bcm_O[0, 1], I_Bcm_O[0, 2], I_Bcm_O[1, 2])
-    M_BBo_B = SpatialInertia.MakeFromCentralInertia(mass, p_OBcm, rotational)
-    instance = plant.AddModelInstance(instance_name)
-    body = plant.AddRigidBody(instance_name, instance, M_BBo_B)
-
-    shape = Mesh(str(obj_path(obj)))
-    X_BG = RigidTransform()
-    if plant.geometry_source_is_registered():
-        rgba = color or _CATEGORY_COLOURS.get(obj.category, (0.6, 0.6, 0.6, 1.0))
-        plant.RegisterVisualGeometry(body, X_BG, shape, f"{instance_name}_visual", np.asarray(rgba, dtype=float))
-
-        proximity = ProximityProperties()
-        AddContactMaterial(dissipation=hunt_crossley_dissipation, friction=CoulombFriction(friction, friction),
-                           properties=proximity)
-        if obj.is_watertight:
-            if hydroelastic_modulus is None:
-                AddRigidHydroelasticProperties(resolution_hint, proximity)
-            else:
-                AddCompliantHydroelasticProperties(resolution_hint, hydroelastic_modulus, proximity)
-        plant.RegisterCollisionGeometry(body, X_BG, shape, f"{instance_name}_collision", proximity)
-    return body
 
 
 def resting_pose(obj: GraspObject, xy: tuple[float, float] = (0.0, 0.0), yaw: float = 0.0,

@@ -38,7 +38,7 @@ from torch import nn
 
 from vhgrasp import armar6
 from vhgrasp.atomic import atomic_open
-from vhgrasp.features import POSE_CODE_SIZE, FeatureConfig, FeatureError
+from vhgrasp.features import POSE_CODE_SIZE, FeatureConfig, FeatureError, scene_extractor
 from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
 
 CHECKPOINT_FORMAT = "vhgrasp-grasp-scorer"
@@ -499,8 +499,6 @@ class DnnScorer:
 
     def score_poses(self, gpis, X_WG: np.ndarray) -> np.ndarray:
         """P_G of (N, 4, 4) grasp poses on `gpis` (features as in training), (N,)."""
-        from vhgrasp.train_data import scene_extractor
-
         X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
         if len(X_WG) == 0:
             return np.zeros(0)

@@ -44,7 +44,6 @@ state; an interrupted epoch is redone from its start.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import json
@@ -64,7 +63,7 @@ from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer import (
     GraspScorer, ScorerConfig, default_device, grids_tensor, load_checkpoint, save_checkpoint,
 )
-from vhgrasp.train_config import TrainConfig, add_train_arguments, check_train_inputs, train_config_from_arguments
+from vhgrasp.train_config import TrainConfig
 from vhgrasp.train_data import (
     FeatureWorkers, SceneFeatures, SceneTable, TrainingDataError, dataset_folders, load_tables, shard_paths,
 )
@@ -471,11 +470,6 @@ def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> Non
     plt.close(fig)
 
 
-# ---------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------
-
-
 def run_train(config: TrainConfig, data: str | Path, out: str | Path, *, val: str | Path | None = None,
               resume: bool = False, progress: bool = True, allow_object_overlap: bool = False) -> int:
     """`vhgrasp train`: `train` with the best epoch's line printed; returns the exit code."""
@@ -485,16 +479,3 @@ def run_train(config: TrainConfig, data: str | Path, out: str | Path, *, val: st
     print(f"best epoch {result.best_epoch + 1}: val loss {best['val_loss']:.4f}, AUC {best['val_auc']:.3f}, "
           f"ECE {best['val_ece']:.3f}; checkpoint {result.best_checkpoint}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m vhgrasp.train", description=__doc__.split("\n\n")[0])
-    add_train_arguments(parser)
-    args = parser.parse_args(argv)
-    check_train_inputs(args)
-    return run_train(train_config_from_arguments(args), args.data, args.out, val=args.val, resume=args.resume,
-                     progress=not args.no_progress, allow_object_overlap=args.allow_object_overlap)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -9,7 +9,7 @@ scans the folders again at the start of every epoch).
 
 Features are built on the fly (`SceneFeatures`): the GPIS of a scene is refitted exactly
 as the contract says (``Gpis.fit`` with the manifest's ``gpis_config``), and one
-:class:`~vhgrasp.features.FeatureExtractor` per scene (`scene_extractor`, the same way
+:class:`~vhgrasp.features.FeatureExtractor` per scene (`features.scene_extractor`, the same way
 in training and evaluation) is kept in a small LRU cache and serves all the scene's samples
 of a group of batches. `FeatureWorkers` builds them in worker processes while the network
 trains on the preceding ones, and hands the batches back in the order asked for.
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from vhgrasp.dataset import read_manifest
-from vhgrasp.features import FeatureConfig, FeatureExtractor
+from vhgrasp.features import FeatureConfig, FeatureExtractor, scene_extractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.train_config import TrainConfig
@@ -304,28 +304,6 @@ def check_object_disjoint(train: SceneTable, validation: SceneTable) -> None:
             f"training ({train.root}) and validation ({validation.root}) share the objects {shared}; "
             "validation must use objects never trained on (generate it from the other side of "
             "ObjectLibrary.split, or pass --allow-object-overlap to accept it knowingly)")
-
-
-def scene_extractor(gpis, observed_points: np.ndarray, feature_config: FeatureConfig,
-                    object_centre: np.ndarray | None = None) -> FeatureExtractor:
-    """The FeatureExtractor of one scene, the same way in training and evaluation.
-
-    A GPIS fitted on one side of an object can stay "inside" (f > 0) far beyond the
-    observations; the extractor then grows its cache, and in some scenes the grown cache
-    exceeds `max_cache_points` (FeatureError). Those scenes fall back to the cache around
-    the observed points and `cache_margin` only (no growth): beyond it the ISP takes its far
-    value, which only touches grid voxels more than `cache_margin` (20 cm) from every
-    observation, i.e. outside the hand's neighbourhood for grasps near the object.
-    """
-    from vhgrasp.features import FeatureError
-
-    try:
-        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre)
-    except FeatureError as error:
-        if "max_cache_points" not in str(error):
-            raise
-        return FeatureExtractor(gpis, observed_points, feature_config, object_centre=object_centre,
-                                max_cache_growths=0)
 
 
 class SceneFeatures:

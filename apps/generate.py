@@ -1,0 +1,60 @@
+"""The options of `vhgrasp generate` and the `GenerationConfig` they make
+(`vhgrasp.dataset.run_generate` runs it, `apps.scenes` holds the scenes' work)."""
+
+from __future__ import annotations
+
+import argparse
+
+from apps.argument_types import int_in_range
+from vhgrasp.dataset import GenerationConfig
+from vhgrasp.paths import shared_objects_dir
+
+__all__ = ["add_generate_arguments", "generation_config_from_arguments"]
+
+
+def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `vhgrasp generate`."""
+    default_objects = shared_objects_dir()
+    parser.add_argument("--objects", default=str(default_objects) if default_objects else None,
+                        help="mesh folder with index.csv (default: ../shared/objects if present; "
+                             "procedural shapes are always included)")
+    parser.add_argument("--split", choices=("train", "validation", "all"), default="train",
+                        help="objects of ObjectLibrary.split(0.2, seed=0) over procedural + folder names")
+    parser.add_argument("--names", default=None,
+                        help="comma-separated object names, or a CSV with a 'name' column, instead of --split "
+                             "(e.g. the training shapes of `vhgrasp objects --training-shapes`)")
+    parser.add_argument("--scenes", type=int, default=None,
+                        help="number of scenes (default 100; with --replan-from: the first N of DIR's, default all)")
+    parser.add_argument("--seed", type=int_in_range(0), default=0, help="base seed (default 0)")
+    parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
+    parser.add_argument("--workers", type=int_in_range(1), default=1, help="local worker processes (default 1)")
+    parser.add_argument("--scenes-per-shard", type=int_in_range(1), default=16,
+                        help="scenes per shard file (default 16)")
+    parser.add_argument("--scenes-per-variant", type=int_in_range(1), default=4,
+                        help="consecutive scenes sharing one object variant (default 4)")
+    parser.add_argument("--replan-from", default=None, metavar="DIR",
+                        help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
+                             "(after a hand, planner or label change; no simulation): the scenes, "
+                             "objects and seeds are DIR's (--scenes N: its first N), --objects/--split/--seed "
+                             "are ignored")
+    parser.add_argument("--retouch", action="store_true",
+                        help="with --replan-from: redo the touches (S2) on DIR's camera points as well, "
+                             "against the true object (after a change to where touches go)")
+    parser.add_argument("--relabel", action="store_true",
+                        help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
+                             "ground-truth labels (after a change to the labels alone)")
+    parser.add_argument("--max-samples-per-scene", type=int_in_range(1), default=200,
+                        help="label at most this many of a scene's filtered hypotheses, a random subset "
+                             "(default 200; a scene has 100-600 of them, and labels cost ~8 ms each against "
+                             "a scene's ~10 s)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+
+
+def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConfig:
+    """The `GenerationConfig` of `vhgrasp generate`'s options."""
+    return GenerationConfig(out=str(args.out), objects=args.objects, split=args.split, names=args.names,
+                            scenes=args.scenes,
+                            seed=args.seed, scenes_per_variant=args.scenes_per_variant,
+                            replan_from=args.replan_from, scenes_per_shard=args.scenes_per_shard,
+                            workers=args.workers, backend=args.backend, address=args.address)
