@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
-from systems.scoring import ESTIMATE_KEY, SCORE_KEY
+from vhgrasp.decision import ESTIMATE_KEY, SCORE_KEY
 from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text
 from vhgrasp.evaluation_report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import exit_with_parent, run_in_workers

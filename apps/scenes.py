@@ -33,7 +33,8 @@ import trimesh
 from apps.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
-from vhgrasp.filtering import FilterConfig, plan_and_filter
+from vhgrasp.decision import PlanningConfig, plan_grasps_on
+from vhgrasp.filtering import FilterConfig
 from vhgrasp.exploration import ExplorationConfig, touch_contacts
 from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
 from vhgrasp.ground_truth import grasp_quality_labels
@@ -200,9 +201,10 @@ class SceneGenerator:
 def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,
                    settings: SceneConfig = DEFAULT_SETTINGS) -> dict:
     """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
-    mesh = gpis.surface_mesh(settings.mesh_resolution)
-    kept, _ = plan_and_filter(mesh, settings.filter, surface=settings.surface_planner,
+    planning = PlanningConfig(surface=settings.surface_planner, skeleton=SkeletonPlannerConfig(),
+                              filter=settings.filter, baseline=None, mesh_resolution=settings.mesh_resolution,
                               seed=int(rng.integers(2**31 - 1)))
+    kept = plan_grasps_on(gpis, planning).hypotheses
     if len(kept) > settings.max_samples_per_scene:
         chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
         kept = [kept[i] for i in chosen]

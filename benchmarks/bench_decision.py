@@ -3,18 +3,20 @@
     .venv/bin/python benchmarks/bench_decision.py [--data data/observations_val24] [--scenes N]
 
 What `vhgrasp evaluate` does with one observation between the camera/touch points and the
-selected grasp (`evaluate._prepare` and `_one_observation`), on the stored observations of a
-`vhgrasp generate` folder (`dataset.scene_observed_points`: one scene per object):
+selected grasp (`evaluate._prepare` and `_one_observation`: `vhgrasp.decision`), on the stored
+observations of a `vhgrasp generate` folder (`dataset.scene_observed_points`: one scene per object):
 
 * `decision_gpis_fit`: S3, the GPIS fitted on the stored points (`dataset.scene_gpis`);
 * `decision_mesh`: its 0-level mesh at the evaluation's resolution (`EvaluationConfig().mesh_resolution`);
-* `decision_plan`: S4 and S5's cheap rules, `filtering.plan_and_filter(mesh, FilterConfig(reachability="none"),
-  seed=scene seed)` (both planners, the direction rule on their start poses, the mesh's distance grid included);
-* `decision_dnn_score`: S6, the shipped network (`scorer.DnnScorer()`, `score_poses`: features + network);
-* `decision_baseline_score`: S6, the baseline (`baseline.baseline_scores(kept, mesh)`: the estimate's 2 mm grid
-  and the hand closed on it);
-* `decision_select_dnn` / `decision_select_baseline`: S7, `selection.select_best` with the arm's IK asked lazily
-  in score order (`filtering.within_reach` + `filtering.ik_reachable` on
+* `decision_plan`: S4 and S5's cheap rules, `decision.plan_grasps_on` with the evaluation's planning
+  settings (`evaluate.evaluation_planning`: both planners, the direction rule on their start poses,
+  the mesh's distance grid included);
+* `decision_dnn_score`: S6, the shipped network (`scorer.DnnScorer()`, `GraspDecision.scores("dnn")`:
+  features + network);
+* `decision_baseline_score`: S6, the baseline (`decision.baseline_scores_or_failure`: the estimate's 2 mm
+  grid and the hand closed on it);
+* `decision_select_dnn` / `decision_select_baseline`: S7, `GraspDecision.decide` on those scores with the
+  arm's IK asked lazily in score order (`filtering.ik_reachability` on
   `systems.station.station_kinematics(StationConfig())`, the arm kept clear of the table; each decision asks
   its own questions);
 * `decision_dnn_median` / `decision_baseline_median`: the whole decision with that scorer, the median of the
@@ -60,10 +62,9 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
 
 def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None) -> dict:
     """One observation's decision with both scorers: seconds per stage, counts, selections."""
-    from vhgrasp.baseline import baseline_scores
-    from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
-    from vhgrasp.planners import stack_poses
-    from vhgrasp.selection import select_best
+    from vhgrasp.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
+    from vhgrasp.evaluate import evaluation_planning
+    from vhgrasp.filtering import ik_reachability
 
     seconds: dict[str, float] = {}
 
@@ -76,25 +77,20 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
     seed = int(tables.scene_seed[row])
     gpis = timed("gpis_fit", lambda: _fit_gpis(tables, row, shift))
     mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
-    kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"), seed=seed))
-    poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
-    scores = {"dnn": timed("dnn_score", lambda: dnn.score_poses(gpis, poses)),
-              "baseline": timed("baseline_score", lambda: baseline_scores(kept, mesh)) if kept else np.zeros(0)}
+    planned = timed("plan", lambda: plan_grasps_on(gpis, evaluation_planning(config, seed), mesh=mesh))
+    scoring = GraspDecision(planned, gpis, dnn=dnn)
+    scores = {"dnn": timed("dnn_score", lambda: scoring.scores("dnn")),
+              "baseline": timed("baseline_score", lambda: baseline_scores_or_failure(planned))
+              if planned.hypotheses else np.zeros(0)}
     selected, asked = {}, {}
     for scorer in ("dnn", "baseline"):
-        reach: dict[int, bool] = {}  # this decision's own IK answers
-
-        def reachable(index: int) -> bool:
-            if index not in reach:
-                X = poses[index]
-                reach[index] = bool(within_reach(kinematics, X)[0]) and bool(ik_reachable(kinematics, X))
-            return reach[index]
-
-        selected[scorer], _ = timed(f"select_{scorer}",
-                                    lambda: select_best(scores[scorer], reachable, config.top_k_reachability))
-        asked[scorer] = len(reach)
-    return {"seconds": seconds, "hypotheses": report.total, "kept": len(kept), "selected": selected,
-            "ik_asked": asked}
+        # Each scorer's S7 with IK answers of its own: its time is what it costs alone.
+        decision = GraspDecision(planned, gpis, scores=scores, eligible=ik_reachability(kinematics),
+                                 max_examined=config.top_k_reachability)
+        decided = timed(f"select_{scorer}", lambda: decision.decide(scorer))
+        selected[scorer], asked[scorer] = decided.selected, len(decided.eligible_answers)
+    return {"seconds": seconds, "hypotheses": planned.report.total, "kept": len(planned.hypotheses),
+            "selected": selected, "ik_asked": asked}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,8 +10,11 @@
 `vhgrasp evaluate` on every stored observation of a dataset (`vhgrasp generate`'s folder) and
 writes it as plain JSON. It runs in a child process with PYTHONPATH=TREE and cwd=TREE, so that
 TREE's own `vhgrasp` and `systems` are imported (the child checks `vhgrasp.__file__`), with this
-script's Python (the venv; the trees share its packages). Per scene, as `evaluate._prepare` and
-`_one_observation` do it:
+script's Python (the venv; the trees share its packages). Per scene, the decision of
+`vhgrasp evaluate` (`evaluate._prepare` and `_one_observation`): where the tree has the one
+composition of the decision (`vhgrasp.decision`), its `plan_grasps_on` with the evaluation's
+planning settings (`evaluate.evaluation_planning`) and a `GraspDecision` of the two scorers;
+for an older tree, its stages composed as its evaluation composed them:
 
 * S3: the GPIS fitted on the stored points (`dataset.scene_gpis`), its 0-level mesh at the
   evaluation's resolution (`EvaluationConfig().mesh_resolution`);
@@ -118,22 +121,15 @@ def _child(args: argparse.Namespace) -> int:
             raise
         from systems.scenes import DEFAULT_SETTINGS, scene_station_config
     from systems.station import StationConfig, station_kinematics
-    from vhgrasp.baseline import baseline_scores
     from vhgrasp.dataset import read_dataset, scene_gpis, source_scene_specs
     from vhgrasp.evaluate import EvaluationConfig
     from vhgrasp.scorer import DnnScorer
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
-    try:
-        from vhgrasp.filtering import plan_and_filter
-    except ImportError:  # a tree from before the one S4 + S5 composition
-        plan_and_filter = None
     try:
         from vhgrasp.ground_truth import grasp_quality_details
     except ImportError:  # a tree from before vhgrasp/ground_truth.py
         from vhgrasp.hand import grasp_quality_details
     from vhgrasp.objects import ObjectLibrary, resting_pose
-    from vhgrasp.planners import plan_grasps, stack_poses
-    from vhgrasp.selection import select_best
+    from vhgrasp.planners import stack_poses
 
     try:
         from vhgrasp.sdf import ObjectSdf
@@ -147,6 +143,7 @@ def _child(args: argparse.Namespace) -> int:
     config = EvaluationConfig()
     dnn = DnnScorer()
     kinematics = station_kinematics(StationConfig())
+    decide = _decision_of_the_tree(config, dnn, kinematics)
     rows = range(tables.num_scenes) if args.scenes is None else range(min(args.scenes, tables.num_scenes))
     scenes = []
     for row in rows:
@@ -167,14 +164,7 @@ def _child(args: argparse.Namespace) -> int:
         try:
             gpis = timed("gpis_fit", lambda: scene_gpis(tables, row))
             mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
-            if plan_and_filter is not None:  # S4 + S5 as one call, the direction rule inside S4
-                kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"),
-                                                                     seed=seed))
-                planned, timings["filter"] = report.total, 0.0
-            else:
-                hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
-                kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
-                planned = len(hypotheses)
+            planned, kept, scores, reasons, choices = decide(gpis, mesh, seed, timed)
         except ValueError as error:
             scene["reason"] = f"{type(error).__name__}: {str(error)[:200]}"
             print(f"scene {spec.index} {spec.object_name}: {scene['reason']}", flush=True)
@@ -182,15 +172,10 @@ def _child(args: argparse.Namespace) -> int:
         poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
         scene.update(hypotheses=planned, kept=len(kept), kept_poses=poses.tolist(),
                      kept_planners=[str(h.planner) for h in kept])
-        scores = {}
-        for scorer, function in (("dnn", lambda: dnn.score_poses(gpis, poses)),
-                                 ("baseline", lambda: baseline_scores(kept, mesh))):
-            try:
-                scores[scorer] = np.asarray(timed(f"{scorer}_score", function), float) if kept else np.zeros(0)
-                scene[f"{scorer}_scores"] = scores[scorer].tolist()
-            except ValueError as error:  # this scorer failed on this scene, as in evaluate
-                scene[f"{scorer}_scores"] = None
-                scene[f"{scorer}_reason"] = f"{type(error).__name__}: {str(error)[:200]}"
+        for scorer in SCORERS:
+            scene[f"{scorer}_scores"] = scores[scorer].tolist() if scorer in scores else None
+            if scorer in reasons:
+                scene[f"{scorer}_reason"] = reasons[scorer]
 
         # The true mesh as apps.scenes.ReplanScene rebuilds it: the variant at its nominal resting pose.
         rng = np.random.default_rng(spec.seed)
@@ -200,33 +185,14 @@ def _child(args: argparse.Namespace) -> int:
         truth = variant.mesh.copy().apply_transform(X_WO)
         truth_sdf = None
 
-        reach: dict[int, bool] = {}
-
-        def reachable(index: int) -> bool:
-            if index not in reach:
-                X = poses[index]
-                reach[index] = bool(within_reach(kinematics, X)[0]) and bool(ik_reachable(kinematics, X))
-            return reach[index]
-
         scene["selection"] = {}
         for scorer in SCORERS:
             if scorer not in scores:
-                scene["selection"][scorer] = {"reason": scene[f"{scorer}_reason"]}
+                scene["selection"][scorer] = {"reason": reasons[scorer]}
                 continue
-            asked: dict[int, bool] = {}
-
-            def reachable_for_scorer(index: int) -> bool:
-                asked[index] = reachable(index)
-                return asked[index]
-
-            start = time.perf_counter()
-            index, checked = select_best(scores[scorer], reachable_for_scorer, config.top_k_reachability)
-            timings[f"{scorer}_select"] = time.perf_counter() - start
-            choice = {"index": index, "checked": int(checked),
-                      "ik_asked": [[int(i), bool(ok)] for i, ok in asked.items()]}
-            if index is None:
-                choice["reason"] = f"none of the best {checked} candidates is reachable"
-            else:
+            choice = dict(choices[scorer])
+            index = choice["index"]
+            if index is not None:
                 if truth_sdf is None:
                     truth_sdf = timed("truth_sdf", lambda: ObjectSdf.from_mesh(truth, cache=False))
                 judge_rng = np.random.default_rng([seed, touches, 99])
@@ -267,6 +233,107 @@ def _child(args: argparse.Namespace) -> int:
     tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
     os.replace(tmp, out)
     return 0
+
+
+def _decision_of_the_tree(config, dnn, kinematics):
+    """The decision of one scene with the tree's code, ``decide(gpis, mesh, seed, timed)`` ->
+    (hypotheses planned, kept hypotheses, {scorer: scores}, {scorer: failure}, {scorer: choice});
+    a choice is the selected index, how many were checked, the IK answers asked ([index,
+    answer] in asking order) and the reason when none was selected. The IK answers are shared
+    by the scorers. With the tree's `vhgrasp.decision` where it has one, else composed here
+    from the tree's stages (`_decision_composed_here`)."""
+    try:
+        from vhgrasp.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
+        from vhgrasp.evaluate import evaluation_planning
+    except ImportError:  # a tree without the one composition of the decision
+        return _decision_composed_here(config, dnn, kinematics)
+    from vhgrasp.filtering import ik_reachability
+
+    def decide(gpis, mesh, seed, timed):
+        reachable = ik_reachability(kinematics)  # the station's arm, this scene's answers remembered per pose
+        planned = timed("plan", lambda: plan_grasps_on(gpis, evaluation_planning(config, seed), mesh=mesh))
+        given = {}
+        if planned.hypotheses:
+            given["baseline"] = timed("baseline_score", lambda: baseline_scores_or_failure(planned))
+        decision = GraspDecision(planned, gpis, dnn=dnn, scores=given, eligible=reachable,
+                                 max_examined=config.top_k_reachability, eligible_means="reachable")
+        try:
+            timed("dnn_score", lambda: decision.scores("dnn"))
+        except ValueError:  # the decision keeps the failure, as evaluate does
+            pass
+        scores, reasons, choices = {}, {}, {}
+        for scorer in SCORERS:
+            decided = timed(f"{scorer}_select", lambda: decision.decide(scorer))
+            if decided.failure is not None:
+                reasons[scorer] = decided.failure
+                continue
+            scores[scorer] = decided.scores
+            choices[scorer] = {"index": decided.selected, "checked": int(decided.examined),
+                               "ik_asked": [[int(i), bool(ok)] for i, ok in decided.eligible_answers]}
+            if decided.selected is None:
+                choices[scorer]["reason"] = decided.reason
+        return planned.report.total, planned.hypotheses, scores, reasons, choices
+
+    return decide
+
+
+def _decision_composed_here(config, dnn, kinematics):
+    """`_decision_of_the_tree` for a tree without `vhgrasp.decision`: its stages composed as
+    its `evaluate._prepare` and `_one_observation` composed them (S4 + S5 in one call where the
+    tree has `plan_and_filter`, else the planners then the filter)."""
+    from vhgrasp.baseline import baseline_scores
+    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
+    from vhgrasp.planners import plan_grasps, stack_poses
+    from vhgrasp.selection import select_best
+    try:
+        from vhgrasp.filtering import plan_and_filter
+    except ImportError:  # a tree from before the one S4 + S5 composition
+        plan_and_filter = None
+
+    reach: dict[int, bool] = {}  # one scene's IK answers, shared by the scorers
+
+    def decide(gpis, mesh, seed, timed):
+        reach.clear()
+        if plan_and_filter is not None:  # S4 + S5 as one call, the direction rule inside S4
+            kept, report = timed("plan", lambda: plan_and_filter(mesh, FilterConfig(reachability="none"), seed=seed))
+            planned = report.total
+        else:
+            hypotheses = timed("plan", lambda: plan_grasps(mesh, seed=seed))
+            kept, _ = timed("filter", lambda: filter_hypotheses(hypotheses, FilterConfig(reachability="none")))
+            planned = len(hypotheses)
+        poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
+        scores, reasons, choices = {}, {}, {}
+        for scorer, function in (("dnn", lambda: dnn.score_poses(gpis, poses)),
+                                 ("baseline", lambda: baseline_scores(kept, mesh))):
+            try:
+                scores[scorer] = np.asarray(timed(f"{scorer}_score", function), float) if kept else np.zeros(0)
+            except ValueError as error:  # this scorer failed on this scene, as in evaluate
+                reasons[scorer] = f"{type(error).__name__}: {str(error)[:200]}"
+
+        def reachable(index: int) -> bool:
+            if index not in reach:
+                X = poses[index]
+                reach[index] = bool(within_reach(kinematics, X)[0]) and bool(ik_reachable(kinematics, X))
+            return reach[index]
+
+        for scorer in SCORERS:
+            if scorer not in scores:
+                continue
+            asked: dict[int, bool] = {}
+
+            def reachable_for_scorer(index: int) -> bool:
+                asked[index] = reachable(index)
+                return asked[index]
+
+            index, checked = timed(f"{scorer}_select", lambda: select_best(scores[scorer], reachable_for_scorer,
+                                                                           config.top_k_reachability))
+            choices[scorer] = {"index": index, "checked": int(checked),
+                               "ik_asked": [[int(i), bool(ok)] for i, ok in asked.items()]}
+            if index is None:
+                choices[scorer]["reason"] = f"none of the best {checked} candidates is reachable"
+        return planned, kept, scores, reasons, choices
+
+    return decide
 
 
 def _foreign_modules(tree: Path) -> list[str]:

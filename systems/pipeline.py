@@ -43,16 +43,18 @@ from systems.exploration import ExplorationSystem
 from systems.fusion import FusionSystem
 from systems.layers import RunKnowledge
 from systems.perception import PerceptionSystem, perception_config_for
-from systems.planning import PlanningConfig, PlanningSystem
+from systems.planning import PlanningSystem
 from systems.replay import ReplayRecorder, make_meshcat
-from systems.scoring import DEFAULT_CHECKPOINT, SELECTION_KEY, ScoringSystem, Selection
+from systems.scoring import ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_kinematics
+from vhgrasp.decision import SELECTION_KEY, PlanningConfig, Selection
 from vhgrasp.evaluation_report import NOT_LIFTED
 from vhgrasp.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.gpis import GpisConfig
 from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.planners import stack_poses
 from vhgrasp.planners.common import object_distance_field
+from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
 
 
 class Stage(enum.IntEnum):

@@ -23,9 +23,10 @@ Scorers:
                 wrench-space score on the GPIS mesh); metadata["p_g"] is that score (not a
                 probability); a hypothesis without a score ranks last.
 
+A thin adapter of `vhgrasp.decision.GraspDecision`, one scorer's S6 and S7 on the inputs.
 S7 (`vhgrasp.selection.select_best`) takes the hypothesis of the highest selection value
 that S5's lazy reachability admits and, with `eligible`, that the arm can execute, examining
-at most `max_examined` of the best. It lives here, in the one place of the Diagram that
+at most `max_examined` of the best. This system is the one place of the Diagram that
 selects: the order it follows is the scorer's ("dnn+check" reorders the network's best by
 the estimate check), and that check compares only the grasps `eligible` accepts, so the check
 and the choice ask one predicate about one order. The pipeline's sequencer hands
@@ -33,13 +34,12 @@ and the choice ask one predicate about one order. The pipeline's sequencer hands
 
 Both outputs come from one cache entry, computed once per input change. Ties go to
 the earlier hypothesis. A missing or mismatched checkpoint raises the scorer
-module's error when the system is built.
+module's error when the system is built; a scorer's failure on the inputs (the network's
+features, the estimate check) raises its error when the outputs are evaluated.
 """
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -47,81 +47,18 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from vhgrasp.decision import GraspDecision, PlannedGrasps, Selection
 from vhgrasp.scorer import DnnScorer
 from vhgrasp.scorer_names import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, PIPELINE_SCORERS
-from vhgrasp.gpis import Gpis
-from vhgrasp.planners import GraspHypothesis, stack_poses
-from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+from vhgrasp.selection import EstimateCheck
 
-__all__ = ["ScoringSystem", "Selection", "score_and_select", "SCORERS"]
+__all__ = ["ScoringSystem", "SCORERS"]
 
-SCORE_KEY = "p_g"
-SELECTION_KEY = "selection_value"
-ESTIMATE_KEY = "estimate_p_g"
 SCORERS = PIPELINE_SCORERS
 
 
-@dataclass(frozen=True)
-class Selection:
-    """S7's choice.
-
-    Args:
-        grasp: the selected hypothesis (an item of the scored list), None when none qualifies.
-        examined: how many of the best admissible hypotheses S7 examined, the one it took
-            included (with `eligible`: how many it asked whether the arm can execute them).
-    """
-
-    grasp: GraspHypothesis | None
-    examined: int
-
-
-def score_and_select(gpis, hypotheses, scorer: str = "dnn", dnn: DnnScorer | None = None, estimate=None,
-                     check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
-                     max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None
-                     ) -> tuple[list[GraspHypothesis], Selection]:
-    """Score `hypotheses` (copies with metadata["p_g"], ["selection_value"]) and select one (S7):
-    (scored, Selection). `eligible(X_WG)`: which grasps the arm can execute (None: all);
-    "dnn+check" checks the best `check.top_k` it accepts on `estimate` (the GPIS 0-level
-    mesh), and S7 takes the best it accepts; both ask it about at most `max_examined` (None:
-    all). `admissible(X_WG)`: S5's lazy reachability (`PlanningSystem.admissible`); hypotheses
-    it rejects are passed over as if filtered out, uncounted."""
-    hypotheses = list(hypotheses)
-    for index, hypothesis in enumerate(hypotheses):
-        if not isinstance(hypothesis, GraspHypothesis):
-            raise TypeError(f"hypotheses[{index}] is a {type(hypothesis).__name__}, not a GraspHypothesis")
-    if scorer not in SCORERS:
-        raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
-    if scorer in NETWORK_SCORERS:
-        if dnn is None:
-            raise ValueError("the dnn scorer needs a DnnScorer (a checkpoint)")
-        if not isinstance(gpis, Gpis):
-            raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
-        values = dnn.score_hypotheses(gpis, hypotheses) if hypotheses else np.zeros(0)
-    else:
-        values = np.array([-np.inf if h.score is None else float(h.score) for h in hypotheses])
-    poses = stack_poses(hypotheses) if hypotheses else np.zeros((0, 4, 4))
-    by_index = {name: None if predicate is None else (lambda i, predicate=predicate: bool(predicate(poses[i])))
-                for name, predicate in (("eligible", eligible), ("admissible", admissible))}
-    order_by, on_estimate = values, np.full(len(values), np.nan)
-    if scorer == DNN_CHECKED and hypotheses:
-        if estimate is None:
-            raise ValueError("the dnn+check scorer closes the hand on the estimate: connect the PlanningSystem's "
-                             "estimate_mesh output to the scoring system's estimate_mesh input")
-        order_by, on_estimate = checked_selection_values(values, poses, estimate, check, by_index["eligible"],
-                                                         max_examined, by_index["admissible"])
-    scored = []
-    for hypothesis, value, key, on_est in zip(hypotheses, values, order_by, on_estimate):
-        item = copy.copy(hypothesis)
-        item.metadata = dict(hypothesis.metadata, **{SCORE_KEY: float(value), SELECTION_KEY: float(key),
-                                                     ESTIMATE_KEY: float(on_est), "scorer": scorer})
-        scored.append(item)
-    best, examined = select_best(order_by, by_index["eligible"], top_k=max_examined,
-                                 admissible=by_index["admissible"])
-    return scored, Selection(scored[best] if best is not None else None, examined)
-
-
 class ScoringSystem(LeafSystem):
-    """Wraps `score_and_select`.
+    """Wraps `vhgrasp.decision.GraspDecision(...).decide(scorer)`.
 
     Args:
         scorer: "dnn", "dnn+check" or "baseline".
@@ -172,6 +109,10 @@ class ScoringSystem(LeafSystem):
         estimate = None
         if self._scorer == DNN_CHECKED and self._estimate_port.HasValue(context):
             estimate = self._estimate_port.Eval(context)
-        value.set_value(score_and_select(self._gpis_port.Eval(context), self._hypotheses_port.Eval(context),
-                                         self._scorer, self._dnn, estimate, self._check, self._eligible,
-                                         self._max_examined, self._admissible))
+        planned = PlannedGrasps(estimate, list(self._hypotheses_port.Eval(context)))
+        decision = GraspDecision(planned, self._gpis_port.Eval(context), dnn=self._dnn, check=self._check,
+                                 eligible=self._eligible, max_examined=self._max_examined,
+                                 admissible=self._admissible).decide(self._scorer)
+        if decision.error is not None:
+            raise decision.error
+        value.set_value(decision.scored_and_selection())

@@ -222,3 +222,36 @@ def test_the_direction_rule_inside_s4_keeps_what_filtering_afterwards_keeps(name
         assert ours.metadata.keys() == theirs.metadata.keys()
         for key in ours.metadata:
             np.testing.assert_array_equal(ours.metadata[key], theirs.metadata[key])
+
+
+def test_the_reachability_rule_answers_the_filter_and_s7_in_each_mode(monkeypatch):
+    """What answers S5's reachability in each mode: the arm for the filter's IK (and in "lazy",
+    where the filter leaves it to S7), a map built on the arm in "map", nothing in "none"; and S7's
+    question, the IK in "lazy" alone (built once), True in the other modes, where the filter
+    already applied the rule or it is off."""
+    from types import SimpleNamespace
+
+    from vhgrasp import filtering
+    from vhgrasp.filtering import ReachabilityRule
+
+    arm = SimpleNamespace(name="the station's arm")  # the rule hands it on and never asks it itself
+    built = []
+    monkeypatch.setattr(filtering, "ik_reachability", lambda kinematics: built.append(kinematics) or
+                        (lambda X_WG: X_WG[2, 3] > 0.1))
+    maps = []
+    monkeypatch.setattr(filtering, "ReachabilityMap", lambda kinematics: maps.append(kinematics) or "map")
+    high, low = np.eye(4), np.eye(4)
+    high[2, 3], low[2, 3] = 0.2, 0.05
+    assert ReachabilityRule("none", arm).for_filter() is None
+    assert ReachabilityRule("ik", arm).for_filter() is arm and ReachabilityRule("lazy", arm).for_filter() is arm
+    by_map = ReachabilityRule("map", arm)
+    assert by_map.for_filter() == "map" and by_map.for_filter() == "map" and maps == [arm]  # built once
+    for mode in ("none", "ik", "map"):
+        assert ReachabilityRule(mode, arm).admissible(low)
+    assert built == []
+    lazy = ReachabilityRule("lazy", arm)
+    assert lazy.admissible(high) and not lazy.admissible(low) and built == [arm]
+    with pytest.raises(ValueError, match="reachability must be"):
+        ReachabilityRule("sometimes", arm)
+    with pytest.raises(ValueError, match="built on"):
+        ReachabilityRule("map", arm, reachability_map=SimpleNamespace(kinematics=SimpleNamespace()))

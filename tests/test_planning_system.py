@@ -10,9 +10,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from systems.planning import PlanningConfig, PlanningSystem, plan_scored_grasps
+from systems.planning import PlanningSystem
 from systems.station import StationConfig, TableConfig, station_kinematics, station_obstacles
 from vhgrasp.baseline import baseline_scores
+from vhgrasp.decision import PlanningConfig
 from vhgrasp.filtering import FilterConfig, FilterReport, filter_hypotheses
 from vhgrasp.planners import SurfacePlannerConfig, plan_grasps, stack_poses
 
@@ -74,13 +75,6 @@ def test_all_filtered_gives_an_empty_list_and_the_report(gpis, kinematics):
     assert hypotheses == []
     assert isinstance(report, FilterReport) and report.kept == 0 and report.total > 0
     assert report.removed_direction + report.removed_table == report.total and report.removed_table > 0
-
-
-def test_plan_scored_grasps_refuses_what_is_not_a_gpis():
-    with pytest.raises(TypeError, match="Gpis"):
-        plan_scored_grasps(np.zeros((10, 3)))
-    with pytest.raises(ValueError, match="mesh_resolution"):
-        PlanningConfig(mesh_resolution=2)
 
 
 def test_the_map_mode_answers_from_a_map_on_the_systems_own_arm(kinematics):

@@ -4,41 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 from pydrake.systems.framework import DiagramBuilder
 
-from vhgrasp.features import FeatureConfig
-from vhgrasp.gpis import Gpis
-from vhgrasp.planners import GraspHypothesis
-from vhgrasp.scorer import CheckpointNotFoundError, GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.scorer import CheckpointNotFoundError
 
-from systems.scoring import ScoringSystem, Selection, score_and_select
+from systems.scoring import ScoringSystem
 
-TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
-
-
-def sphere_gpis(centre=(0.66, -0.2, 0.04), radius=0.04, count=80, seed=0) -> Gpis:
-    rng = np.random.default_rng(seed)
-    directions = rng.normal(size=(count, 3))
-    directions[:, 2] = np.abs(directions[:, 2])
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    return Gpis.fit(np.asarray(centre) + radius * directions, directions)
-
-
-def tiny_checkpoint(path, seed=0):
-    torch.manual_seed(seed)
-    model = GraspScorer(ScorerConfig.for_features(TINY_FEATURES))
-    return save_checkpoint(path, model, TINY_FEATURES, extra={"note": "random weights for tests"})
-
-
-def hypotheses_above(centre=(0.66, -0.2, 0.04), count=6, scores=None):
-    out = []
-    for i in range(count):
-        X = np.eye(4)
-        X[:3, :3] = np.diag([1.0, -1.0, -1.0])
-        X[:3, 3] = np.asarray(centre) + [0.01 * i - 0.025, 0.0, 0.06 + 0.005 * i]
-        out.append(GraspHypothesis(X, planner="surface", score=None if scores is None else scores[i]))
-    return out
+from scoring_inputs import hypotheses_above, sphere_gpis, tiny_checkpoint
 
 
 def evaluate_system(system, gpis, hypotheses):
@@ -81,7 +53,6 @@ def test_baseline_scoring_selects_the_highest_score_and_empty_gives_none():
     assert scored[2].metadata["p_g"] == -np.inf
     scored, selected = evaluate_system(ScoringSystem("baseline"), gpis, [])
     assert scored == [] and selected is None
-    assert score_and_select(gpis, [], "baseline") == ([], Selection(None, 0))
 
 
 def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
@@ -92,8 +63,29 @@ def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
         ScoringSystem("dnn", checkpoint=tmp_path / "missing.pt")
     with pytest.raises(ValueError, match="scorer must be"):
         ScoringSystem("random")
+    system = ScoringSystem("baseline")
+    context = system.CreateDefaultContext()
+    system.GetInputPort("gpis").FixValue(context, sphere_gpis())
+    system.GetInputPort("hypotheses").FixValue(context, [np.eye(4)])
     with pytest.raises(TypeError, match="GraspHypothesis"):
-        score_and_select(sphere_gpis(), [np.eye(4)], "baseline")
+        system.GetOutputPort("selected_grasp").Eval(context)
+
+
+def test_a_scorers_failure_is_raised_by_the_system(tmp_path, monkeypatch):
+    """The decision keeps a scorer's failure; in the Diagram it is the error of the outputs (the
+    pipeline's sequencer fails the run with it)."""
+    from vhgrasp.scorer import DnnScorer
+
+    def no_features(self, gpis, X_WG):
+        raise ValueError("no features on this estimate")
+
+    system = ScoringSystem("dnn", checkpoint=tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
+    monkeypatch.setattr(DnnScorer, "score_poses", no_features)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("gpis").FixValue(context, sphere_gpis())
+    system.GetInputPort("hypotheses").FixValue(context, hypotheses_above())
+    with pytest.raises(ValueError, match="^no features on this estimate$"):
+        system.GetOutputPort("scored_hypotheses").Eval(context)
 
 
 def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_path):
@@ -138,25 +130,33 @@ def test_dnn_check_compares_only_the_eligible_grasps(tmp_path):
     gpis = sphere_gpis()
     mesh = gpis.surface_mesh(32)
     hypotheses = hypotheses_above()
-    scored, _ = score_and_select(gpis, hypotheses, "dnn+check", dnn_scorer(path), mesh, EstimateCheck(top_k=2))
+
+    def outputs(eligible=None):
+        system = ScoringSystem("dnn+check", checkpoint=path, device="cpu", check=EstimateCheck(top_k=2),
+                               eligible=eligible)
+        context = system.CreateDefaultContext()
+        for name, value in (("gpis", gpis), ("hypotheses", hypotheses), ("estimate_mesh", mesh)):
+            system.GetInputPort(name).FixValue(context, value)
+        return (system.GetOutputPort("scored_hypotheses").Eval(context),
+                system.GetOutputPort("selected_grasp").Eval(context))
+
+    scored, _ = outputs()
     p_g = np.array([h.metadata["p_g"] for h in scored])
     first, second, third = np.argsort(-p_g)[:3]
     refused = hypotheses[first].X_WG
-    scored, selected = score_and_select(gpis, hypotheses, "dnn+check", dnn_scorer(path), mesh,
-                                        EstimateCheck(top_k=2),
-                                        eligible=lambda X: not np.allclose(X, refused))
+    scored, selected = outputs(eligible=lambda X: not np.allclose(X, refused))
     checked = {i for i, h in enumerate(scored) if np.isfinite(h.metadata["estimate_p_g"])}
     assert checked == {second, third}
     assert selected.grasp is not scored[first]
 
 
 def test_s7_takes_the_best_grasp_the_arm_can_execute_among_the_best_examined():
-    """S7 (one place: the scoring system) walks the selection values best first, passes over
-    what S5's lazy reachability rejects without counting it, asks `eligible` (the pipeline: the
-    controller's motion planning) about at most `max_examined`, and takes the first it accepts."""
+    """S7 (one place of the Diagram: the scoring system) walks the selection values best first,
+    passes over what S5's lazy reachability rejects without counting it, asks `eligible` (the
+    pipeline: the controller's motion planning) about at most `max_examined`, and takes the
+    first it accepts."""
     gpis = sphere_gpis()
-    scores = [0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
-    hypotheses = hypotheses_above(scores=scores)
+    hypotheses = hypotheses_above(scores=[0.9, 0.8, 0.7, 0.6, 0.5, 0.4])
     poses = [h.X_WG for h in hypotheses]
 
     def index_of(X):
@@ -171,22 +171,16 @@ def test_s7_takes_the_best_grasp_the_arm_can_execute_among_the_best_examined():
     def admissible(X):
         return index_of(X) != 1
 
-    scored, selection = score_and_select(gpis, hypotheses, "baseline", eligible=executable, admissible=admissible)
-    assert selection.grasp is scored[3] and selection.examined == 3 and asked == [0, 2, 3]
+    def selection(**limits):
+        system = ScoringSystem("baseline", eligible=executable, admissible=admissible, **limits)
+        context = system.CreateDefaultContext()
+        system.GetInputPort("gpis").FixValue(context, gpis)
+        system.GetInputPort("hypotheses").FixValue(context, hypotheses)
+        return system.GetOutputPort("scored_hypotheses").Eval(context), \
+            system.GetOutputPort("selected_grasp").Eval(context)
+
+    scored, selected = selection()
+    assert selected.grasp is scored[3] and selected.examined == 3 and asked == [0, 2, 3]
     asked.clear()
-    _, selection = score_and_select(gpis, hypotheses, "baseline", eligible=executable, max_examined=2,
-                                    admissible=admissible)
-    assert selection == Selection(None, 2) and asked == [0, 2]  # 3 is executable but beyond the two examined
-    # The system's port gives the same choice.
-    system = ScoringSystem("baseline", eligible=executable, admissible=admissible)
-    context = system.CreateDefaultContext()
-    system.GetInputPort("gpis").FixValue(context, gpis)
-    system.GetInputPort("hypotheses").FixValue(context, hypotheses)
-    scored = system.GetOutputPort("scored_hypotheses").Eval(context)
-    assert system.GetOutputPort("selected_grasp").Eval(context).grasp is scored[3]
-
-
-def dnn_scorer(path):
-    from vhgrasp.scorer import DnnScorer
-
-    return DnnScorer(path, device="cpu")
+    _, selected = selection(max_examined=2)
+    assert selected.grasp is None and selected.examined == 2 and asked == [0, 2]  # 3 is beyond the two examined

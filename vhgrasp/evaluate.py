@@ -7,7 +7,9 @@ one observation is made with the most touches of ``--touches``
 (``observe_fn(StationConfig, touches, seed)``: the camera view S1, the touches S2
 and the GPIS S3), and each touch count k takes the first k touches of its sequence
 (``observation.after_touches(k)``; S2's plan is greedy, so this is the k-touch observation):
-the touch counts of a trial are paired, sharing the view and S2's plan. On each:
+the touch counts of a trial are paired, sharing the view and S2's plan. On each, the
+decision of `vhgrasp.decision` (S4 + S5 by `plan_grasps_on`, scorer-independent and cached;
+one `GraspDecision` for every scorer):
 
 * S4: both planners on the GPIS 0-level mesh (``Gpis.surface_mesh``);
 * S5, cheap rules first: approach from above and the open hand clear of the
@@ -78,10 +80,8 @@ from vhgrasp.evaluation_report import (
 )
 from vhgrasp.objects import resolve_objects
 from vhgrasp.quality import SUCCESS_THRESHOLD
-from vhgrasp.scorer_names import (
-    DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, NETWORK_SCORERS, ORACLE, SCORERS, uses_network,
-)
-from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+from vhgrasp.scorer_names import BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE, SCORERS, uses_network
+from vhgrasp.selection import EstimateCheck
 from vhgrasp.workers import run_in_workers
 
 if TYPE_CHECKING:
@@ -524,6 +524,18 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
     return EvaluationResult(trials=trials, rows=summarise(trials, config))
 
 
+def evaluation_planning(config: EvaluationConfig, seed: int):
+    """The `PlanningConfig` of an fc observation: both planners at their defaults on the GPIS
+    mesh at `config.mesh_resolution`, the surface planner seeded with the observation's seed,
+    S5's cheap rules (the reachability is asked lazily of the best candidates, by S7), no
+    baseline in the hypotheses (it is scored, and cached, on its own)."""
+    from vhgrasp.decision import PlanningConfig
+    from vhgrasp.filtering import FilterConfig
+
+    return PlanningConfig(filter=FilterConfig(reachability="none"), baseline=None,
+                          mesh_resolution=config.mesh_resolution, seed=int(seed))
+
+
 def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
              cache_dir: Path | None, name: str) -> dict:
     """The scorer-independent part of one observation after `touches` touches (``observed(touches)``,
@@ -531,9 +543,8 @@ def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_c
     and the true object's distance grid; read from / written to `cache_dir` when given
     (`vhgrasp.evaluation_cache`: pickles signed with this user's key, a file someone else put
     there is not loaded but recomputed)."""
-    from vhgrasp.filtering import FilterConfig, plan_and_filter
+    from vhgrasp.decision import PlannedGrasps, baseline_scores_or_failure, plan_grasps_on
     from vhgrasp.sdf import ObjectSdf
-    from vhgrasp.planners import stack_poses
 
     path = evaluation_cache.cache_path(cache_dir, name, seed, touches, gpis_config, config, station_config) \
         if cache_dir is not None else None
@@ -546,24 +557,20 @@ def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_c
     # The observation (the simulation) is reused across hand and planner changes; what was
     # planned on it is redone when the planning settings differ from the cached ones.
     key = evaluation_cache.planning_key()
-    if prepared.get("planning_key") != key:
+    if prepared.get("planning_key") != key or "filter_report" not in prepared:
         dirty = True
-        mesh = prepared["gpis"].surface_mesh(config.mesh_resolution)
-        kept, report = plan_and_filter(mesh, FilterConfig(reachability="none"), seed=seed)
-        prepared.update(mesh=mesh, hypotheses=report.total, kept=kept, baseline_scores=None, planning_key=key,
-                        oracle_scores=None)
+        planned = plan_grasps_on(prepared["gpis"], evaluation_planning(config, seed))
+        prepared.update(mesh=planned.mesh, hypotheses=planned.report.total, kept=planned.hypotheses,
+                        filter_report=planned.report, baseline_scores=None, planning_key=key, oracle_scores=None)
+    planned = PlannedGrasps(prepared["mesh"], prepared["kept"], prepared["filter_report"])
     if "baseline" in config.scorers and prepared["baseline_scores"] is None and prepared["kept"]:
-        from vhgrasp.baseline import baseline_scores
-
         dirty = True
-        try:
-            prepared["baseline_scores"] = baseline_scores(prepared["kept"], prepared["mesh"])
-        except ValueError as error:  # the baseline failed on this estimate: its failure only
-            prepared["baseline_scores"] = f"{type(error).__name__}: {str(error)[:160]}"
+        # A str when the baseline failed on this estimate: its failure only.
+        prepared["baseline_scores"] = baseline_scores_or_failure(planned)
     if prepared["kept"] and prepared.get("truth_sdf") is None:
         prepared["truth_sdf"] = ObjectSdf.from_mesh(prepared["truth"])
         dirty = True
-    prepared["poses"] = stack_poses(prepared["kept"]) if prepared["kept"] else np.zeros((0, 4, 4))
+    prepared["poses"] = planned.poses
     if ORACLE in config.scorers and prepared["kept"] and (
             prepared.get("oracle_scores") is None or prepared.get("oracle_key") != evaluation_cache.oracle_key(config)):
         from vhgrasp.ground_truth import grasp_quality_labels
@@ -596,62 +603,40 @@ def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
 def _one_observation(observed: Callable, station_config, touches, seed, gpis_config, config: EvaluationConfig,
                      dnn: DnnScorer | None, get_kinematics, cache_dir: Path | None = None, name: str = "") -> dict:
     """S1..S7 and the ground truth of the observation after `touches` touches (``observed(touches)``)
-    for every scorer."""
+    for every scorer: one `GraspDecision` on the prepared observation, whose scorers share the
+    network's scores and the IK answers."""
+    from vhgrasp.decision import GraspDecision, PlannedGrasps
     from vhgrasp.filtering import ik_reachability
 
     prepared = _prepare(observed, station_config, touches, seed, gpis_config, config, cache_dir, name)
-    kept, poses, gpis = prepared["kept"], prepared["poses"], prepared["gpis"]
+    kept, poses = prepared["kept"], prepared["poses"]
     common = {"contacts": prepared["contacts"], "hypotheses": prepared["hypotheses"], "after_filter": len(kept)}
     result = {"common": common, "per_scorer": {}}
     if not kept:
         common["reason"] = "no hypothesis passed S5 (direction, table)"
         return result
 
-    reachable = None
-    if config.reachability == "ik":
-        pose_reachable = ik_reachability(get_kinematics())  # S5's IK rule, answers remembered per pose
-
-        def reachable(index: int) -> bool:
-            return pose_reachable(poses[index])
-
-    network_scores = None
+    given = {scorer: prepared[key] for scorer, key in ((BASELINE, "baseline_scores"), (ORACLE, "oracle_scores"))
+             if prepared.get(key) is not None}
+    # S5's IK rule, asked lazily of the best candidates (answers remembered per pose).
+    reachable = ik_reachability(get_kinematics()) if config.reachability == "ik" else None
+    decision = GraspDecision(PlannedGrasps(prepared["mesh"], kept, prepared["filter_report"]), prepared["gpis"],
+                             dnn=dnn, scores=given, check=dataclasses.replace(config.estimate_check, seed=int(seed)),
+                             eligible=reachable, max_examined=config.top_k_reachability, eligible_means="reachable")
     for scorer in config.scorers:
-        on_estimate = None
-        asked: set[int] = set()  # this scorer's IK questions (the answers are shared by all scorers)
-
-        def reachable_for_scorer(index: int) -> bool:
-            asked.add(index)
-            return reachable(index)
-
-        scorer_reachable = reachable_for_scorer if reachable is not None else None
-        try:
-            if scorer in NETWORK_SCORERS:
-                if network_scores is None:
-                    network_scores = dnn.score_poses(gpis, poses)
-                scores = network_scores
-                if scorer == DNN_CHECKED:
-                    check = dataclasses.replace(config.estimate_check, seed=int(seed))
-                    scores, on_estimate = checked_selection_values(network_scores, poses, prepared["mesh"], check,
-                                                                   scorer_reachable, config.top_k_reachability)
-            elif scorer == ORACLE:
-                scores = prepared["oracle_scores"]
-            elif isinstance(prepared["baseline_scores"], str):
-                raise ValueError(prepared["baseline_scores"])
-            else:
-                scores = prepared["baseline_scores"]
-        except ValueError as error:  # this scorer failed on this scene (e.g. FeatureError): its failure only
-            result["per_scorer"][scorer] = {"reason": f"{type(error).__name__}: {str(error)[:160]}"}
+        decided = decision.decide(scorer)
+        if decided.failure is not None:  # this scorer failed on this scene (e.g. FeatureError): its failure only
+            result["per_scorer"][scorer] = {"reason": decided.failure}
             continue
-        index, checked = select_best(scores, scorer_reachable, config.top_k_reachability)
-        row = {"ik_checked": len(asked)}
+        row = {"ik_checked": len(decided.eligible_answers)}
+        index = decided.selected
         if index is None:
-            row["reason"] = f"none of the best {checked} candidates is reachable"
+            row["reason"] = decided.reason
         else:
             p_g, free = judge_selection(poses[index], prepared["truth_sdf"], seed, touches, config)
-            score = network_scores[index] if scorer == DNN_CHECKED else scores[index]
-            if on_estimate is not None:
-                row["estimate_p_g"] = float(on_estimate[index])
-            row.update(selected_planner=kept[index].planner, selected_score=float(score), p_g=p_g,
+            if scorer == DNN_CHECKED:
+                row["estimate_p_g"] = float(decided.estimate_p_g[index])
+            row.update(selected_planner=kept[index].planner, selected_score=float(decided.scores[index]), p_g=p_g,
                        free_share=free, success=bool(p_g >= config.success_threshold),
                        selected_pose=pose_text(poses[index]))
         result["per_scorer"][scorer] = row

@@ -1,8 +1,8 @@
 """`vhgrasp evaluate --cache DIR`: the scorer-independent part of each observation on disk.
 
 One file per observation (``<object>_<object seed>_<touches>_<crc32 of the key>.pkl``,
-`cache_path`): the GPIS, the true mesh and its distance grid, the filtered hypotheses, the
-baseline scores and the oracle's labels, as a pickle signed with this user's key
+`cache_path`): the GPIS, the true mesh and its distance grid, the filtered hypotheses and
+S5's report (`vhgrasp.decision.plan_grasps_on`), the baseline scores and the oracle's labels, as a pickle signed with this user's key
 (`vhgrasp.signed_files`: a file someone else put there is not loaded but recomputed),
 written atomically (workers share the folder). The file's name keys the observation (the
 object, its seed, the touches, the GPIS and S2 settings, the mesh resolution, the run seed

@@ -42,8 +42,8 @@ from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_g
 from vhgrasp.quality import as_rigid_transforms
 from vhgrasp.robot import ArmKinematics
 
-__all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "filter_hypotheses", "plan_and_filter",
-           "approach_angles_from_down", "table_clearances", "ik_reachability"]
+__all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "ReachabilityRule",
+           "filter_hypotheses", "plan_and_filter", "approach_angles_from_down", "table_clearances", "ik_reachability"]
 
 REACHABILITY_MODES = ("map", "ik", "lazy", "none")
 BOUNDARY = 2  # a reachability cell whose test poses disagree
@@ -214,7 +214,7 @@ class ReachabilityMap:
     @staticmethod
     def _read(path: Path) -> dict[int, int]:
         try:
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 return dict(zip(data["cells"].tolist(), data["reachable"].astype(int).tolist()))
         except (OSError, KeyError, ValueError):
             return {}  # a damaged cache is recomputed, not trusted
@@ -353,6 +353,52 @@ def ik_reachability(kinematics: ArmKinematics):
         return answers[key]
 
     return reachable
+
+
+class ReachabilityRule:
+    """S5's reachability rule on one arm, in a filter mode: what answers it in `filter_hypotheses`
+    (`for_filter`) and, in mode "lazy", the question S7 asks in score order (`admissible`).
+
+    Args:
+        mode: `FilterConfig.reachability` ("map", "ik", "lazy" or "none").
+        kinematics: the station's arm (`systems.station.station_kinematics`: where the robot
+            stands, the table it keeps clear of). Modes "ik" and "lazy" ask its IK, mode "map" a
+            `ReachabilityMap` on it, built at its first use (or `reachability_map`).
+        reachability_map: a map on `kinematics` to reuse in mode "map".
+    Raises:
+        ValueError: an unknown mode, or a map built on another arm.
+    """
+
+    def __init__(self, mode: str, kinematics: ArmKinematics, reachability_map: ReachabilityMap | None = None):
+        if mode not in REACHABILITY_MODES:
+            raise ValueError(f"reachability must be one of {REACHABILITY_MODES}, got {mode!r}")
+        if reachability_map is not None and reachability_map.kinematics is not kinematics:
+            raise ValueError("reachability_map must be built on the rule's kinematics (the planning system's)")
+        self.mode = mode
+        self.kinematics = kinematics
+        self._reachability_map = reachability_map
+        self._admissible = None
+
+    def for_filter(self) -> ReachabilityMap | ArmKinematics | None:
+        """What answers the filter's rule (`filter_hypotheses(reachability=)`): the map in mode
+        "map" (built on first use), the arm in "ik" and "lazy", None in "none"."""
+        if self.mode == "none":
+            return None
+        if self.mode == "map":
+            if self._reachability_map is None:
+                self._reachability_map = ReachabilityMap(self.kinematics)
+            return self._reachability_map
+        return self.kinematics
+
+    def admissible(self, X_WG) -> bool:
+        """The rule for one X_WG as S7 asks it (`select_best(admissible=)`): the IK
+        (`ik_reachability`, answers remembered per pose) in mode "lazy"; True otherwise (the
+        filter applied the rule already, or it is off)."""
+        if self.mode != "lazy":
+            return True
+        if self._admissible is None:
+            self._admissible = ik_reachability(self.kinematics)
+        return self._admissible(X_WG)
 
 
 def _shoulder_and_reach(kinematics: ArmKinematics) -> tuple[np.ndarray, float]:
