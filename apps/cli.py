@@ -22,14 +22,20 @@ command then calls a typed function with what it built (`run_pipeline(PipelineCo
 `evaluate.run_evaluate(EvaluationConfig, ...)`, ...).
 
 Exit codes: 0 done; 1 `run`/`demo` ran but the object was not lifted (the reason is
-printed); 2 bad input. Every bad input (an option out of its range, an output path that
-cannot be written, a YAML setting of the wrong type, an unknown object, a broken mesh or
-dataset shard, a checkpoint that does not fit its features, an unreachable pose) ends with
-one line on stderr naming what is wrong and what to do, and no traceback: argparse's
+printed); 2 bad input; 130 interrupted (Ctrl-C, SIGINT); 143 terminated (SIGTERM). Every
+bad input (an option out of its range, an output path that cannot be written, a YAML
+setting of the wrong type, an unknown object, a broken mesh or dataset shard, a checkpoint
+that does not fit its features, an unreachable pose, a signing key others can read) ends
+with one line on stderr naming what is wrong and what to do, and no traceback: argparse's
 errors through `OneLineErrorParser`, the rest as the exception classes of USER_ERRORS, which
 `main` turns into that line. Whatever can be checked without the work (options, paths,
 the scenario and configuration files, the object's mesh) is checked before any simulation
 or training.
+
+Interrupts: Ctrl-C and SIGTERM end every command the same way (`vhgrasp.interrupts`): the
+work unwinds (worker processes ended at once, no temporary file left), and `main` writes one
+line on stderr, what the command kept and how to go on (`--resume`, or the same
+`generate` again), with no traceback.
 
 Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
 (the options live in apps.generate, apps.train and apps.evaluate; they and the settings
@@ -51,6 +57,7 @@ from pathlib import Path
 
 from apps.argument_types import float_in_range, int_in_range
 from vhgrasp.config import check_output_file, check_output_folder
+from vhgrasp.interrupts import INTERRUPTS, interrupt_exit_code, sigterm_raises
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -289,12 +296,21 @@ def _unfinished_trials(out: Path, settings: str, resume: bool) -> list:
     return trials
 
 
+def _evaluation_out(args) -> Path:
+    """The report folder of `vhgrasp evaluate`: --out, else out/ and the --scenario files' names."""
+    return args.out or Path("out") / ("-".join(path.stem for path in args.scenario) or "evaluate")
+
+
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate, evaluation_report
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
-    out = args.out or Path("out") / ("-".join(path.stem for path in args.scenario) or "evaluate")
+    out = _evaluation_out(args)
     check_output_folder(out, "--out")
+    if args.cache:  # its signing key before any work: in a worker, a refused key would fail every trial
+        from vhgrasp.signed_files import signing_key
+
+        signing_key()
     scenario = evaluation_scenario_from_arguments(args)
     config, station = scenario.evaluation, scenario.station
     if config.mode == "fc":
@@ -410,6 +426,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _generate_interrupted(args) -> str:
+    shards = len(list(Path(args.out).glob("shard_*.npz")))
+    if not shards:
+        return f"interrupted before a shard was finished; {args.out} holds no scenes yet"
+    return f"interrupted; the finished shards ({shards}) are kept in {args.out}, the same command goes on from them"
+
+
+def _train_interrupted(args) -> str:
+    state = Path(args.out) / "last.pt"
+    if not state.is_file():
+        return f"interrupted in the first epoch; {args.out} holds no training state to resume from"
+    return f"interrupted; the state of the last finished epoch is kept in {state}, go on with --resume"
+
+
+def _evaluate_interrupted(args) -> str:
+    from vhgrasp.evaluation_report import PARTIAL_TRIALS
+
+    partial = _evaluation_out(args) / PARTIAL_TRIALS
+    if not partial.is_file():
+        return "interrupted before a trial was finished"
+    return f"interrupted; the finished trials are kept in {partial}, go on with --resume"
+
+
+def interrupted_line(args) -> str:
+    """What an interrupted command says: what it kept and how to go on (the commands that
+    write no partial results: that it was interrupted)."""
+    lines = {"generate": _generate_interrupted, "train": _train_interrupted, "evaluate": _evaluate_interrupted}
+    return lines[args.command](args) if args.command in lines else "interrupted"
+
+
 # The errors a user can act on, as (module, class): they end with a message and exit code 2.
 USER_ERRORS = (
     ("vhgrasp.objects", "ObjectError"),
@@ -453,9 +499,12 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as stop:  # --help (0) or a bad option (2, its one line already written)
         return stop.code if isinstance(stop.code, int) else 2
-    with _one_line_warnings(args.command):
+    with _one_line_warnings(args.command), sigterm_raises():
         try:
             return args.run(args)
+        except INTERRUPTS as interrupt:
+            print(f"vhgrasp {args.command}: {interrupted_line(args)}", file=sys.stderr)
+            return interrupt_exit_code(interrupt)
         except Exception as error:
             if not isinstance(error, user_errors()):
                 raise

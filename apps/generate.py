@@ -49,6 +49,7 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
                              "a scene's ~10 s)")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --backend ray)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConfig:
@@ -57,4 +58,5 @@ def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConf
                             scenes=args.scenes,
                             seed=args.seed, scenes_per_variant=args.scenes_per_variant,
                             replan_from=args.replan_from, scenes_per_shard=args.scenes_per_shard,
-                            workers=args.workers, backend=args.backend, address=args.address)
+                            workers=args.workers, backend=args.backend, address=args.address,
+                            progress=not args.no_progress)

@@ -248,7 +248,7 @@ def test_a_resumed_generation_after_a_broken_shard_equals_a_clean_run(tmp_path, 
     names = sorted(p.name for p in clean.glob("shard_*.npz"))
     assert names == sorted(p.name for p in resumed.glob("shard_*.npz"))
     for name in names:
-        with np.load(clean / name) as a, np.load(resumed / name) as b:
+        with np.load(clean / name, allow_pickle=False) as a, np.load(resumed / name, allow_pickle=False) as b:
             assert a.files == b.files
             for key in a.files:
                 assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), (name, key)

@@ -335,7 +335,7 @@ def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
     # Spoil the labels of the replanned set: a relabel of it must restore the ground truth.
     original = read_dataset(replanned)
     shard = next(replanned.glob("shard_*.npz"))
-    with np.load(shard) as data:
+    with np.load(shard, allow_pickle=False) as data:
         arrays = {k: data[k] for k in data.files}
     arrays["sample_label"] = np.full_like(arrays["sample_label"], 0.55)  # no k/10
     np.savez_compressed(shard, **arrays)

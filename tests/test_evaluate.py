@@ -610,10 +610,9 @@ def test_vhgrasp_evaluate_resumes_an_interrupted_fc_run(monkeypatch, tmp_path, c
     command = ["evaluate", "--names", "sphere", "--trials", "3", "--touches", "0,1", "--scorer", "baseline",
                "--reachability", "none", "--perturbations", "10", "--seed", "2", "--no-progress"]
     out = tmp_path / "fc"
-    with pytest.raises(KeyboardInterrupt):
-        main(command + ["--out", str(out)])
+    assert main(command + ["--out", str(out)]) == 130  # Ctrl-C: exit code 130
+    assert "go on with --resume" in capsys.readouterr().err
     assert (out / "trials.partial.csv").is_file() and (out / "trials.partial.settings").is_file()
-    capsys.readouterr()
     assert main(command + ["--out", str(out)]) == 2 and "add --resume" in capsys.readouterr().err
     assert main(command + ["--out", str(out), "--resume", "--seed", "5"]) == 2
     assert "other settings" in capsys.readouterr().err

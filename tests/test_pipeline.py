@@ -7,8 +7,8 @@ import pytest
 
 from apps.cli import main
 from systems.pipeline import PipelineConfig, Stage, run_pipeline
-from systems.planning import PlanningConfig
 from systems.station import StationConfig
+from vhgrasp.decision import PlanningConfig
 from vhgrasp.filtering import FilterConfig
 
 
@@ -195,8 +195,7 @@ def test_an_interrupted_lift_evaluation_resumes_with_the_runs_it_lacks(monkeypat
     out = tmp_path / "lift"
     command = ["evaluate", "--mode", "lift", "--names", "cylinder,sphere", "--trials", "2", "--touches", "0",
                "--scorer", "baseline", "--no-progress", "--out", str(out)]
-    with pytest.raises(KeyboardInterrupt):
-        main(command)
+    assert main(command) == 130 and "go on with --resume" in capsys.readouterr().err  # Ctrl-C: exit code 130
     assert (out / "trials.partial.csv").is_file() and (out / "trials.partial.settings").is_file()
     assert main(command) == 2 and "add --resume" in capsys.readouterr().err
     assert main(command + ["--resume", "--seed", "5"]) == 2 and "other settings" in capsys.readouterr().err

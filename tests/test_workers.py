@@ -36,3 +36,42 @@ def test_a_worker_exits_when_its_parent_is_gone():
     code = ("import os, time; from vhgrasp.workers import exit_with_parent; "
             "exit_with_parent(os.getppid(), poll_seconds=0.05); time.sleep(0.5); print('alive')")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30).stdout.strip() == "alive"
+
+
+def write_slowly(path: str, seconds: float) -> str:
+    """A job that holds an atomic write open for `seconds` (module-level: workers import it)."""
+    from vhgrasp.atomic import atomic_open
+
+    with atomic_open(path, "w") as handle:
+        handle.write("partial")
+        time.sleep(seconds)
+    return path
+
+
+def test_workers_leave_sigint_to_their_parent():
+    import signal
+
+    seen = {}
+    run_in_workers(signal.getsignal, [(signal.SIGINT,)], 1, seen.__setitem__)
+    assert seen == {0: signal.SIG_IGN}
+
+
+def test_an_interrupt_ends_the_workers_at_once_after_their_jobs_cleanup(tmp_path):
+    """The running jobs are not waited for, the queued ones not started; a running job's
+    atomic write removes its temporary file."""
+    import multiprocessing
+
+    def interrupt(index, result):  # once the slow job is inside its write
+        deadline = time.monotonic() + 15
+        while not list(tmp_path.glob(".slow.*.tmp")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert list(tmp_path.glob(".slow.*.tmp"))
+        raise KeyboardInterrupt
+
+    jobs = [(str(tmp_path / "quick"), 0.0), (str(tmp_path / "slow"), 60.0), (str(tmp_path / "queued"), 60.0)]
+    started = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        run_in_workers(write_slowly, jobs, 2, interrupt)
+    assert time.perf_counter() - started < 20  # the spawns; the slow job would take 60 s
+    assert multiprocessing.active_children() == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["quick"]  # no temporary file of "slow"

@@ -54,3 +54,11 @@ def atomic_save_npz(path: str | Path, compressed: bool = False, **arrays) -> Pat
     with atomic_open(path, "wb") as handle:
         (np.savez_compressed if compressed else np.savez)(handle, **arrays)
     return Path(path)
+
+
+def atomic_save_figure(figure, path: str | Path, **savefig_kwargs) -> Path:
+    """A matplotlib figure saved atomically, in the format of the file's suffix (e.g. .png)."""
+    path = Path(path)
+    with atomic_open(path, "wb") as handle:
+        figure.savefig(handle, format=path.suffix.lstrip(".") or None, **savefig_kwargs)
+    return path

@@ -673,6 +673,7 @@ class GenerationConfig:
         replan_from: a stored dataset whose observations are replanned (no simulation); its
             scenes, objects and seeds replace `objects`, `split` and `seed`.
         scenes_per_shard, workers, backend, address: how the scenes are written and run.
+        progress: a progress bar over the scenes (on stderr).
     """
 
     out: str
@@ -687,6 +688,7 @@ class GenerationConfig:
     workers: int = 1
     backend: str = "local"
     address: str | None = None
+    progress: bool = True
 
     def __post_init__(self) -> None:
         if self.scenes is not None and self.scenes < 1:
@@ -735,7 +737,7 @@ def _generate_into(config: GenerationConfig, specs: list[SceneSpec], scene_fn, g
     try:
         summary = generate_dataset(out, specs, scene_fn, scenes_per_shard=config.scenes_per_shard,
                                    workers=config.workers, backend=config.backend, address=config.address,
-                                   generation=generation)
+                                   generation=generation, progress=config.progress)
     finally:
         log.removeHandler(handler)
         handler.close()

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from vhgrasp.atomic import atomic_write_csv, atomic_write_text
+from vhgrasp.atomic import atomic_save_figure, atomic_write_csv, atomic_write_text
 from vhgrasp.scorer_names import DNN_CHECKED, ORACLE
 from vhgrasp.success_statistics import (
     CONFIDENCE, fewest_significant_discordant, paired_comparison, smallest_resolvable_difference, wilson_interval,
@@ -333,15 +333,13 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for partial in (PARTIAL_TRIALS, PARTIAL_SETTINGS):  # the whole report replaces the partial one
-        (out / partial).unlink(missing_ok=True)
     files = {"results": out / "results.csv", "comparisons": out / "comparisons.csv", "trials": out / "trials.csv",
              "markdown": out / "results.md", "fig5": out / "fig5_success_by_object.png",
              "table1": out / "table1_success_by_touches.png"}
     atomic_write_csv(files["results"], RESULT_COLUMNS, result.rows)
     atomic_write_csv(files["comparisons"], COMPARISON_COLUMNS, paired_comparisons(result.trials, config))
     atomic_write_csv(files["trials"], TRIAL_COLUMNS, (dataclasses.asdict(t) for t in result.trials))
-    files["markdown"].write_text(markdown_report(result, config))
+    atomic_write_text(files["markdown"], markdown_report(result, config))
 
     rows = result.rows
     objects = list(dict.fromkeys(r["object"] for r in rows))
@@ -365,7 +363,7 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
                  f"{config.trials} trials; {CONFIDENCE:.0%} Wilson intervals)")
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # beside the bars, not over them
     fig.tight_layout()
-    fig.savefig(files["fig5"], dpi=110)
+    atomic_save_figure(fig, files["fig5"], dpi=110)
     plt.close(fig)
 
     # One grid per scorer side by side (the object names label the first only), then the mean
@@ -402,8 +400,12 @@ def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: st
     ax.set_title(f"mean over objects ({CONFIDENCE:.0%} interval)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(files["table1"], dpi=110)
+    atomic_save_figure(fig, files["table1"], dpi=110)
     plt.close(fig)
+    # The whole report replaces the partial one once it is written: an interrupt before that
+    # leaves the partial trials for a resume.
+    for partial in (PARTIAL_TRIALS, PARTIAL_SETTINGS):
+        (out / partial).unlink(missing_ok=True)
     result.out_dir, result.files = out, files
     return files
 

@@ -58,7 +58,7 @@ from typing import Callable, Iterator
 import numpy as np
 import torch
 
-from vhgrasp.atomic import atomic_open, atomic_write_text
+from vhgrasp.atomic import atomic_open, atomic_save_figure, atomic_write_text
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer import (
     GraspScorer, ScorerConfig, default_device, grids_tensor, load_checkpoint, save_checkpoint,
@@ -446,7 +446,7 @@ def plot_learning_curves(history: list[dict], path: Path) -> None:
     ax_auc.legend()
     ax_auc.set_title("validation")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    atomic_save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -466,7 +466,7 @@ def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> Non
     ax.set_ylabel("ground-truth P_G")
     ax.set_title(f"{title}  ECE {calibration_dict['ece']:.3f}")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    atomic_save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -39,6 +39,7 @@ from vhgrasp.features import FeatureConfig, FeatureExtractor, scene_extractor
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.train_config import TrainConfig
+from vhgrasp.workers import end_processes, exit_with_parent, ignore_interrupts, interrupts_blocked_for_children
 
 SHARD_PATTERN = "shard_*.npz"
 
@@ -365,11 +366,13 @@ class FeatureWorkers:
         self._inboxes = [context.Queue() for _ in range(workers)]
         # Bounded: a worker runs at most `prefetch` batches ahead of the network.
         self._outboxes = [context.Queue(maxsize=max(1, int(prefetch))) for _ in range(workers)]
-        self._processes = [context.Process(target=_feature_worker, args=(inbox, outbox, feature_config, cache_size),
+        self._processes = [context.Process(target=_feature_worker,
+                                           args=(inbox, outbox, feature_config, cache_size, os.getpid()),
                                            daemon=True, name=f"vhgrasp-features-{k}")
                            for k, (inbox, outbox) in enumerate(zip(self._inboxes, self._outboxes))]
-        for process in self._processes:
-            process.start()
+        with interrupts_blocked_for_children():  # a Ctrl-C is the trainer's to handle (vhgrasp.workers)
+            for process in self._processes:
+                process.start()
         self.set_table(table)
 
     def set_table(self, table: SceneTable) -> None:
@@ -411,14 +414,15 @@ class FeatureWorkers:
         return self
 
     def __exit__(self, *exc) -> None:
-        if exc[0] is not None:  # the parent stopped early: nobody reads the outboxes any more
-            for process in self._processes:
-                process.terminate()
+        if exc[0] is not None:  # the parent stopped early (an error, an interrupt): nobody reads the outboxes
+            end_processes(self._processes)
         self.close()
 
 
-def _feature_worker(inbox, outbox, feature_config: FeatureConfig, cache_size: int) -> None:
+def _feature_worker(inbox, outbox, feature_config: FeatureConfig, cache_size: int, parent_pid: int) -> None:
     """A `FeatureWorkers` process: ("table", SceneTable), ("groups", [[batch, ...], ...]), ("stop", None)."""
+    ignore_interrupts()
+    exit_with_parent(parent_pid)
     import torch
 
     torch.set_num_threads(1)  # the extraction's numba threads follow torch's count
