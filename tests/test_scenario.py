@@ -162,6 +162,8 @@ def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch
     seen = {}
     monkeypatch.setattr(evaluate, "run_evaluate", lambda config, observe_fn, **kwargs: seen.update(
         config=config, **kwargs) or 0)
+    # Whatever a real run left in out/paper_evaluation is not this test's (nothing is read from it).
+    monkeypatch.setattr(cli, "_unfinished_trials", lambda out, settings, resume: [])
     assert cli.main(["evaluate", "--scenario", "configs/paper_evaluation.yaml", "--workers", "2"]) == 0
     assert seen["config"] == card.evaluation and seen["objects"] == PAPER_OBJECTS and seen["workers"] == 2
     assert str(seen["out"]) == "out/paper_evaluation" and seen["objects_dir"] == "../shared/objects"

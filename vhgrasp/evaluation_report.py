@@ -430,27 +430,34 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path, settings:
     atomic_write_csv(out / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
 
 
-def read_partial_trials(out_dir: Path) -> tuple[list[TrialResult], str | None]:
-    """The trials of an unfinished run in `out_dir` (``trials.partial.csv``, typed as
-    `TrialResult`) and the settings fingerprint written with them (None when absent); ([], None)
-    when there is no partial file. A file that is not a trials table raises ValueError."""
+def read_trials(path: str | Path) -> list[TrialResult]:
+    """The rows of a trials table (``trials.csv`` or ``trials.partial.csv``) typed as
+    `TrialResult`. A file that is not a trials table raises ValueError naming it."""
     import csv
 
-    out = Path(out_dir)
-    if not (out / PARTIAL_TRIALS).is_file():
-        return [], None
+    path = Path(path)
     types = {f.name: f.type for f in dataclasses.fields(TrialResult)}
     parse = {"int": int, "float": float, "str": str, "bool": lambda text: text == "True"}
     trials = []
-    with open(out / PARTIAL_TRIALS, newline="") as handle:
+    with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
         if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
-            raise ValueError(f"{out / PARTIAL_TRIALS} has columns {reader.fieldnames}, not a trials table's "
-                             f"{list(TRIAL_COLUMNS)}")
+            raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
             try:
                 trials.append(TrialResult(**{k: parse[types[k]](v) for k, v in row.items()}))
             except (TypeError, ValueError) as error:
-                raise ValueError(f"{out / PARTIAL_TRIALS} line {line}: {error}") from None
+                raise ValueError(f"{path} line {line}: {error}") from None
+    return trials
+
+
+def read_partial_trials(out_dir: Path) -> tuple[list[TrialResult], str | None]:
+    """The trials of an unfinished run in `out_dir` (``trials.partial.csv``, `read_trials`) and
+    the settings fingerprint written with them (None when absent); ([], None) when there is no
+    partial file. A file that is not a trials table raises ValueError."""
+    out = Path(out_dir)
+    if not (out / PARTIAL_TRIALS).is_file():
+        return [], None
+    trials = read_trials(out / PARTIAL_TRIALS)
     settings_file = out / PARTIAL_SETTINGS
     return trials, settings_file.read_text().strip() if settings_file.is_file() else None
