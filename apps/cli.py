@@ -11,7 +11,7 @@
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
                      [--resume]   (go on from an unfinished run in --out)
-                     [--workers W]
+                     [--workers W] [--backend ray [--address A]]
     vhgrasp objects [--objects DIR]
 
 Scenarios: world, reconstruct, run, demo and evaluate start from a `systems.scenario.Scenario`
@@ -303,8 +303,10 @@ def _evaluation_out(args) -> Path:
 
 def _cmd_evaluate(args) -> int:
     from vhgrasp import evaluate, evaluation_report
+    from vhgrasp.workers import check_backend
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
+    check_backend(args.backend, args.address)  # and a backend that cannot run
     out = _evaluation_out(args)
     check_output_folder(out, "--out")
     if args.cache:  # its signing key before any work: in a worker, a refused key would fail every trial
@@ -327,7 +329,8 @@ def _cmd_evaluate(args) -> int:
                                      out=out, kinematics_fn=station_kinematics,
                                      station_config_fn=functools.partial(dataclasses.replace, station),
                                      checkpoint=scenario.checkpoint, cache_dir=args.cache, workers=workers,
-                                     progress=not args.no_progress, settings=settings, made=made)
+                                     backend=args.backend, address=args.address, progress=not args.no_progress,
+                                     settings=settings, made=made)
     from apps.lift_evaluation import evaluate_lift, lift_settings
     from vhgrasp.objects import resolve_objects
 
@@ -337,7 +340,7 @@ def _cmd_evaluate(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = evaluate_lift(objects, config, scenario.pipeline, progress=not args.no_progress, workers=workers,
                            on_trial=lambda trials: evaluation_report.write_partial_trials(trials, out, settings),
-                           done=done)
+                           done=done, backend=args.backend, address=args.address)
     evaluation_report.write_and_print_report(result, config, out)
     return 0
 
@@ -465,6 +468,7 @@ USER_ERRORS = (
     ("vhgrasp.gpis", "GpisError"),
     ("vhgrasp.dataset", "DatasetError"),
     ("vhgrasp.evaluate", "EvaluationError"),
+    ("vhgrasp.workers", "BackendError"),
     ("vhgrasp.scorer", "CheckpointError"),
     ("vhgrasp.train_data", "TrainingDataError"),
 )

@@ -10,6 +10,7 @@ from pathlib import Path
 from vhgrasp.evaluate import EvaluationConfig, parse_scorers, parse_touches
 from vhgrasp.paths import MODELS_DIR
 from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
+from vhgrasp.workers import BACKENDS
 
 __all__ = ["add_evaluate_arguments", "evaluation_config_from_arguments"]
 
@@ -50,6 +51,13 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", default="1", metavar="W",
                         help="observations (fc mode) or closed-loop runs (lift mode) in this many parallel "
                              "processes; the results do not depend on it (default 1: this process)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help="local: this process or the --workers processes (default); ray: every "
+                             "observation (fc) or run (lift) a Ray task, the same results (needs "
+                             "pip install '.[cluster]'; the cluster's nodes need this project installed)")
+    parser.add_argument("--address", default=None, metavar="A",
+                        help="with --backend ray: the Ray cluster's address (default: RAY_ADDRESS's, or that of "
+                             "`ray start` on this machine, else a local Ray instance for the run, shut down after it)")
     parser.add_argument("--no-progress", action="store_true")
 
 

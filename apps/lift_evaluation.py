@@ -13,7 +13,6 @@ modes see the same objects.
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -25,7 +24,7 @@ from systems.pipeline import PipelineConfig, run_pipeline
 from vhgrasp.decision import ESTIMATE_KEY, SCORE_KEY
 from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text
 from vhgrasp.evaluation_report import EvaluationResult, TrialResult, summarise
-from vhgrasp.workers import exit_with_parent, run_in_workers
+from vhgrasp.workers import check_backend, run_jobs
 
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
@@ -71,11 +70,10 @@ def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
     return judge_selection(X_WG, ObjectSdf.from_mesh(truth), seed, touches, config)
 
 
-def _start_worker(parent_pid: int) -> None:
-    """A lift worker's start: it exits when the evaluation's process is gone, and runs torch on
-    one thread (each run is one process's work; several torch threads per process only fight
-    over the cores; the other libraries' counts come from `vhgrasp.workers.run_in_workers`)."""
-    exit_with_parent(parent_pid)
+def _one_torch_thread() -> None:
+    """A lift worker's setup: torch on one thread (each run is one process's work; several
+    torch threads per process only fight over the cores; the other libraries' counts come
+    from `vhgrasp.workers.run_jobs`)."""
     import torch
 
     torch.set_num_threads(1)
@@ -107,7 +105,8 @@ def run_key(trial: TrialResult) -> tuple[str, int, int, str]:
 def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: PipelineConfig | None = None,
                   progress: bool = True, workers: int = 1,
                   on_trial: Callable[[list[TrialResult]], None] | None = None,
-                  done: Sequence[TrialResult] = ()) -> EvaluationResult:
+                  done: Sequence[TrialResult] = (), *, backend: str = "local", address: str | None = None,
+                  run_trial: Callable[..., TrialResult] | None = None) -> EvaluationResult:
     """Every (object, trial, touch count, scorer) run of `config`, in that order.
 
     Args:
@@ -115,11 +114,19 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
             touches, scorer and seed are the run's); default `PipelineConfig()`.
         workers: runs in parallel in this many "spawn" processes (<= 1: in this process). The
             runs are independent simulations, so the results do not depend on it.
+        backend, address: "local" (this process, or `workers` processes) or "ray": every run a
+            Ray task on the cluster at `address` (None: the Ray this process is connected to,
+            else Ray's default, e.g. a local instance for the evaluation; `vhgrasp.workers.run_jobs`),
+            with the same results.
         on_trial: called with the trials finished so far after each run (partial reports).
         done: runs already made with the same settings (`lift_settings`; e.g. the partial trials
             of an interrupted evaluation): those of this evaluation are taken as they are, not run
             again; the others are left out.
+        run_trial: one run, `lift_trial`'s signature (default `lift_trial`; module-level for
+            workers and Ray, which import it).
     """
+    check_backend(backend, address)
+    run_trial = run_trial or lift_trial
     config = dataclasses.replace(config, mode="lift")
     runs = [(name, trial, touches, scorer) for name in objects for trial in range(config.trials)
             for touches in config.touches for scorer in config.scorers]
@@ -135,13 +142,13 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
 
     try:
         to_run = [(index, run) for index, run in enumerate(runs) if index not in results]
-        if workers <= 1:
+        if backend == "local" and workers <= 1:
             for index, run in to_run:
-                finished(index, lift_trial(*run, config, pipeline))
-        else:
-            run_in_workers(lift_trial, [(*run, config, pipeline) for _, run in to_run], workers,
-                           lambda job, trial: finished(to_run[job][0], trial),
-                           initializer=_start_worker, initargs=(os.getpid(),))
+                finished(index, run_trial(*run, config, pipeline))
+        elif to_run:
+            run_jobs(run_trial, [(*run, config, pipeline) for _, run in to_run],
+                     lambda job, trial: finished(to_run[job][0], trial), backend=backend, workers=workers,
+                     address=address, setup=_one_torch_thread)
     finally:
         bar.close()
     trials = [results[k] for k in sorted(results)]

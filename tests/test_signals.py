@@ -10,6 +10,7 @@ workers started, or its first results written.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -76,18 +77,29 @@ class Command:
     def members(self) -> list[int]:
         return [pid for pid, _, group in _processes() if group == self.group]
 
-    def interrupt(self, signum: int, *, group: bool) -> int:
+    def descendants(self) -> list[int]:
+        """The command's processes below it, in its group or not."""
+        live = _processes()
+        below, parents = [], {self.process.pid}
+        while parents:
+            parents = {pid for pid, parent, _ in live if parent in parents}
+            below += parents
+        return below
+
+    def interrupt(self, signum: int, *, group: bool, within: float = GONE_WITHIN) -> int:
         """Send `signum` (to the whole group, or the command alone); its exit code, once every
-        process of the group has ended (failing past GONE_WITHIN)."""
+        process of the group and below the command has ended (failing past `within` seconds)."""
         assert self.process.poll() is None, f"the command ended before the signal:\n{self.stderr()}"
         self.signalled_at = self.stderr_path.stat().st_size
+        below = self.descendants()
         sent = time.monotonic()
         (os.killpg if group else os.kill)(self.process.pid, signum)
         try:
-            code = self.process.wait(timeout=GONE_WITHIN)
+            code = self.process.wait(timeout=within)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"the command still ran {GONE_WITHIN:.0f} s after the signal:\n{self.stderr()}")
-        wait_for(lambda: not self.members(), GONE_WITHIN - (time.monotonic() - sent), "end of every worker")
+            pytest.fail(f"the command still ran {within:.0f} s after the signal:\n{self.stderr()}")
+        alive = lambda: self.members() or set(below) & {pid for pid, _, _ in _processes()}
+        wait_for(lambda: not alive(), within - (time.monotonic() - sent), "end of every worker")
         return code
 
     def stderr(self) -> str:
@@ -245,3 +257,34 @@ def test_a_lift_evaluation_interrupted_by_ctrl_c_goes_on_with_resume(command, tm
     resumed = command(*lift_arguments(out, trials=3), "--resume")
     assert resumed.process.wait(timeout=300) == 0, resumed.stderr()
     assert len((out / "trials.csv").read_text().splitlines()) == 1 + 3 and not partial.exists()
+
+
+def ray_tasks(run: Command) -> list[int]:
+    """The command's Ray workers running a job (Ray titles them by the task's function; their
+    raylet starts each in a process group of its own)."""
+    found = []
+    for pid in run.descendants():
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::_ray_job"):
+                found.append(pid)
+    return found
+
+
+@subprocesses
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, group", [(signal.SIGINT, True), (signal.SIGTERM, False)], ids=["ctrl-c", "sigterm"])
+def test_a_lift_evaluation_on_ray_cancels_its_tasks_and_ends_its_ray_instance(command, tmp_path, signum, group):
+    """`--backend ray` without --address: the tasks in their simulations are cancelled and the
+    Ray instance the command started is gone with it (its workers, in process groups of their
+    own, too), within 15 s: the cancelled tasks get WORKER_END_SECONDS, then Ray's shutdown."""
+    pytest.importorskip("ray")
+    out = tmp_path / "lift"
+    arguments = ["evaluate", "--mode", "lift", "--names", "cylinder", "--trials", "2", "--touches", "0",
+                 "--scorer", "baseline", "--backend", "ray", "--out", out, "--no-progress"]
+    run = command(*arguments)
+    run.wait_until(lambda: ray_tasks(run), 180, "Ray task")
+    time.sleep(3.0)  # in their runs' simulations
+    code = run.interrupt(signum, group=group, within=15.0)
+    assert code == 128 + signum, run.stderr()
+    assert_one_line(run.stderr_after_signal(), "vhgrasp evaluate: interrupted")
+    assert temporary_files(out) == []

@@ -36,10 +36,10 @@ Work: one shard (`scenes_per_shard` consecutive scenes) is the unit of work; the
 process writes every shard, so Ray workers on other machines need no shared disk.
 `generate_dataset` skips shards already present (resume after a kill gives the same
 samples), runs the rest serially (``workers <= 1``), in a "spawn" process pool, or as Ray
-tasks, and shows a tqdm progress bar over scenes. A scene whose stages raise one of
-`SCENE_ERRORS` (ValueError subclasses: PerceptionError, GpisError, PlannerInputError,
-MeshError, ObjectError) is recorded as skipped with the reason (in its shard, the log and
-the final manifest); anything else stops the run.
+tasks (both `vhgrasp.workers.run_jobs`), and shows a tqdm progress bar over scenes. A scene
+whose stages raise one of `SCENE_ERRORS` (ValueError subclasses: PerceptionError, GpisError,
+PlannerInputError, MeshError, ObjectError) is recorded as skipped with the reason (in its
+shard, the log and the final manifest); anything else stops the run.
 
 Layering: vhgrasp never imports `systems` or `apps`. The scene function is passed in
 (``apps.scenes.generate_scene`` for the real data; `synthetic_scene` here is a cheap
@@ -52,7 +52,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import time
 import warnings
 import zipfile
@@ -65,7 +64,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vhgrasp.atomic import atomic_save_npz, atomic_write_text
-from vhgrasp.workers import exit_with_parent, run_in_workers
+from vhgrasp.workers import BackendError, check_backend, run_jobs
 
 # vhgrasp.gpis (scipy, trimesh, scikit-image: about a second) is imported where it is used, so that
 # the `vhgrasp` parser (apps.generate: GenerationConfig) imports numpy alone.
@@ -480,30 +479,14 @@ def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
     batch = workers * WORKER_SHARDS
     for first in range(0, len(pending), batch):
         indices = pending[first:first + batch]
-        run_in_workers(run_shard, [(scene_fn, shards[k]) for k in indices], workers,
-                       lambda job, arrays: finish(indices[job], arrays),
-                       initializer=exit_with_parent, initargs=(os.getpid(),))
+        run_jobs(run_shard, [(scene_fn, shards[k]) for k in indices], lambda job, arrays: finish(indices[job], arrays),
+                 workers=workers)
 
 
 def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
-    try:
-        import ray
-    except ImportError as exc:
-        raise DatasetError("--backend ray needs the ray package: pip install 'ray[default]'") from exc
-    if not ray.is_initialized():
-        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-    remote_shard = ray.remote(run_shard)
-    # Keep a bounded number of tasks in flight so that finished shards are written early.
-    in_flight_limit = max(2 * int(ray.available_resources().get("CPU", 1)), 2, workers)
-    queue = list(pending)
-    running: dict = {}
-    while queue or running:
-        while queue and len(running) < in_flight_limit:
-            k = queue.pop(0)
-            running[remote_shard.remote(scene_fn, shards[k])] = k
-        ready, _ = ray.wait(list(running), num_returns=1)
-        for ref in ready:
-            finish(running.pop(ref), ray.get(ref))
+    # A bounded number of tasks in flight (`run_on_ray`), so that finished shards are written early.
+    run_jobs(run_shard, [(scene_fn, shards[k]) for k in pending], lambda job, arrays: finish(pending[job], arrays),
+             backend="ray", workers=workers, address=address)
 
 
 def summarise(out: Path, shards, start: float) -> GenerateSummary:
@@ -693,8 +676,10 @@ class GenerationConfig:
     def __post_init__(self) -> None:
         if self.scenes is not None and self.scenes < 1:
             raise DatasetError(f"--scenes must be >= 1, got {self.scenes}")
-        if self.address and self.backend != "ray":
-            raise DatasetError("--address is for --backend ray")
+        try:
+            check_backend(self.backend, self.address)
+        except BackendError as error:
+            raise DatasetError(str(error)) from None
 
 
 def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]) -> int:

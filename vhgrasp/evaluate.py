@@ -49,8 +49,10 @@ oracle adds its labels), most of it the station's simulation, S4 and the network
 ``--cache DIR`` keeps the scorer-independent part of every observation, so a
 baseline-only run can prepare them while the network trains and the DNN run replays
 them in seconds. ``--workers N`` makes the observations in N
-"spawn" processes (one thread each; each loads its own network and arm kinematics once):
-the report is that of one worker, row for row and in its order, except the ``seconds``.
+"spawn" processes (one thread each; each loads its own network and arm kinematics once), and
+``--backend ray [--address A]`` as Ray tasks on a cluster (or a local Ray instance) the same
+way (`vhgrasp.workers.run_jobs`): the report is that of one worker, row for row and in its
+order, except the ``seconds``.
 
 Report folder: ``results.csv`` (one row per object, scorer and touch count,
 columns ``mode,object,scorer,touches,trials,successes,success_rate``, mode
@@ -65,7 +67,6 @@ count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 import zlib
 from dataclasses import dataclass
@@ -82,7 +83,7 @@ from vhgrasp.objects import resolve_objects
 from vhgrasp.quality import SUCCESS_THRESHOLD
 from vhgrasp.scorer_names import BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE, SCORERS, uses_network
 from vhgrasp.selection import EstimateCheck
-from vhgrasp.workers import run_in_workers
+from vhgrasp.workers import check_backend, run_jobs
 
 if TYPE_CHECKING:
     from vhgrasp.scorer import DnnScorer
@@ -276,8 +277,8 @@ class _Observation:
 
 @dataclass(frozen=True)
 class _RunConfig:
-    """What every observation of a run shares; sent once to each worker process (picklable:
-    functions and classes by module-level reference, paths, dataclasses)."""
+    """What every observation of a run shares; sent once to each worker process or Ray worker
+    (picklable: functions and classes by module-level reference, paths, dataclasses)."""
 
     observe_fn: Callable
     make_config: Callable
@@ -369,12 +370,9 @@ class _Kinematics:
 _WORKER: dict = {}
 
 
-def _start_worker(settings: _RunConfig, parent_pid: int) -> None:
-    """Worker initializer: one thread for torch (the environment did the rest) and an exit
-    when the parent dies."""
-    from vhgrasp.workers import exit_with_parent
-
-    exit_with_parent(parent_pid)
+def _load_worker(settings: _RunConfig) -> None:
+    """A worker process's setup for a run (`run_jobs`' setup, once per process and run): one
+    thread for torch (the environment did the other libraries), the run's settings."""
     if uses_network(settings.config.scorers):
         import torch
 
@@ -394,22 +392,24 @@ def _worker_observation(job: _Observation) -> tuple[int, list[TrialResult]]:
     return job.index, _observation_rows(settings, job, _WORKER["dnn"], _WORKER["kinematics"])
 
 
-def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], workers: int, finished: Callable) -> None:
-    """`jobs` in `workers` "spawn" processes (`vhgrasp.workers`: Drake and torch are not
-    fork-safe after import); `finished(index, rows)` in this process as each observation ends,
-    in any order."""
+def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], finished: Callable, *, backend: str,
+                    workers: int, address: str | None) -> None:
+    """`jobs` in `workers` "spawn" processes (Drake and torch are not fork-safe after import) or
+    as Ray tasks (`vhgrasp.workers.run_jobs`); `finished(index, rows)` in this process as each
+    observation ends, in any order."""
     import pickle
 
     try:
         pickle.dumps(settings)
     except (pickle.PicklingError, AttributeError, TypeError) as error:
         raise EvaluationError(
-            "--workers > 1 sends observe_fn, station_config_fn and kinematics_fn to worker processes: each must "
-            f"be a module-level function or class (not a lambda or a local one): {error}") from None
+            "--workers > 1 and --backend ray send observe_fn, station_config_fn and kinematics_fn to worker "
+            "processes: each must be a module-level function or class (not a lambda or a local one): "
+            f"{error}") from None
     # Every result is in when it returns: the workers' exits need not hold up the report.
-    run_in_workers(_worker_observation, [(job,) for job in jobs], min(workers, len(jobs)),
-                   lambda _, observation: finished(*observation), initializer=_start_worker,
-                   initargs=(settings, os.getpid()), wait_for_exits=False)
+    run_jobs(_worker_observation, [(job,) for job in jobs], lambda _, observation: finished(*observation),
+             backend=backend, workers=min(workers, len(jobs)), address=address, setup=_load_worker,
+             setup_args=(settings,), wait_for_exits=False)
 
 
 def _default_station_config() -> Callable:
@@ -423,8 +423,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
                      station_config_fn: Callable | None = None, progress: bool = True,
                      log: Callable[[str], None] = print, cache_dir: str | Path | None = None,
                      on_observation: Callable[[list], None] | None = None,
-                     *, kinematics_fn: Callable, workers: int = 1,
-                     made: Sequence[TrialResult] = ()) -> EvaluationResult:
+                     *, kinematics_fn: Callable, workers: int = 1, backend: str = "local",
+                     address: str | None = None, made: Sequence[TrialResult] = ()) -> EvaluationResult:
     """Run the protocol on `objects` (names of the library of `objects_dir`).
 
     Args:
@@ -465,6 +465,11 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             partial reports and the results are those of one worker, in its order; only
             ``seconds`` differs. With workers, `observe_fn`, `station_config_fn` and
             `kinematics_fn` must be module-level (they are pickled by reference).
+        backend, address: "local" (this process, or `workers` processes) or "ray": every
+            observation a Ray task on the cluster at `address` (None: the Ray this process is
+            connected to, else Ray's default, e.g. a local instance for the run), each Ray
+            worker process loading the network and kinematics once (`vhgrasp.workers.run_jobs`);
+            the same rows, partial reports and results as "local".
         made: trial rows already made with the same settings (`fc_settings`; the partial trials
             of an interrupted run): an observation whose rows (every touch count and scorer)
             are all among them is taken as it is, not observed again; the other rows are left out.
@@ -473,6 +478,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise EvaluationError(f"workers must be a whole number >= 1, got {workers!r}")
+    check_backend(backend, address)
     if not callable(kinematics_fn):
         raise EvaluationError("kinematics_fn must build the station's arm from its config "
                               f"(systems.station.station_kinematics), got {kinematics_fn!r}")
@@ -512,12 +518,12 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
     try:
         to_run = [job for job in jobs if job.index not in done]
-        if workers == 1 or len(to_run) <= 1:
+        if backend == "local" and (workers == 1 or len(to_run) <= 1):
             kinematics = _Kinematics(kinematics_fn)
             for job in to_run:
                 finished(job.index, _observation_rows(settings, job, dnn, kinematics))
         elif to_run:
-            _run_in_workers(settings, to_run, workers, finished)
+            _run_in_workers(settings, to_run, finished, backend=backend, workers=workers, address=address)
     finally:
         bar.close()
     trials = [row for k in sorted(done) for row in done[k]]
@@ -666,8 +672,9 @@ def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path
 def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,
                  objects_dir: str | Path | None, out: str | Path, kinematics_fn: Callable,
                  station_config_fn: Callable | None = None, checkpoint: str | Path | None = None,
-                 cache_dir: str | Path | None = None, workers: int = 1, progress: bool = True,
-                 settings: str | None = None, made: Sequence[TrialResult] = ()) -> int:
+                 cache_dir: str | Path | None = None, workers: int = 1, backend: str = "local",
+                 address: str | None = None, progress: bool = True, settings: str | None = None,
+                 made: Sequence[TrialResult] = ()) -> int:
     """`vhgrasp evaluate` in fc mode: `config` on `objects` (`resolve_objects`) of
     `objects_dir`, the report written to `out` and printed. `observe_fn` is
     `apps.reconstruct.observe`, `kinematics_fn` `systems.station.station_kinematics` and
@@ -685,6 +692,7 @@ def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str
     result = evaluate_objects(objects, observe_fn, config, objects_dir=objects_dir, dnn=dnn,
                               station_config_fn=station_config_fn, progress=progress, cache_dir=cache_dir,
                               on_observation=lambda trials: write_partial_trials(trials, out, settings),
-                              kinematics_fn=kinematics_fn, workers=workers, made=made)
+                              kinematics_fn=kinematics_fn, workers=workers, backend=backend, address=address,
+                              made=made)
     write_and_print_report(result, config, out)
     return 0

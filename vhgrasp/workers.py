@@ -1,6 +1,6 @@
 """Worker processes of the commands that run in parallel (`generate --workers`, `evaluate
---workers` in both modes): pools of "spawn" processes, one thread per numerical library each,
-whose workers exit when their parent does.
+--workers` in both modes, and both with `--backend ray`): pools of "spawn" processes, one
+thread per numerical library each, whose workers exit when their parent does, or Ray tasks.
 
 "spawn", not fork: the threads of Drake, torch and OpenMP do not survive a fork of a process
 that has loaded them. One thread each: W workers on W cores, not W sets of BLAS, OpenMP,
@@ -15,19 +15,35 @@ print a traceback from each. An interrupt in the parent ends the pool's processe
 without waiting for the jobs they run or the queued ones. A worker's SIGTERM ends the job it
 runs with an exception, so that the job's cleanup (an atomic write's temporary file) runs,
 and then the worker.
+
+`run_jobs` is the one entry of the commands (`--backend local|ray`): the local pool above, or
+Ray tasks (`run_on_ray`) on a cluster or a local Ray instance, with the same thread counts, the
+same once-per-process setup and the same interrupt rule (the tasks cancelled, a Ray instance
+started here shut down). Which backend ran a job does not change its result: the commands put
+the results in their own order.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import logging
 import os
 import signal
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 
-__all__ = ["WORKER_END_SECONDS", "WORKER_THREAD_VARIABLES", "end_processes", "exit_with_parent",
-           "ignore_interrupts", "interrupts_blocked_for_children", "one_thread_per_worker", "run_in_workers"]
+__all__ = ["BACKENDS", "BackendError", "WORKER_END_SECONDS", "WORKER_THREAD_VARIABLES", "check_backend",
+           "end_processes", "exit_with_parent", "ignore_interrupts", "interrupts_blocked_for_children",
+           "one_thread_per_worker", "run_in_workers", "run_jobs", "run_on_ray"]
+
+# Where `run_jobs` runs its jobs: "local", processes of this machine; "ray", Ray tasks.
+BACKENDS = ("local", "ray")
+
+# How a user gets Ray (pyproject.toml's extra of that name).
+RAY_INSTALL = "pip install '.[cluster]'"
 
 # Thread-count variables of the libraries the workers use (BLAS/LAPACK of numpy and scipy,
 # OpenMP, numba's kernels, libigl's signed distances). Set in the environment the workers are
@@ -191,3 +207,187 @@ def run_in_workers(function: Callable, jobs: Sequence[tuple], workers: int, fini
         end_processes(processes)
         raise
     pool.shutdown(wait=wait_for_exits)
+
+
+class BackendError(ValueError):
+    """A --backend / --address the command cannot run on (a user error: one line, exit code 2)."""
+
+
+def check_backend(backend: str, address: str | None = None) -> None:
+    """Refuse, before any work, a backend `run_jobs` cannot use: an unknown one, an address
+    without Ray, Ray not installed (looked up, not imported: the check stays cheap).
+
+    Raises:
+        BackendError: naming the option and what to do.
+    """
+    if backend not in BACKENDS:
+        raise BackendError(f"--backend {backend!r}: give one of {', '.join(BACKENDS)}")
+    if address is not None:
+        if backend != "ray":
+            raise BackendError(f"--address {address!r} is a Ray cluster's address: use it with --backend ray")
+        if not address.strip():
+            raise BackendError("--address is empty: give a Ray cluster's address (e.g. HOST:6379), or leave it out "
+                               "for a local Ray instance")
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise BackendError(f"--backend ray needs the ray package: {RAY_INSTALL}")
+
+
+def run_jobs(function: Callable, jobs: Sequence[tuple], finished: Callable[[int, object], None], *,
+             backend: str = "local", workers: int = 1, address: str | None = None, setup: Callable | None = None,
+             setup_args: tuple = (), wait_for_exits: bool = True) -> None:
+    """`function(*job)` for every job of `jobs` outside this process; `finished(i, result)` in
+    this process as job i ends, in any order. Each worker process runs `setup(*setup_args)`
+    once, before its first job (loading what its jobs share), with one thread per library.
+
+    backend "local": a pool of `workers` "spawn" processes (`run_in_workers`) that exit with
+    this process. "ray": Ray tasks (`run_on_ray`) on the cluster at `address` (None: the Ray
+    this process is connected to, else Ray's default); at least `workers` in flight.
+    `function` and `setup` must be module-level (a worker imports them). Errors and
+    interrupts: as `run_in_workers` and `run_on_ray` say.
+    """
+    check_backend(backend, address)
+    if not jobs:  # no pool to start, no Ray to start or reach
+        return
+    if backend == "ray":
+        run_on_ray(function, jobs, finished, address=address, setup=setup, setup_args=setup_args, in_flight=workers)
+    else:
+        run_in_workers(function, jobs, workers, finished, initializer=_start_local_worker,
+                       initargs=(os.getpid(), setup, setup_args), wait_for_exits=wait_for_exits)
+
+
+def _start_local_worker(parent_pid: int, setup: Callable | None, setup_args: tuple) -> None:
+    exit_with_parent(parent_pid)
+    if setup is not None:
+        setup(*setup_args)
+
+
+# In a Ray worker process: the run whose setup it has made (`_ray_job`). Ray keeps a worker
+# process for the tasks of many runs of one driver (one after another).
+_ray_run: str | None = None
+
+
+def _ray_job(function: Callable, run: str, setup: Callable | None, setup_args: tuple, job: tuple):
+    """One job as a Ray task: the run's setup first when this process has not made it."""
+    global _ray_run
+    if setup is not None and _ray_run != run:
+        setup(*setup_args)
+    _ray_run = run
+    return function(*job)
+
+
+def run_on_ray(function: Callable, jobs: Sequence[tuple], finished: Callable[[int, object], None], *,
+               address: str | None = None, setup: Callable | None = None, setup_args: tuple = (),
+               in_flight: int = 1) -> None:
+    """`function(*job)` for every job as a Ray task (one CPU each, started with
+    WORKER_THREAD_VARIABLES at 1), `finished(i, result)` here as job i ends, in any order.
+
+    Ray: the one this process is connected to (`ray.init` done by the caller), else
+    `ray.init(address)` (None: RAY_ADDRESS, a cluster `ray start` began on this machine, else a
+    new local instance), shut down again when this returns (for a local instance that ends its
+    processes; for a cluster it disconnects). Twice the cluster's CPUs of tasks (at least
+    `in_flight`) are in flight at a time, submitted in the jobs' order, so that the results come
+    back about in that order and an interrupt has few to cancel. `setup(*setup_args)` runs once
+    per worker process and call of this function (a token of the call, not the settings' value:
+    a checkpoint rewritten at the same path between two runs of one driver is loaded again).
+
+    A job's error is raised here as the job raised it (not Ray's wrapper), after the tasks in
+    flight are cancelled. An interrupt (KeyboardInterrupt, `vhgrasp.interrupts.Terminated`)
+    cancels them as well (a running task gets a KeyboardInterrupt, so that its cleanup runs;
+    one still running WORKER_END_SECONDS later is killed) and is raised.
+    """
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        _init_ray(ray, address)
+    try:
+        remote = ray.remote(_ray_job).options(
+            num_cpus=1, runtime_env={"env_vars": {name: "1" for name in WORKER_THREAD_VARIABLES}})
+        run, setup_args_ref = uuid.uuid4().hex, ray.put(setup_args)  # the settings stored once, not per task
+        limit = max(2 * int(ray.cluster_resources().get("CPU", 1)), 2, in_flight)
+        queue = list(range(len(jobs)))[::-1]
+        running: dict = {}
+        try:
+            with _sigterm_out_of_ray_waits():
+                while queue or running:
+                    while queue and len(running) < limit:
+                        index = queue.pop()
+                        running[remote.remote(function, run, setup, setup_args_ref, jobs[index])] = index
+                    ready, _ = ray.wait(list(running), num_returns=1)
+                    for ref in ready:
+                        index = running.pop(ref)
+                        try:
+                            result = ray.get(ref)
+                        except ray.exceptions.RayTaskError as error:
+                            raise (error.cause if isinstance(error.cause, BaseException) else error) from error
+                        finished(index, result)
+        except BaseException:
+            _cancel_ray_tasks(ray, list(running))
+            raise
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _init_ray(ray, address: str | None) -> None:
+    """`ray.init` for `run_on_ray`, keeping this process's SIGTERM handler (ray.init sets one
+    of its own that exits at once, past the command's interrupt handling). A cluster that
+    cannot be reached is a BackendError."""
+    keep_handler = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if keep_handler else None
+    try:
+        # No dashboard for an instance of its own (its start-up time, a port); the workers'
+        # output stays in Ray's logs (the command prints each result as it comes).
+        local = {"include_dashboard": False} if address is None else {}
+        ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING, **local)
+    except (ConnectionError, RuntimeError, ValueError) as error:
+        where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+        raise BackendError(f"--backend ray: cannot start or reach {where}: {error}") from error
+    finally:
+        if keep_handler:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+@contextlib.contextmanager
+def _sigterm_out_of_ray_waits() -> Iterator[None]:
+    """SIGTERM raised as KeyboardInterrupt inside the block, and handed to its own handler
+    (e.g. `vhgrasp.interrupts.sigterm_raises`: Terminated) once out of it. Ray's blocking waits
+    end at once on a KeyboardInterrupt from a signal handler; another exception from one they
+    keep until the awaited task ends (minutes) and then give as a SystemError."""
+    previous = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() else None
+    if not callable(previous):  # the default (the process ends at once), ignored, or not Python's
+        yield
+        return
+    received = []
+
+    def interrupt(signum, frame):
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    except KeyboardInterrupt:
+        if not received:
+            raise
+        signal.signal(signal.SIGTERM, previous)
+        try:
+            previous(signal.SIGTERM, None)
+        except BaseException as own:
+            raise own from None
+        raise  # a handler that does not raise: the work is interrupted all the same
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _cancel_ray_tasks(ray, refs: list, seconds: float = WORKER_END_SECONDS) -> None:
+    """Cancel `refs`: the queued ones at once; a running one gets a KeyboardInterrupt (its
+    cleanup runs at its next Python line), and is killed if still running after `seconds` (one
+    in a long native call: a Drake simulation step, a compiled kernel)."""
+    if not refs:
+        return
+    for ref in refs:
+        ray.cancel(ref)
+    _, still_running = ray.wait(refs, num_returns=len(refs), timeout=seconds)
+    for ref in still_running:
+        ray.cancel(ref, force=True)
