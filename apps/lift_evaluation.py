@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
@@ -22,7 +21,7 @@ from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
 from vhgrasp.decision import ESTIMATE_KEY, SCORE_KEY
-from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text
+from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text, settings_fingerprint
 from vhgrasp.evaluation_report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import check_backend, run_jobs
 
@@ -80,21 +79,12 @@ def _one_torch_thread() -> None:
 
 
 def lift_settings(config: EvaluationConfig, pipeline: PipelineConfig | None = None) -> str:
-    """A fingerprint of everything a lift run's result depends on besides its own key (object,
-    trial, touch count, scorer): the evaluation's seed and judging settings, the station and
-    pipeline, and the network's weights (the file's content, not its path). Two evaluations with
-    equal fingerprints make equal runs, so one may go on from the other's partial trials
-    (`vhgrasp evaluate --mode lift --resume`), with more trials, objects, touch counts or scorers."""
-    import hashlib
-
-    from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
-
+    """`vhgrasp.evaluate.settings_fingerprint` of a lift evaluation: besides the judging settings
+    and the network's weights, the station and pipeline each run starts from (`vhgrasp evaluate
+    --mode lift --resume`)."""
     pipeline = pipeline or PipelineConfig()
-    judged = dataclasses.replace(config, mode="lift", trials=1, touches=(0,), scorers=("baseline",))
-    checkpoint = Path(pipeline.checkpoint or DEFAULT_CHECKPOINT)
-    weights = hashlib.sha256(checkpoint.read_bytes()).hexdigest() if checkpoint.is_file() else "missing"
-    text = f"{judged!r}\n{dataclasses.replace(pipeline, checkpoint=None)!r}\nweights {weights}"
-    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+    return settings_fingerprint(dataclasses.replace(config, mode="lift"), pipeline.checkpoint,
+                                repr(dataclasses.replace(pipeline, checkpoint=None)))
 
 
 def run_key(trial: TrialResult) -> tuple[str, int, int, str]:

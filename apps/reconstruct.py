@@ -21,7 +21,7 @@ from pydrake.systems.analysis import Simulator
 
 from systems.perception import perception_config_for
 from systems.station import Station, StationConfig, build_station
-from vhgrasp.exploration import ExplorationConfig, touch_outcomes
+from vhgrasp.exploration import ExplorationConfig, felt_contacts, touch_outcomes
 from vhgrasp.geometry import chamfer_distance
 from vhgrasp.gpis import Gpis, GpisConfig
 from vhgrasp.perception import ObservedSurface, observe_surface
@@ -71,7 +71,7 @@ class Observation:
         felt = self.felt[:k]  # all of them where S2 ran out of candidates before k
         return dataclasses.replace(self, touches=self.touches[:k], felt=felt, gpis_after=self.gpis_after[:k + 1],
                                    touches_asked=k,
-                                   contacts=np.array([c for c in felt if c is not None]).reshape(-1, 3),
+                                   contacts=felt_contacts(felt),
                                    gpis=self.gpis_after[len(felt)])
 
 
@@ -109,7 +109,7 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
         gpis_after.append(gpis_after[-1] if contact is None else gpis_after[-1].add_contacts(contact[None, :]))
     timings["S2 touches + refit"] = time.perf_counter() - start
     return Observation(config=config, truth=truth, camera_position=camera_position, surface=surface,
-                       touches=planned, contacts=np.array([c for c in felt if c is not None]).reshape(-1, 3),
+                       touches=planned, contacts=felt_contacts(felt),
                        gpis=gpis_after[-1], gpis_camera_only=camera_only, timings=timings, felt=tuple(felt),
                        gpis_after=tuple(gpis_after), touches_asked=int(touches))
 

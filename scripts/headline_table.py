@@ -33,10 +33,11 @@ def report_trials(folder: Path):
 
 
 def headline_row(label: str, trials, touches: int) -> str:
+    from vhgrasp.evaluation_report import outcomes_by_pose
     from vhgrasp.success_statistics import paired_comparison, wilson_interval
 
     chosen = [t for t in trials if t.touches == touches]
-    outcomes = {s: {(t.object, t.trial): t.success for t in chosen if t.scorer == s} for s in SCORERS}
+    outcomes = {s: outcomes_by_pose(chosen, s, touches) for s in SCORERS}
     cells = []
     for scorer in SCORERS:
         values = list(outcomes[scorer].values())

@@ -432,8 +432,9 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
         observe_fn: ``observe_fn(station_config, touches, seed[, gpis_config=])`` -> an
             observation with ``gpis``, ``truth`` (the world-frame true mesh), ``contacts`` and
             ``after_touches(k)`` (the same observation with its first k touches), e.g.
-            ``apps.reconstruct.observe``; called once per object and trial, with the most touches. `gpis_config` is passed when the
-            checkpoint records the training data's GPIS settings.
+            ``apps.reconstruct.observe``; called once per object and trial, with the most
+            touches. `gpis_config` is passed when the checkpoint records the training data's
+            GPIS settings.
         config: the settings.
         objects_dir: the index.csv folder (None: procedural objects).
         dnn: the DNN scorer (required when "dnn" is among the scorers). Workers load their
@@ -460,8 +461,8 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             the robot cannot execute.
             Built once, at the first IK question (the station is the same for all), once
             per worker process with workers.
-        workers: the observations (object x trial, each judged at every touch count) in this many "spawn"
-            processes, each with one thread per library (1: in this process). The rows, the
+        workers: the observations (object x trial, each judged at every touch count) in this
+            many "spawn" processes, each with one thread per library (1: in this process). The rows, the
             partial reports and the results are those of one worker, in its order; only
             ``seconds`` differs. With workers, `observe_fn`, `station_config_fn` and
             `kinematics_fn` must be module-level (they are pickled by reference).
@@ -649,24 +650,30 @@ def _one_observation(observed: Callable, station_config, touches, seed, gpis_con
     return result
 
 
-def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path | None = None) -> str:
-    """A fingerprint of everything an fc observation's rows depend on besides its key (object,
-    trial, touch count, scorer): the evaluation's seed and judging settings, the station
-    (`station_config`, the scenario's: its camera and depth noise, table, robot), S2's settings,
-    the planning and oracle keys of `vhgrasp.evaluation_cache` and the network's weights (the
-    file's content, not its path). Equal fingerprints make equal rows, so one run may go on from
-    another's partial trials (`vhgrasp evaluate --resume`), with more trials, objects, touch
-    counts or scorers."""
+def settings_fingerprint(config: EvaluationConfig, checkpoint: str | Path | None, *made_by: str) -> str:
+    """A fingerprint of everything an evaluation's rows depend on besides their key (object,
+    trial, touch count, scorer): the evaluation's seed and judging settings (`config` with the
+    key's fields neutral), `made_by` (the texts of what else makes a row) and the network's
+    weights (`checkpoint`'s content, not its path; None: the shipped network). Equal
+    fingerprints make equal rows, so one run may go on from another's partial trials
+    (`vhgrasp evaluate --resume`), with more trials, objects, touch counts or scorers."""
     import hashlib
-
-    from vhgrasp.exploration import ExplorationConfig
 
     judged = dataclasses.replace(config, trials=1, touches=(0,), scorers=("baseline",))
     network = Path(checkpoint or DEFAULT_CHECKPOINT)
     weights = hashlib.sha256(network.read_bytes()).hexdigest() if network.is_file() else "missing"
-    text = "\n".join((repr(judged), repr(station_config), repr(ExplorationConfig()), evaluation_cache.planning_key(),
-                      evaluation_cache.oracle_key(config), f"weights {weights}"))
+    text = "\n".join((repr(judged), *made_by, f"weights {weights}"))
     return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path | None = None) -> str:
+    """`settings_fingerprint` of an fc evaluation: besides the judging settings and the weights,
+    the station (`station_config`, the scenario's: its camera and depth noise, table, robot),
+    S2's settings and the planning and oracle keys of `vhgrasp.evaluation_cache`."""
+    from vhgrasp.exploration import ExplorationConfig
+
+    return settings_fingerprint(config, checkpoint, repr(station_config), repr(ExplorationConfig()),
+                                evaluation_cache.planning_key(), evaluation_cache.oracle_key(config))
 
 
 def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,

@@ -104,14 +104,14 @@ def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[d
     return rows
 
 
-def _outcomes(trials: Sequence[TrialResult], scorer: str, touches: int) -> dict[tuple[str, int], bool]:
+def outcomes_by_pose(trials: Sequence[TrialResult], scorer: str, touches: int) -> dict[tuple[str, int], bool]:
     """(object, trial) -> success of one scorer at one touch count: the pairing key, since the
     object's pose (and, with nested touches, its view) is that of the (object, trial)."""
     return {(t.object, int(t.trial)): bool(t.success) for t in trials if t.scorer == scorer and t.touches == touches}
 
 
 def _comparison_row(mode: str, kind: str, trials, a: tuple[str, int], b: tuple[str, int]) -> dict | None:
-    first, second = _outcomes(trials, *a), _outcomes(trials, *b)
+    first, second = outcomes_by_pose(trials, *a), outcomes_by_pose(trials, *b)
     keys = [k for k in first if k in second]
     if not keys:
         return None
@@ -262,7 +262,8 @@ def _comparison_lines(comparisons: list[dict]) -> list[str]:
         return []
     lines = ["", f"## Paired comparisons (same object poses; difference A - B with its {CONFIDENCE:.0%} interval, "
              "McNemar's exact p)", "",
-             "| A (scorer @ touches) | B | pairs | A only | B only | A - B [points] | p |", "|---|---|---|---|---|---|---|"]
+             "| A (scorer @ touches) | B | pairs | A only | B only | A - B [points] | p |",
+             "|---|---|---|---|---|---|---|"]
     for c in comparisons:
         lines.append(f"| {c['scorer_a']} @ {c['touches_a']} | {c['scorer_b']} @ {c['touches_b']} | "
                      f"{c['pairs']} | {c['a_only']} | {c['b_only']} | {c['difference'] * 100:+.1f} "

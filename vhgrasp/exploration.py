@@ -246,7 +246,13 @@ def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
     """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
     (K, 3) contacts where they meet `truth` within `params.max_travel` (K < n for misses)."""
     planned, felt = touch_outcomes(gpis, camera_position, n, truth, params)
-    return planned, np.array([c for c in felt if c is not None]).reshape(-1, 3)
+    return planned, felt_contacts(felt)
+
+
+def felt_contacts(felt) -> np.ndarray:
+    """The (K, 3) contacts of the touches that met the object, from `touch_outcomes`' per-touch
+    contacts (None for a miss)."""
+    return np.array([c for c in felt if c is not None]).reshape(-1, 3)
 
 
 def touch_outcomes(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,

@@ -16,12 +16,12 @@ nothing (the command line's start-up stays light).
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from vhgrasp.atomic import atomic_save_figure
 
 STD_COLOURMAP = "viridis"
 SCORE_COLOURMAP = "plasma"
@@ -134,20 +134,6 @@ def _equal_limits(ax, points: np.ndarray) -> None:
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.1)
-
-
-def _write_png_atomically(fig, path: Path, dpi: float) -> None:
-    """Save to a temporary file in the same folder, then replace: a reader never sees half a PNG."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(temporary, dpi=dpi, format="png")
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
 
 
 def grasp_figure(path, gpis, *, points=None, normals=None, touch_lines=(), contacts=None, poses=None,
@@ -372,7 +358,7 @@ def grasp_figure(path, gpis, *, points=None, normals=None, touch_lines=(), conta
     fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(handles), 4),
                fontsize=8, frameon=False)
 
-    _write_png_atomically(fig, path, dpi)
+    atomic_save_figure(fig, path, dpi=dpi)
     return GraspFigure(path=path, size_px=(width, height), std_range=std_range, score_range=score_range,
                        drawn=drawn)
 
