@@ -23,7 +23,7 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--names", help="comma-separated object names, or a CSV with a 'name' column "
                         "(configs/paper_kinds.csv: the paper's Fig. 4 kinds); default: every object of --objects")
     parser.add_argument("--config", type=Path, help="YAML file of StationConfig settings, e.g. the camera's "
-                        "depth noise (camera: {depth_noise: {enabled: true}})")
+                        "depth noise (camera: {depth_noise: {enabled: false}} for perfect depth)")
     parser.add_argument("--touches", help=f"one count (1), a list (0,1,5) or a range (0..5); default "
                         f"{','.join(map(str, defaults.touches))}")
     parser.add_argument("--trials", type=int, help=f"random object poses per object (default {defaults.trials})")

@@ -76,7 +76,8 @@ class SceneConfig:
                               "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
                     labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
                             "success_threshold": 0.8, "closing": dataclasses.asdict(ClosingConfig())},
-                    touch_contacts="middle fingertip ray against the true mesh (apps.reconstruct.observe)")
+                    touch_contacts="middle fingertip ray against the true mesh (apps.reconstruct.observe)",
+                    depth_noise=dataclasses.asdict(StationConfig().camera.depth_noise))
 
 
 DEFAULT_SETTINGS = SceneConfig()

@@ -3,7 +3,7 @@
 # split x 10 random stable poses, 1 touch, the network, the network with the estimate check,
 # the baseline and the oracle, seed 0.
 #   vhgrasp evaluate --scenario configs/paper_evaluation.yaml --workers 2
-#   ... --scenario configs/station_depth_noise.yaml   (the same with the sensor's depth noise)
+#   ... --scenario configs/perfect_depth.yaml   (the same without the sensor's depth noise)
 # Paths are as on the command line: relative to the working directory (the repository root).
 station:
   objects_dir: ../shared/objects

@@ -325,7 +325,8 @@ class ArmHandController(LeafSystem):
         if moved is None and seg.required_distance is not None and state.travelled >= seg.required_distance:
             # Past the part that must be made (a grasp's planned pose): a joint limit ends the
             # optional rest as the used-up distance would.
-            self._log(state, t, seg.phase, f"stopped by the arm's reach {state.travelled:.3f} m in: closing")
+            then = ": closing" if seg.on_contact == "grasp" else ""
+            self._log(state, t, seg.phase, f"stopped by the arm's reach {state.travelled:.3f} m in{then}")
             self._finish_segment(state, context, t, q_measured)
             return
         if moved is None:

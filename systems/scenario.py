@@ -4,7 +4,7 @@ as Drake's `examples/hardware_sim/hardware_sim.py` loads its `Scenario`.
     station:                      # StationConfig (vhgrasp.station_config)
       object_name: drill
       plant: {time_step: 0.002}   # Drake's MultibodyPlantConfig
-      camera: {depth_noise: {enabled: true}}
+      camera: {depth_noise: {enabled: false}}   # perfect depth (noise is the default)
     pipeline: {touches: 2, scorer: baseline}   # PipelineConfig: `vhgrasp run` and `demo`
     evaluation: {trials: 10, scorers: [dnn, baseline]}   # EvaluationConfig: `vhgrasp evaluate`
     objects: [drill, ele-YcbMustardBottle]     # what `vhgrasp evaluate` evaluates

@@ -87,7 +87,7 @@ def test_one_seed_one_image():
 @pytest.mark.parametrize("field, value", [("axial_base", -0.001), ("max_incidence_deg", 95.0), ("seed", -1),
                                           ("lateral_sigma_px", float("nan"))])
 def test_bad_settings_are_named(field, value):
-    assert not DepthNoiseConfig().enabled  # off unless asked for
+    assert DepthNoiseConfig().enabled  # the sensor as it is, unless perfect depth is asked for
     with pytest.raises(DepthNoiseError, match=field):
         DepthNoiseConfig(**{field: value})
     with pytest.raises(DepthNoiseError, match="H, W"):

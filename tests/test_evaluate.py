@@ -478,9 +478,9 @@ def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfe
     from vhgrasp.evaluate import EvaluationConfig
     from vhgrasp.evaluation_cache import cache_path
 
-    plain = StationConfig()
-    noisy = dataclasses.replace(plain, camera=dataclasses.replace(
-        plain.camera, depth_noise=dataclasses.replace(plain.camera.depth_noise, enabled=True)))
+    noisy = StationConfig()
+    plain = dataclasses.replace(noisy, camera=dataclasses.replace(
+        noisy.camera, depth_noise=dataclasses.replace(noisy.camera.depth_noise, enabled=False)))
     config = EvaluationConfig()
     paths = {cache_path(tmp_path, "cylinder", 3, 1, None, config, station) for station in (plain, noisy, plain)}
     assert len(paths) == 2
@@ -493,8 +493,8 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     from apps.cli import main
     from vhgrasp import evaluate, evaluation_report
 
-    noisy = tmp_path / "noisy.yaml"
-    noisy.write_text("camera:\n  depth_noise:\n    enabled: true\n")
+    noisy = tmp_path / "perfect.yaml"  # the file's setting against the default (noise on)
+    noisy.write_text("camera:\n  depth_noise:\n    enabled: false\n")
     seen = {}
 
     def recording_run(config, observe_fn, *, station_config_fn, **kwargs):
@@ -504,7 +504,7 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
 
     monkeypatch.setattr(evaluate, "run_evaluate", recording_run)
     assert main(["evaluate", "--config", str(noisy), "--out", str(tmp_path / "report")]) == 0
-    assert seen["station"].camera.depth_noise.enabled and seen["station"].object_seed == 4
+    assert not seen["station"].camera.depth_noise.enabled and seen["station"].object_seed == 4
     bad = tmp_path / "bad.yaml"
     bad.write_text("camera:\n  depth_noise:\n    axial_base: -1\n")
     assert main(["evaluate", "--config", str(bad), "--out", str(tmp_path / "report2")]) == 2
@@ -516,7 +516,7 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
     monkeypatch.setattr(evaluation_report, "markdown_report", lambda result, config: "")
     assert main(["evaluate", "--mode", "lift", "--config", str(noisy), "--names", "cylinder", "--scorer", "baseline",
                  "--out", str(tmp_path / "r3")]) == 0
-    assert seen["lift"].station.camera.depth_noise.enabled
+    assert not seen["lift"].station.camera.depth_noise.enabled
 
 
 def test_observations_use_the_networks_gpis_settings_with_the_stations_table():

@@ -50,13 +50,19 @@ def test_empty_table_says_no_object_found():
         observe_surface(cloud, camera, perception_config_for(config))
 
 
-def test_one_touch_improves_the_estimate_of_a_box():
-    result = reconstruct(dataclasses.replace(StationConfig(), object_name="box"), touches=1)
+# The noisy view is farther from the box (chamfer 8.9 mm against 5.4 mm with perfect depth), and
+# a touch takes less of that away (16 % against 26 %).
+@pytest.mark.parametrize("depth_noise, ratio", [(True, 0.9), (False, 0.8)], ids=["sensor_noise", "perfect_depth"])
+def test_one_touch_improves_the_estimate_of_a_box(depth_noise, ratio):
+    config = dataclasses.replace(StationConfig(), object_name="box")
+    config = dataclasses.replace(config, camera=dataclasses.replace(
+        config.camera, depth_noise=dataclasses.replace(config.camera.depth_noise, enabled=depth_noise)))
+    result = reconstruct(config, touches=1)
     assert len(result.contacts) == 1
     # The contact lies on the true surface: it comes from the fingertip against the mesh.
     _, distance, _ = trimesh.proximity.closest_point(result.truth, result.contacts)
     assert distance.max() < 1e-3
-    assert result.chamfer < 0.8 * result.chamfer_without_touches
+    assert result.chamfer < ratio * result.chamfer_without_touches
 
 
 def test_cli_reconstruct_writes_meshes_and_figure(tmp_path, capsys):

@@ -61,31 +61,32 @@ def test_the_paper_evaluation_scenario_holds_the_protocol_and_the_twelve_objects
     assert kinds.objects == ("configs/paper_kinds.csv",) and (REPO_ROOT / kinds.objects[0]).is_file()
 
 
-def test_the_depth_noise_scenario_changes_the_camera_noise_alone():
-    noisy = load_scenario([CONFIGS_DIR / "station_depth_noise.yaml"])
+def test_depth_noise_is_the_default_and_perfect_depth_a_scenario_that_changes_it_alone():
+    assert Scenario().station.camera.depth_noise.enabled and Scenario().pipeline.station.camera.depth_noise.enabled
+    perfect = load_scenario([CONFIGS_DIR / "perfect_depth.yaml"])
     camera = StationConfig().camera
     expected = dataclasses.replace(StationConfig(), camera=dataclasses.replace(
-        camera, depth_noise=dataclasses.replace(DepthNoiseConfig(), enabled=True, seed=0)))
-    assert noisy == dataclasses.replace(Scenario(), station=expected)
-    assert noisy.pipeline.station.camera.depth_noise.enabled  # the pipeline runs the scenario's station
+        camera, depth_noise=dataclasses.replace(DepthNoiseConfig(), enabled=False)))
+    assert perfect == dataclasses.replace(Scenario(), station=expected)
+    assert not perfect.pipeline.station.camera.depth_noise.enabled  # the pipeline runs the scenario's station
 
 
 # -- layering ------------------------------------------------------------------------------
 
 def test_scenario_text_overrides_the_files_and_the_options_override_both():
-    files = [CONFIGS_DIR / "demo.yaml", CONFIGS_DIR / "station_depth_noise.yaml"]
+    files = [CONFIGS_DIR / "demo.yaml", CONFIGS_DIR / "perfect_depth.yaml"]
     text = "{station: {object_name: box, plant: {time_step: 0.001}}, pipeline: {touches: 3, scorer: baseline}}"
     scenario = load_scenario(files, text)
     assert (scenario.station.object_name, scenario.pipeline.touches, scenario.pipeline.scorer) == ("box", 3, "baseline")
     assert scenario.station.plant.time_step == 0.001
     assert scenario.station.plant.contact_model == "hydroelastic_with_fallback"  # a mapping changes what it names
-    assert scenario.station.camera.depth_noise.enabled  # the second file's setting is kept
+    assert not scenario.station.camera.depth_noise.enabled  # the second file's setting is kept
     argv = ["run", *[a for f in files for a in ("--scenario", str(f))], "--scenario-text", text]
     config = cli.pipeline_config_from_arguments(parse(argv))
     assert config == scenario.pipeline
     config = cli.pipeline_config_from_arguments(parse([*argv, "--touches", "2", "--seed", "7", "--object", "drill"]))
     assert (config.touches, config.seed, config.station.object_seed, config.station.object_name) == (2, 7, 7, "drill")
-    assert config.scorer == "baseline" and config.station.camera.depth_noise.enabled
+    assert config.scorer == "baseline" and not config.station.camera.depth_noise.enabled
 
 
 def test_a_station_file_of_config_goes_over_the_scenarios_station(tmp_path):

@@ -31,8 +31,9 @@ def start(config: StationConfig):
 
 @pytest.fixture(scope="module")
 def settled():
-    """The default station after 1 s: the can resting, the arm still at home."""
-    station, context, simulator = start(StationConfig())
+    """The default station with perfect depth (the rendering's geometry) after 1 s: the can
+    resting, the arm still at home."""
+    station, context, simulator = start(with_depth_noise(StationConfig(), enabled=False))
     simulator.AdvanceTo(1.0)
     return station, context
 

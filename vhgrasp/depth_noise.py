@@ -35,11 +35,12 @@ class DepthNoiseError(ValueError):
 
 @dataclass(frozen=True)
 class DepthNoiseConfig:
-    """The sensor's noise; `enabled: False` (the default) gives the perfect rendering.
+    """The sensor's noise, on by default; `enabled: False` gives the perfect rendering (the
+    named scenario configs/perfect_depth.yaml).
 
     Args:
-        enabled: apply the noise (off by default: the shipped scorer was trained on perfect
-            depth, and the station's default touch, planned on the noisy view, pushes the can).
+        enabled: apply the noise (what ARMAR-6's head camera gives; off only to separate the
+            sensor's share of an effect from the rest).
         axial_base, axial_quadratic, axial_reference, axial_angle: a [m], b [m^-1], z0 [m] and
             c [m^1.5] of the axial standard deviation (module docstring).
         lateral_sigma_px: standard deviation of the lateral displacement [pixels].
@@ -48,7 +49,7 @@ class DepthNoiseConfig:
         seed: the noise's seed; a frame's noise also depends on its time (DepthNoiseSystem).
     """
 
-    enabled: bool = False
+    enabled: bool = True
     axial_base: float = 0.0012
     axial_quadratic: float = 0.0019
     axial_reference: float = 0.4

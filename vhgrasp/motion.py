@@ -83,6 +83,8 @@ class ControllerConfig:
             is taken as the tip centre plus its radius along the direction. Straight-on touches
             of the object's far side are out of the arm's reach; tilted ones are not.
         via_height: how far above a task's start pose the hand passes on its way there (m).
+        touch_rise: how far the fingertip rises after a touch's retract, before the joint-space
+            way back (m; less where the arm's reach ends it).
     """
 
     period: float = 0.01
@@ -105,6 +107,7 @@ class ControllerConfig:
     ik_restarts: int = 10
     touch_max_tilt: float = 0.9
     via_height: float = 0.2
+    touch_rise: float = 0.1
 
 
 @dataclass
@@ -352,8 +355,14 @@ class MotionPlanner:
         # Then the way in, backwards, to where the task began: the touch leaves the arm where
         # the next task's planning (and the pipeline's feasibility checks) assume it is, and
         # not beside the object, in the camera's view of it.
+        # The hand first rises clear of the object: a joint-space sweep from beside it, the way
+        # in reversed, can carry another finger through it (the arm's moves avoid the table only).
+        rise = Segment("cartesian", Phase.RETRACT, velocity=np.array([0.0, 0.0, 2 * c.touch_speed]),
+                       distance=c.touch_rise, frame=armar6.FINGERTIP_FRAME, task_index=task_index,
+                       required_distance=0.0)
         starts = [q_from] + [m.q_target for m in moves[:-1]]
-        way_back = [self.move(m.q_target, q, Phase.RETRACT, task_index) for m, q in zip(moves[::-1], starts[::-1])]
+        way_back = [rise] + [self.move(m.q_target, q, Phase.RETRACT, task_index)
+                             for m, q in zip(moves[::-1], starts[::-1])]
         return moves + [
             Segment("dwell", Phase.MOVE, duration=c.settle_time, tare=True, task_index=task_index),
             Segment("cartesian", Phase.TOUCH, velocity=direction * c.touch_speed, distance=task.max_travel,
