@@ -37,4 +37,4 @@ clean:
 	rm -rf $(VENV) out cache *.egg-info
 
 models: $(STAMP)
-	$(BIN)/python -m vhgrasp.armar6
+	$(BIN)/python -m vhgrasp.robot.armar6

@@ -39,7 +39,7 @@ line on stderr, what the command kept and how to go on (`--resume`, or the same
 
 Start-up: the parser and `vhgrasp objects` import numpy and the light modules alone
 (the options live in apps.generate, apps.train and apps.evaluate; they and the settings
-they take from vhgrasp.dataset, vhgrasp.train_config and vhgrasp.evaluate import no
+they take from vhgrasp.learning.dataset, vhgrasp.learning.train_config and vhgrasp.evaluation.evaluate import no
 torch, pydrake, numba, matplotlib, trimesh or scipy at import time; the
 scenario schema, which holds Drake's structs, is imported by the commands that load one);
 each command imports what it runs. tests/test_cli_startup.py keeps it so,
@@ -94,7 +94,7 @@ def _scenario(args, files: tuple[Path, ...] = ()):
     scenario = load_scenario([*files, *args.scenario], args.scenario_text)
     if args.config:
         from vhgrasp.config import load_config
-        from vhgrasp.station_config import StationConfig
+        from vhgrasp.robot.station_config import StationConfig
 
         scenario = dataclasses.replace(
             scenario, station=load_config(StationConfig, filename=args.config, defaults=scenario.station))
@@ -116,7 +116,7 @@ def _with_object_options(scenario, args):
 def _check_object(config) -> None:
     """Loads the station's object as the station will (its mesh checked: readable, finite, a
     volume, a size the hand and the table can take), before any simulation is built."""
-    from vhgrasp.objects import ObjectLibrary
+    from vhgrasp.scene.objects import ObjectLibrary
 
     if config.object_name is not None:
         ObjectLibrary(config.objects_dir).load(config.object_name, seed=config.object_seed)
@@ -188,8 +188,8 @@ def _cmd_run(args) -> int:
     config = pipeline_config_from_arguments(args)
     _check_object(config.station)
     if config.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
-        from vhgrasp.scorer import load_checkpoint
-        from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
+        from vhgrasp.learning.scorer import load_checkpoint
+        from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 
         load_checkpoint(config.checkpoint or DEFAULT_CHECKPOINT)
     from systems.pipeline import run_pipeline
@@ -206,7 +206,7 @@ def _cmd_run(args) -> int:
 
 def _cmd_generate(args) -> int:
     from apps.generate import generation_config_from_arguments
-    from vhgrasp.dataset import DatasetError, run_generate
+    from vhgrasp.learning.dataset import DatasetError, run_generate
 
     check_output_folder(args.out, "--out")
     config = generation_config_from_arguments(args)
@@ -226,11 +226,11 @@ def _cmd_generate(args) -> int:
 
 def _cmd_train(args) -> int:
     from apps.train import train_config_from_arguments
-    from vhgrasp.train_config import check_train_inputs
+    from vhgrasp.learning.train_config import check_train_inputs
 
     check_train_inputs(data=args.data, out=args.out, val=args.val, init=args.init)  # before torch is imported
     config = train_config_from_arguments(args)
-    from vhgrasp.train import run_train
+    from vhgrasp.learning.train import run_train
 
     return run_train(config, args.data, args.out, val=args.val, resume=args.resume, progress=not args.no_progress,
                      allow_object_overlap=args.allow_object_overlap)
@@ -238,7 +238,7 @@ def _cmd_train(args) -> int:
 
 def _cmd_average(args) -> int:
     check_output_file(args.out, "--out")
-    from vhgrasp.scorer import average_checkpoints, load_checkpoint
+    from vhgrasp.learning.scorer import average_checkpoints, load_checkpoint
 
     path = average_checkpoints(args.checkpoints, args.out)
     _, _, meta = load_checkpoint(path)
@@ -252,7 +252,7 @@ def evaluation_scenario_from_arguments(args):
     station file of --config, then --objects (the station's mesh folder), --names (the
     scenario's objects), --checkpoint and the protocol's options (its `evaluation`)."""
     from apps.evaluate import evaluation_config_from_arguments
-    from vhgrasp import evaluate
+    from vhgrasp.evaluation import evaluate
 
     scenario = _scenario(args)
     changes = {"evaluation": evaluation_config_from_arguments(args, scenario.evaluation)}
@@ -269,12 +269,12 @@ def evaluation_scenario_from_arguments(args):
 
 
 def _unfinished_trials(out: Path, settings: str, resume: bool) -> list:
-    """The partial trials in `out` an evaluation with `settings` (`vhgrasp.evaluate.fc_settings`,
+    """The partial trials in `out` an evaluation with `settings` (`vhgrasp.evaluation.evaluate.fc_settings`,
     `apps.lift_evaluation.lift_settings`) goes on from (with --resume), or [] for a fresh start;
     refuses (exit code 2) to overwrite an unfinished evaluation without --resume, and to resume
     one made with other settings."""
     from vhgrasp.config import ConfigError
-    from vhgrasp.evaluation_report import PARTIAL_TRIALS, read_partial_trials
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS, read_partial_trials
 
     try:
         trials, made_with = read_partial_trials(out)
@@ -302,7 +302,8 @@ def _evaluation_out(args) -> Path:
 
 
 def _cmd_evaluate(args) -> int:
-    from vhgrasp import evaluate, evaluation_report
+    from vhgrasp.evaluation import evaluate
+    from vhgrasp.evaluation import report as evaluation_report
     from vhgrasp.workers import check_backend
 
     workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
@@ -332,7 +333,7 @@ def _cmd_evaluate(args) -> int:
                                      backend=args.backend, address=args.address, progress=not args.no_progress,
                                      settings=settings, made=made)
     from apps.lift_evaluation import evaluate_lift, lift_settings
-    from vhgrasp.objects import resolve_objects
+    from vhgrasp.scene.objects import resolve_objects
 
     objects = resolve_objects(Path(station.objects_dir) if station.objects_dir else None, scenario.objects)
     settings = lift_settings(config, scenario.pipeline)
@@ -346,7 +347,7 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_objects(args) -> int:
-    from vhgrasp.objects import TRAINING_SHAPE_NAMES, ObjectLibrary
+    from vhgrasp.scene.objects import TRAINING_SHAPE_NAMES, ObjectLibrary
 
     names = TRAINING_SHAPE_NAMES if args.training_shapes else ObjectLibrary(args.objects).names()
     for name in names:
@@ -372,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
-    from vhgrasp.scorer_names import PIPELINE_SCORERS
+    from vhgrasp.learning.scorer_names import PIPELINE_SCORERS
 
     for name, help_text in (("run", "the whole pipeline S1..S8 in one Drake simulation"),
                             ("demo", "`run` on configs/demo.yaml (the procedural can, one touch) with a replay and a figure")):
@@ -382,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="exploration touches (0..5; default: the scenario's, 1)")
         run.add_argument("--scorer", choices=PIPELINE_SCORERS,
                          help="S6/S7: the network (paper), the network with its best few checked on the "
-                              "estimate (vhgrasp.selection), or the baseline wrench-space score (default: "
+                              "estimate (vhgrasp.grasping.selection), or the baseline wrench-space score (default: "
                               "the scenario's, dnn)")
         run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
         run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
@@ -444,7 +445,7 @@ def _train_interrupted(args) -> str:
 
 
 def _evaluate_interrupted(args) -> str:
-    from vhgrasp.evaluation_report import PARTIAL_TRIALS
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS
 
     partial = _evaluation_out(args) / PARTIAL_TRIALS
     if not partial.is_file():
@@ -461,22 +462,22 @@ def interrupted_line(args) -> str:
 
 # The errors a user can act on, as (module, class): they end with a message and exit code 2.
 USER_ERRORS = (
-    ("vhgrasp.objects", "ObjectError"),
+    ("vhgrasp.scene.objects", "ObjectError"),
     ("vhgrasp.config", "ConfigError"),
     ("apps.world", "UnreachableError"),
-    ("vhgrasp.perception", "PerceptionError"),
-    ("vhgrasp.gpis", "GpisError"),
-    ("vhgrasp.dataset", "DatasetError"),
-    ("vhgrasp.evaluate", "EvaluationError"),
+    ("vhgrasp.perception.surface", "PerceptionError"),
+    ("vhgrasp.perception.gpis", "GpisError"),
+    ("vhgrasp.learning.dataset", "DatasetError"),
+    ("vhgrasp.evaluation.evaluate", "EvaluationError"),
     ("vhgrasp.workers", "BackendError"),
-    ("vhgrasp.scorer", "CheckpointError"),
-    ("vhgrasp.train_data", "TrainingDataError"),
+    ("vhgrasp.learning.scorer", "CheckpointError"),
+    ("vhgrasp.learning.train_data", "TrainingDataError"),
 )
 
 
 def user_errors() -> tuple[type[Exception], ...]:
     """The classes of USER_ERRORS whose modules are imported. Looked up when an error has
-    happened instead of imported up front (apps.world is pydrake, vhgrasp.train torch):
+    happened instead of imported up front (apps.world is pydrake, vhgrasp.learning.train torch):
     an instance of a class whose module was never imported cannot have been raised."""
     return tuple(getattr(sys.modules[module], name) for module, name in USER_ERRORS if module in sys.modules)
 

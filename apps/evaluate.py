@@ -1,5 +1,5 @@
 """The options of `vhgrasp evaluate` and the `EvaluationConfig` they make over a scenario's
-(`vhgrasp.evaluate.run_evaluate` runs fc mode, `apps.lift_evaluation` lift mode)."""
+(`vhgrasp.evaluation.evaluate.run_evaluate` runs fc mode, `apps.lift_evaluation` lift mode)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from vhgrasp.evaluate import EvaluationConfig, parse_scorers, parse_touches
+from vhgrasp.evaluation.evaluate import EvaluationConfig, parse_scorers, parse_touches
 from vhgrasp.paths import MODELS_DIR
-from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
+from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.workers import BACKENDS
 
 __all__ = ["add_evaluate_arguments", "evaluation_config_from_arguments"]
@@ -29,7 +29,7 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, help=f"random object poses per object (default {defaults.trials})")
     parser.add_argument("--scorer",
                         help="comma-separated: dnn (the paper's S7: the network's best), dnn+check (the "
-                             "network's best few checked on the estimate, vhgrasp.selection), baseline; add "
+                             "network's best few checked on the estimate, vhgrasp.grasping.selection), baseline; add "
                              "oracle (fc mode) for the ceiling: selection by the ground truth (default "
                              f"{','.join(defaults.scorers)})")
     parser.add_argument("--check-top", type=int,

@@ -1,12 +1,12 @@
 """The options of `vhgrasp generate` and the `GenerationConfig` they make
-(`vhgrasp.dataset.run_generate` runs it, `apps.scenes` holds the scenes' work)."""
+(`vhgrasp.learning.dataset.run_generate` runs it, `apps.scenes` holds the scenes' work)."""
 
 from __future__ import annotations
 
 import argparse
 
 from apps.argument_types import int_in_range
-from vhgrasp.dataset import GenerationConfig
+from vhgrasp.learning.dataset import GenerationConfig
 from vhgrasp.paths import shared_objects_dir
 
 __all__ = ["add_generate_arguments", "generation_config_from_arguments"]

@@ -3,10 +3,10 @@
 Success: the object is at least 10 cm above the table at the end of the 2 s hold, still in
 the hand (`systems.pipeline.run_pipeline`). Each trial also records the grasp the closed
 loop selected (pose, score) and its static ground truth, judged as fc mode judges its
-selections (`vhgrasp.evaluate.judge_selection`) on the true object where it lay at the
+selections (`vhgrasp.evaluation.evaluate.judge_selection`) on the true object where it lay at the
 selection, so that slips can be set against P_G and the free share. The report has the
 force-closure evaluation's files and `results.csv` columns, with mode `lift`; each trial's
-object pose comes from the same seed rule (`vhgrasp.evaluate.object_seed`), so the two
+object pose comes from the same seed rule (`vhgrasp.evaluation.evaluate.object_seed`), so the two
 modes see the same objects.
 """
 
@@ -20,9 +20,9 @@ import numpy as np
 from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
-from vhgrasp.decision import ESTIMATE_KEY, SCORE_KEY
-from vhgrasp.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text, settings_fingerprint
-from vhgrasp.evaluation_report import EvaluationResult, TrialResult, summarise
+from vhgrasp.grasping.decision import ESTIMATE_KEY, SCORE_KEY
+from vhgrasp.evaluation.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text, settings_fingerprint
+from vhgrasp.evaluation.report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import check_backend, run_jobs
 
 
@@ -64,7 +64,7 @@ def static_ground_truth(X_WG: np.ndarray, truth, seed: int, touches: int,
                         config: EvaluationConfig) -> tuple[float, float]:
     """(P_G, free share) of one grasp on the true object mesh (world frame), as fc mode judges
     its selections."""
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     return judge_selection(X_WG, ObjectSdf.from_mesh(truth), seed, touches, config)
 
@@ -79,7 +79,7 @@ def _one_torch_thread() -> None:
 
 
 def lift_settings(config: EvaluationConfig, pipeline: PipelineConfig | None = None) -> str:
-    """`vhgrasp.evaluate.settings_fingerprint` of a lift evaluation: besides the judging settings
+    """`vhgrasp.evaluation.evaluate.settings_fingerprint` of a lift evaluation: besides the judging settings
     and the network's weights, the station and pipeline each run starts from (`vhgrasp evaluate
     --mode lift --resume`)."""
     pipeline = pipeline or PipelineConfig()

@@ -21,10 +21,10 @@ from pydrake.systems.analysis import Simulator
 
 from systems.perception import perception_config_for
 from systems.station import Station, StationConfig, build_station
-from vhgrasp.exploration import ExplorationConfig, felt_contacts, touch_outcomes
+from vhgrasp.perception.exploration import ExplorationConfig, felt_contacts, touch_outcomes
 from vhgrasp.geometry import chamfer_distance
-from vhgrasp.gpis import Gpis, GpisConfig
-from vhgrasp.perception import ObservedSurface, observe_surface
+from vhgrasp.perception.gpis import Gpis, GpisConfig
+from vhgrasp.perception.surface import ObservedSurface, observe_surface
 
 
 def settle(station: Station, duration: float = 0.5):
@@ -155,8 +155,8 @@ def reconstruct(config: StationConfig, touches: int, seed: int = 0, gpis_config:
 def write_reconstruction(result: Reconstruction, out_dir: str | Path) -> dict[str, Path]:
     """DIR/estimate.ply, DIR/truth.ply (world frame), DIR/reconstruction.png (the estimate beside the
     truth) and DIR/figure.png (the estimate coloured by its posterior std, the camera's points and
-    the touches: `vhgrasp.figures.grasp_figure`, without hypotheses)."""
-    from vhgrasp.figures import grasp_figure
+    the touches: `vhgrasp.evaluation.figures.grasp_figure`, without hypotheses)."""
+    from vhgrasp.evaluation.figures import grasp_figure
 
     import matplotlib
 

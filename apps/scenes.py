@@ -1,7 +1,7 @@
 """One training scene for the grasp scorer: S1..S5 in simulation, ground truth on the true mesh.
 
 `generate_scene(spec, settings)` makes one scene; `SceneGenerator(settings)` is the `scene_fn`
-of `vhgrasp.dataset` (`vhgrasp generate`; a module-level dataclass, so that it pickles for
+of `vhgrasp.learning.dataset` (`vhgrasp generate`; a module-level dataclass, so that it pickles for
 worker processes and Ray tasks and records its settings in the manifest):
 
 1. the station with the object in a random stable pose, yaw and scale (`object_seed`),
@@ -9,7 +9,7 @@ worker processes and Ray tasks and records its settings in the manifest):
 2. `observe`: the head camera's view (S1), `spec.touches` touches against the true mesh
    (S2), the GPIS (S3);
 3. the GPIS is refitted from the float32-rounded observations that the record stores, so
-   that `vhgrasp.dataset.scene_gpis` rebuilds exactly the GPIS the hypotheses came from;
+   that `vhgrasp.learning.dataset.scene_gpis` rebuilds exactly the GPIS the hypotheses came from;
 4. its 0-level mesh (`surface_mesh(48)`), both planners (S4);
 5. the cheap S5 rules (approach from above, open hand clear of the table) without the arm's
    IK: the evaluation scores the hypotheses that pass S5, so training sees that distribution;
@@ -32,17 +32,17 @@ import trimesh
 
 from apps.reconstruct import observe
 from systems.station import StationConfig
-from vhgrasp.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
-from vhgrasp.decision import PlanningConfig, plan_grasps_on
-from vhgrasp.filtering import FilterConfig
-from vhgrasp.exploration import ExplorationConfig, touch_contacts
-from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning
-from vhgrasp.ground_truth import grasp_quality_labels
-from vhgrasp.hand import ClosingConfig
-from vhgrasp.sdf import MeshError, ObjectSdf
-from vhgrasp.objects import ObjectLibrary, resting_pose
-from vhgrasp.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
-from vhgrasp.quality import PoseUncertainty
+from vhgrasp.learning.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
+from vhgrasp.grasping.decision import PlanningConfig, plan_grasps_on
+from vhgrasp.grasping.filtering import FilterConfig
+from vhgrasp.perception.exploration import ExplorationConfig, touch_contacts
+from vhgrasp.perception.gpis import Gpis, GpisConfig, GpisDataWarning
+from vhgrasp.grasping.ground_truth import grasp_quality_labels
+from vhgrasp.robot.hand import ClosingConfig
+from vhgrasp.grasping.sdf import MeshError, ObjectSdf
+from vhgrasp.scene.objects import ObjectLibrary, resting_pose
+from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
+from vhgrasp.grasping.quality import PoseUncertainty
 
 PLANNER_CODES = {"surface": 0, "skeleton": 1}
 
@@ -237,7 +237,7 @@ class ReplanScene:
     After a change to the hand, the planners or the labels, the expensive part of a scene
     (the station settling the object, the camera, the touches: S1..S3) need not be
     simulated again: the source dataset stores the observations the GPIS is fitted on
-    (`vhgrasp.dataset.scene_gpis` rebuilds it exactly). The object pose for the labels is the
+    (`vhgrasp.learning.dataset.scene_gpis` rebuilds it exactly). The object pose for the labels is the
     scene's nominal resting pose (`scene_station_config`'s spot and yaw, `resting_pose`), not
     the settled one the simulation reached; the two differ by the fraction of a millimetre
     the object sinks or tilts while settling. `vhgrasp generate --replan-from DIR`.

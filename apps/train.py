@@ -1,5 +1,5 @@
-"""The options of `vhgrasp train` and the `TrainConfig` they make (`vhgrasp.train.run_train`
-runs it; `vhgrasp.train_config.check_train_inputs` checks the folders and files first)."""
+"""The options of `vhgrasp train` and the `TrainConfig` they make (`vhgrasp.learning.train.run_train`
+runs it; `vhgrasp.learning.train_config.check_train_inputs` checks the folders and files first)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from apps.argument_types import float_in_range, int_in_range
-from vhgrasp.train_config import CLASS_WEIGHTING, TrainConfig
+from vhgrasp.learning.train_config import CLASS_WEIGHTING, TrainConfig
 
 __all__ = ["add_train_arguments", "train_config_from_arguments"]
 

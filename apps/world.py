@@ -19,7 +19,7 @@ from pydrake.systems.analysis import Simulator
 
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.station import Station, StationConfig, build_station, station_kinematics
-from vhgrasp.robot import ArmKinematics
+from vhgrasp.robot.kinematics import ArmKinematics
 
 
 class UnreachableError(RuntimeError):

@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from apps.scenes import generate_scene
-from vhgrasp import dataset
-from vhgrasp.dataset import plan_scenes, read_dataset, shard_path, write_shard
-from vhgrasp.gpis import GpisDataWarning
+from vhgrasp.learning import dataset
+from vhgrasp.learning.dataset import plan_scenes, read_dataset, shard_path, write_shard
+from vhgrasp.perception.gpis import GpisDataWarning
 from vhgrasp.paths import REPO_ROOT
 
 

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_decision.py [--data data/observations_val24] [--scenes N]
 
 What `vhgrasp evaluate` does with one observation between the camera/touch points and the
-selected grasp (`evaluate._prepare` and `_one_observation`: `vhgrasp.decision`), on the stored
+selected grasp (`evaluate._prepare` and `_one_observation`: `vhgrasp.grasping.decision`), on the stored
 observations of a `vhgrasp generate` folder (`dataset.scene_observed_points`: one scene per object):
 
 * `decision_gpis_fit`: S3, the GPIS fitted on the stored points (`dataset.scene_gpis`);
@@ -49,8 +49,8 @@ STAGES = ("gpis_fit", "mesh", "plan", "dnn_score", "baseline_score", "select_dnn
 
 
 def _fit_gpis(tables, row: int, shift: np.ndarray | None):
-    from vhgrasp.dataset import scene_gpis, scene_observed_points
-    from vhgrasp.gpis import Gpis, GpisDataWarning
+    from vhgrasp.learning.dataset import scene_gpis, scene_observed_points
+    from vhgrasp.perception.gpis import Gpis, GpisDataWarning
 
     if shift is None:
         return scene_gpis(tables, row)
@@ -62,9 +62,9 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
 
 def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None) -> dict:
     """One observation's decision with both scorers: seconds per stage, counts, selections."""
-    from vhgrasp.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
-    from vhgrasp.evaluate import evaluation_planning
-    from vhgrasp.filtering import ik_reachability
+    from vhgrasp.grasping.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
+    from vhgrasp.evaluation.evaluate import evaluation_planning
+    from vhgrasp.grasping.filtering import ik_reachability
 
     seconds: dict[str, float] = {}
 
@@ -107,9 +107,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     from systems.station import StationConfig, station_kinematics
-    from vhgrasp.dataset import read_dataset
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.learning.dataset import read_dataset
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.learning.scorer import DnnScorer
 
     tables = read_dataset(args.data)
     rows = list(range(tables.num_scenes))[:args.scenes]

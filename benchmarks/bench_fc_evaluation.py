@@ -4,7 +4,7 @@
 
 A cell is one (object, trial, touch count) judged for every scorer of Table I (dnn, dnn+check,
 baseline): what a Table I of 12 objects x 100 trials x 6 touch counts needs 7,200 of. The run is
-`vhgrasp.evaluate.evaluate_objects` as `vhgrasp evaluate` makes it (`apps.reconstruct.observe`,
+`vhgrasp.evaluation.evaluate.evaluate_objects` as `vhgrasp evaluate` makes it (`apps.reconstruct.observe`,
 one touch sequence per trial shared by its touch counts, the arm's IK, the shipped network), on
 the paper's kinds (`configs/paper_kinds.csv`, where `../shared/objects` is present) or on the
 procedural validation objects, seed 0. Start-up (imports, the network, the arm, numba's cache)
@@ -45,7 +45,7 @@ def timed_observe(*args, **kwargs):
 
 
 def objects_of_the_run(count: int) -> tuple[list[str], str | None]:
-    from vhgrasp.objects import names_from_csv
+    from vhgrasp.scene.objects import names_from_csv
     from vhgrasp.paths import shared_objects_dir
 
     shared = shared_objects_dir()
@@ -66,8 +66,8 @@ def main() -> int:
     import functools
 
     from systems.station import StationConfig, station_kinematics
-    from vhgrasp.evaluate import EvaluationConfig, evaluate_objects, parse_touches
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.evaluation.evaluate import EvaluationConfig, evaluate_objects, parse_touches
+    from vhgrasp.learning.scorer import DnnScorer
 
     names, objects_dir = objects_of_the_run(args.objects)
     config = EvaluationConfig(touches=tuple(parse_touches(args.touches)), trials=args.trials,

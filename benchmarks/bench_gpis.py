@@ -1,4 +1,4 @@
-"""Speed of the GPIS (vhgrasp.gpis): fit, grid mean, marching cubes, variance.
+"""Speed of the GPIS (vhgrasp.perception.gpis): fit, grid mean, marching cubes, variance.
 
 Prints one line per figure, ``name: value unit``, medians over repeats.
 Targets (issue 3, 2 cores): fit of 100 surface points with normals + 5
@@ -17,7 +17,7 @@ from skimage.measure import marching_cubes
 
 from timing import median_seconds
 from vhgrasp.geometry import ellipsoid_mesh, visible_surface_samples
-from vhgrasp.gpis import Gpis, GpisConfig
+from vhgrasp.perception.gpis import Gpis, GpisConfig
 
 
 def main() -> None:

@@ -16,11 +16,11 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
 from timing import median_seconds  # noqa: E402
-from vhgrasp.ground_truth import grasp_quality_labels  # noqa: E402
-from vhgrasp.hand import ClosingConfig, KinematicHand  # noqa: E402
-from vhgrasp.objects import ObjectLibrary  # noqa: E402
-from vhgrasp.quality import PoseUncertainty, perturbed_poses  # noqa: E402
-from vhgrasp.sdf import ObjectSdf  # noqa: E402
+from vhgrasp.grasping.ground_truth import grasp_quality_labels  # noqa: E402
+from vhgrasp.robot.hand import ClosingConfig, KinematicHand  # noqa: E402
+from vhgrasp.scene.objects import ObjectLibrary  # noqa: E402
+from vhgrasp.grasping.quality import PoseUncertainty, perturbed_poses  # noqa: E402
+from vhgrasp.grasping.sdf import ObjectSdf  # noqa: E402
 
 REPEATS = 3
 

@@ -16,8 +16,9 @@ import time
 
 
 from systems.settling import drop_on_table
-from vhgrasp import objects, paths
-from vhgrasp.objects import ObjectLibrary
+from vhgrasp.scene import objects
+from vhgrasp import paths
+from vhgrasp.scene.objects import ObjectLibrary
 
 DEFAULT_SHARED = ("cob-pringles", "ele-YcbMasterChefCan", "gag-ddg-ycb_003_cracker_box")
 

@@ -1,4 +1,4 @@
-"""Speed of S1 perception (vhgrasp.perception) on a 640x480 world-frame cloud.
+"""Speed of S1 perception (vhgrasp.perception.surface) on a 640x480 world-frame cloud.
 
 Prints one line per figure, ``name: value unit``, medians over repeats.
 Target (issue 3, 2 cores): S1 <= 100 ms. Also timed in the same process: the
@@ -16,7 +16,7 @@ from pydrake.perception import PointCloud
 
 from timing import median_seconds
 from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
-from vhgrasp.perception import PerceptionConfig, observe_surface_with_report
+from vhgrasp.perception.surface import PerceptionConfig, observe_surface_with_report
 
 
 def main() -> None:

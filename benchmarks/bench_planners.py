@@ -6,7 +6,7 @@ One line per figure, `name: value unit`, medians over repeats. Planner figures
 include the skeleton and the back-off on the procedural `cylinder` and `box`
 placed where the station puts objects; the object's distance grid is cached per
 mesh after the first repeat (its build is the `distance_field_*` line).
-Baseline figures (`vhgrasp.baseline`): grasps scored per second by closing the
+Baseline figures (`vhgrasp.grasping.baseline`): grasps scored per second by closing the
 hand on the mesh and the epsilon of those in force closure, the mesh's 2 mm grid
 built beforehand (`baseline_sdf_*`), with the default 4-edge cones and, as the
 reference, 8; `baseline_gpis_*` on the GPIS estimate of the station's can after
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vhgrasp.baseline import BaselineConfig, baseline_scores
-from vhgrasp.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
-from vhgrasp.sdf import ObjectSdf
-from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import (
+from vhgrasp.grasping.baseline import BaselineConfig, baseline_scores
+from vhgrasp.grasping.filtering import FilterConfig, ReachabilityMap, filter_hypotheses
+from vhgrasp.grasping.sdf import ObjectSdf
+from vhgrasp.scene.objects import ObjectLibrary
+from vhgrasp.grasping.planners import (
     OpenHandGeometry,
     curve_skeleton,
     plan_grasps,
@@ -35,7 +35,7 @@ from vhgrasp.planners import (
     plan_surface_grasps,
     stack_poses,
 )
-from vhgrasp.quality import ContactModel
+from vhgrasp.grasping.quality import ContactModel
 
 OBJECT_XY = (0.66, -0.20)
 

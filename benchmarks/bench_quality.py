@@ -1,4 +1,4 @@
-"""Speed of the grasp-quality metrics (vhgrasp.quality).
+"""Speed of the grasp-quality metrics (vhgrasp.grasping.quality).
 
 Prints one line per figure, ``name: value unit``, medians over repeats:
 force-closure checks per second for a two-finger pinch and a ten-contact
@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from vhgrasp.quality import (
+from vhgrasp.grasping.quality import (
     ContactModel,
     Contacts,
     force_closure_batch,

@@ -22,8 +22,8 @@ from pydrake.solvers import Solve
 from scipy.spatial.transform import Rotation
 
 from systems.station import StationConfig, station_kinematics
-from vhgrasp.filtering import IK_RESTARTS
-from vhgrasp.robot import ArmKinematics
+from vhgrasp.grasping.filtering import IK_RESTARTS
+from vhgrasp.robot.kinematics import ArmKinematics
 
 OBJECT_XY = (0.66, -0.20)
 

@@ -20,8 +20,8 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from vhgrasp.features import FeatureConfig, FeatureExtractor, voxel_centres_W
-from vhgrasp.scorer import GraspScorer, ScorerConfig, cpu_has_fast_bfloat16, score
+from vhgrasp.learning.features import FeatureConfig, FeatureExtractor, voxel_centres_W
+from vhgrasp.learning.scorer import GraspScorer, ScorerConfig, cpu_has_fast_bfloat16, score
 
 
 class KernelSumIsp:

@@ -47,12 +47,12 @@ def _child(count: int, out: str) -> None:
     import numpy as np
 
     try:
-        from vhgrasp.sdf import ObjectSdf
-    except ImportError:  # code from before vhgrasp/sdf.py
-        from vhgrasp.hand import ObjectSdf
+        from vhgrasp.grasping.sdf import ObjectSdf
+    except ImportError:  # code from before vhgrasp/grasping/sdf.py
+        from vhgrasp.robot.hand import ObjectSdf
     from vhgrasp.geometry import visible_surface_samples
-    from vhgrasp.gpis import Gpis
-    from vhgrasp.objects import ObjectLibrary
+    from vhgrasp.perception.gpis import Gpis
+    from vhgrasp.scene.objects import ObjectLibrary
 
     folder = ROOT.parent / "shared" / "objects"
     library = ObjectLibrary(folder if folder.is_dir() else None)

@@ -1,4 +1,4 @@
-"""S7's estimate check (`vhgrasp.selection`): what `--scorer dnn+check` adds to an observation.
+"""S7's estimate check (`vhgrasp.grasping.selection`): what `--scorer dnn+check` adds to an observation.
 
 The network's best 5 of the planners' hypotheses on a procedural can are closed on the
 estimate (here the can's own mesh) under 50 perturbed poses each. The estimate's distance
@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 from timing import median_seconds
 
-from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.sdf import ObjectSdf
-from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import plan_grasps, stack_poses
-from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+from vhgrasp.grasping.filtering import FilterConfig, filter_hypotheses
+from vhgrasp.grasping.sdf import ObjectSdf
+from vhgrasp.scene.objects import ObjectLibrary
+from vhgrasp.grasping.planners import plan_grasps, stack_poses
+from vhgrasp.grasping.selection import EstimateCheck, checked_selection_values, select_best
 
 
 def main() -> None:

@@ -28,7 +28,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from systems.station import StationConfig, build_station
-from vhgrasp.objects import ObjectError, ObjectLibrary
+from vhgrasp.scene.objects import ObjectError, ObjectLibrary
 from vhgrasp.paths import shared_objects_dir
 
 SETTLE_SECONDS = 1.0

@@ -1,4 +1,4 @@
-"""Training throughput (issue 5): samples per second of `vhgrasp.train` on the CPU.
+"""Training throughput (issue 5): samples per second of `vhgrasp.learning.train` on the CPU.
 
     .venv/bin/python benchmarks/bench_train.py [--scenes 40] [--samples 1024] [--epochs 3] [--threads 2] \
         [--loader-workers 0,1]
@@ -26,9 +26,9 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from vhgrasp.dataset import generate_dataset, plan_scenes, read_dataset, synthetic_scene
-from vhgrasp.train import train
-from vhgrasp.train_config import TrainConfig
+from vhgrasp.learning.dataset import generate_dataset, plan_scenes, read_dataset, synthetic_scene
+from vhgrasp.learning.train import train
+from vhgrasp.learning.train_config import TrainConfig
 
 
 def main() -> None:

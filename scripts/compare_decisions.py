@@ -12,7 +12,7 @@ writes it as plain JSON. It runs in a child process with PYTHONPATH=TREE and cwd
 TREE's own `vhgrasp` and `systems` are imported (the child checks `vhgrasp.__file__`), with this
 script's Python (the venv; the trees share its packages). Per scene, the decision of
 `vhgrasp evaluate` (`evaluate._prepare` and `_one_observation`): where the tree has the one
-composition of the decision (`vhgrasp.decision`), its `plan_grasps_on` with the evaluation's
+composition of the decision (`vhgrasp.grasping.decision`), its `plan_grasps_on` with the evaluation's
 planning settings (`evaluate.evaluation_planning`) and a `GraspDecision` of the two scorers;
 for an older tree, its stages composed as its evaluation composed them:
 
@@ -121,20 +121,20 @@ def _child(args: argparse.Namespace) -> int:
             raise
         from systems.scenes import DEFAULT_SETTINGS, scene_station_config
     from systems.station import StationConfig, station_kinematics
-    from vhgrasp.dataset import read_dataset, scene_gpis, source_scene_specs
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.learning.dataset import read_dataset, scene_gpis, source_scene_specs
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.learning.scorer import DnnScorer
     try:
-        from vhgrasp.ground_truth import grasp_quality_details
-    except ImportError:  # a tree from before vhgrasp/ground_truth.py
-        from vhgrasp.hand import grasp_quality_details
-    from vhgrasp.objects import ObjectLibrary, resting_pose
-    from vhgrasp.planners import stack_poses
+        from vhgrasp.grasping.ground_truth import grasp_quality_details
+    except ImportError:  # a tree from before vhgrasp/grasping/ground_truth.py
+        from vhgrasp.robot.hand import grasp_quality_details
+    from vhgrasp.scene.objects import ObjectLibrary, resting_pose
+    from vhgrasp.grasping.planners import stack_poses
 
     try:
-        from vhgrasp.sdf import ObjectSdf
-    except ImportError:  # before vhgrasp/sdf.py: in vhgrasp.hand
-        from vhgrasp.hand import ObjectSdf
+        from vhgrasp.grasping.sdf import ObjectSdf
+    except ImportError:  # before vhgrasp/grasping/sdf.py: in vhgrasp.robot.hand
+        from vhgrasp.robot.hand import ObjectSdf
 
     tables = read_dataset(args.data)
     specs = {spec.index: spec for spec in source_scene_specs(tables)}
@@ -240,14 +240,14 @@ def _decision_of_the_tree(config, dnn, kinematics):
     (hypotheses planned, kept hypotheses, {scorer: scores}, {scorer: failure}, {scorer: choice});
     a choice is the selected index, how many were checked, the IK answers asked ([index,
     answer] in asking order) and the reason when none was selected. The IK answers are shared
-    by the scorers. With the tree's `vhgrasp.decision` where it has one, else composed here
+    by the scorers. With the tree's `vhgrasp.grasping.decision` where it has one, else composed here
     from the tree's stages (`_decision_composed_here`)."""
     try:
-        from vhgrasp.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
-        from vhgrasp.evaluate import evaluation_planning
+        from vhgrasp.grasping.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
+        from vhgrasp.evaluation.evaluate import evaluation_planning
     except ImportError:  # a tree without the one composition of the decision
         return _decision_composed_here(config, dnn, kinematics)
-    from vhgrasp.filtering import ik_reachability
+    from vhgrasp.grasping.filtering import ik_reachability
 
     def decide(gpis, mesh, seed, timed):
         reachable = ik_reachability(kinematics)  # the station's arm, this scene's answers remembered per pose
@@ -278,15 +278,15 @@ def _decision_of_the_tree(config, dnn, kinematics):
 
 
 def _decision_composed_here(config, dnn, kinematics):
-    """`_decision_of_the_tree` for a tree without `vhgrasp.decision`: its stages composed as
+    """`_decision_of_the_tree` for a tree without `vhgrasp.grasping.decision`: its stages composed as
     its `evaluate._prepare` and `_one_observation` composed them (S4 + S5 in one call where the
     tree has `plan_and_filter`, else the planners then the filter)."""
-    from vhgrasp.baseline import baseline_scores
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
-    from vhgrasp.planners import plan_grasps, stack_poses
-    from vhgrasp.selection import select_best
+    from vhgrasp.grasping.baseline import baseline_scores
+    from vhgrasp.grasping.filtering import FilterConfig, filter_hypotheses, ik_reachable, within_reach
+    from vhgrasp.grasping.planners import plan_grasps, stack_poses
+    from vhgrasp.grasping.selection import select_best
     try:
-        from vhgrasp.filtering import plan_and_filter
+        from vhgrasp.grasping.filtering import plan_and_filter
     except ImportError:  # a tree from before the one S4 + S5 composition
         plan_and_filter = None
 

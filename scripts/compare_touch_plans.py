@@ -60,10 +60,10 @@ def _child(args: argparse.Namespace) -> int:
 
     from systems.pipeline import PipelineConfig, touch_task
     from systems.station import StationConfig, station_kinematics
-    from vhgrasp.dataset import read_dataset, scene_observed_points
-    from vhgrasp.exploration import plan_touches
-    from vhgrasp.gpis import Gpis
-    from vhgrasp.motion import MotionPlanner
+    from vhgrasp.learning.dataset import read_dataset, scene_observed_points
+    from vhgrasp.perception.exploration import plan_touches
+    from vhgrasp.perception.gpis import Gpis
+    from vhgrasp.robot.motion import MotionPlanner
 
     tables = read_dataset(args.data)
     config = PipelineConfig()

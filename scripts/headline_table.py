@@ -9,7 +9,7 @@ Each REPORT_DIR is a `vhgrasp evaluate` folder; its ``trials.csv`` (or, for a ru
 "with and without" an object the station cannot take). Per row, at one touch count (`--touches`, default 1) over the
 row's objects: the trials per scorer, each scorer's success rate with its 95% Wilson interval,
 and DNN + estimate check minus the baseline on the same observations with Newcombe's paired
-interval and McNemar's exact p (`vhgrasp.success_statistics`). Prints a markdown table.
+interval and McNemar's exact p (`vhgrasp.evaluation.statistics`). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -26,15 +26,15 @@ TITLES = {"dnn": "DNN", "dnn+check": "DNN + estimate check", "baseline": "baseli
 
 
 def report_trials(folder: Path):
-    from vhgrasp.evaluation_report import PARTIAL_TRIALS, read_trials
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS, read_trials
 
     whole = folder / "trials.csv"
     return read_trials(whole if whole.is_file() else folder / PARTIAL_TRIALS)
 
 
 def headline_row(label: str, trials, touches: int) -> str:
-    from vhgrasp.evaluation_report import outcomes_by_pose
-    from vhgrasp.success_statistics import paired_comparison, wilson_interval
+    from vhgrasp.evaluation.report import outcomes_by_pose
+    from vhgrasp.evaluation.statistics import paired_comparison, wilson_interval
 
     chosen = [t for t in trials if t.touches == touches]
     outcomes = {s: outcomes_by_pose(chosen, s, touches) for s in SCORERS}

@@ -46,13 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     from apps.reconstruct import observe
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.atomic import atomic_write_csv
-    from vhgrasp.evaluate import EvaluationConfig, object_seed
-    from vhgrasp.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.hand import default_hand
-    from vhgrasp.objects import names_from_csv
-    from vhgrasp.planners import OpenHandGeometry, stack_poses
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.evaluation.evaluate import EvaluationConfig, object_seed
+    from vhgrasp.grasping.filtering import FilterConfig, ik_reachable, plan_and_filter, within_reach
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.robot.hand import default_hand
+    from vhgrasp.scene.objects import names_from_csv
+    from vhgrasp.grasping.planners import OpenHandGeometry, stack_poses
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     config = EvaluationConfig()
     hand = default_hand()

@@ -45,10 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     from systems.station import StationConfig
     from vhgrasp.atomic import atomic_write_csv
     from vhgrasp.config import load_config
-    from vhgrasp.evaluate import EvaluationConfig
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
     from vhgrasp.geometry import chamfer_distance
-    from vhgrasp.gpis import GpisConfig
-    from vhgrasp.objects import names_from_csv
+    from vhgrasp.perception.gpis import GpisConfig
+    from vhgrasp.scene.objects import names_from_csv
 
     names = names_from_csv(args.names)
     touches = [int(t) for t in args.touches.split(",")]

@@ -3,7 +3,7 @@
 `ArmHandController` is a LeafSystem that runs a list of tasks against the
 station's `arm.position_measured` and `wrist.force_torque` and drives its
 `arm.position_command` and `hand.motor_command`. What each task does, and the
-way there, is planned by `vhgrasp.motion.MotionPlanner` (joint-space moves clear
+way there, is planned by `vhgrasp.robot.motion.MotionPlanner` (joint-space moves clear
 of the table, still waits, Cartesian motions, hand open and close, a load
 check); this system runs those segments in the loop:
 
@@ -35,9 +35,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp import armar6
-from vhgrasp.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, Segment, TouchTask
-from vhgrasp.robot import ArmKinematics
+from vhgrasp.robot import armar6
+from vhgrasp.robot.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, Segment, TouchTask
+from vhgrasp.robot.kinematics import ArmKinematics
 
 # The task types and the controller's settings are the motion planner's; they are named here
 # too because the controller's users (the pipeline, the world script, tests) build them.

@@ -1,6 +1,6 @@
 """The head camera's depth noise as a Drake system: rendered depth image -> the sensor's reading.
 
-A thin adapter of `vhgrasp.depth_noise.noisy_depth`. Each frame's noise is drawn from a generator
+A thin adapter of `vhgrasp.perception.depth_noise.noisy_depth`. Each frame's noise is drawn from a generator
 seeded by the noise's seed, the scene's seed and the frame's simulated time (in microseconds), so
 a run is reproducible and two frames, or two scenes, do not share one noise pattern.
 """
@@ -12,7 +12,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
-from vhgrasp.depth_noise import DepthNoiseConfig, noisy_depth
+from vhgrasp.perception.depth_noise import DepthNoiseConfig, noisy_depth
 
 
 class DepthNoiseSystem(LeafSystem):

@@ -1,15 +1,15 @@
 """S2 as a Drake LeafSystem: the estimate of what the camera saw in, the touches to make out.
 
 Ports:
-    input  gpis              (abstract vhgrasp.gpis.Gpis: the estimate the touches are chosen
+    input  gpis              (abstract vhgrasp.perception.gpis.Gpis: the estimate the touches are chosen
                               on; in the pipeline the fusion's, before any contact)
-    input  observed_surface  (abstract vhgrasp.perception.ObservedSurface: its camera
+    input  observed_surface  (abstract vhgrasp.perception.surface.ObservedSurface: its camera
                               position says which side went unseen)
-    output touches           (abstract list of vhgrasp.exploration.TouchCandidate, in the
+    output touches           (abstract list of vhgrasp.perception.exploration.TouchCandidate, in the
                               order to make them; fewer than asked when no candidate left
                               is feasible)
 
-A thin adapter of `vhgrasp.exploration.plan_touches`, computed when the output is
+A thin adapter of `vhgrasp.perception.exploration.plan_touches`, computed when the output is
 evaluated and cached by Drake until an input changes. In the pipeline the sequencer
 evaluates it once, on the camera-only estimate, at the end of perception: each
 candidate the planner takes is checked by `feasible`, a motion plan (IK with restarts,
@@ -25,9 +25,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp.exploration import ExplorationConfig, TouchCandidate, plan_touches
-from vhgrasp.gpis import Gpis
-from vhgrasp.perception import ObservedSurface
+from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate, plan_touches
+from vhgrasp.perception.gpis import Gpis
+from vhgrasp.perception.surface import ObservedSurface
 
 __all__ = ["ExplorationSystem"]
 
@@ -66,10 +66,10 @@ class ExplorationSystem(LeafSystem):
             return
         gpis = self._gpis_port.Eval(context)
         if not isinstance(gpis, Gpis):
-            raise TypeError(f"gpis must be a vhgrasp.gpis.Gpis (S3's model), got {type(gpis).__name__}")
+            raise TypeError(f"gpis must be a vhgrasp.perception.gpis.Gpis (S3's model), got {type(gpis).__name__}")
         surface = self._surface_port.Eval(context)
         if not isinstance(surface, ObservedSurface):
-            raise TypeError(f"observed_surface must be a vhgrasp.perception.ObservedSurface, "
+            raise TypeError(f"observed_surface must be a vhgrasp.perception.surface.ObservedSurface, "
                             f"got {type(surface).__name__}")
         feasible = None if self._feasible is None else (lambda candidate: self._feasible(candidate, gpis))
         output.set_value(plan_touches(gpis, surface.camera_position, self.touches, self.params, feasible=feasible))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vhgrasp.figures import DEFAULT_TOP, GraspFigure, drawn_hypotheses, grasp_figure, planning_estimate, selected_index
+from vhgrasp.evaluation.figures import DEFAULT_TOP, GraspFigure, drawn_hypotheses, grasp_figure, planning_estimate, selected_index
 
 GROUND_TRUTH_SEED = 7
 # What S7 ranks by, per scorer (`RunKnowledge.hypothesis_scores`).
@@ -35,9 +35,9 @@ class RunFigure:
 
 def ground_truth_of(poses: np.ndarray, truth_mesh, seed: int = GROUND_TRUTH_SEED) -> tuple[np.ndarray, np.ndarray]:
     """(P_G (D,), success (D,)) of grasps `poses` (D, 4, 4) on the true mesh (world frame)."""
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     config = EvaluationConfig()
     if not len(poses):
@@ -75,7 +75,7 @@ def write_run_figure(result, path, top: int = DEFAULT_TOP, object_name: str = ""
     title = (f"{object_name + ': ' if object_name else ''}{touches} touch{'es' if touches != 1 else ''} "
              f"({contacts} felt), scorer {scorer}; {result.outcome}")
     if success is not None:
-        from vhgrasp.quality import SUCCESS_THRESHOLD
+        from vhgrasp.grasping.quality import SUCCESS_THRESHOLD
 
         title += f"\nground truth (P_G >= {SUCCESS_THRESHOLD:g}) of the best {min(top, len(poses))}: {int(success[:top].sum())} succeed"
     figure = grasp_figure(path, planning_estimate(knowledge), points=knowledge.surface_points,

@@ -1,10 +1,10 @@
 """S3 as a Drake LeafSystem: observed surface and contacts in, the GPIS out.
 
 Ports:
-    input  observed_surface (abstract vhgrasp.perception.ObservedSurface)
+    input  observed_surface (abstract vhgrasp.perception.surface.ObservedSurface)
     input  contacts         (abstract: a (K, 3) array or a list of 3-vectors,
                              world frame; optional, unconnected = no contacts)
-    output gpis             (abstract vhgrasp.gpis.Gpis)
+    output gpis             (abstract vhgrasp.perception.gpis.Gpis)
 
 The GPIS is fitted on demand when the output is evaluated and cached by Drake
 until an input changes; fitting errors (`GpisError`) propagate.
@@ -16,12 +16,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp.gpis import Gpis, GpisConfig
-from vhgrasp.perception import ObservedSurface
+from vhgrasp.perception.gpis import Gpis, GpisConfig
+from vhgrasp.perception.surface import ObservedSurface
 
 
 class FusionSystem(LeafSystem):
-    """Wraps `vhgrasp.gpis.Gpis.fit`.
+    """Wraps `vhgrasp.perception.gpis.Gpis.fit`.
 
     Args:
         config: GPIS parameters.
@@ -47,7 +47,7 @@ class FusionSystem(LeafSystem):
         surface = self._surface_port.Eval(context)
         if not isinstance(surface, ObservedSurface):
             raise TypeError(
-                f"observed_surface must be a vhgrasp.perception.ObservedSurface, got {type(surface).__name__}"
+                f"observed_surface must be a vhgrasp.perception.surface.ObservedSurface, got {type(surface).__name__}"
             )
         contacts = np.zeros((0, 3))
         if self._contacts_port.HasValue(context):

@@ -31,9 +31,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from vhgrasp.armar6 import FINGER_CLOSED, FINGERS
+from vhgrasp.robot.armar6 import FINGER_CLOSED, FINGERS
 # The settings are part of the station's configuration, which vhgrasp/ holds.
-from vhgrasp.station_config import HandDriverConfig
+from vhgrasp.robot.station_config import HandDriverConfig
 
 __all__ = ["HandDriver", "HandDriverConfig"]
 

@@ -6,7 +6,7 @@ Ports:
     input  camera.pose         (abstract RigidTransform X_WC, as the station's
                                 camera.pose port gives it; optional: when
                                 unconnected the constructor's camera position is used)
-    output observed_surface    (abstract vhgrasp.perception.ObservedSurface)
+    output observed_surface    (abstract vhgrasp.perception.surface.ObservedSurface)
 
 The output is computed on demand (and cached by Drake until the inputs
 change); a `PerceptionError` ("no object found") raised by S1 propagates out
@@ -24,8 +24,8 @@ from pydrake.math import RigidTransform
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from vhgrasp.perception import ObservedSurface, PerceptionConfig, observe_surface
-from vhgrasp.station_config import StationConfig
+from vhgrasp.perception.surface import ObservedSurface, PerceptionConfig, observe_surface
+from vhgrasp.robot.station_config import StationConfig
 
 
 def perception_config_for(config: StationConfig, height: float = 0.5) -> PerceptionConfig:
@@ -36,7 +36,7 @@ def perception_config_for(config: StationConfig, height: float = 0.5) -> Percept
 
 
 class PerceptionSystem(LeafSystem):
-    """Wraps `vhgrasp.perception.observe_surface`.
+    """Wraps `vhgrasp.perception.surface.observe_surface`.
 
     Args:
         camera_position: p_WC used when the `camera.pose` port is

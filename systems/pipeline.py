@@ -47,14 +47,14 @@ from systems.planning import PlanningSystem
 from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_kinematics
-from vhgrasp.decision import SELECTION_KEY, PlanningConfig, Selection
-from vhgrasp.evaluation_report import NOT_LIFTED
-from vhgrasp.exploration import ExplorationConfig, TouchCandidate
-from vhgrasp.gpis import GpisConfig
-from vhgrasp.perception import ObservedSurface, PerceptionError, surface_shift
-from vhgrasp.planners import stack_poses
-from vhgrasp.planners.common import object_distance_field
-from vhgrasp.scorer_names import DEFAULT_CHECKPOINT
+from vhgrasp.grasping.decision import SELECTION_KEY, PlanningConfig, Selection
+from vhgrasp.evaluation.report import NOT_LIFTED
+from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
+from vhgrasp.perception.gpis import GpisConfig
+from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_shift
+from vhgrasp.grasping.planners import stack_poses
+from vhgrasp.grasping.planners.common import object_distance_field
+from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 
 
 class Stage(enum.IntEnum):
@@ -75,7 +75,7 @@ class PipelineConfig:
         station: the world (object, table, robot).
         touches: number of exploration touches (S2), 0..5.
         scorer: "dnn" (the learned scorer), "dnn+check" (the learned scorer, its best few
-            checked on the estimate before S7: `vhgrasp.selection`) or "baseline" (the
+            checked on the estimate before S7: `vhgrasp.grasping.selection`) or "baseline" (the
             planner's wrench-space score).
         checkpoint: the DNN's checkpoint (None: the shipped models/scorer/scorer.pt).
         settle_time: simulated time before the camera looks (s).

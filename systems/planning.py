@@ -1,18 +1,18 @@
 """S4 + S5 (+ the baseline score) as a Drake LeafSystem: the GPIS model in, planned grasps out.
 
 Ports:
-    input  gpis           (abstract vhgrasp.gpis.Gpis, world frame)
-    output hypotheses     (abstract list of vhgrasp.planners.GraspHypothesis: those that
+    input  gpis           (abstract vhgrasp.perception.gpis.Gpis, world frame)
+    output hypotheses     (abstract list of vhgrasp.grasping.planners.GraspHypothesis: those that
                            pass the filter, input order, `score` = the baseline score; with
                            the lazy reachability of the default filter, S7 asks
                            `PlanningSystem.admissible` about them in score order)
-    output filter_report  (abstract vhgrasp.filtering.FilterReport: how many each rule removed)
+    output filter_report  (abstract vhgrasp.grasping.filtering.FilterReport: how many each rule removed)
     output estimate_mesh  (abstract trimesh.Trimesh: the GPIS 0-level mesh the grasps were
                            planned and scored on; S7's estimate check closes the hand on it)
 
-A thin adapter of `vhgrasp.decision.plan_grasps_on` (the GPIS 0-level mesh, both planners,
+A thin adapter of `vhgrasp.grasping.decision.plan_grasps_on` (the GPIS 0-level mesh, both planners,
 the S5 filter and, with `PlanningConfig.baseline`, the baseline on the same mesh), with S5's
-reachability rule on the station's arm (`vhgrasp.filtering.ReachabilityRule`). The outputs
+reachability rule on the station's arm (`vhgrasp.grasping.filtering.ReachabilityRule`). The outputs
 come from one cache entry, computed once per GPIS value; errors (an empty GPIS inside, an
 open mesh) propagate. An all-filtered scene gives an empty list and the report, not an error.
 """
@@ -22,15 +22,15 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from vhgrasp.decision import PlanningConfig, plan_grasps_on
-from vhgrasp.filtering import FilterReport, ReachabilityMap, ReachabilityRule
-from vhgrasp.robot import ArmKinematics
+from vhgrasp.grasping.decision import PlanningConfig, plan_grasps_on
+from vhgrasp.grasping.filtering import FilterReport, ReachabilityMap, ReachabilityRule
+from vhgrasp.robot.kinematics import ArmKinematics
 
 __all__ = ["PlanningSystem"]
 
 
 class PlanningSystem(LeafSystem):
-    """Wraps `vhgrasp.decision.plan_grasps_on`.
+    """Wraps `vhgrasp.grasping.decision.plan_grasps_on`.
 
     Args:
         config: planners, filter, baseline.

@@ -1,7 +1,7 @@
 """One scenario: the station, the pipeline and the evaluation of a run as one YAML document,
 as Drake's `examples/hardware_sim/hardware_sim.py` loads its `Scenario`.
 
-    station:                      # StationConfig (vhgrasp.station_config)
+    station:                      # StationConfig (vhgrasp.robot.station_config)
       object_name: drill
       plant: {time_step: 0.002}   # Drake's MultibodyPlantConfig
       camera: {depth_noise: {enabled: false}}   # perfect depth (noise is the default)
@@ -29,9 +29,9 @@ from pathlib import Path
 
 from systems.pipeline import PipelineConfig
 from vhgrasp.config import ConfigError, load_config
-from vhgrasp.evaluate import EvaluationConfig
-from vhgrasp.scorer_names import PIPELINE_SCORERS
-from vhgrasp.station_config import StationConfig
+from vhgrasp.evaluation.evaluate import EvaluationConfig
+from vhgrasp.learning.scorer_names import PIPELINE_SCORERS
+from vhgrasp.robot.station_config import StationConfig
 
 __all__ = ["Scenario", "load_scenario"]
 

@@ -1,8 +1,8 @@
 """S6 + S7 as a Drake LeafSystem: GPIS and hypotheses in, scored hypotheses and the chosen grasp out.
 
 Ports:
-    input  gpis               (abstract vhgrasp.gpis.Gpis, world frame)
-    input  hypotheses         (abstract list of vhgrasp.planners.GraspHypothesis, e.g. the
+    input  gpis               (abstract vhgrasp.perception.gpis.Gpis, world frame)
+    input  hypotheses         (abstract list of vhgrasp.grasping.planners.GraspHypothesis, e.g. the
                                PlanningSystem's S5 survivors)
     input  estimate_mesh      (abstract trimesh.Trimesh, the PlanningSystem's GPIS 0-level
                                mesh; needed by "dnn+check" only, may stay unconnected otherwise)
@@ -14,17 +14,17 @@ Ports:
 
 Scorers:
     "dnn"       the network of a checkpoint (default models/scorer/scorer.pt) on the
-                grasp-aligned features of the GPIS (`vhgrasp.scorer.DnnScorer`);
+                grasp-aligned features of the GPIS (`vhgrasp.learning.scorer.DnnScorer`);
                 metadata["p_g"] is its predicted P_G.
-    "dnn+check" the network's P_G, and S7 of `vhgrasp.selection`: its best `EstimateCheck.top_k`
+    "dnn+check" the network's P_G, and S7 of `vhgrasp.grasping.selection`: its best `EstimateCheck.top_k`
                 are closed on the estimate under pose perturbations and ordered by P_G x
                 that P_G on the estimate (metadata["estimate_p_g"]; NaN for the others).
     "baseline"  the hypotheses' own `score` (the PlanningSystem fills it with the baseline
                 wrench-space score on the GPIS mesh); metadata["p_g"] is that score (not a
                 probability); a hypothesis without a score ranks last.
 
-A thin adapter of `vhgrasp.decision.GraspDecision`, one scorer's S6 and S7 on the inputs.
-S7 (`vhgrasp.selection.select_best`) takes the hypothesis of the highest selection value
+A thin adapter of `vhgrasp.grasping.decision.GraspDecision`, one scorer's S6 and S7 on the inputs.
+S7 (`vhgrasp.grasping.selection.select_best`) takes the hypothesis of the highest selection value
 that S5's lazy reachability admits and, with `eligible`, that the arm can execute, examining
 at most `max_examined` of the best. This system is the one place of the Diagram that
 selects: the order it follows is the scorer's ("dnn+check" reorders the network's best by
@@ -47,10 +47,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from vhgrasp.decision import GraspDecision, PlannedGrasps, Selection
-from vhgrasp.scorer import DnnScorer
-from vhgrasp.scorer_names import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, PIPELINE_SCORERS
-from vhgrasp.selection import EstimateCheck
+from vhgrasp.grasping.decision import GraspDecision, PlannedGrasps, Selection
+from vhgrasp.learning.scorer import DnnScorer
+from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, PIPELINE_SCORERS
+from vhgrasp.grasping.selection import EstimateCheck
 
 __all__ = ["ScoringSystem", "SCORERS"]
 
@@ -58,7 +58,7 @@ SCORERS = PIPELINE_SCORERS
 
 
 class ScoringSystem(LeafSystem):
-    """Wraps `vhgrasp.decision.GraspDecision(...).decide(scorer)`.
+    """Wraps `vhgrasp.grasping.decision.GraspDecision(...).decide(scorer)`.
 
     Args:
         scorer: "dnn", "dnn+check" or "baseline".

@@ -3,7 +3,7 @@
 `drop_on_table` builds a minimal plant (the object and a table, nothing of the station) and
 simulates it, to check that a mesh of the object library rests where `resting_pose` puts it
 (tests/test_objects.py, benchmarks/bench_objects.py). It lives with the systems because it
-runs a Simulator; the object library itself (`vhgrasp.objects`) is plain geometry.
+runs a Simulator; the object library itself (`vhgrasp.scene.objects`) is plain geometry.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vhgrasp.object_bodies import add_object_to_plant
-from vhgrasp.objects import GraspObject, resting_pose
+from vhgrasp.scene.object_bodies import add_object_to_plant
+from vhgrasp.scene.objects import GraspObject, resting_pose
 
 __all__ = ["DropResult", "drop_on_table"]
 
@@ -37,13 +37,13 @@ def drop_on_table(obj: GraspObject, seconds: float = 1.0, xy=(0.05, -0.02), yaw:
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 
-    from vhgrasp.friction import FrictionConfig
+    from vhgrasp.grasping.friction import FrictionConfig
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=1e-3)
     plant.set_discrete_contact_approximation(DiscreteContactApproximation.kLagged)
     plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
-    # The station's friction table (vhgrasp/friction.py): the table's coefficient here, the
+    # The station's friction table (vhgrasp/grasping/friction.py): the table's coefficient here, the
     # object's in add_object_to_plant, so that the object-table pair is the station's 0.8.
     mu_table = FrictionConfig().geometry_coefficients().table
     table = ProximityProperties()

@@ -7,9 +7,9 @@ gravity compensation; the hand's tendon driver; the wrist force-torque
 sensor; the head RGB-D camera (VTK, headless) and its world-frame point
 cloud; Meshcat when asked. World frame: table top at z = 0, the robot faces +x.
 Friction is `StationConfig.friction`, the table the ground truth reads too
-(`vhgrasp.friction`); the object's mass is its real one (`vhgrasp.masses`).
+(`vhgrasp.grasping.friction`); the object's mass is its real one (`vhgrasp.scene.masses`).
 Its configuration, `StationConfig` (Drake's MultibodyPlantConfig and CameraConfig among
-its fields), is `vhgrasp.station_config`'s, so that vhgrasp/ can make one too.
+its fields), is `vhgrasp.robot.station_config`'s, so that vhgrasp/ can make one too.
 
 Exported ports:
     inputs:  arm.position_command (8), hand.motor_command (2: fingers, thumb closure 0..1)
@@ -47,11 +47,11 @@ from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, PixelType, Rgb
 
 from systems.depth_noise import DepthNoiseSystem
 from systems.hand_driver import HandDriver
-from vhgrasp import armar6
-from vhgrasp.object_bodies import add_object_to_plant
-from vhgrasp.objects import GraspObject, ObjectLibrary, resting_pose
-from vhgrasp.robot import ArmKinematics, ObstacleBox, add_armar6, neck_angles_looking_at
-from vhgrasp.station_config import HeadCameraConfig, StationConfig, TableConfig
+from vhgrasp.robot import armar6
+from vhgrasp.scene.object_bodies import add_object_to_plant
+from vhgrasp.scene.objects import GraspObject, ObjectLibrary, resting_pose
+from vhgrasp.robot.kinematics import ArmKinematics, ObstacleBox, add_armar6, neck_angles_looking_at
+from vhgrasp.robot.station_config import HeadCameraConfig, StationConfig, TableConfig
 
 __all__ = ["HeadCameraConfig", "Station", "StationConfig", "TableConfig", "build_station", "station_kinematics",
            "station_obstacles"]
@@ -257,7 +257,7 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     scene_graph.set_name("scene_graph")
     instances = add_armar6(plant, config.robot)
     robot, hand = instances.robot, instances.hand
-    # One friction table for the plant and the ground truth (vhgrasp/friction.py): each
+    # One friction table for the plant and the ground truth (vhgrasp/grasping/friction.py): each
     # geometry's coefficient is chosen so that Drake's combination 2 mu1 mu2 / (mu1 + mu2) of a
     # pad and the object is the ground truth's pad-object mu (1.0 by default: pad 1.0 x object
     # 1.0), and object-table and pad-table are config.friction's (0.8: table 2/3).
@@ -295,7 +295,7 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
         found = [plant.get_joint_actuator(i).joint().name() for i in plant.GetJointActuatorIndices(instance)]
         if found != expected:
             raise RuntimeError(f"unexpected actuator order {found}; regenerate the models with "
-                               "`python -m vhgrasp.armar6`")
+                               "`python -m vhgrasp.robot.armar6`")
 
     # The head: solve the neck angles that centre the look-at point.
     held = np.array([config.robot.torso_height, config.robot.neck_yaw, config.robot.neck_pitch])

@@ -16,7 +16,7 @@ def _signing_key_outside_the_home(tmp_path_factory):
 @pytest.fixture(scope="module")
 def can():
     """The procedural soup can (radius 3.38 cm, 10 cm high, standing on z = 0), one per module."""
-    from vhgrasp.objects import ObjectLibrary
+    from vhgrasp.scene.objects import ObjectLibrary
 
     return ObjectLibrary().load("cylinder").mesh
 
@@ -24,6 +24,6 @@ def can():
 @pytest.fixture(scope="module")
 def hand_geometry():
     """The default hand's open geometry (the planners' collision points)."""
-    from vhgrasp.planners.common import OpenHandGeometry
+    from vhgrasp.grasping.planners.common import OpenHandGeometry
 
     return OpenHandGeometry.from_model()

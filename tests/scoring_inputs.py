@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from vhgrasp.features import FeatureConfig
-from vhgrasp.gpis import Gpis
-from vhgrasp.planners import GraspHypothesis
-from vhgrasp.scorer import GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.learning.features import FeatureConfig
+from vhgrasp.perception.gpis import Gpis
+from vhgrasp.grasping.planners import GraspHypothesis
+from vhgrasp.learning.scorer import GraspScorer, ScorerConfig, save_checkpoint
 
 TINY_FEATURES = FeatureConfig(grid_size=16, cache_spacing=0.02, cache_margin=0.12, cache_far_factor=2)
 

@@ -19,7 +19,7 @@ import pytest
 import trimesh
 
 from apps import cli
-from vhgrasp.dataset import generate_dataset, plan_scenes, read_dataset, shard_path, synthetic_scene
+from vhgrasp.learning.dataset import generate_dataset, plan_scenes, read_dataset, shard_path, synthetic_scene
 
 # Seconds within which an up-front check answers (imports of pydrake and torch included;
 # the simulations these commands would run take 20-80 s).
@@ -59,8 +59,8 @@ def _checkpoint(path: Path, **feature_changes) -> Path:
     """A scorer checkpoint (random weights) whose recorded feature settings are changed."""
     import torch
 
-    from vhgrasp.feature_config import FeatureConfig
-    from vhgrasp.scorer import GraspScorer, save_checkpoint
+    from vhgrasp.learning.feature_config import FeatureConfig
+    from vhgrasp.learning.scorer import GraspScorer, save_checkpoint
 
     save_checkpoint(path, GraspScorer(), FeatureConfig())
     payload = torch.load(path, weights_only=True)
@@ -211,7 +211,7 @@ def test_a_mesh_that_is_not_watertight_is_one_warning_line(inputs):
     import subprocess
     import sys
 
-    code = ("from apps import cli\nfrom vhgrasp.objects import ObjectLibrary\n"
+    code = ("from apps import cli\nfrom vhgrasp.scene.objects import ObjectLibrary\n"
             f"with cli._one_line_warnings('world'):\n    ObjectLibrary({str(inputs['meshes'])!r}).load('open_box')\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
@@ -220,7 +220,7 @@ def test_a_mesh_that_is_not_watertight_is_one_warning_line(inputs):
 
 
 def test_checkpoint_shapes_are_checked_at_load(inputs):
-    from vhgrasp.scorer import CheckpointError, load_checkpoint
+    from vhgrasp.learning.scorer import CheckpointError, load_checkpoint
 
     with pytest.raises(CheckpointError, match="16\\^3"):
         load_checkpoint(inputs["mismatched"])

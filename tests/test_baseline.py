@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp.baseline import BaselineConfig, BaselineInputError, baseline_scores, score_with_baseline
-from vhgrasp.filtering import FilterConfig, filter_hypotheses
-from vhgrasp.sdf import ObjectSdf
-from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_grasps, stack_poses
-from vhgrasp.quality import ContactModel, InvalidPoseError
+from vhgrasp.grasping.baseline import BaselineConfig, BaselineInputError, baseline_scores, score_with_baseline
+from vhgrasp.grasping.filtering import FilterConfig, filter_hypotheses
+from vhgrasp.grasping.sdf import ObjectSdf
+from vhgrasp.grasping.planners import GraspHypothesis, PlannerInputError, plan_grasps, stack_poses
+from vhgrasp.grasping.quality import ContactModel, InvalidPoseError
 
 from grasp_frames import top_down
 

@@ -3,10 +3,10 @@ import none of the heavy libraries; each command imports what it runs.
 
 Each case runs in a fresh interpreter and reads its sys.modules at the end, so an import
 that comes back at the top of apps.cli, the commands' options (apps.generate, apps.train,
-apps.evaluate, apps.argument_types), vhgrasp.evaluate (and its evaluation_report,
-evaluation_cache and scorer_names), vhgrasp.dataset, vhgrasp.workers,
-vhgrasp.train_config, vhgrasp.feature_config, vhgrasp.quality, vhgrasp.selection or
-vhgrasp.objects fails here. (The wall time is benchmarks/bench_startup.py's.)
+apps.evaluate, apps.argument_types), vhgrasp.evaluation.evaluate (and its evaluation_report,
+evaluation_cache and scorer_names), vhgrasp.learning.dataset, vhgrasp.workers,
+vhgrasp.learning.train_config, vhgrasp.learning.feature_config, vhgrasp.grasping.quality, vhgrasp.grasping.selection or
+vhgrasp.scene.objects fails here. (The wall time is benchmarks/bench_startup.py's.)
 """
 
 from __future__ import annotations

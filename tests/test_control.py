@@ -11,7 +11,7 @@ from systems.control import (
 )
 from apps.world import top_down_grasp
 from systems.station import StationConfig, build_station
-from vhgrasp.robot import ObstacleBox
+from vhgrasp.robot.kinematics import ObstacleBox
 
 
 def object_box(station) -> ObstacleBox:
@@ -145,8 +145,8 @@ def test_unreachable_grasp_fails_with_that_reason():
 def _touch_in_the_air_with_stuck_ik(monkeypatch, stuck, max_travel):
     """Run one touch in free air along -y whose differential IK step returns None where
     `stuck(velocity @ direction, dt)` says so; the controller report."""
-    from vhgrasp import armar6
-    from vhgrasp.motion import MotionPlanner
+    from vhgrasp.robot import armar6
+    from vhgrasp.robot.motion import MotionPlanner
 
     direction = np.array([0.0, -1.0, 0.0])
     step = MotionPlanner.cartesian_step

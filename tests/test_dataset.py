@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp import dataset
-from vhgrasp.dataset import (
+from vhgrasp.learning import dataset
+from vhgrasp.learning.dataset import (
     DatasetError, SceneSpec, generate_dataset, plan_scenes, read_dataset, scene_feature_extractor, scene_gpis,
     select_objects, shard_path, synthetic_scene, write_shard,
 )
@@ -189,7 +189,7 @@ def test_split_keeps_objects_disjoint():
 
 @pytest.mark.skipif(shared_objects_dir() is None, reason="../shared/objects is absent")
 def test_real_split_is_object_disjoint_and_keeps_pairs():
-    from vhgrasp.objects import SAME_PHYSICAL_OBJECT
+    from vhgrasp.scene.objects import SAME_PHYSICAL_OBJECT
 
     train = set(select_objects(shared_objects_dir(), "train"))
     validation = set(select_objects(shared_objects_dir(), "validation"))
@@ -246,7 +246,7 @@ def test_a_longer_run_extends_a_shorter_one(tmp_path):
 def _perfect_observation_dataset(out, spec):
     """A one-scene dataset whose observation is the true mesh's surface at the scene's nominal pose."""
     from apps import scenes
-    from vhgrasp.objects import ObjectLibrary, resting_pose
+    from vhgrasp.scene.objects import ObjectLibrary, resting_pose
 
     config = scenes.scene_station_config(spec, np.random.default_rng(spec.seed))
     grasp_object = ObjectLibrary().load(spec.object_name, seed=spec.object_seed)
@@ -270,7 +270,7 @@ def _perfect_observation_dataset(out, spec):
 def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
     """ReplanScene plans on the stored observation and labels on the object at the scene's pose."""
     from apps.scenes import ReplanScene
-    from vhgrasp.dataset import source_scene_specs
+    from vhgrasp.learning.dataset import source_scene_specs
 
     spec = plan_scenes(["cylinder"], 1, seed=4)[0]
     source = tmp_path / "source"
@@ -300,7 +300,7 @@ def test_replan_labels_the_stored_observation_against_the_true_object(tmp_path):
 def test_replan_with_retouch_touches_the_true_object_again(tmp_path):
     """--retouch: S2 is redone on the stored camera points; the contacts lie on the true surface."""
     from apps.scenes import ReplanScene
-    from vhgrasp.dataset import source_scene_specs
+    from vhgrasp.learning.dataset import source_scene_specs
 
     spec = dataclasses.replace(plan_scenes(["cylinder"], 1, seed=4)[0], touches=2)
     source = tmp_path / "source"
@@ -323,7 +323,7 @@ def test_relabel_keeps_the_hypotheses_and_redoes_only_the_labels(tmp_path):
     """--relabel: the stored poses and planners stay, the labels are the current ground truth
     of those poses (here: against the truth, whatever the stored labels said)."""
     from apps.scenes import ReplanScene
-    from vhgrasp.dataset import source_scene_specs
+    from vhgrasp.learning.dataset import source_scene_specs
 
     spec = plan_scenes(["cylinder"], 1, seed=4)[0]
     source = tmp_path / "source"
@@ -373,7 +373,7 @@ def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, 
 
 def test_generate_with_names_plans_those_objects_alone_and_records_them(tmp_path, monkeypatch):
     from apps.cli import main
-    from vhgrasp.objects import TRAINING_SHAPE_NAMES
+    from vhgrasp.scene.objects import TRAINING_SHAPE_NAMES
 
     planned = []
     monkeypatch.setattr(dataset, "_generate_into",
@@ -395,7 +395,7 @@ def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path,
     recorded settings, so that a resumed run with another cap is refused; 0 is refused."""
     from apps.cli import main
     from apps.scenes import ReplanScene, SceneGenerator
-    from vhgrasp import dataset as dataset_module
+    from vhgrasp.learning import dataset as dataset_module
 
     seen = []
     monkeypatch.setattr(dataset_module, "run_generate", lambda config, scene_fn: seen.append(scene_fn) or 0)

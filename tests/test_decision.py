@@ -1,4 +1,4 @@
-"""vhgrasp/decision.py: S4 + S5 on a GPIS, and S6 + S7 of several scorers sharing what they can
+"""vhgrasp/grasping/decision.py: S4 + S5 on a GPIS, and S6 + S7 of several scorers sharing what they can
 (the network's scores, the IK answers), with the reasons of what was refused."""
 
 from __future__ import annotations
@@ -8,14 +8,14 @@ import pickle
 import numpy as np
 import pytest
 
-from vhgrasp.baseline import baseline_scores
-from vhgrasp.decision import (
+from vhgrasp.grasping.baseline import baseline_scores
+from vhgrasp.grasping.decision import (
     ESTIMATE_KEY, SCORE_KEY, SELECTION_KEY, GraspDecision, PlannedGrasps, PlanningConfig, Selection,
     baseline_scores_or_failure, plan_grasps_on,
 )
-from vhgrasp.filtering import FilterConfig, FilterReport, plan_and_filter
-from vhgrasp.planners import SurfacePlannerConfig, stack_poses
-from vhgrasp.selection import EstimateCheck, score_order, select_best
+from vhgrasp.grasping.filtering import FilterConfig, FilterReport, plan_and_filter
+from vhgrasp.grasping.planners import SurfacePlannerConfig, stack_poses
+from vhgrasp.grasping.selection import EstimateCheck, score_order, select_best
 
 from scoring_inputs import hypotheses_above, sphere_gpis
 

@@ -1,4 +1,4 @@
-"""The structured-light depth noise model (vhgrasp/depth_noise.py)."""
+"""The structured-light depth noise model (vhgrasp/perception/depth_noise.py)."""
 
 import dataclasses
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from vhgrasp.depth_noise import DepthNoiseConfig, DepthNoiseError, axial_sigma, incidence_angles, noisy_depth
+from vhgrasp.perception.depth_noise import DepthNoiseConfig, DepthNoiseError, axial_sigma, incidence_angles, noisy_depth
 
 INTRINSICS = (500.0, 500.0, 79.5, 59.5)  # a 160 x 120 image
 SENSOR = DepthNoiseConfig(enabled=True)

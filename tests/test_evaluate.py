@@ -14,7 +14,7 @@ import torch
 import trimesh
 from scipy.stats import binomtest
 
-from vhgrasp.evaluate import (
+from vhgrasp.evaluation.evaluate import (
     EvaluationConfig,
     EvaluationError,
     parse_scorers,
@@ -22,15 +22,15 @@ from vhgrasp.evaluate import (
     run_evaluate,
 )
 from apps.evaluate import add_evaluate_arguments, evaluation_config_from_arguments
-from vhgrasp.evaluation_report import (
+from vhgrasp.evaluation.report import (
     RESULT_COLUMNS, TrialResult, judges_agreement, markdown_report, paired_comparisons, summarise, write_report,
 )
 from systems.station import StationConfig, station_kinematics
-from vhgrasp.features import FeatureConfig
-from vhgrasp.gpis import Gpis
-from vhgrasp.objects import ObjectError
-from vhgrasp.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
-from vhgrasp.selection import EstimateCheck
+from vhgrasp.learning.features import FeatureConfig
+from vhgrasp.perception.gpis import Gpis
+from vhgrasp.scene.objects import ObjectError
+from vhgrasp.learning.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.signed_files import read_signed
 
 from planted_pickles import RunsCodeWhenLoaded
@@ -119,7 +119,7 @@ def test_results_csv_has_exactly_the_columns(tmp_path):
 def test_the_report_pairs_scorers_and_touch_counts_on_the_same_trials(tmp_path):
     """20 object poses; at 1 touch the network fails 7 (trials 0..6) where it succeeded without
     a touch and the baseline fails the first 2: each comparison is McNemar's exact test on the
-    (object, trial) pairs, with Newcombe's interval (`vhgrasp.success_statistics`)."""
+    (object, trial) pairs, with Newcombe's interval (`vhgrasp.evaluation.statistics`)."""
     config = EvaluationConfig(touches=(0, 1), trials=20, scorers=("dnn", "baseline"))
     trials = [TrialResult("fc", "box", t, 7, k, s, success=not (s == "dnn" and k == 1 and t < 7)
                           and not (s == "baseline" and t < 2)) for k in (0, 1) for t in range(20)
@@ -236,7 +236,7 @@ def test_observation_cache_replays_the_same_trials(tmp_path):
 
 def test_s7_reachability_uses_the_station_kinematics_built_once(tmp_path):
     """`kinematics_fn` (the CLI passes systems.station.station_kinematics) decides S7's IK."""
-    from vhgrasp.robot import ObstacleBox
+    from vhgrasp.robot.kinematics import ObstacleBox
 
     built = []
 
@@ -263,7 +263,7 @@ def test_missing_or_mismatched_checkpoint_gives_the_scorer_error(tmp_path):
     base = ["--names", "sphere", "--out", str(tmp_path / "r"), "--no-progress"]
     with pytest.raises(CheckpointNotFoundError, match="vhgrasp train"):
         evaluate_options(base + ["--checkpoint", str(tmp_path / "none.pt")])
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.learning.scorer import DnnScorer
 
     other = tiny_checkpoint(tmp_path / "other.pt")
     with pytest.raises(FeatureConfigMismatchError, match="grid_size"):
@@ -296,7 +296,8 @@ def test_a_planted_cache_entry_is_not_loaded_but_observed_again(tmp_path):
 
 
 def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_path, monkeypatch):
-    from vhgrasp import evaluation_cache, filtering
+    from vhgrasp.evaluation import cache as evaluation_cache
+    from vhgrasp.grasping import filtering
 
     plans = []
     original_plan = filtering.plan_and_filter
@@ -317,7 +318,7 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
 def test_cached_observation_is_observed_again_when_the_touches_would_go_elsewhere(tmp_path, monkeypatch):
     import dataclasses
 
-    from vhgrasp import exploration
+    from vhgrasp.perception import exploration
 
     CALLS.clear()
     assert evaluate_cached_baseline(tmp_path, "a") == 0
@@ -367,9 +368,9 @@ def test_oracle_selects_by_the_ground_truth_and_is_the_ceiling(tmp_path):
 def test_dnn_check_shares_the_network_and_reorders_its_best_by_the_estimate(tmp_path):
     """dnn+check selects max(network P_G x P_G on the estimate) among the network's best
     --check-top, recomputed here from the cached observation; its selected_score is the network's."""
-    from vhgrasp.evaluate import parse_pose_text
-    from vhgrasp.scorer import DnnScorer
-    from vhgrasp.selection import EstimateCheck, checked_selection_values, select_best
+    from vhgrasp.evaluation.evaluate import parse_pose_text
+    from vhgrasp.learning.scorer import DnnScorer
+    from vhgrasp.grasping.selection import EstimateCheck, checked_selection_values, select_best
 
     checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
     assert evaluate_options(["--names", "sphere", "--touches", "1", "--trials", "2", "--seed", "4", "--checkpoint",
@@ -411,8 +412,8 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
     observation with a grasp); the worker writes the cache file."""
     import dataclasses
 
-    from vhgrasp.evaluate import evaluate_objects
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.evaluation.evaluate import evaluate_objects
+    from vhgrasp.learning.scorer import DnnScorer
 
     dnn = DnnScorer(tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
     # One observation with a grasp (a small marching-cubes grid, few perturbations), two without.
@@ -447,7 +448,7 @@ def test_workers_give_the_rows_and_partial_reports_of_one_worker_in_its_order(tm
 
 def test_bad_workers_is_a_one_line_error_before_any_work(tmp_path, capsys):
     from apps.cli import main
-    from vhgrasp.evaluate import evaluate_objects, parse_workers
+    from vhgrasp.evaluation.evaluate import evaluate_objects, parse_workers
 
     assert parse_workers("2") == 2 and parse_workers(1) == 1
     for bad in ("0", "-1", "two", "1.5", "", 0, 1.5, True):
@@ -475,8 +476,8 @@ def test_the_cache_key_holds_the_station_so_a_noisy_camera_is_not_served_a_perfe
     import dataclasses
 
     from systems.station import StationConfig
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.evaluation_cache import cache_path
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.evaluation.cache import cache_path
 
     noisy = StationConfig()
     plain = dataclasses.replace(noisy, camera=dataclasses.replace(
@@ -491,7 +492,8 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
 
     from apps import lift_evaluation
     from apps.cli import main
-    from vhgrasp import evaluate, evaluation_report
+    from vhgrasp.evaluation import evaluate
+    from vhgrasp.evaluation import report as evaluation_report
 
     noisy = tmp_path / "perfect.yaml"  # the file's setting against the default (noise on)
     noisy.write_text("camera:\n  depth_noise:\n    enabled: false\n")
@@ -522,8 +524,8 @@ def test_evaluate_takes_a_station_file_and_refuses_a_bad_one_up_front(tmp_path, 
 def test_observations_use_the_networks_gpis_settings_with_the_stations_table():
     """The kernel and noises of the network's training data make the features; the support plane
     bounds only the mesh, and is the station's table top whatever the training data recorded."""
-    from vhgrasp.evaluate import observation_gpis_config
-    from vhgrasp.gpis import GpisConfig
+    from vhgrasp.evaluation.evaluate import observation_gpis_config
+    from vhgrasp.perception.gpis import GpisConfig
 
     recorded = dict(dataclasses.asdict(GpisConfig()), floor_z=None, surface_noise=0.02)
     used = observation_gpis_config(recorded)
@@ -537,9 +539,9 @@ def test_cached_baseline_scores_and_oracle_labels_carry_the_hands_closing_rule(m
     and oracle labels to a hand whose fingers slide along it (and the other way round)."""
     import functools
 
-    from vhgrasp import hand
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.evaluation_cache import oracle_key, planning_key
+    from vhgrasp.robot import hand
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.evaluation.cache import oracle_key, planning_key
 
     config = EvaluationConfig()
     sliding = (planning_key(), oracle_key(config))
@@ -558,8 +560,8 @@ def test_an_fc_run_resumed_from_its_partial_trials_equals_an_uninterrupted_one(t
     """The partial trials are written (atomically) after each observation; a run killed after its
     second goes on from `trials.partial.csv` (`made`), observing only the third, and its report
     equals the uninterrupted run's, row for row but the seconds."""
-    from vhgrasp.evaluate import evaluate_objects
-    from vhgrasp.evaluation_report import read_partial_trials, write_partial_trials
+    from vhgrasp.evaluation.evaluate import evaluate_objects
+    from vhgrasp.evaluation.report import read_partial_trials, write_partial_trials
 
     config = EvaluationConfig(touches=(0, 1), trials=3, scorers=("baseline",), seed=2, reachability="none",
                               mesh_resolution=16, perturbations=10)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp.exploration import (
+from vhgrasp.perception.exploration import (
     ExplorationConfig,
     TouchCandidate,
     leading_link,
@@ -13,7 +13,7 @@ from vhgrasp.exploration import (
     touch_candidates,
 )
 from vhgrasp.geometry import ellipsoid_mesh, visible_surface_samples
-from vhgrasp.gpis import Gpis
+from vhgrasp.perception.gpis import Gpis
 
 CAMERA = np.array([-0.5, 0.1, 0.35])
 

@@ -1,4 +1,4 @@
-"""Grasp-aligned voxel features (vhgrasp.features) on analytic stand-ins for a GPIS."""
+"""Grasp-aligned voxel features (vhgrasp.learning.features) on analytic stand-ins for a GPIS."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from vhgrasp.features import (
+from vhgrasp.learning.features import (
     FeatureConfig,
     FeatureError,
     FeatureExtractor,
@@ -25,7 +25,7 @@ class SphereIsp:
 
     Positive inside, zero on the sphere, negative outside, about -1 far away
     and smooth, as a GPIS mean is. The default 5 cm width gives a slope of
-    20 per metre at the surface, like the thin-plate GPIS of vhgrasp.gpis on a
+    20 per metre at the surface, like the thin-plate GPIS of vhgrasp.perception.gpis on a
     ~10 cm object (which falls from 0 to -1 over about its half-diagonal).
     """
 
@@ -153,7 +153,7 @@ def test_interpolated_grid_matches_direct_evaluation(isp_factory, config):
     6.25 mm lattice-cell diagonal at an observed point) and 1.5 mm (99th
     percentile). Measured: sphere 0.016 / 0.007, blob 0.019 / 0.009, steep
     sphere 0.018 / 0.011; distance 4.4 / 1.0 mm. (The thin-plate GPIS of
-    vhgrasp.gpis on a 12 x 8 x 16 cm ellipsoid: 0.007 / 0.004.)
+    vhgrasp.perception.gpis on a 12 x 8 x 16 cm ellipsoid: 0.007 / 0.004.)
     """
     observed = sphere_points(400)
     extractor = FeatureExtractor(isp_factory(), observed, config)

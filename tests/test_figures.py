@@ -1,4 +1,4 @@
-"""Fig. 7-style PNGs (vhgrasp.figures, systems.figures) on a small synthetic GPIS: the file is a
+"""Fig. 7-style PNGs (vhgrasp.evaluation.figures, systems.figures) on a small synthetic GPIS: the file is a
 real image of the asked size, its colour scales are those of the drawn data, bad input is named."""
 
 import subprocess
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from systems.layers import RunKnowledge
-from vhgrasp.figures import MESH_RESOLUTION, drawn_hypotheses, grasp_figure, knowledge_figure, selected_index
+from vhgrasp.evaluation.figures import MESH_RESOLUTION, drawn_hypotheses, grasp_figure, knowledge_figure, selected_index
 from vhgrasp.geometry import fibonacci_sphere
-from vhgrasp.gpis import Gpis
+from vhgrasp.perception.gpis import Gpis
 
 CENTRE = np.array([0.6, -0.2, 0.05])
 RADIUS = 0.04
@@ -158,6 +158,6 @@ def test_write_run_figure_judges_the_drawn_hypotheses_on_the_truth(scene, tmp_pa
 
 
 def test_importing_the_figures_module_loads_no_matplotlib():
-    probe = "import sys, vhgrasp.figures; print('matplotlib' in sys.modules)"
+    probe = "import sys, vhgrasp.evaluation.figures; print('matplotlib' in sys.modules)"
     output = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     assert output.strip() == "False"

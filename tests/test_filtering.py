@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vhgrasp.filtering import (
+from vhgrasp.grasping.filtering import (
     FilterConfig,
     FilterReport,
     ReachabilityGrid,
@@ -17,11 +17,11 @@ from vhgrasp.filtering import (
     plan_and_filter,
     table_clearances,
 )
-from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import GraspHypothesis, PlannerInputError, plan_grasps, plan_surface_grasps, stack_poses
-from vhgrasp.planners.common import frames_from_approach_and_axis
-from vhgrasp.quality import InvalidPoseError
-from vhgrasp.robot import ArmKinematics, RobotPlacement
+from vhgrasp.scene.objects import ObjectLibrary
+from vhgrasp.grasping.planners import GraspHypothesis, PlannerInputError, plan_grasps, plan_surface_grasps, stack_poses
+from vhgrasp.grasping.planners.common import frames_from_approach_and_axis
+from vhgrasp.grasping.quality import InvalidPoseError
+from vhgrasp.robot.kinematics import ArmKinematics, RobotPlacement
 
 OBJECT_XY = (0.66, -0.20)  # where the station puts the object (StationConfig.object_xy)
 
@@ -73,7 +73,7 @@ def test_every_kept_hand_is_above_the_table(can_hypotheses, hand_geometry):
 
 
 def test_kept_hands_do_not_cut_the_table_by_the_kinematic_hand(can_hypotheses, hand_geometry):
-    from vhgrasp.hand import KinematicHand
+    from vhgrasp.robot.hand import KinematicHand
 
     hand = KinematicHand()
     kept, _ = filter_hypotheses(can_hypotheses, FilterConfig(reachability="none", from_above=False),
@@ -231,8 +231,8 @@ def test_the_reachability_rule_answers_the_filter_and_s7_in_each_mode(monkeypatc
     already applied the rule or it is off."""
     from types import SimpleNamespace
 
-    from vhgrasp import filtering
-    from vhgrasp.filtering import ReachabilityRule
+    from vhgrasp.grasping import filtering
+    from vhgrasp.grasping.filtering import ReachabilityRule
 
     arm = SimpleNamespace(name="the station's arm")  # the rule hands it on and never asks it itself
     built = []

@@ -1,14 +1,14 @@
-"""The one friction table (vhgrasp/friction.py): pairs to geometry coefficients, the ground
+"""The one friction table (vhgrasp/grasping/friction.py): pairs to geometry coefficients, the ground
 truth's mu, YAML. The built station's combined coefficients: tests/test_station.py."""
 
 import pytest
 from pydrake.multibody.plant import CalcContactFrictionFromSurfaceProperties, CoulombFriction
 
-from vhgrasp.baseline import BaselineConfig
+from vhgrasp.grasping.baseline import BaselineConfig
 from vhgrasp.config import ConfigError, load_config
-from vhgrasp.friction import PAD_OBJECT_FRICTION, FrictionConfig, combined_friction
-from vhgrasp.hand import HAND_CONTACT_MODEL
-from vhgrasp.station_config import StationConfig
+from vhgrasp.grasping.friction import PAD_OBJECT_FRICTION, FrictionConfig, combined_friction
+from vhgrasp.robot.hand import HAND_CONTACT_MODEL
+from vhgrasp.robot.station_config import StationConfig
 
 
 def drake_combined(mu1: float, mu2: float) -> float:

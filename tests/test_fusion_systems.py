@@ -11,8 +11,8 @@ from pydrake.systems.primitives import ConstantValueSource
 from systems.fusion import FusionSystem
 from systems.perception import PerceptionSystem
 from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
-from vhgrasp.gpis import Gpis, GpisConfig
-from vhgrasp.perception import ObservedSurface, PerceptionError, observe_surface
+from vhgrasp.perception.gpis import Gpis, GpisConfig
+from vhgrasp.perception.surface import ObservedSurface, PerceptionError, observe_surface
 
 CAMERA = SyntheticCamera(position=(-0.45, 0.1, 0.40), target=(0.0, 0.0, 0.04))
 TRUTH = ellipsoid_mesh((0.05, 0.035, 0.04), (0.0, 0.0, 0.04), subdivisions=3)

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp.exploration import plan_touches, simulate_touch
+from vhgrasp.perception.exploration import plan_touches, simulate_touch
 from vhgrasp.geometry import (
     chamfer_distance,
     ellipsoid_mesh,
     fibonacci_sphere,
     visible_surface_samples,
 )
-from vhgrasp.gpis import Gpis, GpisConfig, GpisDataWarning, GpisError, closed_triangle_mesh
+from vhgrasp.perception.gpis import Gpis, GpisConfig, GpisDataWarning, GpisError, closed_triangle_mesh
 
 CENTRE = np.array([0.4, -0.1, 0.08])
 
@@ -102,7 +102,7 @@ def test_fully_observed_box_volume_within_10_percent():
     box = trimesh.creation.box(extents=extents)
     box.apply_translation(CENTRE)
     samples, faces = trimesh.sample.sample_surface_even(box, 3000, seed=0)
-    from vhgrasp.perception import farthest_point_sampling
+    from vhgrasp.perception.surface import farthest_point_sampling
 
     chosen = farthest_point_sampling(samples, 100)
     gpis = Gpis.fit(samples[chosen], box.face_normals[faces[chosen]])
@@ -252,7 +252,7 @@ def test_the_covariance_is_factorised_on_one_blas_thread(monkeypatch):
     would otherwise make OpenBLAS's second thread wait): the fit's Cholesky runs inside the limit."""
     from threadpoolctl import threadpool_info
 
-    from vhgrasp import gpis as gpis_module
+    from vhgrasp.perception import gpis as gpis_module
 
     seen = []
     original = Gpis._cholesky

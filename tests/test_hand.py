@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp import armar6
-from vhgrasp.ground_truth import grasp_quality_details, grasp_quality_label, grasp_quality_labels
-from vhgrasp.hand import HAND_CONTACT_MODEL, HandError, KinematicHand
-from vhgrasp.sdf import MeshError, ObjectSdf
-from vhgrasp.objects import ObjectLibrary
-from vhgrasp.quality import InvalidPoseError, PoseUncertainty, is_force_closure
+from vhgrasp.robot import armar6
+from vhgrasp.grasping.ground_truth import grasp_quality_details, grasp_quality_label, grasp_quality_labels
+from vhgrasp.robot.hand import HAND_CONTACT_MODEL, HandError, KinematicHand
+from vhgrasp.grasping.sdf import MeshError, ObjectSdf
+from vhgrasp.scene.objects import ObjectLibrary
+from vhgrasp.grasping.quality import InvalidPoseError, PoseUncertainty, is_force_closure
 
 from grasp_frames import MILK_RICE_GRASP, PLUM_GRASP, top_down
 
@@ -32,7 +32,7 @@ def can_sdf():
 def test_fk_equals_drake_for_random_joint_values(hand):
     from pydrake.multibody.plant import MultibodyPlant
 
-    from vhgrasp.robot import make_parser
+    from vhgrasp.robot.kinematics import make_parser
 
     plant = MultibodyPlant(0.0)
     model = make_parser(plant).AddModelsFromUrl(armar6.HAND_URL)[0]
@@ -214,7 +214,7 @@ def test_the_closing_fingers_slide_along_the_table_as_the_simulated_ones_do(hand
     """Fingers that meet the table on their way slide on to the object: the wrap the
     simulated lift held is in force closure. Stopped at the table (the older rule), the same
     fingers end short of the object: no force closure. Either way the open hand is clear."""
-    from vhgrasp.hand import ClosingConfig
+    from vhgrasp.robot.hand import ClosingConfig
 
     if shape == "ball":
         mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.023)

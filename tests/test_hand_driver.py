@@ -11,8 +11,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from systems.hand_driver import HandDriver, HandDriverConfig
 from systems.station import _instance_indices
-from vhgrasp import armar6
-from vhgrasp.robot import make_parser
+from vhgrasp.robot import armar6
+from vhgrasp.robot.kinematics import make_parser
 
 TIME_STEP = 2e-3
 
@@ -111,8 +111,8 @@ def test_the_simulated_and_the_kinematic_hand_close_on_a_small_ball_beside_the_t
     from pydrake.geometry import Sphere
 
     from grasp_frames import PLUM_GRASP
-    from vhgrasp.hand import ClosingConfig, KinematicHand
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.robot.hand import ClosingConfig, KinematicHand
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     radius, centre = 0.023, np.array([0.0, 0.0, 0.023])
     kinematic = KinematicHand()

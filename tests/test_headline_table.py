@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from vhgrasp.evaluation_report import TRIAL_COLUMNS, TrialResult
+from vhgrasp.evaluation.report import TRIAL_COLUMNS, TrialResult
 from vhgrasp.atomic import atomic_write_csv
 
 ROOT = Path(__file__).resolve().parents[1]

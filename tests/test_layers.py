@@ -8,7 +8,7 @@ import pytest
 from systems.layers import LAYERS, RunKnowledge, draw_knowledge, layer_path, legend_html
 from systems.replay import make_meshcat
 from vhgrasp.geometry import fibonacci_sphere
-from vhgrasp.gpis import Gpis
+from vhgrasp.perception.gpis import Gpis
 
 CENTRE = np.array([0.6, -0.1, 0.05])
 

@@ -160,24 +160,24 @@ def test_the_packages_are_the_three_floors():
 
 
 @pytest.mark.parametrize("source, module", [
-    ("import systems.station\n", "vhgrasp.robot"),
-    ("from systems import station\n", "vhgrasp.robot"),
-    ("def f():\n    from apps.reconstruct import observe\n", "vhgrasp.evaluate"),
-    ("import importlib\nimportlib.import_module('systems.world')\n", "vhgrasp.dataset"),
+    ("import systems.station\n", "vhgrasp.robot.kinematics"),
+    ("from systems import station\n", "vhgrasp.robot.kinematics"),
+    ("def f():\n    from apps.reconstruct import observe\n", "vhgrasp.evaluation.evaluate"),
+    ("import importlib\nimportlib.import_module('systems.world')\n", "vhgrasp.learning.dataset"),
     ("from apps import cli\n", "systems.pipeline"),
     ("import apps.cli as cli\n", "systems.scenario"),
-    ("import systems\n", "vhgrasp.planners.common"),
+    ("import systems\n", "vhgrasp.grasping.planners.common"),
 ])
 def test_the_check_finds_a_forbidden_import(source, module):
     assert violations(source, module), (source, module)
 
 
 @pytest.mark.parametrize("source, module", [
-    ("import pydrake.systems.framework\nfrom pydrake.systems.analysis import Simulator\n", "vhgrasp.robot"),
-    ("from vhgrasp.gpis import Gpis\nfrom . import station\n", "systems.pipeline"),
-    ("from systems.station import build_station\nfrom vhgrasp.gpis import Gpis\n", "apps.world"),
-    ("from .common import stack_poses\n", "vhgrasp.planners.surface"),
-    ("from .. import gpis\n", "vhgrasp.planners.surface"),
+    ("import pydrake.systems.framework\nfrom pydrake.systems.analysis import Simulator\n", "vhgrasp.robot.kinematics"),
+    ("from vhgrasp.perception.gpis import Gpis\nfrom . import station\n", "systems.pipeline"),
+    ("from systems.station import build_station\nfrom vhgrasp.perception.gpis import Gpis\n", "apps.world"),
+    ("from .common import stack_poses\n", "vhgrasp.grasping.planners.surface"),
+    ("from .. import gpis\n", "vhgrasp.grasping.planners.surface"),
 ])
 def test_the_check_lets_allowed_imports_through(source, module):
     assert not violations(source, module), (source, module)

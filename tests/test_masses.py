@@ -1,4 +1,4 @@
-"""Real object masses (vhgrasp/masses.py, configs/object_masses.csv) and add_object_to_plant's use of them."""
+"""Real object masses (vhgrasp/scene/masses.py, configs/object_masses.csv) and add_object_to_plant's use of them."""
 
 from __future__ import annotations
 
@@ -7,10 +7,12 @@ import csv
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from vhgrasp import masses, paths
-from vhgrasp.masses import CATEGORY_DENSITY, MASSES_CSV, object_mass, read_masses
-from vhgrasp.object_bodies import add_object_to_plant
-from vhgrasp.objects import ObjectError, ObjectLibrary
+from vhgrasp.scene import masses
+
+from vhgrasp import paths
+from vhgrasp.scene.masses import CATEGORY_DENSITY, MASSES_CSV, object_mass, read_masses
+from vhgrasp.scene.object_bodies import add_object_to_plant
+from vhgrasp.scene.objects import ObjectError, ObjectLibrary
 
 SHARED = paths.shared_objects_dir()
 needs_shared = pytest.mark.skipif(SHARED is None, reason="../shared/objects is absent")

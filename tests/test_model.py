@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from vhgrasp import armar6
-from vhgrasp.robot import RobotPlacement, add_armar6, make_parser
+from vhgrasp.robot import armar6
+from vhgrasp.robot.kinematics import RobotPlacement, add_armar6, make_parser
 
 # Figures of shared/armar6.md, typed in again here so that a wrong table fails.
 SPEC_ARM_LIMITS = {
@@ -26,8 +26,8 @@ def plant():
 
 
 def test_committed_urdf_matches_the_tables():
-    assert armar6.ROBOT_URDF.read_text() == armar6.robot_urdf(), "run `python -m vhgrasp.armar6`"
-    assert armar6.HAND_URDF.read_text() == armar6.hand_urdf(), "run `python -m vhgrasp.armar6`"
+    assert armar6.ROBOT_URDF.read_text() == armar6.robot_urdf(), "run `python -m vhgrasp.robot.armar6`"
+    assert armar6.HAND_URDF.read_text() == armar6.hand_urdf(), "run `python -m vhgrasp.robot.armar6`"
 
 
 def test_arm_has_eight_joints_with_spec_limits(plant):

@@ -1,4 +1,4 @@
-"""Motion planning of the controller's tasks (vhgrasp/motion.py), without a Simulator."""
+"""Motion planning of the controller's tasks (vhgrasp/robot/motion.py), without a Simulator."""
 
 import dataclasses
 
@@ -7,8 +7,8 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
 from systems.station import StationConfig, station_kinematics
-from vhgrasp.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, TouchTask
-from vhgrasp.robot import ArmKinematics, ObstacleBox
+from vhgrasp.robot.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, TouchTask
+from vhgrasp.robot.kinematics import ArmKinematics, ObstacleBox
 
 STATION = StationConfig()
 # The can of the default station: radius 3.38 cm, 10 cm high, at STATION.object_xy; its
@@ -220,7 +220,7 @@ def test_a_touch_goes_back_the_way_it_came(planner):
     assert retract.phase == Phase.RETRACT and retract.kind == "cartesian"
     np.testing.assert_allclose(retract.velocity, -unit * 2 * c.touch_speed)
     # The fingertip, where the touch begins, is a fingertip radius short of the start, pointing along it.
-    from vhgrasp import armar6
+    from vhgrasp.robot import armar6
 
     tip = planner.kinematics.frame_pose(way_in[-1], armar6.FINGERTIP_FRAME).translation()
     np.testing.assert_allclose(tip, touch.start - armar6.PHALANX_RADIUS * unit, atol=2e-3)
@@ -259,7 +259,7 @@ def test_a_touch_whose_fingertip_cannot_keep_clear_of_the_table_is_refused_witho
     """A fingertip started 4 mm above the table cannot keep the arm's 1 cm clearance in any
     configuration (its tip ball alone is closer): refused with no IK solve, the answer the IK
     gives. One started 3 cm up is asked of the IK."""
-    from vhgrasp import armar6
+    from vhgrasp.robot import armar6
 
     direction = np.array([-0.69, 0.72, 0.06])
     unit = direction / np.linalg.norm(direction)
@@ -283,7 +283,7 @@ def test_a_touch_starts_where_its_moves_end_and_leads_with_the_fingertip_or_says
     """`touch_start` is the joints the way in ends at (the tared wait's); the lead check sweeps the
     open hand from there along the touch: on the can's side, where the task aims, the middle
     fingertip meets it first; a ball on the ring fingertip's line, the ring finger does."""
-    from vhgrasp import armar6
+    from vhgrasp.robot import armar6
 
     direction = np.array([-0.69, 0.72, -0.06])
     touch = TouchTask(np.array([0.75, -0.28, 0.03]), direction, max_travel=0.12)
@@ -301,7 +301,7 @@ def test_a_touch_starts_where_its_moves_end_and_leads_with_the_fingertip_or_says
 
     assert planner.touch_leading_link(touch, q, can) is None
     # A ball 2 cm ahead of the ring fingertip on its line: the ring finger meets it first.
-    from vhgrasp.planners.common import OpenHandGeometry
+    from vhgrasp.grasping.planners.common import OpenHandGeometry
 
     hand = OpenHandGeometry.from_model()
     points = hand.in_world(planner.kinematics.frame_pose(q, "gcp").GetAsMatrix4())[0]

@@ -1,4 +1,4 @@
-"""Tests for vhgrasp.objects: procedural set, mesh folders, mass properties, Drake bodies."""
+"""Tests for vhgrasp.scene.objects: procedural set, mesh folders, mass properties, Drake bodies."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from scipy.spatial import Delaunay
 
 from systems.settling import drop_on_table
 from vhgrasp import paths
-from vhgrasp.object_bodies import add_object_to_plant
-from vhgrasp.objects import (
+from vhgrasp.scene.object_bodies import add_object_to_plant
+from vhgrasp.scene.objects import (
     CATEGORIES,
     DEFAULT_OBJECT,
     PROCEDURAL_NAMES,

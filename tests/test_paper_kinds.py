@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from vhgrasp.objects import ObjectError, names_from_csv
+from vhgrasp.scene.objects import ObjectError, names_from_csv
 from vhgrasp.paths import REPO_ROOT, shared_objects_dir
 
 PAPER_KINDS = REPO_ROOT / "configs" / "paper_kinds.csv"
@@ -21,7 +21,7 @@ def test_every_fig4_kind_has_one_unseen_object_with_a_reason():
     folder = shared_objects_dir()
     if folder is None:
         pytest.skip("../shared/objects is absent: the meshes of the list cannot be checked")
-    from vhgrasp.objects import ObjectLibrary
+    from vhgrasp.scene.objects import ObjectLibrary
 
     library = ObjectLibrary(folder)
     _, validation = library.split()

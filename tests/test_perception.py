@@ -6,7 +6,7 @@ import trimesh
 from pydrake.perception import PointCloud
 
 from vhgrasp.geometry import SyntheticCamera, ellipsoid_mesh, render_point_cloud
-from vhgrasp.perception import (
+from vhgrasp.perception.surface import (
     ObservedSurface,
     PerceptionError,
     PerceptionConfig,
@@ -203,7 +203,7 @@ def test_station_render_meets_the_s1_accuracy_targets(object_name, depth_noise):
 
 
 def test_surface_shift_is_the_centroid_displacement_and_refuses_empty_views():
-    from vhgrasp.perception import ObservedSurface, surface_shift
+    from vhgrasp.perception.surface import ObservedSurface, surface_shift
 
     points = np.random.default_rng(1).normal(size=(50, 3))
     a = ObservedSurface(points, points, np.zeros(3))

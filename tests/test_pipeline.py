@@ -8,8 +8,8 @@ import pytest
 from apps.cli import main
 from systems.pipeline import PipelineConfig, Stage, run_pipeline
 from systems.station import StationConfig
-from vhgrasp.decision import PlanningConfig
-from vhgrasp.filtering import FilterConfig
+from vhgrasp.grasping.decision import PlanningConfig
+from vhgrasp.grasping.filtering import FilterConfig
 
 
 def baseline_config(**station):
@@ -46,7 +46,7 @@ def test_the_lifted_grasp_is_judged_on_the_object_where_it_lay(can_run):
     import numpy as np
 
     from apps.lift_evaluation import static_ground_truth
-    from vhgrasp.evaluate import EvaluationConfig, parse_pose_text, pose_text
+    from vhgrasp.evaluation.evaluate import EvaluationConfig, parse_pose_text, pose_text
 
     truth = can_run.truth_at_selection
     assert truth is not None and truth.bounds[0, 2] == pytest.approx(0.0, abs=0.003)  # resting on the table
@@ -134,8 +134,8 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     import numpy as np
 
     from apps.lift_evaluation import evaluate_lift
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.evaluation_report import write_report
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.evaluation.report import write_report
 
     config = EvaluationConfig(touches=(0,), trials=2, scorers=("baseline",), mode="lift")
     seen = []
@@ -159,8 +159,8 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
 
 def test_a_lift_run_the_station_cannot_take_fails_alone_with_its_reason(monkeypatch):
     from apps import lift_evaluation
-    from vhgrasp.evaluate import EvaluationConfig
-    from vhgrasp.objects import ObjectError
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+    from vhgrasp.scene.objects import ObjectError
 
     def too_large(pipeline):
         raise ObjectError(f"object {pipeline.station.object_name!r}: larger than the station takes")
@@ -212,7 +212,7 @@ def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped(
     import numpy as np
 
     from systems.pipeline import PipelineSequencer, _SequencerState
-    from vhgrasp.perception import ObservedSurface
+    from vhgrasp.perception.surface import ObservedSurface
 
     sequencer = PipelineSequencer(PipelineConfig())
     context = sequencer.CreateDefaultContext()
@@ -243,7 +243,7 @@ def test_an_object_pushed_out_of_view_by_the_touches_ends_the_run_instead_of_a_g
 
     from systems.control import Phase
     from systems.pipeline import PipelineSequencer, Stage, _SequencerState
-    from vhgrasp.perception import ObservedSurface, PerceptionError
+    from vhgrasp.perception.surface import ObservedSurface, PerceptionError
 
     sequencer = PipelineSequencer(PipelineConfig())
     context = sequencer.CreateDefaultContext()
@@ -302,11 +302,11 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     import systems.exploration
     from systems.control import TouchTask
     from systems.pipeline import build_pipeline
-    from vhgrasp.exploration import ExplorationConfig, TouchCandidate
+    from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
     from vhgrasp.geometry import fibonacci_sphere
-    from vhgrasp.gpis import Gpis
-    from vhgrasp.motion import MotionPlanner
-    from vhgrasp.perception import ObservedSurface
+    from vhgrasp.perception.gpis import Gpis
+    from vhgrasp.robot.motion import MotionPlanner
+    from vhgrasp.perception.surface import ObservedSurface
 
     asked = []
     monkeypatch.setattr(MotionPlanner, "touch_start", lambda self, task: asked.append(task))  # None: cannot start

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp.objects import ObjectLibrary
-from vhgrasp.planners import (
+from vhgrasp.scene.objects import ObjectLibrary
+from vhgrasp.grasping.planners import (
     GraspHypothesis,
     OpenHandGeometry,
     PlannerInputError,
@@ -22,9 +22,9 @@ from vhgrasp.planners import (
     stack_poses,
     validate_mesh,
 )
-from vhgrasp.planners.common import back_off_until_free
-from vhgrasp.planners.skeleton import contract_mesh, cotangent_laplacian
-from vhgrasp.quality import InvalidPoseError
+from vhgrasp.grasping.planners.common import back_off_until_free
+from vhgrasp.grasping.planners.skeleton import contract_mesh, cotangent_laplacian
+from vhgrasp.grasping.quality import InvalidPoseError
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def test_back_off_moves_along_minus_approach_until_free():
 def test_compiled_back_off_on_an_sdf_equals_the_generic_loop(meshes):
     from dataclasses import dataclass
 
-    from vhgrasp.planners.common import OpenHandGeometry, back_off_open_hand, frames_from_approach_and_axis
+    from vhgrasp.grasping.planners.common import OpenHandGeometry, back_off_open_hand, frames_from_approach_and_axis
 
     @dataclass(frozen=True)
     class Settings:
@@ -234,9 +234,9 @@ def test_tilted_approaches_give_a_low_box_on_the_table_its_grasps():
     """A 16 x 9 x 4 cm box lying flat: the vertical approach to its top puts the open thumb into
     the table and its side faces fail the from-above rule, so normal approaches alone leave no
     grasp with ground-truth P_G >= 0.8; tilted ones do."""
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.grasping.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     box = trimesh.creation.box(extents=(0.16, 0.09, 0.04))
     box.apply_transform(trimesh.transformations.rotation_matrix(0.4, [0, 0, 1]))
@@ -291,7 +291,7 @@ def test_contraction_solve_equals_a_general_sparse_solve():
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
-    from vhgrasp.planners.skeleton import _solve_spd
+    from vhgrasp.grasping.planners.skeleton import _solve_spd
 
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
     L = cotangent_laplacian(sphere.vertices, sphere.faces)
@@ -368,7 +368,7 @@ def test_validate_mesh_flips_inverted_winding(meshes):
 
 
 # --------------------------------------------------------------------------
-# Against the kinematic hand (vhgrasp/hand.py)
+# Against the kinematic hand (vhgrasp/robot/hand.py)
 # --------------------------------------------------------------------------
 
 
@@ -379,8 +379,8 @@ def _urdf_hand_collision_distances(points_G: np.ndarray) -> tuple[np.ndarray, se
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder
 
-    from vhgrasp import armar6
-    from vhgrasp.robot import make_parser
+    from vhgrasp.robot import armar6
+    from vhgrasp.robot.kinematics import make_parser
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
@@ -412,8 +412,8 @@ def test_open_hand_points_lie_on_the_urdf_collision_shapes(hand_geometry):
 
 def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, surface_hypotheses,
                                                                       skeleton_hypotheses):
-    from vhgrasp.hand import KinematicHand
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.robot.hand import KinematicHand
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     hand = KinematicHand()
     for name, mesh in meshes.items():
@@ -427,9 +427,9 @@ def test_planned_open_hands_are_collision_free_for_the_kinematic_hand(meshes, su
 def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, hand_geometry, surface_hypotheses,
                                                                     skeleton_hypotheses):
     """The can's S4 hypotheses that S5 passes (from above, clear of the table), on the true mesh."""
-    from vhgrasp.filtering import FilterConfig, filter_hypotheses
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.grasping.filtering import FilterConfig, filter_hypotheses
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     sdf = ObjectSdf.from_mesh(meshes["cylinder"])
     for hypotheses in (surface_hypotheses["cylinder"], skeleton_hypotheses["cylinder"]):
@@ -441,8 +441,8 @@ def test_at_least_30_percent_of_the_cans_filtered_hypotheses_succeed(meshes, han
 
 def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
     """Across-segment power grasps work when the part fits the hand (2 cm radius, no table)."""
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     rod = trimesh.creation.cylinder(radius=0.02, height=0.12, sections=48).apply_translation([0, 0, 0.06])
     hypotheses = [h for h in plan_skeleton_grasps(rod, hand_geometry=hand_geometry) if h.metadata["kind"] == "across"]
@@ -452,8 +452,8 @@ def test_across_grasps_wrap_a_thin_cylinder(hand_geometry):
 
 
 def test_planners_can_back_off_with_the_kinematic_hand_and_its_sdf(meshes):
-    from vhgrasp.hand import KinematicHand
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.robot.hand import KinematicHand
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     hand = KinematicHand()
     geometry = OpenHandGeometry.from_hand(hand)
@@ -473,10 +473,10 @@ def test_a_box_lying_flat_gets_a_hypothesis_in_force_closure(size, share):
     mesh give hypotheses with ground-truth P_G >= 0.8 (on the 3 cm box two thirds of them), the
     fingers sliding along the table as the simulated ones do; with the fingers stopped at the
     table neither box gets one."""
-    from vhgrasp.filtering import FilterConfig, plan_and_filter
-    from vhgrasp.ground_truth import grasp_quality_labels
-    from vhgrasp.hand import ClosingConfig, KinematicHand
-    from vhgrasp.sdf import ObjectSdf
+    from vhgrasp.grasping.filtering import FilterConfig, plan_and_filter
+    from vhgrasp.grasping.ground_truth import grasp_quality_labels
+    from vhgrasp.robot.hand import ClosingConfig, KinematicHand
+    from vhgrasp.grasping.sdf import ObjectSdf
 
     box = trimesh.creation.box(size)
     box.apply_translation([0.66, -0.2, size[2] / 2])

@@ -12,10 +12,10 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from systems.planning import PlanningSystem
 from systems.station import StationConfig, TableConfig, station_kinematics, station_obstacles
-from vhgrasp.baseline import baseline_scores
-from vhgrasp.decision import PlanningConfig
-from vhgrasp.filtering import FilterConfig, FilterReport, filter_hypotheses
-from vhgrasp.planners import SurfacePlannerConfig, plan_grasps, stack_poses
+from vhgrasp.grasping.baseline import baseline_scores
+from vhgrasp.grasping.decision import PlanningConfig
+from vhgrasp.grasping.filtering import FilterConfig, FilterReport, filter_hypotheses
+from vhgrasp.grasping.planners import SurfacePlannerConfig, plan_grasps, stack_poses
 
 # Fewer surface samples than the default keep the IK of the filter short (~30 hypotheses).
 CONFIG = PlanningConfig(surface=SurfacePlannerConfig(num_points=32, num_rolls=4))
@@ -94,7 +94,7 @@ def test_every_arm_of_a_pipeline_and_of_the_evaluation_sees_the_station_table(tm
     (a second table) fails here as an arm built without one does."""
     from apps.cli import main
     from systems.pipeline import PipelineConfig, build_pipeline
-    from vhgrasp import evaluate
+    from vhgrasp.evaluation import evaluate
 
     station = dataclasses.replace(StationConfig(), table=TableConfig(centre_xy=(0.80, -0.10)))
     table = station_obstacles(station)

@@ -1,4 +1,4 @@
-"""Tests of vhgrasp.quality: friction cones, force closure, epsilon, P_G, poses."""
+"""Tests of vhgrasp.grasping.quality: friction cones, force closure, epsilon, P_G, poses."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-from vhgrasp import quality
-from vhgrasp.quality import (
+from vhgrasp.grasping import quality
+from vhgrasp.grasping.quality import (
     SUCCESS_THRESHOLD,
     ContactModel,
     Contacts,
@@ -473,7 +473,7 @@ def test_public_api_is_listed():
 
 
 def test_success_probabilities_count_or_leave_out_the_colliding_poses():
-    from vhgrasp.quality import success_probabilities
+    from vhgrasp.grasping.quality import success_probabilities
 
     closures = np.array([[True, True, False, False], [True, False, False, False], [False] * 4])
     valid = np.array([[True, True, True, True], [True, False, False, False], [False] * 4])

@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 
 from test_evaluate import seen_only_as_a_box, station_arm, tiny_checkpoint
-from vhgrasp.evaluate import EvaluationConfig, object_seed
-from vhgrasp.evaluation_report import TrialResult
+from vhgrasp.evaluation.evaluate import EvaluationConfig, object_seed
+from vhgrasp.evaluation.report import TrialResult
 from vhgrasp.interrupts import Terminated, sigterm_raises
 from vhgrasp.workers import WORKER_THREAD_VARIABLES, BackendError, run_jobs
 
@@ -182,8 +182,8 @@ def test_fc_on_ray_gives_the_rows_and_partial_reports_of_one_worker_in_its_order
     """Three observations (one with a grasp, two failing at once) with the network and the
     baseline: in this process and as Ray tasks (the network built from its checkpoint in the
     Ray workers, the cache written there), the same rows, float for float but the seconds."""
-    from vhgrasp.evaluate import evaluate_objects
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.evaluation.evaluate import evaluate_objects
+    from vhgrasp.learning.scorer import DnnScorer
 
     dnn = DnnScorer(tiny_checkpoint(tmp_path / "tiny.pt"), device="cpu")
     config = EvaluationConfig(touches=(0, 1), trials=1, scorers=("dnn", "baseline"), seed=3, reachability="none",
@@ -210,7 +210,7 @@ def test_fc_on_ray_resumes_from_the_partial_trials_of_a_local_run(ray_instance, 
     """The partial trials of two observations (`made`): Ray makes the third alone, and the
     report equals the uninterrupted run's."""
     from test_evaluate import fake_observe
-    from vhgrasp.evaluate import evaluate_objects
+    from vhgrasp.evaluation.evaluate import evaluate_objects
 
     config = EvaluationConfig(touches=(0, 1), trials=3, scorers=("baseline",), seed=2, reachability="none",
                               mesh_resolution=16, perturbations=10)

@@ -11,7 +11,7 @@ from apps.reconstruct import camera_view, reconstruct, settle
 from systems.perception import perception_config_for
 from systems.station import StationConfig, build_station
 from vhgrasp.paths import shared_objects_dir
-from vhgrasp.perception import PerceptionError, measure_perception_accuracy, observe_surface
+from vhgrasp.perception.surface import PerceptionError, measure_perception_accuracy, observe_surface
 
 REAL_OBJECTS = ["cob-pringles", "ele-YcbBanana", "gag-ddg-ycb_003_cracker_box"]
 
@@ -83,8 +83,8 @@ def test_write_reconstruction_writes_the_estimate_figure(tmp_path):
 
     from apps.reconstruct import Reconstruction, write_reconstruction
     from vhgrasp.geometry import fibonacci_sphere
-    from vhgrasp.gpis import Gpis
-    from vhgrasp.perception import ObservedSurface
+    from vhgrasp.perception.gpis import Gpis
+    from vhgrasp.perception.surface import ObservedSurface
 
     centre, radius = np.array([0.6, -0.2, 0.05]), 0.04
     directions = fibonacci_sphere(150)

@@ -1,13 +1,13 @@
-"""Arm inverse kinematics with obstacles (vhgrasp.robot.ArmKinematics)."""
+"""Arm inverse kinematics with obstacles (vhgrasp.robot.kinematics.ArmKinematics)."""
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-import vhgrasp.robot as robot
+import vhgrasp.robot.kinematics as robot
 import systems.station
 from systems.station import StationConfig
-from vhgrasp.robot import ArmKinematics, ObstacleBox
+from vhgrasp.robot.kinematics import ArmKinematics, ObstacleBox
 
 # G's z (the approach) straight down, the fingers along world x.
 DOWN = RotationMatrix(np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]))
@@ -83,7 +83,7 @@ def test_an_arm_that_comes_too_close_is_solved_again_with_the_constraint(solve_c
 
 
 def test_obstacle_distance_is_the_signed_distance_to_the_nearest_box():
-    from vhgrasp.robot import ObstacleBox
+    from vhgrasp.robot.kinematics import ObstacleBox
 
     kinematics = ArmKinematics(StationConfig().robot, obstacles=(ObstacleBox((1.0, 2.0, 0.5), (1.0, 0.0, -0.25)),))
     points = np.array([[1.0, 0.0, 0.1], [1.0, 0.0, -0.05], [1.8, 0.0, 0.3], [0.9, 0.1, -0.25]])
@@ -111,8 +111,8 @@ def test_the_neck_points_the_head_camera_at_the_target(target, at_pitch_limit):
     pitch stops at its limit, and no other yaw there points closer."""
     from pydrake.multibody.plant import MultibodyPlant
 
-    from vhgrasp import armar6
-    from vhgrasp.robot import RobotPlacement, add_armar6, neck_angles_looking_at
+    from vhgrasp.robot import armar6
+    from vhgrasp.robot.kinematics import RobotPlacement, add_armar6, neck_angles_looking_at
 
     plant = MultibodyPlant(0.0)
     instance = add_armar6(plant, RobotPlacement()).robot

@@ -23,10 +23,10 @@ from apps import cli
 from systems.pipeline import PipelineConfig
 from systems.scenario import Scenario, load_scenario
 from vhgrasp.config import ConfigError, load_config
-from vhgrasp.depth_noise import DepthNoiseConfig
-from vhgrasp.evaluate import EvaluationConfig
+from vhgrasp.perception.depth_noise import DepthNoiseConfig
+from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.paths import CONFIGS_DIR, REPO_ROOT
-from vhgrasp.station_config import HeadCameraConfig, StationConfig
+from vhgrasp.robot.station_config import HeadCameraConfig, StationConfig
 
 PAPER_OBJECTS = ("cob-yellowsaltcube", "drill", "ele-YcbChipsCan-vhacd", "ele-YcbMustardBottle",
                  "gag-ddg-ycb_077_rubiks_cube", "gag-mujoco-Threshold_Porcelain_Teapot_White", "ele-YcbPear-vhacd",
@@ -158,7 +158,7 @@ def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch
                                                           "configs/paper_kinds_evaluation.yaml"]))
     assert kinds == cli.evaluation_scenario_from_arguments(parse(argv))
     # And the command hands it over, its report in out/paper_evaluation unless --out says otherwise.
-    from vhgrasp import evaluate
+    from vhgrasp.evaluation import evaluate
 
     seen = {}
     monkeypatch.setattr(evaluate, "run_evaluate", lambda config, observe_fn, **kwargs: seen.update(
@@ -209,7 +209,7 @@ def test_drakes_loader_needs_the_twin_for_a_frozen_schema():
     takes frozen dataclasses, the twin can go."""
     from pydrake.common.yaml import yaml_load_typed
 
-    from vhgrasp.station_config import TableConfig
+    from vhgrasp.robot.station_config import TableConfig
 
     with pytest.raises(Exception):
         yaml_load_typed(schema=TableConfig, data="{resolution_hint: 0.02}", defaults=TableConfig())

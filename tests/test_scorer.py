@@ -1,4 +1,4 @@
-"""The grasp-scoring network (vhgrasp.scorer): shape, learning, checkpoints, scoring."""
+"""The grasp-scoring network (vhgrasp.learning.scorer): shape, learning, checkpoints, scoring."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from vhgrasp.features import FeatureConfig, FeatureError
-from vhgrasp.scorer import (
+from vhgrasp.learning.features import FeatureConfig, FeatureError
+from vhgrasp.learning.scorer import (
     CHECKPOINT_FORMAT_VERSION,
     CheckpointError,
     CheckpointNotFoundError,

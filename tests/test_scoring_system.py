@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from vhgrasp.scorer import CheckpointNotFoundError
+from vhgrasp.learning.scorer import CheckpointNotFoundError
 
 from systems.scoring import ScoringSystem
 
@@ -38,7 +38,7 @@ def test_dnn_scoring_system_selects_the_highest_p_g(tmp_path):
     assert len(set(np.round(values, 6))) > 1  # distinct poses, distinct P_G
     assert selected is scored[int(np.argmax(values))]
     # The values are the network's, computed independently here.
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.learning.scorer import DnnScorer
 
     direct = DnnScorer(path, device="cpu").score_hypotheses(gpis, hypotheses)
     np.testing.assert_allclose(values, direct, atol=1e-6)
@@ -74,7 +74,7 @@ def test_empty_list_with_the_dnn_and_bad_input(tmp_path):
 def test_a_scorers_failure_is_raised_by_the_system(tmp_path, monkeypatch):
     """The decision keeps a scorer's failure; in the Diagram it is the error of the outputs (the
     pipeline's sequencer fails the run with it)."""
-    from vhgrasp.scorer import DnnScorer
+    from vhgrasp.learning.scorer import DnnScorer
 
     def no_features(self, gpis, X_WG):
         raise ValueError("no features on this estimate")
@@ -92,8 +92,8 @@ def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_pat
     """ "dnn+check": metadata p_g stays the network's; the selection value of the best
     `top_k` is p_g x estimate_p_g (closed on the estimate mesh), the others rank behind them;
     without the estimate_mesh input it says what to connect."""
-    from vhgrasp.scorer import DnnScorer
-    from vhgrasp.selection import EstimateCheck
+    from vhgrasp.learning.scorer import DnnScorer
+    from vhgrasp.grasping.selection import EstimateCheck
 
     path = tiny_checkpoint(tmp_path / "tiny.pt")
     gpis = sphere_gpis()
@@ -124,7 +124,7 @@ def test_dnn_check_orders_the_networks_best_by_their_p_g_on_the_estimate(tmp_pat
 def test_dnn_check_compares_only_the_eligible_grasps(tmp_path):
     """With `eligible` (the pipeline passes the controller's can_execute) the check skips the
     grasps S7 could not choose and takes the next best by network P_G instead."""
-    from vhgrasp.selection import EstimateCheck
+    from vhgrasp.grasping.selection import EstimateCheck
 
     path = tiny_checkpoint(tmp_path / "tiny.pt")
     gpis = sphere_gpis()

@@ -1,10 +1,10 @@
-"""The signed distance grid (`vhgrasp.sdf.ObjectSdf`): exact in the band, right sign everywhere."""
+"""The signed distance grid (`vhgrasp.grasping.sdf.ObjectSdf`): exact in the band, right sign everywhere."""
 
 import numpy as np
 import pytest
 import trimesh
 
-from vhgrasp.sdf import BAND_STEPS, MeshError, ObjectSdf
+from vhgrasp.grasping.sdf import BAND_STEPS, MeshError, ObjectSdf
 
 
 def _nodes(sdf: ObjectSdf) -> np.ndarray:

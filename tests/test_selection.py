@@ -1,4 +1,4 @@
-"""S7 (vhgrasp.selection): the paper's argmax with lazy reachability, and the estimate check
+"""S7 (vhgrasp.grasping.selection): the paper's argmax with lazy reachability, and the estimate check
 that re-ranks the network's best few by their P_G on the estimated surface."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vhgrasp.selection import (
+from vhgrasp.grasping.selection import (
     EstimateCheck,
     SelectionInputError,
     checked_selection_values,

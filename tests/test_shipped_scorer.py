@@ -10,9 +10,9 @@ def test_the_shipped_network_ranks_good_grasps_above_bad_ones():
     weights rank its hypotheses of P_G >= 0.8 above those of P_G < 0.2 (pairwise, as an AUC),
     and their best is a good grasp. Untrained weights rank at chance (AUC about 0.5)."""
     from apps.scenes import DEFAULT_SETTINGS, generate_scene
-    from vhgrasp.dataset import plan_scenes
-    from vhgrasp.scorer import DnnScorer
-    from vhgrasp.gpis import Gpis, GpisDataWarning
+    from vhgrasp.learning.dataset import plan_scenes
+    from vhgrasp.learning.scorer import DnnScorer
+    from vhgrasp.perception.gpis import Gpis, GpisDataWarning
 
     spec = plan_scenes(["cylinder"], 1, seed=8, scenes_per_variant=1)[0]
     with warnings.catch_warnings():

@@ -161,7 +161,7 @@ def test_ctrl_c_and_sigterm_end_a_command_with_one_line_and_the_signals_exit_cod
 
 def test_an_interrupted_evaluation_names_its_partial_trials_and_resume(monkeypatch, capsys, tmp_path):
     from apps import cli
-    from vhgrasp.evaluation_report import PARTIAL_TRIALS
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS
 
     def interrupted(args):
         if args.resume:

@@ -11,11 +11,11 @@ from pydrake.multibody.plant import CalcContactFrictionFromSurfaceProperties, Co
 
 from systems.station import StationConfig, build_station
 from vhgrasp.config import load_config
-from vhgrasp import armar6
-from vhgrasp.friction import FrictionConfig
-from vhgrasp.hand import HAND_CONTACT_MODEL
-from vhgrasp.masses import CATEGORY_DENSITY, object_mass
-from vhgrasp.objects import ObjectLibrary, mass_properties
+from vhgrasp.robot import armar6
+from vhgrasp.grasping.friction import FrictionConfig
+from vhgrasp.robot.hand import HAND_CONTACT_MODEL
+from vhgrasp.scene.masses import CATEGORY_DENSITY, object_mass
+from vhgrasp.scene.objects import ObjectLibrary, mass_properties
 from vhgrasp.paths import shared_objects_dir
 
 G = 9.81
@@ -201,8 +201,8 @@ def test_the_camera_filters_the_robot_out_of_its_point_cloud():
     object: S1 on the cloud gives the same surface as with the arm at home."""
     from systems.perception import perception_config_for
     from systems.station import station_obstacles
-    from vhgrasp.perception import observe_surface, surface_shift
-    from vhgrasp.robot import ArmKinematics
+    from vhgrasp.perception.surface import observe_surface, surface_shift
+    from vhgrasp.robot.kinematics import ArmKinematics
 
     config = StationConfig()
     station, context, _ = start(config)

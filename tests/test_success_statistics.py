@@ -7,7 +7,7 @@ import math
 import pytest
 from scipy.stats import binomtest
 
-from vhgrasp.success_statistics import (
+from vhgrasp.evaluation.statistics import (
     fewest_significant_discordant, mcnemar_exact_p, paired_comparison, smallest_resolvable_difference,
     wilson_interval,
 )

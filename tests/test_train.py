@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from vhgrasp.features import FeatureConfig
-from vhgrasp.scorer import load_checkpoint
-from vhgrasp.train import positive_weight, train
-from vhgrasp.train_config import TrainConfig
-from vhgrasp.train_data import FeatureWorkers, TrainingDataError, check_object_disjoint, read_scenes, shard_paths, split_by_object
-from vhgrasp.train_metrics import bce_with_soft_targets, calibration, roc_auc
+from vhgrasp.learning.features import FeatureConfig
+from vhgrasp.learning.scorer import load_checkpoint
+from vhgrasp.learning.train import positive_weight, train
+from vhgrasp.learning.train_config import TrainConfig
+from vhgrasp.learning.train_data import FeatureWorkers, TrainingDataError, check_object_disjoint, read_scenes, shard_paths, split_by_object
+from vhgrasp.learning.train_metrics import bce_with_soft_targets, calibration, roc_auc
 
 # Small grids keep the tests fast; the network adapts to the feature config.
 TINY_FEATURES = FeatureConfig(grid_size=16, side=0.30, cache_spacing=0.02, cache_margin=0.12,
@@ -241,7 +241,7 @@ def test_kept_epochs_are_the_weights_of_each_epoch_and_average_into_one_scorer(d
     """--keep-epochs writes every epoch's checkpoint (the last is last.pt's weights); `vhgrasp
     average` of them holds the mean weights; without the flag only best.pt is written."""
     from apps.cli import main as cli_main
-    from vhgrasp.train import epoch_checkpoint_path
+    from vhgrasp.learning.train import epoch_checkpoint_path
 
     train_dir, val_dir = datasets
     quiet = dict(val=val_dir, progress=False, log=lambda _: None)
@@ -269,7 +269,7 @@ def test_cli_arguments_reach_the_trainer(datasets, tmp_path, monkeypatch):
     import argparse
 
     from apps.train import add_train_arguments, train_config_from_arguments
-    from vhgrasp import train as train_module
+    from vhgrasp.learning import train as train_module
 
     parser = argparse.ArgumentParser()
     add_train_arguments(parser)
@@ -310,7 +310,7 @@ def test_training_can_start_from_a_checkpoints_weights(datasets, tmp_path):
     fresh = train(train_dir, tmp_path / "fresh", TrainConfig(**{**frozen.__dict__, "init_from": None}), **quiet)
     other = torch.load(fresh.last_state, weights_only=True)["model"]
     assert not all(torch.allclose(other[k], v) for k, v in initial.state_dict().items())
-    from vhgrasp.scorer import FeatureConfigMismatchError
+    from vhgrasp.learning.scorer import FeatureConfigMismatchError
 
     wider = FeatureConfig(**{**TINY_FEATURES.__dict__, "side": 0.25})
     with pytest.raises(FeatureConfigMismatchError, match="side"):
@@ -318,7 +318,7 @@ def test_training_can_start_from_a_checkpoints_weights(datasets, tmp_path):
 
 
 def test_the_ranking_loss_orders_pairs_within_a_scene_only():
-    from vhgrasp.train import within_scene_ranking_loss
+    from vhgrasp.learning.train import within_scene_ranking_loss
 
     targets = torch.tensor([0.9, 0.1, 0.9, 0.1])
     scenes = torch.tensor([0, 0, 1, 1])
@@ -341,7 +341,7 @@ def test_the_ranking_loss_orders_pairs_within_a_scene_only():
 
 
 def test_within_scene_auc_ignores_the_order_across_scenes():
-    from vhgrasp.train_metrics import roc_auc, within_scene_auc
+    from vhgrasp.learning.train_metrics import roc_auc, within_scene_auc
 
     positive = np.array([1, 0, 1, 0, 1, 1], bool)
     scenes = np.array([0, 0, 1, 1, 2, 2])  # scene 2 has one class only: left out

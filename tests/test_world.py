@@ -7,7 +7,7 @@ import pytest
 from apps.cli import main
 from apps.world import UnreachableError, run_world
 from systems.station import StationConfig
-from vhgrasp import armar6
+from vhgrasp.robot import armar6
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,464 @@
+"""The evaluation's report: results.csv, trials.csv, results.md and the figures of Fig. 5 and Table I.
+
+From the trial rows of `vhgrasp.evaluation.evaluate` (fc mode) or `apps.lift_evaluation` (lift mode):
+
+* ``results.csv``: one row per object, scorer and touch count (`summarise`, RESULT_COLUMNS);
+* ``trials.csv``: one row per trial, touch count and scorer (TRIAL_COLUMNS, the fields of
+  `TrialResult`); ``trials.partial.csv`` the rows so far during a run
+  (`write_partial_trials`; in lift mode with ``trials.partial.settings``, what made them, so
+  that `vhgrasp evaluate --mode lift --resume` goes on from them), removed when the whole
+  report is written;
+* ``comparisons.csv``: the paired comparisons (`paired_comparisons`): each two scorers at each
+  touch count, and each touch count against the first and the previous one for each scorer, on
+  the trials both have (the same object poses), with the difference's 95% interval and
+  McNemar's exact p-value (`vhgrasp.evaluation.statistics`);
+* ``results.md``: the tables with each rate's 95% Wilson interval, the paired comparisons and
+  the smallest difference the run resolves (`markdown_report`, also printed by `vhgrasp
+  evaluate`); in lift mode also the two judges set against each other (`judges_agreement`: the
+  static ground truth's P_G >= the threshold against lifted, per trial of an executed grasp);
+* ``fig5_success_by_object.png`` (per object, like Fig. 5) and ``table1_success_by_touches.png``
+  (success against touches per object and scorer, like Table I, and the mean over objects
+  against touches), both with the Wilson intervals as error bars.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from vhgrasp.atomic import atomic_save_figure, atomic_write_csv, atomic_write_text
+from vhgrasp.learning.scorer_names import DNN_CHECKED, ORACLE
+from vhgrasp.evaluation.statistics import (
+    CONFIDENCE, fewest_significant_discordant, paired_comparison, smallest_resolvable_difference, wilson_interval,
+)
+
+if TYPE_CHECKING:
+    from vhgrasp.evaluation.evaluate import EvaluationConfig
+
+@dataclass
+class TrialResult:
+    """One row of trials.csv."""
+
+    mode: str
+    object: str
+    trial: int
+    object_seed: int
+    touches: int
+    scorer: str
+    contacts: int = 0
+    hypotheses: int = 0
+    after_filter: int = 0
+    ik_checked: int = 0
+    selected_planner: str = ""
+    selected_score: float = float("nan")
+    # "dnn+check": the selected grasp's P_G on the ESTIMATE (`selection.estimate_p_g`); NaN otherwise.
+    estimate_p_g: float = float("nan")
+    p_g: float = float("nan")
+    free_share: float = float("nan")  # of the selected grasp's perturbed poses, the share whose open hand is free
+    success: bool = False
+    reason: str = ""
+    seconds: float = 0.0
+    # The selected X_WG's top three rows, row-major, 12 numbers (`pose_text`); "" when none.
+    selected_pose: str = ""
+
+
+@dataclass
+class EvaluationResult:
+    trials: list[TrialResult]
+    rows: list[dict]
+    out_dir: Path | None = None
+    files: dict = field(default_factory=dict)
+
+
+RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", "success_rate", "ci_low",
+                  "ci_high")
+COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b", "touches_b", "pairs", "rate_a",
+                      "rate_b", "a_only", "b_only", "difference", "ci_low", "ci_high", "mcnemar_p")
+TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
+                 "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
+                 "free_share", "success", "reason", "seconds", "selected_pose")
+PARTIAL_TRIALS = "trials.partial.csv"
+PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
+
+
+def summarise(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
+    """results.csv rows: one per object, scorer and touch count (input order of objects)."""
+    rows = []
+    objects = list(dict.fromkeys(t.object for t in trials))
+    for name in objects:
+        for scorer in config.scorers:
+            for touches in config.touches:
+                chosen = [t for t in trials if t.object == name and t.scorer == scorer and t.touches == touches]
+                if not chosen:
+                    continue
+                successes = sum(t.success for t in chosen)
+                low, high = wilson_interval(successes, len(chosen))
+                rows.append({"mode": config.mode, "object": name, "scorer": scorer, "touches": touches,
+                             "trials": len(chosen), "successes": successes,
+                             "success_rate": round(successes / len(chosen), 4), "ci_low": round(low, 4),
+                             "ci_high": round(high, 4)})
+    return rows
+
+
+def outcomes_by_pose(trials: Sequence[TrialResult], scorer: str, touches: int) -> dict[tuple[str, int], bool]:
+    """(object, trial) -> success of one scorer at one touch count: the pairing key, since the
+    object's pose (and, with nested touches, its view) is that of the (object, trial)."""
+    return {(t.object, int(t.trial)): bool(t.success) for t in trials if t.scorer == scorer and t.touches == touches}
+
+
+def _comparison_row(mode: str, kind: str, trials, a: tuple[str, int], b: tuple[str, int]) -> dict | None:
+    first, second = outcomes_by_pose(trials, *a), outcomes_by_pose(trials, *b)
+    keys = [k for k in first if k in second]
+    if not keys:
+        return None
+    c = paired_comparison([first[k] for k in keys], [second[k] for k in keys])
+    return {"mode": mode, "comparison": kind, "scorer_a": a[0], "touches_a": a[1], "scorer_b": b[0],
+            "touches_b": b[1], "pairs": c.pairs, "rate_a": round(c.rate_a, 4), "rate_b": round(c.rate_b, 4),
+            "a_only": c.only_a, "b_only": c.only_b, "difference": round(c.difference, 4),
+            "ci_low": round(c.low, 4), "ci_high": round(c.high, 4), "mcnemar_p": float(f"{c.p_value:.4g}")}
+
+
+def paired_comparisons(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[dict]:
+    """comparisons.csv rows over all objects, each on the (object, trial) pairs both sides have:
+
+    * ``scorers``: each two scorers at each touch count (A before B in `config.scorers`' order);
+    * ``touches``: for each scorer, each touch count against the first one (Table I's gain of
+      touching) and, where different, against the previous one (the gain of that touch)."""
+    rows = []
+    for touches in config.touches:
+        for i, a in enumerate(config.scorers):
+            for b in config.scorers[i + 1:]:
+                rows.append(_comparison_row(config.mode, "scorers", trials, (a, touches), (b, touches)))
+    for scorer in config.scorers:
+        for k, touches in enumerate(config.touches[1:], start=1):
+            rows.append(_comparison_row(config.mode, "touches", trials, (scorer, touches),
+                                        (scorer, config.touches[0])))
+            if k > 1:
+                rows.append(_comparison_row(config.mode, "touches", trials, (scorer, touches),
+                                            (scorer, config.touches[k - 1])))
+    return [r for r in rows if r is not None]
+
+
+def _pooled(rows: list[dict], scorer: str, touches: int) -> tuple[int, int]:
+    chosen = [r for r in rows if r["scorer"] == scorer and r["touches"] == touches]
+    return sum(r["successes"] for r in chosen), sum(r["trials"] for r in chosen)
+
+
+def _interval_text(low: float, high: float) -> str:
+    return f"[{low * 100:.0f}, {high * 100:.0f}]"
+
+
+def resolution_line(rows: list[dict], config: EvaluationConfig) -> str:
+    """What the run can tell apart: the paired trials of one cell (all objects), the fewest
+    one-way discordant trials McNemar's exact test needs, and the interval of a single rate."""
+    cells = [_pooled(rows, s, t) for s in config.scorers for t in config.touches]
+    pairs = max((n for _, n in cells), default=0)
+    if pairs == 0:
+        return ""
+    needed = fewest_significant_discordant()
+    resolvable = smallest_resolvable_difference(pairs)
+    successes = sum(k for k, _ in cells) / max(1, sum(n for _, n in cells)) * pairs
+    low, high = wilson_interval(round(successes), pairs)
+    difference = (f"a paired difference of {resolvable * 100:.1f} points ({needed} one-way discordant trials) is "
+                  "the smallest that reaches p < 0.05" if resolvable == resolvable else
+                  f"too few for any paired difference to reach p < 0.05 (that needs {needed} discordant trials)")
+    return (f"Resolution: {pairs} paired trials per cell over all objects; {difference}; a single rate near "
+            f"the run's mean ({successes / pairs:.0%}) has a {CONFIDENCE:.0%} interval of "
+            f"{_interval_text(low, high)} %.")
+
+
+# Lift outcomes of a selected grasp that was never closed on the object (`systems.control`).
+NOT_EXECUTED = ("unreachable",)
+NOT_LIFTED = "not lifted: "  # how `systems.pipeline.PipelineResult.outcome` opens a failed lift
+
+
+def failure_reason(trial: TrialResult) -> str:
+    """A trial's reason without the lift outcome's opening ("object slipped", "unreachable", or
+    fc mode's why no grasp was selected)."""
+    return trial.reason.removeprefix(NOT_LIFTED)
+
+
+@dataclasses.dataclass(frozen=True)
+class JudgesAgreement:
+    """The static ground truth (P_G of the executed grasp >= threshold) against the simulated lift.
+
+    Counts trials that executed a grasp with a static P_G; the others are `unjudged` (nothing
+    selected, or the arm could not make the approach: the hand never closed, so the lift judged
+    no grasp).
+    `disagreements` lists (object, trial, P_G, outcome) of the trials the judges split on."""
+
+    both_success: int
+    static_only: int  # P_G says success, the lift failed (a slip, a push, ...)
+    lift_only: int  # P_G says failure, the object was lifted and held
+    both_failure: int
+    unjudged: int
+    disagreements: tuple[tuple[str, int, float, str], ...]
+
+    @property
+    def judged(self) -> int:
+        return self.both_success + self.static_only + self.lift_only + self.both_failure
+
+    @property
+    def agreement(self) -> float:
+        """The share of judged trials both judges call the same; NaN when none was judged."""
+        return (self.both_success + self.both_failure) / self.judged if self.judged else float("nan")
+
+
+def judges_agreement(trials: Sequence[TrialResult], threshold: float) -> JudgesAgreement:
+    """The confusion matrix of the static ground truth against the lift over lift-mode `trials`."""
+    counts = {"both_success": 0, "static_only": 0, "lift_only": 0, "both_failure": 0, "unjudged": 0}
+    disagreements = []
+    for trial in trials:
+        if not np.isfinite(trial.p_g) or failure_reason(trial) in NOT_EXECUTED:
+            counts["unjudged"] += 1
+            continue
+        static = bool(trial.p_g >= threshold)
+        key = {(True, True): "both_success", (True, False): "static_only", (False, True): "lift_only",
+               (False, False): "both_failure"}[(static, bool(trial.success))]
+        counts[key] += 1
+        if static != bool(trial.success):
+            disagreements.append((trial.object, int(trial.trial), float(trial.p_g),
+                                  "lifted" if trial.success else (trial.reason or "not lifted")))
+    return JudgesAgreement(**counts, disagreements=tuple(disagreements))
+
+
+def _agreement_lines(trials: Sequence[TrialResult], threshold: float) -> list[str]:
+    agreement = judges_agreement(trials, threshold)
+    if not agreement.judged:
+        return []
+    lines = ["", "## The two judges (static P_G of the executed grasp against the lift)", "",
+             "| | lifted | not lifted |", "|---|---|---|",
+             f"| P_G >= {threshold} | {agreement.both_success} | {agreement.static_only} |",
+             f"| P_G < {threshold} | {agreement.lift_only} | {agreement.both_failure} |", "",
+             f"They agree on {agreement.both_success + agreement.both_failure} of {agreement.judged} trials "
+             f"({agreement.agreement:.0%}); {agreement.unjudged} closed the hand on no grasp (none selected, or the "
+             "approach out of the arm's reach)."]
+    if agreement.disagreements:
+        lines += ["", "Split on: " + "; ".join(f"{name} #{trial} P_G {p_g:.2f} {outcome}"
+                                               for name, trial, p_g, outcome in agreement.disagreements)]
+    return lines
+
+
+def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
+    rates = [r["success_rate"] for r in rows if r["scorer"] == scorer and r["touches"] == touches]
+    return float(np.mean(rates)) if rates else float("nan")
+
+
+def _mean_cell(rows: list[dict], scorer: str, touches: int) -> str:
+    """The mean over objects and the Wilson interval of all their trials (the same rate when
+    every object has as many trials, as the protocol runs them)."""
+    successes, trials = _pooled(rows, scorer, touches)
+    if not trials:
+        return "-"
+    return f"**{_mean_rate(rows, scorer, touches):.1%}** {_interval_text(*wilson_interval(successes, trials))}"
+
+
+def _comparison_lines(comparisons: list[dict]) -> list[str]:
+    if not comparisons:
+        return []
+    lines = ["", f"## Paired comparisons (same object poses; difference A - B with its {CONFIDENCE:.0%} interval, "
+             "McNemar's exact p)", "",
+             "| A (scorer @ touches) | B | pairs | A only | B only | A - B [points] | p |",
+             "|---|---|---|---|---|---|---|"]
+    for c in comparisons:
+        lines.append(f"| {c['scorer_a']} @ {c['touches_a']} | {c['scorer_b']} @ {c['touches_b']} | "
+                     f"{c['pairs']} | {c['a_only']} | {c['b_only']} | {c['difference'] * 100:+.1f} "
+                     f"[{c['ci_low'] * 100:+.1f}, {c['ci_high'] * 100:+.1f}] | {c['mcnemar_p']:.3g} |")
+    return lines
+
+
+def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
+    rows = result.rows
+    objects = list(dict.fromkeys(r["object"] for r in rows))
+    criterion = ("the object is >= 10 cm above the table and held after the 2 s hold" if config.mode == "lift"
+                 else f"ground-truth P_G >= {config.success_threshold}")
+    lines = [f"# Evaluation ({config.mode}: success when {criterion})", "",
+             f"{len(objects)} objects x {config.trials} trials; touches {list(config.touches)}; seed {config.seed}; "
+             f"scorers {list(config.scorers)}; reachability {config.reachability} "
+             f"(top {config.top_k_reachability}). Rates with their {CONFIDENCE:.0%} Wilson intervals [%].", ""]
+    for touches in config.touches:
+        lines += [f"## {touches} touch{'es' if touches != 1 else ''}", "",
+                  "| object | " + " | ".join(config.scorers) + " |",
+                  "|---|" + "---|" * len(config.scorers)]
+        for name in objects:
+            cells = []
+            for scorer in config.scorers:
+                row = next((r for r in rows if r["object"] == name and r["scorer"] == scorer
+                            and r["touches"] == touches), None)
+                cells.append("-" if row is None else f"{row['successes']}/{row['trials']} ({row['success_rate']:.0%}) "
+                             f"{_interval_text(row['ci_low'], row['ci_high'])}")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append("| **mean over objects** | " + " | ".join(_mean_cell(rows, s, touches) for s in config.scorers)
+                     + " |")
+        failures = {s: sum(r["trials"] - r["successes"] for r in rows if r["scorer"] == s
+                           and r["touches"] == touches) for s in config.scorers}
+        lines += ["", "Failures: " + ", ".join(f"{s} {n}" for s, n in failures.items()) + "."]
+        if ORACLE in config.scorers:
+            lines += ["", f"{ORACLE}: the survivor with the highest ground-truth P_G that the arm reaches; its rate "
+                      "is the ceiling of these hypotheses for any scorer."]
+        lines.append("")
+    lines += ["## Success against touches (mean over objects)", "",
+              "| scorer | " + " | ".join(str(t) for t in config.touches) + " |",
+              "|---|" + "---|" * len(config.touches)]
+    for scorer in config.scorers:
+        lines.append(f"| {scorer} | " + " | ".join(_mean_cell(rows, scorer, t) for t in config.touches) + " |")
+    lines += _comparison_lines(paired_comparisons(result.trials, config))
+    resolution = resolution_line(rows, config)
+    if resolution:
+        lines += ["", resolution]
+    reasons = {}
+    for trial in result.trials:
+        if trial.reason and not trial.success:
+            # fc: "why no grasp was selected"; lift: the outcome ("not lifted: object slipped")
+            key = failure_reason(trial).split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    if reasons:
+        what = "Failed runs by outcome" if config.mode == "lift" else \
+            "Trials without a successful selection for a pipeline reason"
+        lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
+    if config.mode == "lift":
+        lines += _agreement_lines(result.trials, config.success_threshold)
+    return "\n".join(lines) + "\n"
+
+
+def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: str | Path) -> dict[str, Path]:
+    """results.csv, trials.csv, results.md and the two PNGs in `out_dir`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"results": out / "results.csv", "comparisons": out / "comparisons.csv", "trials": out / "trials.csv",
+             "markdown": out / "results.md", "fig5": out / "fig5_success_by_object.png",
+             "table1": out / "table1_success_by_touches.png"}
+    atomic_write_csv(files["results"], RESULT_COLUMNS, result.rows)
+    atomic_write_csv(files["comparisons"], COMPARISON_COLUMNS, paired_comparisons(result.trials, config))
+    atomic_write_csv(files["trials"], TRIAL_COLUMNS, (dataclasses.asdict(t) for t in result.trials))
+    atomic_write_text(files["markdown"], markdown_report(result, config))
+
+    rows = result.rows
+    objects = list(dict.fromkeys(r["object"] for r in rows))
+    touches_for_bars = 1 if 1 in config.touches else config.touches[0]
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(objects) + 2), 4))
+    width = 0.8 / len(config.scorers)
+    colours = {"dnn": "tab:blue", DNN_CHECKED: "tab:cyan", "baseline": "tab:orange", ORACLE: "tab:gray"}
+    for k, scorer in enumerate(config.scorers):
+        chosen = [next((r for r in rows if r["object"] == n and r["scorer"] == scorer
+                        and r["touches"] == touches_for_bars), None) for n in objects]
+        rates, low, high = (np.array([np.nan if r is None else r[key] for r in chosen]) * 100
+                            for key in ("success_rate", "ci_low", "ci_high"))
+        ax.bar(np.arange(len(objects)) + (k - (len(config.scorers) - 1) / 2) * width, rates, width,
+               yerr=np.vstack([rates - low, high - rates]), capsize=1.5, error_kw={"elinewidth": 0.6},
+               label=scorer.replace("dnn", "DNN"), color=colours.get(scorer))
+    ax.set_xticks(np.arange(len(objects)))
+    ax.set_xticklabels(objects, rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("success rate [%]")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"success per object ({touches_for_bars} touch{'es' if touches_for_bars != 1 else ''}, "
+                 f"{config.trials} trials; {CONFIDENCE:.0%} Wilson intervals)")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)  # beside the bars, not over them
+    fig.tight_layout()
+    atomic_save_figure(fig, files["fig5"], dpi=110)
+    plt.close(fig)
+
+    # One grid per scorer side by side (the object names label the first only), then the mean
+    # over objects against touches with its intervals.
+    fig, axes = plt.subplots(1, len(config.scorers) + 1, figsize=(7.5 + (0.9 + 0.6 * len(config.touches)) *
+                                                                  len(config.scorers), 1.5 + 0.3 * len(objects)),
+                             squeeze=False)
+    for column, (ax, scorer) in enumerate(zip(axes[0], config.scorers)):
+        grid = np.array([[next((r["success_rate"] for r in rows if r["object"] == n and r["scorer"] == scorer
+                                and r["touches"] == t), np.nan) for t in config.touches] for n in objects] +
+                        [[_mean_rate(rows, scorer, t) for t in config.touches]])
+        ax.imshow(grid * 100, vmin=0, vmax=100, cmap="RdYlGn", aspect="auto")
+        for (i, j), value in np.ndenumerate(grid):
+            ax.text(j, i, "-" if np.isnan(value) else f"{value:.0%}", ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(config.touches)))
+        ax.set_xticklabels(config.touches)
+        ax.set_xlabel("touches")
+        ax.set_yticks(range(len(objects) + 1))
+        ax.set_yticklabels(objects + ["mean"] if column == 0 else [], fontsize=7)
+        ax.set_title(scorer)
+    ax = axes[0][-1]
+    for k, scorer in enumerate(config.scorers):
+        pooled = [_pooled(rows, scorer, t) for t in config.touches]
+        means = np.array([_mean_rate(rows, scorer, t) for t in config.touches]) * 100
+        bounds = np.array([wilson_interval(s, n) for s, n in pooled]).reshape(-1, 2) * 100
+        offset = (k - (len(config.scorers) - 1) / 2) * 0.06  # the intervals side by side, not on top
+        ax.errorbar(np.arange(len(config.touches)) + offset, means,
+                    yerr=np.vstack([means - bounds[:, 0], bounds[:, 1] - means]), marker="o", markersize=3,
+                    capsize=2, label=scorer, color=colours.get(scorer))
+    ax.set_xticks(range(len(config.touches)))
+    ax.set_xticklabels(config.touches)
+    ax.set_xlabel("touches")
+    ax.set_ylabel("mean success [%]")
+    ax.set_title(f"mean over objects ({CONFIDENCE:.0%} interval)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    atomic_save_figure(fig, files["table1"], dpi=110)
+    plt.close(fig)
+    # The whole report replaces the partial one once it is written: an interrupt before that
+    # leaves the partial trials for a resume.
+    for partial in (PARTIAL_TRIALS, PARTIAL_SETTINGS):
+        (out / partial).unlink(missing_ok=True)
+    result.out_dir, result.files = out, files
+    return files
+
+
+def write_and_print_report(result: EvaluationResult, config: EvaluationConfig, out_dir: str | Path) -> dict[str, Path]:
+    """`write_report`, then the tables and the files written on stdout (what `vhgrasp evaluate`
+    prints at the end of a run)."""
+    files = write_report(result, config, out_dir)
+    print(markdown_report(result, config))
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return files
+
+
+def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path, settings: str | None = None) -> None:
+    """``trials.partial.csv`` with the trials so far: a long run can be read early, and a lift
+    evaluation goes on from it (`read_partial_trials`; `write_report` removes both files).
+    `settings`: the fingerprint of what made the trials (`apps.lift_evaluation.lift_settings`),
+    kept beside them in ``trials.partial.settings``."""
+    out = Path(out_dir)
+    if settings is not None:
+        atomic_write_text(out / PARTIAL_SETTINGS, settings + "\n")
+    atomic_write_csv(out / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
+
+
+def read_trials(path: str | Path) -> list[TrialResult]:
+    """The rows of a trials table (``trials.csv`` or ``trials.partial.csv``) typed as
+    `TrialResult`. A file that is not a trials table raises ValueError naming it."""
+    import csv
+
+    path = Path(path)
+    types = {f.name: f.type for f in dataclasses.fields(TrialResult)}
+    parse = {"int": int, "float": float, "str": str, "bool": lambda text: text == "True"}
+    trials = []
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
+            raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
+        for line, row in enumerate(reader, start=2):
+            try:
+                trials.append(TrialResult(**{k: parse[types[k]](v) for k, v in row.items()}))
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"{path} line {line}: {error}") from None
+    return trials
+
+
+def read_partial_trials(out_dir: Path) -> tuple[list[TrialResult], str | None]:
+    """The trials of an unfinished run in `out_dir` (``trials.partial.csv``, `read_trials`) and
+    the settings fingerprint written with them (None when absent); ([], None) when there is no
+    partial file. A file that is not a trials table raises ValueError."""
+    out = Path(out_dir)
+    if not (out / PARTIAL_TRIALS).is_file():
+        return [], None
+    trials = read_trials(out / PARTIAL_TRIALS)
+    settings_file = out / PARTIAL_SETTINGS
+    return trials, settings_file.read_text().strip() if settings_file.is_file() else None

@@ -1,0 +1,730 @@
+"""Training data for the grasp scorer at scale: scene plans, shards, resume, local and Ray workers.
+
+A dataset is a folder DIR (format version 1, the contract with the trainer):
+
+* ``DIR/manifest.json``: generation settings (objects dir, object names, base seed, touches
+  range, scenes per shard, the scene function's planner/filter/label settings, the GpisConfig
+  as a dict, ``format_version``) and, once a run has finished, its totals and skipped scenes;
+* ``DIR/shard_{index:05d}.npz``: whole scenes, each file written atomically (a temporary file
+  in DIR, then ``os.replace``), so a file that exists is complete. Per scene (S of them):
+  ``scene_object`` (S,) str, ``scene_seed`` (S,) int64, ``scene_touches`` (S,) int64,
+  ``surface_points`` / ``surface_normals`` (S, P, 3) float32 NaN-padded, ``surface_count`` (S,),
+  ``contact_points`` (S, 5, 3) float32 NaN-padded, ``contact_count`` (S,), ``camera_position``
+  (S, 3) float32, ``object_centre`` (S, 3) float32 (the middle of the observed points' bounding
+  box), plus ``scene_index`` (S,) int64 (the scene's number in the plan) and
+  ``scene_object_seed`` (S,) int64. Per sample (N): ``sample_scene`` (N,) int64 (index into the
+  shard's scenes), ``sample_pose`` (N, 4, 4) float32 X_WG, ``sample_label`` (N,) float32 (the
+  ground-truth P_G), ``sample_planner`` (N,) uint8 (0 surface, 1 skeleton), ``sample_baseline``
+  (N,) float32 (NaN: not computed). Skipped scenes: ``skipped_index`` (int64),
+  ``skipped_object`` (str), ``skipped_reason`` (str).
+
+What is stored is what the features are made from (the observations, not the 32^3 grids),
+in compressed npz: measured on data/val_v1 (real objects, ~100 samples per scene) 5.7 KB per
+scene, 56 bytes per sample all told, so a million samples take about 60 MB. The GPIS of a scene is rebuilt exactly by
+`scene_gpis` (the scene function fits its GPIS on the same float32 numbers).
+
+Scenes: `plan_scenes` makes a deterministic list of `SceneSpec`. Scene i's seed and touch
+count come from ``SeedSequence(base_seed, spawn_key=(0, i))``; consecutive groups of
+`scenes_per_variant` scenes share one object variant (object and object seed, from
+``(1, group)``: the same mesh, scale and stable pose, placed on the table at different spots
+and yaws and touched differently), which lets a worker reuse the ground-truth distance field
+of that variant. Objects are visited in a fresh seeded permutation per cycle over the list,
+so every object appears before any appears again. Scene i's spec depends on (base seed,
+objects, i) only: a longer run extends a shorter one.
+
+Work: one shard (`scenes_per_shard` consecutive scenes) is the unit of work; the driver
+process writes every shard, so Ray workers on other machines need no shared disk.
+`generate_dataset` skips shards already present (resume after a kill gives the same
+samples), runs the rest serially (``workers <= 1``), in a "spawn" process pool, or as Ray
+tasks (both `vhgrasp.workers.run_jobs`), and shows a tqdm progress bar over scenes. A scene
+whose stages raise one of `SCENE_ERRORS` (ValueError subclasses: PerceptionError, GpisError,
+PlannerInputError, MeshError, ObjectError) is recorded as skipped with the reason (in its
+shard, the log and the final manifest); anything else stops the run.
+
+Layering: vhgrasp never imports `systems` or `apps`. The scene function is passed in
+(``apps.scenes.generate_scene`` for the real data; `synthetic_scene` here is a cheap
+stand-in for tests and benchmarks); it must be a module-level function so that it pickles
+by reference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+import warnings
+import zipfile
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from vhgrasp.atomic import atomic_save_npz, atomic_write_text
+from vhgrasp.workers import BackendError, check_backend, run_jobs
+
+# vhgrasp.perception.gpis (scipy, trimesh, scikit-image: about a second) is imported where it is used, so that
+# the `vhgrasp` parser (apps.generate: GenerationConfig) imports numpy alone.
+if TYPE_CHECKING:
+    from vhgrasp.perception.gpis import Gpis, GpisConfig
+
+__all__ = [
+    "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
+    "SceneSpec", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
+    "read_shard", "run_generate", "GenerationConfig", "source_scene_specs",
+    "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
+    "synthetic_scene",
+]
+
+FORMAT_VERSION = 1
+MAX_CONTACTS = 5
+TOUCHES_RANGE = (1, 5)  # the paper: 1 to 5 touches per training scene
+SCENE_ERRORS: tuple[type[BaseException], ...] = (ValueError,)  # every stage's input error is a ValueError
+_SEED_SCENE, _SEED_VARIANT, _SEED_CYCLE = 0, 1, 2
+WORKER_SHARDS = 8  # shards per worker process before the pool is replaced
+
+log = logging.getLogger("vhgrasp.learning.dataset")
+
+
+class DatasetError(ValueError):
+    """A bad dataset folder or generation request; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """One scene to generate.
+
+    Attributes:
+        object_name: library name (procedural or in `objects_dir`).
+        objects_dir: the mesh folder (index.csv), or None for procedural shapes only.
+        seed: the scene's own seed (placement, perception, planning, labels).
+        touches: touches of S2 (the paper: 1..5).
+        object_seed: the object variant (`ObjectLibrary.load(name, seed=object_seed)`).
+        index: the scene's number in the plan.
+    """
+
+    object_name: str
+    objects_dir: str | None
+    seed: int
+    touches: int
+    object_seed: int = 0
+    index: int = 0
+
+
+def _seed_state(base_seed: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(int(base_seed), spawn_key=tuple(int(k) for k in key)))
+
+
+def plan_scenes(objects: Sequence[str], n_scenes: int, seed: int, objects_dir: str | Path | None = None,
+                touches: tuple[int, int] = TOUCHES_RANGE, scenes_per_variant: int = 4) -> list[SceneSpec]:
+    """The deterministic scene list (see the module docstring for how seeds are derived)."""
+    objects = list(objects)
+    if not objects:
+        raise DatasetError("plan_scenes: no objects given; pass object names (ObjectLibrary.names())")
+    if n_scenes < 0 or scenes_per_variant < 1:
+        raise DatasetError(f"plan_scenes: need n_scenes >= 0 and scenes_per_variant >= 1, "
+                           f"got {n_scenes} and {scenes_per_variant}")
+    low, high = touches
+    if not 0 <= low <= high:
+        raise DatasetError(f"plan_scenes: touches range must satisfy 0 <= low <= high, got {touches}")
+    folder = str(objects_dir) if objects_dir is not None else None
+    cycles: dict[int, np.ndarray] = {}
+    specs = []
+    for i in range(n_scenes):
+        group = i // scenes_per_variant
+        cycle, position = divmod(group, len(objects))
+        if cycle not in cycles:
+            cycles[cycle] = _seed_state(seed, _SEED_CYCLE, cycle).permutation(len(objects))
+        variant_rng = _seed_state(seed, _SEED_VARIANT, group)
+        scene_rng = _seed_state(seed, _SEED_SCENE, i)
+        specs.append(SceneSpec(object_name=objects[cycles[cycle][position]], objects_dir=folder,
+                               seed=int(scene_rng.integers(2**31 - 1)),
+                               touches=int(scene_rng.integers(low, high + 1)),
+                               object_seed=int(variant_rng.integers(2**31 - 1)), index=i))
+    return specs
+
+
+# ---------------------------------------------------------------------------------------
+# A cheap stand-in scene (tests, benchmarks, trainer development)
+
+
+def synthetic_scene(spec: SceneSpec) -> dict:
+    """A fake scene record in the real format: a ball on the table, no simulation.
+
+    Surface points on the camera-facing half of a sphere of random radius, contacts on the
+    far half, random top-down grasp poses near it; the label is a smooth function of the
+    grasp's offset from the centre (1 at the centre), so a learner has something to find.
+    Raises ValueError (a skipped scene) for objects named "unseeable*".
+    """
+    if spec.object_name.startswith("unseeable"):
+        raise ValueError(f"object {spec.object_name!r} was not seen by the camera (synthetic failure)")
+    rng = np.random.default_rng(spec.seed)
+    radius = rng.uniform(0.03, 0.06)
+    centre = np.array([0.66 + rng.uniform(-0.03, 0.03), -0.2 + rng.uniform(-0.03, 0.03), radius])
+    camera = np.array([0.1, -0.2, 1.6])
+    directions = rng.normal(size=(int(rng.integers(60, 120)), 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    towards_camera = (camera - centre) / np.linalg.norm(camera - centre)
+    directions[directions @ towards_camera < 0] *= -1
+    surface = centre + radius * directions
+    far = -towards_camera + 0.3 * rng.normal(size=(spec.touches, 3))
+    far /= np.linalg.norm(far, axis=1, keepdims=True)
+    contacts = (centre + radius * far)[:MAX_CONTACTS]
+    n = int(rng.integers(20, 60))
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down
+    offsets = rng.normal(scale=0.02, size=(n, 3))
+    poses[:, :3, 3] = centre + offsets + [0.0, 0.0, radius]
+    label = np.exp(-np.sum(offsets[:, :2] ** 2, axis=1) / (2 * 0.015 ** 2))
+    observed = np.vstack([surface, contacts])
+    return {
+        "object": spec.object_name, "seed": spec.seed, "touches": spec.touches,
+        "surface_points": surface.astype(np.float32), "surface_normals": directions.astype(np.float32),
+        "contact_points": contacts.astype(np.float32), "camera_position": camera.astype(np.float32),
+        "object_centre": ((observed.min(0) + observed.max(0)) / 2).astype(np.float32),
+        "pose": poses.astype(np.float32), "label": label.astype(np.float32),
+        "planner": (rng.random(n) < 0.3).astype(np.uint8), "baseline": np.full(n, np.nan, np.float32),
+    }
+
+
+def _synthetic_scene_settings() -> dict:
+    from vhgrasp.perception.gpis import GpisConfig
+
+    return {"kind": "synthetic ball", "gpis": dataclasses.asdict(GpisConfig())}
+
+
+synthetic_scene.settings = _synthetic_scene_settings
+
+
+# ---------------------------------------------------------------------------------------
+# Shards
+
+
+def shard_path(out_dir: str | Path, index: int) -> Path:
+    return Path(out_dir) / f"shard_{index:05d}.npz"
+
+
+def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
+    out = np.full((len(rows), width, 3), np.nan, np.float32)
+    for i, row in enumerate(rows):
+        out[i, :len(row)] = row
+    return out
+
+
+def _assemble_shard(specs: Sequence[SceneSpec], records: list[dict | None], reasons: list[str | None]) -> dict:
+    """The arrays of one shard from its scene records (None: skipped, with its reason)."""
+    done = [(spec, record) for spec, record in zip(specs, records) if record is not None]
+    skipped = [(spec, reason) for spec, reason in zip(specs, reasons) if reason is not None]
+    surfaces = [np.asarray(r["surface_points"], np.float32).reshape(-1, 3) for _, r in done]
+    normals = [np.asarray(r["surface_normals"], np.float32).reshape(-1, 3) for _, r in done]
+    contacts = [np.asarray(r["contact_points"], np.float32).reshape(-1, 3)[:MAX_CONTACTS] for _, r in done]
+    width = max([len(s) for s in surfaces], default=0)
+    counts = [len(np.asarray(r["label"])) for _, r in done]
+    return {
+        "scene_index": np.array([s.index for s, _ in done], np.int64),
+        "scene_object": np.array([s.object_name for s, _ in done], dtype=str),
+        "scene_object_seed": np.array([s.object_seed for s, _ in done], np.int64),
+        "scene_seed": np.array([s.seed for s, _ in done], np.int64),
+        "scene_touches": np.array([s.touches for s, _ in done], np.int64),
+        "surface_points": _pad(surfaces, width),
+        "surface_normals": _pad(normals, width),
+        "surface_count": np.array([len(s) for s in surfaces], np.int64),
+        "contact_points": _pad(contacts, MAX_CONTACTS),
+        "contact_count": np.array([len(c) for c in contacts], np.int64),
+        "camera_position": np.array([r["camera_position"] for _, r in done], np.float32).reshape(-1, 3),
+        "object_centre": np.array([r["object_centre"] for _, r in done], np.float32).reshape(-1, 3),
+        "sample_scene": np.repeat(np.arange(len(done), dtype=np.int64), counts),
+        "sample_pose": np.concatenate([np.asarray(r["pose"], np.float32).reshape(-1, 4, 4) for _, r in done]
+                                      or [np.zeros((0, 4, 4), np.float32)]),
+        "sample_label": np.concatenate([np.asarray(r["label"], np.float32) for _, r in done]
+                                       or [np.zeros(0, np.float32)]),
+        "sample_planner": np.concatenate([np.asarray(r["planner"], np.uint8) for _, r in done]
+                                         or [np.zeros(0, np.uint8)]),
+        "sample_baseline": np.concatenate([np.asarray(r["baseline"], np.float32) for _, r in done]
+                                          or [np.zeros(0, np.float32)]),
+        "skipped_index": np.array([s.index for s, _ in skipped], np.int64),
+        "skipped_object": np.array([s.object_name for s, _ in skipped], dtype=str),
+        "skipped_reason": np.array([reason for _, reason in skipped], dtype=str),
+    }
+
+
+def run_shard(scene_fn: Callable[[SceneSpec], dict], specs: Sequence[SceneSpec]) -> dict:
+    """Generate one shard's scenes in this process; scenes that raise SCENE_ERRORS are skipped."""
+    from vhgrasp.perception.gpis import GpisDataWarning
+
+    records, reasons = [], []
+    for spec in specs:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", GpisDataWarning)
+                records.append(scene_fn(spec))
+            reasons.append(None)
+        except SCENE_ERRORS as exc:
+            records.append(None)
+            reasons.append(f"{type(exc).__name__}: {exc}")
+    return _assemble_shard(specs, records, reasons)
+
+
+def write_shard(path: Path, arrays: dict) -> None:
+    """Write `arrays` to `path` atomically: a temporary file in the same folder, then os.replace."""
+    atomic_save_npz(path, compressed=True, **arrays)
+
+
+def _shard_is_complete(path: Path, specs: Sequence[SceneSpec]) -> bool:
+    """A shard on disk that holds exactly these scenes (done or skipped)."""
+    return _shard_problem(path, specs) is None
+
+
+def _shard_problem(path: Path, specs: Sequence[SceneSpec]) -> str | None:
+    """Why the shard at `path` is not the complete shard of `specs` (None: it is)."""
+    if not path.is_file():
+        return "missing"
+    try:
+        data = read_shard(path)
+    except DatasetError as error:
+        return str(error).split(";")[0]
+    indices = np.concatenate([data["scene_index"], data["skipped_index"]])
+    if sorted(indices.tolist()) != [s.index for s in specs]:
+        return f"shard {path} holds other scenes than planned"
+    return None
+
+
+# ---------------------------------------------------------------------------------------
+# Running
+
+
+@dataclass
+class GenerateSummary:
+    out_dir: Path
+    shards_total: int
+    shards_written: int
+    shards_reused: int
+    scenes_done: int
+    scenes_skipped: int
+    samples: int
+    seconds: float
+    skipped: list[dict] = field(default_factory=list)
+
+    def __str__(self) -> str:
+        return (f"{self.out_dir}: {self.shards_written} shards written, {self.shards_reused} reused; "
+                f"{self.scenes_done} scenes, {self.scenes_skipped} skipped, {self.samples} samples "
+                f"in {self.seconds:.0f} s")
+
+
+def _scene_fn_settings(scene_fn) -> dict:
+    settings = getattr(scene_fn, "settings", None)
+    return settings() if callable(settings) else {}
+
+
+def _manifest(specs: Sequence[SceneSpec], scene_fn, scenes_per_shard: int, generation: dict) -> dict:
+    from vhgrasp.perception.gpis import GpisConfig
+
+    settings = _scene_fn_settings(scene_fn)
+    return {
+        "format_version": FORMAT_VERSION,
+        "scene_fn": f"{scene_fn.__module__}.{getattr(scene_fn, '__qualname__', type(scene_fn).__qualname__)}",
+        "scenes_per_shard": int(scenes_per_shard),
+        "n_scenes": len(specs),
+        **generation,
+        "scene_settings": settings,
+        "gpis_config": settings.get("gpis", dataclasses.asdict(GpisConfig())),
+    }
+
+
+# Manifest entries that must agree for a resumed run to add to an existing folder.
+_RESUME_KEYS = ("format_version", "scene_fn", "scenes_per_shard", "objects_dir", "objects", "seed", "touches",
+                "scenes_per_variant", "scene_settings", "gpis_config")
+
+
+def read_manifest(directory: str | Path) -> dict:
+    """DIR/manifest.json as a dict; DatasetError naming the file when it is missing or broken."""
+    path = Path(directory) / "manifest.json"
+    if not path.is_file():
+        raise DatasetError(f"{directory}: no manifest.json; is this a dataset folder? "
+                           "Make one with `vhgrasp generate --out DIR`")
+    try:
+        manifest = json.loads(path.read_text())
+    except (ValueError, OSError) as error:
+        raise DatasetError(f"{path} is broken ({type(error).__name__}: {error}): the settings of the shards next "
+                           "to it are unknown; delete it and run `vhgrasp generate` with the settings the shards "
+                           "were made with (they are kept), or generate into a new --out folder") from None
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} holds a {type(manifest).__name__}, not a dataset manifest; delete it and run "
+                           "`vhgrasp generate` with the settings the shards were made with")
+    return manifest
+
+
+def read_shard(path: str | Path) -> dict:
+    """All arrays of one shard file; DatasetError naming it when it is empty, truncated or not a shard."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as error:
+        size = path.stat().st_size if path.is_file() else 0
+        what = "empty (0 bytes)" if size == 0 else f"unreadable, {size} bytes ({type(error).__name__}: {error})"
+        raise DatasetError(f"shard {path} is {what}; resume the generation (`vhgrasp generate` with the same --out "
+                           "and settings) to regenerate it from its seed") from None
+    missing = [key for key in _SHARD_KEYS if key not in arrays]
+    if missing:
+        raise DatasetError(f"shard {path} lacks the arrays {', '.join(missing)} of the dataset format; resume the "
+                           "generation (`vhgrasp generate` with the same --out and settings) to regenerate it")
+    return arrays
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(data, indent=1))
+
+
+def _normalised(value):
+    return json.loads(json.dumps(value))
+
+
+def generate_dataset(out_dir: str | Path, specs: Sequence[SceneSpec], scene_fn: Callable[[SceneSpec], dict], *,
+                     scenes_per_shard: int = 16, workers: int = 1, backend: str = "local",
+                     address: str | None = None, generation: dict | None = None,
+                     progress: bool = True, max_shards: int | None = None) -> GenerateSummary:
+    """Generate (or resume) the dataset of `specs` into `out_dir`.
+
+    Args:
+        specs: from `plan_scenes`; shard k holds specs[k * scenes_per_shard : (k + 1) * ...].
+        scene_fn: SceneSpec -> record dict (module-level, picklable by reference).
+        workers: local processes ("spawn"); <= 1 runs in this process.
+        backend: "local" or "ray" (tasks on the cluster at `address`; None: a running
+            `ray.init()` in this process, else a new local instance).
+        generation: manifest entries describing the plan (objects_dir, objects, seed, touches,
+            scenes_per_variant); a resumed run must agree on them.
+        max_shards: stop after writing this many new shards (None: all).
+    Raises:
+        DatasetError: `out_dir` holds a dataset made with other settings.
+    """
+    start = time.perf_counter()
+    if scenes_per_shard < 1:
+        raise DatasetError(f"scenes_per_shard must be >= 1, got {scenes_per_shard}")
+    if backend not in ("local", "ray"):
+        raise DatasetError(f"backend must be 'local' or 'ray', got {backend!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = _normalised(_manifest(specs, scene_fn, scenes_per_shard, generation or {}))
+    manifest_path = out / "manifest.json"
+    if manifest_path.is_file():
+        previous = read_manifest(out)
+        differing = [k for k in _RESUME_KEYS if previous.get(k) != manifest.get(k)]
+        if differing:
+            raise DatasetError(f"{out} holds a dataset made with other settings ({', '.join(differing)} differ); "
+                               "resume with the same settings or write to a new --out folder")
+        # A resume leaves the manifest as it is until the totals of the finished run are known.
+    else:
+        _write_json_atomic(manifest_path, manifest)  # a new folder: its settings, for a resume to compare
+
+    shards = [list(specs[k:k + scenes_per_shard]) for k in range(0, len(specs), scenes_per_shard)]
+    problems = {k: _shard_problem(shard_path(out, k), shard) for k, shard in enumerate(shards)}
+    pending = [k for k, problem in problems.items() if problem is not None]
+    for k in pending:
+        if problems[k] != "missing":
+            log.warning("%s: regenerated from its seed", problems[k])
+            warnings.warn(f"{problems[k]}: regenerated from its seed", stacklevel=2)
+    reused = len(shards) - len(pending)
+    if max_shards is not None:
+        pending = pending[:max_shards]
+    log.info("%s: %d shards planned, %d present, %d to generate", out, len(shards), reused, len(pending))
+
+    bar = _progress_bar(sum(len(shards[k]) for k in pending), progress)
+    written = 0
+
+    def finish(k: int, arrays: dict) -> None:
+        nonlocal written
+        write_shard(shard_path(out, k), arrays)
+        written += 1
+        for index, name, reason in zip(arrays["skipped_index"], arrays["skipped_object"], arrays["skipped_reason"]):
+            log.warning("scene %d (%s) skipped: %s", index, name, reason)
+        bar.update(len(shards[k]))
+        bar.set_postfix(samples=len(arrays["sample_label"]), refresh=False)
+
+    try:
+        if backend == "ray":
+            _run_ray(scene_fn, shards, pending, finish, address, workers)
+        elif workers <= 1:
+            for k in pending:
+                finish(k, run_shard(scene_fn, shards[k]))
+        else:
+            _run_processes(scene_fn, shards, pending, finish, workers)
+    finally:
+        bar.close()
+
+    summary = summarise(out, shards, start)
+    summary.shards_written, summary.shards_reused = written, reused
+    if all(_shard_is_complete(shard_path(out, k), s) for k, s in enumerate(shards)):
+        manifest.update(scenes_done=summary.scenes_done, scenes_skipped=summary.scenes_skipped,
+                        samples=summary.samples, skipped=summary.skipped)
+        _write_json_atomic(manifest_path, manifest)
+    log.info("%s", summary)
+    return summary
+
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="scene", desc="generate", disable=not enabled, smoothing=0.05)
+
+
+def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
+    # A fresh pool every `workers x WORKER_SHARDS` shards bounds whatever the stages' caches
+    # hold (a long run's workers were once OOM-killed at 7 GB each), each pool's workers gone
+    # before the next one starts; the results do not depend on what a worker has cached.
+    # (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
+    batch = workers * WORKER_SHARDS
+    for first in range(0, len(pending), batch):
+        indices = pending[first:first + batch]
+        run_jobs(run_shard, [(scene_fn, shards[k]) for k in indices], lambda job, arrays: finish(indices[job], arrays),
+                 workers=workers)
+
+
+def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
+    # A bounded number of tasks in flight (`run_on_ray`), so that finished shards are written early.
+    run_jobs(run_shard, [(scene_fn, shards[k]) for k in pending], lambda job, arrays: finish(pending[job], arrays),
+             backend="ray", workers=workers, address=address)
+
+
+def summarise(out: Path, shards, start: float) -> GenerateSummary:
+    done = skipped_count = samples = 0
+    skipped = []
+    for k, shard in enumerate(shards):
+        path = shard_path(out, k)
+        if not path.is_file():
+            continue
+        data = read_shard(path)
+        done += len(data["scene_index"])
+        samples += len(data["sample_label"])
+        skipped_count += len(data["skipped_index"])
+        skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
+                    zip(data["skipped_index"], data["skipped_object"], data["skipped_reason"])]
+    return GenerateSummary(out_dir=out, shards_total=len(shards), shards_written=0, shards_reused=0,
+                           scenes_done=done, scenes_skipped=skipped_count, samples=samples,
+                           seconds=time.perf_counter() - start, skipped=skipped)
+
+
+# ---------------------------------------------------------------------------------------
+# Reading
+
+
+@dataclass
+class DatasetTables:
+    """All shards of a dataset concatenated; `sample_scene` indexes the scene arrays here.
+
+    Scene arrays: scene_index, scene_object, scene_object_seed, scene_seed, scene_touches,
+    surface_points / surface_normals (S, P, 3) NaN-padded to the longest scene,
+    surface_count, contact_points (S, 5, 3), contact_count, camera_position, object_centre,
+    scene_shard. Sample arrays: sample_scene, sample_pose, sample_label, sample_planner,
+    sample_baseline. Skipped scenes: skipped (list of dicts). manifest: manifest.json.
+    """
+
+    manifest: dict
+    arrays: dict
+    skipped: list
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.arrays["scene_seed"])
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.arrays["sample_label"])
+
+    def gpis_config(self) -> GpisConfig:
+        from vhgrasp.perception.gpis import GpisConfig
+
+        return GpisConfig(**self.manifest["gpis_config"])
+
+
+_SCENE_KEYS = ("scene_index", "scene_object", "scene_object_seed", "scene_seed", "scene_touches", "surface_count",
+               "contact_points", "contact_count", "camera_position", "object_centre")
+_SAMPLE_KEYS = ("sample_pose", "sample_label", "sample_planner", "sample_baseline")
+_SHARD_KEYS = _SCENE_KEYS + ("surface_points", "surface_normals", "sample_scene", "skipped_index",
+                             "skipped_object", "skipped_reason") + _SAMPLE_KEYS
+
+
+def read_dataset(directory: str | Path) -> DatasetTables:
+    """Every shard of DIR, in shard order, concatenated (scene indices made global)."""
+    directory = Path(directory)
+    manifest = read_manifest(directory)
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{directory}: format version {manifest.get('format_version')} is not "
+                           f"{FORMAT_VERSION}; regenerate it")
+    paths = sorted(directory.glob("shard_[0-9][0-9][0-9][0-9][0-9].npz"))
+    if not paths:
+        raise DatasetError(f"{directory}: no shard_*.npz files yet")
+    parts, skipped = [], []
+    for path in paths:
+        parts.append(read_shard(path))
+        skipped += [{"scene": int(i), "object": str(o), "reason": str(r)} for i, o, r in
+                    zip(parts[-1]["skipped_index"], parts[-1]["skipped_object"], parts[-1]["skipped_reason"])]
+    width = max(p["surface_points"].shape[1] for p in parts)
+    arrays = {key: np.concatenate([p[key] for p in parts]) for key in _SCENE_KEYS + _SAMPLE_KEYS}
+    for key in ("surface_points", "surface_normals"):
+        arrays[key] = np.concatenate([np.pad(p[key], ((0, 0), (0, width - p[key].shape[1]), (0, 0)),
+                                             constant_values=np.nan) for p in parts])
+    offsets = np.cumsum([0] + [len(p["scene_seed"]) for p in parts])
+    arrays["sample_scene"] = np.concatenate([p["sample_scene"] + offsets[i] for i, p in enumerate(parts)])
+    arrays["scene_shard"] = np.concatenate([np.full(len(p["scene_seed"]), int(path.stem.split("_")[1]), np.int64)
+                                            for p, path in zip(parts, paths)])
+    return DatasetTables(manifest=manifest, arrays=arrays, skipped=skipped)
+
+
+def scene_observed_points(tables: DatasetTables, scene_index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(surface points, surface normals, contacts) of one scene, float64, padding removed."""
+    n, k = int(tables.surface_count[scene_index]), int(tables.contact_count[scene_index])
+    return (tables.surface_points[scene_index, :n].astype(float), tables.surface_normals[scene_index, :n].astype(float),
+            tables.contact_points[scene_index, :k].astype(float))
+
+
+def scene_gpis(tables: DatasetTables, scene_index: int) -> Gpis:
+    """The GPIS of scene `scene_index`, rebuilt exactly as the scene function fitted it."""
+    from vhgrasp.perception.gpis import Gpis, GpisDataWarning
+
+    surface, normals, contacts = scene_observed_points(tables, scene_index)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GpisDataWarning)  # NaN normals were dropped at generation too
+        return Gpis.fit(surface, normals, contacts=contacts, config=tables.gpis_config())
+
+
+def scene_feature_extractor(tables: DatasetTables, scene_index: int, config=None):
+    """The FeatureExtractor of one scene (its GPIS, observed points and object centre)."""
+    from vhgrasp.learning.features import FeatureExtractor
+
+    surface, _, contacts = scene_observed_points(tables, scene_index)
+    return FeatureExtractor(scene_gpis(tables, scene_index), observed_points=np.vstack([surface, contacts]),
+                            config=config, object_centre=tables.object_centre[scene_index].astype(float))
+
+
+# ---------------------------------------------------------------------------------------
+# Generation runs (`vhgrasp generate`)
+
+
+def select_objects(objects_dir: str | Path | None, split: str, split_seed: int = 0,
+                   validation_fraction: float = 0.2) -> list[str]:
+    """The object names of a split: `ObjectLibrary(dir).split(0.2, seed=0)` over all names.
+
+    The split covers the procedural shapes and the folder's meshes together, per category,
+    keeping same-physical-object pairs on one side; so most procedural shapes are in
+    "train" and a few (those the split draws) in "validation". "all" is every name.
+    """
+    from vhgrasp.scene.objects import ObjectLibrary
+
+    library = ObjectLibrary(objects_dir)
+    if split == "all":
+        return library.names()
+    train, validation = library.split(validation_fraction, seed=split_seed)
+    if split == "train":
+        return train
+    if split == "validation":
+        return validation
+    raise DatasetError(f"split must be train, validation or all, got {split!r}")
+
+
+def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
+    """The specs of the scenes a dataset holds (skipped ones left out), in plan order."""
+    folder = tables.manifest.get("objects_dir")
+    order = np.argsort(tables.scene_index, kind="stable")
+    return [SceneSpec(object_name=str(tables.scene_object[i]), objects_dir=folder, seed=int(tables.scene_seed[i]),
+                      touches=int(tables.scene_touches[i]), object_seed=int(tables.scene_object_seed[i]),
+                      index=int(tables.scene_index[i])) for i in order]
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What `vhgrasp generate` makes (`apps.generate` reads it from the options).
+
+    Args:
+        out: the dataset folder (resumed if it holds a manifest).
+        objects: the mesh folder with index.csv (None: procedural objects only).
+        split: "train", "validation" or "all" of `ObjectLibrary.split(0.2, seed=0)`.
+        names: the objects instead of `split` (comma-separated names or one CSV with a
+            'name' column; each must load).
+        scenes: how many scenes (None: 100; with `replan_from`: all of the source's).
+        seed: the plan's base seed.
+        scenes_per_variant: consecutive scenes sharing one object variant.
+        replan_from: a stored dataset whose observations are replanned (no simulation); its
+            scenes, objects and seeds replace `objects`, `split` and `seed`.
+        scenes_per_shard, workers, backend, address: how the scenes are written and run.
+        progress: a progress bar over the scenes (on stderr).
+    """
+
+    out: str
+    objects: str | None = None
+    split: str = "train"
+    names: str | None = None
+    scenes: int | None = None
+    seed: int = 0
+    scenes_per_variant: int = 4
+    replan_from: str | None = None
+    scenes_per_shard: int = 16
+    workers: int = 1
+    backend: str = "local"
+    address: str | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.scenes is not None and self.scenes < 1:
+            raise DatasetError(f"--scenes must be >= 1, got {self.scenes}")
+        try:
+            check_backend(self.backend, self.address)
+        except BackendError as error:
+            raise DatasetError(str(error)) from None
+
+
+def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]) -> int:
+    """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
+
+    With ``config.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
+    expected to read their observations from there (`apps.scenes.ReplanScene`).
+    """
+    if config.replan_from:
+        source = read_dataset(config.replan_from)
+        specs = source_scene_specs(source)[:config.scenes]  # None: all of them
+        generation = {key: source.manifest.get(key) for key in
+                      ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
+        return _generate_into(config, specs, scene_fn, dict(generation, replanned_from=str(config.replan_from)))
+    scenes = 100 if config.scenes is None else config.scenes
+    if config.names:
+        from vhgrasp.scene.objects import resolve_objects
+
+        objects = resolve_objects(Path(config.objects) if config.objects else None, config.names)
+    else:
+        objects = select_objects(config.objects, config.split)
+    if not objects:
+        raise DatasetError(f"split {config.split!r} of {config.objects} has no objects")
+    specs = plan_scenes(objects, scenes, config.seed, config.objects, scenes_per_variant=config.scenes_per_variant)
+    split = "names" if config.names else config.split
+    generation = {"objects_dir": config.objects, "split": split, "objects": objects, "seed": config.seed,
+                  "touches": list(TOUCHES_RANGE), "scenes_per_variant": config.scenes_per_variant}
+    return _generate_into(config, specs, scene_fn, generation)
+
+
+def _generate_into(config: GenerationConfig, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
+    out = Path(config.out)
+    if (out / "manifest.json").is_file():
+        read_manifest(out)  # a resume with a broken manifest is refused before anything is written
+    out.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out / "generate.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        summary = generate_dataset(out, specs, scene_fn, scenes_per_shard=config.scenes_per_shard,
+                                   workers=config.workers, backend=config.backend, address=config.address,
+                                   generation=generation, progress=config.progress)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+    print(summary)
+    return 0

@@ -1,0 +1,127 @@
+"""The settings of `vhgrasp train` (`TrainConfig`) and the checks of its inputs before any work.
+
+Apart from `vhgrasp.learning.train` (torch, the features, the GPIS) so that `vhgrasp train --help`
+and the `vhgrasp` parser import numpy alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from vhgrasp.config import ConfigError, check_output_folder
+from vhgrasp.learning.feature_config import FeatureConfig
+
+CLASS_WEIGHTING = ("auto", "none", "balanced")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings.
+
+    Args:
+        epochs: passes over the training scenes.
+        batch_size: samples per optimiser step.
+        learning_rate: Adam step size (paper: 1e-4).
+        dropout: dropout of the fusion layers (paper: 0.5).
+        scenes_per_group: scenes whose samples are shuffled together into batches.
+        class_weighting: "auto" (weight positives by (1 - m) / m when the mean label m
+            lies outside [0.3, 0.7]), "balanced" (always), "none". See the `vhgrasp.learning.train` docstring.
+        max_train_samples: at most this many training samples per epoch (whole scenes in
+            a seeded random order until the count is reached); None: all.
+        max_val_samples: validation on a fixed seeded subset of this many samples; None: all.
+        validation_fraction: share of objects for validation when one folder is split.
+        seed: shuffling, the validation subset, the split and the initial weights.
+        extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
+        val_extractor_cache: validation-scene extractors kept across epochs.
+        calibration_bins: equal-width bins of the reliability table / ECE.
+        feature_config: the features the network is trained on.
+        device: "cuda", "cpu" or None (CUDA when present, else CPU).
+        cpu_threads: torch threads on the CPU. On a machine shared with other busy
+            processes 1 is faster than 2 (measured here with a data generator on both
+            cores: 39 against 20 samples/s), on an idle 2-core machine 2 is.
+        log_every: batches between progress-bar loss updates.
+        ranking_weight: weight of the within-scene pairwise ranking loss added to the BCE
+            (see the `vhgrasp.learning.train` docstring); 0: BCE alone.
+        ranking_margin: the P_G difference above which a pair of one scene's samples is
+            ranked.
+        init_from: a scorer checkpoint (`vhgrasp.learning.scorer` format, e.g. a shipped `scorer.pt`) whose
+            weights start the run instead of random ones: fine-tuning on new data. Its
+            feature settings and network shape must be this run's; the optimiser and the
+            epoch count start afresh. None: random initial weights.
+        keep_epochs: also write every epoch's checkpoint as epoch_NNN.pt (1-based), not only
+            the best one.
+        loader_workers: processes that build the feature grids while the network trains
+            (`train_data.FeatureWorkers`; the same batches and features as without them); 0:
+            built between the steps, in this process.
+    """
+
+    epochs: int = 10
+    batch_size: int = 32
+    learning_rate: float = 1e-4
+    dropout: float = 0.5
+    scenes_per_group: int = 4
+    class_weighting: str = "auto"
+    max_train_samples: int | None = None
+    max_val_samples: int | None = 4096
+    validation_fraction: float = 0.2
+    seed: int = 0
+    extractor_cache: int = 8
+    val_extractor_cache: int = 128
+    calibration_bins: int = 10
+    feature_config: FeatureConfig = field(default_factory=FeatureConfig)
+    device: str | None = None
+    cpu_threads: int = 2
+    log_every: int = 10
+    init_from: str | None = None
+    ranking_weight: float = 0.0
+    ranking_margin: float = 0.2
+    keep_epochs: bool = False
+    loader_workers: int = 0
+
+    def __post_init__(self) -> None:
+        # ConfigError is a ValueError: a bad setting is exit code 2 in `vhgrasp train`.
+        if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
+            raise ConfigError("epochs, batch_size and scenes_per_group must be >= 1")
+        if self.loader_workers < 0:
+            raise ConfigError(f"loader_workers must be >= 0, got {self.loader_workers}")
+        if self.class_weighting not in CLASS_WEIGHTING:
+            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"dropout must lie in [0, 1), got {self.dropout}")
+        if not (self.ranking_weight >= 0 and 0 <= self.ranking_margin < 1):
+            raise ConfigError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
+                              f"{self.ranking_weight} and {self.ranking_margin}")
+        if not 0 < self.validation_fraction < 1:
+            raise ConfigError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["feature_config"] = self.feature_config.to_dict()
+        return data
+
+
+def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = None,
+                       init: str | Path | None = None) -> None:
+    """What `vhgrasp train` can check before torch is imported: the output folder `out`, the
+    dataset folders (`data`, comma-separated, and `val`: a manifest.json that is JSON) and the
+    initial checkpoint's file `init`. The shards themselves are read (and each broken one
+    named) by `vhgrasp.learning.train_data.read_scenes` before any output is written."""
+    from vhgrasp.learning.dataset import read_manifest
+
+    check_output_folder(out, "--out")
+    folders = [("--data", folder) for folder in str(data).split(",") if folder.strip()]
+    if not folders:
+        raise ConfigError(f"--data {data!r} names no dataset folder")
+    for option, folder in folders + [("--val", val)]:
+        if folder is None:
+            continue
+        folder = str(folder).strip()
+        if not Path(folder).is_dir():
+            raise ConfigError(f"{option} {folder}: no such dataset folder; make one with `vhgrasp generate --out DIR`")
+        read_manifest(folder)
+    if init is not None and not Path(init).is_file():
+        raise ConfigError(f"--init {init}: no such checkpoint file")

@@ -1,0 +1,307 @@
+"""S2 tactile exploration: where to touch next (a simplified next-best-touch).
+
+The paper (section IV, S2) chooses several points on the object's unseen sides
+with a simplified form of its cost-aware next-best-touch. Here:
+
+1. Candidates: points p spread evenly over the current GPIS mean surface, with
+   outward normals n = -grad f / |grad f|. A touch is a straight fingertip
+   approach through p, from a start point `standoff` before it, aimed at a point
+   `aim_depth` behind one of the observed surface points: the one whose direction
+   is closest to -n. Aiming there rather than along -n is what makes the touch
+   meet the object: the unseen side of the estimate bulges out where the camera
+   saw nothing, and a line along a bulge's normal passes beside the object.
+   A point just behind the seen surface lies inside the object, so a line from
+   outside to it must cross the true surface.
+2. Feasibility: on the unseen side (the normal faces away from the camera),
+   the approach within `max_normal_angle_deg` of -n (it enters the estimate at
+   p), the contact above the table by a margin, the approach not pointing up
+   from under the table, the start above the table.
+3. Score: the information gain of a noisy f = 0 observation at the candidate,
+   0.5 log(1 + var / contact_noise^2), minus `motion_cost_weight` times the
+   distance from the previous start point (the first from `home_position`).
+4. Greedy sequence: after each choice the GPIS is conditioned on a
+   hypothetical contact at the expected point, so the next touch goes where
+   the model is still uncertain.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from vhgrasp.perception.gpis import Gpis
+from vhgrasp.perception.surface import farthest_point_sampling
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    """Parameters of `plan_touches`.
+
+    Args:
+        mesh_resolution: grid points per axis of the GPIS mesh that candidates
+            are sampled from.
+        n_candidates: candidate contacts, spread evenly on that mesh.
+        standoff: distance of the approach start outside the surface [m].
+        table_z: height of the supporting plane [m].
+        min_contact_height: a contact must lie this far above the table [m].
+        min_start_height: an approach must start this far above the table [m].
+        max_upward_direction: largest allowed z of the unit approach direction
+            (a positive z approaches from below).
+        unseen_only: keep only candidates whose normal faces away from the camera.
+        aim_at_observed_surface: approach towards a point behind the observed surface
+            (see the module docstring); False approaches along -n.
+        aim_depth: how far behind an observed point the aim lies [m].
+        max_travel: how far a touch goes from its start before it counts as no
+            contact [m] (twice the standoff plus 5 cm: the estimate may bulge
+            several centimetres beyond the object).
+        max_normal_angle_deg: largest angle between the approach and -n.
+        motion_cost_weight: score units (nats of information gain) per metre
+            of fingertip travel between touch starts.
+        seed: sampling seed.
+    """
+
+    mesh_resolution: int = 40
+    n_candidates: int = 400
+    standoff: float = 0.05
+    table_z: float = 0.0
+    min_contact_height: float = 0.01
+    min_start_height: float = 0.01
+    max_upward_direction: float = 0.3
+    unseen_only: bool = True
+    aim_at_observed_surface: bool = True
+    aim_depth: float = 0.01
+    max_normal_angle_deg: float = 60.0
+    max_travel: float = 0.15
+    motion_cost_weight: float = 1.0
+    seed: int = 0
+
+
+@dataclass
+class TouchCandidate:
+    """A straight fingertip approach: from `start` along unit `direction`.
+
+    expected_contact: where the GPIS mean surface predicts the contact [m].
+    score: information gain minus weighted motion cost (higher is better).
+    variance: GPIS variance at the expected contact when it was chosen.
+    motion_cost: travel from the previous start [m].
+    """
+
+    start: np.ndarray
+    direction: np.ndarray
+    expected_contact: np.ndarray
+    score: float
+    variance: float = float("nan")
+    motion_cost: float = float("nan")
+
+
+def touch_candidates(
+    gpis: Gpis, camera_position, params: ExplorationConfig = ExplorationConfig()
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Feasible candidate contacts (C, 3) on the GPIS mean surface, their outward normals
+    and the unit approach directions (C, 3) that reach them (see the module docstring)."""
+    camera_position = np.asarray(camera_position, dtype=float).reshape(3)
+    # On the GPIS's own 0-level surface: the flat face the support plane cuts is no surface the
+    # GPIS estimates (its normals there are the GPIS gradient's, not the face's), and its area
+    # would skew the spread of the candidates.
+    mesh = gpis.surface_mesh(params.mesh_resolution, bounds=gpis.unfloored_bounds)
+    samples, _ = trimesh.sample.sample_surface(
+        mesh, 10 * params.n_candidates, seed=params.seed
+    )
+    points = samples[farthest_point_sampling(samples, params.n_candidates)]
+    gradient = gpis.gradient(points)
+    length = np.linalg.norm(gradient, axis=1)
+    ok = length > 1e-12
+    points, normals = points[ok], -gradient[ok] / length[ok, None]
+
+    if params.aim_at_observed_surface:
+        direction = _aim_behind_observed_points(gpis, points, normals, params)
+    else:
+        direction = -normals
+    start = points - params.standoff * direction
+    feasible = (
+        (points[:, 2] > params.table_z + params.min_contact_height)
+        & (start[:, 2] > params.table_z + params.min_start_height)
+        & (direction[:, 2] <= params.max_upward_direction)
+        & (np.einsum("ij,ij->i", direction, -normals) >= np.cos(np.radians(params.max_normal_angle_deg)) - 1e-12)
+    )
+    if params.unseen_only:
+        feasible &= np.einsum("ij,ij->i", normals, camera_position - points) < 0
+    return points[feasible], normals[feasible], direction[feasible]
+
+
+def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationConfig) -> np.ndarray:
+    """Unit approach directions (C, 3): from each candidate towards the observed point, moved
+    `aim_depth` into the object, whose direction is closest to the candidate's -n without
+    pointing up by more than `max_upward_direction` (see the module docstring)."""
+    observed = gpis.observed_points
+    gradient = gpis.gradient(observed)
+    inward = gradient / np.maximum(np.linalg.norm(gradient, axis=1), 1e-12)[:, None]
+    targets = observed + params.aim_depth * inward
+    towards = targets[None, :, :] - points[:, None, :]  # (C, M, 3)
+    towards /= np.maximum(np.linalg.norm(towards, axis=2), 1e-12)[:, :, None]
+    cosine = np.einsum("cmk,ck->cm", towards, -normals)
+    cosine = np.where(towards[:, :, 2] <= params.max_upward_direction, cosine, -np.inf)
+    best = np.argmax(cosine, axis=1)
+    return towards[np.arange(len(points)), best]
+
+
+def plan_touches(
+    gpis: Gpis,
+    camera_position,
+    n: int,
+    params: ExplorationConfig = ExplorationConfig(),
+    home_position=None,
+    feasible=None,
+) -> list[TouchCandidate]:
+    """The next `n` touches (0 <= n), chosen greedily by cost-aware information gain.
+
+    Args:
+        gpis: the current shape estimate.
+        camera_position: p_WC; touches go to the side the camera did not see.
+        n: number of touches (0 gives an empty list).
+        params: see `ExplorationConfig`.
+        home_position: where the fingertip starts; default: `standoff` above
+            the top centre of the observed points.
+        feasible: optional predicate on a TouchCandidate (e.g. "the arm can make
+            this touch"); the best-scoring feasible candidate is taken each time.
+
+    Returns:
+        Up to `n` touches: fewer (none at all on an object too low to touch above
+        `min_contact_height` on its unseen side, e.g. a 2 cm flat box) when the
+        candidates run out; S3 then goes on with what the camera saw.
+
+    Raises:
+        ValueError: n < 0.
+    """
+    if n < 0:
+        raise ValueError(f"number of touches must be >= 0, got {n}")
+    if n == 0:
+        return []
+    points, normals, directions = touch_candidates(gpis, camera_position, params)
+    if len(points) == 0:
+        return []
+    observed = gpis.observed_points
+    if home_position is None:
+        home_position = np.array(
+            [*observed[:, :2].mean(axis=0), observed[:, 2].max() + params.standoff]
+        )
+    reference = np.asarray(home_position, dtype=float).reshape(3)
+    starts = points - params.standoff * directions
+    noise_var = gpis.config.contact_noise**2
+
+    touches: list[TouchCandidate] = []
+    available = np.ones(len(points), dtype=bool)
+    model = gpis
+    while len(touches) < n and available.any():
+        variance = model.variance(points)
+        gain = 0.5 * np.log1p(variance / noise_var)
+        cost = np.linalg.norm(starts - reference, axis=1)
+        score = np.where(available, gain - params.motion_cost_weight * cost, -np.inf)
+        best = int(np.argmax(score))
+        available[best] = False
+        candidate = TouchCandidate(
+            start=starts[best].copy(),
+            direction=directions[best].copy(),
+            expected_contact=points[best].copy(),
+            score=float(score[best]),
+            variance=float(variance[best]),
+            motion_cost=float(cost[best]),
+        )
+        if feasible is not None and not feasible(candidate):
+            continue
+        touches.append(candidate)
+        reference = starts[best]
+        model = model.add_contact(points[best])  # hypothetical contact
+    return touches
+
+
+def simulate_touch(
+    mesh: trimesh.Trimesh, touch: TouchCandidate, max_travel: float | None = None
+) -> np.ndarray | None:
+    """Where a fingertip moving from `touch.start` along `touch.direction` first meets `mesh`.
+
+    Stands in for the force-triggered touch until the closed-loop controller
+    exists. Returns the (3,) contact point, or None when the ray misses, the
+    hit is farther than `max_travel` [m], or the start already lies inside a
+    watertight `mesh` (the finger would have hit the object on the way there).
+    """
+    if mesh.is_watertight and mesh.contains(touch.start.reshape(1, 3))[0]:
+        return None
+    locations, _, _ = mesh.ray.intersects_location(
+        touch.start.reshape(1, 3), touch.direction.reshape(1, 3), multiple_hits=True
+    )
+    if len(locations) == 0:
+        return None
+    distance = np.linalg.norm(locations - touch.start, axis=1)
+    nearest = int(np.argmin(distance))
+    if max_travel is not None and distance[nearest] > max_travel:
+        return None
+    return locations[nearest]
+
+
+def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
+                   params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], np.ndarray]:
+    """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
+    (K, 3) contacts where they meet `truth` within `params.max_travel` (K < n for misses)."""
+    planned, felt = touch_outcomes(gpis, camera_position, n, truth, params)
+    return planned, felt_contacts(felt)
+
+
+def felt_contacts(felt) -> np.ndarray:
+    """The (K, 3) contacts of the touches that met the object, from `touch_outcomes`' per-touch
+    contacts (None for a miss)."""
+    return np.array([c for c in felt if c is not None]).reshape(-1, 3)
+
+
+def touch_outcomes(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
+                   params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], list]:
+    """`touch_contacts` touch by touch: the planned touches and, for each, its (3,) contact or
+    None for a miss. The plan is greedy, so the first k of n touches are the k-touch plan: one
+    sequence serves every touch count up to n."""
+    planned = plan_touches(gpis, camera_position, n, params)
+    return planned, [simulate_touch(truth, t, max_travel=params.max_travel) for t in planned]
+
+
+def leading_link(hand_points_W: np.ndarray, hand_links, lead_point_W, direction, distance, max_travel: float,
+                 touching_link: str, clearance: float = 0.005, step: float = 0.002) -> str | None:
+    """Which part of the hand, other than `touching_link`, would meet the estimate first when the
+    hand translates along `direction` from where its points are; None when the fingertip leads.
+
+    The touch's contact is recorded where the fingertip is when the wrist force rises, so a touch
+    is only as true as the fingertip's lead: a hand tilted towards the object may reach it with a
+    neighbouring finger first, push it (or tip a light, tall one over) and record a point in the
+    air. Along the line, the fingertip's leading point `lead_point_W` travels until the estimate's
+    signed distance `distance` (a callable, > 0 outside) drops to 0, or `max_travel` when it misses;
+    every other hand point must keep more than `clearance` (the estimate is that far off, or more)
+    from the estimate over that travel.
+
+    Args:
+        hand_points_W: (M, 3) points on the hand's collision surfaces at the touch's start.
+        hand_links: (M,) the link name of each point.
+        lead_point_W: (3,) the fingertip's leading point at the start.
+        direction: (3,) the touch direction (normalised here).
+        distance: signed distance to the estimate, (K, 3) -> (K,).
+        max_travel: how far the touch goes at most [m].
+        touching_link: the link that touches (its points may meet the estimate).
+    Returns:
+        The name of the first other link that comes within `clearance` of the estimate (the one
+        at the shortest travel), or None.
+    """
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    travels = np.arange(0.0, float(max_travel) + step, step)
+    tip = np.asarray(lead_point_W, float).reshape(1, 3) + travels[:, None] * d
+    met = np.flatnonzero(np.asarray(distance(tip)) <= 0.0)
+    travels = travels[: (met[0] + 1 if len(met) else len(travels))]
+    links = np.asarray(hand_links)
+    others = np.asarray(hand_points_W, float)[links != touching_link]
+    if len(others) == 0:
+        return None
+    swept = others[None, :, :] + travels[:, None, None] * d  # (K, M, 3)
+    close = np.asarray(distance(swept.reshape(-1, 3))).reshape(len(travels), len(others)) <= clearance
+    if not close.any():
+        return None
+    first_step = np.argmax(close.any(axis=1))
+    return str(links[links != touching_link][np.flatnonzero(close[first_step])[0]])
