@@ -42,7 +42,7 @@ from vhgrasp.robot.hand import ClosingConfig
 from vhgrasp.grasping.sdf import MeshError, ObjectSdf
 from vhgrasp.scene.objects import ObjectLibrary, resting_pose
 from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
-from vhgrasp.grasping.quality import PoseUncertainty
+from vhgrasp.grasping.success import PoseUncertainty
 
 PLANNER_CODES = {"surface": 0, "skeleton": 1}
 

@@ -19,7 +19,7 @@ from timing import median_seconds  # noqa: E402
 from vhgrasp.grasping.ground_truth import grasp_quality_labels  # noqa: E402
 from vhgrasp.robot.hand import ClosingConfig, KinematicHand  # noqa: E402
 from vhgrasp.scene.objects import ObjectLibrary  # noqa: E402
-from vhgrasp.grasping.quality import PoseUncertainty, perturbed_poses  # noqa: E402
+from vhgrasp.grasping.success import PoseUncertainty, perturbed_poses  # noqa: E402
 from vhgrasp.grasping.sdf import ObjectSdf  # noqa: E402
 
 REPEATS = 3

@@ -16,15 +16,10 @@ import time
 
 import numpy as np
 
-from vhgrasp.grasping.quality import (
-    ContactModel,
-    Contacts,
-    force_closure_batch,
-    grasp_wrench_space,
-    is_force_closure,
-    perturbed_poses,
-    success_probability_from_contacts,
-)
+from vhgrasp.grasping.quality import (ContactModel, Contacts, force_closure_batch, grasp_wrench_space,
+                                      is_force_closure)
+
+from vhgrasp.grasping.success import perturbed_poses, success_probability_from_contacts
 
 REPEATS = 7
 

@@ -75,7 +75,7 @@ def write_run_figure(result, path, top: int = DEFAULT_TOP, object_name: str = ""
     title = (f"{object_name + ': ' if object_name else ''}{touches} touch{'es' if touches != 1 else ''} "
              f"({contacts} felt), scorer {scorer}; {result.outcome}")
     if success is not None:
-        from vhgrasp.grasping.quality import SUCCESS_THRESHOLD
+        from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 
         title += f"\nground truth (P_G >= {SUCCESS_THRESHOLD:g}) of the best {min(top, len(poses))}: {int(success[:top].sum())} succeed"
     figure = grasp_figure(path, planning_estimate(knowledge), points=knowledge.surface_points,

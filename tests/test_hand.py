@@ -11,7 +11,8 @@ from vhgrasp.grasping.ground_truth import grasp_quality_details, grasp_quality_l
 from vhgrasp.robot.hand import HAND_CONTACT_MODEL, HandError, KinematicHand
 from vhgrasp.grasping.sdf import MeshError, ObjectSdf
 from vhgrasp.scene.objects import ObjectLibrary
-from vhgrasp.grasping.quality import InvalidPoseError, PoseUncertainty, is_force_closure
+from vhgrasp.grasping.quality import InvalidPoseError, is_force_closure
+from vhgrasp.grasping.success import PoseUncertainty
 
 from grasp_frames import MILK_RICE_GRASP, PLUM_GRASP, top_down
 

@@ -8,25 +8,12 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from vhgrasp.grasping import quality
-from vhgrasp.grasping.quality import (
-    SUCCESS_THRESHOLD,
-    ContactModel,
-    Contacts,
-    InvalidContactsError,
-    InvalidPoseError,
-    PoseUncertainty,
-    as_rigid_transform,
-    epsilon_quality,
-    force_closure_batch,
-    friction_cone_edges,
-    grasp_success_probability,
-    grasp_wrench_space,
-    is_force_closure,
-    is_success,
-    perturbed_poses,
-    primitive_wrenches,
-    success_probability_from_contacts,
-)
+from vhgrasp.grasping.quality import (ContactModel, Contacts, InvalidContactsError, InvalidPoseError,
+                                      as_rigid_transform, epsilon_quality, force_closure_batch,
+                                      friction_cone_edges, grasp_wrench_space, is_force_closure,
+                                      primitive_wrenches)
+from vhgrasp.grasping.success import (SUCCESS_THRESHOLD, PoseUncertainty, grasp_success_probability,
+                                      is_success, perturbed_poses, success_probability_from_contacts)
 
 BOX_HALF_WIDTH = 0.03  # [m], a 6 cm wide box
 
@@ -473,7 +460,7 @@ def test_public_api_is_listed():
 
 
 def test_success_probabilities_count_or_leave_out_the_colliding_poses():
-    from vhgrasp.grasping.quality import success_probabilities
+    from vhgrasp.grasping.success import success_probabilities
 
     closures = np.array([[True, True, False, False], [True, False, False, False], [False] * 4])
     valid = np.array([[True, True, True, True], [True, False, False, False], [False] * 4])

@@ -80,7 +80,7 @@ from vhgrasp.evaluation.report import (
     EvaluationResult, TrialResult, summarise, write_and_print_report, write_partial_trials,
 )
 from vhgrasp.scene.objects import resolve_objects
-from vhgrasp.grasping.quality import SUCCESS_THRESHOLD
+from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 from vhgrasp.learning.scorer_names import BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE, SCORERS, uses_network
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.workers import check_backend, run_jobs
@@ -201,7 +201,7 @@ class EvaluationConfig:
     @property
     def ground_truth(self):
         """The `PoseUncertainty` of the selected grasps' P_G (and of the oracle's labels)."""
-        from vhgrasp.grasping.quality import PoseUncertainty
+        from vhgrasp.grasping.success import PoseUncertainty
 
         return PoseUncertainty(num_perturbations=self.perturbations)
 

@@ -1,7 +1,7 @@
 """The ground truth of a grasp: its P_G, the share of perturbed poses in which the kinematic hand
 closes in force closure on the TRUE object.
 
-As `quality.grasp_success_probability` defines it: all perturbed poses (`quality.perturbed_poses`,
+As `success.grasp_success_probability` defines it: all perturbed poses (`success.perturbed_poses`,
 `PoseUncertainty`) closed in one vectorised call of `hand.KinematicHand.close`; a perturbed pose
 whose open hand collides with the object (or the table) is invalid and counts as a failure
 (`PoseUncertainty.exclude_invalid`, default False; Simox leaves such poses out of the ratio, see
@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from vhgrasp.robot.hand import HAND_CONTACT_MODEL, HandError, KinematicHand, as_pose_batch, default_hand
-from vhgrasp.grasping.quality import (ContactModel, PoseUncertainty, force_closure_batch, is_success, perturbed_poses,
-                             success_probabilities)
+from vhgrasp.grasping.quality import ContactModel, force_closure_batch
+from vhgrasp.grasping.success import PoseUncertainty, is_success, perturbed_poses, success_probabilities
 from vhgrasp.grasping.sdf import ObjectSdf
 
 __all__ = ["grasp_quality_label", "grasp_quality_details", "grasp_quality_labels", "is_success"]
@@ -29,7 +29,7 @@ def grasp_quality_labels(X_WG, sdf: ObjectSdf, rng: np.random.Generator,
                          preshape="power", table_z: float | None = 0.0) -> np.ndarray:
     """Ground-truth P_G of M grasps, (M,): all M x n perturbed poses closed in one call.
 
-    The perturbations are `quality.perturbed_poses` (drawn grasp by grasp from
+    The perturbations are `success.perturbed_poses` (drawn grasp by grasp from
     `rng`, in order), a pose whose open hand collides counts as a failure
     (or is left out with ``uncertainty.exclude_invalid``), and P_G is the share
     of the poses in force closure (`quality.force_closure_batch`).

@@ -79,7 +79,7 @@ class EstimateCheck:
     """Args:
         top_k: how many of the best-scored hypotheses are checked on the estimate.
         perturbations: perturbed poses per checked grasp (the ground truth's std 5 mm and
-            2.5 degrees, `quality.PoseUncertainty`).
+            2.5 degrees, `success.PoseUncertainty`).
         sdf_spacing: grid spacing of the estimate's signed distance [m] (the baseline's, so
             both share one cached grid).
         table_z: the table top, a collision for the open hand (the closing fingers slide
@@ -110,7 +110,7 @@ def estimate_p_g(X_WG: np.ndarray, estimate, check: EstimateCheck = EstimateChec
     """
     from vhgrasp.grasping.ground_truth import grasp_quality_details
     from vhgrasp.grasping.planners.common import estimate_distance_field
-    from vhgrasp.grasping.quality import PoseUncertainty
+    from vhgrasp.grasping.success import PoseUncertainty
 
     sdf = estimate_distance_field(estimate, check.sdf_spacing, SelectionInputError)
     X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)

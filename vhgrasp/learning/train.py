@@ -59,7 +59,7 @@ import numpy as np
 import torch
 
 from vhgrasp.atomic import atomic_open, atomic_save_figure, atomic_write_text
-from vhgrasp.grasping.quality import SUCCESS_THRESHOLD
+from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 from vhgrasp.learning.scorer import (
     GraspScorer, ScorerConfig, default_device, grids_tensor, load_checkpoint, save_checkpoint,
 )

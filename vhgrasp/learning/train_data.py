@@ -37,7 +37,7 @@ import numpy as np
 from vhgrasp.learning.dataset import read_manifest
 from vhgrasp.learning.features import FeatureConfig, FeatureExtractor, scene_extractor
 from vhgrasp.perception.gpis import Gpis, GpisConfig
-from vhgrasp.grasping.quality import SUCCESS_THRESHOLD
+from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 from vhgrasp.learning.train_config import TrainConfig
 from vhgrasp.workers import end_processes, exit_with_parent, ignore_interrupts, interrupts_blocked_for_children
 
