@@ -95,13 +95,18 @@ def test_an_interrupt_cancels_the_tasks_and_shuts_down_the_ray_instance_it_start
     if ray.is_initialized():
         pytest.skip("Ray is already running in this process (this test starts its own)")
 
+    signalled = []
+
     def terminate_once_the_slow_job_writes():
-        deadline = time.monotonic() + 60
+        # Ray's start takes from seconds on an idle machine to minutes on a loaded one; the slow
+        # job writes for 60 s once it runs, so the signal lands while it does.
+        deadline = time.monotonic() + 300
         while not (list(tmp_path.glob(".slow.*.tmp")) and (tmp_path / "quick").is_file()):
             if time.monotonic() > deadline:
                 return
             time.sleep(0.05)
         time.sleep(0.5)  # this process back in Ray's wait
+        signalled.append(time.perf_counter())
         os.kill(os.getpid(), signal.SIGTERM)
 
     jobs = [(str(tmp_path / "quick"), 0.0), (str(tmp_path / "slow"), 60.0), (str(tmp_path / "queued"), 60.0)]
@@ -111,16 +116,15 @@ def test_an_interrupt_cancels_the_tasks_and_shuts_down_the_ray_instance_it_start
         handler = signal.getsignal(signal.SIGTERM)
         threading.Thread(target=terminate_once_the_slow_job_writes, daemon=True).start()
         with this_folder_on_the_python_path(), pytest.raises(Terminated):
-            started = time.perf_counter()
             try:
                 run_jobs(write_slowly, jobs, finished.__setitem__, backend="ray")
             except BackendError as error:  # no shared memory, no free port, ...
                 pytest.skip(f"a local Ray instance does not start here: {error}")
             finally:
-                seconds = time.perf_counter() - started
+                ended = time.perf_counter()
         assert signal.getsignal(signal.SIGTERM) is handler
     assert finished == {0: str(tmp_path / "quick")}
-    assert seconds < 40  # the slow job would take 60
+    assert signalled and ended - signalled[0] < 30  # the slow job had most of its 60 s to go
     assert not ray.is_initialized()
     ray_processes = lambda: set(_processes_below(os.getpid())) - others
     deadline = time.monotonic() + 20
