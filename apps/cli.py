@@ -7,7 +7,7 @@
                 [--meshcat [--realtime]]   (live: prints the Meshcat URL)
     vhgrasp demo [--meshcat]     (run on configs/demo.yaml: the can, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
-    vhgrasp train --data DIR --val DIR --epochs N --out DIR [--resume] [--keep-epochs]
+    vhgrasp train --data DIR --val DIR --epochs N --out DIR [--config FILE] [--resume] [--keep-epochs]
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
                      [--resume]   (go on from an unfinished run in --out)
@@ -28,9 +28,12 @@ setting of the wrong type, an unknown object, a broken mesh or dataset shard, a 
 that does not fit its features, an unreachable pose, a signing key others can read) ends
 with one line on stderr naming what is wrong and what to do, and no traceback: argparse's
 errors through `OneLineErrorParser`, the rest as the exception classes of USER_ERRORS, which
-`main` turns into that line. Whatever can be checked without the work (options, paths,
-the scenario and configuration files, the object's mesh) is checked before any simulation
-or training.
+`main` turns into that line (`error_line`: at most 300 characters, `vhgrasp.messages.bounded`).
+Whatever can be checked without the work (options, paths, the scenario and configuration
+files, the object's mesh) is checked before any simulation or training, and what needs
+neither torch nor pydrake before either is imported: the options (each count in the range its
+settings field declares), the output paths, then the files as text and YAML
+(`_check_inputs_up_front`), then the scenario.
 
 Interrupts: Ctrl-C and SIGTERM end every command the same way (`vhgrasp.interrupts`): the
 work unwinds (worker processes ended at once, no temporary file left), and `main` writes one
@@ -55,21 +58,23 @@ import sys
 import warnings
 from pathlib import Path
 
-from apps.argument_types import float_in_range, int_in_range
-from vhgrasp.config import check_output_file, check_output_folder
+from apps.argument_types import float_in_range, int_in_range, path_argument
+from vhgrasp.config import SEED_RANGE, check_output_file, check_output_folder
 from vhgrasp.interrupts import INTERRUPTS, interrupt_exit_code, sigterm_raises
+from vhgrasp.messages import bounded
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
     """argparse's parser whose errors are one line on stderr (and exit code 2, as argparse's):
-    what is wrong and where the help is, without the usage block."""
+    what is wrong and where the help is, without the usage block, bounded as every error line
+    (`vhgrasp.messages.bounded`: an option's value can be megabytes)."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message}; see `{self.prog} --help`\n")
+        self.exit(2, bounded(f"{message}; see `{self.prog} --help`", prefix=f"{self.prog}: ") + "\n")
 
 
 def _add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", type=Path, action="append", default=[], metavar="FILE",
+    parser.add_argument("--scenario", type=path_argument, action="append", default=[], metavar="FILE",
                         help="a scenario YAML file (station, pipeline, evaluation: systems/scenario.py), e.g. "
                              "configs/demo.yaml; repeat it to layer files, each over the ones before")
     parser.add_argument("--scenario-text", metavar="YAML",
@@ -80,15 +85,19 @@ def _add_object_arguments(parser: argparse.ArgumentParser) -> None:
     _add_scenario_arguments(parser)
     parser.add_argument("--object", help="object name (default: the scenario's, the procedural soup-can cylinder); "
                         "`vhgrasp objects` lists them")
-    parser.add_argument("--objects", type=Path, help="a mesh folder with index.csv (the format of shared/objects)")
-    parser.add_argument("--seed", type=int_in_range(0), default=None,
-                        help="random stable pose, yaw and scale of the object (default: canonical); >= 0")
-    parser.add_argument("--config", type=Path, help="YAML file of StationConfig settings over the scenario's station")
+    parser.add_argument("--objects", type=path_argument,
+                        help="a mesh folder with index.csv (the format of shared/objects)")
+    parser.add_argument("--seed", type=int_in_range(*SEED_RANGE), default=None,
+                        help="random stable pose, yaw and scale of the object (default: canonical); "
+                             f"0..{SEED_RANGE[1]}")
+    parser.add_argument("--config", type=path_argument,
+                        help="YAML file of StationConfig settings over the scenario's station")
 
 
 def _scenario(args, files: tuple[Path, ...] = ()):
     """The command's scenario: `files`, then the --scenario files in order, then
     --scenario-text, then the station settings of --config (each over the ones before)."""
+    _check_inputs_up_front(args)
     from systems.scenario import load_scenario
 
     scenario = load_scenario([*files, *args.scenario], args.scenario_text)
@@ -99,6 +108,33 @@ def _scenario(args, files: tuple[Path, ...] = ()):
         scenario = dataclasses.replace(
             scenario, station=load_config(StationConfig, filename=args.config, defaults=scenario.station))
     return scenario
+
+
+def _check_inputs_up_front(args) -> None:
+    """The files a command reads, checked before the scenario's schema (which holds the pipeline
+    and so pydrake) is imported, so that a broken one is answered in a fraction of a second: the
+    --scenario and --config files and the --scenario-text as text and YAML (a regular UTF-8 file,
+    its syntax, depth and expanded size: `vhgrasp.config.check_yaml_input`), the --checkpoint
+    file, the --objects folder's index.csv and a --names object list."""
+    from vhgrasp.config import ConfigError, check_yaml_input
+    from vhgrasp.input_files import regular_file
+
+    if getattr(args, "checkpoint", None):
+        regular_file(args.checkpoint, "--checkpoint", ConfigError,
+                     remedy="train one with `vhgrasp train` or use the shipped models/scorer/scorer.pt")
+    for path in [*args.scenario, *([args.config] if getattr(args, "config", None) else [])]:
+        check_yaml_input(filename=path)
+    if args.scenario_text is not None:
+        check_yaml_input(data=args.scenario_text, where="--scenario-text")
+    names = [name.strip() for name in str(getattr(args, "names", None) or "").split(",") if name.strip()]
+    object_list = names[0] if len(names) == 1 and names[0].endswith(".csv") else None
+    if getattr(args, "objects", None) or object_list:
+        from vhgrasp.scene.objects import ObjectLibrary, names_from_csv
+
+        if args.objects:
+            ObjectLibrary(args.objects)
+        if object_list:
+            names_from_csv(Path(object_list))
 
 
 def _with_object_options(scenario, args):
@@ -120,6 +156,20 @@ def _check_object(config) -> None:
 
     if config.object_name is not None:
         ObjectLibrary(config.objects_dir).load(config.object_name, seed=config.object_seed)
+
+
+def _check_network(checkpoint) -> None:
+    """The network's checkpoint before any simulation, read as every command reads it
+    (`load_checkpoint`: its layout, shapes and settings checked); one whose metadata records
+    no training is named in a warning (its scores would be noise)."""
+    from vhgrasp.learning.scorer import load_checkpoint, untrained_note
+    from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
+
+    path = checkpoint or DEFAULT_CHECKPOINT
+    _, _, meta = load_checkpoint(path)
+    note = untrained_note(path, meta)
+    if note:
+        warnings.warn(note, stacklevel=2)
 
 
 def _live_meshcat(args):
@@ -188,10 +238,7 @@ def _cmd_run(args) -> int:
     config = pipeline_config_from_arguments(args)
     _check_object(config.station)
     if config.scorer != "baseline":  # the network's checkpoint (its shapes and settings) before the simulation
-        from vhgrasp.learning.scorer import load_checkpoint
-        from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
-
-        load_checkpoint(config.checkpoint or DEFAULT_CHECKPOINT)
+        _check_network(config.checkpoint)
     from systems.pipeline import run_pipeline
 
     result = run_pipeline(config, replay=args.replay, meshcat=_live_meshcat(args), realtime=args.realtime)
@@ -206,21 +253,23 @@ def _cmd_run(args) -> int:
 
 def _cmd_generate(args) -> int:
     from apps.generate import generation_config_from_arguments
-    from vhgrasp.learning.dataset import DatasetError, run_generate
+    from vhgrasp.learning.dataset import DatasetError, check_generation_inputs, run_generate
 
     check_output_folder(args.out, "--out")
     config = generation_config_from_arguments(args)
+    if config.replan_from and Path(config.replan_from).resolve() == Path(config.out).resolve():
+        raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten); "
+                           "choose another --out")
+    if (args.retouch or args.relabel) and not config.replan_from:
+        flag = "--retouch" if args.retouch else "--relabel"
+        raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
+    check_generation_inputs(config)  # the folders and the objects, ahead of the simulation's modules
     from apps.scenes import ReplanScene, SceneConfig, SceneGenerator
 
     scene_config = SceneConfig(max_samples_per_scene=args.max_samples_per_scene)
     if config.replan_from:
-        if Path(config.replan_from).resolve() == Path(config.out).resolve():
-            raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten)")
         return run_generate(config, ReplanScene(str(Path(config.replan_from).resolve()), scene_config,
                                                 retouch=args.retouch, relabel=args.relabel))
-    if args.retouch or args.relabel:
-        flag = "--retouch" if args.retouch else "--relabel"
-        raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
     return run_generate(config, SceneGenerator(scene_config))
 
 
@@ -228,7 +277,8 @@ def _cmd_train(args) -> int:
     from apps.train import train_config_from_arguments
     from vhgrasp.learning.train_config import check_train_inputs
 
-    check_train_inputs(data=args.data, out=args.out, val=args.val, init=args.init)  # before torch is imported
+    check_train_inputs(data=args.data, out=args.out, val=args.val, init=args.init,  # before torch is imported
+                       resume=args.resume)
     config = train_config_from_arguments(args)
     from vhgrasp.learning.train import run_train
 
@@ -261,7 +311,8 @@ def evaluation_scenario_from_arguments(args):
     if args.names:
         names = [n.strip() for n in args.names.split(",") if n.strip()]
         if not names:
-            raise evaluate.EvaluationError(f"--names {args.names!r} names no object")
+            raise evaluate.EvaluationError(f"--names {args.names!r} names no object; give names, e.g. "
+                                           "--names cylinder,box, or a CSV with a 'name' column")
         changes["objects"] = tuple(names)
     if args.checkpoint:
         changes["checkpoint"] = str(args.checkpoint)
@@ -306,16 +357,27 @@ def _cmd_evaluate(args) -> int:
     from vhgrasp.evaluation import report as evaluation_report
     from vhgrasp.workers import check_backend
 
-    workers = evaluate.parse_workers(args.workers)  # a bad count is refused before any work
-    check_backend(args.backend, args.address)  # and a backend that cannot run
+    # The options first (a bad count, list or backend is refused in a fraction of a second,
+    # ahead of the scenario's schema, which imports pydrake), then the paths, then the files.
+    workers = evaluate.parse_workers(args.workers)
+    if args.touches is not None:
+        evaluate.parse_touches(args.touches)
+    if args.scorer is not None:
+        evaluate.parse_scorers(args.scorer)
+    check_backend(args.backend, args.address)
     out = _evaluation_out(args)
     check_output_folder(out, "--out")
     if args.cache:  # its signing key before any work: in a worker, a refused key would fail every trial
         from vhgrasp.signed_files import signing_key
 
+        check_output_folder(args.cache, "--cache")
         signing_key()
     scenario = evaluation_scenario_from_arguments(args)
     config, station = scenario.evaluation, scenario.station
+    from vhgrasp.learning.scorer_names import uses_network
+
+    if uses_network(config.scorers):
+        _check_network(scenario.checkpoint)
     if config.mode == "fc":
         import functools
 
@@ -362,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     world = commands.add_parser("world", help="the station with a scripted grasp; writes a replay")
     _add_object_arguments(world)
     world.add_argument("--grasp-yaw", type=float_in_range(), default=0.0, help="hand rotation about the vertical (rad)")
-    world.add_argument("--replay", type=Path, help="write a self-contained HTML replay here")
+    world.add_argument("--replay", type=path_argument, help="write a self-contained HTML replay here")
     _add_live_arguments(world)
     world.set_defaults(run=_cmd_world)
 
@@ -370,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_object_arguments(rec)
     rec.add_argument("--touches", type=int, choices=range(6), metavar="0..5",
                      help="number of touches (0..5; default: the scenario pipeline's, 1)")
-    rec.add_argument("--out", type=Path, default=Path("out/reconstruct"), help="output folder")
+    rec.add_argument("--out", type=path_argument, default=Path("out/reconstruct"), help="output folder")
     rec.set_defaults(run=_cmd_reconstruct)
 
     from vhgrasp.learning.scorer_names import PIPELINE_SCORERS
@@ -385,10 +447,11 @@ def build_parser() -> argparse.ArgumentParser:
                          help="S6/S7: the network (paper), the network with its best few checked on the "
                               "estimate (vhgrasp.grasping.selection), or the baseline wrench-space score (default: "
                               "the scenario's, dnn)")
-        run.add_argument("--checkpoint", type=Path, help="scorer checkpoint (default: models/scorer/scorer.pt)")
-        run.add_argument("--replay", type=Path, default=Path("out/demo.html") if name == "demo" else None,
+        run.add_argument("--checkpoint", type=path_argument,
+                         help="scorer checkpoint (default: models/scorer/scorer.pt)")
+        run.add_argument("--replay", type=path_argument, default=Path("out/demo.html") if name == "demo" else None,
                          help="write a self-contained HTML replay here")
-        run.add_argument("--figure", type=Path, default=Path("out/demo.png") if name == "demo" else None,
+        run.add_argument("--figure", type=path_argument, default=Path("out/demo.png") if name == "demo" else None,
                          help="write a PNG of the estimate, the touches and the best grasps with their ground "
                               "truth (the paper's Fig. 7) here")
         _add_live_arguments(run)
@@ -406,8 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(run=_cmd_train)
     average = commands.add_parser("average", help="a scorer whose weights are the mean of several checkpoints' "
                                   "(epochs of one run, or a model and its fine-tuned epochs)")
-    average.add_argument("checkpoints", nargs="+", type=Path, help="scorer checkpoints (at least two)")
-    average.add_argument("--out", type=Path, required=True, help="the averaged checkpoint")
+    average.add_argument("checkpoints", nargs="+", type=path_argument, help="scorer checkpoints (at least two)")
+    average.add_argument("--out", type=path_argument, required=True, help="the averaged checkpoint")
     average.set_defaults(run=_cmd_average)
     evaluate = commands.add_parser("evaluate", help="the paper's evaluation: DNN against the baseline")
     add_evaluate_arguments(evaluate)
@@ -422,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.set_defaults(run=_cmd_evaluate)
 
     objects = commands.add_parser("objects", help="list the available objects")
-    objects.add_argument("--objects", type=Path, help="a mesh folder with index.csv")
+    objects.add_argument("--objects", type=path_argument, help="a mesh folder with index.csv")
     objects.add_argument("--training-shapes", action="store_true",
                          help="list the procedural training shapes instead (small balls, flat boxes, handles: "
                               "for `vhgrasp generate --names`)")
@@ -472,6 +535,7 @@ USER_ERRORS = (
     ("vhgrasp.workers", "BackendError"),
     ("vhgrasp.learning.scorer", "CheckpointError"),
     ("vhgrasp.learning.train_data", "TrainingDataError"),
+    ("vhgrasp.grasping.selection", "SelectionInputError"),
 )
 
 
@@ -487,12 +551,20 @@ def one_line(text: str) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
+def error_line(command: str, error) -> str:
+    """The one line of a bad input: `vhgrasp CMD: what is wrong; what to do`, at most
+    `vhgrasp.messages.MAX_MESSAGE` characters (`bounded`: the value abbreviated, the remedy
+    kept), the command's help named where the message says nothing to do."""
+    return bounded(error, prefix=f"vhgrasp {command}: ", fallback=f"see `vhgrasp {command} --help`")
+
+
 @contextlib.contextmanager
 def _one_line_warnings(command: str):
     """Warnings (e.g. a mesh that is not watertight) as one line each, `vhgrasp CMD: warning: ...`,
-    instead of Python's two (the message and the line of code that warned)."""
+    instead of Python's two (the message and the line of code that warned), bounded as errors are."""
     previous = warnings.formatwarning
-    warnings.formatwarning = lambda message, category, *_, **__: f"vhgrasp {command}: warning: {one_line(message)}\n"
+    warnings.formatwarning = lambda message, category, *_, **__: bounded(
+        message, prefix=f"vhgrasp {command}: warning: ") + "\n"
     try:
         yield
     finally:
@@ -508,12 +580,12 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return args.run(args)
         except INTERRUPTS as interrupt:
-            print(f"vhgrasp {args.command}: {interrupted_line(args)}", file=sys.stderr)
+            print(bounded(interrupted_line(args), prefix=f"vhgrasp {args.command}: "), file=sys.stderr)
             return interrupt_exit_code(interrupt)
         except Exception as error:
             if not isinstance(error, user_errors()):
                 raise
-            print(f"vhgrasp {args.command}: {one_line(error)}", file=sys.stderr)
+            print(error_line(args.command, error), file=sys.stderr)
             return 2
 
 

@@ -5,17 +5,20 @@ from __future__ import annotations
 
 import argparse
 
-from apps.argument_types import int_in_range
-from vhgrasp.learning.dataset import GenerationConfig
+from apps.argument_types import counted_option, int_in_range, path_argument
+from vhgrasp.learning.dataset import MAX_SCENES, GenerationConfig
 from vhgrasp.paths import shared_objects_dir
 
 __all__ = ["add_generate_arguments", "generation_config_from_arguments"]
+
+# A scene has 100-600 filtered hypotheses: a larger count labels them all.
+MAX_SAMPLES_PER_SCENE = 100_000
 
 
 def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `vhgrasp generate`."""
     default_objects = shared_objects_dir()
-    parser.add_argument("--objects", default=str(default_objects) if default_objects else None,
+    parser.add_argument("--objects", type=path_argument, default=str(default_objects) if default_objects else None,
                         help="mesh folder with index.csv (default: ../shared/objects if present; "
                              "procedural shapes are always included)")
     parser.add_argument("--split", choices=("train", "validation", "all"), default="train",
@@ -23,16 +26,19 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--names", default=None,
                         help="comma-separated object names, or a CSV with a 'name' column, instead of --split "
                              "(e.g. the training shapes of `vhgrasp objects --training-shapes`)")
-    parser.add_argument("--scenes", type=int, default=None,
-                        help="number of scenes (default 100; with --replan-from: the first N of DIR's, default all)")
-    parser.add_argument("--seed", type=int_in_range(0), default=0, help="base seed (default 0)")
-    parser.add_argument("--out", required=True, help="dataset folder (resumed if it exists)")
-    parser.add_argument("--workers", type=int_in_range(1), default=1, help="local worker processes (default 1)")
-    parser.add_argument("--scenes-per-shard", type=int_in_range(1), default=16,
+    parser.add_argument("--scenes", type=counted_option(GenerationConfig, "scenes"), default=None,
+                        help=f"number of scenes, 1..{MAX_SCENES} (default 100; with --replan-from: the first N of "
+                             "DIR's, default all)")
+    parser.add_argument("--seed", type=counted_option(GenerationConfig, "seed"), default=0,
+                        help="base seed (default 0)")
+    parser.add_argument("--out", type=path_argument, required=True, help="dataset folder (resumed if it exists)")
+    parser.add_argument("--workers", type=counted_option(GenerationConfig, "workers"), default=1,
+                        help="local worker processes (default 1)")
+    parser.add_argument("--scenes-per-shard", type=counted_option(GenerationConfig, "scenes_per_shard"), default=16,
                         help="scenes per shard file (default 16)")
-    parser.add_argument("--scenes-per-variant", type=int_in_range(1), default=4,
-                        help="consecutive scenes sharing one object variant (default 4)")
-    parser.add_argument("--replan-from", default=None, metavar="DIR",
+    parser.add_argument("--scenes-per-variant", type=counted_option(GenerationConfig, "scenes_per_variant"),
+                        default=4, help="consecutive scenes sharing one object variant (default 4)")
+    parser.add_argument("--replan-from", type=path_argument, default=None, metavar="DIR",
                         help="re-run S4, S5 and the labels on the observations stored in dataset DIR "
                              "(after a hand, planner or label change; no simulation): the scenes, "
                              "objects and seeds are DIR's (--scenes N: its first N), --objects/--split/--seed "
@@ -43,7 +49,7 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--relabel", action="store_true",
                         help="with --replan-from: keep DIR's observations and hypotheses and redo only the "
                              "ground-truth labels (after a change to the labels alone)")
-    parser.add_argument("--max-samples-per-scene", type=int_in_range(1), default=200,
+    parser.add_argument("--max-samples-per-scene", type=int_in_range(1, MAX_SAMPLES_PER_SCENE), default=200,
                         help="label at most this many of a scene's filtered hypotheses, a random subset "
                              "(default 200; a scene has 100-600 of them, and labels cost ~8 ms each against "
                              "a scene's ~10 s)")
@@ -54,9 +60,10 @@ def add_generate_arguments(parser: argparse.ArgumentParser) -> None:
 
 def generation_config_from_arguments(args: argparse.Namespace) -> GenerationConfig:
     """The `GenerationConfig` of `vhgrasp generate`'s options."""
-    return GenerationConfig(out=str(args.out), objects=args.objects, split=args.split, names=args.names,
-                            scenes=args.scenes,
+    return GenerationConfig(out=str(args.out), objects=str(args.objects) if args.objects else None, split=args.split,
+                            names=args.names, scenes=args.scenes,
                             seed=args.seed, scenes_per_variant=args.scenes_per_variant,
-                            replan_from=args.replan_from, scenes_per_shard=args.scenes_per_shard,
+                            replan_from=str(args.replan_from) if args.replan_from else None,
+                            scenes_per_shard=args.scenes_per_shard,
                             workers=args.workers, backend=args.backend, address=args.address,
                             progress=not args.no_progress)

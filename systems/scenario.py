@@ -28,14 +28,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from systems.pipeline import PipelineConfig
-from vhgrasp.config import ConfigError, load_config
+from vhgrasp.config import SEED_RANGE, ConfigError, check_count, load_config
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.learning.scorer_names import PIPELINE_SCORERS
+from vhgrasp.messages import abbreviate
 from vhgrasp.robot.station_config import StationConfig
 
 __all__ = ["Scenario", "load_scenario"]
 
 MAX_PIPELINE_TOUCHES = 5
+# The pipeline's counts (its dataclass is systems/pipeline.py's; the evaluation's and the
+# station's declare theirs on their fields, `vhgrasp.config.counted`).
+PIPELINE_RANGES = {"touches": (0, MAX_PIPELINE_TOUCHES), "seed": SEED_RANGE, "select_top_k": (1, 1_000)}
 
 # Settings a scenario document may not set: they are the scenario's own, set once.
 REFUSED = {
@@ -71,13 +75,13 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.pipeline.scorer not in PIPELINE_SCORERS:
             raise ConfigError(f"'pipeline.scorer' must be one of {', '.join(PIPELINE_SCORERS)}, "
-                              f"got {self.pipeline.scorer!r}")
-        touches = self.pipeline.touches
-        if isinstance(touches, bool) or not isinstance(touches, int) or not 0 <= touches <= MAX_PIPELINE_TOUCHES:
-            raise ConfigError(f"'pipeline.touches' must be a count in 0..{MAX_PIPELINE_TOUCHES}, got {touches!r}")
+                              f"got {abbreviate(self.pipeline.scorer)}; use one of them")
+        for name, bounds in PIPELINE_RANGES.items():
+            check_count(getattr(self.pipeline, name), bounds, f"pipeline.{name}")
         csvs = [name for name in self.objects if name.endswith(".csv")]
         if csvs and len(self.objects) > 1:
-            raise ConfigError(f"'objects' is either names or one CSV of names, got {list(self.objects)}")
+            raise ConfigError(f"'objects' is either names or one CSV of names, got {abbreviate(list(self.objects))}; "
+                              "give one of them")
         object.__setattr__(self, "pipeline", dataclasses.replace(self.pipeline, station=self.station,
                                                                  checkpoint=self.checkpoint))
 

@@ -148,7 +148,7 @@ CASES = [
     ("reconstruct-scenario-pipeline-station", "reconstruct --scenario {scenario_pipeline_station} --out {out}",
      "'pipeline.station' cannot be set"),
     ("evaluate-scenario-bad-range", "evaluate --scenario {scenario_bad_range} --out {out} --no-progress",
-     "trials must be >= 1"),
+     "'evaluation.trials' is 0, outside its range 1..10000"),
     ("evaluate-scenario-text-unknown-key", "evaluate --scenario-text {{\"evaluation\":{{\"trialz\":1}}}} --out {out}",
      "--scenario-text: unknown setting 'evaluation.trialz'"),
     ("run-scenario-text-not-a-mapping", "run --scenario-text [1,2] --replay {out}", "expected a mapping"),

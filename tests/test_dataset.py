@@ -367,7 +367,7 @@ def test_replan_from_with_scenes_takes_the_first_scenes_of_the_source(tmp_path, 
     assert len(stored) > 3
     assert [s.index for s in planned[0]] == stored[:3]
     assert [s.index for s in planned[1]] == stored  # all of them by default
-    with pytest.raises(DatasetError, match="--scenes"):
+    with pytest.raises(DatasetError, match="'scenes' is 0, outside its range"):
         dataset.GenerationConfig(out="x", replan_from=str(tmp_path / "source"), scenes=0)
 
 
@@ -399,6 +399,7 @@ def test_generate_passes_its_sample_cap_to_the_scenes_and_the_manifest(tmp_path,
 
     seen = []
     monkeypatch.setattr(dataset_module, "run_generate", lambda config, scene_fn: seen.append(scene_fn) or 0)
+    monkeypatch.setattr(dataset_module, "check_generation_inputs", lambda config: None)  # no source folder here
     assert main(["generate", "--out", str(tmp_path / "a"), "--max-samples-per-scene", "37"]) == 0
     assert main(["generate", "--replan-from", str(tmp_path / "src"), "--out", str(tmp_path / "b"),
                  "--max-samples-per-scene", "41"]) == 0

@@ -143,8 +143,9 @@ def test_distance_channel_is_distance_to_observed_points_on_the_sphere(sphere_ex
         (BlobIsp, FeatureConfig()),
         # A steeper ISP (slope 50 / m) needs the far field evaluated finely too.
         (lambda: SphereIsp(width=0.02), FeatureConfig(cache_far_factor=1)),
+        (BlobIsp, FeatureConfig(grid_size=24)),
     ],
-    ids=["sphere", "gp_like_blob", "steep_sphere_fine_far_field"],
+    ids=["sphere", "gp_like_blob", "steep_sphere_fine_far_field", "gp_like_blob_grid24"],
 )
 def test_interpolated_grid_matches_direct_evaluation(isp_factory, config):
     """Stated tolerance, for ISPs like the project's GPIS: ISP within 0.03 (max)
@@ -313,6 +314,18 @@ def test_single_channel_and_reordered_channels():
     np.testing.assert_allclose(g_swapped[:, ::-1], g_both, atol=1e-6)
     assert g_isp.shape == (2, 1, 32, 32, 32)
     np.testing.assert_allclose(g_isp[:, 0], g_both[:, 0], atol=1e-6)
+
+
+def test_a_24_grid_spans_the_same_extent_in_larger_voxels():
+    """configs/networks/grid24.yaml: 24^3 voxels over the default 0.30 m."""
+    config = FeatureConfig(grid_size=24)
+    offsets = grid_offsets_G(config)
+    assert offsets.shape == (24, 24, 24, 3) and config.voxel_pitch == pytest.approx(0.0125)
+    # The outermost voxel centres sit half a (12.5 mm) voxel inside the same 30 cm cube.
+    np.testing.assert_allclose(offsets[-1, -1, -1], 3 * [0.15 - 0.30 / 48])
+    np.testing.assert_allclose(offsets.reshape(-1, 3).mean(axis=0), 0, atol=1e-12)
+    grids, codes = FeatureExtractor(SphereIsp(), sphere_points(300), config).extract(random_poses(3, seed=6))
+    assert grids.shape == (3, 2, 24, 24, 24) and codes.shape == (3, 12)
 
 
 def test_smaller_grid_size_from_config():

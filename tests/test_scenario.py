@@ -182,7 +182,7 @@ def test_a_bad_key_is_one_line_and_exit_code_2(tmp_path, capsys, command):
     assert cli.main([command, "--scenario", str(bad), *out]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert err.startswith(f"vhgrasp {command}: {bad}: unknown setting 'pipeline.scorrer'; valid settings: ")
+    assert err.startswith(f"vhgrasp {command}: {bad}: unknown setting 'pipeline.scorrer'; use one of the valid settings: ")
     assert cli.main([command, "--scenario-text", "{evaluation: {touches: [0, one]}}", *out]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
@@ -192,7 +192,8 @@ def test_a_bad_key_is_one_line_and_exit_code_2(tmp_path, capsys, command):
 
 def test_the_loader_names_the_whole_setting_and_leaves_its_defaults_alone():
     defaults = Scenario()
-    with pytest.raises(ConfigError, match=r"^x\.yaml: 'station\.camera\.sensor\.width' must be an integer, got 'big'$"):
+    with pytest.raises(ConfigError, match=r"^x\.yaml: 'station\.camera\.sensor\.width' must be an integer, got 'big'; "
+                                          r"give a whole number$"):
         load_config(Scenario, data="{station: {camera: {sensor: {width: big}}}}", defaults=defaults, where="x.yaml")
     with pytest.raises(ConfigError, match=r"'station\.table\.size' must be a list of 3 values, got 2"):
         load_config(Scenario, data="{station: {table: {size: [1, 2]}}}")

@@ -152,6 +152,19 @@ def test_too_small_grid_is_refused():
         ScorerConfig(grid_size=8)
 
 
+def test_a_network_for_a_24_grid_scores_24_grids_and_refuses_others():
+    """configs/networks/grid24.yaml: Fig. 3's layers on 24^3 grids (24 -> 10 -> 8 -> 4)."""
+    config = ScorerConfig.for_features(FeatureConfig(grid_size=24))
+    assert config.grid_size == 24 and config.pooled_size == 4
+    model = GraspScorer(config)
+    assert model.fusion[1].in_features == 32 * 4**3 + 64
+    grids, codes = random_batch(5, 24, seed=3)
+    p = score(model, grids, codes, device="cpu", precision="float32")
+    assert p.shape == (5,) and np.all((p > 0) & (p < 1))
+    with pytest.raises(FeatureError, match="24, 24, 24"):
+        score(model, *random_batch(2, 32, seed=4), device="cpu")
+
+
 @pytest.fixture()
 def saved(tmp_path):
     torch.manual_seed(3)

@@ -1,7 +1,10 @@
 """Files written atomically: a temporary file in the same folder, then os.replace.
 
 A reader (or a resumed run) never sees half a file: a write either lands whole or leaves
-the old file (or none) in place, and a failed write removes its temporary file.
+the old file (or none) in place, and a failed write removes its temporary file. Only a regular
+file (or a new name) is ever replaced: the rename would put a file in the place of a device
+(/dev/null), a named pipe or a socket, so those are refused before the temporary file is made
+(`vhgrasp.config.check_output_file` refuses them before any work; this is the last guard).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ def atomic_open(path: str | Path, mode: str = "wb", **open_kwargs):
     """An open temporary file that replaces `path` when the block ends without an error
     (`open_kwargs`, e.g. newline="", go to the file's open)."""
     path = Path(path)
+    _refuse_non_regular(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -31,6 +35,16 @@ def atomic_open(path: str | Path, mode: str = "wb", **open_kwargs):
     finally:
         if os.path.exists(temporary):
             os.unlink(temporary)
+
+
+def _refuse_non_regular(path: Path) -> None:
+    from vhgrasp.config import ConfigError
+    from vhgrasp.input_files import file_kind
+
+    kind = file_kind(path)
+    if kind not in (None, "a file"):
+        raise ConfigError(f"{path} is {kind}, not a regular file, and is left alone; remove it or choose "
+                          "another output path")
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

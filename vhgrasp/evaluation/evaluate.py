@@ -75,6 +75,8 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
+from vhgrasp.config import SEED_RANGE, check_ranges, counted
+from vhgrasp.messages import abbreviate
 from vhgrasp.evaluation import cache as evaluation_cache
 from vhgrasp.evaluation.report import (
     EvaluationResult, TrialResult, summarise, write_and_print_report, write_partial_trials,
@@ -88,7 +90,14 @@ from vhgrasp.workers import check_backend, run_jobs
 if TYPE_CHECKING:
     from vhgrasp.learning.scorer import DnnScorer
 
+# The documented maxima of the protocol's counts (BUILD.md, "Limits"): a trial is an
+# observation of 5-8 s a worker, so 10,000 trials of one object are about a day of one
+# worker; the judge's and IK's counts beyond these cost minutes per trial for no resolution.
 MAX_TOUCHES = 20
+MAX_TRIALS = 10_000
+MAX_TOP_K = 1_000
+MAX_PERTURBATIONS = 10_000
+MAX_WORKERS = 256
 
 
 class EvaluationError(ValueError):
@@ -103,36 +112,37 @@ def parse_touches(text: str) -> list[int]:
             range, repeated counts, non-integers).
     """
     raw = str(text).strip()
-    hint = "give one count (1), a list (0,1,5) or an inclusive range (0..5)"
+    shown = abbreviate(raw)
+    hint = f"give one count (1), a list (0,1,5) or an inclusive range (0..5) of counts in 0..{MAX_TOUCHES}"
     if not raw:
         raise EvaluationError(f"--touches is empty; {hint}")
     try:
         if ".." in raw:
-            low, high = raw.split("..")
-            low, high = int(low), int(high)
-            if high < low:
-                raise EvaluationError(f"--touches range {raw!r} runs backwards; {hint}")
-            counts = list(range(low, high + 1))
+            low, high = (int(part) for part in raw.split(".."))
+            bounds = [low, high]
         else:
-            counts = [int(part) for part in raw.split(",")]
-    except ValueError as error:
-        if isinstance(error, EvaluationError):
-            raise
-        raise EvaluationError(f"--touches {raw!r} is not understood; {hint}") from None
-    bad = [c for c in counts if not 0 <= c <= MAX_TOUCHES]
-    if bad:
-        raise EvaluationError(f"--touches {raw!r}: counts must lie in 0..{MAX_TOUCHES}, got {bad}")
-    if len(set(counts)) != len(counts):
-        raise EvaluationError(f"--touches {raw!r} repeats a count; {hint}")
-    return counts
+            bounds = [int(part) for part in raw.split(",")]
+    except ValueError:
+        raise EvaluationError(f"--touches {shown} is not understood; {hint}") from None
+    bad = [c for c in bounds if not 0 <= c <= MAX_TOUCHES]
+    if bad:  # checked ahead of making the range: 0..10**9 would be a list of a billion counts
+        raise EvaluationError(f"--touches {shown}: counts must lie in 0..{MAX_TOUCHES}, got "
+                              f"{abbreviate(bad)}; {hint}")
+    if ".." in raw:
+        if bounds[1] < bounds[0]:
+            raise EvaluationError(f"--touches range {shown} runs backwards; {hint}")
+        return list(range(bounds[0], bounds[1] + 1))
+    if len(set(bounds)) != len(bounds):
+        raise EvaluationError(f"--touches {shown} repeats a count; {hint}")
+    return bounds
 
 
 def parse_scorers(text: str) -> list[str]:
     names = [part.strip() for part in str(text).split(",") if part.strip()]
     unknown = [n for n in names if n not in KNOWN_SCORERS]
     if not names or unknown or len(set(names)) != len(names):
-        raise EvaluationError(f"--scorer {text!r}: give distinct names from {', '.join(KNOWN_SCORERS)}, "
-                              "e.g. dnn,baseline")
+        raise EvaluationError(f"--scorer {abbreviate(str(text))}: give distinct names from "
+                              f"{', '.join(KNOWN_SCORERS)}, e.g. dnn,baseline")
     return names
 
 
@@ -166,34 +176,32 @@ class EvaluationConfig:
             (its seed is replaced by each observation's).
     """
 
-    touches: tuple[int, ...] = (1,)
-    trials: int = 5
+    touches: tuple[int, ...] = counted((1,), 0, MAX_TOUCHES)
+    trials: int = counted(5, 1, MAX_TRIALS)
     scorers: tuple[str, ...] = SCORERS
-    seed: int = 0
-    mesh_resolution: int = 48
+    seed: int = counted(0, *SEED_RANGE)
+    mesh_resolution: int = counted(48, 4, 256)
     reachability: str = "ik"
-    top_k_reachability: int = 40
+    top_k_reachability: int = counted(40, 1, MAX_TOP_K)
     success_threshold: float = SUCCESS_THRESHOLD
-    perturbations: int = 100
+    perturbations: int = counted(100, 1, MAX_PERTURBATIONS)
     mode: str = "fc"
     estimate_check: EstimateCheck = EstimateCheck()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
         object.__setattr__(self, "scorers", tuple(self.scorers))
-        if self.trials < 1:
-            raise EvaluationError(f"trials must be >= 1, got {self.trials}")
+        check_ranges(self, EvaluationError)
         if not self.touches:
-            raise EvaluationError("no touch counts given")
+            raise EvaluationError("no touch counts given; give at least one, e.g. touches: [1]")
+        if len(set(self.touches)) != len(self.touches):
+            raise EvaluationError(f"touches {list(self.touches)} repeats a count; give each count once")
         parse_scorers(",".join(self.scorers))
         if self.reachability not in ("ik", "none"):
-            raise EvaluationError(f"reachability must be 'ik' or 'none', got {self.reachability!r}")
-        if self.top_k_reachability < 1:
-            raise EvaluationError("top_k_reachability must be >= 1")
-        if self.perturbations < 1:
-            raise EvaluationError(f"perturbations must be >= 1, got {self.perturbations}")
+            raise EvaluationError(f"reachability must be 'ik' or 'none', got {abbreviate(self.reachability)}; "
+                                  "use one of them")
         if self.mode not in ("fc", "lift"):
-            raise EvaluationError(f"mode must be 'fc' or 'lift', got {self.mode!r}")
+            raise EvaluationError(f"mode must be 'fc' or 'lift', got {abbreviate(self.mode)}; use one of them")
         if ORACLE in self.scorers and self.mode != "fc":
             raise EvaluationError(f"the {ORACLE} scorer selects by the force-closure ground truth and exists only "
                                   f"in fc mode; drop it from --scorer for mode {self.mode!r}")
@@ -256,10 +264,11 @@ def parse_workers(value) -> int:
             raise ValueError
         workers = int(text)
     except ValueError:
-        raise EvaluationError(f"--workers {text!r} is not a whole number; give the number of worker "
+        raise EvaluationError(f"--workers {abbreviate(text)} is not a whole number; give the number of worker "
                               "processes, e.g. --workers 2 (default 1: this process)") from None
-    if workers < 1:
-        raise EvaluationError(f"--workers {text!r}: give at least 1 worker process (1: this process)")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise EvaluationError(f"--workers {abbreviate(text)} is outside 1..{MAX_WORKERS}; give a number of worker "
+                              f"processes in 1..{MAX_WORKERS} (1: this process)")
     return workers
 
 

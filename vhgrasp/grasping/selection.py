@@ -28,6 +28,8 @@ from typing import Callable
 
 import numpy as np
 
+from vhgrasp.config import check_ranges, counted
+
 __all__ = ["EstimateCheck", "SelectionInputError", "estimate_p_g", "checked_selection_values", "score_order",
            "select_best"]
 
@@ -87,13 +89,14 @@ class EstimateCheck:
         seed: the perturbations' seed (the same hypotheses get the same check).
     """
 
-    top_k: int = 5
-    perturbations: int = 50
+    top_k: int = counted(5, 1, 100)  # each checked grasp costs its perturbed closings
+    perturbations: int = counted(50, 1, 10_000)
     sdf_spacing: float = 0.002
     table_z: float | None = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
+        check_ranges(self, SelectionInputError)
         if int(self.top_k) != self.top_k or self.top_k < 1:
             raise SelectionInputError(f"top_k must be an integer >= 1, got {self.top_k}")
         if int(self.perturbations) != self.perturbations or self.perturbations < 1:

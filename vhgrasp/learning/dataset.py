@@ -64,6 +64,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vhgrasp.atomic import atomic_save_npz, atomic_write_text
+from vhgrasp.config import SEED_RANGE, check_ranges, counted
+from vhgrasp.messages import abbreviate
 from vhgrasp.workers import BackendError, check_backend, run_jobs
 
 # vhgrasp.perception.gpis (scipy, trimesh, scikit-image: about a second) is imported where it is used, so that
@@ -74,13 +76,17 @@ if TYPE_CHECKING:
 __all__ = [
     "FORMAT_VERSION", "MAX_CONTACTS", "SCENE_ERRORS", "DatasetError", "DatasetTables", "GenerateSummary",
     "SceneSpec", "generate_dataset", "plan_scenes", "read_dataset", "read_manifest",
-    "read_shard", "run_generate", "GenerationConfig", "source_scene_specs",
+    "read_shard", "run_generate", "shard_files", "check_generation_inputs", "GenerationConfig", "source_scene_specs",
     "scene_feature_extractor", "scene_gpis", "scene_observed_points", "select_objects", "shard_path",
     "synthetic_scene",
 ]
 
 FORMAT_VERSION = 1
 MAX_CONTACTS = 5
+# The documented maxima (BUILD.md, "Limits"): a scene is 10-60 s of simulation on one core,
+# so a million scenes are a year of one core (and 6 GB of shards); more is a mistake.
+MAX_SCENES = 1_000_000
+MAX_WORKERS = 256
 TOUCHES_RANGE = (1, 5)  # the paper: 1 to 5 touches per training scene
 SCENE_ERRORS: tuple[type[BaseException], ...] = (ValueError,)  # every stage's input error is a ValueError
 _SEED_SCENE, _SEED_VARIANT, _SEED_CYCLE = 0, 1, 2
@@ -124,9 +130,9 @@ def plan_scenes(objects: Sequence[str], n_scenes: int, seed: int, objects_dir: s
     objects = list(objects)
     if not objects:
         raise DatasetError("plan_scenes: no objects given; pass object names (ObjectLibrary.names())")
-    if n_scenes < 0 or scenes_per_variant < 1:
-        raise DatasetError(f"plan_scenes: need n_scenes >= 0 and scenes_per_variant >= 1, "
-                           f"got {n_scenes} and {scenes_per_variant}")
+    if not 0 <= n_scenes <= MAX_SCENES or scenes_per_variant < 1:
+        raise DatasetError(f"plan_scenes: need n_scenes in 0..{MAX_SCENES} and scenes_per_variant >= 1, "
+                           f"got {n_scenes} and {scenes_per_variant}; give counts in those ranges")
     low, high = touches
     if not 0 <= low <= high:
         raise DatasetError(f"plan_scenes: touches range must satisfy 0 <= low <= high, got {touches}")
@@ -339,40 +345,142 @@ _RESUME_KEYS = ("format_version", "scene_fn", "scenes_per_shard", "objects_dir",
                 "scenes_per_variant", "scene_settings", "gpis_config")
 
 
+# What a manifest's fields are (what `_manifest` and a finished run write), checked on every
+# read (`vhgrasp.config.check_layout`, the check of the YAML settings): a field of the wrong
+# type is named with the file instead of failing where the field is used (a GpisConfig made of
+# a string, a touch range of three numbers). Fields not named here are free.
+def _manifest_layout() -> dict:
+    from vhgrasp.perception.gpis import GpisConfig
+
+    return {"format_version": int, "scene_fn": str, "scenes_per_shard": int, "n_scenes": int,
+            "objects_dir": str | None, "split": str | None, "objects": list[str] | None, "seed": int | None,
+            "touches": tuple[int, int] | None, "scenes_per_variant": int | None, "scene_settings": dict,
+            "gpis_config": GpisConfig, "scenes_done": int, "scenes_skipped": int, "samples": int, "skipped": list,
+            "replanned_from": str}
+
+
+_REGENERATE = "delete it and generate again with the shards' settings (they are kept), or into a new --out"
+
+
 def read_manifest(directory: str | Path) -> dict:
-    """DIR/manifest.json as a dict; DatasetError naming the file when it is missing or broken."""
+    """DIR/manifest.json as a dict, its fields' types and format version checked; DatasetError
+    naming the file when it is missing, not UTF-8 JSON, of another layout or another version."""
+    from vhgrasp.config import check_layout
+    from vhgrasp.input_files import file_kind, read_text
+
     path = Path(directory) / "manifest.json"
-    if not path.is_file():
+    if file_kind(path) is None:
         raise DatasetError(f"{directory}: no manifest.json; is this a dataset folder? "
                            "Make one with `vhgrasp generate --out DIR`")
+    text = read_text(path, "dataset manifest", DatasetError)
     try:
-        manifest = json.loads(path.read_text())
-    except (ValueError, OSError) as error:
-        raise DatasetError(f"{path} is broken ({type(error).__name__}: {error}): the settings of the shards next "
-                           "to it are unknown; delete it and run `vhgrasp generate` with the settings the shards "
-                           "were made with (they are kept), or generate into a new --out folder") from None
+        manifest = json.loads(text)
+    except (ValueError, RecursionError) as error:  # RecursionError: thousands of nested brackets
+        raise DatasetError(f"{path} is broken ({type(error).__name__}: {str(error)[:50]}), the shards' settings "
+                           f"unknown; {_REGENERATE}") from None
     if not isinstance(manifest, dict):
-        raise DatasetError(f"{path} holds a {type(manifest).__name__}, not a dataset manifest; delete it and run "
-                           "`vhgrasp generate` with the settings the shards were made with")
+        raise DatasetError(f"{path} holds a {type(manifest).__name__}, not a dataset manifest; {_REGENERATE}")
+    check_layout(manifest, _manifest_layout(), f"{path} is of another layout", DatasetError, _REGENERATE)
+    version = manifest.get("format_version")
+    if version != FORMAT_VERSION:
+        raise DatasetError(f"{path}: dataset format version {abbreviate(version)}, this vhgrasp reads version "
+                           f"{FORMAT_VERSION}; regenerate the dataset with `vhgrasp generate` (or use the vhgrasp "
+                           "that made it)")
     return manifest
 
 
-def read_shard(path: str | Path) -> dict:
-    """All arrays of one shard file; DatasetError naming it when it is empty, truncated or not a shard."""
+# The arrays of a shard (the module docstring): dtype kinds and shapes, with S the shard's
+# scenes, N its samples, P the longest scene's surface points, X its skipped scenes.
+_SHARD_LAYOUT: dict[str, tuple[str, tuple]] = {
+    "scene_index": ("iu", ("S",)), "scene_object": ("U", ("S",)), "scene_object_seed": ("iu", ("S",)),
+    "scene_seed": ("iu", ("S",)), "scene_touches": ("iu", ("S",)),
+    "surface_points": ("f", ("S", "P", 3)), "surface_normals": ("f", ("S", "P", 3)), "surface_count": ("iu", ("S",)),
+    "contact_points": ("f", ("S", MAX_CONTACTS, 3)), "contact_count": ("iu", ("S",)),
+    "camera_position": ("f", ("S", 3)), "object_centre": ("f", ("S", 3)),
+    "sample_scene": ("iu", ("N",)), "sample_pose": ("f", ("N", 4, 4)), "sample_label": ("f", ("N",)),
+    "sample_planner": ("iu", ("N",)), "sample_baseline": ("f", ("N",)),
+    "skipped_index": ("iu", ("X",)), "skipped_object": ("U", ("X",)), "skipped_reason": ("U", ("X",)),
+}
+_DTYPE_NAMES = {"iu": "integers", "f": "floats", "U": "strings"}
+# A shard of 16 scenes is about 1 MB uncompressed; one that unpacks to more than this is not one.
+MAX_SHARD_BYTES = 2**30
+_REGENERATE_SHARD = "resume the generation (`vhgrasp generate` with the same --out and settings) to regenerate it"
+
+
+def _layout_problem(arrays: dict) -> str | None:
+    """What in `arrays` is not the shard layout (`_SHARD_LAYOUT`; of the arrays there), or None."""
+    sizes: dict = {}
+    for key, (kinds, shape) in _SHARD_LAYOUT.items():
+        if key not in arrays:
+            continue
+        array = arrays[key]
+        if array.dtype.kind not in kinds:
+            return f"its {key} holds {array.dtype} values, not {_DTYPE_NAMES[kinds]}"
+        if array.ndim != len(shape):
+            return f"its {key} has {array.ndim} dimensions, not {len(shape)}"
+        for axis, (size, want) in enumerate(zip(array.shape, shape)):
+            if isinstance(want, str):
+                want = sizes.setdefault(want, size)
+            if size != want:
+                return f"its {key} has shape {array.shape}, other than the shard's other arrays"
+    scenes, points = sizes.get("S", 0), sizes.get("P", 0)
+    for key, top in (("surface_count", points), ("contact_count", MAX_CONTACTS)):
+        if key in arrays and arrays[key].size and (arrays[key].min() < 0 or arrays[key].max() > top):
+            return f"its {key} counts lie outside 0..{top}"
+    scene = arrays.get("sample_scene")
+    if scene is not None and scene.size and (scene.min() < 0 or scene.max() >= scenes):
+        return f"its sample_scene indexes outside its {scenes} scenes"
+    return None
+
+
+def read_shard(path: str | Path, required: Sequence[str] | None = None) -> dict:
+    """All arrays of one shard file, their layout checked; DatasetError naming it when it is
+    not a regular file, empty, truncated, without one of the `required` arrays (the trainer
+    needs fewer than generation writes) or of another layout."""
+    from vhgrasp.input_files import file_kind
+
     path = Path(path)
+    kind = file_kind(path)
+    if kind not in (None, "a file"):
+        raise DatasetError(f"shard {path} is {kind}, not a shard file; remove it and {_REGENERATE_SHARD}")
     try:
         with np.load(path, allow_pickle=False) as data:
+            unpacked = sum(info.file_size for info in data.zip.infolist())
+            if unpacked > MAX_SHARD_BYTES:
+                raise DatasetError(f"shard {path} unpacks to {unpacked / 2**30:.1f} GiB, more than a shard holds "
+                                   f"({MAX_SHARD_BYTES // 2**30} GiB); remove it and {_REGENERATE_SHARD}")
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as error:
+    except DatasetError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, AttributeError, zipfile.BadZipFile, zlib.error) as error:
         size = path.stat().st_size if path.is_file() else 0
         what = "empty (0 bytes)" if size == 0 else f"unreadable, {size} bytes ({type(error).__name__}: {error})"
-        raise DatasetError(f"shard {path} is {what}; resume the generation (`vhgrasp generate` with the same --out "
-                           "and settings) to regenerate it from its seed") from None
-    missing = [key for key in _SHARD_KEYS if key not in arrays]
+        raise DatasetError(f"shard {path} is {what}; {_REGENERATE_SHARD} from its seed") from None
+    missing = [key for key in (_SHARD_KEYS if required is None else required) if key not in arrays]
     if missing:
-        raise DatasetError(f"shard {path} lacks the arrays {', '.join(missing)} of the dataset format; resume the "
-                           "generation (`vhgrasp generate` with the same --out and settings) to regenerate it")
+        raise DatasetError(f"shard {path} lacks the arrays {', '.join(missing)} of the dataset format; "
+                           f"{_REGENERATE_SHARD}")
+    problem = _layout_problem(arrays)
+    if problem is not None:
+        raise DatasetError(f"shard {path} is of another layout ({problem}); {_REGENERATE_SHARD}")
     return arrays
+
+
+SHARD_PATTERN = "shard_[0-9][0-9][0-9][0-9][0-9].npz"
+
+
+def shard_files(directory: str | Path) -> list[Path]:
+    """The shard files of a dataset folder, in order; DatasetError naming an entry of a shard's
+    name that is not a regular file (a folder, a pipe: it would be skipped, or block)."""
+    from vhgrasp.input_files import file_kind
+
+    paths = sorted(Path(directory).glob(SHARD_PATTERN))
+    for path in paths:
+        kind = file_kind(path)
+        if kind != "a file":
+            raise DatasetError(f"{path} is {kind or 'a broken link'}, not a shard file; remove it (`vhgrasp "
+                               "generate` with the same --out and settings makes the shard again)")
+    return paths
 
 
 def _write_json_atomic(path: Path, data: dict) -> None:
@@ -557,12 +665,10 @@ def read_dataset(directory: str | Path) -> DatasetTables:
     """Every shard of DIR, in shard order, concatenated (scene indices made global)."""
     directory = Path(directory)
     manifest = read_manifest(directory)
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise DatasetError(f"{directory}: format version {manifest.get('format_version')} is not "
-                           f"{FORMAT_VERSION}; regenerate it")
-    paths = sorted(directory.glob("shard_[0-9][0-9][0-9][0-9][0-9].npz"))
+    paths = shard_files(directory)
     if not paths:
-        raise DatasetError(f"{directory}: no shard_*.npz files yet")
+        raise DatasetError(f"{directory}: no shard_*.npz files yet; wait for its generation or run it "
+                           "(`vhgrasp generate --out DIR`)")
     parts, skipped = [], []
     for path in paths:
         parts.append(read_shard(path))
@@ -663,23 +769,44 @@ class GenerationConfig:
     objects: str | None = None
     split: str = "train"
     names: str | None = None
-    scenes: int | None = None
-    seed: int = 0
-    scenes_per_variant: int = 4
+    scenes: int | None = counted(None, 1, MAX_SCENES)
+    seed: int = counted(0, *SEED_RANGE)
+    scenes_per_variant: int = counted(4, 1, MAX_SCENES)
     replan_from: str | None = None
-    scenes_per_shard: int = 16
-    workers: int = 1
+    scenes_per_shard: int = counted(16, 1, 10_000)
+    workers: int = counted(1, 1, MAX_WORKERS)
     backend: str = "local"
     address: str | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.scenes is not None and self.scenes < 1:
-            raise DatasetError(f"--scenes must be >= 1, got {self.scenes}")
+        check_ranges(self, DatasetError)
         try:
             check_backend(self.backend, self.address)
         except BackendError as error:
             raise DatasetError(str(error)) from None
+
+
+def check_generation_inputs(config: GenerationConfig) -> None:
+    """What `vhgrasp generate` reads, checked before any scene is made: the manifest and the
+    shard names of --out (a resume) and of --replan-from, and the objects (their folder's
+    index.csv; --names: each object loads)."""
+    for folder in (config.out, config.replan_from):
+        if folder is None:
+            continue
+        folder = Path(folder)
+        if (folder / "manifest.json").exists() or folder == Path(config.replan_from or ""):
+            read_manifest(folder)
+        if folder.is_dir():
+            shard_files(folder)
+    if config.replan_from:
+        return
+    from vhgrasp.scene.objects import ObjectLibrary, resolve_objects
+
+    if config.names:
+        resolve_objects(Path(config.objects) if config.objects else None, config.names)
+    else:
+        ObjectLibrary(config.objects)
 
 
 def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]) -> int:
@@ -702,7 +829,8 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
     else:
         objects = select_objects(config.objects, config.split)
     if not objects:
-        raise DatasetError(f"split {config.split!r} of {config.objects} has no objects")
+        raise DatasetError(f"split {config.split!r} of {config.objects} has no objects; choose another --split "
+                           "or --objects folder")
     specs = plan_scenes(objects, scenes, config.seed, config.objects, scenes_per_variant=config.scenes_per_variant)
     split = "names" if config.names else config.split
     generation = {"objects_dir": config.objects, "split": split, "objects": objects, "seed": config.seed,
@@ -712,8 +840,10 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
 
 def _generate_into(config: GenerationConfig, specs: list[SceneSpec], scene_fn, generation: dict) -> int:
     out = Path(config.out)
-    if (out / "manifest.json").is_file():
+    if (out / "manifest.json").exists():
         read_manifest(out)  # a resume with a broken manifest is refused before anything is written
+    if out.is_dir():
+        shard_files(out)  # and one with a folder (or a pipe) where a shard goes
     out.mkdir(parents=True, exist_ok=True)
     handler = logging.FileHandler(out / "generate.log")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))

@@ -39,7 +39,9 @@ from torch import nn
 from vhgrasp.robot import armar6
 from vhgrasp.atomic import atomic_open
 from vhgrasp.learning.features import POSE_CODE_SIZE, FeatureConfig, FeatureError, scene_extractor
+from vhgrasp.learning.network_config import pooled_size
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
+from vhgrasp.messages import abbreviate
 
 CHECKPOINT_FORMAT = "vhgrasp-grasp-scorer"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -109,11 +111,7 @@ class ScorerConfig:
     @property
     def pooled_size(self) -> int:
         """Voxels per edge after conv1, conv2 and the max-pool (no padding)."""
-        d1, s1, _ = self.conv1
-        d2, s2, _ = self.conv2
-        n1 = (self.grid_size - d1) // s1 + 1
-        n2 = (n1 - d2) // s2 + 1
-        return n2 // self.pool if n1 >= 1 and n2 >= 1 else 0
+        return pooled_size(self.grid_size, self.conv1, self.conv2, self.pool)
 
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -357,29 +355,14 @@ def load_checkpoint(
     Raises:
         CheckpointNotFoundError, CheckpointError, FeatureConfigMismatchError.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointNotFoundError(f"no scorer checkpoint at {path}; {HOW_TO_GET_A_CHECKPOINT}")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as error:  # torch raises many types for a bad file
-        raise CheckpointError(
-            f"{path} is not a readable scorer checkpoint (corrupted or another kind of file: "
-            f"{type(error).__name__}: {str(error)[:200]}); {HOW_TO_GET_A_CHECKPOINT}"
-        ) from error
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not a vhgrasp scorer checkpoint; {HOW_TO_GET_A_CHECKPOINT}")
-    version = payload.get("format_version")
-    if version != CHECKPOINT_FORMAT_VERSION:
-        raise CheckpointError(
-            f"{path} has checkpoint format version {version}, this code reads version "
-            f"{CHECKPOINT_FORMAT_VERSION}; retrain with `vhgrasp train` or use the matching vhgrasp version"
-        )
+    payload, path = _read_payload(path, map_location)
+    version = payload["format_version"]
     try:
         feature_config = FeatureConfig.from_dict(payload["feature_config"])
         scorer_config = ScorerConfig.from_dict(payload["scorer_config"])
     except (KeyError, TypeError, ValueError) as error:
-        raise CheckpointError(f"{path} is damaged or incomplete ({type(error).__name__}: {error})") from error
+        raise CheckpointError(f"{path} is damaged or incomplete ({type(error).__name__}: {error}); "
+                              f"{HOW_TO_GET_A_CHECKPOINT}") from error
     # The network's input must be what its features make: a mismatch would load and fail
     # only when the first grasp is scored.
     if (scorer_config.grid_size, scorer_config.in_channels) != (feature_config.grid_size, feature_config.num_channels):
@@ -396,7 +379,7 @@ def load_checkpoint(
     # The grids are centred on the grasp frame G and the pose input is G's pose: a network
     # learnt for another G (armar6.GCP_IN_PALM) scores the wrong part of the hand's view.
     trained_frame = payload.get("grasp_frame_in_palm")
-    if trained_frame is None or not np.allclose(trained_frame, armar6.GCP_IN_PALM, atol=1e-9):
+    if trained_frame is None or not np.allclose(np.asarray(trained_frame, float), armar6.GCP_IN_PALM, atol=1e-9):
         raise CheckpointError(
             f"{path} was trained for the grasp frame at {trained_frame if trained_frame is not None else 'an unrecorded place'}"
             f" in the palm, this hand's is {list(armar6.GCP_IN_PALM)} (armar6.GCP_IN_PALM); retrain with "
@@ -417,6 +400,68 @@ def load_checkpoint(
     return model, feature_config, meta
 
 
+# What a checkpoint holds (`save_checkpoint`), checked ahead of building anything of it: the
+# same layout check (`vhgrasp.config.check_layout`, the one of the YAML settings) for every
+# command that reads a network, so a field of the wrong type is named, not a TypeError
+# somewhere later. Entries not named here (free metadata) are not checked.
+def _payload_layouts() -> tuple[dict, dict, dict]:
+    from vhgrasp.perception.gpis import GpisConfig
+
+    payload = {"format": str, "format_version": int, "feature_config": FeatureConfig, "scorer_config": ScorerConfig,
+               "grasp_frame_in_palm": tuple[float, float, float], "state_dict": dict, "meta": dict}
+    meta = {"created_utc": str, "torch_version": str, "parameter_count": int, "extra": dict}
+    extra = {"epoch": int, "metrics": dict, "calibration": dict, "train_config": dict, "positive_weight": float,
+             "train_data": dict, "val_data": dict, "gpis_config": GpisConfig, "dataset_manifest": dict,
+             "device": str, "host": str, "averaged_from": list[dict]}
+    return payload, meta, extra
+
+
+def _read_payload(path: str | os.PathLike, map_location) -> tuple[dict, Path]:
+    """The checkpoint's dict, its layout checked (`_payload_layouts`); CheckpointError naming
+    the file and the fault otherwise. torch.load with weights_only=True: tensors and plain
+    values only, nothing in the file runs code."""
+    from vhgrasp.config import check_layout
+    from vhgrasp.input_files import file_kind
+
+    path = Path(path)
+    kind = file_kind(path)
+    if kind is None:
+        raise CheckpointNotFoundError(f"no scorer checkpoint at {path}; {HOW_TO_GET_A_CHECKPOINT}")
+    if kind != "a file":
+        raise CheckpointError(f"{path} is {kind}, not a checkpoint file; give the path of a .pt file")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # torch raises many types for a bad file
+        raise CheckpointError(
+            f"{path} is not a readable scorer checkpoint (truncated, or another kind of file: "
+            f"{type(error).__name__}); {HOW_TO_GET_A_CHECKPOINT}") from error
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not a vhgrasp scorer checkpoint; {HOW_TO_GET_A_CHECKPOINT}")
+    version = payload.get("format_version")
+    if version != CHECKPOINT_FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has checkpoint format version {abbreviate(version)}, this code reads version "
+            f"{CHECKPOINT_FORMAT_VERSION}; retrain with `vhgrasp train` or use the matching vhgrasp version")
+    payload_layout, meta_layout, extra_layout = _payload_layouts()
+    damaged = f"{path} is a damaged checkpoint"
+    check_layout(payload, payload_layout, damaged, CheckpointError, HOW_TO_GET_A_CHECKPOINT)
+    check_layout(payload.get("meta", {}), meta_layout, f"{damaged}, its meta", CheckpointError,
+                 HOW_TO_GET_A_CHECKPOINT)
+    check_layout(payload.get("meta", {}).get("extra", {}), extra_layout, f"{damaged}, its meta.extra",
+                 CheckpointError, HOW_TO_GET_A_CHECKPOINT)
+    return payload, path
+
+
+def untrained_note(path: str | os.PathLike, meta: dict) -> str | None:
+    """A warning for a checkpoint whose metadata records no training (no epoch, not an
+    average of trained ones): its network may hold random weights, its scores noise."""
+    extra = meta.get("extra", {})
+    if "epoch" in extra or extra.get("averaged_from"):
+        return None
+    return (f"{path} records no training epoch: its network may hold random weights and its scores are then "
+            "noise; use a checkpoint of `vhgrasp train` (e.g. models/scorer/scorer.pt)")
+
+
 def average_checkpoints(paths: list[str | os.PathLike], out: str | os.PathLike) -> Path:
     """One checkpoint whose weights are the mean of the given checkpoints' weights.
 
@@ -435,7 +480,7 @@ def average_checkpoints(paths: list[str | os.PathLike], out: str | os.PathLike) 
     """
     paths = [Path(p) for p in paths]
     if len(paths) < 2:
-        raise CheckpointError(f"averaging needs at least two checkpoints, got {len(paths)}")
+        raise CheckpointError(f"averaging needs at least two checkpoints, got {len(paths)}; give two or more")
     loaded = [load_checkpoint(p) for p in paths]
     first_model, first_features, first_meta = loaded[0]
     def layers(config: ScorerConfig) -> ScorerConfig:  # dropout and learning rate are training's, not shape

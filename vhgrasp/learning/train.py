@@ -8,6 +8,10 @@ per scene in a small LRU cache, and an epoch walks the scenes in a seeded random
 groups of ``scenes_per_group``: the samples of a group are shuffled together and cut into
 batches, so one extractor (a few hundred ms of GPIS evaluation) serves all samples of its scene.
 
+Network: ``TrainConfig.network``'s layer sizes on the grid of ``TrainConfig.feature_config``
+(`scorer_config_for`); the default is the paper's Fig. 3, the shipped network, and
+configs/networks/ holds the candidates (``vhgrasp train --config configs/networks/narrow.yaml``).
+
 Loss: ``BCEWithLogitsLoss`` with the ground-truth P_G as a soft target (the
 network predicts P_G, not only success). When the mean label lies outside
 [0.3, 0.7] (``class_weighting="auto"``), the positive term gets the weight
@@ -68,6 +72,7 @@ from vhgrasp.learning.train_data import (
     FeatureWorkers, SceneFeatures, SceneTable, TrainingDataError, dataset_folders, load_tables, shard_paths,
 )
 from vhgrasp.learning.train_metrics import bce_with_soft_targets, calibration, roc_auc, within_scene_auc
+from vhgrasp.messages import abbreviate
 
 TRAIN_STATE_FORMAT = "vhgrasp-train-state"
 TRAIN_STATE_VERSION = 1
@@ -222,14 +227,16 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
 
     out = Path(out_dir)
     data, val = dataset_folders(data), (Path(val) if val is not None else None)
-    train_table, val_table = load_tables(data, val, config, allow_object_overlap)
     device = torch.device(config.device) if config.device else default_device()
+    state_path, best_path = out / "last.pt", out / "best.pt"
+    # The training state first (a file, read in a moment), then the data (all its shards).
+    state = read_train_state(state_path, device, config) if resume else None
+    train_table, val_table = load_tables(data, val, config, allow_object_overlap)
     if device.type == "cpu":
         torch.set_num_threads(max(1, int(config.cpu_threads)))
 
     torch.manual_seed(config.seed)
-    scorer_config = ScorerConfig.for_features(config.feature_config, dropout=config.dropout,
-                                              learning_rate=config.learning_rate)
+    scorer_config = scorer_config_for(config)
     # channels_last_3d, the layout the feature grids are written in: oneDNN's 3D convolutions
     # take it without a transposing copy (1.3-1.5x per network step on this project's CPU).
     model = GraspScorer(scorer_config).to(device=device, memory_format=torch.channels_last_3d)
@@ -239,26 +246,16 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     history: list[dict] = []
     start_epoch, best_loss, best_epoch = 0, math.inf, -1
-    state_path, best_path = out / "last.pt", out / "best.pt"
-    if resume:
-        if not state_path.is_file():
-            raise TrainingDataError(f"--resume: no training state {state_path}; start without --resume")
-        state = torch.load(state_path, map_location=device, weights_only=True)
-        if state.get("format") != TRAIN_STATE_FORMAT or state.get("version") != TRAIN_STATE_VERSION:
-            raise TrainingDataError(f"{state_path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION}")
-        # Where and how long it runs may change on resume; what it learns may not.
-        free = ("epochs", "device", "cpu_threads", "keep_epochs", "loader_workers")
-        saved = {k: v for k, v in {**TrainConfig().to_dict(), **state["train_config"]}.items() if k not in free}
-        mine = {k: v for k, v in config.to_dict().items() if k not in free}
-        if saved != mine:
-            diff = {k: (saved.get(k), mine.get(k)) for k in set(saved) | set(mine) if saved.get(k) != mine.get(k)}
-            raise TrainingDataError(f"--resume with other settings than {state_path} was made with: {diff} "
-                                    "(saved vs now); use the same settings or a new --out")
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"].cpu())
-        if device.type == "cuda" and state.get("cuda_rng") is not None:
-            torch.cuda.set_rng_state(state["cuda_rng"].cpu())
+    if state is not None:
+        try:
+            model.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            torch.set_rng_state(state["torch_rng"].cpu())
+            if device.type == "cuda" and state.get("cuda_rng") is not None:
+                torch.cuda.set_rng_state(state["cuda_rng"].cpu())
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:
+            raise TrainingDataError(f"--resume: the state in {state_path} does not fit this network "
+                                    f"({type(error).__name__}: {str(error)[:100]}); {_NEW_RUN}") from None
         history = list(state["history"])
         start_epoch, best_loss, best_epoch = int(state["epoch"]) + 1, float(state["best_loss"]), int(state["best_epoch"])
         log(f"resuming after epoch {start_epoch - 1} from {state_path}")
@@ -376,6 +373,69 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
                        last_state=state_path)
 
 
+def _setting_differences(saved: dict, mine: dict, prefix: str = "") -> dict:
+    """{setting: (saved, now)} of the settings that differ; a group (the network, the features) by
+    its own fields, so that a changed layer is named, not the whole group."""
+    differences = {}
+    for key in sorted(set(saved) | set(mine)):
+        a, b = saved.get(key), mine.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            differences.update(_setting_differences(a, b, f"{prefix}{key}."))
+        elif a != b:
+            differences[prefix + key] = (a, b)
+    return differences
+
+
+def scorer_config_for(config: TrainConfig) -> ScorerConfig:
+    """The network a run trains: `config.network`'s layers on the grids of `config.feature_config`,
+    with the run's dropout and learning rate."""
+    return ScorerConfig.for_features(config.feature_config, **config.network.layers(), dropout=config.dropout,
+                                     learning_rate=config.learning_rate)
+
+
+_NEW_RUN = "train without --resume into a new --out"
+# What `_train` writes into last.pt after every epoch, checked ahead of its use
+# (`vhgrasp.config.check_layout`, the check of the YAML settings).
+_STATE_LAYOUT = {"format": str, "version": int, "epoch": int, "model": dict, "optimizer": dict, "history": list,
+                 "best_epoch": int, "train_config": dict, "positive_weight": float}
+
+
+def read_train_state(path: Path, device: torch.device, config: TrainConfig) -> dict:
+    """The training state of `--resume` (last.pt), its layout checked and made with `config`'s
+    settings (what may change on a resume aside); TrainingDataError naming the file and what is
+    wrong (missing, truncated, another kind of file, another version or settings) otherwise.
+    torch.load with weights_only=True: tensors and plain values, nothing in the file runs code."""
+    from vhgrasp.config import check_layout
+    from vhgrasp.input_files import file_kind
+
+    if file_kind(path) != "a file":
+        raise TrainingDataError(f"--resume: no training state {path}; start without --resume")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises many types for a bad file
+        raise TrainingDataError(f"--resume: {path} is not a readable training state (truncated, or another kind of "
+                                f"file: {type(error).__name__}); {_NEW_RUN}") from None
+    if not isinstance(state, dict) or state.get("format") != TRAIN_STATE_FORMAT or state.get("version") != \
+            TRAIN_STATE_VERSION:
+        raise TrainingDataError(f"--resume: {path} is not a vhgrasp training state of version {TRAIN_STATE_VERSION} "
+                                f"(a scorer checkpoint goes to --init); {_NEW_RUN}")
+    check_layout(state, _STATE_LAYOUT, f"--resume: {path} is a damaged training state", TrainingDataError, _NEW_RUN)
+    best_loss = state.get("best_loss")
+    if isinstance(best_loss, bool) or not isinstance(best_loss, (int, float)) or not isinstance(
+            state.get("torch_rng"), torch.Tensor):
+        raise TrainingDataError(f"--resume: {path} is a damaged training state (its best_loss or torch_rng); "
+                                f"{_NEW_RUN}")
+    # Where and how long it runs may change on resume; what it learns may not.
+    free = ("epochs", "device", "cpu_threads", "keep_epochs", "loader_workers")
+    saved = {k: v for k, v in {**TrainConfig().to_dict(), **state["train_config"]}.items() if k not in free}
+    mine = {k: v for k, v in config.to_dict().items() if k not in free}
+    if saved != mine:
+        diff = _setting_differences(saved, mine)
+        raise TrainingDataError(f"--resume with other settings than {path} was made with: "
+                                f"{abbreviate(diff, 120)} (saved vs now); use the same settings or a new --out")
+    return state
+
+
 def epoch_checkpoint_path(out_dir: str | os.PathLike, epoch: int) -> Path:
     """Where `keep_epochs` writes the checkpoint of `epoch` (0-based; the name is 1-based)."""
     return Path(out_dir) / f"epoch_{epoch + 1:03d}.pt"
@@ -389,8 +449,10 @@ def _load_initial_weights(model: GraspScorer, config: TrainConfig) -> None:
     shape = dataclasses.replace(meta["scorer_config"], dropout=model.config.dropout,
                                 learning_rate=model.config.learning_rate)
     if shape != model.config:
-        raise TrainingDataError(f"--init {config.init_from}: its network {meta['scorer_config']} is not this run's "
-                                f"{model.config}; start from random weights or a checkpoint of this shape")
+        theirs, mine = shape.to_dict(), model.config.to_dict()
+        listed = ", ".join(f"{k} {theirs[k]} vs {mine[k]}" for k in mine if theirs[k] != mine[k])
+        raise TrainingDataError(f"--init {config.init_from}: its network has other layers (checkpoint vs this run: "
+                                f"{listed}); start from random weights or train its network (--config)")
     model.load_state_dict(initial.state_dict())
 
 

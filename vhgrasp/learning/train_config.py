@@ -10,10 +10,18 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vhgrasp.config import ConfigError, check_output_folder
+from vhgrasp.config import SEED_RANGE, ConfigError, check_output_folder, check_ranges, counted
 from vhgrasp.learning.feature_config import FeatureConfig
+from vhgrasp.learning.network_config import NetworkConfig
 
 CLASS_WEIGHTING = ("auto", "none", "balanced")
+# The documented maxima of the counts (BUILD.md, "Limits"): beyond them a run is a mistake
+# (a million epochs, a batch larger than a GPU's memory, more threads than any machine).
+MAX_EPOCHS = 100_000
+MAX_BATCH_SIZE = 65_536
+MAX_SAMPLES = 10**9
+MAX_THREADS = 1_024
+MAX_LOADER_WORKERS = 256
 
 
 @dataclass(frozen=True)
@@ -36,7 +44,10 @@ class TrainConfig:
         extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
         val_extractor_cache: validation-scene extractors kept across epochs.
         calibration_bins: equal-width bins of the reliability table / ECE.
-        feature_config: the features the network is trained on.
+        feature_config: the features the network is trained on (their grid is the network's input).
+        network: the network's layer sizes (default the paper's Fig. 3, the shipped network;
+            configs/networks/ holds the candidates). A run's network is these layers on
+            `feature_config`'s grid; `init_from` and a resumed run must have the same.
         device: "cuda", "cpu" or None (CUDA when present, else CPU).
         cpu_threads: torch threads on the CPU. On a machine shared with other busy
             processes 1 is faster than 2 (measured here with a data generator on both
@@ -57,65 +68,71 @@ class TrainConfig:
             built between the steps, in this process.
     """
 
-    epochs: int = 10
-    batch_size: int = 32
+    epochs: int = counted(10, 1, MAX_EPOCHS)
+    batch_size: int = counted(32, 1, MAX_BATCH_SIZE)
     learning_rate: float = 1e-4
     dropout: float = 0.5
-    scenes_per_group: int = 4
+    scenes_per_group: int = counted(4, 1, 10_000)
     class_weighting: str = "auto"
-    max_train_samples: int | None = None
-    max_val_samples: int | None = 4096
+    max_train_samples: int | None = counted(None, 1, MAX_SAMPLES)
+    max_val_samples: int | None = counted(4096, 1, MAX_SAMPLES)
     validation_fraction: float = 0.2
-    seed: int = 0
-    extractor_cache: int = 8
-    val_extractor_cache: int = 128
-    calibration_bins: int = 10
+    seed: int = counted(0, *SEED_RANGE)
+    extractor_cache: int = counted(8, 1, 100_000)
+    val_extractor_cache: int = counted(128, 1, 100_000)
+    calibration_bins: int = counted(10, 1, 1_000)
     feature_config: FeatureConfig = field(default_factory=FeatureConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
     device: str | None = None
-    cpu_threads: int = 2
-    log_every: int = 10
+    cpu_threads: int = counted(2, 1, MAX_THREADS)
+    log_every: int = counted(10, 1, 10**9)
     init_from: str | None = None
     ranking_weight: float = 0.0
     ranking_margin: float = 0.2
     keep_epochs: bool = False
-    loader_workers: int = 0
+    loader_workers: int = counted(0, 0, MAX_LOADER_WORKERS)
 
     def __post_init__(self) -> None:
         # ConfigError is a ValueError: a bad setting is exit code 2 in `vhgrasp train`.
-        if self.epochs < 1 or self.batch_size < 1 or self.scenes_per_group < 1:
-            raise ConfigError("epochs, batch_size and scenes_per_group must be >= 1")
-        if self.loader_workers < 0:
-            raise ConfigError(f"loader_workers must be >= 0, got {self.loader_workers}")
+        check_ranges(self)
+        self.network.check_grid(self.feature_config.grid_size)
         if self.class_weighting not in CLASS_WEIGHTING:
-            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}")
+            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTING}, got {self.class_weighting!r}; "
+                              "use one of them")
         if not self.learning_rate > 0:
-            raise ConfigError(f"learning_rate must be positive, got {self.learning_rate}")
+            raise ConfigError(f"learning_rate must be positive, got {self.learning_rate}; give one above 0")
         if not 0 <= self.dropout < 1:
-            raise ConfigError(f"dropout must lie in [0, 1), got {self.dropout}")
+            raise ConfigError(f"dropout must lie in [0, 1), got {self.dropout}; give one in that range")
         if not (self.ranking_weight >= 0 and 0 <= self.ranking_margin < 1):
             raise ConfigError(f"ranking_weight must be >= 0 and ranking_margin in [0, 1), got "
-                              f"{self.ranking_weight} and {self.ranking_margin}")
+                              f"{self.ranking_weight} and {self.ranking_margin}; give values in those ranges")
         if not 0 < self.validation_fraction < 1:
-            raise ConfigError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}")
+            raise ConfigError(f"validation_fraction must lie in (0, 1), got {self.validation_fraction}; give one "
+                              "in that range")
 
     def to_dict(self) -> dict:
         data = dataclasses.asdict(self)
         data["feature_config"] = self.feature_config.to_dict()
+        data["network"] = self.network.to_dict()
         return data
 
 
 def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = None,
-                       init: str | Path | None = None) -> None:
-    """What `vhgrasp train` can check before torch is imported: the output folder `out`, the
-    dataset folders (`data`, comma-separated, and `val`: a manifest.json that is JSON) and the
-    initial checkpoint's file `init`. The shards themselves are read (and each broken one
-    named) by `vhgrasp.learning.train_data.read_scenes` before any output is written."""
-    from vhgrasp.learning.dataset import read_manifest
+                       init: str | Path | None = None, resume: bool = False) -> None:
+    """What `vhgrasp train` can check before torch is imported: the output folder `out` (with
+    `resume`, the training state in it), the dataset folders (`data`, comma-separated, and
+    `val`: a manifest.json of the dataset layout, `vhgrasp.learning.dataset.read_manifest`, and
+    no entry of a shard's name that is not a file) and the initial checkpoint's file `init`. The
+    shards themselves are read (and each broken one named) by
+    `vhgrasp.learning.train_data.read_scenes`, the training state and the checkpoint by
+    `vhgrasp.learning.train`, before any output is written."""
+    from vhgrasp.input_files import file_kind
+    from vhgrasp.learning.dataset import read_manifest, shard_files
 
     check_output_folder(out, "--out")
     folders = [("--data", folder) for folder in str(data).split(",") if folder.strip()]
     if not folders:
-        raise ConfigError(f"--data {data!r} names no dataset folder")
+        raise ConfigError(f"--data {data!r} names no dataset folder; give a folder of `vhgrasp generate`")
     for option, folder in folders + [("--val", val)]:
         if folder is None:
             continue
@@ -123,5 +140,16 @@ def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = N
         if not Path(folder).is_dir():
             raise ConfigError(f"{option} {folder}: no such dataset folder; make one with `vhgrasp generate --out DIR`")
         read_manifest(folder)
-    if init is not None and not Path(init).is_file():
-        raise ConfigError(f"--init {init}: no such checkpoint file")
+        shard_files(folder)
+    if init is not None:
+        kind = file_kind(init)
+        if kind != "a file":
+            what = "no such file" if kind is None else f"{kind}, not a checkpoint file"
+            raise ConfigError(f"--init {init} is {what}; give a scorer checkpoint, e.g. models/scorer/scorer.pt")
+    if resume:
+        state = Path(out) / "last.pt"
+        kind = file_kind(state)
+        if kind != "a file":
+            what = "no training state" if kind is None else f"{kind}, not a training state"
+            raise ConfigError(f"--resume: {state} is {what}; start without --resume, or give the --out of the "
+                              "run to go on with")

@@ -26,15 +26,13 @@ import dataclasses
 import os
 import queue
 import traceback
-import zipfile
-import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from vhgrasp.learning.dataset import read_manifest
+from vhgrasp.learning.dataset import read_manifest, read_shard, shard_files
 from vhgrasp.learning.features import FeatureConfig, FeatureExtractor, scene_extractor
 from vhgrasp.perception.gpis import Gpis, GpisConfig
 from vhgrasp.grasping.success import SUCCESS_THRESHOLD
@@ -139,13 +137,14 @@ def dataset_folders(data: str | os.PathLike | list) -> list[Path]:
     else:
         folders = [Path(part.strip()) for part in str(data).split(",") if part.strip()]
     if not folders:
-        raise TrainingDataError(f"--data {data!r} names no dataset folder")
+        raise TrainingDataError(f"--data {data!r} names no dataset folder; give a folder of `vhgrasp generate`")
     return folders
 
 
 def shard_paths(data: str | os.PathLike | list) -> list[Path]:
-    """The shard files of one dataset folder or of several (`dataset_folders`), in order."""
-    return [p for root in dataset_folders(data) for p in sorted(root.glob(SHARD_PATTERN)) if p.is_file()]
+    """The shard files of one dataset folder or of several (`dataset_folders`), in order
+    (`dataset.shard_files`: an entry of a shard's name that is not a file is refused)."""
+    return [p for root in dataset_folders(data) for p in shard_files(root)]
 
 
 def read_scenes(data: str | os.PathLike | list) -> SceneTable:
@@ -203,7 +202,7 @@ def _read_folder(root: Path) -> SceneTable:
     if not (root / "manifest.json").is_file():
         raise TrainingDataError(f"{root} has no manifest.json; is it a dataset made by `vhgrasp generate`?")
     manifest = read_manifest(root)  # a broken one: DatasetError naming it
-    paths = sorted(p for p in root.glob(SHARD_PATTERN) if p.is_file())
+    paths = shard_files(root)
     if not paths:
         raise TrainingDataError(f"{root} has no {SHARD_PATTERN} shards yet; wait for the generator or "
                                 "check the folder")
@@ -212,18 +211,7 @@ def _read_folder(root: Path) -> SceneTable:
     surface, normals, contacts = [], [], []
     offset = 0
     for path in paths:
-        try:
-            with np.load(path, allow_pickle=False) as shard:
-                missing = [k for k in SCENE_KEYS + SAMPLE_KEYS if k not in shard.files]
-                if missing:
-                    raise TrainingDataError(f"shard {path} lacks the arrays {missing} of the dataset format")
-                data = {k: shard[k] for k in SCENE_KEYS + SAMPLE_KEYS}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
-            if isinstance(error, TrainingDataError):
-                raise
-            what = "empty (0 bytes)" if path.stat().st_size == 0 else f"unreadable ({type(error).__name__}: {error})"
-            raise TrainingDataError(f"shard {path} is {what}; resume its generation (`vhgrasp generate` with the "
-                                    "same --out and settings) to regenerate it from its seed") from None
+        data = read_shard(path, SCENE_KEYS + SAMPLE_KEYS)  # its layout checked: DatasetError naming the fault
         S = len(data["scene_object"])
         for s in range(S):
             count, k = int(data["surface_count"][s]), int(data["contact_count"][s])
@@ -231,8 +219,6 @@ def _read_folder(root: Path) -> SceneTable:
             normals.append(np.asarray(data["surface_normals"][s, :count], float))
             contacts.append(np.asarray(data["contact_points"][s, :k], float).reshape(-1, 3))
         scene = np.asarray(data["sample_scene"], np.int64)
-        if scene.size and (scene.min() < 0 or scene.max() >= S):
-            raise TrainingDataError(f"shard {path}: sample_scene indexes outside its {S} scenes")
         parts["object"].append(np.asarray(data["scene_object"]).astype(str))
         parts["seed"].append(np.asarray(data["scene_seed"], np.int64))
         parts["touches"].append(np.asarray(data["scene_touches"], np.int64))
@@ -244,7 +230,8 @@ def _read_folder(root: Path) -> SceneTable:
         offset += S
     label = np.concatenate(parts["label"])
     if label.size and (not np.all(np.isfinite(label)) or label.min() < 0 or label.max() > 1):
-        raise TrainingDataError(f"{root}: sample_label must be P_G values in [0, 1]")
+        raise TrainingDataError(f"{root}: sample_label must be P_G values in [0, 1]; regenerate the dataset "
+                                "(`vhgrasp generate`)")
     return SceneTable(
         root=root, manifest=manifest, shards=[p.name for p in paths],
         scene_object=np.concatenate(parts["object"]), scene_seed=np.concatenate(parts["seed"]),

@@ -25,7 +25,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from vhgrasp.robot.armar6 import FINGERS
-from vhgrasp.config import ConfigError, positive
+from vhgrasp.config import SEED_RANGE, ConfigError, check_ranges, counted, positive
 from vhgrasp.perception.depth_noise import DepthNoiseConfig
 from vhgrasp.grasping.friction import FrictionConfig
 from vhgrasp.scene.objects import DEFAULT_OBJECT
@@ -219,7 +219,7 @@ class StationConfig(_ByValue):
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     object_name: str | None = DEFAULT_OBJECT
     objects_dir: str | None = None
-    object_seed: int | None = None
+    object_seed: int | None = counted(None, *SEED_RANGE)
     object_xy: tuple[float, float] = (0.66, -0.20)
     object_yaw: float = 0.0
     object_density: float | None = None
@@ -237,17 +237,16 @@ class StationConfig(_ByValue):
         positive(plant.time_step, "plant.time_step", "s")
         if plant.time_step > MAX_TIME_STEP:
             raise ConfigError(f"'plant.time_step' must be at most {MAX_TIME_STEP} s (the hand's contacts are "
-                              f"unstable beyond it), got {plant.time_step!r}")
+                              f"unstable beyond it), got {plant.time_step!r}; lower it")
         for name, allowed in (("contact_model", CONTACT_MODELS),
                               ("discrete_contact_approximation", CONTACT_APPROXIMATIONS),
                               ("contact_surface_representation", CONTACT_SURFACES)):
             if getattr(plant, name) not in allowed:
-                raise ConfigError(f"'plant.{name}' must be one of {', '.join(allowed)}, got {getattr(plant, name)!r}")
+                raise ConfigError(f"'plant.{name}' must be one of {', '.join(allowed)}, got {getattr(plant, name)!r}; "
+                                  "use one of them")
         for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
             positive(getattr(plant, name), f"plant.{name}")
-        if self.object_seed is not None and (isinstance(self.object_seed, bool) or not isinstance(self.object_seed, int)
-                                             or self.object_seed < 0):
-            raise ConfigError(f"'object_seed' must be null or an integer >= 0, got {self.object_seed!r}")
+        check_ranges(self)
         if self.object_density is not None:
             positive(self.object_density, "object_density", "kg/m^3")
         for name in ("arm_kp", "arm_kd", "held_kp", "held_kd"):

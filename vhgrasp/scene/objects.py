@@ -37,6 +37,7 @@ from __future__ import annotations
 import csv
 import functools
 import hashlib
+import io
 import math
 import re
 import warnings
@@ -49,6 +50,7 @@ import numpy as np
 
 from vhgrasp import paths
 from vhgrasp.atomic import atomic_write_text
+from vhgrasp.messages import abbreviate
 
 # trimesh (about a second with its scipy) is imported where a mesh is built or read, so that
 # listing the objects (`vhgrasp objects`, ObjectLibrary.names) imports numpy alone.
@@ -64,6 +66,7 @@ __all__ = [
     "SAME_PHYSICAL_OBJECT",
     "TRAINING_SHAPE_NAMES",
     "GraspObject",
+    "check_mesh",
     "ObjectError",
     "ObjectLibrary",
     "RandomizationConfig",
@@ -404,11 +407,16 @@ def _procedural_in_pose(name: str, pose_index: int) -> trimesh.Trimesh:
 
 def _read_mesh_file(path: Path) -> trimesh.Trimesh:
     """Load and validate one mesh file; raise ObjectError naming the path and the reason."""
-    if not path.is_file():
-        raise ObjectError(f"{path}: mesh file not found")
+    from vhgrasp.input_files import file_kind
+
+    kind = file_kind(path)
+    if kind is None:
+        raise ObjectError(f"{path}: mesh file not found; check the file column of index.csv")
+    if kind != "a file":
+        raise ObjectError(f"{path} is {kind}, not a mesh file; give a PLY or OBJ file in index.csv")
     stat = path.stat()
     if stat.st_size == 0:
-        raise ObjectError(f"{path}: file is empty (0 bytes), not a mesh")
+        raise ObjectError(f"{path}: file is empty (0 bytes), not a mesh; repair or re-export the mesh")
     return _read_mesh_cached(str(path), stat.st_mtime_ns, stat.st_size).copy()
 
 
@@ -422,49 +430,90 @@ def _read_mesh_cached(path_str: str, mtime_ns: int, size: int) -> trimesh.Trimes
         # with a NaN vertex is broken, not smaller.
         loaded = trimesh.load(path_str, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unparseable input
-        raise ObjectError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})") from exc
+        raise ObjectError(f"{path}: not a readable mesh ({type(exc).__name__}: {str(exc)[:100]}); "
+                          "repair or re-export the mesh") from exc
     if not isinstance(loaded, trimesh.Trimesh):
-        raise ObjectError(f"{path}: not a triangle mesh (trimesh gave {type(loaded).__name__})")
-    if len(loaded.faces) == 0 or len(loaded.vertices) == 0:
-        raise ObjectError(f"{path}: mesh is empty (no triangles)")
-    finite = np.isfinite(np.asarray(loaded.vertices, dtype=float)).all(axis=1)
-    if not finite.all():
-        raise ObjectError(f"{path}: {int((~finite).sum())} of {len(finite)} vertices are NaN or infinite "
-                          f"(the first: vertex {int(np.flatnonzero(~finite)[0])}); repair or re-export the mesh")
+        raise ObjectError(f"{path}: not a triangle mesh (trimesh gave {type(loaded).__name__}); "
+                          "export the object as one triangle mesh (PLY or OBJ)")
+    # The file's numbers, ahead of any computation on them; its size once it is scaled.
+    check_mesh(np.asarray(loaded.vertices), np.asarray(loaded.faces), str(path), size=False)
     loaded.process()
     _check_volume(loaded, str(path))
     return _centre_on_table(loaded)
 
 
+# Coordinates beyond this (m) are no object's on a table: a mesh in other units or broken
+# numbers. Checked on the file's numbers ahead of any computation on them (1e30 squared
+# overflows the volume and the inertia to inf).
+MAX_COORDINATE_M = 100.0
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, label: str, size: bool = True) -> None:
+    """The one check of an object's mesh: ObjectError naming `label` (its file) and the first
+    fault: no triangles, a face of vertices that do not exist, NaN or infinite coordinates,
+    coordinates out of range, and with `size` a size the hand and the table cannot take (the
+    limits above). Run on a file's numbers before trimesh processes them (`size=False`: a
+    seeded load scales them first) and on every object a load returns."""
+    repair = "repair or re-export the mesh"
+    if len(faces) == 0 or len(vertices) == 0:
+        raise ObjectError(f"{label}: mesh is empty (no triangles); {repair}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu":
+        raise ObjectError(f"{label}: faces of shape {faces.shape} ({faces.dtype}), not triangles of vertex indices; "
+                          f"{repair}")
+    outside = (faces < 0) | (faces >= len(vertices))
+    if outside.any():
+        face = int(np.flatnonzero(outside.any(axis=1))[0])
+        vertex = int(faces[face][outside[face]][0])
+        raise ObjectError(f"{label}: {int(outside.any(axis=1).sum())} faces name vertices that do not exist (the "
+                          f"first: face {face} names vertex {vertex} of 0..{len(vertices) - 1}); {repair}")
+    used = np.asarray(vertices, dtype=float)[np.unique(faces)]
+    finite = np.isfinite(used).all(axis=1)
+    if not finite.all():
+        raise ObjectError(f"{label}: {int((~finite).sum())} of {len(finite)} vertices are NaN or infinite "
+                          f"(the first: vertex {int(np.unique(faces)[np.flatnonzero(~finite)[0]])}); {repair}")
+    largest = float(np.abs(used).max())
+    if largest > MAX_COORDINATE_M:
+        raise ObjectError(f"{label}: coordinates up to {largest:.3g} m, beyond {MAX_COORDINATE_M:g} m: not an object "
+                          "in metres (a mesh in millimetres is 1000 times too large); scale it to metres or "
+                          f"{repair}")
+    if size:
+        _check_extents(used.max(axis=0) - used.min(axis=0), label)
+
+
 def _check_size(mesh: trimesh.Trimesh, label: str) -> None:
+    """`check_mesh` of a loaded (and scaled) object."""
+    check_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), label)
+
+
+def _check_extents(extents: np.ndarray, label: str) -> None:
     """Refuse objects the hand and the table cannot take (the limits above), naming the size."""
-    extents = np.asarray(mesh.extents, dtype=float)
     size = " x ".join(f"{e:.3g}" for e in extents) + " m"
     largest, smallest = float(extents.max()), float(extents.min())
     if largest > MAX_LARGEST_EXTENT_M:
-        raise ObjectError(f"{label}: the object is {size}, larger than the station takes (largest extent at most "
-                          f"{MAX_LARGEST_EXTENT_M} m); check the mesh's units (metres; a mesh in millimetres is "
-                          "1000 times too large)")
+        raise ObjectError(f"{label}: {size}, larger than the station takes (at most {MAX_LARGEST_EXTENT_M} m across); "
+                          "check the mesh's units (metres, not millimetres)")
     if largest < MIN_LARGEST_EXTENT_M:
-        raise ObjectError(f"{label}: the object is {size}, smaller than the hand can hold (largest extent at least "
-                          f"{MIN_LARGEST_EXTENT_M} m); check the mesh's units (metres)")
+        raise ObjectError(f"{label}: {size}, smaller than the hand can hold (at least {MIN_LARGEST_EXTENT_M} m "
+                          "across); check the mesh's units (metres)")
     if smallest > MAX_SMALLEST_EXTENT_M:
-        raise ObjectError(f"{label}: the object is {size}, too wide for the hand in every direction (smallest extent "
-                          f"at most {MAX_SMALLEST_EXTENT_M} m); scale the mesh down or choose another object")
+        raise ObjectError(f"{label}: {size}, too wide for the hand in every direction (smallest extent at most "
+                          f"{MAX_SMALLEST_EXTENT_M} m); scale the mesh down or choose another object")
 
 
 def _check_volume(mesh: trimesh.Trimesh, label: str) -> None:
     """Refuse meshes without a volume; warn about (and accept) open surfaces."""
     extents = np.asarray(mesh.extents, dtype=float)
     if np.min(extents) <= 0.0:
-        raise ObjectError(f"{label}: mesh has no volume (flat: extents {np.round(extents, 6).tolist()} m)")
+        raise ObjectError(f"{label}: mesh has no volume (flat: extents {np.round(extents, 6).tolist()} m); repair or "
+                          "re-export the mesh")
     if mesh.is_watertight:
         volume = float(mesh.volume)
         if volume < 0.0:
             raise ObjectError(f"{label}: mesh encloses a negative volume ({volume:.3g} m^3): its faces "
                               "are wound inwards; fix the winding (trimesh.repair.fix_inversion)")
         if volume < _MIN_VOLUME_M3:
-            raise ObjectError(f"{label}: mesh has no volume ({volume:.3g} m^3 < {_MIN_VOLUME_M3:g} m^3)")
+            raise ObjectError(f"{label}: mesh has no volume ({volume:.3g} m^3 < {_MIN_VOLUME_M3:g} m^3); repair or "
+                              "re-export the mesh")
         return
     try:
         hull_volume = float(mesh.convex_hull.volume)
@@ -472,7 +521,7 @@ def _check_volume(mesh: trimesh.Trimesh, label: str) -> None:
         hull_volume = 0.0
     if hull_volume < _MIN_VOLUME_M3:
         raise ObjectError(f"{label}: mesh has no volume (open surface whose convex hull encloses "
-                          f"{hull_volume:.3g} m^3)")
+                          f"{hull_volume:.3g} m^3); repair or re-export the mesh")
     warnings.warn(f"{label}: mesh is not watertight; it is accepted with point contact only "
                   "(on its convex hull) and mass properties of its convex hull", stacklevel=3)
 
@@ -485,29 +534,45 @@ class _IndexEntry:
     row: dict
 
 
-def _read_index(index_csv: Path) -> dict[str, _IndexEntry]:
-    if not index_csv.is_file():
-        raise ObjectError(f"{index_csv}: index.csv not found (a mesh folder needs index.csv with "
-                          f"columns {', '.join(REQUIRED_INDEX_COLUMNS)})")
-    with open(index_csv, newline="", encoding="utf-8") as stream:
-        reader = csv.DictReader(stream)
+def _csv_rows(path: Path, what: str) -> tuple[list[str], list[dict]]:
+    """(header, rows) of a user's CSV (index.csv, an object list), read as every text file a
+    user hands in (`vhgrasp.input_files.read_text`: a regular UTF-8 file of a bounded size);
+    ObjectError naming the file and the fault otherwise."""
+    from vhgrasp.input_files import read_text
+
+    text = read_text(path, what, ObjectError)
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
         header = [column.strip() for column in (reader.fieldnames or [])]
-        missing = [column for column in REQUIRED_INDEX_COLUMNS if column not in header]
-        if missing:
-            raise ObjectError(f"{index_csv}: missing required column(s) {', '.join(missing)} "
-                              f"(found: {', '.join(header) or 'no header'})")
-        entries: dict[str, _IndexEntry] = {}
-        for line_number, raw in enumerate(reader, start=2):
-            row = {(k or "").strip(): (v or "").strip() for k, v in raw.items() if k is not None}
-            name, file, category = row["name"], row["file"], row["category"]
-            if not name or not file:
-                raise ObjectError(f"{index_csv}:{line_number}: empty name or file")
-            if category not in CATEGORIES:
-                raise ObjectError(f"{index_csv}:{line_number}: object {name!r} has category "
-                                  f"{category!r}; expected one of {', '.join(CATEGORIES)}")
-            if name in entries or name in _PROCEDURAL:
-                raise ObjectError(f"{index_csv}:{line_number}: duplicate object name {name!r}")
-            entries[name] = _IndexEntry(name, index_csv.parent / file, category, row)
+        return header, list(reader)
+    except csv.Error as error:
+        label = f"{what} {path}" if what else str(path)
+        raise ObjectError(f"{label} is not a readable CSV ({abbreviate(str(error))}); fix it") from None
+
+
+def _read_index(index_csv: Path) -> dict[str, _IndexEntry]:
+    from vhgrasp.input_files import file_kind
+
+    if file_kind(index_csv) is None:
+        raise ObjectError(f"{index_csv}: index.csv not found (a mesh folder needs index.csv with "
+                          f"columns {', '.join(REQUIRED_INDEX_COLUMNS)}); give a folder with one")
+    header, rows = _csv_rows(index_csv, "")
+    missing = [column for column in REQUIRED_INDEX_COLUMNS if column not in header]
+    if missing:
+        raise ObjectError(f"{index_csv}: missing required column(s) {', '.join(missing)} "
+                          f"(found: {abbreviate(', '.join(header) or 'no header')}); add them")
+    entries: dict[str, _IndexEntry] = {}
+    for line_number, raw in enumerate(rows, start=2):
+        row = {(k or "").strip(): (v if isinstance(v, str) else "").strip() for k, v in raw.items() if k is not None}
+        name, file, category = row["name"], row["file"], row["category"]
+        if not name or not file:
+            raise ObjectError(f"{index_csv}:{line_number}: empty name or file; fill in both")
+        if category not in CATEGORIES:
+            raise ObjectError(f"{index_csv}:{line_number}: object {abbreviate(name)} has category "
+                              f"{abbreviate(category)}; use one of {', '.join(CATEGORIES)}")
+        if name in entries or name in _PROCEDURAL:
+            raise ObjectError(f"{index_csv}:{line_number}: duplicate object name {abbreviate(name)}; rename one")
+        entries[name] = _IndexEntry(name, index_csv.parent / file, category, row)
     return entries
 
 
@@ -532,7 +597,8 @@ class ObjectLibrary:
         self._entries: dict[str, _IndexEntry] = {}
         if self.objects_dir is not None:
             if not self.objects_dir.is_dir():
-                raise ObjectError(f"{self.objects_dir}: object folder not found")
+                raise ObjectError(f"{self.objects_dir}: object folder not found; give a folder with index.csv (the "
+                                  "format of ../shared/objects)")
             self._entries = _read_index(self.objects_dir / "index.csv")
 
     def names(self) -> list[str]:
@@ -577,7 +643,7 @@ class ObjectLibrary:
 
         if seed is None:
             mesh = self._canonical_mesh(name, 0)
-            _check_size(mesh, f"object {name!r} ({source})")
+            _check_size(mesh, source if source != "procedural" else f"object {name!r}")
             return GraspObject(name=name, mesh=mesh, category=category, source=source)
 
         rng = np.random.default_rng(int(seed))
@@ -594,7 +660,8 @@ class ObjectLibrary:
         mesh.apply_transform(trimesh.transformations.rotation_matrix(yaw, [0, 0, 1]))
         mesh.apply_scale(scale)
         _centre_on_table(mesh)
-        _check_size(mesh, f"object {name!r} ({source}, seed {int(seed)}, scale {scale:.3g})")
+        label = source if source != "procedural" else f"object {name!r}"
+        _check_size(mesh, f"{label} (seed {int(seed)}, scale {scale:.3g})")
         return GraspObject(name=name, mesh=mesh, category=category, source=source, seed=int(seed),
                            scale=scale, yaw=yaw, stable_pose_index=pose_index)
 
@@ -647,9 +714,10 @@ class ObjectLibrary:
 
     def _unknown(self, name: str) -> ObjectError:
         available = self.names()
-        shown = ", ".join(available[:40]) + (f", ... ({len(available)} in all)" if len(available) > 40 else "")
-        hint = "" if self.objects_dir is not None else " (pass objects_dir for a mesh folder)"
-        return ObjectError(f"unknown object {name!r}; available: {shown}{hint}")
+        shown = ", ".join(available[:12]) + (f", ... ({len(available)} in all)" if len(available) > 12 else "")
+        listing = "`vhgrasp objects`" + (f" --objects {self.objects_dir}" if self.objects_dir is not None else "")
+        return ObjectError(f"unknown object {abbreviate(name)} in {self.objects_dir or 'the procedural set'}; use one "
+                           f"that {listing} lists ({shown})")
 
 
 # --------------------------------------------------------------------------------------
@@ -658,15 +726,16 @@ class ObjectLibrary:
 
 def names_from_csv(path: Path) -> list[str]:
     """The `name` column of an object list (e.g. configs/paper_kinds.csv), in order."""
-    if not path.is_file():
-        raise ObjectError(f"--names {path}: no such object list (a CSV with a 'name' column)")
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if "name" not in (reader.fieldnames or ()):
-            raise ObjectError(f"--names {path} has no 'name' column (columns: {reader.fieldnames})")
-        names = [row["name"].strip() for row in reader if row["name"] and row["name"].strip()]
+    from vhgrasp.input_files import file_kind
+
+    if file_kind(path) is None:
+        raise ObjectError(f"--names {path}: no such object list (a CSV with a 'name' column); check the path")
+    header, rows = _csv_rows(Path(path), "--names")
+    if "name" not in header:
+        raise ObjectError(f"--names {path} has no 'name' column (columns: {abbreviate(header)}); add one")
+    names = [row["name"].strip() for row in rows if isinstance(row.get("name"), str) and row["name"].strip()]
     if not names:
-        raise ObjectError(f"--names {path} lists no objects")
+        raise ObjectError(f"--names {path} lists no objects; add their names under 'name'")
     return names
 
 
@@ -694,12 +763,15 @@ def resolve_objects(objects_dir: Path | None, names: str | Sequence[str] | None)
             library.load(name)
             usable.append(name)
         except ObjectError as error:
-            broken.append(f"{name} ({error})")
+            broken.append(str(error))
+    if broken and len(chosen) == 1:
+        raise ObjectError(broken[0])  # the object's own message: its file, the fault and the remedy
     if not usable:
         where = objects_dir if objects_dir is not None else "the procedural set"
-        raise ObjectError(f"no usable mesh among {chosen} in {where}: {'; '.join(broken)[:600]}")
+        raise ObjectError(f"none of the {len(chosen)} objects in {where} loads, the first: {broken[0]}")
     if broken:
-        raise ObjectError(f"unusable objects: {'; '.join(broken)[:600]}; drop them from --names")
+        raise ObjectError(f"{len(broken)} of the {len(chosen)} objects do not load, the first: {broken[0]}; drop "
+                          "them from --names")
     return usable
 
 
