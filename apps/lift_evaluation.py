@@ -4,7 +4,9 @@ Success: the object is at least 10 cm above the table at the end of the 2 s hold
 the hand (`systems.pipeline.run_pipeline`). Each trial also records the grasp the closed
 loop selected (pose, score) and its static ground truth, judged as fc mode judges its
 selections (`vhgrasp.evaluation.evaluate.judge_selection`) on the true object where it lay at the
-selection, so that slips can be set against P_G and the free share. The report has the
+selection, so that slips can be set against P_G and the free share, and why a lift failed
+(`vhgrasp.evaluation.lift_failures`: a failure class from what the controller reported and where
+the object was in the plant, and the executed grasp's error against the selected one). The report has the
 force-closure evaluation's files and `results.csv` columns, with mode `lift`; each trial's
 object pose comes from the same seed rule (`vhgrasp.evaluation.evaluate.object_seed`), so the two
 modes see the same objects.
@@ -22,6 +24,7 @@ from tqdm import tqdm
 from systems.pipeline import PipelineConfig, run_pipeline
 from vhgrasp.grasping.decision import ESTIMATE_KEY, SCORE_KEY
 from vhgrasp.evaluation.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text, settings_fingerprint
+from vhgrasp.evaluation.lift_failures import RUN_ERROR, LiftClassification, classify_lift
 from vhgrasp.evaluation.report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import check_backend, run_jobs
 
@@ -42,12 +45,14 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
         # A failure of this run alone (as in fc mode), e.g. a pose and scale of the object the
         # station cannot take: a failed trial with its reason; the other runs go on.
         return TrialResult(mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
-                           reason=f"{type(error).__name__}: {str(error)[:160]}", seconds=time.perf_counter() - start)
+                           reason=f"{type(error).__name__}: {str(error)[:160]}", failure_class=RUN_ERROR,
+                           seconds=time.perf_counter() - start)
     report = result.report
     row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
         contacts=len(report.contacts), after_filter=report.hypotheses,
         success=result.lifted, reason=result.outcome)
+    with_classification(row, classify_lift(result.lift_evidence()))
     selected = report.selected
     if selected is not None:
         row.selected_planner, row.selected_pose = selected.planner, pose_text(selected.X_WG)
@@ -57,6 +62,15 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
             row.p_g, row.free_share = static_ground_truth(selected.X_WG, result.truth_at_selection, seed, touches,
                                                           config)
     row.seconds = time.perf_counter() - start
+    return row
+
+
+def with_classification(row: TrialResult, classified: LiftClassification) -> TrialResult:
+    """`row` with the failure class and the executed grasp's errors of `classified` (in place)."""
+    row.failure_class, row.failure_note = classified.failure_class, "; ".join(classified.notes)
+    row.grasp_position_error, row.grasp_angle_error = classified.position_error, classified.angle_error
+    row.approach_offset, row.object_shift = classified.approach_offset, classified.object_shift
+    row.closing_shift = classified.closing_shift
     return row
 
 

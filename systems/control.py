@@ -73,6 +73,9 @@ class ControllerReport:
     failure: str | None = None
     grasp_contact_time: float | None = None
     held_load: float | None = None  # N along gravity, object weight seen at the wrist
+    # The grasp frame (4 x 4, world, from the measured joints) when the fingers start closing:
+    # the grasp as executed, against the one planned (`vhgrasp.evaluation.lift_failures`).
+    grasp_pose_at_close: np.ndarray | None = None
 
     @property
     def succeeded(self) -> bool:
@@ -246,6 +249,8 @@ class ArmHandController(LeafSystem):
         state.q_at_segment_start = state.q_command.copy()
         state.travelled = 0.0
         if state.segments:
+            if state.segments[0].kind == "close":
+                state.report.grasp_pose_at_close = self.kinematics.frame_pose(q_measured, "gcp").GetAsMatrix4()
             self._log(state, t, state.segments[0].phase)
         elif state.report.phase != Phase.FAILED:
             self._log(state, t, Phase.DONE)

@@ -48,6 +48,7 @@ from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_kinematics
 from vhgrasp.grasping.decision import SELECTION_KEY, PlanningConfig, Selection
+from vhgrasp.evaluation.lift_failures import SUCCESS_HEIGHT, LiftEvidence, classify_lift
 from vhgrasp.evaluation.report import NOT_LIFTED
 from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.perception.gpis import GpisConfig
@@ -455,6 +456,122 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
 
 
 @dataclass
+class GraspMoments:
+    """The true object at the grasp's moments (evaluation only; the robot never knows it): its
+    pose (4 x 4, world) when S7 selected the grasp, when the approach began (the arm at the
+    pregrasp), when the fingers started closing and when the lift began; its height (m) when the
+    lift ended; how high its lowest point rose during the lift above where it was when the lift
+    began (m: whether the hand carried it at all); and what the hand touched ("object", "table")
+    when the fingers started closing. None where the run did not get there."""
+
+    X_WO_at_selection: np.ndarray | None = None
+    X_WO_at_approach: np.ndarray | None = None
+    X_WO_at_close: np.ndarray | None = None
+    X_WO_at_lift: np.ndarray | None = None
+    z_after_lift: float | None = None
+    bottom_rise_in_lift: float | None = None
+    touching_at_close: tuple[str, ...] = ()  # what the hand touched when the fingers started closing
+
+
+class GraspWitness:
+    """Takes `GraspMoments` while it runs the simulation, for telling afterwards how a grasp went
+    (`vhgrasp.evaluation.lift_failures`); the controller does not read them. `advance_to` steps
+    in the controller's period while the hand approaches, closes or lifts, so that each moment is
+    caught within one control step of the phase change, and in one step otherwise. The plant and
+    the controllers are discrete, so where the simulation stops between their updates changes
+    nothing of the run."""
+
+    _WATCHED = (Phase.APPROACH, Phase.CLOSE, Phase.LIFT)
+
+    def __init__(self, station: Station, controller: ArmHandController, simulator, context):
+        self._station, self._simulator, self._context = station, simulator, context
+        self._phase_port = controller.GetOutputPort("controller.phase")
+        self._controller_context = controller.GetMyContextFromRoot(context)
+        self._period = controller.config.period
+        self.moments = GraspMoments()
+        # The lowest point of the object is one of its hull's vertices (object frame).
+        self._hull = (None if station.object_body is None else
+                      np.asarray(station.grasp_object.mesh.convex_hull.vertices, float))
+        self._bottom_at_lift: float | None = None
+
+    def _pose(self) -> np.ndarray | None:
+        if self._station.object_body is None:
+            return None
+        return self._station.object_pose(self._context).GetAsMatrix4()
+
+    def _bottom(self, X_WO: np.ndarray) -> float:
+        return float(np.min(self._hull @ X_WO[2, :3] + X_WO[2, 3]))
+
+    def _touching(self) -> tuple[str, ...]:
+        """What the hand's bodies are in contact with: "object", "table" (in that order)."""
+        station = self._station
+        plant, inspector = station.plant, station.scene_graph.model_inspector()
+        results = station.diagram.GetOutputPort("plant.contact_results").Eval(
+            station.diagram.GetMyContextFromRoot(self._context))
+        hand = set(plant.GetBodyIndices(station.hand))
+        named = {station.object_body.index(): "object", plant.GetBodyByName("table").index(): "table"}
+        pairs = [{plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                  for g in (results.hydroelastic_contact_info(i).contact_surface().id_M(),
+                            results.hydroelastic_contact_info(i).contact_surface().id_N())}
+                 for i in range(results.num_hydroelastic_contacts())]
+        pairs += [{results.point_pair_contact_info(i).bodyA_index(), results.point_pair_contact_info(i).bodyB_index()}
+                  for i in range(results.num_point_pair_contacts())]
+        touched = {named[b] for pair in pairs if pair & hand for b in pair if b in named}
+        return tuple(name for name in ("object", "table") if name in touched)
+
+    def _phase(self) -> Phase:
+        return Phase(int(self._phase_port.Eval(self._controller_context)[0]))
+
+    def selected(self) -> None:
+        self.moments.X_WO_at_selection = self._pose()
+
+    def advance_to(self, t_end: float) -> None:
+        context, moments = self._context, self.moments
+        while context.get_time() < t_end - 1e-9:
+            step = self._period if self._phase() in self._WATCHED else t_end - context.get_time()
+            self._simulator.AdvanceTo(min(t_end, context.get_time() + step))
+            phase = self._phase()
+            if self._station.object_body is None or phase not in (Phase.APPROACH, Phase.CLOSE, Phase.LIFT,
+                                                                  Phase.HOLD):
+                continue
+            X_WO = self._pose()
+            if phase == Phase.APPROACH and moments.X_WO_at_approach is None:
+                moments.X_WO_at_approach = X_WO
+            elif phase == Phase.CLOSE and moments.X_WO_at_close is None:
+                moments.X_WO_at_close, moments.touching_at_close = X_WO, self._touching()
+            elif phase == Phase.LIFT:
+                if moments.X_WO_at_lift is None:
+                    moments.X_WO_at_lift, self._bottom_at_lift = X_WO, self._bottom(X_WO)
+                rise = self._bottom(X_WO) - self._bottom_at_lift
+                moments.bottom_rise_in_lift = max(rise, moments.bottom_rise_in_lift or 0.0)
+            elif phase == Phase.HOLD and moments.z_after_lift is None:
+                moments.z_after_lift = float(X_WO[2, 3])
+
+
+def grasp_evidence(controller: ControllerReport | None, X_WG, moments: GraspMoments, *, lifted: bool,
+                   failure: str = "", rise_at_end: float = 0.0, z_rest: float | None = None,
+                   min_held_load: float = ControllerConfig().min_held_load) -> LiftEvidence:
+    """The plain data `vhgrasp.evaluation.lift_failures.classify_lift` judges a grasp by: the
+    controller's report of it (None: no grasp was handed over), the selected X_WG (None: none),
+    the true object's `moments` and the run's verdict; `z_rest`: the object's resting height."""
+    rise_after_lift = None
+    if moments.z_after_lift is not None and z_rest is not None:
+        rise_after_lift = moments.z_after_lift - z_rest
+    common = dict(lifted=lifted, failure=failure, X_WG=None if X_WG is None else np.asarray(X_WG, float),
+                  min_held_load=min_held_load, rise_at_end=rise_at_end, rise_after_lift=rise_after_lift,
+                  X_WO_at_selection=moments.X_WO_at_selection, X_WO_at_approach=moments.X_WO_at_approach,
+                  X_WO_at_close=moments.X_WO_at_close,
+                  X_WO_at_lift=moments.X_WO_at_lift, carried_rise=moments.bottom_rise_in_lift,
+                  touching_at_close=tuple(moments.touching_at_close))
+    if controller is None or X_WG is None:
+        return LiftEvidence(**common)
+    return LiftEvidence(
+        **common, events=tuple((e.time, int(e.phase), e.note) for e in controller.events),
+        controller_failure=controller.failure, force_stop=controller.grasp_contact_time is not None,
+        X_WG_at_close=controller.grasp_pose_at_close, held_load=controller.held_load)
+
+
+@dataclass
 class PipelineResult:
     report: PipelineReport
     lifted: bool
@@ -465,6 +582,17 @@ class PipelineResult:
     # The true object surface (world frame) when S7 selected the grasp, for judging that grasp
     # afterwards (the force-closure ground truth of a lift trial); None when nothing was selected.
     truth_at_selection: object = None
+    moments: GraspMoments = field(default_factory=GraspMoments)
+    z_rest: float | None = None  # the object's resting height when the camera looked (m)
+    min_held_load: float = ControllerConfig().min_held_load  # the controller's empty-hand load (N)
+
+    def lift_evidence(self) -> LiftEvidence:
+        """What the controller reported of the grasp and where the object was, as plain data
+        for `vhgrasp.evaluation.lift_failures.classify_lift`."""
+        selected = self.report.selected
+        return grasp_evidence(self.report.controller, None if selected is None else selected.X_WG, self.moments,
+                              lifted=self.lifted, failure=self.report.failure or "", rise_at_end=self.lift_height,
+                              z_rest=self.z_rest, min_held_load=self.min_held_load)
 
     @property
     def real_time_rate(self) -> float:
@@ -484,6 +612,16 @@ class PipelineResult:
             lines.append(f"{r.stage:<12} {r.sim_start:8.2f}  {end}  {r.wall:6.2f} s  {r.note}")
         lines.append(f"touch contacts: {len(self.report.contacts)}; hypotheses: {self.report.hypotheses}")
         lines.append(f"outcome: {self.outcome}")
+        if self.report.selected is not None:
+            # How the execution went, as the lift evaluation records it (`vhgrasp.evaluation.lift_failures`).
+            classified = classify_lift(self.lift_evidence())
+            note = f" ({'; '.join(classified.notes)})" if classified.notes else ""
+            line = f"lift class: {classified.failure_class}{note}"
+            if np.isfinite(classified.position_error):
+                line += (f"; grasp at closing {classified.position_error * 1000:.0f} mm, "
+                         f"{classified.angle_error:.1f} deg from the plan "
+                         f"({classified.approach_offset * 1000:+.0f} mm along the approach)")
+            lines.append(line)
         lines.append(f"simulated {self.sim_time:.1f} s in {self.wall_time:.1f} s "
                      f"(real-time rate {self.real_time_rate:.2f})")
         if self.replay:
@@ -521,9 +659,10 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
     def object_height() -> float:
         return 0.0 if station.object_body is None else float(station.object_pose(context).translation()[2])
 
+    witness = GraspWitness(station, pipeline.controller, simulator, context)
     z_rest, truth_at_selection, drawn = None, None, None
     while context.get_time() < config.timeout:
-        simulator.AdvanceTo(context.get_time() + 0.1)
+        witness.advance_to(context.get_time() + 0.1)
         report = report_port.Eval(context)
         if live and report.knowledge is not drawn:
             if drawn is None or drawn.surface_time is None:
@@ -535,6 +674,7 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
         if truth_at_selection is None and report.selected is not None and station.object_body is not None:
             # Within 0.1 s of the selection: the hand is still on its way, the object at rest.
             truth_at_selection = station.object_mesh_in_world(context)
+            witness.selected()
         if report.stage in (Stage.FINISHED, Stage.FAILED):
             break
     wall = time.perf_counter() - start
@@ -542,7 +682,8 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
     if report.stage not in (Stage.FINISHED, Stage.FAILED):
         report.failure = f"timeout after {config.timeout:.0f} s of simulated time"
     lift = object_height() - (object_height() if z_rest is None else z_rest)
-    lifted = report.stage == Stage.FINISHED and lift >= 0.10
+    lifted = report.stage == Stage.FINISHED and lift >= SUCCESS_HEIGHT
     saved = recorder.save(replay, knowledge=report.knowledge) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
-                          wall_time=wall, replay=saved, truth_at_selection=truth_at_selection)
+                          wall_time=wall, replay=saved, truth_at_selection=truth_at_selection,
+                          moments=witness.moments, z_rest=z_rest, min_held_load=config.controller.min_held_load)

@@ -10,7 +10,9 @@ from systems.control import (
     ControllerConfig, GraspTask, Phase, TouchTask, build_closed_loop, run_until_finished,
 )
 from apps.world import top_down_grasp
+from systems.pipeline import GraspWitness, grasp_evidence
 from systems.station import StationConfig, build_station
+from vhgrasp.evaluation import lift_failures
 from vhgrasp.robot.kinematics import ObstacleBox
 
 
@@ -48,9 +50,11 @@ def good_grasp():
                                             keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
     simulator = Simulator(diagram, context)
+    witness = GraspWitness(station, controller, simulator, context)
+    witness.selected()  # the grasp is given at the start, the can at rest
     log = []
     while context.get_time() < 25.0:
-        simulator.AdvanceTo(context.get_time() + 0.01)
+        witness.advance_to(context.get_time() + 0.01)
         report = diagram.GetOutputPort("controller.report").Eval(context)
         log.append(dict(t=context.get_time(), phase=report.phase,
                         gcp=station.frame_pose(context, "gcp").translation(),
@@ -61,7 +65,8 @@ def good_grasp():
             break
     z0 = station.X_WO_initial.translation()[2]
     return dict(station=station, context=context, report=report, log=log, params=params,
-                lift=station.object_pose(context).translation()[2] - z0)
+                lift=station.object_pose(context).translation()[2] - z0, X_WG=X_WG.GetAsMatrix4(),
+                moments=witness.moments, z0=z0)
 
 
 def test_good_grasp_lifts_and_holds_the_can(good_grasp):
@@ -75,6 +80,21 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
     # hundredths of a newton (one ringing sample as the tare was off by up to a newton).
     print(f"held load {report.held_load:.4f} N, can weight {can_weight:.4f} N")
     assert report.held_load == pytest.approx(can_weight, abs=0.05)
+
+
+def test_the_grasp_as_executed_is_the_planned_one_and_classified_lifted(good_grasp):
+    """What tells how a grasp went (`vhgrasp.evaluation.lift_failures`): the grasp frame when the
+    fingers start closing (the approach stops on the can's top, within 2 cm of the plan) and the
+    true can, where it stood until then and carried off the table by the lift."""
+    evidence = grasp_evidence(good_grasp["report"], good_grasp["X_WG"], good_grasp["moments"],
+                              lifted=good_grasp["lift"] > 0.10, rise_at_end=good_grasp["lift"], z_rest=good_grasp["z0"])
+    assert evidence.force_stop and evidence.rise_after_lift > 0.10 and evidence.carried_rise > 0.10
+    classified = lift_failures.classify_lift(evidence)
+    print(f"executed grasp: {classified}")
+    assert classified.failure_class == lift_failures.LIFTED
+    assert classified.position_error < 0.02 and classified.angle_error < 3.0
+    assert abs(classified.approach_offset) <= classified.position_error
+    assert classified.object_shift < 0.005, "the approach left the can where it stood"
 
 
 def test_approach_stops_within_5_mm_after_first_contact(good_grasp):
@@ -100,17 +120,38 @@ def test_only_the_force_threshold_triggers_closing(good_grasp):
     assert "used up" not in " ".join(e.note for e in events)
 
 
-def test_grasp_beside_the_object_is_reported_as_slipped():
+@pytest.mark.parametrize("rise, expected, note", [
+    # At the can's grasp height the fingertips meet the table before the planned pose.
+    (0.0, lift_failures.COLLISION, "stopped on the table"),
+    # Higher, the approach goes its whole way and the hand lifts nothing.
+    (0.04, lift_failures.CLOSED_ON_NOTHING, "the object rose 0 mm")])
+def test_grasp_beside_the_object_is_reported_as_slipped(rise, expected, note):
     station = build_station(StationConfig())
     X_WG = top_down_grasp(station, 0.6, 0.0)
-    beside = RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, -0.12, 0.0])
-    diagram, _ = build_closed_loop(station, [GraspTask(beside.GetAsMatrix4())], keep_out=(object_box(station),))
+    beside = RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, -0.12, rise])
+    diagram, controller = build_closed_loop(station, [GraspTask(beside.GetAsMatrix4())],
+                                            keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
-    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=25.0)
+    simulator = Simulator(diagram, context)
+    witness = GraspWitness(station, controller, simulator, context)
+    witness.selected()
+    while context.get_time() < 25.0:
+        witness.advance_to(context.get_time() + 0.1)
+        report = diagram.GetOutputPort("controller.report").Eval(context)
+        if report.phase in (Phase.DONE, Phase.FAILED):
+            break
     assert report.phase == Phase.FAILED and report.failure == "object slipped"
     assert not report.succeeded
     print(f"empty hand's held load {report.held_load:.4f} N")
     assert abs(report.held_load) < 0.05, "an empty hand reads its tare"
+    # How it failed, from the controller's report and the true can (`vhgrasp.evaluation.lift_failures`).
+    z0 = station.X_WO_initial.translation()[2]
+    classified = lift_failures.classify_lift(grasp_evidence(
+        report, beside.GetAsMatrix4(), witness.moments, lifted=False, failure=report.failure, z_rest=z0,
+        rise_at_end=station.object_pose(context).translation()[2] - z0))
+    print(classified)
+    assert classified.failure_class == expected and note in classified.notes[0], classified
+    assert witness.moments.bottom_rise_in_lift < 0.005 and classified.object_shift < 0.005
 
 
 @pytest.mark.parametrize("start, direction", [((0.66, -0.30, 0.05), (0.0, 1.0, 0.0)),

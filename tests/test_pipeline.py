@@ -39,6 +39,22 @@ def test_pipeline_touches_plans_and_lifts_the_can(can_run):
     assert report.stages[2].wall > 0.0
 
 
+def test_the_run_records_how_its_grasp_went(can_run):
+    """The true can at the grasp's moments and the grasp frame at closing, for the lift
+    evaluation's failure class (`vhgrasp.evaluation.lift_failures`): a lifted can, closed on
+    within 2.5 cm of the plan, standing where it was selected until the fingers closed."""
+    from vhgrasp.evaluation.lift_failures import LIFTED, classify_lift
+
+    moments = can_run.moments
+    assert all(X is not None for X in (moments.X_WO_at_selection, moments.X_WO_at_approach, moments.X_WO_at_close,
+                                       moments.X_WO_at_lift))
+    assert moments.bottom_rise_in_lift > 0.10 and moments.z_after_lift - can_run.z_rest > 0.10
+    classified = classify_lift(can_run.lift_evidence())
+    assert classified.failure_class == LIFTED
+    assert classified.position_error < 0.025 and classified.angle_error < 3.0 and classified.object_shift < 0.01
+    assert "lift class: lifted; grasp at closing" in can_run.summary()
+
+
 def test_the_lifted_grasp_is_judged_on_the_object_where_it_lay(can_run):
     """A lift trial's static ground truth: the selected grasp closed on the true can where it lay
     at the selection. A can that was lifted was grasped well; the mesh in a wrong frame (or a

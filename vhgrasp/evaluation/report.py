@@ -15,7 +15,9 @@ From the trial rows of `vhgrasp.evaluation.evaluate` (fc mode) or `apps.lift_eva
 * ``results.md``: the tables with each rate's 95% Wilson interval, the paired comparisons and
   the smallest difference the run resolves (`markdown_report`, also printed by `vhgrasp
   evaluate`); in lift mode also the two judges set against each other (`judges_agreement`: the
-  static ground truth's P_G >= the threshold against lifted, per trial of an executed grasp);
+  static ground truth's P_G >= the threshold against lifted, per trial of an executed grasp) and
+  why lifts fail (`failure_class_lines`: failure classes x scorers, and the lift failures of
+  grasps the static judge passes);
 * ``fig5_success_by_object.png`` (per object, like Fig. 5) and ``table1_success_by_touches.png``
   (success against touches per object and scorer, like Table I, and the mean over objects
   against touches), both with the Wilson intervals as error bars.
@@ -64,6 +66,18 @@ class TrialResult:
     seconds: float = 0.0
     # The selected X_WG's top three rows, row-major, 12 numbers (`pose_text`); "" when none.
     selected_pose: str = ""
+    # Lift mode: why the run ended as it did (`vhgrasp.evaluation.lift_failures`: the class, and
+    # what decided it), the executed grasp frame when the fingers started closing against the
+    # selected X_WG (position [m], angle [deg], offset along the approach [m], negative: short of
+    # the planned pose), and how far the true object moved from the selection to the closing and
+    # during the closing [m]. Empty / NaN in fc mode and where not measured.
+    failure_class: str = ""
+    failure_note: str = ""
+    grasp_position_error: float = float("nan")
+    grasp_angle_error: float = float("nan")
+    approach_offset: float = float("nan")
+    object_shift: float = float("nan")
+    closing_shift: float = float("nan")
 
 
 @dataclass
@@ -78,9 +92,14 @@ RESULT_COLUMNS = ("mode", "object", "scorer", "touches", "trials", "successes", 
                   "ci_high")
 COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b", "touches_b", "pairs", "rate_a",
                       "rate_b", "a_only", "b_only", "difference", "ci_low", "ci_high", "mcnemar_p")
+# The lift trials' classification columns, beside the outcome. A trials table without them (one
+# written before they were recorded, e.g. the partial trials of a lift evaluation to resume)
+# is read with their defaults: its rows count as not classified.
+CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error", "grasp_angle_error",
+                          "approach_offset", "object_shift", "closing_shift")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
-                 "free_share", "success", "reason", "seconds", "selected_pose")
+                 "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose")
 PARTIAL_TRIALS = "trials.partial.csv"
 PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
@@ -243,6 +262,73 @@ def _agreement_lines(trials: Sequence[TrialResult], threshold: float) -> list[st
     return lines
 
 
+def _median_text(values: list[float], scale: float, digits: int) -> str:
+    finite = [v for v in values if np.isfinite(v)]
+    return f"{np.median(finite) * scale:.{digits}f}" if finite else "-"
+
+
+def _value_text(value: float, scale: float, digits: int) -> str:
+    return _median_text([value], scale, digits)
+
+
+def _replay_text(config: EvaluationConfig) -> str:
+    return ("A row's run again, with its replay: `vhgrasp run --scenario SCENARIO --object OBJECT --touches T "
+            f"--scorer SCORER --scenario-text '{{station: {{object_seed: SEED}}, pipeline: {{seed: {config.seed}}}}}' "
+            "--replay out/OBJECT_SEED.html` (SCENARIO: the evaluation's scenario files; OBJECT, SEED, T and SCORER "
+            "the row's).")
+
+
+def failure_class_lines(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[str]:
+    """The lift report's failure classes (`vhgrasp.evaluation.lift_failures`): a table of classes
+    x scorers (x touch counts, where several), each class with the median error of its executed
+    grasps, and the trials the static judge passes (P_G >= the threshold) that were not lifted."""
+    from vhgrasp.evaluation.lift_failures import FAILURE_CLASSES, NOT_CLASSIFIED
+
+    if not trials:
+        return []
+    cells = [(s, t) for t in config.touches for s in config.scorers]
+    several = len(config.touches) > 1
+    heads = [f"{s} @ {t}" if several else s for s, t in cells]
+    by_class: dict[str, list[TrialResult]] = {}
+    for trial in trials:
+        by_class.setdefault(trial.failure_class or NOT_CLASSIFIED, []).append(trial)
+    order = [c for c in FAILURE_CLASSES if c in by_class] + sorted(set(by_class) - set(FAILURE_CLASSES))
+    lines = ["", "## Why lifts fail (failure class x scorer)", "",
+             "| class | " + " | ".join(heads) + " | median grasp error at closing: position [mm], angle [deg] |",
+             "|---|" + "---|" * (len(heads) + 1)]
+    for name in order:
+        chosen = by_class[name]
+        counts = [sum(1 for t in chosen if t.scorer == s and t.touches == k) for s, k in cells]
+        error = (f"{_median_text([t.grasp_position_error for t in chosen], 1000, 0)}, "
+                 f"{_median_text([t.grasp_angle_error for t in chosen], 1, 1)}")
+        lines.append(f"| {name} | " + " | ".join(str(n) for n in counts) + f" | {error} |")
+    lines.append("| **trials** | " + " | ".join(str(sum(1 for t in trials if t.scorer == s and t.touches == k))
+                                             for s, k in cells) + " | |")
+    lines += ["", "Each run's class is the first of these that applies (`vhgrasp.evaluation.lift_failures`): lifted; "
+              "run error; timeout; no grasp selected; unreachable (refused, or a joint limit on the approach or the "
+              "lift); collision on approach (the wrist force stopped the hand > 1 cm short of the planned pose); "
+              "object pushed before closing (> 1 cm or 10 deg since the selection); fingers closed on nothing (the "
+              "object never left the table in the lift and the wrist is empty after the hold); slip during lift "
+              "(carried, but < 10 cm up at the lift's end: fallen out, slid down or turned in the hand); dropped "
+              "during hold; other. The grasp error: the grasp frame from the measured joints when the fingers "
+              "started closing against the selected X_WG (its offset along the approach: negative short of the "
+              "plan, positive past it)."]
+    missed = [t for t in trials if np.isfinite(t.p_g) and t.p_g >= config.success_threshold and not t.success]
+    if missed:
+        lines += ["", f"## Lift failures of grasps the static judge passes (P_G >= {config.success_threshold})", "",
+                  "| object | trial | seed | touches | scorer | P_G | class | what decided it | position error [mm] | "
+                  "angle error [deg] | approach offset [mm] | object shift before / while closing [mm] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for t in missed:
+            lines.append(f"| {t.object} | {t.trial} | {t.object_seed} | {t.touches} | {t.scorer} | {t.p_g:.2f} | "
+                         f"{t.failure_class or NOT_CLASSIFIED} | {t.failure_note or failure_reason(t)} | "
+                         f"{_value_text(t.grasp_position_error, 1000, 0)} | {_value_text(t.grasp_angle_error, 1, 1)} | "
+                         f"{_value_text(t.approach_offset, 1000, 0)} | {_value_text(t.object_shift, 1000, 0)} / "
+                         f"{_value_text(t.closing_shift, 1000, 0)} |")
+        lines += ["", _replay_text(config)]
+    return lines
+
+
 def _mean_rate(rows: list[dict], scorer: str, touches: int) -> float:
     rates = [r["success_rate"] for r in rows if r["scorer"] == scorer and r["touches"] == touches]
     return float(np.mean(rates)) if rates else float("nan")
@@ -322,6 +408,7 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
         lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
     if config.mode == "lift":
         lines += _agreement_lines(result.trials, config.success_threshold)
+        lines += failure_class_lines(result.trials, config)
     return "\n".join(lines) + "\n"
 
 
@@ -433,7 +520,8 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path, settings:
 
 def read_trials(path: str | Path) -> list[TrialResult]:
     """The rows of a trials table (``trials.csv`` or ``trials.partial.csv``) typed as
-    `TrialResult`. A file that is not a trials table raises ValueError naming it."""
+    `TrialResult`; a table without the `CLASSIFICATION_COLUMNS` gives their defaults (not
+    classified). A file that is not a trials table raises ValueError naming it."""
     import csv
 
     path = Path(path)
@@ -442,7 +530,8 @@ def read_trials(path: str | Path) -> list[TrialResult]:
     trials = []
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != TRIAL_COLUMNS:
+        columns = tuple(reader.fieldnames or ())
+        if columns not in (TRIAL_COLUMNS, tuple(c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS)):
             raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
             try:
