@@ -61,17 +61,20 @@ def test_an_interrupt_ends_the_workers_at_once_after_their_jobs_cleanup(tmp_path
     atomic write removes its temporary file."""
     import multiprocessing
 
+    interrupted = []
+
     def interrupt(index, result):  # once the slow job is inside its write
-        deadline = time.monotonic() + 15
+        # A spawn takes a second on an idle machine and can take a minute on a loaded one.
+        deadline = time.monotonic() + 120
         while not list(tmp_path.glob(".slow.*.tmp")) and time.monotonic() < deadline:
             time.sleep(0.02)
         assert list(tmp_path.glob(".slow.*.tmp"))
+        interrupted.append(time.perf_counter())
         raise KeyboardInterrupt
 
-    jobs = [(str(tmp_path / "quick"), 0.0), (str(tmp_path / "slow"), 60.0), (str(tmp_path / "queued"), 60.0)]
-    started = time.perf_counter()
+    jobs = [(str(tmp_path / "quick"), 0.0), (str(tmp_path / "slow"), 120.0), (str(tmp_path / "queued"), 120.0)]
     with pytest.raises(KeyboardInterrupt):
         run_in_workers(write_slowly, jobs, 2, interrupt)
-    assert time.perf_counter() - started < 20  # the spawns; the slow job would take 60 s
+    assert interrupted and time.perf_counter() - interrupted[0] < 20  # the slow job had most of 120 s to go
     assert multiprocessing.active_children() == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["quick"]  # no temporary file of "slow"
