@@ -14,6 +14,7 @@ import pickle
 import re
 import shlex
 import typing
+from pathlib import Path
 
 import pytest
 from pydrake.multibody.plant import MultibodyPlantConfig
@@ -157,8 +158,12 @@ def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch
     kinds = cli.evaluation_scenario_from_arguments(parse(["evaluate", "--scenario",
                                                           "configs/paper_kinds_evaluation.yaml"]))
     assert kinds == cli.evaluation_scenario_from_arguments(parse(argv))
-    # And the command hands it over, its report in out/paper_evaluation unless --out says otherwise.
+    # And the command hands it over, its report in out/paper_evaluation unless --out says otherwise
+    # (the command checks the scenario's object folder up front, so this part needs it).
     from vhgrasp.evaluation import evaluate
+
+    if not (Path(scenario.station.objects_dir) / "index.csv").is_file():
+        pytest.skip(f"{scenario.station.objects_dir} (the scenario's object folder) is not on this machine")
 
     seen = {}
     monkeypatch.setattr(evaluate, "run_evaluate", lambda config, observe_fn, **kwargs: seen.update(
