@@ -147,6 +147,9 @@ def model_card_command() -> list[str]:
 
 
 def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch):
+    # The commands check their object folder (the scenario's, relative to the repository root) up front.
+    if not Path("../shared/objects/index.csv").is_file():
+        pytest.skip("../shared/objects, the paper scenario's object folder, is not on this machine")
     card = cli.evaluation_scenario_from_arguments(parse(model_card_command()))
     scenario = cli.evaluation_scenario_from_arguments(parse(["evaluate", "--scenario", "configs/paper_evaluation.yaml"]))
     assert scenario.evaluation == card.evaluation
@@ -158,12 +161,8 @@ def test_evaluate_with_the_paper_scenario_is_the_model_cards_command(monkeypatch
     kinds = cli.evaluation_scenario_from_arguments(parse(["evaluate", "--scenario",
                                                           "configs/paper_kinds_evaluation.yaml"]))
     assert kinds == cli.evaluation_scenario_from_arguments(parse(argv))
-    # And the command hands it over, its report in out/paper_evaluation unless --out says otherwise
-    # (the command checks the scenario's object folder up front, so this part needs it).
+    # And the command hands it over, its report in out/paper_evaluation unless --out says otherwise.
     from vhgrasp.evaluation import evaluate
-
-    if not (Path(scenario.station.objects_dir) / "index.csv").is_file():
-        pytest.skip(f"{scenario.station.objects_dir} (the scenario's object folder) is not on this machine")
 
     seen = {}
     monkeypatch.setattr(evaluate, "run_evaluate", lambda config, observe_fn, **kwargs: seen.update(
