@@ -8,12 +8,16 @@ Ports:
     output touches           (abstract list of vhgrasp.perception.exploration.TouchCandidate, in the
                               order to make them; fewer than asked when no candidate left
                               is feasible)
+    output refused_touches   (abstract list of str: for each candidate `refusal` refused, why,
+                              in the order asked; empty without `refusal`)
 
 A thin adapter of `vhgrasp.perception.exploration.plan_touches`, computed when the output is
 evaluated and cached by Drake until an input changes. In the pipeline the sequencer
 evaluates it once, on the camera-only estimate, at the end of perception: each
-candidate the planner takes is checked by `feasible`, a motion plan (IK with restarts,
-path checks), too costly to repeat when the estimate changes after the touches.
+candidate the planner takes is checked by `refusal`, a motion plan (IK with restarts,
+path checks), too costly to repeat when the estimate changes after the touches. Both outputs
+come from one computation (a cache entry), so what was refused is what the touches were chosen
+against.
 With `touches=0` the output is empty and the inputs are not read.
 """
 
@@ -23,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate, plan_touches
 from vhgrasp.perception.gpis import Gpis
@@ -38,31 +42,40 @@ class ExplorationSystem(LeafSystem):
     Args:
         touches: how many touches to plan (>= 0).
         params: S2's settings (candidates, standoff, travel, seed).
-        feasible: `feasible(candidate, gpis)`, which candidates the arm can make on this
-            estimate (the pipeline: the controller's `MotionPlanner.can_execute` on the touch,
-            and the fingertip, not another finger, meets the estimate first); None: every candidate.
+        refusal: `refusal(candidate, gpis)`, None for a candidate the arm can make on this
+            estimate, else why not (the pipeline's `touch_refusal`: the controller's motion
+            planning starts the touch and the fingertip, not another finger, meets the estimate
+            first); None: every candidate.
 
     Raises:
         ValueError: `touches` < 0.
     """
 
     def __init__(self, touches: int, params: ExplorationConfig = ExplorationConfig(),
-                 feasible: Callable[[TouchCandidate, Gpis], bool] | None = None):
+                 refusal: Callable[[TouchCandidate, Gpis], str | None] | None = None):
         super().__init__()
         if isinstance(touches, bool) or int(touches) != touches or touches < 0:
             raise ValueError(f"touches must be an integer >= 0, got {touches!r}")
         self.set_name("exploration")
         self.touches = int(touches)
         self.params = params
-        self._feasible = feasible
+        self._refusal = refusal
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._surface_port = self.DeclareAbstractInputPort(
             "observed_surface", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))))
-        self.DeclareAbstractOutputPort("touches", lambda: AbstractValue.Make([]), self._calc_touches)
+        self._plan = self.DeclareCacheEntry(
+            description="the touches and the reasons of the refused candidates",
+            value_producer=ValueProducer(allocate=AbstractValue.Make(([], [])).Clone, calc=self._calc_plan),
+            prerequisites_of_calc={self.all_input_ports_ticket()})
+        self.DeclareAbstractOutputPort("touches", lambda: AbstractValue.Make([]),
+                                       lambda context, output: output.set_value(self._plan.Eval(context)[0]))
+        self.DeclareAbstractOutputPort("refused_touches", lambda: AbstractValue.Make([]),
+                                       lambda context, output: output.set_value(self._plan.Eval(context)[1]))
 
-    def _calc_touches(self, context, output):
+    def _calc_plan(self, context, plan):
+        """(the touches, the reasons of the refused candidates): `plan` is the AbstractValue."""
         if self.touches == 0:
-            output.set_value([])
+            plan.set_value(([], []))
             return
         gpis = self._gpis_port.Eval(context)
         if not isinstance(gpis, Gpis):
@@ -71,5 +84,14 @@ class ExplorationSystem(LeafSystem):
         if not isinstance(surface, ObservedSurface):
             raise TypeError(f"observed_surface must be a vhgrasp.perception.surface.ObservedSurface, "
                             f"got {type(surface).__name__}")
-        feasible = None if self._feasible is None else (lambda candidate: self._feasible(candidate, gpis))
-        output.set_value(plan_touches(gpis, surface.camera_position, self.touches, self.params, feasible=feasible))
+        refused: list[str] = []
+
+        def feasible(candidate) -> bool:
+            reason = self._refusal(candidate, gpis)
+            if reason is not None:
+                refused.append(reason)
+            return reason is None
+
+        touches = plan_touches(gpis, surface.camera_position, self.touches, self.params,
+                               feasible=None if self._refusal is None else feasible)
+        plan.set_value((touches, refused))

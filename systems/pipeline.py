@@ -142,22 +142,21 @@ class PipelineSequencer(LeafSystem):
     """Moves the pipeline from stage to stage (see the module docstring).
 
     Inputs: observed_surface_live (S1's surface of the current frame), gpis (S3), touches (S2's
-    TouchCandidate list), scored_hypotheses (S6), selected_grasp (S7's `Selection`),
+    TouchCandidate list), refused_touches (why S2 refused candidates), scored_hypotheses (S6), selected_grasp (S7's `Selection`),
     controller.report. Outputs: observed_surface (the latched view), contacts (the touches'),
     controller.tasks (a TaskPlan), pipeline.report.
     """
 
-    def __init__(self, config: PipelineConfig, period: float = 0.05, refused_touches: list | None = None):
+    def __init__(self, config: PipelineConfig, period: float = 0.05):
         super().__init__()
         self.set_name("pipeline_sequencer")
         self.config = config
-        # S2's feasibility check appends the link that would have met the object before the
-        # fingertip for each candidate it refuses for that; the touch stage's note counts them.
-        self._refused_touches = refused_touches if refused_touches is not None else []
         empty_surface = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self._surface_in = self.DeclareAbstractInputPort("observed_surface_live", AbstractValue.Make(empty_surface))
         self._gpis_in = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._touches_in = self.DeclareAbstractInputPort("touches", AbstractValue.Make([]))
+        # Why S2 refused candidates (`touch_refusal`): the touch stage's note counts the leaders.
+        self._refused_in = self.DeclareAbstractInputPort("refused_touches", AbstractValue.Make([]))
         self._scored_in = self.DeclareAbstractInputPort("scored_hypotheses", AbstractValue.Make([]))
         self._selected_in = self.DeclareAbstractInputPort("selected_grasp", AbstractValue.Make(Selection(None, 0)))
         self._controller_in = self.DeclareAbstractInputPort("controller.report",
@@ -296,10 +295,10 @@ class PipelineSequencer(LeafSystem):
             touch_lines=tuple((tc.start, tc.start + max_travel * np.asarray(tc.direction)) for tc in touches),
             touches_time=t)
         note = f"{len(touches)} of {self.config.touches} touches reachable"
-        if self._refused_touches:
-            leaders = sorted(set(self._refused_touches))
-            note += (f"; {len(self._refused_touches)} candidates refused: another finger would meet the object "
-                     f"before the fingertip ({', '.join(leaders)})")
+        led = [reason.removeprefix(LED_BY) for reason in self._refused_in.Eval(context) if reason.startswith(LED_BY)]
+        if led:
+            note += (f"; {len(led)} candidates refused: another finger would meet the object "
+                     f"before the fingertip ({', '.join(sorted(set(led)))})")
         if not touches:
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
@@ -343,12 +342,15 @@ def touch_task(touch: TouchCandidate, config: PipelineConfig) -> TouchTask:
     return TouchTask(touch.start, touch.direction, max_travel=config.exploration.max_travel)
 
 
-def touch_feasibility(motion, config: PipelineConfig):
-    """S2's check of a touch candidate on an estimate: the controller can start the touch
-    (`MotionPlanner.touch_start`, the planning it runs with) and, along the touch line, the hand
-    meets the estimate with the touching fingertip first (`MotionPlanner.touch_leading_link` on
-    the estimate's 0-level mesh at S2's resolution and its 4 mm distance grid, built once per
-    estimate). The names of the links that would have led are kept in `feasibility.refused`."""
+LED_BY = "led by "  # the start of a refusal whose touch another link than the fingertip would lead
+
+
+def touch_refusal(motion, config: PipelineConfig):
+    """S2's check of a touch candidate on an estimate, as `refusal(touch, gpis)`: None when the
+    controller can start the touch (`MotionPlanner.touch_start`, the planning it runs with) and,
+    along the touch line, the hand meets the estimate with the touching fingertip first
+    (`MotionPlanner.touch_leading_link` on the estimate's 0-level mesh at S2's resolution and its
+    4 mm distance grid, built once per estimate); else "unreachable" or "led by LINK"."""
     estimate: list = []  # [(gpis, its signed distance)]: S2 plans on one estimate at a time
 
     def distance_to(gpis):
@@ -357,18 +359,15 @@ def touch_feasibility(motion, config: PipelineConfig):
             estimate[:] = [(gpis, object_distance_field(mesh).distance)]
         return estimate[0][1]
 
-    def feasible(touch: TouchCandidate, gpis) -> bool:
+    def refusal(touch: TouchCandidate, gpis) -> str | None:
         task = touch_task(touch, config)
         q_start = motion.touch_start(task)
         if q_start is None:
-            return False
+            return "unreachable"
         leader = motion.touch_leading_link(task, q_start, distance_to(gpis))
-        if leader is not None:
-            feasible.refused.append(leader)
-        return leader is None
+        return None if leader is None else LED_BY + leader
 
-    feasible.refused = []
-    return feasible
+    return refusal
 
 
 def exploration_config(config: PipelineConfig) -> ExplorationConfig:
@@ -416,15 +415,14 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
     can_execute = answered_once_per_task(controller.motion.can_execute)
-    touch_feasible = touch_feasibility(controller.motion, config)
     exploration = builder.AddSystem(ExplorationSystem(config.touches, exploration_config(config),
-                                                      feasible=touch_feasible))
+                                                      refusal=touch_refusal(controller.motion, config)))
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
         eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k,
         admissible=planning.admissible))
-    sequencer = builder.AddSystem(PipelineSequencer(config, refused_touches=touch_feasible.refused))
+    sequencer = builder.AddSystem(PipelineSequencer(config))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))
@@ -436,6 +434,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder.Connect(fusion.GetOutputPort("gpis"), exploration.GetInputPort("gpis"))
     builder.Connect(sequencer.GetOutputPort("observed_surface"), exploration.GetInputPort("observed_surface"))
     builder.Connect(exploration.GetOutputPort("touches"), sequencer.GetInputPort("touches"))
+    builder.Connect(exploration.GetOutputPort("refused_touches"), sequencer.GetInputPort("refused_touches"))
     builder.Connect(fusion.GetOutputPort("gpis"), planning.GetInputPort("gpis"))
     builder.Connect(fusion.GetOutputPort("gpis"), scoring.GetInputPort("gpis"))
     builder.Connect(planning.GetOutputPort("hypotheses"), scoring.GetInputPort("hypotheses"))

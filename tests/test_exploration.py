@@ -191,3 +191,30 @@ def test_the_link_that_meets_the_estimate_before_the_fingertip_is_named():
     beside = np.array([0.07, 0.0, 0.08])
     assert leading_link(np.array([[0.0, 0.0, 0.09]]), ["ring"], beside, down, ball, 0.15, touching_link="tip") == "ring"
     assert leading_link(np.array([[0.0, 0.0, 0.09]]), ["ring"], beside, down, ball, 0.01, touching_link="tip") is None
+
+
+def test_the_exploration_system_puts_what_it_refused_on_its_own_port(object_on_table):
+    """S2's refusals travel on `refused_touches`, from the same computation as `touches`: the
+    candidates approaching along +y are refused with a reason, the touches are the planner's
+    with that rule."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from systems.exploration import ExplorationSystem
+    from vhgrasp.perception.surface import ObservedSurface
+
+    _, gpis = object_on_table
+    system = ExplorationSystem(2, refusal=lambda touch, estimate: None if touch.direction[1] < 0.0 else "led by ring")
+    builder = DiagramBuilder()
+    builder.AddSystem(system)
+    diagram = builder.Build()
+    context = system.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    system.GetInputPort("gpis").FixValue(context, gpis)
+    system.GetInputPort("observed_surface").FixValue(
+        context, ObservedSurface(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), CAMERA))
+    touches = system.GetOutputPort("touches").Eval(context)
+    refused = system.GetOutputPort("refused_touches").Eval(context)
+    expected = plan_touches(gpis, CAMERA, 2, feasible=lambda t: t.direction[1] < 0.0)
+    assert len(touches) == 2 and all(t.direction[1] < 0.0 for t in touches)
+    np.testing.assert_allclose([t.start for t in touches], [t.start for t in expected])
+    assert refused and set(refused) == {"led by ring"}
+    assert ExplorationSystem(0).GetOutputPort("refused_touches") is not None
