@@ -13,7 +13,8 @@ them to the controller, looks again once the arm is back home (a touch that push
 object makes its contacts stale: they are dropped, the new view replaces the old),
 feeds the touch contacts to the fusion, reads S7's selected grasp and hands it to the
 controller, and records each stage's time. What the arm can do is asked of one place,
-the controller's motion planning (`ArmHandController.motion`): S2 plans only touches it
+the controller's motion planning (`ArmHandController.motion`, through one
+`vhgrasp.robot.arm_queries.ArmQueries`): S2 plans only touches it
 can make with the fingertip leading (no other finger meets the estimate first, to push the
 object and record a contact in the air), S7 selects only a grasp it can execute. The camera's cloud is
 self-filtered (`systems.station.RobotSelfFilter`), so the arm in view never becomes
@@ -27,18 +28,16 @@ from __future__ import annotations
 import copy
 import dataclasses
 import enum
-import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from systems.control import ArmHandController, ControllerConfig, ControllerReport, GraspTask, Phase, TaskPlan, TouchTask
+from systems.control import ArmHandController, ControllerConfig, ControllerReport, GraspTask, Phase, TaskPlan
 from systems.exploration import ExplorationSystem
 from systems.fusion import FusionSystem
 from systems.layers import RunKnowledge
@@ -54,8 +53,8 @@ from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.perception.gpis import GpisConfig
 from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_shift
 from vhgrasp.grasping.planners import stack_poses
-from vhgrasp.grasping.planners.common import object_distance_field
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
+from vhgrasp.robot.arm_queries import LED_BY, ArmQueries, touch_task
 
 
 class Stage(enum.IntEnum):
@@ -142,8 +141,8 @@ class PipelineSequencer(LeafSystem):
     """Moves the pipeline from stage to stage (see the module docstring).
 
     Inputs: observed_surface_live (S1's surface of the current frame), gpis (S3), touches (S2's
-    TouchCandidate list), refused_touches (why S2 refused candidates), scored_hypotheses (S6), selected_grasp (S7's `Selection`),
-    controller.report. Outputs: observed_surface (the latched view), contacts (the touches'),
+    TouchCandidate list), refused_touches (why S2 refused candidates), scored_hypotheses (S6),
+    selected_grasp (S7's `Selection`), controller.report. Outputs: observed_surface (the latched view), contacts (the touches'),
     controller.tasks (a TaskPlan), pipeline.report.
     """
 
@@ -303,7 +302,7 @@ class PipelineSequencer(LeafSystem):
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
         self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
-        state.plan = TaskPlan(1, [touch_task(tc, self.config) for tc in touches])
+        state.plan = TaskPlan(1, [touch_task(tc, self.config.exploration.max_travel) for tc in touches])
 
     def _plan_grasp(self, state: _SequencerState, context, t: float):
         start = time.perf_counter()
@@ -336,40 +335,6 @@ class PipelineSequencer(LeafSystem):
         self._enter(state, Stage.GRASP, t)
 
 
-def touch_task(touch: TouchCandidate, config: PipelineConfig) -> TouchTask:
-    """The controller's task for one of S2's touches: S2's feasibility check and the run ask
-    the motion planning about the same task."""
-    return TouchTask(touch.start, touch.direction, max_travel=config.exploration.max_travel)
-
-
-LED_BY = "led by "  # the start of a refusal whose touch another link than the fingertip would lead
-
-
-def touch_refusal(motion, config: PipelineConfig):
-    """S2's check of a touch candidate on an estimate, as `refusal(touch, gpis)`: None when the
-    controller can start the touch (`MotionPlanner.touch_start`, the planning it runs with) and,
-    along the touch line, the hand meets the estimate with the touching fingertip first
-    (`MotionPlanner.touch_leading_link` on the estimate's 0-level mesh at S2's resolution and its
-    4 mm distance grid, built once per estimate); else "unreachable" or "led by LINK"."""
-    estimate: list = []  # [(gpis, its signed distance)]: S2 plans on one estimate at a time
-
-    def distance_to(gpis):
-        if not estimate or estimate[0][0] is not gpis:
-            mesh = gpis.surface_mesh(config.exploration.mesh_resolution)
-            estimate[:] = [(gpis, object_distance_field(mesh).distance)]
-        return estimate[0][1]
-
-    def refusal(touch: TouchCandidate, gpis) -> str | None:
-        task = touch_task(touch, config)
-        q_start = motion.touch_start(task)
-        if q_start is None:
-            return "unreachable"
-        leader = motion.touch_leading_link(task, q_start, distance_to(gpis))
-        return None if leader is None else LED_BY + leader
-
-    return refusal
-
-
 def exploration_config(config: PipelineConfig) -> ExplorationConfig:
     """S2's settings for a run: the run's seed draws its touch candidates (as it draws S1's
     sampling), so one seed gives one run."""
@@ -385,22 +350,6 @@ class Pipeline:
     controller: ArmHandController
 
 
-def answered_once_per_task(can_execute: Callable[[object], bool]) -> Callable[[object], bool]:
-    """`can_execute(task)` asked once per distinct task (equal fields, pickled), later answers
-    from memory. Valid for a run: the controller plans from home against fixed obstacles. Why:
-    dnn+check's estimate check and S7 (both in the ScoringSystem) ask about the same grasps,
-    and each answer is a motion plan (IK and a path check)."""
-    answers: dict[bytes, bool] = {}
-
-    def check(task) -> bool:
-        key = pickle.dumps(task)
-        if key not in answers:
-            answers[key] = bool(can_execute(task))
-        return answers[key]
-
-    return check
-
-
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     station = build_station(config.station, meshcat=meshcat)
     kinematics = station_kinematics(config.station)  # one arm, one table: the controller's and S5's
@@ -414,13 +363,14 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
                                                                                             baseline=None)
     planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
-    can_execute = answered_once_per_task(controller.motion.can_execute)
+    # What the arm can do, asked of the controller's own motion planning by S2 and S7.
+    arm = ArmQueries(controller.motion, config.exploration.max_travel, config.exploration.mesh_resolution)
     exploration = builder.AddSystem(ExplorationSystem(config.touches, exploration_config(config),
-                                                      refusal=touch_refusal(controller.motion, config)))
+                                                      refusal=arm.touch_refusal))
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
-        eligible=lambda X_WG: can_execute(GraspTask(X_WG)), max_examined=config.select_top_k,
+        eligible=arm.can_grasp, max_examined=config.select_top_k,
         admissible=planning.admissible))
     sequencer = builder.AddSystem(PipelineSequencer(config))
 

@@ -296,16 +296,23 @@ def test_the_controller_is_asked_once_per_grasp():
     """dnn+check's eligibility and S7 ask about the same grasps: the motion plan runs once per pose."""
     import numpy as np
 
-    from systems.control import GraspTask
-    from systems.pipeline import answered_once_per_task
+    from vhgrasp.robot.arm_queries import ArmQueries
 
     asked = []
-    check = answered_once_per_task(lambda task: asked.append(task) or task.X_WG[2, 3] > 0.1)
+
+    class Motion:
+        def can_execute(self, task):
+            asked.append(task)
+            return task.X_WG[2, 3] > 0.1
+
+    arm = ArmQueries(Motion(), max_travel=0.15, estimate_resolution=40)
     high, low = np.eye(4), np.eye(4)
     high[2, 3], low[2, 3] = 0.2, 0.05
-    assert check(GraspTask(high.copy())) and check(GraspTask(high.copy()))
-    assert not check(GraspTask(low)) and not check(GraspTask(low))
-    assert check(GraspTask(high, pregrasp_distance=0.1))  # another task: asked again
+    assert arm.can_grasp(high.copy()) and arm.can_grasp(high.copy())
+    assert not arm.can_grasp(low) and not arm.can_grasp(low)
+    moved = high.copy()
+    moved[0, 3] = 0.01  # another pose: asked again
+    assert arm.can_grasp(moved)
     assert len(asked) == 3
 
 
