@@ -73,8 +73,9 @@ def test_an_interrupt_ends_the_workers_at_once_after_their_jobs_cleanup(tmp_path
         raise KeyboardInterrupt
 
     jobs = [(str(tmp_path / "quick"), 0.0), (str(tmp_path / "slow"), 120.0), (str(tmp_path / "queued"), 120.0)]
+    others = set(multiprocessing.active_children())  # another test's workers, still on their way out
     with pytest.raises(KeyboardInterrupt):
         run_in_workers(write_slowly, jobs, 2, interrupt)
     assert interrupted and time.perf_counter() - interrupted[0] < 20  # the slow job had most of 120 s to go
-    assert multiprocessing.active_children() == []
+    assert set(multiprocessing.active_children()) - others == set()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["quick"]  # no temporary file of "slow"
