@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from systems.pipeline import PipelineConfig, run_pipeline
 from vhgrasp.grasping.decision import ESTIMATE_KEY, SCORE_KEY
-from vhgrasp.evaluation.evaluate import EvaluationConfig, judge_selection, object_seed, pose_text, settings_fingerprint
+from vhgrasp.evaluation.evaluate import (EvaluationConfig, judge_selection, object_seed, pose_text,
+                                         settings_fingerprint)
 from vhgrasp.evaluation.lift_failures import RUN_ERROR, LiftClassification, classify_lift
 from vhgrasp.evaluation.report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import check_backend, run_jobs

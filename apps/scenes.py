@@ -32,7 +32,8 @@ import trimesh
 
 from apps.reconstruct import observe
 from systems.station import StationConfig
-from vhgrasp.learning.dataset import MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis, scene_observed_points
+from vhgrasp.learning.dataset import (MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis,
+                                      scene_observed_points)
 from vhgrasp.grasping.decision import PlanningConfig, plan_grasps_on
 from vhgrasp.grasping.filtering import FilterConfig
 from vhgrasp.perception.exploration import ExplorationConfig, touch_contacts

@@ -12,9 +12,9 @@ are the report's. Per trial, with c the first contact and G_k the grasp selected
 touches:
 
 * ``contact_to_grasp``: |c - centre of G_TO| [m]: whether the touch was near where the hand closed;
-* ``view_offset_at_contact``: the camera-only GPIS mean at c [m, about the distance]: how far
-  the estimate from sight alone was from the touched surface there (the fusion of a view with
-  an exact contact bends the estimate by about this much);
+* ``view_offset_at_contact``: |the camera-only GPIS mean| at c (in the GPIS's units, not a
+  metric distance): how far from its 0-level sight alone put the touched surface, large where
+  the unseen side's estimate bulged away from it;
 * ``estimate_error_near_grasp_from`` / ``_to``: the mean |true signed distance| [m] of the
   estimate's surface within 6 cm of G_TO's centre, after FROM and after TO touches: whether the
   touch made the surface under the selected grasp better or worse;

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vhgrasp.evaluation.figures import DEFAULT_TOP, GraspFigure, drawn_hypotheses, grasp_figure, planning_estimate, selected_index
+from vhgrasp.evaluation.figures import (DEFAULT_TOP, GraspFigure, drawn_hypotheses, grasp_figure,
+                                        planning_estimate, selected_index)
 
 GROUND_TRUTH_SEED = 7
 # What S7 ranks by, per scorer (`RunKnowledge.hypothesis_scores`).

@@ -41,10 +41,10 @@ import numpy as np
 import pytest
 
 from apps import cli
+from test_bad_inputs import _synthetic_dataset
 from vhgrasp.messages import MAX_MESSAGE, has_remedy
 
 ROOT = Path(__file__).resolve().parents[1]
-OBJECTS = ["ball-a", "ball-b", "unseeable-c"]
 # Options that make a case that slips through cheap (no simulation of many scenes or trials).
 EVAL = "--trials 1 --touches 0 --scorer baseline --reachability none --no-progress"
 
@@ -83,15 +83,6 @@ def _meshes(root: Path) -> Path:
              "wider_than_the_table", "a_folder"]
     (folder / "index.csv").write_text("name,file,category\n" + "".join(f"{n},{n}.ply,box\n" for n in names))
     return folder
-
-
-def _synthetic_dataset(out: Path) -> Path:
-    from vhgrasp.learning.dataset import generate_dataset, plan_scenes, synthetic_scene
-
-    specs = plan_scenes(OBJECTS, 12, seed=7, scenes_per_variant=2)
-    generate_dataset(out, specs, synthetic_scene, scenes_per_shard=6, progress=False,
-                     generation={"seed": 7, "objects": OBJECTS})
-    return out
 
 
 def _dataset_variant(source: Path, out: Path, shard=None, manifest=None) -> Path:

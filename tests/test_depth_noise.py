@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from vhgrasp.perception.depth_noise import DepthNoiseConfig, DepthNoiseError, axial_sigma, incidence_angles, noisy_depth
+from vhgrasp.perception.depth_noise import (DepthNoiseConfig, DepthNoiseError, axial_sigma, incidence_angles,
+                                            noisy_depth)
 
 INTRINSICS = (500.0, 500.0, 79.5, 59.5)  # a 160 x 120 image
 SENSOR = DepthNoiseConfig(enabled=True)

@@ -29,7 +29,8 @@ from systems.station import StationConfig, station_kinematics
 from vhgrasp.learning.features import FeatureConfig
 from vhgrasp.perception.gpis import Gpis
 from vhgrasp.scene.objects import ObjectError
-from vhgrasp.learning.scorer import CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer, ScorerConfig, save_checkpoint
+from vhgrasp.learning.scorer import (CheckpointNotFoundError, FeatureConfigMismatchError, GraspScorer,
+                                     ScorerConfig, save_checkpoint)
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.signed_files import read_signed
 

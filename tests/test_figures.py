@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from systems.layers import RunKnowledge
-from vhgrasp.evaluation.figures import MESH_RESOLUTION, drawn_hypotheses, grasp_figure, knowledge_figure, selected_index
+from vhgrasp.evaluation.figures import (MESH_RESOLUTION, drawn_hypotheses, grasp_figure, knowledge_figure,
+                                        selected_index)
 from vhgrasp.geometry import fibonacci_sphere
 from vhgrasp.perception.gpis import Gpis
 

@@ -18,7 +18,8 @@ from vhgrasp.grasping.filtering import (
     table_clearances,
 )
 from vhgrasp.scene.objects import ObjectLibrary
-from vhgrasp.grasping.planners import GraspHypothesis, PlannerInputError, plan_grasps, plan_surface_grasps, stack_poses
+from vhgrasp.grasping.planners import (GraspHypothesis, PlannerInputError, plan_grasps, plan_surface_grasps,
+                                       stack_poses)
 from vhgrasp.grasping.planners.common import frames_from_approach_and_axis
 from vhgrasp.grasping.quality import InvalidPoseError
 from vhgrasp.robot.kinematics import ArmKinematics, RobotPlacement

@@ -105,7 +105,8 @@ def test_back_off_moves_along_minus_approach_until_free():
 def test_compiled_back_off_on_an_sdf_equals_the_generic_loop(meshes):
     from dataclasses import dataclass
 
-    from vhgrasp.grasping.planners.common import OpenHandGeometry, back_off_open_hand, frames_from_approach_and_axis
+    from vhgrasp.grasping.planners.common import (OpenHandGeometry, back_off_open_hand,
+                                                  frames_from_approach_and_axis)
 
     @dataclass(frozen=True)
     class Settings:

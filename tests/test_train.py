@@ -14,7 +14,8 @@ from vhgrasp.learning.features import FeatureConfig
 from vhgrasp.learning.scorer import load_checkpoint
 from vhgrasp.learning.train import positive_weight, train
 from vhgrasp.learning.train_config import TrainConfig
-from vhgrasp.learning.train_data import FeatureWorkers, TrainingDataError, check_object_disjoint, read_scenes, shard_paths, split_by_object
+from vhgrasp.learning.train_data import (FeatureWorkers, TrainingDataError, check_object_disjoint,
+                                         read_scenes, shard_paths, split_by_object)
 from vhgrasp.learning.train_metrics import bce_with_soft_targets, calibration, roc_auc
 
 # Small grids keep the tests fast; the network adapts to the feature config.

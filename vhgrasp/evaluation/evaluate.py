@@ -83,7 +83,8 @@ from vhgrasp.evaluation.report import (
 )
 from vhgrasp.scene.objects import resolve_objects
 from vhgrasp.grasping.success import SUCCESS_THRESHOLD
-from vhgrasp.learning.scorer_names import BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE, SCORERS, uses_network
+from vhgrasp.learning.scorer_names import (BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE,
+                                           SCORERS, uses_network)
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.workers import check_backend, run_jobs
 

@@ -37,7 +37,7 @@ from vhgrasp.atomic import atomic_save_npz
 from vhgrasp.geometry import fibonacci_sphere
 from vhgrasp.paths import cache_dir
 from vhgrasp.grasping.planners.common import (GraspHypothesis, OpenHandGeometry, PlannerInputError, approach_angles_from_down,
-                                     stack_poses, within_approach_cone)
+                                              stack_poses, within_approach_cone)
 from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
 from vhgrasp.grasping.quality import as_rigid_transforms
 from vhgrasp.robot.kinematics import ArmKinematics
