@@ -7,19 +7,24 @@
                 [--meshcat [--realtime]]   (live: prints the Meshcat URL)
     vhgrasp demo [--meshcat]     (run on configs/demo.yaml: the can, one touch, replay in out/demo.html)
     vhgrasp generate --objects DIR --split train --scenes N --seed S --out DIR [--workers W] [--backend ray]
+                     [--scenario FILE]   (its station, e.g. configs/perfect_depth.yaml, and generation)
     vhgrasp train --data DIR --val DIR --epochs N --out DIR [--config FILE] [--resume] [--keep-epochs]
+                  [--scenario FILE]   (its training and random_seed)
     vhgrasp average CKPT CKPT [CKPT ...] --out CKPT   (the mean of their weights)
     vhgrasp evaluate --objects DIR --touches 0..5 --trials N --scorer dnn,baseline --seed S --out DIR [--mode fc|lift]
                      [--resume]   (go on from an unfinished run in --out)
                      [--workers W] [--backend ray [--address A]]
     vhgrasp objects [--objects DIR]
 
-Scenarios: world, reconstruct, run, demo and evaluate start from a `systems.scenario.Scenario`
-(the station, the pipeline, the evaluation): the defaults, then each `--scenario FILE` in
-order (configs/demo.yaml, configs/paper_evaluation.yaml, ...), then `--scenario-text
-'{...}'`, then the station file of `--config`, then the command's own options. Each
-command then calls a typed function with what it built (`run_pipeline(PipelineConfig)`,
-`evaluate.run_evaluate(EvaluationConfig, ...)`, ...).
+Scenarios: every command but average and objects starts from a `systems.scenario.Scenario`
+(the station, the pipeline, the evaluation, the generation, the training, one random_seed):
+the defaults, then each `--scenario FILE` in order (configs/demo.yaml,
+configs/paper_evaluation.yaml, ...), then `--scenario-text '{...}'`, then the station file
+of `--config` (train: its TrainConfig files, over the scenario's training), then the
+command's own options. Each command then calls a typed function with what it built
+(`run_pipeline(PipelineConfig)`, `evaluate.run_evaluate(EvaluationConfig, ...)`,
+`run_generate(GenerationConfig, SceneGenerator(SceneConfig, StationConfig))`, `run_train(TrainConfig,
+...)`).
 
 Exit codes: 0 done; 1 `run`/`demo` ran but the object was not lifted (the reason is
 printed); 2 bad input; 130 interrupted (Ctrl-C, SIGINT); 143 terminated (SIGTERM). Every
@@ -94,14 +99,15 @@ def _add_object_arguments(parser: argparse.ArgumentParser) -> None:
                         help="YAML file of StationConfig settings over the scenario's station")
 
 
-def _scenario(args, files: tuple[Path, ...] = ()):
+def _scenario(args, files: tuple[Path, ...] = (), station_file: bool = True):
     """The command's scenario: `files`, then the --scenario files in order, then
-    --scenario-text, then the station settings of --config (each over the ones before)."""
+    --scenario-text, then (with `station_file`) the station settings of --config (each over
+    the ones before)."""
     _check_inputs_up_front(args)
     from systems.scenario import load_scenario
 
     scenario = load_scenario([*files, *args.scenario], args.scenario_text)
-    if args.config:
+    if station_file and getattr(args, "config", None):
         from vhgrasp.config import load_config
         from vhgrasp.robot.station_config import StationConfig
 
@@ -122,7 +128,8 @@ def _check_inputs_up_front(args) -> None:
     if getattr(args, "checkpoint", None):
         regular_file(args.checkpoint, "--checkpoint", ConfigError,
                      remedy="train one with `vhgrasp train` or use the shipped models/scorer/scorer.pt")
-    for path in [*args.scenario, *([args.config] if getattr(args, "config", None) else [])]:
+    configs = getattr(args, "config", None) or []  # train's: a list of TrainConfig files
+    for path in [*args.scenario, *(configs if isinstance(configs, list) else [configs])]:
         check_yaml_input(filename=path)
     if args.scenario_text is not None:
         check_yaml_input(data=args.scenario_text, where="--scenario-text")
@@ -252,25 +259,28 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_generate(args) -> int:
-    from apps.generate import generation_config_from_arguments
+    from apps.generate import generation_config_from_arguments, scene_config_from_arguments
     from vhgrasp.learning.dataset import DatasetError, check_generation_inputs, run_generate
 
     check_output_folder(args.out, "--out")
-    config = generation_config_from_arguments(args)
-    if config.replan_from and Path(config.replan_from).resolve() == Path(config.out).resolve():
+    if args.replan_from and Path(args.replan_from).resolve() == Path(args.out).resolve():
         raise DatasetError("--replan-from and --out must be different folders (the source is read, not rewritten); "
                            "choose another --out")
-    if (args.retouch or args.relabel) and not config.replan_from:
+    if (args.retouch or args.relabel) and not args.replan_from:
         flag = "--retouch" if args.retouch else "--relabel"
         raise DatasetError(f"{flag} redoes part of a stored dataset: use it with --replan-from DIR")
+    scenario = _scenario(args)
+    config = generation_config_from_arguments(args, scenario.generation)
     check_generation_inputs(config)  # the folders and the objects, ahead of the simulation's modules
-    from apps.scenes import ReplanScene, SceneConfig, SceneGenerator
+    from apps.scenes import ReplanScene, SceneGenerator
 
-    scene_config = SceneConfig(max_samples_per_scene=args.max_samples_per_scene)
+    # The scenes are made in the scenario's station (its camera and depth noise, plant, table,
+    # robot), each with its own object, spot and yaw put in.
+    scene_config = scene_config_from_arguments(args, scenario.generation.scene)
     if config.replan_from:
         return run_generate(config, ReplanScene(str(Path(config.replan_from).resolve()), scene_config,
-                                                retouch=args.retouch, relabel=args.relabel))
-    return run_generate(config, SceneGenerator(scene_config))
+                                                retouch=args.retouch, relabel=args.relabel, station=scenario.station))
+    return run_generate(config, SceneGenerator(scene_config, scenario.station))
 
 
 def _cmd_train(args) -> int:
@@ -279,7 +289,15 @@ def _cmd_train(args) -> int:
 
     check_train_inputs(data=args.data, out=args.out, val=args.val, init=args.init,  # before torch is imported
                        resume=args.resume)
-    config = train_config_from_arguments(args)
+    # The scenario's training settings (--config holds TrainConfig files here, not a station's).
+    # Without --scenario and --scenario-text they are the default scenario's, TrainConfig(), and
+    # the schema (pydrake) is not imported into the training process.
+    if args.scenario or args.scenario_text is not None:
+        base = _scenario(args, station_file=False).training
+    else:
+        _check_inputs_up_front(args)
+        base = None
+    config = train_config_from_arguments(args, base)
     from vhgrasp.learning.train import run_train
 
     return run_train(config, args.data, args.out, val=args.val, resume=args.resume, progress=not args.no_progress,
@@ -463,9 +481,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     generate = commands.add_parser("generate", help="training data: S1..S4 in simulation with ground-truth labels")
     add_generate_arguments(generate)
+    _add_scenario_arguments(generate)
     generate.set_defaults(run=_cmd_generate)
     train = commands.add_parser("train", help="train the grasp scorer on generated data")
     add_train_arguments(train)
+    _add_scenario_arguments(train)
     train.set_defaults(run=_cmd_train)
     average = commands.add_parser("average", help="a scorer whose weights are the mean of several checkpoints' "
                                   "(epochs of one run, or a model and its fine-tuned epochs)")

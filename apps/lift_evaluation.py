@@ -1,7 +1,8 @@
 """`vhgrasp evaluate --mode lift`: the full closed loop (S1..S8 in contact) over objects and trials.
 
 Success: the object is at least 10 cm above the table at the end of the 2 s hold, still in
-the hand (`systems.pipeline.run_pipeline`). Each trial also records the grasp the closed
+the hand (`systems.pipeline.run_pipeline`), at the first grasp or a later attempt
+(`PipelineConfig.attempts`; the report's Table II counts both). Each trial also records the grasp the closed
 loop selected (pose, score) and its static ground truth, judged as fc mode judges its
 selections (`vhgrasp.evaluation.evaluate.judge_selection`) on the true object where it lay at the
 selection, so that slips can be set against P_G and the free share, and why a lift failed
@@ -52,7 +53,8 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
     row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
         contacts=len(report.contacts), after_filter=report.hypotheses,
-        success=result.lifted, reason=result.outcome)
+        success=result.lifted, reason=result.outcome, attempts=result.attempts,
+        first_failure=report.failed_attempts[0].failure if report.failed_attempts else "")
     with_classification(row, classify_lift(result.lift_evidence()))
     selected = report.selected
     if selected is not None:

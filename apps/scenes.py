@@ -1,11 +1,13 @@
 """One training scene for the grasp scorer: S1..S5 in simulation, ground truth on the true mesh.
 
-`generate_scene(spec, settings)` makes one scene; `SceneGenerator(settings)` is the `scene_fn`
-of `vhgrasp.learning.dataset` (`vhgrasp generate`; a module-level dataclass, so that it pickles for
-worker processes and Ray tasks and records its settings in the manifest):
+`generate_scene(spec, settings, station)` makes one scene; `SceneGenerator(settings, station)`
+is the `scene_fn` of `vhgrasp.learning.dataset` (`vhgrasp generate`; a module-level dataclass, so
+that it pickles for worker processes and Ray tasks and records its settings in the manifest).
+The settings (`SceneConfig`) and the station (camera and depth noise, plant, table, robot,
+friction) are the scenario's (`systems.scenario.Scenario`: `generation.scene` and `station`):
 
 1. the station with the object in a random stable pose, yaw and scale (`object_seed`),
-   resting within +-3 cm of the default table spot, turned by a random yaw;
+   resting within +-3 cm (`xy_jitter`) of the station's `object_xy`, turned by a random yaw;
 2. `observe`: the head camera's view (S1), `spec.touches` touches against the true mesh
    (S2), the GPIS (S3);
 3. the GPIS is refitted from the float32-rounded observations that the record stores, so
@@ -34,66 +36,55 @@ from apps.reconstruct import observe
 from systems.station import StationConfig
 from vhgrasp.learning.dataset import (MAX_CONTACTS, DatasetError, SceneSpec, read_dataset, scene_gpis,
                                       scene_observed_points)
+from vhgrasp.learning.generation_config import SceneConfig
 from vhgrasp.grasping.decision import PlanningConfig, plan_grasps_on
-from vhgrasp.grasping.filtering import FilterConfig
 from vhgrasp.perception.exploration import ExplorationConfig, touch_contacts
-from vhgrasp.perception.gpis import Gpis, GpisConfig, GpisDataWarning
+from vhgrasp.perception.gpis import Gpis, GpisDataWarning
 from vhgrasp.grasping.ground_truth import grasp_quality_labels
-from vhgrasp.robot.hand import ClosingConfig
+from vhgrasp.robot.hand import ClosingConfig, KinematicHand, default_hand
 from vhgrasp.grasping.sdf import MeshError, ObjectSdf
 from vhgrasp.scene.objects import ObjectLibrary, resting_pose
-from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig, stack_poses
-from vhgrasp.grasping.success import PoseUncertainty
+from vhgrasp.grasping.planners import SkeletonPlannerConfig, stack_poses
 
 PLANNER_CODES = {"surface": 0, "skeleton": 1}
-
-
-@dataclass(frozen=True)
-class SceneConfig:
-    """How a training scene is made (recorded in the dataset manifest).
-
-    Args:
-        xy_jitter: the object rests uniformly within +-this of `StationConfig.object_xy` (m).
-        mesh_resolution: marching-cubes resolution of the GPIS 0-level mesh the planners use.
-        max_samples_per_scene: at most this many filtered hypotheses are labelled per scene.
-        surface_planner: the surface planner of the training scenes (the pipeline's: 128
-            points; a scene's fixed costs, the simulation, the GPIS and its mesh, the object's
-            distance grid, dominate, so the samples per scene cost little).
-        filter: the S5 rules (reachability "none": see the module docstring).
-        gpis: the GPIS settings.
-    """
-
-    xy_jitter: float = 0.03
-    mesh_resolution: int = 48
-    max_samples_per_scene: int = 200
-    surface_planner: SurfacePlannerConfig = SurfacePlannerConfig()
-    filter: FilterConfig = FilterConfig(reachability="none")
-    gpis: GpisConfig = field(default_factory=GpisConfig)
-
-    def to_dict(self) -> dict:
-        """These settings plus the planner and label settings they imply (for the manifest)."""
-        return dict(dataclasses.asdict(self),
-                    planners={"surface": dataclasses.asdict(self.surface_planner),
-                              "skeleton": dataclasses.asdict(SkeletonPlannerConfig())},
-                    labels={"uncertainty": dataclasses.asdict(PoseUncertainty()), "frame": "object resting frame O",
-                            "success_threshold": 0.8, "closing": dataclasses.asdict(ClosingConfig())},
-                    touch_contacts="middle fingertip ray against the true mesh (apps.reconstruct.observe)",
-                    depth_noise=dataclasses.asdict(StationConfig().camera.depth_noise))
 
 
 DEFAULT_SETTINGS = SceneConfig()
 
 
-def scene_station_config(spec: SceneSpec, rng: np.random.Generator,
-                         settings: SceneConfig = DEFAULT_SETTINGS) -> StationConfig:
-    """The station of one scene: the object's variant, its table spot and its yaw."""
-    base = StationConfig()
+# The station's settings that each scene sets (`scene_station_config`); a scenario's values of
+# them do not reach the scenes.
+SCENE_STATION_FIELDS = ("object_name", "objects_dir", "object_seed", "object_yaw", "meshcat")
+
+
+def scene_station_config(spec: SceneSpec, rng: np.random.Generator, settings: SceneConfig = DEFAULT_SETTINGS,
+                         station: StationConfig | None = None) -> StationConfig:
+    """The station of one scene: `station` (the scenario's; None: the default one) with the
+    object's variant, its table spot (within `settings.xy_jitter` of the station's
+    `object_xy`) and its yaw put in."""
+    base = StationConfig() if station is None else station
     offset = rng.uniform(-settings.xy_jitter, settings.xy_jitter, size=2)
     yaw = float(rng.uniform(0.0, 2 * np.pi))
     return dataclasses.replace(
         base, object_name=spec.object_name, objects_dir=spec.objects_dir, object_seed=int(spec.object_seed),
         object_xy=(float(base.object_xy[0] + offset[0]), float(base.object_xy[1] + offset[1])),
-        object_yaw=yaw)
+        object_yaw=yaw, meshcat=False)
+
+
+def station_settings(station: StationConfig) -> dict:
+    """What a dataset's manifest records of the station its scenes were observed in (within its
+    `scene_settings`): `depth_noise`, the camera's noise settings, always; `station`, the YAML
+    of the settings that differ from `StationConfig()`'s (`vhgrasp.config.dump_config`), those
+    that each scene sets left out, only where any does (a run of the default station records
+    what a scene function without a station records)."""
+    from vhgrasp.config import dump_config
+
+    settings = {"depth_noise": dataclasses.asdict(station.camera.depth_noise)}
+    default = StationConfig()
+    shared = dataclasses.replace(station, **{name: getattr(default, name) for name in SCENE_STATION_FIELDS})
+    if shared != default:
+        settings["station"] = dump_config(shared, defaults=default)
+    return settings
 
 
 def settled_object_pose(truth_W: trimesh.Trimesh, mesh_O: trimesh.Trimesh, name: str) -> np.ndarray:
@@ -107,7 +98,7 @@ def settled_object_pose(truth_W: trimesh.Trimesh, mesh_O: trimesh.Trimesh, name:
 
 
 def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
-                        rng: np.random.Generator) -> np.ndarray:
+                        rng: np.random.Generator, closing: ClosingConfig = ClosingConfig()) -> np.ndarray:
     """P_G of the poses on the true mesh, computed in the object's resting frame O.
 
     The distance field is built for the variant's mesh in O (`ObjectLibrary.load(name,
@@ -115,12 +106,25 @@ def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
     per variant (2-10 s for a real mesh) rather than once per scene. The object rests on
     the table, so O's z = 0 is the table top (table_z = 0 holds in O too, to the fraction of
     a millimetre the object sinks or tilts while settling), and the pose perturbations of
-    P_G are isotropic, so the labels mean the same in O as in W.
+    P_G are isotropic, so the labels mean the same in O as in W. `closing`: how the
+    kinematic hand closes (`SceneConfig.closing`).
     """
     if len(X_WG) == 0:
         return np.zeros(0)
     X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
-    return grasp_quality_labels(X_OG, _variant_sdf(spec), rng)
+    return grasp_quality_labels(X_OG, _variant_sdf(spec), rng, hand=_hand(closing))
+
+
+def _hand(closing: ClosingConfig) -> KinematicHand:
+    """The kinematic hand that closes with `closing` (the shared default one for the default)."""
+    if closing == ClosingConfig():
+        return default_hand()
+    if _closing_hand.get("closing") != closing:
+        _closing_hand.update(closing=closing, hand=KinematicHand(closing))
+    return _closing_hand["hand"]
+
+
+_closing_hand: dict = {}  # the last non-default hand of this process
 
 
 # The last variant only (its GraspObject and, once needed, its distance field): ObjectSdf's
@@ -151,14 +155,16 @@ def _variant_sdf(spec: SceneSpec) -> ObjectSdf:
     return variant["sdf"]
 
 
-def generate_scene(spec: SceneSpec, settings: SceneConfig = DEFAULT_SETTINGS) -> dict:
-    """The record of one scene (the per-scene and per-sample arrays of the dataset contract).
+def generate_scene(spec: SceneSpec, settings: SceneConfig = DEFAULT_SETTINGS,
+                   station: StationConfig | None = None) -> dict:
+    """The record of one scene (the per-scene and per-sample arrays of the dataset contract) in
+    `station` (the scenario's; None: the default one) with the scene's object put in.
 
     Raises whatever a stage raises (PerceptionError: the object is not seen; GpisError;
     PlannerInputError; MeshError); the dataset runner logs that scene as skipped.
     """
     rng = np.random.default_rng(spec.seed)
-    config = scene_station_config(spec, rng, settings)
+    config = scene_station_config(spec, rng, settings, station)
     observation = observe(config, spec.touches, seed=int(rng.integers(2**31 - 1)), gpis_config=settings.gpis)
 
     gpis = observation.gpis
@@ -188,16 +194,18 @@ def generate_scene(spec: SceneSpec, settings: SceneConfig = DEFAULT_SETTINGS) ->
 
 @dataclass(frozen=True)
 class SceneGenerator:
-    """The `scene_fn` of `vhgrasp generate`: `generate_scene` with `scene_settings`, which the
-    dataset manifest records (a resumed run must use the same ones)."""
+    """The `scene_fn` of `vhgrasp generate`: `generate_scene` with `scene_settings` in `station`
+    (the scenario's), which the dataset manifest records (`station_settings`; a resumed run
+    must use the same ones)."""
 
     scene_settings: SceneConfig = DEFAULT_SETTINGS
+    station: StationConfig = field(default_factory=StationConfig)
 
     def __call__(self, spec: SceneSpec) -> dict:
-        return generate_scene(spec, self.scene_settings)
+        return generate_scene(spec, self.scene_settings, self.station)
 
     def settings(self) -> dict:
-        return self.scene_settings.to_dict()
+        return dict(self.scene_settings.to_dict(), **station_settings(self.station))
 
 
 def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,
@@ -211,7 +219,7 @@ def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random
         chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
         kept = [kept[i] for i in chosen]
     poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
-    labels = ground_truth_labels(poses, X_WO, spec, rng)
+    labels = ground_truth_labels(poses, X_WO, spec, rng, settings.closing)
     return {
         "pose": poses.astype(np.float32),
         "label": np.asarray(labels, np.float32),
@@ -251,17 +259,36 @@ class ReplanScene:
     With `relabel`, only the ground truth is redone, after a change to the labels alone: the
     stored observations, hypotheses and planners are kept, each stored pose gets its P_G
     again on the true mesh (`--replan-from DIR --relabel`; a tenth of a replan's time).
+
+    `station` is the scenario's: the nominal pose's spot, and what the manifest records of the
+    station; it must be the one the source was observed in (`check_source`).
     """
 
     source: str
     scene_settings: SceneConfig = DEFAULT_SETTINGS
     retouch: bool = False
     relabel: bool = False
+    station: StationConfig = field(default_factory=StationConfig)
 
     def __post_init__(self) -> None:
         if self.retouch and self.relabel:
             raise DatasetError("--relabel keeps the stored touches and hypotheses; --retouch redoes them: "
                                "choose one")
+
+    def check_source(self, manifest: dict) -> None:
+        """DatasetError unless the source's scenes were observed in this station (its manifest's
+        `depth_noise`, where it records one, and `station` are `station_settings`'): the
+        replanned dataset records this station's settings as its own."""
+        import json
+
+        recorded = manifest.get("scene_settings") or {}
+        mine = json.loads(json.dumps(station_settings(self.station)))
+        differing = [key for key in ("depth_noise", "station")
+                     if (key in recorded or key == "station") and recorded.get(key) != mine.get(key)]
+        if differing:
+            raise DatasetError(f"--replan-from {self.source}: its scenes were observed in another station (its "
+                               f"recorded {' and '.join(differing)} settings are not the scenario's); give the "
+                               "scenario they were generated with (--scenario FILE)")
 
     def __call__(self, spec: SceneSpec) -> dict:
         tables = _source_tables(self.source)
@@ -270,7 +297,7 @@ class ReplanScene:
             raise DatasetError(f"{self.source}: scene {spec.index} is not in the source dataset")
         row = int(rows[0])
         rng = np.random.default_rng(spec.seed)
-        config = scene_station_config(spec, rng, self.scene_settings)
+        config = scene_station_config(spec, rng, self.scene_settings, self.station)
         rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
         X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
@@ -279,7 +306,7 @@ class ReplanScene:
             samples = {"pose": tables.sample_pose[stored], "planner": tables.sample_planner[stored],
                        "baseline": tables.sample_baseline[stored],
                        "label": np.asarray(ground_truth_labels(tables.sample_pose[stored].astype(float), X_WO,
-                                                               spec, rng), np.float32)}
+                                                               spec, rng, self.scene_settings.closing), np.float32)}
         else:
             if self.retouch:
                 truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
@@ -302,8 +329,8 @@ class ReplanScene:
         return {**record, **samples}
 
     def settings(self) -> dict:
-        settings = dict(self.scene_settings.to_dict(), replanned_from=str(self.source),
-                        object_pose="nominal resting pose (apps.scenes.ReplanScene)")
+        settings = dict(self.scene_settings.to_dict(), **station_settings(self.station),
+                        replanned_from=str(self.source), object_pose="nominal resting pose (apps.scenes.ReplanScene)")
         if self.retouch:
             settings["touches_redone"] = repr(ExplorationConfig())
         if self.relabel:

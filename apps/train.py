@@ -1,5 +1,6 @@
-"""The options of `vhgrasp train` and the `TrainConfig` they make (`vhgrasp.learning.train.run_train`
-runs it; `vhgrasp.learning.train_config.check_train_inputs` checks the folders and files first)."""
+"""The options of `vhgrasp train` and the `TrainConfig` they make over a scenario's `training:`
+section (`vhgrasp.learning.train.run_train` runs it; `vhgrasp.learning.train_config.check_train_inputs`
+checks the folders and files first)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Adam learning rate (> 0)")
     parser.add_argument("--dropout", type=float_in_range(0, 1, high_open=True), default=defaults.dropout,
                         help="in [0, 1)")
-    parser.add_argument("--seed", type=counted_option(TrainConfig, "seed"), default=defaults.seed)
+    parser.add_argument("--seed", type=counted_option(TrainConfig, "seed"), default=defaults.seed,
+                        help="shuffling, the validation subset, the split and the initial weights (default: the "
+                             "scenario's training.seed, which is its random_seed, 0, unless set)")
     parser.add_argument("--max-train-samples", type=counted_option(TrainConfig, "max_train_samples"), default=None,
                         help="per epoch (default: all)")
     parser.add_argument("--max-val-samples", type=counted_option(TrainConfig, "max_val_samples"),
@@ -64,16 +67,18 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=path_argument, action="append", default=[], metavar="FILE",
                         help="a YAML file of training settings (TrainConfig's fields), e.g. a network and its grid "
                              "from configs/networks/ (fig3.yaml, the shipped one, is the default); several: each "
-                             "over the ones before; the options over them all")
+                             "over the ones before, all over the scenario's training; the options over them all")
     # The defaults above are TrainConfig's. An option not given is None instead, so that a
     # --config file's value stands where no option overrides it.
     parser.set_defaults(**{dest: None for dest in _SETTING_OF})
 
 
-def train_config_from_arguments(args: argparse.Namespace) -> TrainConfig:
-    """The `TrainConfig` of `vhgrasp train`: TrainConfig's defaults, the --config files in order
-    (ConfigError naming the file and the setting), then the options that were given."""
-    config = TrainConfig()
+def train_config_from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
+    """The `TrainConfig` of `vhgrasp train`: `base` (the scenario's `training`, its seed the
+    scenario's `random_seed` unless set; None: TrainConfig's defaults, the default scenario's),
+    the --config files in order over it (ConfigError naming the file and the setting), then
+    the options that were given."""
+    config = TrainConfig() if base is None else base
     for path in getattr(args, "config", None) or []:
         config = load_config(TrainConfig, filename=path, defaults=config)
     given = {field: getattr(args, dest) for dest, field in _SETTING_OF.items() if getattr(args, dest, None) is not None}

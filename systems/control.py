@@ -12,7 +12,11 @@ check); this system runs those segments in the loop:
   along the touch line as far as it went, then goes back the way it came.
 - `GraspTask` (S8): the approach ends when force is detected or the planned distance is
   used up; both motors close, the hand lifts and holds; the wrist sensor then tells
-  whether the object is still in the hand.
+  whether the object is still in the hand. Once closed, the finger joints tell where the
+  fingers touched something (`vhgrasp.robot.felt_contacts`). A grasp task with `recover`
+  that fails after the arm moved (the object slipped, the arm's reach ended the approach)
+  opens the hand, rises and goes home (phase recover), then reports failed, recovered: the
+  controller then takes the next plan, another attempt.
 
 Cartesian motion is velocity control: Drake's differential inverse kinematics
 turns the hand's desired spatial velocity into joint velocities (joint and
@@ -22,13 +26,14 @@ The controller knows only what the robot knows: its joint angles and the
 wrist wrench; it never reads the object's pose.
 
 Phases (output `controller.phase`, the numeric value of `Phase`): idle, move,
-touch, retract, approach, close, lift, hold, done, failed. Failures are named
+touch, retract, approach, close, lift, hold, done, failed, recover. Failures are named
 in the report: "unreachable", "no contact", "object slipped", "timeout".
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +41,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
 from vhgrasp.robot import armar6
+from vhgrasp.robot.felt_contacts import felt_finger_contacts
+from vhgrasp.robot.hand import KinematicHand
 from vhgrasp.robot.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, Segment, TouchTask
 from vhgrasp.robot.kinematics import ArmKinematics
 
@@ -76,6 +83,11 @@ class ControllerReport:
     # The grasp frame (4 x 4, world, from the measured joints) when the fingers start closing:
     # the grasp as executed, against the one planned (`vhgrasp.evaluation.lift_failures`).
     grasp_pose_at_close: np.ndarray | None = None
+    # Where the closed fingers touched something (K, 3, world; `felt_finger_contacts` of the
+    # measured hand and arm joints), of the last grasp; empty before a grasp closed.
+    felt_contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # A failed grasp with `recover` ended with the hand open and the arm home: a next plan may start.
+    recovered: bool = False
 
     @property
     def succeeded(self) -> bool:
@@ -98,6 +110,8 @@ class _State:
     report: ControllerReport = field(default_factory=ControllerReport)
     started: bool = False
     tasks: list = field(default_factory=list)
+    recovering: bool = False  # running `MotionPlanner.recovery` after a failed grasp
+    current_task: int = -1  # the task whose segments run (-1: none started yet)
 
 
 class ArmHandController(LeafSystem):
@@ -118,7 +132,8 @@ class ArmHandController(LeafSystem):
             whether the controller could start a task from home.
 
     Inputs: arm.position_measured (8), wrist.force_torque (6: torque, force on the arm, palm frame),
-            controller.tasks (only with tasks=None).
+            hand.joint_positions (14, optional: without it no contacts are felt), controller.tasks
+            (only with tasks=None).
     Outputs: arm.position_command (8), hand.motor_command (2), controller.phase (1),
              controller.report (abstract ControllerReport).
     """
@@ -132,6 +147,8 @@ class ArmHandController(LeafSystem):
         self._tare_window = max(2, int(round(config.tare_window / config.period)))
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
+        self._hand_port = self.DeclareVectorInputPort("hand.joint_positions", len(armar6.HAND_JOINT_NAMES))
+        self._hand = KinematicHand()
         self._plan_port = (self.DeclareAbstractInputPort("controller.tasks", AbstractValue.Make(TaskPlan()))
                            if tasks is None else None)
         initial = _State(q_command=self.motion.home.copy(), hand_command=np.zeros(2), segments=[],
@@ -187,7 +204,21 @@ class ArmHandController(LeafSystem):
     def _fail(self, state: _State, t: float, reason: str):
         state.report.failure = reason
         state.segments = []
+        task = state.tasks[state.current_task] if 0 <= state.current_task < len(state.tasks) else None
+        if isinstance(task, GraspTask) and task.recover and not state.recovering:
+            state.recovering = True
+            state.segments = self.motion.recovery(state.current_task)
+            self._log(state, t, Phase.RECOVER, reason)
+            self._begin(state, t, state.q_command)
+            return
         self._log(state, t, Phase.FAILED, reason)
+
+    def _felt(self, state: _State, context, q_measured) -> None:
+        """The contacts the closed fingers felt (the report's `felt_contacts`)."""
+        if not self._hand_port.HasValue(context):
+            return
+        X_WP = self.kinematics.frame_pose(q_measured, "palm").GetAsMatrix4()
+        state.report.felt_contacts = felt_finger_contacts(self._hand, self._hand_port.Eval(context), X_WP)
 
     def _next_task(self, state: _State, t: float, task_index: int) -> bool:
         """Queue the segments of the tasks from `task_index` on; False when one cannot start."""
@@ -204,6 +235,7 @@ class ArmHandController(LeafSystem):
                 self._fail(state, t, expanded)
                 return False
             state.segments = expanded
+            state.current_task = task_index
             return True
         # All tasks done: after touches only, go home with the hand open (once).
         going_home = task_index > len(tasks)
@@ -226,11 +258,19 @@ class ArmHandController(LeafSystem):
             if self._plan_port is None and not self._start_tasks(state, t, q_measured):
                 discrete_state.get_mutable_abstract_state(self._state_index).set_value(state)
                 return
-        if self._plan_port is not None and state.report.phase in (Phase.IDLE, Phase.DONE):
+        ready = state.report.phase in (Phase.IDLE, Phase.DONE) or (state.report.phase == Phase.FAILED
+                                                                    and state.report.recovered)
+        if self._plan_port is not None and ready:
             plan = self._plan_port.Eval(context)
             if plan.plan_id != state.report.plan_id and plan.tasks:
                 state.tasks = list(plan.tasks)
                 state.report.plan_id = plan.plan_id
+                if state.report.recovered:  # another attempt: what the report says of a grasp is of this one
+                    report = state.report
+                    report.failure, report.recovered, report.held_load = None, False, None
+                    report.grasp_contact_time, report.grasp_pose_at_close = None, None
+                    report.felt_contacts = np.zeros((0, 3))
+                    state.grasp_tare_W, state.contact_position, state.current_task = None, None, -1
                 if not self._start_tasks(state, t, q_measured):
                     discrete_state.get_mutable_abstract_state(self._state_index).set_value(state)
                     return
@@ -248,15 +288,33 @@ class ArmHandController(LeafSystem):
         state.tare_samples = []
         state.q_at_segment_start = state.q_command.copy()
         state.travelled = 0.0
+        if state.segments and state.segments[0].kind == "move" and state.segments[0].duration <= 0.0:
+            # Planned when it starts (`Segment`): from where the arm is, through home where the
+            # straight way is not clear.
+            target = state.segments.pop(0)
+            moves = self.motion.moves(state.q_command, target.q_target, target.task_index)
+            if moves is None:
+                moves = [self.motion.move(state.q_command, target.q_target, target.phase, target.task_index)]
+            state.segments[:0] = [dataclasses.replace(move, phase=target.phase) for move in moves]
         if state.segments:
             if state.segments[0].kind == "close":
                 state.report.grasp_pose_at_close = self.kinematics.frame_pose(q_measured, "gcp").GetAsMatrix4()
             self._log(state, t, state.segments[0].phase)
+        elif state.recovering:
+            self._end_recovery(state, t)
         elif state.report.phase != Phase.FAILED:
             self._log(state, t, Phase.DONE)
 
+    def _end_recovery(self, state: _State, t: float):
+        state.recovering = False
+        state.report.recovered = True
+        self._log(state, t, Phase.FAILED, "recovered: the hand open, the arm home")
+
     def _finish_segment(self, state: _State, context, t: float, q_measured):
         finished = state.segments.pop(0)
+        if not state.segments and state.recovering:
+            self._end_recovery(state, t)
+            return
         if not state.segments:
             if not self._next_task(state, t, finished.task_index + 1):
                 return
@@ -291,6 +349,7 @@ class ArmHandController(LeafSystem):
         elif seg.kind == "close":
             state.hand_command = np.ones(2)
             if elapsed >= seg.duration:
+                self._felt(state, context, q_measured)
                 self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "check_load":
             load = float(-(self._wrist_force_W(context, q_measured) - state.grasp_tare_W)[2])
@@ -391,7 +450,7 @@ def build_closed_loop(station, tasks: list, config: ControllerConfig = Controlle
     controller = builder.AddSystem(ArmHandController(tasks, kinematics, config))
     for name in ("arm.position_command", "hand.motor_command"):
         builder.Connect(controller.GetOutputPort(name), station.diagram.GetInputPort(name))
-    for name in ("arm.position_measured", "wrist.force_torque"):
+    for name in ("arm.position_measured", "wrist.force_torque", "hand.joint_positions"):
         builder.Connect(station.diagram.GetOutputPort(name), controller.GetInputPort(name))
     for name in ("controller.phase", "controller.report"):
         builder.ExportOutput(controller.GetOutputPort(name), name)

@@ -11,7 +11,11 @@ Layers (each a folder of the Meshcat controls, so a user can toggle it):
 * `/vhgrasp/hypotheses`: the filtered hypotheses as approach arrows ending at the grasp centre,
   coloured by S6's score (viridis, in bins), the best five larger;
 * `/vhgrasp/selected`: the selected grasp's hand frame (x red, y green, approach blue) and its
-  pre-grasp.
+  pre-grasp (of the last attempt);
+* `/vhgrasp/attempts` (only where a grasp failed): each failed grasp's frame (grey) and the
+  contacts its closed fingers felt (orange), from the time it failed.
+
+S5's filter counts and S7's choice are in the legend.
 
 `RunKnowledge` is what the pipeline's sequencer learned and when; `draw_knowledge` draws it into
 a Meshcat and, given the replay's animation, keys each layer's visibility to its time, so the
@@ -28,6 +32,7 @@ import numpy as np
 
 ROOT = "/vhgrasp"
 LAYERS = ("camera_points", "touches", "estimate", "hypotheses", "selected")
+ATTEMPTS = "attempts"  # drawn only where a grasp failed
 SCORE_BINS = 8
 TOP_COUNT = 5
 ARROW_LENGTH = 0.04  # [m] of a hypothesis' approach arrow
@@ -37,8 +42,8 @@ ESTIMATE_RESOLUTION = 40  # marching-cubes resolution of the drawn estimate
 
 
 def layer_path(layer: str) -> str:
-    if layer not in LAYERS:
-        raise ValueError(f"unknown layer {layer!r}; layers: {LAYERS}")
+    if layer not in LAYERS + (ATTEMPTS,):
+        raise ValueError(f"unknown layer {layer!r}; layers: {LAYERS + (ATTEMPTS,)}")
     return f"{ROOT}/{layer}"
 
 
@@ -61,9 +66,11 @@ class RunKnowledge:
     hypothesis_scores: np.ndarray | None = None  # (H,) the values S7 ranks by
     score_name: str = ""
     hypotheses_time: float | None = None
+    filter_summary: str = ""  # S5: how many hypotheses each rule removed (`FilterReport`)
     selected_pose: np.ndarray | None = None  # (4, 4)
     pregrasp_distance: float = 0.0
     selected_time: float | None = None
+    failed_grasps: tuple = ()  # ((time it failed, X_WG (4, 4), felt contacts (K, 3)), ...)
 
     def __deepcopy__(self, memo) -> "RunKnowledge":
         return self
@@ -211,6 +218,19 @@ def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str
         meshcat.SetTransform(f"{path}/pregrasp", RigidTransform(pregrasp))
         meshcat.SetLineSegments(f"{path}/approach", _columns(pregrasp), _columns(origin), 2.0, Rgba(1.0, 0.2, 0.8, 1.0))
         show_from(path, knowledge.selected_time)
+        shown["filter_summary"] = knowledge.filter_summary
+
+    for k, (t, X_WG, felt) in enumerate(knowledge.failed_grasps):
+        path = f"{layer_path(ATTEMPTS)}/{k}"
+        X = np.asarray(X_WG, float)
+        origin = X[:3, 3]
+        for axis in range(3):
+            meshcat.SetLineSegments(f"{path}/grasp_axis_{'xyz'[axis]}", _columns(origin),
+                                    _columns(origin + 0.06 * X[:3, axis]), 3.0, Rgba(0.45, 0.45, 0.45, 1.0))
+        for j, point in enumerate(np.asarray(felt, float).reshape(-1, 3)):
+            meshcat.SetObject(f"{path}/felt/{j}", Sphere(0.005), Rgba(1.0, 0.5, 0.0, 1.0))
+            meshcat.SetTransform(f"{path}/felt/{j}", RigidTransform(point))
+        show_from(path, t)
     return shown
 
 
@@ -235,7 +255,12 @@ def legend_html(shown: dict) -> str:
     if "score_range" in shown:
         lo, hi = shown["score_range"]
         rows.append(f"hypotheses: score {lo:.2f} <span style='{gradient}'></span> {hi:.2f} (best five: dots)")
+    if shown.get("filter_summary"):
+        rows.append(f"S5 filter: {shown['filter_summary']}")
     rows.append("<span style='color:#ff33cc'>&#9679;</span> selected: grasp frame and pre-grasp")
+    if any(path.startswith(f"{ROOT}/{ATTEMPTS}/") for path in shown):
+        rows.append("<span style='color:#737373'>&#9679;</span> attempts: failed grasps, "
+                    "<span style='color:#ff8000'>&#9679;</span> the contacts they felt")
     return ("<div id='vhgrasp-legend' style='position:fixed;left:8px;bottom:8px;z-index:10;padding:6px 8px;"
             "background:rgba(255,255,255,0.85);font:12px sans-serif;border-radius:4px'>"
             + "<br>".join(rows) + "</div>")

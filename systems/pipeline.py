@@ -29,10 +29,12 @@ import copy
 import dataclasses
 import enum
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -47,6 +49,8 @@ from systems.replay import ReplayRecorder, make_meshcat
 from systems.scoring import ScoringSystem
 from systems.station import Station, StationConfig, build_station, station_kinematics
 from vhgrasp.grasping.decision import SELECTION_KEY, PlanningConfig, Selection
+from vhgrasp.grasping.filtering import FilterReport
+from vhgrasp.grasping.selection import GraspExclusion
 from vhgrasp.evaluation.lift_failures import SUCCESS_HEIGHT, LiftEvidence, classify_lift
 from vhgrasp.evaluation.report import NOT_LIFTED
 from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
@@ -57,6 +61,9 @@ from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.robot.arm_queries import LED_BY, ArmQueries, touch_task
 
 
+FELT_CHECK_RESOLUTION = 48  # marching-cubes grid of the estimate the felt contacts are checked on
+
+
 class Stage(enum.IntEnum):
     SETTLE = 0
     PERCEIVE = 1
@@ -65,6 +72,7 @@ class Stage(enum.IntEnum):
     GRASP = 4
     FINISHED = 5
     FAILED = 6
+    RETRY = 7  # after a failed grasp: the new view latched, the felt contacts not yet checked
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,14 @@ class PipelineConfig:
         moved_tolerance: after the touches the camera looks again; when the seen surface moved
             more than this (m), a touch pushed the object: the new view replaces the old one
             and the contacts, which describe the object where it was, are dropped.
+        attempts: grasps tried in all (1: the first grasp's outcome is the run's). After a
+            failed one the hand opens and the arm goes home, the camera looks again, the
+            contacts the closed fingers felt join the GPIS, and S7 selects again, passing over
+            the failed grasps' neighbourhood (`exclusion`).
+        felt_contact_tolerance: a felt contact joins the GPIS only within this distance (m) of
+            the estimate of the new view (a finger stopped by something else, or an object the
+            failed grasp moved, felt a point off the object as it is now).
+        exclusion: which grasps count as the failed ones again.
     """
 
     station: StationConfig = field(default_factory=StationConfig)
@@ -106,6 +122,9 @@ class PipelineConfig:
     select_top_k: int = 20
     planning: PlanningConfig = field(default_factory=PlanningConfig)
     moved_tolerance: float = 0.01
+    attempts: int = 2
+    felt_contact_tolerance: float = 0.02
+    exclusion: GraspExclusion = field(default_factory=GraspExclusion)
 
 
 @dataclass
@@ -118,13 +137,29 @@ class StageRecord:
 
 
 @dataclass
+class FailedAttempt:
+    """A grasp that failed: its pose (4 x 4), the controller's reason, the simulated time it was
+    known to have failed, the contacts its closed fingers felt (K, 3), their distances (K,, m)
+    to the new view's estimate and how many of them were on it and joined the GPIS."""
+
+    X_WG: np.ndarray
+    failure: str
+    time: float
+    felt: np.ndarray
+    felt_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    kept: int = 0
+
+
+@dataclass
 class PipelineReport:
     stage: Stage = Stage.SETTLE
     stages: list[StageRecord] = field(default_factory=list)
     touches: list[TouchCandidate] = field(default_factory=list)
     contacts: list[np.ndarray] = field(default_factory=list)
     hypotheses: int = 0
-    selected: object = None  # the GraspHypothesis chosen by S7
+    selected: object = None  # the GraspHypothesis chosen by S7 (of the last attempt)
+    failed_attempts: list[FailedAttempt] = field(default_factory=list)  # the grasps before the last
+    grasps: int = 0  # grasps handed to the controller (attempts made)
     failure: str | None = None
     controller: ControllerReport | None = None
     knowledge: RunKnowledge = field(default_factory=RunKnowledge)  # what was known when (the replay's layers)
@@ -142,8 +177,9 @@ class PipelineSequencer(LeafSystem):
 
     Inputs: observed_surface_live (S1's surface of the current frame), gpis (S3), touches (S2's
     TouchCandidate list), refused_touches (why S2 refused candidates), scored_hypotheses (S6),
-    selected_grasp (S7's `Selection`), controller.report. Outputs: observed_surface (the latched view), contacts (the touches'),
-    controller.tasks (a TaskPlan), pipeline.report.
+    selected_grasp (S7's `Selection`), filter_report (S5's), controller.report. Outputs: observed_surface (the
+    latched view), contacts (the touches' and the felt ones kept), controller.tasks (a TaskPlan),
+    excluded_grasps (the failed grasps' X_WG), pipeline.report.
     """
 
     def __init__(self, config: PipelineConfig, period: float = 0.05):
@@ -158,6 +194,7 @@ class PipelineSequencer(LeafSystem):
         self._refused_in = self.DeclareAbstractInputPort("refused_touches", AbstractValue.Make([]))
         self._scored_in = self.DeclareAbstractInputPort("scored_hypotheses", AbstractValue.Make([]))
         self._selected_in = self.DeclareAbstractInputPort("selected_grasp", AbstractValue.Make(Selection(None, 0)))
+        self._filter_in = self.DeclareAbstractInputPort("filter_report", AbstractValue.Make(FilterReport()))
         self._controller_in = self.DeclareAbstractInputPort("controller.report",
                                                             AbstractValue.Make(ControllerReport()))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_SequencerState()))
@@ -169,6 +206,9 @@ class PipelineSequencer(LeafSystem):
                                        prerequisites_of_calc=state_only)
         self.DeclareAbstractOutputPort("controller.tasks", lambda: AbstractValue.Make(TaskPlan()),
                                        self._calc_plan, prerequisites_of_calc=state_only)
+        # The failed grasps (4 x 4 each): S7 of the next attempt passes over their neighbourhood.
+        self.DeclareAbstractOutputPort("excluded_grasps", lambda: AbstractValue.Make([]), self._excluded,
+                                       prerequisites_of_calc=state_only)
         self.DeclareAbstractOutputPort("pipeline.report", lambda: AbstractValue.Make(PipelineReport()),
                                        self._calc_report, prerequisites_of_calc=state_only)
 
@@ -221,11 +261,15 @@ class PipelineSequencer(LeafSystem):
                 self._touches_ended(state, context, t, report)
         elif stage == Stage.PLAN:
             self._plan_grasp(state, context, t)
+        elif stage == Stage.RETRY:
+            self._keep_felt_contacts(state, context, t)
         elif stage == Stage.GRASP:
             report = self._controller_in.Eval(context)
             state.report.controller = copy.deepcopy(report)
             if report.plan_id == state.plan.plan_id and report.phase in (Phase.DONE, Phase.FAILED):
-                if report.phase == Phase.FAILED:
+                if report.phase == Phase.FAILED and report.recovered:
+                    self._grasp_failed(state, context, t, report)
+                elif report.phase == Phase.FAILED:
                     self._fail(state, t, report.failure or "grasp failed")
                 else:
                     self._enter(state, Stage.FINISHED, t)
@@ -281,6 +325,52 @@ class PipelineSequencer(LeafSystem):
         self._learned_surface(state, context.get_time())
         return f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts dropped"
 
+    def _grasp_failed(self, state: _SequencerState, context, t: float, report: ControllerReport):
+        """A grasp failed and the arm is home (the controller recovered): look again and, once the
+        fusion has the new view, keep the felt contacts on it (`_keep_felt_contacts`)."""
+        state.report.failed_attempts.append(FailedAttempt(
+            np.asarray(state.report.selected.X_WG, float), report.failure or "grasp failed", t,
+            np.asarray(report.felt_contacts, float).reshape(-1, 3)))
+        try:
+            surface = self._surface_in.Eval(context)
+        except PerceptionError as error:
+            self._fail(state, t, f"{report.failure}; then the object is out of view: the grasp moved it ({error})")
+            return
+        # The new view replaces the old (the hand was on the object); the touches' contacts stay
+        # only where the object did not move since.
+        shift = surface_shift(state.surface, surface)
+        state.surface = surface
+        note = f"{report.failure}: seen again"
+        if shift > self.config.moved_tolerance:
+            state.report.contacts = []
+            note += f", the object moved {shift * 100:.1f} cm: earlier contacts dropped"
+        self._learned_surface(state, t)
+        self._enter(state, Stage.RETRY, t, note=note)
+
+    def _keep_felt_contacts(self, state: _SequencerState, context, t: float):
+        """The felt contacts within `felt_contact_tolerance` of the new view's estimate join the
+        contacts; S7 then selects again (the failed grasps' neighbourhood passed over)."""
+        attempt = state.report.failed_attempts[-1]
+        gpis = self._gpis_in.Eval(context)
+        kept = []
+        if len(attempt.felt):
+            # Distance to the estimate's 0-level surface (a first-order |f| / |grad f| overstates
+            # it by centimetres away from the observations).
+            surface = gpis.surface_mesh(FELT_CHECK_RESOLUTION)
+            attempt.felt_distance = trimesh.proximity.closest_point(surface, attempt.felt)[1]
+            kept = [p for p, d in zip(attempt.felt, attempt.felt_distance) if d <= self.config.felt_contact_tolerance]
+        attempt.kept = len(kept)
+        state.report.contacts = list(state.report.contacts) + kept
+        state.report.knowledge = state.report.knowledge.with_estimate(t, gpis).learned(
+            contacts=np.asarray(state.report.contacts, float).reshape(-1, 3), contacts_time=t,
+            failed_grasps=state.report.knowledge.failed_grasps + ((attempt.time, attempt.X_WG, attempt.felt),))
+        self._enter(state, Stage.PLAN, t, note=(f"attempt {len(state.report.failed_attempts) + 1}: "
+                                                f"{len(kept)} of {len(attempt.felt)} felt contacts on the estimate, "
+                                                f"{len(state.report.contacts)} contacts"))
+
+    def _excluded(self, context, output):
+        output.set_value([attempt.X_WG for attempt in self._state(context).report.failed_attempts])
+
     def _plan_touches(self, state: _SequencerState, context, t: float):
         if self.config.touches == 0:
             self._enter(state, Stage.PLAN, t, note="no touches asked for")
@@ -315,9 +405,10 @@ class PipelineSequencer(LeafSystem):
         state.report.stages[-1].wall = time.perf_counter() - start
         state.report.hypotheses = len(scored)
         values = np.array([h.metadata[SELECTION_KEY] for h in scored])
+        filtered = self._filter_in.Eval(context) if self._filter_in.HasValue(context) else None
         state.report.knowledge = state.report.knowledge.with_estimate(t, self._gpis_in.Eval(context)).learned(
             hypothesis_poses=stack_poses(scored), hypothesis_scores=values,
-            score_name=self.config.scorer, hypotheses_time=t)
+            score_name=self.config.scorer, hypotheses_time=t, filter_summary="" if filtered is None else str(filtered))
         if not scored:
             self._fail(state, t, "no grasp hypothesis survived the filter")
             return
@@ -328,10 +419,11 @@ class PipelineSequencer(LeafSystem):
             return
         selected = selection.grasp
         state.report.selected = selected
-        task = GraspTask(selected.X_WG)
+        task = GraspTask(selected.X_WG, recover=len(state.report.failed_attempts) + 1 < self.config.attempts)
         state.report.knowledge = state.report.knowledge.learned(
             selected_pose=np.asarray(selected.X_WG), pregrasp_distance=task.pregrasp_distance, selected_time=t)
         state.plan = TaskPlan(state.plan.plan_id + 1, [task])
+        state.report.grasps += 1
         self._enter(state, Stage.GRASP, t)
 
 
@@ -371,7 +463,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
         eligible=arm.can_grasp, max_examined=config.select_top_k,
-        admissible=planning.admissible))
+        admissible=planning.admissible, exclusion=config.exclusion))
     sequencer = builder.AddSystem(PipelineSequencer(config))
 
     s = station.diagram
@@ -391,11 +483,13 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder.Connect(planning.GetOutputPort("estimate_mesh"), scoring.GetInputPort("estimate_mesh"))
     builder.Connect(scoring.GetOutputPort("scored_hypotheses"), sequencer.GetInputPort("scored_hypotheses"))
     builder.Connect(scoring.GetOutputPort("selected_grasp"), sequencer.GetInputPort("selected_grasp"))
+    builder.Connect(planning.GetOutputPort("filter_report"), sequencer.GetInputPort("filter_report"))
+    builder.Connect(sequencer.GetOutputPort("excluded_grasps"), scoring.GetInputPort("excluded_grasps"))
     builder.Connect(sequencer.GetOutputPort("controller.tasks"), controller.GetInputPort("controller.tasks"))
     builder.Connect(controller.GetOutputPort("controller.report"), sequencer.GetInputPort("controller.report"))
     for name in ("arm.position_command", "hand.motor_command"):
         builder.Connect(controller.GetOutputPort(name), s.GetInputPort(name))
-    for name in ("arm.position_measured", "wrist.force_torque"):
+    for name in ("arm.position_measured", "wrist.force_torque", "hand.joint_positions"):
         builder.Connect(s.GetOutputPort(name), controller.GetInputPort(name))
     builder.ExportOutput(sequencer.GetOutputPort("pipeline.report"), "pipeline.report")
     builder.ExportOutput(controller.GetOutputPort("controller.report"), "controller.report")
@@ -472,7 +566,9 @@ class GraspWitness:
         return Phase(int(self._phase_port.Eval(self._controller_context)[0]))
 
     def selected(self) -> None:
-        self.moments.X_WO_at_selection = self._pose()
+        """A grasp was selected: the moments taken from here on are of it (of the last attempt)."""
+        self.moments = GraspMoments(X_WO_at_selection=self._pose())
+        self._bottom_at_lift = None
 
     def advance_to(self, t_end: float) -> None:
         context, moments = self._context, self.moments
@@ -520,6 +616,20 @@ def grasp_evidence(controller: ControllerReport | None, X_WG, moments: GraspMome
         X_WG_at_close=controller.grasp_pose_at_close, held_load=controller.held_load)
 
 
+def offset_object(offset) -> Callable[[Station, object], None]:
+    """A `disturb_after_selection` that moves the object by `offset` (m, world) where it lies,
+    as if it had been pushed between the camera's look and the grasp."""
+    offset = np.asarray(offset, float)
+
+    def disturb(station: Station, context) -> None:
+        X_WO = station.object_pose(context)
+        plant = station.plant
+        plant.SetFreeBodyPose(station.plant_context(context), station.object_body,
+                              type(X_WO)(X_WO.rotation(), X_WO.translation() + offset))
+
+    return disturb
+
+
 @dataclass
 class PipelineResult:
     report: PipelineReport
@@ -544,6 +654,11 @@ class PipelineResult:
                               z_rest=self.z_rest, min_held_load=self.min_held_load)
 
     @property
+    def attempts(self) -> int:
+        """Grasps tried (0: none was selected)."""
+        return self.report.grasps
+
+    @property
     def real_time_rate(self) -> float:
         return self.sim_time / self.wall_time
 
@@ -560,7 +675,12 @@ class PipelineResult:
             end = f"{r.sim_end:8.2f}" if r.sim_end is not None else "       -"
             lines.append(f"{r.stage:<12} {r.sim_start:8.2f}  {end}  {r.wall:6.2f} s  {r.note}")
         lines.append(f"touch contacts: {len(self.report.contacts)}; hypotheses: {self.report.hypotheses}")
-        lines.append(f"outcome: {self.outcome}")
+        for k, attempt in enumerate(self.report.failed_attempts):
+            lines.append(f"attempt {k + 1} failed at {attempt.time:.1f} s: {attempt.failure}; "
+                         f"{len(attempt.felt)} contacts felt "
+                         f"({', '.join(f'{d * 1000:.0f}' for d in attempt.felt_distance)} mm from the new view's "
+                         f"estimate), {attempt.kept} kept")
+        lines.append(f"outcome: {self.outcome}" + (f" (attempt {self.attempts})" if self.attempts > 1 else ""))
         if self.report.selected is not None:
             # How the execution went, as the lift evaluation records it (`vhgrasp.evaluation.lift_failures`).
             classified = classify_lift(self.lift_evidence())
@@ -579,7 +699,7 @@ class PipelineResult:
 
 
 def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshcat=None,
-                 realtime: bool = False) -> PipelineResult:
+                 realtime: bool = False, disturb_after_selection=None) -> PipelineResult:
     """One run of the pipeline until it finishes, fails or times out.
 
     Args:
@@ -587,6 +707,8 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
         meshcat: a live Meshcat (`systems.replay.make_meshcat()`) to draw into as the run goes,
             the layers each as soon as it is known; None: one is made only for a replay.
         realtime: pace the simulation at real time (for watching it live).
+        disturb_after_selection: `f(station, context)`, called once, within 0.1 s of the first
+            selection (a test's fault: e.g. `offset_object`, the object moved under the plan).
     """
     from systems.layers import draw_knowledge, frame_the_work
 
@@ -609,7 +731,7 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
         return 0.0 if station.object_body is None else float(station.object_pose(context).translation()[2])
 
     witness = GraspWitness(station, pipeline.controller, simulator, context)
-    z_rest, truth_at_selection, drawn = None, None, None
+    z_rest, truth_at_selection, drawn, judged = None, None, None, 0
     while context.get_time() < config.timeout:
         witness.advance_to(context.get_time() + 0.1)
         report = report_port.Eval(context)
@@ -620,10 +742,13 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
             drawn = report.knowledge
         if z_rest is None and report.stage >= Stage.PERCEIVE:
             z_rest = object_height()
-        if truth_at_selection is None and report.selected is not None and station.object_body is not None:
+        if report.grasps > judged and station.object_body is not None:
             # Within 0.1 s of the selection: the hand is still on its way, the object at rest.
+            judged = report.grasps
             truth_at_selection = station.object_mesh_in_world(context)
             witness.selected()
+            if disturb_after_selection is not None and judged == 1:
+                disturb_after_selection(station, context)
         if report.stage in (Stage.FINISHED, Stage.FAILED):
             break
     wall = time.perf_counter() - start

@@ -6,6 +6,9 @@ Ports:
                                PlanningSystem's S5 survivors)
     input  estimate_mesh      (abstract trimesh.Trimesh, the PlanningSystem's GPIS 0-level
                                mesh; needed by "dnn+check" only, may stay unconnected otherwise)
+    input  excluded_grasps    (abstract list of 4 x 4 X_WG, optional: grasps that failed; S7
+                               passes over their neighbourhood, `GraspExclusion`, as if S5 had
+                               removed it)
     output scored_hypotheses  (abstract list of GraspHypothesis: copies of the inputs, in input
                                order, with metadata["p_g"] = the scorer's value and
                                metadata["selection_value"] = what S7 orders by)
@@ -50,7 +53,7 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from vhgrasp.grasping.decision import GraspDecision, PlannedGrasps, Selection
 from vhgrasp.learning.scorer import DnnScorer
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT, DNN_CHECKED, NETWORK_SCORERS, PIPELINE_SCORERS
-from vhgrasp.grasping.selection import EstimateCheck
+from vhgrasp.grasping.selection import EstimateCheck, GraspExclusion
 
 __all__ = ["ScoringSystem", "SCORERS"]
 
@@ -74,11 +77,13 @@ class ScoringSystem(LeafSystem):
             selects none when all of them are refused.
         admissible: S5's lazy reachability of an X_WG (`PlanningSystem.admissible`); None:
             the input hypotheses passed S5 whole.
+        exclusion: the neighbourhood of an `excluded_grasps` grasp that S7 passes over.
     """
 
     def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None,
                  check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
-                 max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None):
+                 max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None,
+                 exclusion: GraspExclusion = GraspExclusion()):
         super().__init__()
         if scorer not in SCORERS:
             raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
@@ -88,10 +93,12 @@ class ScoringSystem(LeafSystem):
         self._eligible = eligible
         self._max_examined = max_examined
         self._admissible = admissible
+        self._exclusion = exclusion
         self._dnn = DnnScorer(checkpoint, device=device) if scorer in NETWORK_SCORERS else None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._hypotheses_port = self.DeclareAbstractInputPort("hypotheses", AbstractValue.Make([]))
         self._estimate_port = self.DeclareAbstractInputPort("estimate_mesh", AbstractValue.Make(object()))
+        self._excluded_port = self.DeclareAbstractInputPort("excluded_grasps", AbstractValue.Make([]))
         self._result = self.DeclareCacheEntry(
             description="scored hypotheses and the selected grasp",
             value_producer=ValueProducer(allocate=AbstractValue.Make(object()).Clone, calc=self._calc),
@@ -110,9 +117,16 @@ class ScoringSystem(LeafSystem):
         if self._scorer == DNN_CHECKED and self._estimate_port.HasValue(context):
             estimate = self._estimate_port.Eval(context)
         planned = PlannedGrasps(estimate, list(self._hypotheses_port.Eval(context)))
+        excluded = np.asarray(self._excluded_port.Eval(context) if self._excluded_port.HasValue(context) else [],
+                              float).reshape(-1, 4, 4)
+
+        def admissible_here(X_WG, s5=self._admissible):
+            return not self._exclusion.excludes(X_WG, excluded) and (s5 is None or s5(X_WG))
+
+        admissible = admissible_here if len(excluded) else self._admissible
         decision = GraspDecision(planned, self._gpis_port.Eval(context), dnn=self._dnn, check=self._check,
                                  eligible=self._eligible, max_examined=self._max_examined,
-                                 admissible=self._admissible).decide(self._scorer)
+                                 admissible=admissible).decide(self._scorer)
         if decision.error is not None:
             raise decision.error
         value.set_value(decision.scored_and_selection())

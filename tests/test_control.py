@@ -82,6 +82,20 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
     assert report.held_load == pytest.approx(can_weight, abs=0.05)
 
 
+def test_the_closed_fingers_felt_the_can_where_it_stands(good_grasp):
+    """The finger joints alone tell where the hand touched the can (`felt_finger_contacts`)."""
+    felt = good_grasp["report"].felt_contacts
+    station = good_grasp["station"]
+    can = station.grasp_object.mesh.copy().apply_transform(station.X_WO_initial.GetAsMatrix4())
+    distance = np.abs(trimesh.proximity.signed_distance(can, felt))
+    print(f"felt {len(felt)} contacts, {np.round(distance * 1000, 1).tolist()} mm from the can")
+    # The index, middle and ring fingers' pads wrap the can within a centimetre; the thumb
+    # stopped short with its pad 3 cm off the can (the second attempt keeps only the contacts
+    # on the view's estimate: `systems.pipeline`).
+    assert len(felt) >= 3
+    assert np.sum(distance < 0.012) >= 3
+
+
 def test_the_grasp_as_executed_is_the_planned_one_and_classified_lifted(good_grasp):
     """What tells how a grasp went (`vhgrasp.evaluation.lift_failures`): the grasp frame when the
     fingers start closing (the approach stops on the can's top, within 2 cm of the plan) and the
@@ -152,6 +166,25 @@ def test_grasp_beside_the_object_is_reported_as_slipped(rise, expected, note):
     print(classified)
     assert classified.failure_class == expected and note in classified.notes[0], classified
     assert witness.moments.bottom_rise_in_lift < 0.005 and classified.object_shift < 0.005
+
+
+def test_a_failed_grasp_with_recovery_ends_open_and_home_ready_for_another():
+    station = build_station(StationConfig())
+    X_WG = top_down_grasp(station, 0.6, 0.0)
+    beside = RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, -0.12, 0.04])
+    diagram, controller = build_closed_loop(station, [GraspTask(beside.GetAsMatrix4(), recover=True)],
+                                            keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    simulator = Simulator(diagram, context)
+    report = run_until_finished(diagram, context, simulator, timeout=40.0)
+    assert report.phase == Phase.FAILED and report.failure == "object slipped" and report.recovered
+    phases = [e.phase for e in report.events]
+    assert phases.index(Phase.RECOVER) > phases.index(Phase.HOLD)
+    assert len(report.felt_contacts) == 0, "the fingers closed on nothing"
+    controller_context = controller.GetMyContextFromRoot(context)
+    assert np.all(controller.GetOutputPort("hand.motor_command").Eval(controller_context) == 0.0)
+    q = station.diagram.GetOutputPort("arm.position_measured").Eval(station.diagram.GetMyContextFromRoot(context))
+    assert np.abs(q - controller.motion.home).max() < 0.02
 
 
 @pytest.mark.parametrize("start, direction", [((0.66, -0.30, 0.05), (0.0, 1.0, 0.0)),

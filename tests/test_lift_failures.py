@@ -12,7 +12,7 @@ from vhgrasp.evaluation import lift_failures as lf
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.evaluation.lift_failures import LiftEvidence, classify_lift, grasp_error
 from vhgrasp.evaluation.report import (
-    CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials, read_trials, summarise,
+    ATTEMPT_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials, read_trials, summarise,
     write_partial_trials, write_report,
 )
 from vhgrasp.robot.motion import Phase
@@ -224,7 +224,7 @@ def test_partial_trials_without_the_classification_columns_are_read_as_not_class
     outcome, with no class (the report counts them as not classified); the rest are classified."""
     from vhgrasp.atomic import atomic_write_csv
 
-    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS]
+    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS + ATTEMPT_COLUMNS]
     made = lift_trials()[:2]
     atomic_write_csv(tmp_path / "trials.partial.csv", old,
                      ({k: v for k, v in dataclasses.asdict(t).items() if k in old} for t in made))
@@ -244,3 +244,25 @@ def test_partial_trials_without_the_classification_columns_are_read_as_not_class
     atomic_write_csv(tmp_path / "other.csv", old[:-1], [])
     with pytest.raises(ValueError, match="not a trials table"):
         read_trials(tmp_path / "other.csv")
+
+
+def test_table_ii_counts_lifts_at_the_first_attempt_and_within_all(tmp_path):
+    config = EvaluationConfig(mode="lift", touches=(1,), trials=3, scorers=("dnn", "baseline"))
+    trials = lift_trials()
+    for trial in trials:
+        trial.attempts = 1 if trial.failure_class != lf.NO_GRASP else 0
+    trials[0].attempts, trials[0].first_failure = 2, "object slipped"  # dnn: lifted at the second grasp
+    result = SimpleNamespace(trials=trials, rows=summarise(trials, config), out_dir=None, files={})
+    report = markdown_report(result, config)
+    assert "## Attempts (Table II: lifted at the first grasp and within 2)" in report
+    dnn = report[report.index("dnn, 1 touch:"):report.index("baseline, 1 touch:")]
+    assert "| can | 3 | 0/3 (0%)" in dnn and "| 1/3 (33%)" in dnn and dnn.rstrip().endswith("| 1 |")
+    baseline = report[report.index("baseline, 1 touch:"):]
+    assert "| can | 3 | 1/3 (33%)" in baseline
+    # Written and read back, the attempts stay; one attempt each: no Table II.
+    write_partial_trials(trials, tmp_path)
+    again = read_trials(tmp_path / "trials.partial.csv")
+    assert [(t.attempts, t.first_failure) for t in again] == [(t.attempts, t.first_failure) for t in trials]
+    for trial in trials:
+        trial.attempts = min(trial.attempts, 1)
+    assert "Table II" not in markdown_report(SimpleNamespace(trials=trials, rows=result.rows), config)

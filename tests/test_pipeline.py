@@ -380,3 +380,33 @@ def test_the_run_figure_marks_the_best_hypotheses_by_their_ground_truth(can_run,
     drawn = len(run.figure.drawn)
     assert 1 <= drawn <= 11  # the best 10, and the selected grasp where it ranks lower
     assert run.truth_quality.shape == (drawn,) and run.success.any(), "a lifted can had a good grasp among the best"
+
+
+def test_a_grasp_that_fails_is_retried_from_what_was_seen_and_felt_and_lifts(tmp_path):
+    """The object pushed 8 cm under the plan (after S7 chose, before the hand arrived): the first
+    grasp closes beside it and lifts nothing. The hand opens, the arm goes home, the camera
+    looks again, the contacts the fingers felt are checked on the new view's estimate, S7
+    passes over the failed grasp's neighbourhood, and the second grasp lifts the object."""
+    from systems.pipeline import offset_object
+    from systems.scenario import load_scenario
+
+    pipeline = load_scenario(["configs/demo.yaml"]).pipeline
+    assert pipeline.attempts == 2
+    result = run_pipeline(pipeline, replay=tmp_path / "retry.html",
+                          disturb_after_selection=offset_object([0.08, 0.0, 0.0]))
+    report = result.report
+    print(result.summary())
+    assert result.lifted and result.attempts == 2, result.outcome
+    (failed,) = report.failed_attempts
+    assert failed.failure == "object slipped"
+    assert len(failed.felt_distance) == len(failed.felt)
+    assert failed.kept == int(np.sum(failed.felt_distance <= pipeline.felt_contact_tolerance))
+    stages = [r.stage for r in report.stages]
+    assert stages[stages.index("grasp") + 1:] == ["retry", "plan", "grasp", "finished"]
+    assert "the object moved" in report.stages[stages.index("retry")].note  # the old contact dropped
+    assert not pipeline.exclusion.excludes(report.selected.X_WG, [failed.X_WG])
+    # The replay shows the failed attempt and the grasp that lifted.
+    from systems.replay import replay_commands
+
+    commands = replay_commands(result.replay.read_text())
+    assert any(b"/vhgrasp/attempts/0" in c for c in commands)

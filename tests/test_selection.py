@@ -113,3 +113,25 @@ def test_bad_input_is_refused_with_what_to_pass(can, can_grasps):
         EstimateCheck(top_k=0)
     values, on_estimate = checked_selection_values(np.zeros(0), np.zeros((0, 4, 4)), can)
     assert values.shape == on_estimate.shape == (0,)
+
+
+def test_the_exclusion_passes_over_the_failed_grasp_and_its_neighbours_only():
+    from vhgrasp.grasping.selection import GraspExclusion
+
+    exclusion = GraspExclusion(distance=0.03, angle_deg=30.0)
+    failed = top_down(0.1)
+    assert exclusion.excludes(failed, [failed])
+    assert not exclusion.excludes(failed, [])
+    nearby = failed.copy()
+    nearby[:3, 3] += [0.02, 0.0, 0.0]
+    assert exclusion.excludes(nearby, [failed])
+    elsewhere = failed.copy()
+    elsewhere[:3, 3] += [0.04, 0.0, 0.0]
+    assert not exclusion.excludes(elsewhere, [failed])
+    # The same centre approached from the side (90 degrees) is another grasp.
+    side = np.eye(4)
+    side[:3, :3] = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]) @ failed[:3, :3]
+    side[:3, 3] = failed[:3, 3]
+    assert abs(side[:3, 2] @ failed[:3, 2]) < 1e-9
+    assert not exclusion.excludes(side, [failed])
+    assert exclusion.excludes(side, np.stack([failed, side]))

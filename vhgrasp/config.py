@@ -435,6 +435,17 @@ def load_config(schema: type[T], *, filename: str | Path | None = None, data: st
         raise ConfigError(f"{where}: {' '.join(str(error).split())}; fix that setting") from None
 
 
+def dump_config(value, defaults=None) -> str:
+    """The YAML of the settings dataclass `value` that `load_config` reads back (Drake's
+    `yaml_dump_typed`, through the twin as loading goes); with `defaults` (of the same class)
+    only the settings that differ from them ("{}" when none does)."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    schema = type(value)
+    return yaml_dump_typed(_to_twin(value, schema), schema=_twin_class(schema),
+                           defaults=None if defaults is None else _to_twin(defaults, schema))
+
+
 def dataclass_from_dict(cls: type[T], data: dict, error: type[Exception] = ConfigError) -> T:
     """`cls(**data)` for a dataclass stored as a plain mapping (a checkpoint's settings), refusing
     keys that are not its fields with `error`, which names them and the known ones."""

@@ -78,6 +78,10 @@ class TrialResult:
     approach_offset: float = float("nan")
     object_shift: float = float("nan")
     closing_shift: float = float("nan")
+    # Lift mode: the grasps tried (`PipelineConfig.attempts` at most; 0: none was selected), and
+    # how the first failed where a later attempt followed ("" otherwise).
+    attempts: int = 0
+    first_failure: str = ""
 
 
 @dataclass
@@ -97,9 +101,12 @@ COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b",
 # is read with their defaults: its rows count as not classified.
 CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error", "grasp_angle_error",
                           "approach_offset", "object_shift", "closing_shift")
+# The lift trials' attempts; a table without them is read as one attempt per selected grasp.
+ATTEMPT_COLUMNS = ("attempts", "first_failure")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
-                 "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose")
+                 "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
+                 *ATTEMPT_COLUMNS)
 PARTIAL_TRIALS = "trials.partial.csv"
 PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
@@ -407,9 +414,39 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
             "Trials without a successful selection for a pipeline reason"
         lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
     if config.mode == "lift":
+        lines += attempt_lines(result.trials, config)
         lines += _agreement_lines(result.trials, config.success_threshold)
         lines += failure_class_lines(result.trials, config)
     return "\n".join(lines) + "\n"
+
+
+def attempt_lines(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[str]:
+    """Table II: per object, the runs lifted at the first attempt and within all attempts, with
+    their Wilson intervals, per scorer and touch count; nothing when no run tried a second grasp
+    or the trials do not record attempts."""
+    most = max((t.attempts for t in trials), default=0)
+    if most <= 1:
+        return []
+    lines = ["", f"## Attempts (Table II: lifted at the first grasp and within {most})", ""]
+    for touches in config.touches:
+        for scorer in config.scorers:
+            runs = [t for t in trials if t.scorer == scorer and t.touches == touches]
+            if not runs:
+                continue
+            lines += [f"{scorer}, {touches} touch{'es' if touches != 1 else ''}:", "",
+                      "| object | runs | lifted at attempt 1 | lifted within " + str(most) + " | second attempts |",
+                      "|---|---|---|---|---|"]
+            for name in [*dict.fromkeys(t.object for t in runs), None]:
+                group = [t for t in runs if name is None or t.object == name]
+                first = sum(t.success and t.attempts == 1 for t in group)
+                within = sum(t.success for t in group)
+                cells = [f"{k}/{len(group)} ({k / len(group):.0%}) {_interval_text(*wilson_interval(k, len(group)))}"
+                         for k in (first, within)]
+                label = "**all**" if name is None else name
+                lines.append(f"| {label} | {len(group)} | {cells[0]} | {cells[1]} | "
+                             f"{sum(t.attempts > 1 for t in group)} |")
+            lines.append("")
+    return lines
 
 
 def write_report(result: EvaluationResult, config: EvaluationConfig, out_dir: str | Path) -> dict[str, Path]:
@@ -531,11 +568,16 @@ def read_trials(path: str | Path) -> list[TrialResult]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
         columns = tuple(reader.fieldnames or ())
-        if columns not in (TRIAL_COLUMNS, tuple(c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS)):
+        without_attempts = tuple(c for c in TRIAL_COLUMNS if c not in ATTEMPT_COLUMNS)
+        if columns not in (TRIAL_COLUMNS, without_attempts,
+                           tuple(c for c in without_attempts if c not in CLASSIFICATION_COLUMNS)):
             raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
             try:
-                trials.append(TrialResult(**{k: parse[types[k]](v) for k, v in row.items()}))
+                trial = TrialResult(**{k: parse[types[k]](v) for k, v in row.items()})
+                if "attempts" not in row and trial.selected_pose:
+                    trial.attempts = 1
+                trials.append(trial)
             except (TypeError, ValueError) as error:
                 raise ValueError(f"{path} line {line}: {error}") from None
     return trials

@@ -30,8 +30,8 @@ import numpy as np
 
 from vhgrasp.config import check_ranges, counted
 
-__all__ = ["EstimateCheck", "SelectionInputError", "estimate_p_g", "checked_selection_values", "score_order",
-           "select_best"]
+__all__ = ["EstimateCheck", "GraspExclusion", "SelectionInputError", "estimate_p_g", "checked_selection_values",
+           "score_order", "select_best"]
 
 
 class SelectionInputError(ValueError):
@@ -74,6 +74,30 @@ def admissible_order(scores: np.ndarray, admissible: Callable[[int], bool] | Non
         if admissible is None or admissible(int(index)):
             taken += 1
             yield int(index)
+
+
+@dataclass(frozen=True)
+class GraspExclusion:
+    """The neighbourhood of grasps that failed, which S7 of a second attempt passes over.
+
+    A grasp is excluded when its centre lies within `distance` (m) of a failed grasp's and its
+    approach within `angle_deg` of that grasp's approach: the same grasp again, to within what
+    the estimate's refit and the planners' sampling move it, would fail as it did. A grasp
+    from another side, or at another place on the object, stays eligible.
+    """
+
+    distance: float = 0.03
+    angle_deg: float = 30.0
+
+    def excludes(self, X_WG, failed) -> bool:
+        """Whether the grasp X_WG (4 x 4) is near one of the `failed` grasps ((K, 4, 4) or a list)."""
+        failed = np.asarray(failed, float).reshape(-1, 4, 4)
+        if not len(failed):
+            return False
+        X_WG = np.asarray(X_WG, float)
+        near = np.linalg.norm(failed[:, :3, 3] - X_WG[:3, 3], axis=1) <= self.distance
+        aligned = failed[:, :3, 2] @ X_WG[:3, 2] >= np.cos(np.radians(self.angle_deg))
+        return bool(np.any(near & aligned))
 
 
 @dataclass(frozen=True)

@@ -748,7 +748,8 @@ def source_scene_specs(tables: DatasetTables) -> list[SceneSpec]:
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """What `vhgrasp generate` makes (`apps.generate` reads it from the options).
+    """What `vhgrasp generate` makes (`apps.generate` reads it from the options over the
+    scenario's `generation:` section, `vhgrasp.learning.generation_config.GenerationSettings`).
 
     Args:
         out: the dataset folder (resumed if it holds a manifest).
@@ -759,8 +760,9 @@ class GenerationConfig:
         scenes: how many scenes (None: 100; with `replan_from`: all of the source's).
         seed: the plan's base seed.
         scenes_per_variant: consecutive scenes sharing one object variant.
+        touches: (low, high): each scene's touch count, uniform in low..high.
         replan_from: a stored dataset whose observations are replanned (no simulation); its
-            scenes, objects and seeds replace `objects`, `split` and `seed`.
+            scenes, objects, seeds and touches replace `objects`, `split`, `seed` and `touches`.
         scenes_per_shard, workers, backend, address: how the scenes are written and run.
         progress: a progress bar over the scenes (on stderr).
     """
@@ -772,6 +774,7 @@ class GenerationConfig:
     scenes: int | None = counted(None, 1, MAX_SCENES)
     seed: int = counted(0, *SEED_RANGE)
     scenes_per_variant: int = counted(4, 1, MAX_SCENES)
+    touches: tuple[int, int] = counted(TOUCHES_RANGE, 0, MAX_CONTACTS)
     replan_from: str | None = None
     scenes_per_shard: int = counted(16, 1, 10_000)
     workers: int = counted(1, 1, MAX_WORKERS)
@@ -780,7 +783,10 @@ class GenerationConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "touches", tuple(self.touches))
         check_ranges(self, DatasetError)
+        if len(self.touches) != 2 or self.touches[0] > self.touches[1]:
+            raise DatasetError(f"touches {list(self.touches)} is not a range (low, high) with low <= high; give one")
         try:
             check_backend(self.backend, self.address)
         except BackendError as error:
@@ -813,10 +819,15 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
     """`vhgrasp generate`: plan the scenes of the chosen split and generate (or resume) them.
 
     With ``config.replan_from`` the specs are the source dataset's scenes and `scene_fn` is
-    expected to read their observations from there (`apps.scenes.ReplanScene`).
+    expected to read their observations from there (`apps.scenes.ReplanScene`); a scene
+    function with a `check_source(manifest)` is handed the source's manifest first (it raises
+    DatasetError when the source was made in a way it cannot go on from).
     """
     if config.replan_from:
         source = read_dataset(config.replan_from)
+        check_source = getattr(scene_fn, "check_source", None)
+        if callable(check_source):
+            check_source(source.manifest)
         specs = source_scene_specs(source)[:config.scenes]  # None: all of them
         generation = {key: source.manifest.get(key) for key in
                       ("objects_dir", "split", "objects", "seed", "touches", "scenes_per_variant")}
@@ -831,10 +842,11 @@ def run_generate(config: GenerationConfig, scene_fn: Callable[[SceneSpec], dict]
     if not objects:
         raise DatasetError(f"split {config.split!r} of {config.objects} has no objects; choose another --split "
                            "or --objects folder")
-    specs = plan_scenes(objects, scenes, config.seed, config.objects, scenes_per_variant=config.scenes_per_variant)
+    specs = plan_scenes(objects, scenes, config.seed, config.objects, touches=config.touches,
+                        scenes_per_variant=config.scenes_per_variant)
     split = "names" if config.names else config.split
     generation = {"objects_dir": config.objects, "split": split, "objects": objects, "seed": config.seed,
-                  "touches": list(TOUCHES_RANGE), "scenes_per_variant": config.scenes_per_variant}
+                  "touches": list(config.touches), "scenes_per_variant": config.scenes_per_variant}
     return _generate_into(config, specs, scene_fn, generation)
 
 

@@ -54,6 +54,7 @@ class Phase(enum.IntEnum):
     HOLD = 7
     DONE = 8
     FAILED = 9
+    RECOVER = 10  # after a failed grasp: the hand opens, rises and the arm goes home
 
 
 @dataclass(frozen=True)
@@ -122,11 +123,14 @@ class TouchTask:
 @dataclass
 class GraspTask:
     """A power grasp at X_WG (grasp frame G: z = approach). The hand starts `pregrasp_distance`
-    back along the approach and may go `extra_travel` past the planned pose before closing."""
+    back along the approach and may go `extra_travel` past the planned pose before closing.
+    With `recover`, a grasp that fails once the arm has moved ends with the hand open and the
+    arm home (`MotionPlanner.recovery`), ready for another attempt; without, where it failed."""
 
     X_WG: np.ndarray
     pregrasp_distance: float = 0.15
     extra_travel: float = 0.02
+    recover: bool = False
 
 
 @dataclass(frozen=True)
@@ -134,7 +138,8 @@ class Segment:
     """One step of a task, run by the controller.
 
     kind:
-        "move": joint-space move to `q_target` in `duration` (a cosine profile).
+        "move": joint-space move to `q_target` in `duration` (a cosine profile; a duration of 0
+            is `MotionPlanner.move`'s from where the arm is when the segment starts).
         "dwell": a still wait of `duration`; with `tare`, longer while the wrist force still
             varies (`ControllerConfig.settle_time`), and its steady mean is the reference of
             the next force-watched motion and of the held load.
@@ -282,6 +287,18 @@ class MotionPlanner:
                         return False
                     since_check = 0.0
         return True
+
+    def recovery(self, task_index: int) -> list[Segment]:
+        """After a failed grasp, from wherever the arm stopped: the hand opens (and is given
+        time to), rises by `via_height` (less where the arm's reach ends it) and the arm goes
+        home, out of the camera's view of the object, which it may have moved."""
+        c = self.config
+        return [Segment("open", Phase.RECOVER, task_index=task_index),
+                Segment("dwell", Phase.RECOVER, duration=c.close_time, task_index=task_index),
+                Segment("cartesian", Phase.RECOVER, velocity=np.array([0.0, 0.0, c.lift_speed]),
+                        distance=c.via_height, task_index=task_index, required_distance=0.0),
+                # Its duration (0: planned when it starts) follows from where the rise ended.
+                Segment("move", Phase.RECOVER, duration=0.0, q_target=self.home.copy(), task_index=task_index)]
 
     # --- tasks --------------------------------------------------------------------------
     def can_execute(self, task, q_from=None) -> bool:
