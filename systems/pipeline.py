@@ -12,7 +12,13 @@ frames, with the arm in view, do not change the model), reads S2's touches and h
 them to the controller, looks again once the arm is back home (a touch that pushed the
 object makes its contacts stale: they are dropped, the new view replaces the old),
 feeds the touch contacts to the fusion, reads S7's selected grasp and hands it to the
-controller, and records each stage's time. What the arm can do is asked of one place,
+controller, and records each stage's time. A grasp that fails with attempts left
+(`PipelineConfig.attempts`; the wrist's load check says so) ends with the hand open and the
+arm home; the sequencer looks again (the new view replaces the old; the touches' contacts
+stay where the object did not move), keeps the contacts the closed fingers felt that lie on
+the new view's estimate (stage retry, one update after the view: the fusion's refit), and
+S7 selects again, passing over the failed grasps' neighbourhood (`excluded_grasps`).
+What the arm can do is asked of one place,
 the controller's motion planning (`ArmHandController.motion`, through one
 `vhgrasp.robot.arm_queries.ArmQueries`): S2 plans only touches it
 can make with the fingertip leading (no other finger meets the estimate first, to push the

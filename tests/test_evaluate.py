@@ -309,7 +309,7 @@ def test_cached_observation_is_replanned_when_the_planning_settings_change(tmp_p
     assert len(CALLS) == 1 and len(plans) == 1
     # Other planning settings (a hand, planner or label change): the cached simulation is
     # reused and the hypotheses are planned again, once.
-    monkeypatch.setattr(evaluation_cache, "planning_key", lambda: "other hand")
+    monkeypatch.setattr(evaluation_cache, "planning_key", lambda filter_config=None: "other hand")
     for out in ("c", "d"):
         assert evaluate_cached_baseline(tmp_path, out) == 0
     assert len(CALLS) == 1 and len(plans) == 2

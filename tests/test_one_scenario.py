@@ -20,6 +20,7 @@ from apps import scenes
 from systems.pipeline import PipelineConfig
 from systems.scenario import Scenario, load_scenario
 from vhgrasp.config import dump_config, load_config
+from vhgrasp.grasping.filter_config import FilterConfig
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.learning import dataset
 from vhgrasp.learning.dataset import DatasetError, SceneSpec, generate_dataset, plan_scenes, synthetic_scene
@@ -259,3 +260,18 @@ def test_dump_config_is_what_load_config_reads_back():
     assert "time_step: 0.001" in text and "object_name" not in text
     assert load_config(StationConfig, data=text) == station
     assert dump_config(StationConfig(), defaults=StationConfig()).strip() == "{}"
+
+
+def test_the_fc_evaluations_filter_is_a_scenario_setting():
+    from vhgrasp.evaluation import cache
+    from vhgrasp.evaluation.evaluate import EvaluationError, evaluation_planning
+
+    default = load_scenario().evaluation
+    assert evaluation_planning(default, 3).filter == FilterConfig(reachability="none")
+    steep = load_scenario(text="{evaluation: {filter: {max_approach_angle_deg: 30.0}}}").evaluation
+    planning = evaluation_planning(steep, 3)
+    assert planning.filter.max_approach_angle_deg == 30.0 and planning.filter.reachability == "none"
+    # Another filter is another planning: cached hypotheses of the default one are redone.
+    assert cache.planning_key(steep.filter) != cache.planning_key(default.filter) == cache.planning_key()
+    with pytest.raises(EvaluationError, match="filter.reachability must be 'none'"):
+        EvaluationConfig(filter=FilterConfig(reachability="ik"))

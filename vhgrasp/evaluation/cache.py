@@ -39,20 +39,22 @@ def cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config:
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 
 
-def planning_key() -> str:
+def planning_key(filter_config=None) -> str:
     """What the cached hypotheses and baseline scores depend on besides the observation: the
-    hand's grasp frame and open geometry, the planner, S5 and baseline settings. (Not the
+    hand's grasp frame and open geometry, the planner, S5 (`filter_config`, default the
+    evaluation's: `EvaluationConfig.filter`) and baseline settings. (Not the
     ground truth: it is computed afresh for every selection; the oracle's cached labels carry
     their own key, `oracle_key`.)"""
     from vhgrasp.robot import armar6
     from vhgrasp.grasping.baseline import BaselineConfig
-    from vhgrasp.grasping.filtering import FilterConfig
+    from vhgrasp.grasping.filter_config import FilterConfig
     from vhgrasp.robot.hand import ClosingConfig
     from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig
 
     # ClosingConfig: how the baseline's kinematic hand closes (its rule at the table included).
     return repr((armar6.GCP_IN_PALM, armar6.FINGERS, armar6.PALM_BOX_SIZE, SurfacePlannerConfig(),
-                 SkeletonPlannerConfig(), FilterConfig(reachability="none"), BaselineConfig(), ClosingConfig()))
+                 SkeletonPlannerConfig(), filter_config or FilterConfig(reachability="none"), BaselineConfig(),
+                 ClosingConfig()))
 
 
 def oracle_key(config) -> str:

@@ -85,6 +85,7 @@ from vhgrasp.scene.objects import resolve_objects
 from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 from vhgrasp.learning.scorer_names import (BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE,
                                            SCORERS, uses_network)
+from vhgrasp.grasping.filter_config import FilterConfig
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.workers import check_backend, run_jobs
 
@@ -175,6 +176,9 @@ class EvaluationConfig:
             contact, `apps.lift_evaluation`); the `mode` column.
         estimate_check: how the "dnn+check" scorer checks the network's best on the estimate
             (its seed is replaced by each observation's).
+        filter: S5's rules of an fc observation (from above within an angle, clear of the table);
+            its arm check is `reachability`, asked of the best candidates by S7, so its own
+            `reachability` is "none". The lift mode's S5 is the pipeline's (`pipeline.planning`).
     """
 
     touches: tuple[int, ...] = counted((1,), 0, MAX_TOUCHES)
@@ -188,6 +192,7 @@ class EvaluationConfig:
     perturbations: int = counted(100, 1, MAX_PERTURBATIONS)
     mode: str = "fc"
     estimate_check: EstimateCheck = EstimateCheck()
+    filter: FilterConfig = FilterConfig(reachability="none")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
@@ -201,6 +206,10 @@ class EvaluationConfig:
         if self.reachability not in ("ik", "none"):
             raise EvaluationError(f"reachability must be 'ik' or 'none', got {abbreviate(self.reachability)}; "
                                   "use one of them")
+        if self.filter.reachability != "none":
+            raise EvaluationError(f"filter.reachability must be 'none', got {abbreviate(self.filter.reachability)}: "
+                                  "the evaluation asks the arm of the best candidates itself; set "
+                                  "'evaluation.reachability' (ik or none) instead")
         if self.mode not in ("fc", "lift"):
             raise EvaluationError(f"mode must be 'fc' or 'lift', got {abbreviate(self.mode)}; use one of them")
         if ORACLE in self.scorers and self.mode != "fc":
@@ -460,7 +469,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             settings, mesh resolution
             and run seed) and reuse it: a run with only the baseline can prepare the
             observations while the network trains, and the DNN run then only scores.
-            The hypotheses and baseline scores are redone when `evaluation_cache.planning_key()` differs
+            The hypotheses and baseline scores are redone when `evaluation_cache.planning_key(config.filter)` differs
             from the cached one; delete the cache when the code of S1..S3 changes. Each
             observation writes its own file, atomically (workers share the folder).
         on_observation: called with the trial rows so far after every observation
@@ -544,13 +553,12 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 def evaluation_planning(config: EvaluationConfig, seed: int):
     """The `PlanningConfig` of an fc observation: both planners at their defaults on the GPIS
     mesh at `config.mesh_resolution`, the surface planner seeded with the observation's seed,
-    S5's cheap rules (the reachability is asked lazily of the best candidates, by S7), no
-    baseline in the hypotheses (it is scored, and cached, on its own)."""
+    S5's cheap rules (`config.filter`: the reachability is asked lazily of the best candidates,
+    by S7), no baseline in the hypotheses (it is scored, and cached, on its own)."""
     from vhgrasp.grasping.decision import PlanningConfig
-    from vhgrasp.grasping.filtering import FilterConfig
 
-    return PlanningConfig(filter=FilterConfig(reachability="none"), baseline=None,
-                          mesh_resolution=config.mesh_resolution, seed=int(seed))
+    return PlanningConfig(filter=config.filter, baseline=None, mesh_resolution=config.mesh_resolution,
+                          seed=int(seed))
 
 
 def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_config, config: EvaluationConfig,
@@ -573,7 +581,7 @@ def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_c
                     "contacts": int(len(np.asarray(observation.contacts).reshape(-1, 3)))}
     # The observation (the simulation) is reused across hand and planner changes; what was
     # planned on it is redone when the planning settings differ from the cached ones.
-    key = evaluation_cache.planning_key()
+    key = evaluation_cache.planning_key(config.filter)
     if prepared.get("planning_key") != key or "filter_report" not in prepared:
         dirty = True
         planned = plan_grasps_on(prepared["gpis"], evaluation_planning(config, seed))
@@ -683,7 +691,7 @@ def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path
     from vhgrasp.perception.exploration import ExplorationConfig
 
     return settings_fingerprint(config, checkpoint, repr(station_config), repr(ExplorationConfig()),
-                                evaluation_cache.planning_key(), evaluation_cache.oracle_key(config))
+                                evaluation_cache.planning_key(config.filter), evaluation_cache.oracle_key(config))
 
 
 def run_evaluate(config: EvaluationConfig, observe_fn: Callable, *, objects: str | Sequence[str] | None,

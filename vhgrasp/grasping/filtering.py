@@ -41,43 +41,13 @@ from vhgrasp.grasping.planners.common import (GraspHypothesis, OpenHandGeometry,
 from vhgrasp.grasping.planners import SkeletonPlannerConfig, SurfacePlannerConfig, plan_grasps
 from vhgrasp.grasping.quality import as_rigid_transforms
 from vhgrasp.robot.kinematics import ArmKinematics
+from vhgrasp.grasping.filter_config import REACHABILITY_MODES, FilterConfig
 
 __all__ = ["FilterConfig", "FilterReport", "ReachabilityGrid", "ReachabilityMap", "ReachabilityRule",
            "filter_hypotheses", "plan_and_filter", "approach_angles_from_down", "table_clearances", "ik_reachability"]
 
-REACHABILITY_MODES = ("map", "ik", "lazy", "none")
 BOUNDARY = 2  # a reachability cell whose test poses disagree
 IK_RESTARTS = 2  # random IK seeds after the home pose (see ik_reachable)
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Args:
-        table_z: height of the supporting surface in the world [m]. Default 0 (the table top).
-        table_margin: the open hand must stay this far above the table [m]. Default 5 mm.
-        from_above: keep only approaches from above (paper, ARMAR-6 experiments). Default True.
-        max_approach_angle_deg: largest angle between the approach and -z [deg]. Default 65.
-        reachability: "ik" (default: Drake IK per hypothesis that passed the other rules,
-            home seed plus 2 restarts, ~7-20 ms each, exact), "map" (the cached
-            `ReachabilityMap`: a win once its cells are on disk, e.g. for data generation
-            with objects in one table region), "lazy" (not here: S7 asks
-            `ik_reachability` in score order, `vhgrasp.grasping.selection.select_best`'s `admissible`)
-            or "none".
-    """
-
-    table_z: float = 0.0
-    table_margin: float = 0.005
-    from_above: bool = True
-    max_approach_angle_deg: float = 65.0
-    reachability: str = "ik"
-
-    def __post_init__(self) -> None:
-        if self.reachability not in REACHABILITY_MODES:
-            raise ValueError(f"reachability must be one of {REACHABILITY_MODES}, got {self.reachability!r}")
-        if not (0.0 <= self.max_approach_angle_deg <= 180.0):
-            raise ValueError(f"max_approach_angle_deg must be in [0, 180], got {self.max_approach_angle_deg}")
-        if not (np.isfinite(self.table_z) and np.isfinite(self.table_margin)):
-            raise ValueError("table_z and table_margin must be finite")
 
 
 @dataclass
