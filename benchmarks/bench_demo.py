@@ -9,6 +9,8 @@ Prints:
 * `demo_wall_seconds`: median wall time of a warm `vhgrasp demo`;
 * `demo_real_time_rate`: median of the simulated seconds over the simulation's wall seconds the
   demo prints (`simulated S s in W s (real-time rate R)`);
+* `demo_real_time_rate_approach`, `demo_real_time_rate_lift`: the same in the controller's
+  approach and lift phases (the demo's `real-time rate by phase` line);
 * `demo_lifted`: 1 when every timed run lifted the can.
 """
 
@@ -24,15 +26,22 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = re.compile(r"real-time rate ([0-9.]+)\)")
+PHASES = ("approach", "lift")
 
 
-def demo_run() -> tuple[float, float, bool]:
+def phase_rate(stdout: str, phase: str) -> float:
+    found = re.search(rf"real-time rate by phase:.*\b{phase} ([0-9.]+)", stdout)
+    return float(found.group(1)) if found else float("nan")
+
+
+def demo_run() -> tuple[float, float, bool, dict[str, float]]:
     started = time.perf_counter()
     done = subprocess.run([str(ROOT / ".venv" / "bin" / "vhgrasp"), "demo"], cwd=ROOT, capture_output=True,
                           text=True)
     wall = time.perf_counter() - started
     rate = RATE.search(done.stdout)
-    return wall, float(rate.group(1)) if rate else float("nan"), done.returncode == 0
+    return (wall, float(rate.group(1)) if rate else float("nan"), done.returncode == 0,
+            {phase: phase_rate(done.stdout, phase) for phase in PHASES})
 
 
 def main() -> int:
@@ -43,6 +52,8 @@ def main() -> int:
     runs = [demo_run() for _ in range(max(1, args.runs))]
     print(f"demo_wall_seconds: {statistics.median(r[0] for r in runs):.1f} s")
     print(f"demo_real_time_rate: {statistics.median(r[1] for r in runs):.2f} x")
+    for phase in PHASES:
+        print(f"demo_real_time_rate_{phase}: {statistics.median(r[3][phase] for r in runs):.2f} x")
     print(f"demo_lifted: {int(all(r[2] for r in runs))} bool")
     return 0
 

@@ -542,6 +542,8 @@ class GraspWitness:
         self._hull = (None if station.object_body is None else
                       np.asarray(station.grasp_object.mesh.convex_hull.vertices, float))
         self._bottom_at_lift: float | None = None
+        # Per controller phase: simulated and wall seconds spent in it (`phase_real_time_rates`).
+        self.phase_seconds: dict[str, list[float]] = {}
 
     def _pose(self) -> np.ndarray | None:
         if self._station.object_body is None:
@@ -579,8 +581,13 @@ class GraspWitness:
     def advance_to(self, t_end: float) -> None:
         context, moments = self._context, self.moments
         while context.get_time() < t_end - 1e-9:
-            step = self._period if self._phase() in self._WATCHED else t_end - context.get_time()
+            before = self._phase()
+            step = self._period if before in self._WATCHED else t_end - context.get_time()
+            sim_start, wall_start = context.get_time(), time.perf_counter()
             self._simulator.AdvanceTo(min(t_end, context.get_time() + step))
+            spent = self.phase_seconds.setdefault(before.name.lower(), [0.0, 0.0])
+            spent[0] += context.get_time() - sim_start
+            spent[1] += time.perf_counter() - wall_start
             phase = self._phase()
             if self._station.object_body is None or phase not in (Phase.APPROACH, Phase.CLOSE, Phase.LIFT,
                                                                   Phase.HOLD):
@@ -648,6 +655,8 @@ class PipelineResult:
     # afterwards (the force-closure ground truth of a lift trial); None when nothing was selected.
     truth_at_selection: object = None
     moments: GraspMoments = field(default_factory=GraspMoments)
+    # Per controller phase ("approach", "lift", ...): (simulated, wall) seconds spent in it.
+    phase_seconds: dict = field(default_factory=dict)
     z_rest: float | None = None  # the object's resting height when the camera looked (m)
     min_held_load: float = ControllerConfig().min_held_load  # the controller's empty-hand load (N)
 
@@ -667,6 +676,11 @@ class PipelineResult:
     @property
     def real_time_rate(self) -> float:
         return self.sim_time / self.wall_time
+
+    def phase_real_time_rates(self) -> dict[str, float]:
+        """Simulated over wall seconds per controller phase (the computing of S1..S7 falls in
+        the phase the arm holds still in while it runs, idle or done)."""
+        return {phase: sim / wall for phase, (sim, wall) in self.phase_seconds.items() if wall > 0.0}
 
     @property
     def outcome(self) -> str:
@@ -699,6 +713,9 @@ class PipelineResult:
             lines.append(line)
         lines.append(f"simulated {self.sim_time:.1f} s in {self.wall_time:.1f} s "
                      f"(real-time rate {self.real_time_rate:.2f})")
+        rates = self.phase_real_time_rates()
+        if rates:
+            lines.append("real-time rate by phase: " + ", ".join(f"{phase} {rate:.2f}" for phase, rate in rates.items()))
         if self.replay:
             lines.append(f"replay: {self.replay}")
         return "\n".join(lines)
@@ -766,4 +783,5 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
     saved = recorder.save(replay, knowledge=report.knowledge) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
                           wall_time=wall, replay=saved, truth_at_selection=truth_at_selection,
-                          moments=witness.moments, z_rest=z_rest, min_held_load=config.controller.min_held_load)
+                          moments=witness.moments, phase_seconds={k: tuple(v) for k, v in witness.phase_seconds.items()},
+                          z_rest=z_rest, min_held_load=config.controller.min_held_load)

@@ -410,3 +410,15 @@ def test_a_grasp_that_fails_is_retried_from_what_was_seen_and_felt_and_lifts(tmp
 
     commands = replay_commands(result.replay.read_text())
     assert any(b"/vhgrasp/attempts/0" in c for c in commands)
+
+
+def test_the_run_times_each_phase_of_the_arm(can_run):
+    """Simulated and wall seconds per controller phase, for the demo's real-time rate during the
+    approach and the lift (`benchmarks/bench_demo.py`)."""
+    seconds = can_run.phase_seconds
+    assert {"approach", "close", "lift", "hold", "move"} <= set(seconds)
+    assert sum(sim for sim, _ in seconds.values()) == pytest.approx(can_run.sim_time, abs=0.02)
+    assert sum(wall for _, wall in seconds.values()) <= can_run.wall_time
+    rates = can_run.phase_real_time_rates()
+    assert all(rate > 0.0 for rate in rates.values())
+    assert "real-time rate by phase: " in can_run.summary() and " lift " in can_run.summary()
