@@ -54,7 +54,9 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
         contacts=len(report.contacts), after_filter=report.hypotheses,
         success=result.lifted, reason=result.outcome, attempts=result.attempts,
-        first_failure=report.failed_attempts[0].failure if report.failed_attempts else "")
+        first_failure=report.failed_attempts[0].failure if report.failed_attempts else "",
+        felt_kept=(f"{report.failed_attempts[0].kept}/{len(report.failed_attempts[0].felt)}"
+                   if report.failed_attempts else ""))
     with_classification(row, classify_lift(result.lift_evidence()))
     selected = report.selected
     if selected is not None:

@@ -251,18 +251,19 @@ def test_table_ii_counts_lifts_at_the_first_attempt_and_within_all(tmp_path):
     trials = lift_trials()
     for trial in trials:
         trial.attempts = 1 if trial.failure_class != lf.NO_GRASP else 0
-    trials[0].attempts, trials[0].first_failure = 2, "object slipped"  # dnn: lifted at the second grasp
+    trials[0].attempts, trials[0].first_failure, trials[0].felt_kept = 2, "object slipped", "1/3"  # the second lifted
     result = SimpleNamespace(trials=trials, rows=summarise(trials, config), out_dir=None, files={})
     report = markdown_report(result, config)
     assert "## Attempts (Table II: lifted at the first grasp and within 2)" in report
     dnn = report[report.index("dnn, 1 touch:"):report.index("baseline, 1 touch:")]
-    assert "| can | 3 | 0/3 (0%)" in dnn and "| 1/3 (33%)" in dnn and dnn.rstrip().endswith("| 1 |")
+    assert "| can | 3 | 0/3 (0%)" in dnn and "| 1/3 (33%)" in dnn and dnn.rstrip().endswith("| 1 | 1/3 |")
     baseline = report[report.index("baseline, 1 touch:"):]
     assert "| can | 3 | 1/3 (33%)" in baseline
     # Written and read back, the attempts stay; one attempt each: no Table II.
     write_partial_trials(trials, tmp_path)
     again = read_trials(tmp_path / "trials.partial.csv")
-    assert [(t.attempts, t.first_failure) for t in again] == [(t.attempts, t.first_failure) for t in trials]
+    assert [(t.attempts, t.first_failure, t.felt_kept) for t in again] == [
+        (t.attempts, t.first_failure, t.felt_kept) for t in trials]
     for trial in trials:
         trial.attempts = min(trial.attempts, 1)
     assert "Table II" not in markdown_report(SimpleNamespace(trials=trials, rows=result.rows), config)

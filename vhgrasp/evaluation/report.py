@@ -82,6 +82,7 @@ class TrialResult:
     # how the first failed where a later attempt followed ("" otherwise).
     attempts: int = 0
     first_failure: str = ""
+    felt_kept: str = ""  # of the first failed grasp: "kept/felt" contacts (joined the GPIS / felt)
 
 
 @dataclass
@@ -102,7 +103,7 @@ COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b",
 CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error", "grasp_angle_error",
                           "approach_offset", "object_shift", "closing_shift")
 # The lift trials' attempts; a table without them is read as one attempt per selected grasp.
-ATTEMPT_COLUMNS = ("attempts", "first_failure")
+ATTEMPT_COLUMNS = ("attempts", "first_failure", "felt_kept")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
@@ -434,8 +435,8 @@ def attempt_lines(trials: Sequence[TrialResult], config: EvaluationConfig) -> li
             if not runs:
                 continue
             lines += [f"{scorer}, {touches} touch{'es' if touches != 1 else ''}:", "",
-                      "| object | runs | lifted at attempt 1 | lifted within " + str(most) + " | second attempts |",
-                      "|---|---|---|---|---|"]
+                      "| object | runs | lifted at attempt 1 | lifted within " + str(most) + " | second attempts "
+                      "| felt contacts kept |", "|---|---|---|---|---|---|"]
             for name in [*dict.fromkeys(t.object for t in runs), None]:
                 group = [t for t in runs if name is None or t.object == name]
                 first = sum(t.success and t.attempts == 1 for t in group)
@@ -443,8 +444,10 @@ def attempt_lines(trials: Sequence[TrialResult], config: EvaluationConfig) -> li
                 cells = [f"{k}/{len(group)} ({k / len(group):.0%}) {_interval_text(*wilson_interval(k, len(group)))}"
                          for k in (first, within)]
                 label = "**all**" if name is None else name
+                felt = [tuple(int(n) for n in t.felt_kept.split("/")) for t in group if t.felt_kept]
                 lines.append(f"| {label} | {len(group)} | {cells[0]} | {cells[1]} | "
-                             f"{sum(t.attempts > 1 for t in group)} |")
+                             f"{sum(t.attempts > 1 for t in group)} | "
+                             f"{sum(k for k, _ in felt)}/{sum(n for _, n in felt)} |")
             lines.append("")
     return lines
 
