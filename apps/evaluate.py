@@ -10,6 +10,7 @@ from apps.argument_types import counted_option, path_argument
 from vhgrasp.evaluation.evaluate import MAX_WORKERS, EvaluationConfig, parse_scorers, parse_touches
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.paths import MODELS_DIR
+from vhgrasp.perception.touch_rules import TOUCH_RULES
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.workers import BACKENDS
 
@@ -35,6 +36,10 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
                              "network's best few checked on the estimate, vhgrasp.grasping.selection), baseline; add "
                              "oracle (fc mode) for the ceiling: selection by the ground truth (default "
                              f"{','.join(defaults.scorers)})")
+    parser.add_argument("--touch-rule", choices=TOUCH_RULES,
+                        help="fc mode: where S2 touches (variance: the paper's rule; grasp_contacts: where the "
+                             "network's best grasps meet the camera's estimate; random: the floor; default "
+                             f"{defaults.touch_rule})")
     parser.add_argument("--check-top", type=counted_option(EstimateCheck, "top_k"),
                         help="dnn+check: how many of the network's best are checked on the estimate "
                              f"(default {defaults.estimate_check.top_k})")
@@ -78,6 +83,7 @@ def evaluation_config_from_arguments(args: argparse.Namespace, base: EvaluationC
     if getattr(args, "check_top", None) is not None:
         changes["estimate_check"] = dataclasses.replace(base.estimate_check, top_k=args.check_top)
     for option, name in (("trials", "trials"), ("seed", "seed"), ("reachability", "reachability"),
+                         ("touch_rule", "touch_rule"),
                          ("top_k", "top_k_reachability"), ("perturbations", "perturbations"), ("mode", "mode")):
         if getattr(args, option, None) is not None:
             changes[name] = getattr(args, option)

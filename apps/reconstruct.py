@@ -76,11 +76,14 @@ class Observation:
 
 
 def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: GpisConfig | None = None,
-            exploration: ExplorationConfig | None = None, settle_time: float = 0.5) -> Observation:
+            exploration: ExplorationConfig | None = None, settle_time: float = 0.5,
+            touch_targets=None) -> Observation:
     """S1..S3 for the station's object: camera view, `touches` touches, GPIS.
 
     Each touch's contact is where the middle fingertip, moving from the touch's start along
     its direction, meets the true mesh (the closed-loop touch is `systems.control.TouchTask`).
+    `touch_targets(gpis)`: the points S2's rule "grasp_contacts" aims at on the camera's
+    estimate (`vhgrasp.grasping.decision.touch_targets`); asked only with that rule.
     """
     if touches < 0:
         raise ValueError(f"touches must be >= 0, got {touches}")
@@ -103,7 +106,10 @@ def observe(config: StationConfig, touches: int, seed: int = 0, gpis_config: Gpi
     timings["S3 fit (camera)"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    planned, felt = touch_outcomes(camera_only, camera_position, touches, truth, exploration or ExplorationConfig())
+    exploration = exploration or ExplorationConfig()
+    targets = (touch_targets(camera_only) if touches and touch_targets is not None
+               and exploration.rule == "grasp_contacts" else None)
+    planned, felt = touch_outcomes(camera_only, camera_position, touches, truth, exploration, targets=targets)
     gpis_after = [camera_only]
     for contact in felt:
         gpis_after.append(gpis_after[-1] if contact is None else gpis_after[-1].add_contacts(contact[None, :]))

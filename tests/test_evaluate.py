@@ -630,3 +630,50 @@ def test_vhgrasp_evaluate_resumes_an_interrupted_fc_run(monkeypatch, tmp_path, c
 
     for name in ("results.csv", "trials.csv", "comparisons.csv"):
         assert table(out / name) == table(tmp_path / "whole" / name), name
+
+
+ASKED = []
+
+
+def observe_asked(config: FakeStation, touches: int, seed: int = 0, gpis_config=None, exploration=None,
+                  touch_targets=None):
+    """`fake_observe`, keeping what S2 was asked: its rule and the targets of the camera's view."""
+    observation = fake_observe(config, touches, seed, gpis_config)
+    targets = None if touch_targets is None else touch_targets(fake_observation(config, 0).gpis)
+    ASKED.append((None if exploration is None else exploration.rule, targets))
+    return observation
+
+
+@pytest.mark.parametrize("rule", ["variance", "random", "grasp_contacts"])
+def test_the_touch_rule_reaches_s2_and_aims_at_the_networks_best_grasps(tmp_path, rule):
+    """`--touch-rule`: the paper's rule leaves the observation as it always was; "random" and
+    "grasp_contacts" reach S2, the latter with targets where the fingers of the network's best
+    grasps on the camera's estimate meet it."""
+    from vhgrasp.grasping.sdf import ObjectSdf
+
+    checkpoint = tiny_checkpoint(tmp_path / "tiny.pt")
+    ASKED.clear()
+    assert evaluate_options(["--names", "sphere", "--touches", "0,1", "--trials", "1", "--scorer", "dnn",
+                             "--out", str(tmp_path / "report"), "--checkpoint", str(checkpoint), "--reachability",
+                             "none", "--no-progress", "--touch-rule", rule], observe_fn=observe_asked) == 0
+    ((asked_rule, targets),) = ASKED
+    assert asked_rule == (None if rule == "variance" else rule)
+    if rule != "grasp_contacts":
+        assert targets is None
+        return
+    # On the 0-touch estimate (the camera's), as the evaluation planned it (mesh resolution 48).
+    estimate = fake_observation(FakeStation(object_seed=fake_seed(tmp_path)), 0).gpis.surface_mesh(48)
+    assert len(targets) >= 3
+    assert np.abs(ObjectSdf.from_mesh(estimate).distance(targets)).max() < 0.005
+
+
+def fake_seed(tmp_path) -> int:
+    with open(tmp_path / "report" / "trials.csv") as handle:
+        return int(next(csv.DictReader(handle))["object_seed"])
+
+
+def test_aiming_the_touches_at_grasps_needs_a_network():
+    with pytest.raises(EvaluationError, match="touch_rule 'grasp_contacts' aims"):
+        EvaluationConfig(scorers=("baseline",), touch_rule="grasp_contacts")
+    with pytest.raises(EvaluationError, match="touch_rule must be one of"):
+        EvaluationConfig(touch_rule="best")

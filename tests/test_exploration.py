@@ -218,3 +218,40 @@ def test_the_exploration_system_puts_what_it_refused_on_its_own_port(object_on_t
     np.testing.assert_allclose([t.start for t in touches], [t.start for t in expected])
     assert refused and set(refused) == {"led by ring"}
     assert ExplorationSystem(0).GetOutputPort("refused_touches") is not None
+
+
+def test_a_touch_aimed_at_grasp_contacts_goes_near_them_and_tells_most_about_them(object_on_table):
+    """Rule "grasp_contacts": the touch whose contact tells most of f at the targets (the best
+    grasps' finger contacts), near them on the unseen side, not the most uncertain one."""
+    from vhgrasp.perception.exploration import target_information
+
+    _, gpis = object_on_table
+    points, _, _ = touch_candidates(gpis, CAMERA, ExplorationConfig())
+    paper = plan_touches(gpis, CAMERA, 1, ExplorationConfig(motion_cost_weight=0.0))[0]
+    # Targets at the candidate farthest from the paper's choice (another part of the unseen side).
+    far = points[np.argmax(np.linalg.norm(points - paper.expected_contact, axis=1))]
+    targets = far + np.array([[0.0, 0.0, 0.005], [0.0, 0.005, 0.0]])
+    aimed_rule = ExplorationConfig(motion_cost_weight=0.0, rule="grasp_contacts")
+    aimed = plan_touches(gpis, CAMERA, 1, aimed_rule, targets=targets)[0]
+    assert np.linalg.norm(aimed.expected_contact - far) < 0.02
+    assert np.linalg.norm(paper.expected_contact - far) > 0.05
+    noise = gpis.config.contact_noise ** 2
+    information = target_information(gpis, points, targets, noise)
+    assert np.argmax(information) == np.argmin(np.linalg.norm(points - aimed.expected_contact, axis=1))
+    assert np.all(information >= 0.0)
+    # Without targets the rule is the paper's.
+    assert np.allclose(plan_touches(gpis, CAMERA, 1, aimed_rule)[0].expected_contact, paper.expected_contact)
+
+
+def test_random_touches_are_feasible_reproducible_and_not_the_papers(object_on_table):
+    _, gpis = object_on_table
+    rule = ExplorationConfig(rule="random", seed=4)
+    first = plan_touches(gpis, CAMERA, 3, rule)
+    again = plan_touches(gpis, CAMERA, 3, rule)
+    assert [t.expected_contact.tolist() for t in first] == [t.expected_contact.tolist() for t in again]
+    points, _, _ = touch_candidates(gpis, CAMERA, rule)
+    assert all(np.min(np.linalg.norm(points - t.expected_contact, axis=1)) < 1e-12 for t in first)
+    paper = plan_touches(gpis, CAMERA, 3, ExplorationConfig(seed=4))
+    assert [t.expected_contact.tolist() for t in first] != [t.expected_contact.tolist() for t in paper]
+    with pytest.raises(ValueError, match="exploration.rule must be one of"):
+        ExplorationConfig(rule="best")

@@ -284,3 +284,19 @@ def test_a_closed_surface_stays_closed_where_its_vertices_nearly_meet():
     doubled = np.vstack([left.vertices, left.vertices])
     processed = closed_triangle_mesh(doubled, left.faces + len(left.vertices))
     assert len(processed.vertices) == 8 and processed.is_watertight
+
+
+def test_posterior_covariance_has_the_variance_on_its_diagonal_and_drops_with_a_contact(sphere_gpis):
+    rng = np.random.default_rng(3)
+    # Within the data's box (a contact there leaves the GPIS's normalisation as it was).
+    x = sphere_gpis.centre + rng.uniform(-0.04, 0.04, size=(7, 3))
+    y = sphere_gpis.centre + rng.uniform(-0.03, 0.03, size=(5, 3))
+    covariance = sphere_gpis.covariance(x, y)
+    assert covariance.shape == (7, 5)
+    assert np.allclose(np.diag(sphere_gpis.covariance(x, x)), sphere_gpis.variance(x), atol=1e-9)
+    assert np.allclose(sphere_gpis.covariance(y, x), covariance.T, atol=1e-9)
+    # A (noisy) observation at y[0] leaves x's variance lower by about cov^2 / (var(y0) + noise^2).
+    noise = sphere_gpis.config.contact_noise ** 2
+    expected = sphere_gpis.variance(x) - covariance[:, 0] ** 2 / (sphere_gpis.variance(y[:1])[0] + noise)
+    after = sphere_gpis.add_contact(y[0]).variance(x)
+    assert np.allclose(after, np.maximum(expected, 0.0), rtol=0.05, atol=1e-6)

@@ -135,3 +135,18 @@ def test_the_exclusion_passes_over_the_failed_grasp_and_its_neighbours_only():
     assert abs(side[:3, 2] @ failed[:3, 2]) < 1e-9
     assert not exclusion.excludes(side, [failed])
     assert exclusion.excludes(side, np.stack([failed, side]))
+
+
+def test_grasp_contact_targets_are_the_best_grasps_finger_contacts_on_the_estimate(can, can_grasps):
+    from vhgrasp.grasping.selection import grasp_contact_targets
+    from vhgrasp.grasping.sdf import ObjectSdf
+
+    poses, _ = can_grasps
+    # The best-scored grasp is the robust one at 11 cm: its contacts lie on the can.
+    targets = grasp_contact_targets(poses, np.array([0.9, 0.2, 0.1]), can, top_k=1)
+    assert len(targets) >= 3
+    assert np.abs(ObjectSdf.from_mesh(can).distance(targets)).max() < 0.002
+    # The top two together: more contacts; the hand above the can (15 cm) meets its rim at most.
+    assert len(grasp_contact_targets(poses, np.array([0.9, 0.8, 0.1]), can, top_k=2)) > len(targets)
+    assert len(grasp_contact_targets(poses[2:], np.array([1.0]), can, top_k=1)) <= 1
+    assert grasp_contact_targets(np.zeros((0, 4, 4)), np.zeros(0), can).shape == (0, 3)

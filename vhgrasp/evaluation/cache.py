@@ -29,9 +29,9 @@ def cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config:
     from vhgrasp.perception.gpis import GpisConfig
 
     # No recorded settings means observe's default GpisConfig(): the same key. Where the touches
-    # go (S2's defaults) is part of an observation with touches.
+    # go (S2's defaults and the run's touch rule) is part of an observation with touches.
     settings = gpis_config if gpis_config is not None else dataclasses.asdict(GpisConfig())
-    exploration = repr(ExplorationConfig()) if touches else ""
+    exploration = repr(ExplorationConfig(rule=config.touch_rule)) if touches else ""
     # The station (its camera and depth noise, table, robot) makes the observation too.
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
                 exploration, repr(station_config)))

@@ -86,6 +86,7 @@ from vhgrasp.grasping.success import SUCCESS_THRESHOLD
 from vhgrasp.learning.scorer_names import (BASELINE, DEFAULT_CHECKPOINT, DNN_CHECKED, KNOWN_SCORERS, ORACLE,
                                            SCORERS, uses_network)
 from vhgrasp.grasping.filter_config import FilterConfig
+from vhgrasp.perception.touch_rules import PAPER_RULE, TOUCH_RULES
 from vhgrasp.grasping.selection import EstimateCheck
 from vhgrasp.workers import check_backend, run_jobs
 
@@ -179,6 +180,10 @@ class EvaluationConfig:
         filter: S5's rules of an fc observation (from above within an angle, clear of the table);
             its arm check is `reachability`, asked of the best candidates by S7, so its own
             `reachability` is "none". The lift mode's S5 is the pipeline's (`pipeline.planning`).
+        touch_rule: S2's rule of an fc observation (`vhgrasp.perception.touch_rules`: "variance",
+            the paper's; "grasp_contacts", aimed at the network's best grasps on the camera's
+            estimate, which needs a network scorer; "random"). The lift mode's S2 is the
+            pipeline's (`pipeline.exploration.rule`).
     """
 
     touches: tuple[int, ...] = counted((1,), 0, MAX_TOUCHES)
@@ -193,6 +198,7 @@ class EvaluationConfig:
     mode: str = "fc"
     estimate_check: EstimateCheck = EstimateCheck()
     filter: FilterConfig = FilterConfig(reachability="none")
+    touch_rule: str = PAPER_RULE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
@@ -210,6 +216,12 @@ class EvaluationConfig:
             raise EvaluationError(f"filter.reachability must be 'none', got {abbreviate(self.filter.reachability)}: "
                                   "the evaluation asks the arm of the best candidates itself; set "
                                   "'evaluation.reachability' (ik or none) instead")
+        if self.touch_rule not in TOUCH_RULES:
+            raise EvaluationError(f"touch_rule must be one of {', '.join(TOUCH_RULES)}, got "
+                                  f"{abbreviate(self.touch_rule)}; use one of them")
+        if self.touch_rule == "grasp_contacts" and not uses_network(self.scorers):
+            raise EvaluationError("touch_rule 'grasp_contacts' aims the touches at the network's best grasps: "
+                                  "add dnn or dnn+check to the scorers, or use another rule")
         if self.mode not in ("fc", "lift"):
             raise EvaluationError(f"mode must be 'fc' or 'lift', got {abbreviate(self.mode)}; use one of them")
         if ORACLE in self.scorers and self.mode != "fc":
@@ -254,12 +266,22 @@ def observation_gpis_config(recorded: dict | None) -> dict | None:
     return dict(recorded, floor_z=GpisConfig().floor_z)
 
 
-def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: dict | None):
-    if gpis_config is None:
-        return observe_fn(station_config, touches, seed)
-    from vhgrasp.perception.gpis import GpisConfig
+def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: dict | None,
+             touch_rule: str = PAPER_RULE, touch_targets: Callable | None = None):
+    """`observe_fn` with the options that differ from its defaults: the GPIS settings, S2's rule
+    (`ExplorationConfig.rule`, its seed the observation's) and the rule's targets."""
+    options = {}
+    if gpis_config is not None:
+        from vhgrasp.perception.gpis import GpisConfig
 
-    return observe_fn(station_config, touches, seed, gpis_config=GpisConfig(**gpis_config))
+        options["gpis_config"] = GpisConfig(**gpis_config)
+    if touch_rule != PAPER_RULE:
+        from vhgrasp.perception.exploration import ExplorationConfig
+
+        options["exploration"] = ExplorationConfig(rule=touch_rule)
+    if touch_targets is not None:
+        options["touch_targets"] = touch_targets
+    return observe_fn(station_config, touches, seed, **options)
 
 
 def parse_workers(value) -> int:
@@ -315,8 +337,10 @@ class _TouchSequence:
     cached) with the trial's most touches; each touch count then takes the first k touches of
     its sequence (`after_touches`), so the touch counts of a trial share the view and S2's plan."""
 
-    def __init__(self, observe_fn, station_config, most_touches: int, seed: int, gpis_config: dict | None):
-        self.make = lambda: _observe(observe_fn, station_config, most_touches, seed, gpis_config)
+    def __init__(self, observe_fn, station_config, most_touches: int, seed: int, gpis_config: dict | None,
+                 touch_rule: str = PAPER_RULE, touch_targets: Callable | None = None):
+        self.make = lambda: _observe(observe_fn, station_config, most_touches, seed, gpis_config, touch_rule,
+                                     touch_targets)
         self.observation, self.failure, self.seconds = None, None, 0.0
 
     def __call__(self, touches: int):
@@ -343,8 +367,16 @@ def _observation_rows(settings: _RunConfig, job: _Observation, dnn: DnnScorer | 
     config = settings.config
     station_config = settings.make_config(object_name=job.name, objects_dir=settings.objects_dir,
                                           object_seed=job.object_seed)
+    def aimed_at(gpis, planning=evaluation_planning(config, job.object_seed)):
+        """S2's targets of the rule "grasp_contacts": the network's best grasps on the camera's
+        estimate, planned as the observation's 0-touch cell plans them."""
+        from vhgrasp.grasping.decision import touch_targets
+
+        return touch_targets(gpis, planning, dnn)
+
     sequence = _TouchSequence(settings.observe_fn, station_config, max(job.touches), job.object_seed,
-                              settings.gpis_config)
+                              settings.gpis_config, config.touch_rule,
+                              aimed_at if config.touch_rule == "grasp_contacts" else None)
     all_rows, own_seconds = [], []
     for touches in job.touches:
         started, observing = time.perf_counter(), sequence.seconds
@@ -690,7 +722,8 @@ def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path
     S2's settings and the planning and oracle keys of `vhgrasp.evaluation.cache`."""
     from vhgrasp.perception.exploration import ExplorationConfig
 
-    return settings_fingerprint(config, checkpoint, repr(station_config), repr(ExplorationConfig()),
+    exploration = ExplorationConfig(rule=config.touch_rule)
+    return settings_fingerprint(config, checkpoint, repr(station_config), repr(exploration),
                                 evaluation_cache.planning_key(config.filter), evaluation_cache.oracle_key(config))
 
 

@@ -44,6 +44,7 @@ from vhgrasp.learning.scorer_names import BASELINE, DNN_CHECKED, KNOWN_SCORERS, 
 from vhgrasp.grasping.selection import EstimateCheck, score_order
 
 __all__ = ["PlanningConfig", "PlannedGrasps", "plan_grasps_on", "baseline_scores_or_failure", "GraspDecision",
+           "touch_targets",
            "Decision", "Selection", "SCORE_KEY", "SELECTION_KEY", "ESTIMATE_KEY"]
 
 # The metadata keys of `Decision.scored_hypotheses`.
@@ -142,6 +143,19 @@ def baseline_scores_or_failure(planned: PlannedGrasps, config: BaselineConfig = 
         return baseline_scores(planned.hypotheses, planned.mesh, config)
     except ValueError as error:
         return failure_text(error)
+
+
+def touch_targets(gpis, planning: PlanningConfig, dnn, top_k: int = 5) -> np.ndarray:
+    """What S2's rule "grasp_contacts" aims at on an estimate: S4 + S5 on it (`plan_grasps_on`,
+    no reachability asked), the network's S6, and where the fingers of its `top_k` best meet the
+    estimate (`selection.grasp_contact_targets`), (T, 3); none where nothing survives S5."""
+    from vhgrasp.grasping.selection import grasp_contact_targets
+
+    planned = plan_grasps_on(gpis, planning)
+    if not planned.hypotheses:
+        return np.zeros((0, 3))
+    scores = GraspDecision(planned, gpis, dnn=dnn).scores("dnn")
+    return grasp_contact_targets(planned.poses, scores, planned.mesh, top_k)
 
 
 def failure_text(error: BaseException) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 from vhgrasp.config import check_ranges, counted
 
 __all__ = ["EstimateCheck", "GraspExclusion", "SelectionInputError", "estimate_p_g", "checked_selection_values",
-           "score_order", "select_best"]
+           "grasp_contact_targets", "score_order", "select_best"]
 
 
 class SelectionInputError(ValueError):
@@ -144,6 +144,25 @@ def estimate_p_g(X_WG: np.ndarray, estimate, check: EstimateCheck = EstimateChec
     rng = np.random.default_rng([int(check.seed), 7])
     return grasp_quality_details(X_WG, sdf, rng, PoseUncertainty(num_perturbations=int(check.perturbations)),
                                  table_z=check.table_z)
+
+
+def grasp_contact_targets(X_WG: np.ndarray, scores: np.ndarray, estimate, top_k: int = 5,
+                          sdf_spacing: float = 0.002, table_z: float | None = 0.0) -> np.ndarray:
+    """Where the fingers of the `top_k` best-scored grasps meet the estimate: (T, 3) contact
+    points of the kinematic hand closed at each on the GPIS 0-level mesh `estimate` (or its
+    ObjectSdf). What S2's rule "grasp_contacts" aims its touches at: the estimate there decides
+    whether those grasps hold. Grasps whose open hand cuts the estimate give none."""
+    from vhgrasp.grasping.planners.common import estimate_distance_field
+    from vhgrasp.robot.hand import default_hand
+
+    X_WG = np.asarray(X_WG, float).reshape(-1, 4, 4)
+    if not len(X_WG):
+        return np.zeros((0, 3))
+    best = score_order(scores)[:int(top_k)]
+    closed = default_hand().close(X_WG[best], estimate_distance_field(estimate, sdf_spacing, SelectionInputError),
+                                  table_z=table_z)
+    points = [np.asarray(c.points, float).reshape(-1, 3) for c in closed.contacts]
+    return np.concatenate(points) if points else np.zeros((0, 3))
 
 
 def checked_selection_values(scores: np.ndarray, X_WG: np.ndarray, estimate,

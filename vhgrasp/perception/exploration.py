@@ -22,6 +22,14 @@ with a simplified form of its cost-aware next-best-touch. Here:
 4. Greedy sequence: after each choice the GPIS is conditioned on a
    hypothetical contact at the expected point, so the next touch goes where
    the model is still uncertain.
+
+The score of step 3 is the paper's rule (`ExplorationConfig.rule = "variance"`). Two others
+serve to measure it: "grasp_contacts", aimed at the decision, scores a candidate by what a
+contact there tells of f at `targets`, the points where the fingers of the best grasps meet
+the estimate (`vhgrasp.grasping.decision.grasp_contact_targets`): the mutual information
+sum_t -0.5 log(1 - rho_tc^2), rho_tc^2 = cov(t, c)^2 / (var(t) (var(c) + noise^2)), with the
+GPIS's posterior covariance (`Gpis.covariance`), minus the same motion cost; "random" takes the
+feasible candidates in a random order (the floor a rule has to beat).
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ import trimesh
 
 from vhgrasp.perception.gpis import Gpis
 from vhgrasp.perception.surface import farthest_point_sampling
+from vhgrasp.perception.touch_rules import PAPER_RULE, TOUCH_RULES
 
 
 @dataclass(frozen=True)
@@ -60,6 +69,9 @@ class ExplorationConfig:
         motion_cost_weight: score units (nats of information gain) per metre
             of fingertip travel between touch starts.
         seed: sampling seed.
+        rule: which candidate is touched next: "variance" (the paper's), "grasp_contacts"
+            (aimed at the best grasps' finger contacts: `plan_touches`' `targets`; without
+            targets the paper's) or "random" (see the module docstring).
     """
 
     mesh_resolution: int = 40
@@ -76,6 +88,12 @@ class ExplorationConfig:
     max_travel: float = 0.15
     motion_cost_weight: float = 1.0
     seed: int = 0
+    rule: str = PAPER_RULE
+
+    def __post_init__(self) -> None:
+        if self.rule not in TOUCH_RULES:
+            raise ValueError(f"exploration.rule must be one of {', '.join(TOUCH_RULES)}, got {self.rule!r}; "
+                             "use one of them")
 
 
 @dataclass
@@ -154,6 +172,7 @@ def plan_touches(
     params: ExplorationConfig = ExplorationConfig(),
     home_position=None,
     feasible=None,
+    targets=None,
 ) -> list[TouchCandidate]:
     """The next `n` touches (0 <= n), chosen greedily by cost-aware information gain.
 
@@ -166,6 +185,8 @@ def plan_touches(
             the top centre of the observed points.
         feasible: optional predicate on a TouchCandidate (e.g. "the arm can make
             this touch"); the best-scoring feasible candidate is taken each time.
+        targets: (T, 3) points the rule "grasp_contacts" aims at (the best grasps' finger
+            contacts on the estimate); None or empty: the paper's rule.
 
     Returns:
         Up to `n` touches: fewer (none at all on an object too low to touch above
@@ -191,14 +212,23 @@ def plan_touches(
     starts = points - params.standoff * directions
     noise_var = gpis.config.contact_noise**2
 
+    targets = None if targets is None else np.asarray(targets, float).reshape(-1, 3)
+    rule = params.rule if params.rule != "grasp_contacts" or (targets is not None and len(targets)) else "variance"
+    order = np.random.default_rng([int(params.seed), 23]).random(len(points))  # rule "random"
+
     touches: list[TouchCandidate] = []
     available = np.ones(len(points), dtype=bool)
     model = gpis
     while len(touches) < n and available.any():
         variance = model.variance(points)
-        gain = 0.5 * np.log1p(variance / noise_var)
         cost = np.linalg.norm(starts - reference, axis=1)
-        score = np.where(available, gain - params.motion_cost_weight * cost, -np.inf)
+        if rule == "random":
+            gain, weight = order, 0.0
+        elif rule == "grasp_contacts":
+            gain, weight = target_information(model, points, targets, noise_var, variance), params.motion_cost_weight
+        else:
+            gain, weight = 0.5 * np.log1p(variance / noise_var), params.motion_cost_weight
+        score = np.where(available, gain - weight * cost, -np.inf)
         best = int(np.argmax(score))
         available[best] = False
         candidate = TouchCandidate(
@@ -215,6 +245,17 @@ def plan_touches(
         reference = starts[best]
         model = model.add_contact(points[best])  # hypothetical contact
     return touches
+
+
+def target_information(gpis: Gpis, points, targets, noise_var: float, variance=None) -> np.ndarray:
+    """(C,) what a noisy f = 0 contact at each candidate tells of f at the targets, in nats:
+    sum over targets of -0.5 log(1 - rho^2), rho^2 = cov(t, c)^2 / (var(t) (var(c) + noise_var)),
+    clipped below 1 (the thin-plate kernel is not positive definite far beyond the data)."""
+    variance = gpis.variance(points) if variance is None else variance
+    target_variance = np.maximum(gpis.variance(targets), 1e-12)
+    covariance = gpis.covariance(targets, points)  # (T, C)
+    rho2 = covariance ** 2 / (target_variance[:, None] * (variance[None, :] + noise_var))
+    return (-0.5 * np.log1p(-np.clip(rho2, 0.0, 1.0 - 1e-9))).sum(axis=0)
 
 
 def simulate_touch(
@@ -256,11 +297,11 @@ def felt_contacts(felt) -> np.ndarray:
 
 
 def touch_outcomes(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
-                   params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], list]:
+                   params: ExplorationConfig = ExplorationConfig(), targets=None) -> tuple[list[TouchCandidate], list]:
     """`touch_contacts` touch by touch: the planned touches and, for each, its (3,) contact or
     None for a miss. The plan is greedy, so the first k of n touches are the k-touch plan: one
-    sequence serves every touch count up to n."""
-    planned = plan_touches(gpis, camera_position, n, params)
+    sequence serves every touch count up to n. `targets`: `plan_touches`'."""
+    planned = plan_touches(gpis, camera_position, n, params, targets=targets)
     return planned, [simulate_touch(truth, t, max_travel=params.max_travel) for t in planned]
 
 

@@ -637,6 +637,15 @@ class Gpis:
             out[s] = prior - np.einsum("ij,ij->j", v, v)
         return np.maximum(out, 0.0)
 
+    def covariance(self, x, y) -> np.ndarray:
+        """Posterior covariance of f between (M, 3) and (N, 3) world points -> (M, N), in units
+        of f^2 (`variance` is its diagonal for y = x): how much observing f at y tells of f at x."""
+        X, Y = self._normalise_queries(x), self._normalise_queries(y)
+        prior = self._kernel.phi(np.linalg.norm(X[:, None, :] - Y[None, :, :], axis=2))
+        v_x = scipy.linalg.solve_triangular(self._L, self._cross_covariance(X).T, lower=True, check_finite=False)
+        v_y = scipy.linalg.solve_triangular(self._L, self._cross_covariance(Y).T, lower=True, check_finite=False)
+        return prior - v_x.T @ v_y
+
     # ------------------------------------------------------- grids and meshes
     def sample_grid(self, bounds=None, resolution=64) -> GridSample:
         """The posterior mean on a regular grid spanning `bounds` (default `self.bounds`).

@@ -1,0 +1,12 @@
+"""The names of S2's touch rules (`vhgrasp.perception.exploration`), light to import (no numpy),
+so that the evaluation's settings and the command line name them without loading the GPIS.
+
+* "variance": the paper's: the touch where a contact tells most about the estimate (its GPIS
+  variance), less a motion cost;
+* "grasp_contacts": aimed at the decision: the touch that tells most about f where the
+  fingers of the best grasps meet the estimate;
+* "random": a random feasible candidate on the unseen side (the floor a rule has to beat).
+"""
+
+TOUCH_RULES = ("variance", "grasp_contacts", "random")
+PAPER_RULE = "variance"
