@@ -10,6 +10,10 @@ Ports:
                               is feasible)
     output refused_touches   (abstract list of str: for each candidate `refusal` refused, why,
                               in the order asked; empty without `refusal`)
+    input  scored_hypotheses (abstract list of GraspHypothesis with metadata["p_g"], optional: S6
+                              on the same estimate; the rule "grasp_contacts" aims at the
+                              fingers of its best on `estimate_mesh`)
+    input  estimate_mesh     (abstract trimesh.Trimesh, optional: the estimate's 0-level mesh)
 
 A thin adapter of `vhgrasp.perception.exploration.plan_touches`, computed when the output is
 evaluated and cached by Drake until an input changes. In the pipeline the sequencer
@@ -63,6 +67,8 @@ class ExplorationSystem(LeafSystem):
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._surface_port = self.DeclareAbstractInputPort(
             "observed_surface", AbstractValue.Make(ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))))
+        self._scored_port = self.DeclareAbstractInputPort("scored_hypotheses", AbstractValue.Make([]))
+        self._mesh_port = self.DeclareAbstractInputPort("estimate_mesh", AbstractValue.Make(object()))
         self._plan = self.DeclareCacheEntry(
             description="the touches and the reasons of the refused candidates",
             value_producer=ValueProducer(allocate=AbstractValue.Make(([], [])).Clone, calc=self._calc_plan),
@@ -93,5 +99,20 @@ class ExplorationSystem(LeafSystem):
             return reason is None
 
         touches = plan_touches(gpis, surface.camera_position, self.touches, self.params,
-                               feasible=None if self._refusal is None else feasible)
+                               feasible=None if self._refusal is None else feasible, targets=self._targets(context))
         plan.set_value((touches, refused))
+
+    def _targets(self, context) -> np.ndarray | None:
+        """The rule "grasp_contacts"'s targets: where the fingers of the best-scored hypotheses
+        meet the estimate (None with another rule, or without the scores)."""
+        if self.params.rule != "grasp_contacts" or not self._scored_port.HasValue(context):
+            return None
+        from vhgrasp.grasping.decision import SCORE_KEY
+        from vhgrasp.grasping.planners import stack_poses
+        from vhgrasp.grasping.selection import grasp_contact_targets
+
+        scored = list(self._scored_port.Eval(context))
+        if not scored:
+            return None
+        scores = np.array([h.metadata.get(SCORE_KEY, np.nan) for h in scored], float)
+        return grasp_contact_targets(stack_poses(scored), scores, self._mesh_port.Eval(context))

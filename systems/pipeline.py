@@ -483,6 +483,9 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     builder.Connect(sequencer.GetOutputPort("observed_surface"), exploration.GetInputPort("observed_surface"))
     builder.Connect(exploration.GetOutputPort("touches"), sequencer.GetInputPort("touches"))
     builder.Connect(exploration.GetOutputPort("refused_touches"), sequencer.GetInputPort("refused_touches"))
+    if config.exploration.rule == "grasp_contacts":  # S2 aims at S6's best on the camera's estimate
+        builder.Connect(scoring.GetOutputPort("scored_hypotheses"), exploration.GetInputPort("scored_hypotheses"))
+        builder.Connect(planning.GetOutputPort("estimate_mesh"), exploration.GetInputPort("estimate_mesh"))
     builder.Connect(fusion.GetOutputPort("gpis"), planning.GetInputPort("gpis"))
     builder.Connect(fusion.GetOutputPort("gpis"), scoring.GetInputPort("gpis"))
     builder.Connect(planning.GetOutputPort("hypotheses"), scoring.GetInputPort("hypotheses"))

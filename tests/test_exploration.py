@@ -255,3 +255,41 @@ def test_random_touches_are_feasible_reproducible_and_not_the_papers(object_on_t
     assert [t.expected_contact.tolist() for t in first] != [t.expected_contact.tolist() for t in paper]
     with pytest.raises(ValueError, match="exploration.rule must be one of"):
         ExplorationConfig(rule="best")
+
+
+def test_the_exploration_system_aims_at_the_scored_hypotheses_with_the_rule_grasp_contacts(object_on_table):
+    """With rule "grasp_contacts" the system's touches are the planner's aimed at the fingers of
+    the best-scored input hypothesis on the input estimate; with the paper's rule the scores
+    change nothing."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from grasp_frames import top_down
+    from systems.exploration import ExplorationSystem
+    from vhgrasp.grasping.planners.common import GraspHypothesis
+    from vhgrasp.grasping.selection import grasp_contact_targets
+    from vhgrasp.perception.surface import ObservedSurface
+
+    _, gpis = object_on_table
+    mesh = gpis.surface_mesh(48)
+    hypotheses = [GraspHypothesis(top_down(0.1, xy=(x, 0.0)), metadata={"p_g": p})
+                  for x, p in ((0.0, 0.9), (0.03, 0.2))]
+
+    def touches_of(rule):
+        system = ExplorationSystem(1, ExplorationConfig(rule=rule))
+        builder = DiagramBuilder()
+        builder.AddSystem(system)
+        context = system.GetMyContextFromRoot(builder.Build().CreateDefaultContext())
+        system.GetInputPort("gpis").FixValue(context, gpis)
+        system.GetInputPort("observed_surface").FixValue(
+            context, ObservedSurface(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), CAMERA))
+        system.GetInputPort("scored_hypotheses").FixValue(context, hypotheses)
+        system.GetInputPort("estimate_mesh").FixValue(context, mesh)
+        return system.GetOutputPort("touches").Eval(context)
+
+    targets = grasp_contact_targets(np.stack([h.X_WG for h in hypotheses]), np.array([0.9, 0.2]), mesh)
+    assert len(targets) > 0
+    aimed = plan_touches(gpis, CAMERA, 1, ExplorationConfig(rule="grasp_contacts"), targets=targets)
+    paper = plan_touches(gpis, CAMERA, 1)
+    assert np.linalg.norm(aimed[0].start - paper[0].start) > 0.01  # the aim moved the touch
+    np.testing.assert_allclose(touches_of("grasp_contacts")[0].start, aimed[0].start)
+    np.testing.assert_allclose(touches_of("variance")[0].start, paper[0].start)
