@@ -53,7 +53,8 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
     row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
         contacts=len(report.contacts), after_filter=report.hypotheses,
-        success=result.lifted, reason=result.outcome, attempts=result.attempts,
+        success=result.lifted, reason=result.outcome, touch_outcome=touch_outcome(report),
+        attempts=result.attempts,
         first_failure=report.failed_attempts[0].failure if report.failed_attempts else "",
         felt_kept=(f"{report.failed_attempts[0].kept}/{len(report.failed_attempts[0].felt)}"
                    if report.failed_attempts else ""))
@@ -68,6 +69,18 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
                                                           config)
     row.seconds = time.perf_counter() - start
     return row
+
+
+def touch_outcome(report) -> str:
+    """What the run's touches gave (`TrialResult.touch_outcome`): each touch's result as the
+    controller reported it, "dropped" once their contacts were dropped because a touch moved
+    the object, "none planned" when S2 gave no touch the arm can make."""
+    if not report.touches:
+        return "none planned" if any(r.stage == "touch" or "touches reachable" in r.note for r in report.stages) \
+            else ""
+    results = list(report.controller.touch_results) if report.controller is not None else []
+    moved = any("during the touches" in r.note for r in report.stages)
+    return "; ".join(results + (["dropped"] if moved else []))
 
 
 def with_classification(row: TrialResult, classified: LiftClassification) -> TrialResult:

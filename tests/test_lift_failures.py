@@ -267,3 +267,36 @@ def test_table_ii_counts_lifts_at_the_first_attempt_and_within_all(tmp_path):
     for trial in trials:
         trial.attempts = min(trial.attempts, 1)
     assert "Table II" not in markdown_report(SimpleNamespace(trials=trials, rows=result.rows), config)
+
+
+def test_the_lift_report_counts_the_runs_whose_touches_fed_a_contact():
+    config = EvaluationConfig(mode="lift", touches=(1,), trials=3, scorers=("dnn", "baseline"))
+    trials = lift_trials()
+    for trial, outcome in zip(trials, ("contact", "no contact", "contact; dropped", "none planned", "contact",
+                                       "unreachable")):
+        trial.touch_outcome = outcome
+    report = markdown_report(SimpleNamespace(trials=trials, rows=summarise(trials, config)), config)
+    line = next(l for l in report.splitlines() if l.startswith("Runs whose touches fed a contact"))
+    assert line.startswith("Runs whose touches fed a contact to the fusion: 2/6 (33%)")
+    assert "contact; dropped x1" in line and "no contact x1" in line and "none planned x1" in line
+    for trial in trials:
+        trial.touch_outcome = ""
+    assert "Runs whose touches" not in markdown_report(SimpleNamespace(trials=trials, rows=summarise(trials, config)),
+                                                       config)
+
+
+def test_a_runs_touch_outcome_is_read_from_its_pipeline_report():
+    from apps.lift_evaluation import touch_outcome
+    from systems.control import ControllerReport
+    from systems.pipeline import PipelineReport, StageRecord
+
+    def report(stages, touches=(), results=()):
+        return PipelineReport(stages=[StageRecord(name, 0.0, note=note) for name, note in stages],
+                              touches=list(touches), controller=ControllerReport(touch_results=list(results)))
+
+    assert touch_outcome(report([("perceive", ""), ("plan", "no touches asked for")])) == ""
+    assert touch_outcome(report([("perceive", ""), ("plan", "0 of 1 touches reachable")])) == "none planned"
+    touched = [("perceive", ""), ("touch", "1 of 1 touches reachable"), ("plan", "1 contacts")]
+    assert touch_outcome(report(touched, touches=[object()], results=["contact"])) == "contact"
+    moved = touched[:2] + [("plan", "0 contacts; the object moved 1.2 cm during the touches: seen again")]
+    assert touch_outcome(report(moved, touches=[object()], results=["contact"])) == "contact; dropped"

@@ -78,8 +78,11 @@ class TrialResult:
     approach_offset: float = float("nan")
     object_shift: float = float("nan")
     closing_shift: float = float("nan")
-    # Lift mode: the grasps tried (`PipelineConfig.attempts` at most; 0: none was selected), and
-    # how the first failed where a later attempt followed ("" otherwise).
+    # Lift mode: what the closed loop's touches gave ("contact", "no contact", "unreachable" per
+    # touch made; "none planned" when S2 found none the arm can make; "dropped" when a touch
+    # moved the object and its contact was dropped), the grasps tried (`PipelineConfig.attempts`
+    # at most; 0: none was selected), and how the first failed where a later attempt followed.
+    touch_outcome: str = ""
     attempts: int = 0
     first_failure: str = ""
     felt_kept: str = ""  # of the first failed grasp: "kept/felt" contacts (joined the GPIS / felt)
@@ -102,8 +105,9 @@ COMPARISON_COLUMNS = ("mode", "comparison", "scorer_a", "touches_a", "scorer_b",
 # is read with their defaults: its rows count as not classified.
 CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error", "grasp_angle_error",
                           "approach_offset", "object_shift", "closing_shift")
-# The lift trials' attempts; a table without them is read as one attempt per selected grasp.
-ATTEMPT_COLUMNS = ("attempts", "first_failure", "felt_kept")
+# The lift trials' touch outcome and attempts; a table without them is read as one attempt per
+# selected grasp and no touch outcome.
+ATTEMPT_COLUMNS = ("touch_outcome", "attempts", "first_failure", "felt_kept")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
@@ -415,10 +419,34 @@ def markdown_report(result: EvaluationResult, config: EvaluationConfig) -> str:
             "Trials without a successful selection for a pipeline reason"
         lines += ["", f"{what} (per scorer row): " + ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))]
     if config.mode == "lift":
+        lines += touch_outcome_lines(result.trials)
         lines += attempt_lines(result.trials, config)
         lines += _agreement_lines(result.trials, config.success_threshold)
         lines += failure_class_lines(result.trials, config)
     return "\n".join(lines) + "\n"
+
+
+def touch_outcome_lines(trials: Sequence[TrialResult]) -> list[str]:
+    """How many runs that asked for touches fed a contact to the fusion, and what the others'
+    touches gave; nothing when the trials do not record it."""
+    asked = [t for t in trials if t.touches > 0 and t.touch_outcome]
+    if not asked:
+        return []
+    def fed_a_contact(trial: TrialResult) -> bool:
+        parts = trial.touch_outcome.split("; ")
+        return "contact" in parts and "dropped" not in parts
+
+    fed = sum(map(fed_a_contact, asked))
+    low, high = wilson_interval(fed, len(asked))
+    others: dict[str, int] = {}
+    for trial in asked:
+        if not fed_a_contact(trial):
+            others[trial.touch_outcome] = others.get(trial.touch_outcome, 0) + 1
+    line = (f"Runs whose touches fed a contact to the fusion: {fed}/{len(asked)} ({fed / len(asked):.0%}) "
+            f"{_interval_text(low, high)}")
+    if others:
+        line += "; the others: " + ", ".join(f"{k} x{v}" for k, v in sorted(others.items()))
+    return ["", line + "."]
 
 
 def attempt_lines(trials: Sequence[TrialResult], config: EvaluationConfig) -> list[str]:
