@@ -113,6 +113,10 @@ class PipelineConfig:
             the estimate of the new view (a finger stopped by something else, or an object the
             failed grasp moved, felt a point off the object as it is now).
         exclusion: which grasps count as the failed ones again.
+        keep_out_margin: the arm's free-space moves (to a touch, to a pre-grasp) keep out of the
+            estimate's box grown by this (m), no deeper than where they end
+            (`MotionPlanner.path_keeps_out`); None: they keep clear of the table only (an arm
+            swinging past the object can knock it over: the baseball of the paper-kind lift runs).
     """
 
     station: StationConfig = field(default_factory=StationConfig)
@@ -131,6 +135,7 @@ class PipelineConfig:
     attempts: int = 2
     felt_contact_tolerance: float = 0.02
     exclusion: GraspExclusion = field(default_factory=GraspExclusion)
+    keep_out_margin: float | None = None
 
 
 @dataclass
@@ -188,10 +193,12 @@ class PipelineSequencer(LeafSystem):
     excluded_grasps (the failed grasps' X_WG), pipeline.report.
     """
 
-    def __init__(self, config: PipelineConfig, period: float = 0.05):
+    def __init__(self, config: PipelineConfig, arm: ArmQueries | None = None, period: float = 0.05):
         super().__init__()
         self.set_name("pipeline_sequencer")
         self.config = config
+        # The tasks it hands the controller are the ones S2 and S7 checked (their keep-out box).
+        self._arm = arm
         empty_surface = ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         self._surface_in = self.DeclareAbstractInputPort("observed_surface_live", AbstractValue.Make(empty_surface))
         self._gpis_in = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
@@ -398,7 +405,8 @@ class PipelineSequencer(LeafSystem):
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return
         self._enter(state, Stage.TOUCH, t, wall=time.perf_counter() - start, note=note)
-        state.plan = TaskPlan(1, [touch_task(tc, self.config.exploration.max_travel) for tc in touches])
+        keep_out = None if self._arm is None else self._arm.keep_out(gpis)
+        state.plan = TaskPlan(1, [touch_task(tc, self.config.exploration.max_travel, keep_out) for tc in touches])
 
     def _plan_grasp(self, state: _SequencerState, context, t: float):
         start = time.perf_counter()
@@ -425,7 +433,9 @@ class PipelineSequencer(LeafSystem):
             return
         selected = selection.grasp
         state.report.selected = selected
-        task = GraspTask(selected.X_WG, recover=len(state.report.failed_attempts) + 1 < self.config.attempts)
+        recover = len(state.report.failed_attempts) + 1 < self.config.attempts
+        task = (GraspTask(selected.X_WG, recover=recover) if self._arm is None else
+                self._arm.grasp_task(selected.X_WG, self._gpis_in.Eval(context), recover=recover))
         state.report.knowledge = state.report.knowledge.learned(
             selected_pose=np.asarray(selected.X_WG), pregrasp_distance=task.pregrasp_distance, selected_time=t)
         state.plan = TaskPlan(state.plan.plan_id + 1, [task])
@@ -462,15 +472,16 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     planning = builder.AddSystem(PlanningSystem(planning_config, kinematics=kinematics))
     controller = builder.AddSystem(ArmHandController(None, kinematics, config.controller))
     # What the arm can do, asked of the controller's own motion planning by S2 and S7.
-    arm = ArmQueries(controller.motion, config.exploration.max_travel, config.exploration.mesh_resolution)
+    arm = ArmQueries(controller.motion, config.exploration.max_travel, config.exploration.mesh_resolution,
+                     keep_out_margin=config.keep_out_margin)
     exploration = builder.AddSystem(ExplorationSystem(config.touches, exploration_config(config),
                                                       refusal=arm.touch_refusal))
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
         eligible=arm.can_grasp, max_examined=config.select_top_k,
-        admissible=planning.admissible, exclusion=config.exclusion))
-    sequencer = builder.AddSystem(PipelineSequencer(config))
+        admissible=planning.admissible, exclusion=config.exclusion, eligible_on_estimate=True))
+    sequencer = builder.AddSystem(PipelineSequencer(config, arm))
 
     s = station.diagram
     builder.Connect(s.GetOutputPort("camera.point_cloud"), perception.GetInputPort("camera.point_cloud"))

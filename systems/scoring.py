@@ -78,12 +78,14 @@ class ScoringSystem(LeafSystem):
         admissible: S5's lazy reachability of an X_WG (`PlanningSystem.admissible`); None:
             the input hypotheses passed S5 whole.
         exclusion: the neighbourhood of an `excluded_grasps` grasp that S7 passes over.
+        eligible_on_estimate: `eligible` is asked `eligible(X_WG, gpis)`, on the input estimate
+            (the pipeline's `ArmQueries.can_grasp`: its moves keep out of the estimate's box).
     """
 
     def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None,
                  check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
                  max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None,
-                 exclusion: GraspExclusion = GraspExclusion()):
+                 exclusion: GraspExclusion = GraspExclusion(), eligible_on_estimate: bool = False):
         super().__init__()
         if scorer not in SCORERS:
             raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
@@ -94,6 +96,7 @@ class ScoringSystem(LeafSystem):
         self._max_examined = max_examined
         self._admissible = admissible
         self._exclusion = exclusion
+        self._eligible_on_estimate = eligible_on_estimate
         self._dnn = DnnScorer(checkpoint, device=device) if scorer in NETWORK_SCORERS else None
         self._gpis_port = self.DeclareAbstractInputPort("gpis", AbstractValue.Make(object()))
         self._hypotheses_port = self.DeclareAbstractInputPort("hypotheses", AbstractValue.Make([]))
@@ -124,8 +127,13 @@ class ScoringSystem(LeafSystem):
             return not self._exclusion.excludes(X_WG, excluded) and (s5 is None or s5(X_WG))
 
         admissible = admissible_here if len(excluded) else self._admissible
-        decision = GraspDecision(planned, self._gpis_port.Eval(context), dnn=self._dnn, check=self._check,
-                                 eligible=self._eligible, max_examined=self._max_examined,
+        gpis = self._gpis_port.Eval(context)
+        eligible = self._eligible
+        if eligible is not None and self._eligible_on_estimate:
+            def eligible(X_WG, ask=self._eligible):
+                return ask(X_WG, gpis)
+        decision = GraspDecision(planned, gpis, dnn=self._dnn, check=self._check,
+                                 eligible=eligible, max_examined=self._max_examined,
                                  admissible=admissible).decide(self._scorer)
         if decision.error is not None:
             raise decision.error

@@ -318,3 +318,24 @@ def test_a_touch_starts_where_its_moves_end_and_leads_with_the_fingertip_or_says
 def test_an_unknown_task_is_a_type_error(planner):
     with pytest.raises(TypeError, match="TouchTask or GraspTask"):
         planner.expand("grasp", 0, planner.home)
+
+
+def test_a_keep_out_box_reroutes_a_move_no_deeper_than_its_ends(no_table):
+    """`moves(..., keep_out=box)`: the estimated object's box, not an obstacle of the kinematics,
+    re-routes a straight move whose hand would sweep through it (through home) and leaves a move
+    that ends beside it alone: the path comes no closer than where it ends."""
+    k = no_table.kinematics
+    q_from = k.solve(RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.55, -0.45, 0.12]),
+                     q_seed=no_table.home).q_arm
+    q_to = k.solve(RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.60, 0.05, 0.12]), q_seed=q_from).q_arm
+    halfway = ObstacleBox((0.05, 0.05, 0.05), tuple(k.frame_pose((q_from + q_to) / 2).translation()))
+    assert not no_table.path_keeps_out(q_from, q_to, halfway)
+    assert no_table.path_keeps_out(q_from, q_to, FAR_AWAY)
+    assert [m.kind for m in no_table.moves(q_from, q_to, 0)] == ["move"]
+    around = no_table.moves(q_from, q_to, 0, keep_out=halfway)
+    assert around is not None and len(around) == 2
+    np.testing.assert_allclose(around[0].q_target, no_table.home)
+    # A box about the hand where the move ends (a touch's start beside the object): allowed.
+    at_the_end = ObstacleBox((0.06, 0.06, 0.06), tuple(k.frame_pose(q_to).translation()))
+    assert no_table.path_keeps_out(q_from, q_to, at_the_end)
+    assert len(no_table.moves(q_from, q_to, 0, keep_out=at_the_end)) == 1

@@ -316,6 +316,39 @@ def test_the_controller_is_asked_once_per_grasp():
     assert len(asked) == 3
 
 
+def test_with_a_keep_out_margin_the_arms_tasks_keep_out_of_the_estimates_box():
+    """`keep_out_margin`: the grasp and touch tasks S7, S2 and the sequencer make carry the box of
+    the estimate's 0-level mesh grown by the margin (not below the table top); asked once per
+    pose and box; without a margin none, as the tasks always were."""
+    import numpy as np
+
+    from vhgrasp.geometry import fibonacci_sphere
+    from vhgrasp.perception.gpis import Gpis
+    from vhgrasp.robot.arm_queries import ArmQueries
+
+    asked = []
+
+    class Motion:
+        def can_execute(self, task):
+            asked.append(task.keep_out)
+            return True
+
+    directions = fibonacci_sphere(80)
+    centre = np.array([0.6, -0.2, 0.05])
+    gpis = Gpis.fit(centre + 0.04 * directions, directions)
+    lo, hi = gpis.surface_mesh(40).bounds
+    arm = ArmQueries(Motion(), max_travel=0.15, estimate_resolution=40, keep_out_margin=0.01)
+    box = arm.keep_out(gpis)
+    np.testing.assert_allclose(np.asarray(box.centre)[:2], ((lo + hi) / 2)[:2], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(box.size)[:2], (hi - lo + 0.02)[:2], atol=1e-9)
+    assert np.asarray(box.centre)[2] - np.asarray(box.size)[2] / 2 == pytest.approx(max(lo[2] - 0.01, 0.0))
+    X = np.eye(4)
+    assert arm.can_grasp(X, gpis) and arm.can_grasp(X.copy(), gpis) and arm.can_grasp(X)
+    assert asked == [box, None]  # once per pose and box
+    assert arm.grasp_task(X, gpis, recover=True).keep_out is box and arm.grasp_task(X, gpis).recover is False
+    assert ArmQueries(Motion(), 0.15, 40).keep_out(gpis) is None
+
+
 def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     """S2 draws its candidates with PipelineConfig.seed (not ExplorationConfig' own default), and
     its feasibility check asks the controller's motion planning about the task the controller

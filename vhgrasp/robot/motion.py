@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from vhgrasp.robot import armar6
-from vhgrasp.robot.kinematics import ArmKinematics, IkResult
+from vhgrasp.robot.kinematics import ArmKinematics, IkResult, ObstacleBox
 
 __all__ = ["ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask"]
 
@@ -113,11 +113,14 @@ class ControllerConfig:
 
 @dataclass
 class TouchTask:
-    """A straight fingertip touch: from `start` (m, world) along unit `direction` for at most `max_travel`."""
+    """A straight fingertip touch: from `start` (m, world) along unit `direction` for at most
+    `max_travel`. With `keep_out` (the estimated object's box), its free-space moves keep the
+    arm and hand out of the box, no deeper than where they start and end (`MotionPlanner.moves`)."""
 
     start: np.ndarray
     direction: np.ndarray
     max_travel: float = 0.15
+    keep_out: ObstacleBox | None = None
 
 
 @dataclass
@@ -131,6 +134,7 @@ class GraspTask:
     pregrasp_distance: float = 0.15
     extra_travel: float = 0.02
     recover: bool = False
+    keep_out: ObstacleBox | None = None  # as a TouchTask's
 
 
 @dataclass(frozen=True)
@@ -195,6 +199,7 @@ class MotionPlanner:
         self.kinematics = kinematics
         self.config = config
         self.home = np.asarray(kinematics.placement.arm_home, float)
+        self._keep_out: dict[tuple, ArmKinematics] = {}  # the arm against one keep-out box, per box
 
     # --- joint-space moves ------------------------------------------------------------
     def move(self, q_from, q_to, phase: Phase, task_index: int) -> Segment:
@@ -205,21 +210,47 @@ class MotionPlanner:
         duration = max(self.config.min_move_time, 1.5 * span / self.config.joint_speed)
         return Segment("move", phase, duration=duration, q_target=np.asarray(q_to, float), task_index=task_index)
 
-    def moves(self, q_from, q_to, task_index: int) -> list[Segment] | None:
-        """Joint-space moves from q_from to q_to clear of the obstacles: straight, else through
-        home; [] when the arm is already there; None when neither way is clear."""
+    def moves(self, q_from, q_to, task_index: int, keep_out: ObstacleBox | None = None) -> list[Segment] | None:
+        """Joint-space moves from q_from to q_to clear of the obstacles (and, with `keep_out`, out
+        of that box: `path_keeps_out`): straight, else through home; [] when the arm is already
+        there; None when neither way is clear."""
         q_from = np.asarray(q_from, float)
         if np.max(np.abs(np.asarray(q_to, float) - q_from)) < 1e-3:
             return []
         for waypoints in ([q_from, q_to], [q_from, self.home, q_to]):
             waypoints = [np.asarray(q, float) for q in waypoints]
             legs = list(zip(waypoints[:-1], waypoints[1:]))
-            if all(self.kinematics.path_is_clear(a, b) for a, b in legs):
+            if all(self._clear(a, b, keep_out) for a, b in legs):
                 return [self.move(a, b, Phase.MOVE, task_index) for a, b in legs]
         return None
 
+    def _clear(self, q_from, q_to, keep_out: ObstacleBox | None) -> bool:
+        return self.kinematics.path_is_clear(q_from, q_to) and (
+            keep_out is None or self.path_keeps_out(q_from, q_to, keep_out))
+
+    def path_keeps_out(self, q_from, q_to, box: ObstacleBox, step: float = 0.05) -> bool:
+        """Whether the straight joint-space path keeps the arm and hand out of `box` (the
+        estimated object's, with a margin): every sample is clear of it, except, where an end
+        itself lies in the box (a touch's start beside the object), the half of the path next
+        to that end. Why: the moves avoid the table by the kinematics' obstacles; without the
+        object an arm swinging past it can knock it over (the baseball of the paper-kind lift
+        runs), and a move between two poses clear of the object must pass it clear too."""
+        key = (tuple(float(v) for v in box.size), tuple(float(v) for v in box.centre))
+        if key not in self._keep_out:
+            self._keep_out[key] = ArmKinematics(self.kinematics.placement, (box,), clearance=self.kinematics.clearance)
+        against = self._keep_out[key]
+        q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+        n = max(3, int(np.ceil(np.max(np.abs(q_to - q_from)) / step)) + 1)
+        from_inside, to_inside = against.clearance_at(q_from) < 0.0, against.clearance_at(q_to) < 0.0
+        for s in np.linspace(0, 1, n)[1:-1]:
+            if (from_inside and s <= 0.5) or (to_inside and s >= 0.5):
+                continue
+            if against.clearance_at(q_from + s * (q_to - q_from)) < 0.0:
+                return False
+        return True
+
     def reach(self, solve: Callable[[np.ndarray, np.ndarray], IkResult], q_from,
-              task_index: int) -> list[Segment] | None:
+              task_index: int, keep_out: ObstacleBox | None = None) -> list[Segment] | None:
         """Moves to the configuration `solve(offset, seed)` gives for a task's start pose
         (`offset`: a world translation of that pose); None when none is reachable and clear.
 
@@ -231,13 +262,13 @@ class MotionPlanner:
         raised = solve(np.array([0.0, 0.0, self.config.via_height]), q_from)
         if raised.success:
             target = solve(np.zeros(3), raised.q_arm)
-            if target.success and self.kinematics.path_is_clear(raised.q_arm, target.q_arm):
-                to_raised = self.moves(q_from, raised.q_arm, task_index)
+            if target.success and self._clear(raised.q_arm, target.q_arm, keep_out):
+                to_raised = self.moves(q_from, raised.q_arm, task_index, keep_out)
                 if to_raised is not None:
                     return to_raised + [self.move(raised.q_arm, target.q_arm, Phase.MOVE, task_index)]
         # No way down from above: straight there (or through home), if that is clear.
         direct = solve(np.zeros(3), q_from)
-        return self.moves(q_from, direct.q_arm, task_index) if direct.success else None
+        return self.moves(q_from, direct.q_arm, task_index, keep_out) if direct.success else None
 
     # --- Cartesian motion -------------------------------------------------------------
     def cartesian_step(self, q_arm, velocity, dt: float, frame: str = "gcp") -> tuple[np.ndarray, float] | None:
@@ -356,7 +387,7 @@ class MotionPlanner:
                 return self.kinematics.solve_pointing(tip_start + offset, direction, q_seed=seed,
                                                       restarts=c.ik_restarts, angle_tolerance=tilt,
                                                       position_tolerance=TOUCH_POSITION_TOLERANCE)
-            return self.reach(solve, q_from, task_index)
+            return self.reach(solve, q_from, task_index, task.keep_out)
 
         # As straight as the arm allows: a tilted hand may lead with another finger. The
         # largest tilt is tried first because it admits every pose the smaller ones do: where
@@ -408,7 +439,7 @@ class MotionPlanner:
             return self.kinematics.solve(RigidTransform(pregrasp.rotation(), pregrasp.translation() + offset),
                                          q_seed=seed, restarts=c.ik_restarts)
 
-        moves = self.reach(solve, q_from, task_index)
+        moves = self.reach(solve, q_from, task_index, task.keep_out)
         if moves is None:
             return "unreachable"
         # The straight approach and the lift are differential IK in the loop: check they do
