@@ -122,7 +122,7 @@ class HeadCameraConfig(_ByValue):
         look_at: world point the head turns to centre (neck yaw and pitch are solved
             for it within their limits); None keeps RobotPlacement's neck angles.
         depth_noise: the structured-light sensor's depth noise (`vhgrasp.perception.depth_noise`;
-            `enabled: true` turns it on; off by default, see DepthNoiseConfig).
+            on by default; `enabled: false` is perfect depth, configs/perfect_depth.yaml).
     """
 
     sensor: CameraConfig = field(default_factory=head_camera_sensor)
