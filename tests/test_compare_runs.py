@@ -1,0 +1,32 @@
+"""scripts/compare_runs.py: two runs paired on their common object poses."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+
+from compare_runs import comparison_rows, main  # noqa: E402
+
+from vhgrasp.evaluation.report import TrialResult, write_partial_trials  # noqa: E402
+
+
+def trials(outcomes, touches=1):
+    return [TrialResult("fc", "can", trial, trial, touches, "dnn", success=ok) for trial, ok in enumerate(outcomes)]
+
+
+def test_runs_are_paired_on_the_trials_both_have(tmp_path, capsys):
+    a = trials([True, True, True, False, True])
+    b = trials([True, False, False, False])  # one trial fewer: 4 pairs
+    (row,) = comparison_rows(a, b)
+    assert (row["pairs"], row["only_a"], row["only_b"]) == (4, 2, 0)
+    assert row["rate_a"] == pytest.approx(0.75) and row["rate_b"] == pytest.approx(0.25)
+    assert row["difference"] == pytest.approx(0.5) and row["low"] < 0.5 < row["high"] and row["p"] == pytest.approx(0.5)
+    assert comparison_rows(a, trials([True], touches=0)) == []
+    assert comparison_rows(a, b, touches={0}) == []
+    for name, run in (("a", a), ("b", b)):
+        (tmp_path / name).mkdir()
+        write_partial_trials(run, tmp_path / name)
+    assert main([f"rule={tmp_path / 'a'}", f"paper={tmp_path / 'b'}"]) == 0
+    assert "| dnn | 1 | 4 | 75.0%" in capsys.readouterr().out
