@@ -219,7 +219,7 @@ def test_an_interrupted_lift_evaluation_resumes_with_the_runs_it_lacks(monkeypat
     assert main(command + ["--resume"]) == 0
     assert made == [("cylinder", 0), ("cylinder", 1), ("sphere", 0), ("sphere", 1)]  # each run once
     lines = (out / "trials.csv").read_text().splitlines()
-    assert len(lines) == 5 and ",cylinder,1,7,0,baseline," in lines[2] and lines[2].endswith("0 0 1 0.1")
+    assert len(lines) == 5 and ",cylinder,1,7,0,baseline," in lines[2] and ",1 0 0 0.5 0 1 0 0 0 0 1 0.1," in lines[2]
     assert "1.5" in lines[1].split(",") and not (out / "trials.partial.csv").exists()
     assert "successes" in (out / "results.csv").read_text() and ",2,1,0.5" in (out / "results.csv").read_text()
 
@@ -372,8 +372,8 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     candidate = TouchCandidate(np.array([0.7, -0.2, 0.05]), np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.0)
     seen = []
 
-    def plan(gpis, camera, n, params, feasible):
-        seen.append((n, params.seed, params.n_candidates, feasible(candidate)))
+    def plan(gpis, camera, n, params, feasible, targets=None):
+        seen.append((n, params.seed, params.n_candidates, feasible(candidate), targets))
         return [candidate]
 
     monkeypatch.setattr(systems.exploration, "plan_touches", plan)
@@ -384,7 +384,7 @@ def test_the_run_seed_reaches_the_touch_planning(monkeypatch):
     exploration.GetInputPort("observed_surface").FixValue(
         context, ObservedSurface(points, directions, np.array([0.3, -0.1, 0.5])))
     assert exploration.GetOutputPort("touches").Eval(context) == [candidate]
-    assert seen == [(2, 11, 77, False)]
+    assert seen == [(2, 11, 77, False, None)]  # the paper's rule: no targets
     (task,) = asked
     assert isinstance(task, TouchTask) and task.max_travel == 0.12
     np.testing.assert_array_equal(task.start, candidate.start)

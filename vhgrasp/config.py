@@ -222,7 +222,7 @@ def check_layout(value, layout: dict[str, Any], where: str, error: type[Exceptio
 # A count or index of a settings dataclass declares its range on the field
 # (`dataclasses.field(metadata={RANGE: (low, high)})`, made by `counted`); the YAML check
 # above refuses a value outside it naming the dotted setting, the options of the commands
-# take their argparse types from it (`field_range`, `apps.argument_types.field_option`), and
+# take their option types from it (`field_range`, `apps.argument_types.field_option`), and
 # the dataclass's __post_init__ checks it for every other caller (`check_ranges`).
 
 RANGE = "vhgrasp_range"
