@@ -275,3 +275,24 @@ def test_the_fc_evaluations_filter_is_a_scenario_setting():
     assert cache.planning_key(steep.filter) != cache.planning_key(default.filter) == cache.planning_key()
     with pytest.raises(EvaluationError, match="filter.reachability must be 'none'"):
         EvaluationConfig(filter=FilterConfig(reachability="ik"))
+
+
+def test_the_judges_fingers_stopping_at_the_table_is_a_scenario_setting(can):
+    import numpy as np
+
+    from grasp_frames import top_down
+    from vhgrasp.evaluation import cache
+    from vhgrasp.evaluation.evaluate import judge_selection
+    from vhgrasp.grasping.sdf import ObjectSdf
+
+    sliding = load_scenario().evaluation
+    stopping = load_scenario(text="{evaluation: {fingers_stop_at_table: true}}").evaluation
+    assert stopping.judge_hand.params.fingers_stop_at_table and not sliding.judge_hand.params.fingers_stop_at_table
+    assert cache.oracle_key(stopping) != cache.oracle_key(sliding)
+    # A top-down grasp at 8 cm on the 10 cm can: in some perturbations the fingertips reach the
+    # table, where the two rules part (P_G 0.75 sliding, 0.74 stopped).
+    sdf = ObjectSdf.from_mesh(can)
+    sliding_p_g, stopping_p_g = (judge_selection(top_down(0.08), sdf, 3, 1, config)[0] for config in (sliding, stopping))
+    assert stopping_p_g < sliding_p_g
+    assert np.isclose(judge_selection(top_down(0.11), sdf, 3, 1, stopping)[0],
+                      judge_selection(top_down(0.11), sdf, 3, 1, sliding)[0])  # high on the can: no table

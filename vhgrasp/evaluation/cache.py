@@ -62,7 +62,7 @@ def oracle_key(config) -> str:
     (`EvaluationConfig.ground_truth`) and how its kinematic hand closes."""
     from vhgrasp.robot.hand import ClosingConfig
 
-    return repr((config.ground_truth, ClosingConfig()))
+    return repr((config.ground_truth, ClosingConfig(fingers_stop_at_table=config.fingers_stop_at_table)))
 
 
 def read_prepared(path: Path) -> dict | None:

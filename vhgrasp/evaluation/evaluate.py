@@ -67,6 +67,7 @@ count and scorer), ``results.md`` (the tables), ``fig5_success_by_object.png``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 import zlib
 from dataclasses import dataclass
@@ -184,6 +185,10 @@ class EvaluationConfig:
             the paper's; "grasp_contacts", aimed at the network's best grasps on the camera's
             estimate, which needs a network scorer; "random"). The lift mode's S2 is the
             pipeline's (`pipeline.exploration.rule`).
+        fingers_stop_at_table: the judge's kinematic hand (the selected grasps' P_G, the oracle's
+            labels, a lift trial's static check) stops its closing fingers at the table instead
+            of letting them slide along it as the simulated ones do (`ClosingConfig`), for
+            comparisons; S5..S7 keep the sliding fingers.
     """
 
     touches: tuple[int, ...] = counted((1,), 0, MAX_TOUCHES)
@@ -199,6 +204,7 @@ class EvaluationConfig:
     estimate_check: EstimateCheck = EstimateCheck()
     filter: FilterConfig = FilterConfig(reachability="none")
     touch_rule: str = PAPER_RULE
+    fingers_stop_at_table: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "touches", tuple(int(t) for t in self.touches))
@@ -227,6 +233,13 @@ class EvaluationConfig:
         if ORACLE in self.scorers and self.mode != "fc":
             raise EvaluationError(f"the {ORACLE} scorer selects by the force-closure ground truth and exists only "
                                   f"in fc mode; drop it from --scorer for mode {self.mode!r}")
+
+    @property
+    def judge_hand(self):
+        """The kinematic hand of the ground truth (`fingers_stop_at_table`)."""
+        from vhgrasp.robot.hand import default_hand
+
+        return _hand_stopped_at_the_table() if self.fingers_stop_at_table else default_hand()
 
     @property
     def ground_truth(self):
@@ -282,6 +295,13 @@ def _observe(observe_fn, station_config, touches: int, seed: int, gpis_config: d
     if touch_targets is not None:
         options["touch_targets"] = touch_targets
     return observe_fn(station_config, touches, seed, **options)
+
+
+@functools.cache
+def _hand_stopped_at_the_table():
+    from vhgrasp.robot.hand import ClosingConfig, KinematicHand
+
+    return KinematicHand(ClosingConfig(fingers_stop_at_table=True))
 
 
 def parse_workers(value) -> int:
@@ -637,7 +657,7 @@ def _prepare(observed: Callable, station_config, touches: int, seed: int, gpis_c
         # scorers share, so the oracle's rate is not flattered by the draws it chose by.
         prepared["oracle_scores"] = grasp_quality_labels(
             prepared["poses"], prepared["truth_sdf"], np.random.default_rng([int(seed), int(touches), 98]),
-            uncertainty=config.ground_truth)
+            uncertainty=config.ground_truth, hand=config.judge_hand)
         prepared["oracle_key"] = evaluation_cache.oracle_key(config)
     if path is not None and dirty:
         evaluation_cache.write_prepared(path, prepared)
@@ -653,7 +673,8 @@ def judge_selection(X_WG: np.ndarray, truth_sdf, seed: int, touches: int,
     from vhgrasp.grasping.ground_truth import grasp_quality_details
 
     rng = np.random.default_rng([int(seed), int(touches), 99])
-    p_g, free = grasp_quality_details(np.asarray(X_WG)[None], truth_sdf, rng, uncertainty=config.ground_truth)
+    p_g, free = grasp_quality_details(np.asarray(X_WG)[None], truth_sdf, rng, uncertainty=config.ground_truth,
+                                      hand=config.judge_hand)
     return float(p_g[0]), float(free[0])
 
 
