@@ -20,7 +20,12 @@ observations of a `vhgrasp generate` folder (`dataset.scene_observed_points`: on
   `systems.station.station_kinematics(StationConfig())`, the arm kept clear of the table; each decision asks
   its own questions);
 * `decision_dnn_median` / `decision_baseline_median`: the whole decision with that scorer, the median of the
-  per-observation sums (S3..S5, the scorer, its S7).
+  per-observation sums (S3..S5, the scorer, its S7);
+* `decision_dnn_score_bfloat16`: S6 with the network in bfloat16 (`DnnScorer(precision="bfloat16")`), timed
+  on the same observations alternately before and after the float32 one; `decision_dnn_score_bfloat16_ratio`
+  the median of the per-observation ratios bfloat16 / float32, and `decision_dnn_bfloat16_p_g_difference`
+  the largest |P_G| change (what it changes of the decisions: `scripts/compare_decisions.py run
+  --precision bfloat16`).
 
 Built once outside the timing, as a running system holds them: the network (loaded checkpoint) and the
 arm's kinematics. Before the timing one decision runs untimed (numba compiles or loads its cache, lazy
@@ -60,7 +65,7 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
         return Gpis.fit(surface + shift, normals, contacts=contacts + shift, config=tables.gpis_config())
 
 
-def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None) -> dict:
+def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None, dnn_bf16=None) -> dict:
     """One observation's decision with both scorers: seconds per stage, counts, selections."""
     from vhgrasp.grasping.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
     from vhgrasp.evaluation.evaluate import evaluation_planning
@@ -79,9 +84,15 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
     mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
     planned = timed("plan", lambda: plan_grasps_on(gpis, evaluation_planning(config, seed), mesh=mesh))
     scoring = GraspDecision(planned, gpis, dnn=dnn)
+    low_precision = None
+    if dnn_bf16 is not None and planned.hypotheses and row % 2:  # bfloat16 first on odd rows
+        low_precision = timed("dnn_score_bfloat16", lambda: dnn_bf16.score_poses(gpis, planned.poses))
     scores = {"dnn": timed("dnn_score", lambda: scoring.scores("dnn")),
               "baseline": timed("baseline_score", lambda: baseline_scores_or_failure(planned))
               if planned.hypotheses else np.zeros(0)}
+    if dnn_bf16 is not None and planned.hypotheses and low_precision is None:
+        low_precision = timed("dnn_score_bfloat16", lambda: dnn_bf16.score_poses(gpis, planned.poses))
+    difference = float(np.max(np.abs(low_precision - scores["dnn"]))) if low_precision is not None else 0.0
     selected, asked = {}, {}
     for scorer in ("dnn", "baseline"):
         # Each scorer's S7 with IK answers of its own: its time is what it costs alone.
@@ -90,7 +101,7 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
         decided = timed(f"select_{scorer}", lambda: decision.decide(scorer))
         selected[scorer], asked[scorer] = decided.selected, len(decided.eligible_answers)
     return {"seconds": seconds, "hypotheses": planned.report.total, "kept": len(planned.hypotheses),
-            "selected": selected, "ik_asked": asked}
+            "selected": selected, "ik_asked": asked, "bfloat16_difference": difference}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,10 +131,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: {len(rows)} observations (fewer than 10)", file=sys.stderr)
     config = EvaluationConfig()
     dnn = DnnScorer()
+    dnn_bf16 = DnnScorer(precision="bfloat16")
     kinematics = station_kinematics(StationConfig())
-    decide(tables, rows[0], dnn, kinematics, config, shift=WARM_UP_SHIFT)  # untimed warm-up
+    decide(tables, rows[0], dnn, kinematics, config, shift=WARM_UP_SHIFT, dnn_bf16=dnn_bf16)  # untimed warm-up
 
-    results = [decide(tables, row, dnn, kinematics, config) for row in rows]
+    results = [decide(tables, row, dnn, kinematics, config, dnn_bf16=dnn_bf16) for row in rows]
     objects = {str(tables.scene_object[row]) for row in rows}
     per_stage = {stage: [r["seconds"][stage] for r in results] for stage in STAGES}
     common = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan")) for r in results]
@@ -138,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
           f"(min {min(baseline_total):.3f}, max {max(baseline_total):.3f})")
     for stage in STAGES:
         print(f"decision_{stage}: {statistics.median(per_stage[stage]):.3f} s")
+    low = [r for r in results if "dnn_score_bfloat16" in r["seconds"]]
+    if low:
+        print(f"decision_dnn_score_bfloat16: {statistics.median(r['seconds']['dnn_score_bfloat16'] for r in low):.3f} s")
+        print(f"decision_dnn_score_bfloat16_ratio: "
+              f"{statistics.median(r['seconds']['dnn_score_bfloat16'] / r['seconds']['dnn_score'] for r in low):.2f} x")
+        print(f"decision_dnn_bfloat16_p_g_difference: {max(r['bfloat16_difference'] for r in low):.5f} P_G")
     print(f"decision_hypotheses: {statistics.median(r['hypotheses'] for r in results):.0f} count (median, planned within S5's approach cone; "
           f"kept by S5: {statistics.median(r['kept'] for r in results):.0f})")
     print(f"decision_ik_asked: {statistics.median(r['ik_asked']['dnn'] for r in results):.0f} count (median, dnn; "

@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     arguments = ["--tree", str(tree), "--data", str(data), "--out", str(out)]
     if args.scenes is not None:
         arguments += ["--scenes", str(args.scenes)]
+    arguments += ["--precision", args.precision]
     started = time.perf_counter()
     code = run_child(__file__, tree, arguments)
     if code == 0:
@@ -141,7 +142,8 @@ def _child(args: argparse.Namespace) -> int:
     jitter = tables.manifest.get("scene_settings", {}).get("xy_jitter", DEFAULT_SETTINGS.xy_jitter)
     settings = dataclasses.replace(DEFAULT_SETTINGS, xy_jitter=float(jitter))
     config = EvaluationConfig()
-    dnn = DnnScorer()
+    # The network's precision: a tree whose DnnScorer has no such setting runs it as it always did.
+    dnn = DnnScorer() if args.precision == "auto" else DnnScorer(precision=args.precision)
     kinematics = station_kinematics(StationConfig())
     decide = _decision_of_the_tree(config, dnn, kinematics)
     rows = range(tables.num_scenes) if args.scenes is None else range(min(args.scenes, tables.num_scenes))
@@ -466,8 +468,13 @@ def compare(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    def precision_option(sub) -> None:
+        sub.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
+                         help="the network's (DnnScorer's; default auto: float32 on a CPU without AMX)")
+
     parser = comparison_parser(__doc__.splitlines()[0], "the decision on every stored observation",
-                               data_default="data/observations_val24", scenes_default=None)
+                               data_default="data/observations_val24", scenes_default=None,
+                               add_options=precision_option)
     args = parser.parse_args(argv)
     return {"run": run, "_child": _child, "compare": compare}[args.command](args)
 

@@ -52,7 +52,7 @@ def import_tree_packages(tree: Path):
 
 
 def comparison_parser(description: str, what: str, data_default: str | None,
-                      scenes_default: int | None) -> argparse.ArgumentParser:
+                      scenes_default: int | None, add_options=None) -> argparse.ArgumentParser:
     """The commands `run` (and its internal twin `_child`) and `compare` of a comparison script.
 
     Args:
@@ -60,6 +60,7 @@ def comparison_parser(description: str, what: str, data_default: str | None,
         what: what `run` computes on every stored observation (its help).
         data_default: the dataset folder `--data` defaults to (None: required).
         scenes_default: how many of its scenes `--scenes` takes by default (None: all).
+        add_options: `add_options(subparser)` adds the script's own options to `run` and `_child`.
     """
     parser = argparse.ArgumentParser(description=description)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -72,6 +73,8 @@ def comparison_parser(description: str, what: str, data_default: str | None,
         sub.add_argument("--out", required=True, help="the JSON to write")
         sub.add_argument("--scenes", type=int, default=scenes_default,
                          help=f"the first N scenes only (default {scenes_default or 'all'})")
+        if add_options is not None:
+            add_options(sub)
     sub = commands.add_parser("compare", help="two runs side by side")
     sub.add_argument("old")
     sub.add_argument("new")

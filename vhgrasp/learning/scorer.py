@@ -528,10 +528,18 @@ class DnnScorer:
             CheckpointNotFoundError / FeatureConfigMismatchError, which say what to do.
         expected_feature_config: refuse a checkpoint trained with other feature settings.
         device: where the network runs (default CUDA when present, else CPU).
+        precision: `score`'s ("auto": bfloat16 only on a CPU with AMX; "bfloat16" forces it, about
+            twice as fast on this project's AVX2 CPUs too, at P_G changes of about 1e-4; the
+            decisions it changes on stored observations are counted by
+            `scripts/compare_decisions.py run --precision bfloat16`).
     """
 
     def __init__(self, checkpoint: str | Path = DEFAULT_CHECKPOINT,
-                 expected_feature_config: FeatureConfig | None = None, device: str | None = None):
+                 expected_feature_config: FeatureConfig | None = None, device: str | None = None,
+                 precision: str = "auto"):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}; use one of them")
+        self.precision = precision
         self.device = device or str(default_device())
         self.checkpoint = Path(checkpoint)
         self.model, self.feature_config, self.meta = load_checkpoint(
@@ -551,7 +559,8 @@ class DnnScorer:
         out = np.empty(len(X_WG))
         for start in range(0, len(X_WG), 256):  # 256 grids are ~64 MB
             grids, codes = extractor.extract(X_WG[start:start + 256])
-            out[start:start + len(grids)] = score(self.model, grids, codes, device=self.device)
+            out[start:start + len(grids)] = score(self.model, grids, codes, device=self.device,
+                                                  precision=self.precision)
         return out
 
     def score_hypotheses(self, gpis, hypotheses: Sequence) -> np.ndarray:
