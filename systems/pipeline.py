@@ -93,7 +93,8 @@ class PipelineConfig:
             planner's wrench-space score).
         checkpoint: the DNN's checkpoint (None: the shipped models/scorer/scorer.pt).
         settle_time: simulated time before the camera looks (s).
-        timeout: simulated time after which the run is ended (s).
+        timeout: simulated time after which the run is ended (s): a run of one touch and one
+            grasp takes 30-55 s, a failed grasp's recovery about 15 s and the second grasp 15-25 s.
         controller: speeds and thresholds of touches and grasps.
         gpis: the GPIS settings.
         exploration: S2 settings (its seed is replaced by `seed`).
@@ -124,7 +125,7 @@ class PipelineConfig:
     scorer: str = "dnn"
     checkpoint: str | None = None
     settle_time: float = 0.5
-    timeout: float = 90.0
+    timeout: float = 150.0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     gpis: GpisConfig = field(default_factory=GpisConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
