@@ -328,3 +328,21 @@ def test_sdf_of_a_real_mesh_has_the_right_sign():
     clear = np.abs(d) > 1e-3  # away from the surface, where interpolation decides the sign
     assert clear.sum() > 1000
     assert np.array_equal(d[clear] < 0, mesh.contains(points[clear]))
+
+
+def test_the_sdf_cache_holds_a_bounded_number_of_bytes(monkeypatch):
+    """The per-process cache of distance grids drops the least recently used beyond its byte
+    bound (an evaluation worker's cache of 64 large grids reached 11.6 GB), keeping the newest."""
+    from vhgrasp.grasping import sdf as sdf_module
+
+    monkeypatch.setattr(sdf_module, "_SDF_CACHE", sdf_module.OrderedDict())
+    boxes = [trimesh.creation.box((0.04 + 0.01 * k, 0.05, 0.05)) for k in range(3)]
+    first = ObjectSdf.from_mesh(boxes[0])
+    size = first.values.nbytes + first.gradients.nbytes
+    monkeypatch.setattr(sdf_module, "_SDF_CACHE_BYTES", int(2.5 * size))
+    grids = [first] + [ObjectSdf.from_mesh(box) for box in boxes[1:]]
+    held = list(sdf_module._SDF_CACHE.values())
+    assert grids[-1] in held and grids[0] not in held  # the oldest went first
+    assert sum(g.values.nbytes + g.gradients.nbytes for g in held) <= 2.5 * size * 1.5
+    monkeypatch.setattr(sdf_module, "_SDF_CACHE_BYTES", 1)
+    assert ObjectSdf.from_mesh(boxes[0]) is ObjectSdf.from_mesh(boxes[0])  # the newest stays

@@ -52,6 +52,10 @@ class MeshError(ValueError):
 
 _SDF_CACHE: "OrderedDict[tuple, ObjectSdf]" = OrderedDict()
 _SDF_CACHE_SIZE = 64
+# And at most this many bytes of grids (the least recently used go first): a 2 mm grid of a
+# 30 cm box is about 130 MB with its gradients, and 64 of them held an evaluation worker at
+# 11.6 GB until the kernel's OOM killer ended it.
+_SDF_CACHE_BYTES = 1 << 30
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,7 +131,8 @@ class ObjectSdf:
         sdf = cls._build(vertices, faces, float(spacing), float(margin))
         if cache:
             _SDF_CACHE[key] = sdf
-            while len(_SDF_CACHE) > _SDF_CACHE_SIZE:
+            while len(_SDF_CACHE) > 1 and (len(_SDF_CACHE) > _SDF_CACHE_SIZE or sum(
+                    entry.values.nbytes + entry.gradients.nbytes for entry in _SDF_CACHE.values()) > _SDF_CACHE_BYTES):
                 _SDF_CACHE.popitem(last=False)
         return sdf
 
