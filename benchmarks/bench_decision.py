@@ -152,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"decision_{stage}: {statistics.median(per_stage[stage]):.3f} s")
     low = [r for r in results if "dnn_score_bfloat16" in r["seconds"]]
     if low:
-        print(f"decision_dnn_score_bfloat16: {statistics.median(r['seconds']['dnn_score_bfloat16'] for r in low):.3f} s")
+        low_seconds = [r["seconds"]["dnn_score_bfloat16"] for r in low]
+        print(f"decision_dnn_score_bfloat16: {statistics.median(low_seconds):.3f} s")
         print(f"decision_dnn_score_bfloat16_ratio: "
               f"{statistics.median(r['seconds']['dnn_score_bfloat16'] / r['seconds']['dnn_score'] for r in low):.2f} x")
         print(f"decision_dnn_bfloat16_p_g_difference: {max(r['bfloat16_difference'] for r in low):.5f} P_G")

@@ -730,7 +730,8 @@ class PipelineResult:
                      f"(real-time rate {self.real_time_rate:.2f})")
         rates = self.phase_real_time_rates()
         if rates:
-            lines.append("real-time rate by phase: " + ", ".join(f"{phase} {rate:.2f}" for phase, rate in rates.items()))
+            lines.append("real-time rate by phase: "
+                         + ", ".join(f"{phase} {rate:.2f}" for phase, rate in rates.items()))
         if self.replay:
             lines.append(f"replay: {self.replay}")
         return "\n".join(lines)
@@ -798,5 +799,6 @@ def run_pipeline(config: PipelineConfig, replay: str | Path | None = None, meshc
     saved = recorder.save(replay, knowledge=report.knowledge) if recorder else None
     return PipelineResult(report=report, lifted=lifted, lift_height=lift, sim_time=context.get_time(),
                           wall_time=wall, replay=saved, truth_at_selection=truth_at_selection,
-                          moments=witness.moments, phase_seconds={k: tuple(v) for k, v in witness.phase_seconds.items()},
+                          moments=witness.moments,
+                          phase_seconds={phase: tuple(spent) for phase, spent in witness.phase_seconds.items()},
                           z_rest=z_rest, min_held_load=config.controller.min_held_load)

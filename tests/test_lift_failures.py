@@ -12,8 +12,8 @@ from vhgrasp.evaluation import lift_failures as lf
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.evaluation.lift_failures import LiftEvidence, classify_lift, grasp_error
 from vhgrasp.evaluation.report import (
-    ATTEMPT_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials, read_trials, summarise,
-    write_partial_trials, write_report,
+    ATTEMPT_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials,
+    read_trials, summarise, write_partial_trials, write_report,
 )
 from vhgrasp.robot.motion import Phase
 

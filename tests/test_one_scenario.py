@@ -292,7 +292,8 @@ def test_the_judges_fingers_stopping_at_the_table_is_a_scenario_setting(can):
     # A top-down grasp at 8 cm on the 10 cm can: in some perturbations the fingertips reach the
     # table, where the two rules part (P_G 0.75 sliding, 0.74 stopped).
     sdf = ObjectSdf.from_mesh(can)
-    sliding_p_g, stopping_p_g = (judge_selection(top_down(0.08), sdf, 3, 1, config)[0] for config in (sliding, stopping))
+    sliding_p_g, stopping_p_g = (judge_selection(top_down(0.08), sdf, 3, 1, config)[0]
+                                 for config in (sliding, stopping))
     assert stopping_p_g < sliding_p_g
     assert np.isclose(judge_selection(top_down(0.11), sdf, 3, 1, stopping)[0],
                       judge_selection(top_down(0.11), sdf, 3, 1, sliding)[0])  # high on the can: no table
