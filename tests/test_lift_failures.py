@@ -12,7 +12,7 @@ from vhgrasp.evaluation import lift_failures as lf
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.evaluation.lift_failures import LiftEvidence, classify_lift, grasp_error
 from vhgrasp.evaluation.report import (
-    ATTEMPT_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials,
+    CLOSED_LOOP_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials,
     read_trials, summarise, write_partial_trials, write_report,
 )
 from vhgrasp.robot.motion import Phase
@@ -224,7 +224,7 @@ def test_partial_trials_without_the_classification_columns_are_read_as_not_class
     outcome, with no class (the report counts them as not classified); the rest are classified."""
     from vhgrasp.atomic import atomic_write_csv
 
-    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS + ATTEMPT_COLUMNS]
+    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS + CLOSED_LOOP_COLUMNS]
     made = lift_trials()[:2]
     atomic_write_csv(tmp_path / "trials.partial.csv", old,
                      ({k: v for k, v in dataclasses.asdict(t).items() if k in old} for t in made))

@@ -107,11 +107,11 @@ CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error
                           "approach_offset", "object_shift", "closing_shift")
 # The lift trials' touch outcome and attempts; a table without them is read as one attempt per
 # selected grasp and no touch outcome.
-ATTEMPT_COLUMNS = ("touch_outcome", "attempts", "first_failure", "felt_kept")
+CLOSED_LOOP_COLUMNS = ("touch_outcome", "attempts", "first_failure", "felt_kept")
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
-                 *ATTEMPT_COLUMNS)
+                 *CLOSED_LOOP_COLUMNS)
 PARTIAL_TRIALS = "trials.partial.csv"
 PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
@@ -599,9 +599,9 @@ def read_trials(path: str | Path) -> list[TrialResult]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
         columns = tuple(reader.fieldnames or ())
-        without_attempts = tuple(c for c in TRIAL_COLUMNS if c not in ATTEMPT_COLUMNS)
-        if columns not in (TRIAL_COLUMNS, without_attempts,
-                           tuple(c for c in without_attempts if c not in CLASSIFICATION_COLUMNS)):
+        without_closed_loop = tuple(c for c in TRIAL_COLUMNS if c not in CLOSED_LOOP_COLUMNS)
+        if columns not in (TRIAL_COLUMNS, without_closed_loop,
+                           tuple(c for c in without_closed_loop if c not in CLASSIFICATION_COLUMNS)):
             raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
             try:
