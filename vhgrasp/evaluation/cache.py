@@ -62,7 +62,9 @@ def oracle_key(config) -> str:
     (`EvaluationConfig.ground_truth`) and how its kinematic hand closes."""
     from vhgrasp.robot.hand import ClosingConfig
 
-    return repr((config.ground_truth, ClosingConfig(fingers_stop_at_table=config.fingers_stop_at_table)))
+    # The judge's rule: the hand's default closing, or fingers stopped at the table where asked.
+    closing = ClosingConfig(fingers_stop_at_table=True) if config.fingers_stop_at_table else ClosingConfig()
+    return repr((config.ground_truth, closing))
 
 
 def read_prepared(path: Path) -> dict | None:
