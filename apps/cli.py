@@ -609,24 +609,5 @@ def main(argv: list[str] | None = None) -> int:
             return 2
 
 
-def command_line() -> None:
-    """The `vhgrasp` program: `main`'s exit code. An interrupted command (130, 143) exits once its
-    exit handlers ran (multiprocessing's among them: its workers and semaphores released) and its
-    output is flushed, without the interpreter's teardown (`os._exit`): what it keeps is on disk
-    by then, and the teardown could meet a native thread (torch's, OpenMP's) still inside a call
-    and abort (SIGABRT: "PyThreadState_Get: ... the GIL is released") instead of exiting with the
-    signal's code."""
-    import atexit
-    import os
-
-    code = main()
-    if code in (128 + 2, 128 + 15):
-        atexit._run_exitfuncs()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
-
-
 if __name__ == "__main__":
-    command_line()
+    sys.exit(main())
