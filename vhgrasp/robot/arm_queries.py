@@ -55,19 +55,21 @@ class ArmQueries:
         self.estimate_resolution = int(estimate_resolution)
         self.keep_out_margin = keep_out_margin
         self._grasp_answers: dict[tuple, bool] = {}
-        self._estimate: list = []  # [(gpis, its signed distance)]: S2 plans on one estimate at a time
-        self._boxes: list = []  # [(gpis, its keep-out box)]
+        # What was derived from the estimate asked about last (its 0-level mesh, the mesh's signed
+        # distance, its keep-out box): S2 and S7 ask about one estimate at a time.
+        self._estimate, self._derived = None, {}
 
     def keep_out(self, gpis) -> ObstacleBox | None:
         """The box the free-space moves keep out of on this estimate (None without a margin)."""
         if self.keep_out_margin is None or gpis is None:
             return None
-        if not self._boxes or self._boxes[0][0] is not gpis:
-            lo, hi = np.asarray(gpis.surface_mesh(self.estimate_resolution).bounds, float)
+        derived = self._of(gpis)
+        if "box" not in derived:
+            lo, hi = np.asarray(derived["mesh"].bounds, float)
             lo, hi = lo - self.keep_out_margin, hi + self.keep_out_margin
             lo[2] = max(lo[2], 0.0)  # the table top: the table is an obstacle of its own
-            self._boxes[:] = [(gpis, ObstacleBox(tuple(hi - lo), tuple((hi + lo) / 2)))]
-        return self._boxes[0][1]
+            derived["box"] = ObstacleBox(tuple(hi - lo), tuple((hi + lo) / 2))
+        return derived["box"]
 
     def grasp_task(self, X_WG, estimate=None, recover: bool = False) -> GraspTask:
         """The controller's task for a grasp on `estimate` (its keep-out box): what S7 asks about
@@ -90,10 +92,17 @@ class ArmQueries:
         leader = self.motion.touch_leading_link(task, q_start, self._distance_to(gpis))
         return None if leader is None else LED_BY + leader
 
+    def _of(self, gpis) -> dict:
+        """What is derived from `gpis`, its 0-level mesh made once (the box and the leading-link
+        check share it)."""
+        if self._estimate is not gpis:
+            self._estimate, self._derived = gpis, {"mesh": gpis.surface_mesh(self.estimate_resolution)}
+        return self._derived
+
     def _distance_to(self, gpis):
         from vhgrasp.grasping.planners.common import object_distance_field
 
-        if not self._estimate or self._estimate[0][0] is not gpis:
-            mesh = gpis.surface_mesh(self.estimate_resolution)
-            self._estimate[:] = [(gpis, object_distance_field(mesh).distance)]
-        return self._estimate[0][1]
+        derived = self._of(gpis)
+        if "distance" not in derived:
+            derived["distance"] = object_distance_field(derived["mesh"]).distance
+        return derived["distance"]
