@@ -30,6 +30,11 @@ from vhgrasp.evaluation.lift_failures import RUN_ERROR, LiftClassification, clas
 from vhgrasp.evaluation.report import EvaluationResult, TrialResult, summarise
 from vhgrasp.workers import check_backend, run_jobs
 
+# Closed-loop runs a worker process makes before a fresh one takes its place: every run's
+# Diagrams stay in its process's memory (`vhgrasp.workers`); a fresh process costs seconds
+# against the 5-10 minutes of its runs.
+RUNS_PER_PROCESS = 10
+
 
 def lift_trial(name: str, trial: int, touches: int, scorer: str, config: EvaluationConfig,
                pipeline: PipelineConfig | None = None) -> TrialResult:
@@ -134,8 +139,9 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
     Args:
         pipeline: the station and pipeline each run starts from (`lift_trial`: the object,
             touches, scorer and seed are the run's); default `PipelineConfig()`.
-        workers: runs in parallel in this many "spawn" processes (<= 1: in this process). The
-            runs are independent simulations, so the results do not depend on it.
+        workers: runs in parallel in this many "spawn" processes, each replaced after
+            RUNS_PER_PROCESS runs (<= 1: in this process, unless there are more runs than that).
+            The runs are independent simulations, so the results do not depend on it.
         backend, address: "local" (this process, or `workers` processes) or "ray": every run a
             Ray task on the cluster at `address` (None: the Ray this process is connected to,
             else Ray's default, e.g. a local instance for the evaluation; `vhgrasp.workers.run_jobs`),
@@ -164,13 +170,13 @@ def evaluate_lift(objects: list[str], config: EvaluationConfig, pipeline: Pipeli
 
     try:
         to_run = [(index, run) for index, run in enumerate(runs) if index not in results]
-        if backend == "local" and workers <= 1:
+        if backend == "local" and workers <= 1 and len(to_run) <= RUNS_PER_PROCESS:
             for index, run in to_run:
                 finished(index, run_trial(*run, config, pipeline))
         elif to_run:
             run_jobs(run_trial, [(*run, config, pipeline) for _, run in to_run],
-                     lambda job, trial: finished(to_run[job][0], trial), backend=backend, workers=workers,
-                     address=address, setup=_one_torch_thread)
+                     lambda job, trial: finished(to_run[job][0], trial), backend=backend, workers=max(1, workers),
+                     address=address, setup=_one_torch_thread, jobs_per_process=RUNS_PER_PROCESS)
     finally:
         bar.close()
     trials = [results[k] for k in sorted(results)]

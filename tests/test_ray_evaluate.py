@@ -176,6 +176,15 @@ def test_ray_tasks_run_with_one_thread_per_library_and_their_setup_once_per_proc
     assert ray_instance.is_initialized()  # a Ray this process had started is left running
 
 
+def test_ray_replaces_a_worker_process_after_jobs_per_process_tasks(ray_instance):
+    seen = {}
+    run_jobs(thread_count_and_setups, [("OMP_NUM_THREADS",)] * 4, seen.__setitem__, backend="ray",
+             setup=record_setup, setup_args=("recycled",), jobs_per_process=1)
+    assert len({pid for _, pid, _ in seen.values()}) == 4  # max_calls 1: a fresh process per task
+    # Each made this run's setup (a process of an earlier test's tasks may take the first one).
+    assert all(setups.count("recycled") == 1 for _, _, setups in seen.values())
+
+
 def test_a_jobs_error_is_raised_here_as_the_job_raised_it(ray_instance):
     with pytest.raises(ValueError, match="invalid literal") as raised:
         run_jobs(int, [("1",), ("x",)], lambda *_: None, backend="ray")

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from vhgrasp.workers import WORKER_THREAD_VARIABLES, run_in_workers
+from vhgrasp.workers import WORKER_THREAD_VARIABLES, run_in_workers, run_jobs
 
 
 def test_workers_run_every_job_with_one_thread_per_library(monkeypatch):
@@ -23,6 +23,48 @@ def test_workers_run_every_job_with_one_thread_per_library(monkeypatch):
 def test_a_jobs_error_is_raised_here():
     with pytest.raises(ValueError, match="invalid literal"):
         run_in_workers(int, [("1",), ("x",)], 2, lambda *_: None)
+
+
+def job_and_process(job: int) -> tuple[int, int]:
+    """A job's own number and the process that ran it (module-level: workers import it)."""
+    return job, os.getpid()
+
+
+def test_worker_processes_are_replaced_after_jobs_per_process():
+    """Each pool of 2 workers takes 2 x 2 jobs in the jobs' order; every result reaches its job's
+    index, and no process runs jobs of two pools."""
+    seen = {}
+    run_jobs(job_and_process, [(job,) for job in range(9)], seen.__setitem__, workers=2, jobs_per_process=2)
+    assert {index: job for index, (job, _) in seen.items()} == {job: job for job in range(9)}
+    pools = [{seen[index][1] for index in range(first, min(first + 4, 9))} for first in (0, 4, 8)]
+    assert all(1 <= len(pool) <= 2 for pool in pools)
+    assert not (pools[0] & pools[1]) and not (pools[1] & pools[2]) and not (pools[0] & pools[2])
+    unlimited = {}
+    run_jobs(job_and_process, [(job,) for job in range(6)], unlimited.__setitem__, workers=1)
+    assert len({pid for _, pid in unlimited.values()}) == 1  # one pool, one process
+    with pytest.raises(ValueError, match="jobs_per_process"):
+        run_jobs(job_and_process, [(0,)], seen.__setitem__, jobs_per_process=0)
+
+
+def test_drakes_python_leaf_systems_outlive_their_diagram():
+    """Why worker processes are replaced: pydrake keeps a LeafSystem written in Python (and so
+    its Diagram) alive after the last reference is gone. When a Drake release collects them,
+    this fails: the evaluations' and the generator's jobs_per_process can then go."""
+    import gc
+    import weakref
+
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+    class PythonSystem(LeafSystem):
+        pass
+
+    builder = DiagramBuilder()
+    system = builder.AddSystem(PythonSystem())
+    alive = weakref.ref(system)
+    diagram = builder.Build()
+    del builder, system, diagram
+    gc.collect()
+    assert alive() is not None
 
 
 def test_a_worker_exits_when_its_parent_is_gone():

@@ -21,6 +21,15 @@ Ray tasks (`run_on_ray`) on a cluster or a local Ray instance, with the same thr
 same once-per-process setup and the same interrupt rule (the tasks cancelled, a Ray instance
 started here shut down). Which backend ran a job does not change its result: the commands put
 the results in their own order.
+
+A worker process lives for a bounded number of jobs (`run_jobs`' `jobs_per_process`) because
+every Drake Diagram built with a LeafSystem written in Python stays in memory until the process
+ends: pydrake 1.51's bindings keep such a system alive through reference cycles that Python's
+collector cannot see (drake#22515, drake#24162), and the system keeps its Diagram, with the
+plant, its meshes and the renderer. Measured here: a station build leaves 26 MB behind, an fc
+observation 30-40 MB, so a worker of a 1,200-observation evaluation grew to 12 GB. The local
+backend therefore replaces its pool after `workers x jobs_per_process` jobs, Ray its worker
+processes after `jobs_per_process` tasks (`max_calls`).
 """
 
 from __future__ import annotations
@@ -128,6 +137,11 @@ def end_processes(processes: Sequence, seconds: float = WORKER_END_SECONDS) -> N
         if process.exitcode is None:
             process.kill()
             process.join()
+    # The pool's manager thread, on seeing a worker die, may reap it first: this thread's join
+    # then returns with no exit code, which that thread sets a moment later.
+    deadline = time.monotonic() + seconds
+    while any(process.exitcode is None for process in processes) and time.monotonic() < deadline:
+        time.sleep(0.01)
 
 
 # A worker's state for its SIGTERM: whether it runs a job (whose cleanup the signal's exception
@@ -143,6 +157,8 @@ class _WorkerEnded(BaseException):
 
 def _end_worker(signum, frame) -> None:
     global _ending
+    if _ending:  # a second SIGTERM (the pool's own, after the command's) must not cut the cleanup short
+        return
     _ending = True
     if _running_job:
         raise _WorkerEnded
@@ -234,7 +250,7 @@ def check_backend(backend: str, address: str | None = None) -> None:
 
 def run_jobs(function: Callable, jobs: Sequence[tuple], finished: Callable[[int, object], None], *,
              backend: str = "local", workers: int = 1, address: str | None = None, setup: Callable | None = None,
-             setup_args: tuple = (), wait_for_exits: bool = True) -> None:
+             setup_args: tuple = (), wait_for_exits: bool = True, jobs_per_process: int | None = None) -> None:
     """`function(*job)` for every job of `jobs` outside this process; `finished(i, result)` in
     this process as job i ends, in any order. Each worker process runs `setup(*setup_args)`
     once, before its first job (loading what its jobs share), with one thread per library.
@@ -244,15 +260,30 @@ def run_jobs(function: Callable, jobs: Sequence[tuple], finished: Callable[[int,
     this process is connected to, else Ray's default); at least `workers` in flight.
     `function` and `setup` must be module-level (a worker imports them). Errors and
     interrupts: as `run_in_workers` and `run_on_ray` say.
+
+    `jobs_per_process`: about how many jobs a worker process runs before a fresh one takes its
+    place (None: no limit), which bounds what a job leaves behind in its process (the module
+    docstring says why Drake's Diagrams do). Locally a fresh pool every `workers x
+    jobs_per_process` jobs, in the jobs' order, each pool's processes gone before the next one
+    starts (ProcessPoolExecutor's own max_tasks_per_child hangs on Python 3.11); on Ray each
+    worker process's `max_calls`. The results do not depend on it.
     """
     check_backend(backend, address)
+    if jobs_per_process is not None and (isinstance(jobs_per_process, bool) or int(jobs_per_process) < 1):
+        raise ValueError(f"jobs_per_process must be a whole number >= 1 or None, got {jobs_per_process!r}")
     if not jobs:  # no pool to start, no Ray to start or reach
         return
     if backend == "ray":
-        run_on_ray(function, jobs, finished, address=address, setup=setup, setup_args=setup_args, in_flight=workers)
-    else:
-        run_in_workers(function, jobs, workers, finished, initializer=_start_local_worker,
-                       initargs=(os.getpid(), setup, setup_args), wait_for_exits=wait_for_exits)
+        run_on_ray(function, jobs, finished, address=address, setup=setup, setup_args=setup_args, in_flight=workers,
+                   jobs_per_process=jobs_per_process)
+        return
+    batch = len(jobs) if jobs_per_process is None else workers * int(jobs_per_process)
+    for first in range(0, len(jobs), batch):
+        last = first + batch >= len(jobs)
+        run_in_workers(function, jobs[first:first + batch], workers,
+                       lambda index, result, first=first: finished(first + index, result),
+                       initializer=_start_local_worker, initargs=(os.getpid(), setup, setup_args),
+                       wait_for_exits=wait_for_exits or not last)
 
 
 def _start_local_worker(parent_pid: int, setup: Callable | None, setup_args: tuple) -> None:
@@ -277,7 +308,7 @@ def _ray_job(function: Callable, run: str, setup: Callable | None, setup_args: t
 
 def run_on_ray(function: Callable, jobs: Sequence[tuple], finished: Callable[[int, object], None], *,
                address: str | None = None, setup: Callable | None = None, setup_args: tuple = (),
-               in_flight: int = 1) -> None:
+               in_flight: int = 1, jobs_per_process: int | None = None) -> None:
     """`function(*job)` for every job as a Ray task (one CPU each, started with
     WORKER_THREAD_VARIABLES at 1), `finished(i, result)` here as job i ends, in any order.
 
@@ -291,8 +322,9 @@ def run_on_ray(function: Callable, jobs: Sequence[tuple], finished: Callable[[in
     a checkpoint rewritten at the same path between two runs of one driver is loaded again).
 
     A job's error is raised here as the job raised it (not Ray's wrapper), after the tasks in
-    flight are cancelled. An interrupt (KeyboardInterrupt, `vhgrasp.interrupts.Terminated`)
-    cancels them as well (a running task gets a KeyboardInterrupt, so that its cleanup runs;
+    flight are cancelled. `jobs_per_process`: Ray's `max_calls`, the tasks a worker process
+    runs before Ray replaces it (None: no limit). An interrupt (KeyboardInterrupt,
+    `vhgrasp.interrupts.Terminated`) cancels them as well (a running task gets a KeyboardInterrupt, so that its cleanup runs;
     one still running WORKER_END_SECONDS later is killed) and is raised.
     """
     import ray
@@ -301,8 +333,9 @@ def run_on_ray(function: Callable, jobs: Sequence[tuple], finished: Callable[[in
     if started_here:
         _init_ray(ray, address)
     try:
-        remote = ray.remote(_ray_job).options(
-            num_cpus=1, runtime_env={"env_vars": {name: "1" for name in WORKER_THREAD_VARIABLES}})
+        # max_calls is a property of the remote function, not one of its .options().
+        task = ray.remote(_ray_job) if jobs_per_process is None else ray.remote(max_calls=int(jobs_per_process))(_ray_job)
+        remote = task.options(num_cpus=1, runtime_env={"env_vars": {name: "1" for name in WORKER_THREAD_VARIABLES}})
         run, setup_args_ref = uuid.uuid4().hex, ray.put(setup_args)  # the settings stored once, not per task
         limit = max(2 * int(ray.cluster_resources().get("CPU", 1)), 2, in_flight)
         queue = list(range(len(jobs)))[::-1]

@@ -102,6 +102,11 @@ MAX_TRIALS = 10_000
 MAX_TOP_K = 1_000
 MAX_PERTURBATIONS = 10_000
 MAX_WORKERS = 256
+# Observations a worker process makes before a fresh one takes its place: each leaves 30-40 MB of
+# Drake Diagrams behind (`vhgrasp.workers`), so 60 bound a worker's growth to about 2 GB; a
+# fresh process costs seconds against the 5 minutes of its observations. A run of more
+# observations than this with one worker runs them in such a process too, not in this one.
+OBSERVATIONS_PER_PROCESS = 60
 
 
 class EvaluationError(ValueError):
@@ -480,7 +485,7 @@ def _run_in_workers(settings: _RunConfig, jobs: list[_Observation], finished: Ca
     # Every result is in when it returns: the workers' exits need not hold up the report.
     run_jobs(_worker_observation, [(job,) for job in jobs], lambda _, observation: finished(*observation),
              backend=backend, workers=min(workers, len(jobs)), address=address, setup=_load_worker,
-             setup_args=(settings,), wait_for_exits=False)
+             setup_args=(settings,), wait_for_exits=False, jobs_per_process=OBSERVATIONS_PER_PROCESS)
 
 
 def _default_station_config() -> Callable:
@@ -533,10 +538,12 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
             Built once, at the first IK question (the station is the same for all), once
             per worker process with workers.
         workers: the observations (object x trial, each judged at every touch count) in this
-            many "spawn" processes, each with one thread per library (1: in this process). The rows, the
-            partial reports and the results are those of one worker, in its order; only
-            ``seconds`` differs. With workers, `observe_fn`, `station_config_fn` and
-            `kinematics_fn` must be module-level (they are pickled by reference).
+            many "spawn" processes, each with one thread per library and replaced after
+            OBSERVATIONS_PER_PROCESS observations (1: in this process, unless there are more
+            observations than that). The rows, the partial reports and the results are those of
+            one worker, in its order; only ``seconds`` differs. In worker processes,
+            `observe_fn`, `station_config_fn` and `kinematics_fn` must be module-level (they are
+            pickled by reference).
         backend, address: "local" (this process, or `workers` processes) or "ray": every
             observation a Ray task on the cluster at `address` (None: the Ray this process is
             connected to, else Ray's default, e.g. a local instance for the run), each Ray
@@ -590,7 +597,7 @@ def evaluate_objects(objects: Sequence[str], observe_fn: Callable, config: Evalu
 
     try:
         to_run = [job for job in jobs if job.index not in done]
-        if backend == "local" and (workers == 1 or len(to_run) <= 1):
+        if backend == "local" and (workers == 1 or len(to_run) <= 1) and len(to_run) <= OBSERVATIONS_PER_PROCESS:
             kinematics = _Kinematics(kinematics_fn)
             for job in to_run:
                 finished(job.index, _observation_rows(settings, job, dnn, kinematics))

@@ -553,13 +553,17 @@ def generate_dataset(out_dir: str | Path, specs: Sequence[SceneSpec], scene_fn: 
         bar.set_postfix(samples=len(arrays["sample_label"]), refresh=False)
 
     try:
-        if backend == "ray":
-            _run_ray(scene_fn, shards, pending, finish, address, workers)
-        elif workers <= 1:
+        if backend == "local" and workers <= 1 and len(pending) <= WORKER_SHARDS:
             for k in pending:
                 finish(k, run_shard(scene_fn, shards[k]))
         else:
-            _run_processes(scene_fn, shards, pending, finish, workers)
+            # In worker processes, each replaced after WORKER_SHARDS shards (every Drake Diagram a
+            # scene builds stays in its process's memory: `vhgrasp.workers`); more shards than
+            # that with one worker go to one process at a time. On Ray a bounded number of tasks
+            # is in flight (`run_on_ray`), so that finished shards are written early.
+            run_jobs(run_shard, [(scene_fn, shards[k]) for k in pending],
+                     lambda job, arrays: finish(pending[job], arrays), backend=backend, workers=max(1, workers),
+                     address=address, jobs_per_process=WORKER_SHARDS)
     finally:
         bar.close()
 
@@ -577,24 +581,6 @@ def _progress_bar(total: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="scene", desc="generate", disable=not enabled, smoothing=0.05)
-
-
-def _run_processes(scene_fn, shards, pending, finish, workers: int) -> None:
-    # A fresh pool every `workers x WORKER_SHARDS` shards bounds whatever the stages' caches
-    # hold (a long run's workers were once OOM-killed at 7 GB each), each pool's workers gone
-    # before the next one starts; the results do not depend on what a worker has cached.
-    # (ProcessPoolExecutor's max_tasks_per_child hangs on 3.11.)
-    batch = workers * WORKER_SHARDS
-    for first in range(0, len(pending), batch):
-        indices = pending[first:first + batch]
-        run_jobs(run_shard, [(scene_fn, shards[k]) for k in indices], lambda job, arrays: finish(indices[job], arrays),
-                 workers=workers)
-
-
-def _run_ray(scene_fn, shards, pending, finish, address: str | None, workers: int) -> None:
-    # A bounded number of tasks in flight (`run_on_ray`), so that finished shards are written early.
-    run_jobs(run_shard, [(scene_fn, shards[k]) for k in pending], lambda job, arrays: finish(pending[job], arrays),
-             backend="ray", workers=workers, address=address)
 
 
 def summarise(out: Path, shards, start: float) -> GenerateSummary:
