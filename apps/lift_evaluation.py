@@ -22,7 +22,7 @@ from typing import Callable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from systems.pipeline import PipelineConfig, run_pipeline
+from systems.pipeline import CONTACTS_MOVED, PipelineConfig, run_pipeline
 from vhgrasp.grasping.decision import ESTIMATE_KEY, SCORE_KEY
 from vhgrasp.evaluation.evaluate import (EvaluationConfig, judge_selection, object_seed, pose_text,
                                          settings_fingerprint)
@@ -78,14 +78,17 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
 
 def touch_outcome(report) -> str:
     """What the run's touches gave (`TrialResult.touch_outcome`): each touch's result as the
-    controller reported it, "dropped" once their contacts were dropped because a touch moved
-    the object, "none planned" when S2 gave no touch the arm can make."""
+    controller reported it, then "dropped" when a touch moved the object and their contacts
+    were dropped, "moved" when they moved with it (`PipelineConfig.moved_tolerance`); "none
+    planned" when S2 gave no touch the arm can make."""
     if not report.touches:
         return "none planned" if any(r.stage == "touch" or "touches reachable" in r.note for r in report.stages) \
             else ""
     results = list(report.controller.touch_results) if report.controller is not None else []
-    moved = any("during the touches" in r.note for r in report.stages)
-    return "; ".join(results + (["dropped"] if moved else []))
+    moved = [r.note for r in report.stages if "during the touches" in r.note]
+    if moved:
+        results.append("moved" if CONTACTS_MOVED in moved[0] else "dropped")
+    return "; ".join(results)
 
 
 def with_classification(row: TrialResult, classified: LiftClassification) -> TrialResult:

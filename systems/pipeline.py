@@ -31,6 +31,7 @@ say whether the object was lifted.
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import enum
@@ -61,12 +62,15 @@ from vhgrasp.evaluation.lift_failures import SUCCESS_HEIGHT, LiftEvidence, class
 from vhgrasp.evaluation.report import NOT_LIFTED
 from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.perception.gpis import GpisConfig
-from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_shift
+from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_shift, surface_translation
 from vhgrasp.grasping.planners import stack_poses
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.robot.arm_queries import LED_BY, ArmQueries, touch_task
 
 
+# How a stage note says what became of the touches' contacts when a touch moved the object.
+CONTACTS_DROPPED = "dropped"
+CONTACTS_MOVED = "moved with it"
 FELT_CHECK_RESOLUTION = 48  # marching-cubes grid of the estimate the felt contacts are checked on
 
 
@@ -104,8 +108,10 @@ class PipelineConfig:
             at 10, 1 of 48 lift runs had found none).
         planning: S4 planners, S5 filter and the baseline score.
         moved_tolerance: after the touches the camera looks again; when the seen surface moved
-            more than this (m), a touch pushed the object: the new view replaces the old one
-            and the contacts, which describe the object where it was, are dropped.
+            more than this (m), a touch pushed the object: the new view replaces the old one,
+            and the contacts, which describe the object where it was, move with it when the
+            views differ by a translation (`surface_translation`: slid or rolled), else are
+            dropped.
         attempts: grasps tried in all (1: the first grasp's outcome is the run's). After a
             failed one the hand opens and the arm goes home, the camera looks again, the
             contacts the closed fingers felt join the GPIS, and S7 selects again, passing over
@@ -334,10 +340,20 @@ class PipelineSequencer(LeafSystem):
         shift = surface_shift(state.surface, surface)
         if shift <= self.config.moved_tolerance:
             return ""
+        # A touch's force rises as the object starts to move (a ball, struck, rolls on after
+        # the fingertip stopped), so a contact is where the object was: one that slid or rolled
+        # without turning takes its contacts along; one that turned leaves them behind.
+        translation = surface_translation(state.surface, surface) if state.report.contacts else None
         state.surface = surface
-        state.report.contacts = []
         self._learned_surface(state, context.get_time())
-        return f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts dropped"
+        moved = f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts"
+        if translation is None:
+            state.report.contacts = []
+            return moved + " " + CONTACTS_DROPPED
+        state.report.contacts = [np.asarray(c, float) + translation for c in state.report.contacts]
+        state.report.knowledge = state.report.knowledge.learned(
+            contacts=np.asarray(state.report.contacts, float).reshape(-1, 3), contacts_time=context.get_time())
+        return moved + " " + CONTACTS_MOVED
 
     def _grasp_failed(self, state: _SequencerState, context, t: float, report: ControllerReport):
         """A grasp failed and the arm is home (the controller recovered): look again and, once the
@@ -398,10 +414,14 @@ class PipelineSequencer(LeafSystem):
             touch_lines=tuple((tc.start, tc.start + max_travel * np.asarray(tc.direction)) for tc in touches),
             touches_time=t)
         note = f"{len(touches)} of {self.config.touches} touches reachable"
-        led = [reason.removeprefix(LED_BY) for reason in self._refused_in.Eval(context) if reason.startswith(LED_BY)]
+        refused = self._refused_in.Eval(context)
+        led = [reason.removeprefix(LED_BY) for reason in refused if reason.startswith(LED_BY)]
         if led:
             note += (f"; {len(led)} candidates refused: another finger would meet the object "
                      f"before the fingertip ({', '.join(sorted(set(led)))})")
+        others = collections.Counter(reason for reason in refused if not reason.startswith(LED_BY))
+        if others:
+            note += "; refused: " + ", ".join(f"{reason} x{count}" for reason, count in sorted(others.items()))
         if not touches:
             self._enter(state, Stage.PLAN, t, wall=time.perf_counter() - start, note=note)
             return

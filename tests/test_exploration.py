@@ -144,6 +144,27 @@ def test_touches_aimed_behind_the_seen_surface_meet_a_flat_box(dims, yaw):
     assert hits(ExplorationConfig()) == 3
 
 
+def test_a_touch_the_arm_cannot_make_level_is_made_from_above_and_meets_the_object():
+    """A 3 cm box: its unseen side is touched along near-level lines, which an arm that keeps
+    the hand off the table cannot make (here: nothing flatter than 35 degrees down). The pitched
+    fallback touches keep their headings, meet the box itself (not the table in front of it)
+    near the expected contact, and without the fallback there is no touch at all."""
+    box, gpis = _flat_box_seen_by_the_camera((0.12, 0.07, 0.03), 0.3)
+    arm_allows = lambda touch: touch.direction[2] <= -np.sin(np.radians(35.0))  # noqa: E731
+    level = plan_touches(gpis, CAMERA, 3, ExplorationConfig(fallback_pitches_deg=()))
+    assert level and not any(arm_allows(t) for t in level)  # the paper's lines are near level here
+    assert plan_touches(gpis, CAMERA, 3, ExplorationConfig(fallback_pitches_deg=()), feasible=arm_allows) == []
+    pitched = plan_touches(gpis, CAMERA, 3, feasible=arm_allows)
+    assert len(pitched) == 3
+    for touch in pitched:
+        assert arm_allows(touch) and np.linalg.norm(touch.direction) == pytest.approx(1.0)
+        np.testing.assert_allclose(touch.start, touch.expected_contact - 0.05 * touch.direction, atol=1e-9)
+        assert abs(gpis.mean(touch.expected_contact[None])[0]) < 1e-3  # on the estimate's 0-level
+        contact = simulate_touch(box, touch)
+        assert contact is not None and contact[2] > 0.005  # the box, not the table
+        assert np.linalg.norm(contact - touch.expected_contact) < 0.03
+
+
 def test_touches_improve_the_estimate_of_a_flat_box():
     from vhgrasp.geometry import chamfer_distance
 

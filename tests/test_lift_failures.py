@@ -298,5 +298,9 @@ def test_a_runs_touch_outcome_is_read_from_its_pipeline_report():
     assert touch_outcome(report([("perceive", ""), ("plan", "0 of 1 touches reachable")])) == "none planned"
     touched = [("perceive", ""), ("touch", "1 of 1 touches reachable"), ("plan", "1 contacts")]
     assert touch_outcome(report(touched, touches=[object()], results=["contact"])) == "contact"
-    moved = touched[:2] + [("plan", "0 contacts; the object moved 1.2 cm during the touches: seen again")]
-    assert touch_outcome(report(moved, touches=[object()], results=["contact"])) == "contact; dropped"
+    dropped = touched[:2] + [("plan", "0 contacts; the object moved 1.2 cm during the touches: seen again, "
+                                      "contacts dropped")]
+    assert touch_outcome(report(dropped, touches=[object()], results=["contact"])) == "contact; dropped"
+    moved = touched[:2] + [("plan", "1 contacts; the object moved 1.2 cm during the touches: seen again, "
+                                    "contacts moved with it")]
+    assert touch_outcome(report(moved, touches=[object()], results=["contact"])) == "contact; moved"

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import trimesh
 
 from apps.cli import main
 from systems.pipeline import PipelineConfig, Stage, run_pipeline
@@ -224,30 +225,43 @@ def test_an_interrupted_lift_evaluation_resumes_with_the_runs_it_lacks(monkeypat
     assert "successes" in (out / "results.csv").read_text() and ",2,1,0.5" in (out / "results.csv").read_text()
 
 
-def test_an_object_pushed_by_the_touches_is_seen_again_and_its_contacts_dropped():
+def test_an_object_pushed_by_the_touches_is_seen_again_its_contacts_moved_with_it_or_dropped():
+    """Slid or rolled (the new view a translation of the old): the contacts go along; turned:
+    they no longer describe the object and are dropped."""
     import numpy as np
 
-    from systems.pipeline import PipelineSequencer, _SequencerState
+    from systems.pipeline import CONTACTS_DROPPED, CONTACTS_MOVED, PipelineSequencer, _SequencerState
+    from vhgrasp.geometry import visible_surface_samples
     from vhgrasp.perception.surface import ObservedSurface
 
     sequencer = PipelineSequencer(PipelineConfig())
     context = sequencer.CreateDefaultContext()
-    rng = np.random.default_rng(0)
-    points = rng.uniform([0.6, -0.25, 0.0], [0.7, -0.15, 0.08], (100, 3))
-    seen = ObservedSurface(points, np.tile([0.0, 0.0, 1.0], (100, 1)), np.array([0.3, -0.1, 0.5]))
+    camera = np.array([0.3, -0.1, 0.5])
+    box = trimesh.creation.box((0.10, 0.07, 0.06))
+    box.apply_translation([0.65, -0.2, 0.03])
+    seen = ObservedSurface(*visible_surface_samples(box, camera, 100, noise=0.001, seed=1), camera)
+    touched = np.array([0.7, -0.2, 0.04])
 
-    def look_again(shift):
+    def look_again(transform):
         state = _SequencerState(surface=seen)
-        state.report.contacts = [np.array([0.7, -0.2, 0.04])]
-        now = ObservedSurface(points + shift, seen.normals, seen.camera_position)
+        state.report.contacts = [touched]
+        moved = box.copy()
+        moved.apply_transform(transform)
+        now = ObservedSurface(*visible_surface_samples(moved, camera, 100, noise=0.001, seed=2), camera)
         sequencer.GetInputPort("observed_surface_live").FixValue(context, now)
-        return state, sequencer._look_again(state, context)
+        return state, now, sequencer._look_again(state, context)
 
-    state, note = look_again([0.004, 0.0, 0.0])  # at rest: what was seen and touched stays
+    state, _, note = look_again(np.eye(4))  # at rest: what was seen and touched stays
     assert note == "" and state.surface is seen and len(state.report.contacts) == 1
-    state, note = look_again([0.03, 0.02, 0.0])  # pushed 3.6 cm
-    assert "moved 3.6 cm" in note and state.report.contacts == []
-    np.testing.assert_allclose(state.surface.points, points + [0.03, 0.02, 0.0])
+    slid = trimesh.transformations.translation_matrix([0.03, 0.02, 0.0])
+    state, now, note = look_again(slid)  # pushed 3.6 cm
+    assert "the object moved" in note and note.endswith(CONTACTS_MOVED)
+    np.testing.assert_array_equal(state.surface.points, now.points)  # the new view replaces the old
+    np.testing.assert_allclose(state.report.contacts[0], touched + [0.03, 0.02, 0.0], atol=0.003)
+    turned = slid @ trimesh.transformations.rotation_matrix(np.radians(25.0), [0, 0, 1], [0.65, -0.2, 0.0])
+    state, now, note = look_again(turned)
+    assert note.endswith(CONTACTS_DROPPED) and state.report.contacts == []
+    np.testing.assert_array_equal(state.surface.points, now.points)
 
 
 def test_an_object_pushed_out_of_view_by_the_touches_ends_the_run_instead_of_a_grasp_on_air():

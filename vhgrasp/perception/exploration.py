@@ -22,6 +22,17 @@ with a simplified form of its cost-aware next-best-touch. Here:
 4. Greedy sequence: after each choice the GPIS is conditioned on a
    hypothetical contact at the expected point, so the next touch goes where
    the model is still uncertain.
+5. Pitched fallback: when the arm cannot make enough of the candidates (`plan_touches`'
+   `feasible`; on a low object every near-level line puts the hand into the table), the
+   refused ones are tried again from above, pitched down by each of
+   `fallback_pitches_deg`: the line keeps the candidate's heading and passes through
+   the aim point behind the observed surface that it meets first (the seen point
+   farthest back along the heading, within `fallback_lateral` of the candidate's
+   vertical plane). That point lies inside the object, and the line is higher before
+   it, so the fingertip meets the object's back or top edge, never the table first (a
+   steep line through the candidate itself, a bulge of the estimate centimetres behind
+   the object, reaches the table first). The expected contact is where the line enters
+   the estimate.
 
 The score of step 3 is the paper's rule (`ExplorationConfig.rule = "variance"`). Two others
 serve to measure it: "grasp_contacts", aimed at the decision, scores a candidate by what a
@@ -72,6 +83,11 @@ class ExplorationConfig:
         rule: which candidate is touched next: "variance" (the paper's), "grasp_contacts"
             (aimed at the best grasps' finger contacts: `plan_touches`' `targets`; without
             targets the paper's) or "random" (see the module docstring).
+        fallback_pitches_deg: downward pitches [deg] of the touch tried, in order, for a
+            candidate the arm cannot make (module docstring, 5); () for none. Asked only
+            with `plan_touches`' `feasible`.
+        fallback_lateral: how far from the candidate's vertical plane a fallback's aim
+            point may lie [m].
     """
 
     mesh_resolution: int = 40
@@ -89,8 +105,13 @@ class ExplorationConfig:
     motion_cost_weight: float = 1.0
     seed: int = 0
     rule: str = PAPER_RULE
+    fallback_pitches_deg: tuple[float, ...] = (30.0, 45.0, 60.0)
+    fallback_lateral: float = 0.01
 
     def __post_init__(self) -> None:
+        if any(not 0.0 < float(pitch) < 90.0 for pitch in self.fallback_pitches_deg):
+            raise ValueError(f"exploration.fallback_pitches_deg must lie in (0, 90) degrees, got "
+                             f"{list(self.fallback_pitches_deg)}; give downward pitches such as [30, 45, 60]")
         if self.rule not in TOUCH_RULES:
             raise ValueError(f"exploration.rule must be one of {', '.join(TOUCH_RULES)}, got {self.rule!r}; "
                              "use one of them")
@@ -149,14 +170,53 @@ def touch_candidates(
     return points[feasible], normals[feasible], direction[feasible]
 
 
+def aim_points(gpis: Gpis, params: ExplorationConfig) -> np.ndarray:
+    """(M, 3) the points touches aim at: each observed surface point moved `aim_depth` into the
+    object (along the GPIS gradient, which points inwards)."""
+    observed = gpis.observed_points
+    gradient = gpis.gradient(observed)
+    inward = gradient / np.maximum(np.linalg.norm(gradient, axis=1), 1e-12)[:, None]
+    return observed + params.aim_depth * inward
+
+
+def pitched_touch(gpis: Gpis, candidate: TouchCandidate, pitch_deg: float, aims: np.ndarray,
+                  params: ExplorationConfig = ExplorationConfig(), step: float = 0.002) -> TouchCandidate | None:
+    """`candidate`'s touch from above (module docstring, 5): its heading pitched down by
+    `pitch_deg`, through the aim point of `aims` (`aim_points`) it meets first, from `standoff`
+    before where the line enters the estimate; None when no aim point lies in the candidate's
+    plane or the contact or the start would be too low."""
+    heading = np.array([candidate.direction[0], candidate.direction[1], 0.0])
+    if np.linalg.norm(heading) < 1e-6:  # a touch from straight above has no heading to pitch
+        return None
+    heading /= np.linalg.norm(heading)
+    side = np.cross([0.0, 0.0, 1.0], heading)
+    in_plane = np.abs((aims - candidate.expected_contact) @ side) <= params.fallback_lateral
+    if not in_plane.any():
+        return None
+    aim = aims[in_plane][np.argmin(aims[in_plane] @ heading)]  # the first one along the heading
+    pitch = np.radians(float(pitch_deg))
+    direction = heading * np.cos(pitch) - np.array([0.0, 0.0, np.sin(pitch)])
+    # Back from the aim along the line to where the estimate ends (f < 0: outside).
+    back = np.arange(0.0, params.max_travel, step)
+    f = gpis.mean(aim[None, :] - back[:, None] * direction)
+    outside = np.flatnonzero(f < 0.0)
+    if len(outside) == 0 or outside[0] == 0:
+        return None
+    k = outside[0]
+    s = back[k - 1] + step * f[k - 1] / (f[k - 1] - f[k])  # linear between the last inside and first outside
+    contact = aim - s * direction
+    start = contact - params.standoff * direction
+    if contact[2] <= params.table_z + params.min_contact_height or start[2] <= params.table_z + params.min_start_height:
+        return None
+    return TouchCandidate(start=start, direction=direction, expected_contact=contact, score=candidate.score,
+                          variance=float(gpis.variance(contact[None, :])[0]), motion_cost=candidate.motion_cost)
+
+
 def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationConfig) -> np.ndarray:
     """Unit approach directions (C, 3): from each candidate towards the observed point, moved
     `aim_depth` into the object, whose direction is closest to the candidate's -n without
     pointing up by more than `max_upward_direction` (see the module docstring)."""
-    observed = gpis.observed_points
-    gradient = gpis.gradient(observed)
-    inward = gradient / np.maximum(np.linalg.norm(gradient, axis=1), 1e-12)[:, None]
-    targets = observed + params.aim_depth * inward
+    targets = aim_points(gpis, params)
     towards = targets[None, :, :] - points[:, None, :]  # (C, M, 3)
     towards /= np.maximum(np.linalg.norm(towards, axis=2), 1e-12)[:, :, None]
     cosine = np.einsum("cmk,ck->cm", towards, -normals)
@@ -217,33 +277,46 @@ def plan_touches(
     order = np.random.default_rng([int(params.seed), 23]).random(len(points))  # rule "random"
 
     touches: list[TouchCandidate] = []
-    available = np.ones(len(points), dtype=bool)
     model = gpis
-    while len(touches) < n and available.any():
-        variance = model.variance(points)
-        cost = np.linalg.norm(starts - reference, axis=1)
-        if rule == "random":
-            gain, weight = order, 0.0
-        elif rule == "grasp_contacts":
-            gain, weight = target_information(model, points, targets, noise_var, variance), params.motion_cost_weight
-        else:
-            gain, weight = 0.5 * np.log1p(variance / noise_var), params.motion_cost_weight
-        score = np.where(available, gain - weight * cost, -np.inf)
-        best = int(np.argmax(score))
-        available[best] = False
-        candidate = TouchCandidate(
-            start=starts[best].copy(),
-            direction=directions[best].copy(),
-            expected_contact=points[best].copy(),
-            score=float(score[best]),
-            variance=float(variance[best]),
-            motion_cost=float(cost[best]),
-        )
-        if feasible is not None and not feasible(candidate):
-            continue
-        touches.append(candidate)
-        reference = starts[best]
-        model = model.add_contact(points[best])  # hypothetical contact
+    # First the candidates as they are; then, when too few were feasible, the refused ones
+    # pitched from above (module docstring, 5): where the paper's touches can be made, they are.
+    refused = np.zeros(len(points), dtype=bool)
+    passes = [(np.ones(len(points), dtype=bool), False)]
+    for available, pitched in passes:
+        while len(touches) < n and available.any():
+            variance = model.variance(points)
+            cost = np.linalg.norm(starts - reference, axis=1)
+            if rule == "random":
+                gain, weight = order, 0.0
+            elif rule == "grasp_contacts":
+                gain, weight = target_information(model, points, targets, noise_var, variance), params.motion_cost_weight
+            else:
+                gain, weight = 0.5 * np.log1p(variance / noise_var), params.motion_cost_weight
+            score = np.where(available, gain - weight * cost, -np.inf)
+            best = int(np.argmax(score))
+            available[best] = False
+            candidate = TouchCandidate(
+                start=starts[best].copy(),
+                direction=directions[best].copy(),
+                expected_contact=points[best].copy(),
+                score=float(score[best]),
+                variance=float(variance[best]),
+                motion_cost=float(cost[best]),
+            )
+            if pitched:
+                candidate = next((touch for touch in (pitched_touch(model, candidate, pitch, aims, params)
+                                                      for pitch in params.fallback_pitches_deg)
+                                  if touch is not None and feasible(touch)), None)
+            elif feasible is not None and not feasible(candidate):
+                refused[best], candidate = True, None
+            if candidate is None:
+                continue
+            touches.append(candidate)
+            reference = candidate.start
+            model = model.add_contact(candidate.expected_contact)  # hypothetical contact
+        if not pitched and len(touches) < n and refused.any() and params.fallback_pitches_deg:
+            aims = aim_points(gpis, params)
+            passes.append((refused, True))
     return touches
 
 

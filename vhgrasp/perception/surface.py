@@ -353,6 +353,38 @@ def surface_shift(before: ObservedSurface, after: ObservedSurface) -> float:
     return float(np.linalg.norm(np.mean(after.points, axis=0) - np.mean(before.points, axis=0)))
 
 
+def surface_translation(before: ObservedSurface, after: ObservedSurface, tolerance: float = 0.004,
+                        iterations: int = 10) -> np.ndarray | None:
+    """The translation (3,) [m] that carries the view `before` onto the view `after`, or None
+    when no translation does: the object turned, or what is seen changed shape.
+
+    From the centroids' difference, refined by point-to-plane steps (each `before` point against
+    its nearest `after` point's tangent plane, least squares); a translation when then 90 % of
+    the points lie within `tolerance` of their planes. Measured on 100-point views with 1 mm
+    noise (tests/test_perception.py): a rolled ball 2.4 mm (its turn about its centre keeps its
+    shape), a slid box 3.3 mm, translations found within 1.3 mm; a box turned 8 degrees 5.7 mm
+    and more (the 90 %: the top face fits whatever the box's turn about the vertical).
+    """
+    if len(before) == 0 or len(after) == 0:
+        raise ValueError("surface_translation needs two non-empty views")
+    tree = cKDTree(after.points)
+    t = np.mean(after.points, axis=0) - np.mean(before.points, axis=0)
+
+    def plane_gaps(t):
+        _, nearest = tree.query(before.points + t)
+        normals = after.normals[nearest]
+        return normals, np.einsum("ij,ij->i", after.points[nearest] - before.points - t, normals)
+
+    for _ in range(iterations):
+        normals, gap = plane_gaps(t)
+        step, *_ = np.linalg.lstsq(normals, gap, rcond=None)
+        t = t + step
+        if np.linalg.norm(step) < 1e-5:
+            break
+    _, gap = plane_gaps(t)
+    return t if float(np.percentile(np.abs(gap), 90)) <= tolerance else None
+
+
 @dataclass
 class PerceptionAccuracy:
     """How well an `ObservedSurface` matches the true object mesh.
