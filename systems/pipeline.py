@@ -68,6 +68,11 @@ from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.robot.arm_queries import LED_BY, ArmQueries, touch_task
 
 
+class SimulationDiverged(RuntimeError):
+    """The closed loop's state went non-finite: the run fails with this reason (as a RuntimeError,
+    a failed trial of a lift evaluation)."""
+
+
 # How a stage note says what became of the touches' contacts when a touch moved the object.
 CONTACTS_DROPPED = "dropped"
 CONTACTS_MOVED = "moved with it"
@@ -619,7 +624,14 @@ class GraspWitness:
             before = self._phase()
             step = self._period if before in self._WATCHED else t_end - context.get_time()
             sim_start, wall_start = context.get_time(), time.perf_counter()
-            self._simulator.AdvanceTo(min(t_end, context.get_time() + step))
+            try:
+                self._simulator.AdvanceTo(min(t_end, context.get_time() + step))
+            except SystemExit as diverged:
+                # A state gone non-finite (an object knocked off the table and flung) fails a
+                # Drake check inside a Python system's output, which reaches here as SystemExit:
+                # this run's failure, not the process's end (an evaluation's worker would die).
+                raise SimulationDiverged(f"the simulation diverged at t = {context.get_time():.2f} s: "
+                                         f"{diverged}") from None
             spent = self.phase_seconds.setdefault(before.name.lower(), [0.0, 0.0])
             spent[0] += context.get_time() - sim_start
             spent[1] += time.perf_counter() - wall_start

@@ -469,3 +469,26 @@ def test_the_run_times_each_phase_of_the_arm(can_run):
     rates = can_run.phase_real_time_rates()
     assert all(rate > 0.0 for rate in rates.values())
     assert "real-time rate by phase: " in can_run.summary() and " lift " in can_run.summary()
+
+
+def test_a_simulation_that_diverges_fails_the_run_instead_of_ending_the_process():
+    """A non-finite state fails a Drake check inside a Python system's output, which pydrake
+    raises as SystemExit (seen: a flat box knocked off the table, a lift evaluation's worker
+    gone and the whole evaluation with it). The witness turns it into the run's RuntimeError."""
+    from types import SimpleNamespace
+
+    from systems.control import Phase
+    from systems.pipeline import GraspWitness, SimulationDiverged
+
+    def diverge(t):
+        raise SystemExit("Failure at multibody_plant.h in SetPositionsAndVelocities(): condition "
+                         "'AllFinite(q_v)' failed.")
+
+    witness = GraspWitness.__new__(GraspWitness)
+    witness._context = SimpleNamespace(get_time=lambda: 21.15)
+    witness._simulator = SimpleNamespace(AdvanceTo=diverge)
+    witness._period, witness.phase_seconds, witness.moments = 0.01, {}, None
+    witness._phase = lambda: Phase.MOVE
+    with pytest.raises(SimulationDiverged, match="diverged at t = 21.15 s: .*AllFinite") as raised:
+        witness.advance_to(22.0)
+    assert isinstance(raised.value, RuntimeError)  # a failed trial of `apps.lift_evaluation.lift_trial`
