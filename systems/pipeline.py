@@ -319,10 +319,14 @@ class PipelineSequencer(LeafSystem):
             surface_points=np.asarray(state.surface.points), surface_normals=np.asarray(state.surface.normals),
             surface_time=t)
 
-    def _touches_ended(self, state: _SequencerState, context, t: float, report):
-        state.report.contacts = [np.asarray(c) for c in report.contacts]
+    @staticmethod
+    def _learned_contacts(state: _SequencerState, t: float):
         state.report.knowledge = state.report.knowledge.learned(
             contacts=np.asarray(state.report.contacts, float).reshape(-1, 3), contacts_time=t)
+
+    def _touches_ended(self, state: _SequencerState, context, t: float, report):
+        state.report.contacts = [np.asarray(c) for c in report.contacts]
+        self._learned_contacts(state, t)
         if report.phase == Phase.FAILED:
             self._fail(state, t, f"touch failed: {report.failure}")
             return
@@ -356,8 +360,7 @@ class PipelineSequencer(LeafSystem):
             state.report.contacts = []
             return moved + " " + CONTACTS_DROPPED
         state.report.contacts = [np.asarray(c, float) + translation for c in state.report.contacts]
-        state.report.knowledge = state.report.knowledge.learned(
-            contacts=np.asarray(state.report.contacts, float).reshape(-1, 3), contacts_time=context.get_time())
+        self._learned_contacts(state, context.get_time())
         return moved + " " + CONTACTS_MOVED
 
     def _grasp_failed(self, state: _SequencerState, context, t: float, report: ControllerReport):

@@ -278,11 +278,12 @@ def plan_touches(
 
     touches: list[TouchCandidate] = []
     model = gpis
-    # First the candidates as they are; then, when too few were feasible, the refused ones
-    # pitched from above (module docstring, 5): where the paper's touches can be made, they are.
     refused = np.zeros(len(points), dtype=bool)
-    passes = [(np.ones(len(points), dtype=bool), False)]
-    for available, pitched in passes:
+
+    def take(available, aims=None):
+        """Greedy choices among `available` until `n` touches: the candidates as they are, or
+        with `aims` each pitched from above (module docstring, 5)."""
+        nonlocal reference, model
         while len(touches) < n and available.any():
             variance = model.variance(points)
             cost = np.linalg.norm(starts - reference, axis=1)
@@ -303,7 +304,7 @@ def plan_touches(
                 variance=float(variance[best]),
                 motion_cost=float(cost[best]),
             )
-            if pitched:
+            if aims is not None:
                 candidate = next((touch for touch in (pitched_touch(model, candidate, pitch, aims, params)
                                                       for pitch in params.fallback_pitches_deg)
                                   if touch is not None and feasible(touch)), None)
@@ -314,9 +315,12 @@ def plan_touches(
             touches.append(candidate)
             reference = candidate.start
             model = model.add_contact(candidate.expected_contact)  # hypothetical contact
-        if not pitched and len(touches) < n and refused.any() and params.fallback_pitches_deg:
-            aims = aim_points(gpis, params)
-            passes.append((refused, True))
+
+    # First the candidates as they are; then, when too few were feasible, the refused ones
+    # pitched from above: where the paper's touches can be made, they are.
+    take(np.ones(len(points), dtype=bool))
+    if len(touches) < n and refused.any() and params.fallback_pitches_deg:
+        take(refused, aims=aim_points(gpis, params))
     return touches
 
 
