@@ -62,7 +62,7 @@ from vhgrasp.evaluation.lift_failures import SUCCESS_HEIGHT, LiftEvidence, class
 from vhgrasp.evaluation.report import NOT_LIFTED
 from vhgrasp.perception.exploration import ExplorationConfig, TouchCandidate
 from vhgrasp.perception.gpis import GpisConfig
-from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_shift, surface_translation
+from vhgrasp.perception.surface import ObservedSurface, PerceptionError, surface_motion, surface_shift
 from vhgrasp.grasping.planners import stack_poses
 from vhgrasp.learning.scorer_names import DEFAULT_CHECKPOINT
 from vhgrasp.robot.arm_queries import LED_BY, ArmQueries, touch_task
@@ -115,8 +115,8 @@ class PipelineConfig:
         moved_tolerance: after the touches the camera looks again; when the seen surface moved
             more than this (m), a touch pushed the object: the new view replaces the old one,
             and the contacts, which describe the object where it was, move with it when the
-            views differ by a translation (`surface_translation`: slid or rolled), else are
-            dropped.
+            views differ by a motion on the table (`surface_motion`: slid, turned or rolled),
+            else are dropped.
         attempts: grasps tried in all (1: the first grasp's outcome is the run's). After a
             failed one the hand opens and the arm goes home, the camera looks again, the
             contacts the closed fingers felt join the GPIS, and S7 selects again, passing over
@@ -350,16 +350,16 @@ class PipelineSequencer(LeafSystem):
         if shift <= self.config.moved_tolerance:
             return ""
         # A touch's force rises as the object starts to move (a ball, struck, rolls on after
-        # the fingertip stopped), so a contact is where the object was: one that slid or rolled
-        # without turning takes its contacts along; one that turned leaves them behind.
-        translation = surface_translation(state.surface, surface) if state.report.contacts else None
+        # the fingertip stopped), so a contact is where the object was: one that slid, turned
+        # or rolled on the table takes its contacts along; one that tipped over leaves them.
+        motion = surface_motion(state.surface, surface) if state.report.contacts else None
         state.surface = surface
         self._learned_surface(state, context.get_time())
         moved = f"; the object moved {shift * 100:.1f} cm during the touches: seen again, contacts"
-        if translation is None:
+        if motion is None:
             state.report.contacts = []
             return moved + " " + CONTACTS_DROPPED
-        state.report.contacts = [np.asarray(c, float) + translation for c in state.report.contacts]
+        state.report.contacts = [motion[:3, :3] @ np.asarray(c, float) + motion[:3, 3] for c in state.report.contacts]
         self._learned_contacts(state, context.get_time())
         return moved + " " + CONTACTS_MOVED
 

@@ -165,6 +165,22 @@ def test_a_touch_the_arm_cannot_make_level_is_made_from_above_and_meets_the_obje
         assert np.linalg.norm(contact - touch.expected_contact) < 0.03
 
 
+def test_the_pitched_fallback_also_takes_candidates_too_low_for_a_level_touch():
+    """A 1.5 cm box: its unseen side has one candidate above the table margins (a 2.4 cm box in
+    the station has none); the pitched pass takes the lower ones too, whose pitched lines start
+    and meet the object above the margins."""
+    box, gpis = _flat_box_seen_by_the_camera((0.11, 0.08, 0.015), 0.3)
+    assert len(touch_candidates(gpis, CAMERA)[0]) <= 1
+    arm_allows = lambda touch: touch.direction[2] <= -np.sin(np.radians(25.0))  # noqa: E731
+    pitched = plan_touches(gpis, CAMERA, 2, feasible=arm_allows)
+    assert len(pitched) == 2
+    for touch in pitched:
+        assert arm_allows(touch) and touch.start[2] > 0.01 and touch.expected_contact[2] > 0.01
+        contact = simulate_touch(box, touch)
+        assert contact is not None and contact[2] > 0.004  # the box, not the table
+    assert plan_touches(gpis, CAMERA, 2, ExplorationConfig(fallback_pitches_deg=()), feasible=arm_allows) == []
+
+
 def test_touches_improve_the_estimate_of_a_flat_box():
     from vhgrasp.geometry import chamfer_distance
 

@@ -214,14 +214,15 @@ def test_surface_shift_is_the_centroid_displacement_and_refuses_empty_views():
         surface_shift(a, ObservedSurface(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)))
 
 
-def test_surface_translation_carries_a_rolled_ball_and_refuses_a_turned_box():
+def test_surface_motion_carries_a_rolled_ball_a_slid_and_a_turned_box_and_refuses_a_tipped_one():
     """Two views of the same object from the same camera, sampled apart, with 1 mm noise: a ball
-    moved 5 cm (turned about its centre too: the same seen shape) and a box slid as far give
-    their translations; the box moved and turned 20 degrees about the vertical gives none."""
+    moved 5 cm (turned about its centre too: the same seen shape), a box slid as far, and the box
+    slid and turned 20 degrees about the vertical give their motions (a point of the object, here
+    a corner, carried to where it went); the box tipped onto its side gives none."""
     import trimesh
 
     from vhgrasp.geometry import visible_surface_samples
-    from vhgrasp.perception.surface import ObservedSurface, surface_translation
+    from vhgrasp.perception.surface import ObservedSurface, surface_motion
 
     camera = np.array([-0.5, 0.1, 0.45])
 
@@ -229,21 +230,30 @@ def test_surface_translation_carries_a_rolled_ball_and_refuses_a_turned_box():
         points, normals = visible_surface_samples(mesh, camera, 100, noise=0.001, seed=seed)
         return ObservedSurface(points, normals, camera)
 
+    def carried(X, point):
+        return X[:3, :3] @ point + X[:3, 3]
+
     ball = trimesh.creation.icosphere(subdivisions=4, radius=0.037)
     ball.apply_translation([0.0, 0.0, 0.037])
-    moved = np.array([0.04, -0.03, 0.0])
+    slide = trimesh.transformations.translation_matrix([0.04, -0.03, 0.0])
     rolled = ball.copy()
     rolled.apply_transform(trimesh.transformations.rotation_matrix(0.9, [1.0, 1.0, 0.0], [0.0, 0.0, 0.037]))
-    rolled.apply_translation(moved)
-    found = surface_translation(view(ball, 1), view(rolled, 2))
-    assert found is not None and np.linalg.norm(found - moved) < 0.003
+    rolled.apply_translation([0.04, -0.03, 0.0])
+    found = surface_motion(view(ball, 1), view(rolled, 2))
+    on_ball = np.array([0.037, 0.0, 0.037])  # where a touch met it: still on its surface after
+    assert found is not None
+    assert abs(np.linalg.norm(carried(found, on_ball) - [0.04, -0.03, 0.037]) - 0.037) < 0.003
 
     box = trimesh.creation.box((0.12, 0.08, 0.05))
     box.apply_translation([0.0, 0.0, 0.025])
-    turned = box.copy()
-    turned.apply_transform(trimesh.transformations.rotation_matrix(np.radians(20.0), [0.0, 0.0, 1.0]))
-    turned.apply_translation(moved)
-    assert surface_translation(view(box, 1), view(turned, 2)) is None
-    shifted = box.copy()
-    shifted.apply_translation(moved)
-    assert np.linalg.norm(surface_translation(view(box, 1), view(shifted, 2)) - moved) < 0.003
+    corner = np.array([0.06, 0.04, 0.05])
+    for motion in (slide, slide @ trimesh.transformations.rotation_matrix(np.radians(20.0), [0, 0, 1])):
+        moved = box.copy()
+        moved.apply_transform(motion)
+        found = surface_motion(view(box, 1), view(moved, 2))
+        assert found is not None
+        assert np.linalg.norm(carried(found, corner) - carried(motion, corner)) < 0.004
+    tipped = box.copy()
+    tipped.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0], [0.0, 0.04, 0.0]))
+    tipped.apply_translation([0.03, 0.0, 0.0])
+    assert surface_motion(view(box, 1), view(tipped, 2)) is None

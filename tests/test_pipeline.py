@@ -226,8 +226,8 @@ def test_an_interrupted_lift_evaluation_resumes_with_the_runs_it_lacks(monkeypat
 
 
 def test_an_object_pushed_by_the_touches_is_seen_again_its_contacts_moved_with_it_or_dropped():
-    """Slid or rolled (the new view a translation of the old): the contacts go along; turned:
-    they no longer describe the object and are dropped."""
+    """Slid or turned on the table (the new view a motion on the table of the old): the contacts
+    go along; tipped over: they no longer describe the object and are dropped."""
     import numpy as np
 
     from systems.pipeline import CONTACTS_DROPPED, CONTACTS_MOVED, PipelineSequencer, _SequencerState
@@ -240,7 +240,7 @@ def test_an_object_pushed_by_the_touches_is_seen_again_its_contacts_moved_with_i
     box = trimesh.creation.box((0.10, 0.07, 0.06))
     box.apply_translation([0.65, -0.2, 0.03])
     seen = ObservedSurface(*visible_surface_samples(box, camera, 100, noise=0.001, seed=1), camera)
-    touched = np.array([0.7, -0.2, 0.04])
+    touched = np.array([0.70, -0.2, 0.04])  # on the box's back face
 
     def look_again(transform):
         state = _SequencerState(surface=seen)
@@ -254,12 +254,14 @@ def test_an_object_pushed_by_the_touches_is_seen_again_its_contacts_moved_with_i
     state, _, note = look_again(np.eye(4))  # at rest: what was seen and touched stays
     assert note == "" and state.surface is seen and len(state.report.contacts) == 1
     slid = trimesh.transformations.translation_matrix([0.03, 0.02, 0.0])
-    state, now, note = look_again(slid)  # pushed 3.6 cm
-    assert "the object moved" in note and note.endswith(CONTACTS_MOVED)
-    np.testing.assert_array_equal(state.surface.points, now.points)  # the new view replaces the old
-    np.testing.assert_allclose(state.report.contacts[0], touched + [0.03, 0.02, 0.0], atol=0.003)
     turned = slid @ trimesh.transformations.rotation_matrix(np.radians(25.0), [0, 0, 1], [0.65, -0.2, 0.0])
-    state, now, note = look_again(turned)
+    for motion in (slid, turned):  # pushed about 3.6 cm
+        state, now, note = look_again(motion)
+        assert "the object moved" in note and note.endswith(CONTACTS_MOVED)
+        np.testing.assert_array_equal(state.surface.points, now.points)  # the new view replaces the old
+        np.testing.assert_allclose(state.report.contacts[0], motion[:3, :3] @ touched + motion[:3, 3], atol=0.004)
+    tipped = trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0], [0.70, -0.2, 0.0])
+    state, now, note = look_again(tipped)
     assert note.endswith(CONTACTS_DROPPED) and state.report.contacts == []
     np.testing.assert_array_equal(state.surface.points, now.points)
 

@@ -24,7 +24,8 @@ with a simplified form of its cost-aware next-best-touch. Here:
    the model is still uncertain.
 5. Pitched fallback: when the arm cannot make enough of the candidates (`plan_touches`'
    `feasible`; on a low object every near-level line puts the hand into the table), the
-   refused ones are tried again from above, pitched down by each of
+   refused ones, and those only too low for step 2's table margins, are tried again from
+   above, pitched down by each of
    `fallback_pitches_deg`: the line keeps the candidate's heading and passes through
    the aim point behind the observed surface that it meets first (the seen point
    farthest back along the heading, within `fallback_lateral` of the candidate's
@@ -140,6 +141,14 @@ def touch_candidates(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Feasible candidate contacts (C, 3) on the GPIS mean surface, their outward normals
     and the unit approach directions (C, 3) that reach them (see the module docstring)."""
+    points, normals, directions, high = _candidates(gpis, camera_position, params)
+    return points[high], normals[high], directions[high]
+
+
+def _candidates(gpis: Gpis, camera_position, params: ExplorationConfig):
+    """The candidates of `touch_candidates` and those only too low for a near-level touch (the
+    contact or its start within the table margins, which a pitched touch may clear: module
+    docstring, 5): (points, normals, directions, high), `high` marking the former."""
     camera_position = np.asarray(camera_position, dtype=float).reshape(3)
     # On the GPIS's own 0-level surface: the flat face the support plane cuts is no surface the
     # GPIS estimates (its normals there are the GPIS gradient's, not the face's), and its area
@@ -160,14 +169,14 @@ def touch_candidates(
         direction = -normals
     start = points - params.standoff * direction
     feasible = (
-        (points[:, 2] > params.table_z + params.min_contact_height)
-        & (start[:, 2] > params.table_z + params.min_start_height)
-        & (direction[:, 2] <= params.max_upward_direction)
+        (direction[:, 2] <= params.max_upward_direction)
         & (np.einsum("ij,ij->i", direction, -normals) >= np.cos(np.radians(params.max_normal_angle_deg)) - 1e-12)
     )
     if params.unseen_only:
         feasible &= np.einsum("ij,ij->i", normals, camera_position - points) < 0
-    return points[feasible], normals[feasible], direction[feasible]
+    high = ((points[:, 2] > params.table_z + params.min_contact_height)
+            & (start[:, 2] > params.table_z + params.min_start_height))[feasible]
+    return points[feasible], normals[feasible], direction[feasible], high
 
 
 def aim_points(gpis: Gpis, params: ExplorationConfig) -> np.ndarray:
@@ -260,8 +269,9 @@ def plan_touches(
         raise ValueError(f"number of touches must be >= 0, got {n}")
     if n == 0:
         return []
-    points, normals, directions = touch_candidates(gpis, camera_position, params)
-    if len(points) == 0:
+    points, normals, directions, high = _candidates(gpis, camera_position, params)
+    pitching = feasible is not None and bool(params.fallback_pitches_deg)
+    if not high.any() and not (pitching and len(points)):
         return []
     observed = gpis.observed_points
     if home_position is None:
@@ -274,11 +284,14 @@ def plan_touches(
 
     targets = None if targets is None else np.asarray(targets, float).reshape(-1, 3)
     rule = params.rule if params.rule != "grasp_contacts" or (targets is not None and len(targets)) else "variance"
-    order = np.random.default_rng([int(params.seed), 23]).random(len(points))  # rule "random"
+    # Rule "random": the high candidates' draws as `touch_candidates` alone would give them.
+    order = np.empty(len(points))
+    draws = np.random.default_rng([int(params.seed), 23])
+    order[high], order[~high] = draws.random(int(high.sum())), draws.random(int((~high).sum()))
 
     touches: list[TouchCandidate] = []
     model = gpis
-    refused = np.zeros(len(points), dtype=bool)
+    refused = ~high  # the low ones are for the pitched pass only
 
     def take(available, aims=None):
         """Greedy choices among `available` until `n` touches: the candidates as they are, or
@@ -316,10 +329,10 @@ def plan_touches(
             reference = candidate.start
             model = model.add_contact(candidate.expected_contact)  # hypothetical contact
 
-    # First the candidates as they are; then, when too few were feasible, the refused ones
-    # pitched from above: where the paper's touches can be made, they are.
-    take(np.ones(len(points), dtype=bool))
-    if len(touches) < n and refused.any() and params.fallback_pitches_deg:
+    # First the candidates as they are; then, when too few were feasible, the refused ones and
+    # the low ones pitched from above: where the paper's touches can be made, they are.
+    take(high.copy())
+    if len(touches) < n and refused.any() and pitching:
         take(refused, aims=aim_points(gpis, params))
     return touches
 

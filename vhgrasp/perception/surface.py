@@ -353,36 +353,56 @@ def surface_shift(before: ObservedSurface, after: ObservedSurface) -> float:
     return float(np.linalg.norm(np.mean(after.points, axis=0) - np.mean(before.points, axis=0)))
 
 
-def surface_translation(before: ObservedSurface, after: ObservedSurface, tolerance: float = 0.004,
-                        iterations: int = 10) -> np.ndarray | None:
-    """The translation (3,) [m] that carries the view `before` onto the view `after`, or None
-    when no translation does: the object turned, or what is seen changed shape.
+def surface_motion(before: ObservedSurface, after: ObservedSurface, tolerance: float = 0.004,
+                   iterations: int = 20, max_turn_deg: float = 60.0) -> np.ndarray | None:
+    """The motion on the table X (4, 4) (world frame: a point p of the object seen in `before`
+    is at X p in `after`) that carries the view `before` onto the view `after`: a turn about the
+    vertical through `before`'s centroid and a level translation (an object that slid, turned or
+    rolled on the table keeps its height). None when no such motion does: the object tipped
+    over, or what is seen changed shape.
 
-    From the centroids' difference, refined by point-to-plane steps (each `before` point against
-    its nearest `after` point's tangent plane, least squares); a translation when then 90 % of
-    the points lie within `tolerance` of their planes. Measured on 100-point views with 1 mm
-    noise (tests/test_perception.py): a rolled ball 2.4 mm (its turn about its centre keeps its
-    shape), a slid box 3.3 mm, translations found within 1.3 mm; a box turned 8 degrees 5.7 mm
-    and more (the 90 %: the top face fits whatever the box's turn about the vertical).
+    From the centroids' level difference and no turn, refined by Gauss-Newton point-to-plane
+    steps (each `before` point against its nearest `after` point's tangent plane) in the turn and
+    the level translation; a motion when then 90 % of the points lie within `tolerance` of their
+    planes and the turn is within `max_turn_deg`. Measured on 100-point views with 1 mm noise
+    (tests/test_perception.py): at the 90 %, a rolled ball (its turn about its centre keeps its
+    shape) 2.2-2.4 mm, a slid box 2.8-2.9 mm, the box slid and turned 20 degrees 2.8-3.0 mm (the
+    turn found within 1 degree, a corner carried within 2 mm), the box tipped onto its side
+    50 mm (refused).
     """
     if len(before) == 0 or len(after) == 0:
-        raise ValueError("surface_translation needs two non-empty views")
+        raise ValueError("surface_motion needs two non-empty views")
     tree = cKDTree(after.points)
-    t = np.mean(after.points, axis=0) - np.mean(before.points, axis=0)
+    centre = np.mean(before.points, axis=0)
+    arm = before.points - centre
+    turn, t = 0.0, (np.mean(after.points, axis=0) - centre) * [1.0, 1.0, 0.0]
 
-    def plane_gaps(t):
-        _, nearest = tree.query(before.points + t)
+    def moved(turn, t):
+        c, s = np.cos(turn), np.sin(turn)
+        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return centre + arm @ rotation.T + t, arm @ rotation.T
+
+    def plane_gaps(turn, t):
+        points, turned = moved(turn, t)
+        _, nearest = tree.query(points)
         normals = after.normals[nearest]
-        return normals, np.einsum("ij,ij->i", after.points[nearest] - before.points - t, normals)
+        return normals, turned, np.einsum("ij,ij->i", after.points[nearest] - points, normals)
 
     for _ in range(iterations):
-        normals, gap = plane_gaps(t)
-        step, *_ = np.linalg.lstsq(normals, gap, rcond=None)
-        t = t + step
-        if np.linalg.norm(step) < 1e-5:
+        normals, turned, gap = plane_gaps(turn, t)
+        d_turn = np.einsum("ij,ij->i", normals, np.cross([0.0, 0.0, 1.0], turned))  # d(n . p)/d turn
+        step, *_ = np.linalg.lstsq(np.column_stack([d_turn, normals[:, :2]]), gap, rcond=None)
+        turn, t = turn + step[0], t + [step[1], step[2], 0.0]
+        if abs(step[0]) < 1e-5 and np.linalg.norm(step[1:]) < 1e-5:
             break
-    _, gap = plane_gaps(t)
-    return t if float(np.percentile(np.abs(gap), 90)) <= tolerance else None
+    _, _, gap = plane_gaps(turn, t)
+    if float(np.percentile(np.abs(gap), 90)) > tolerance or abs(np.degrees(turn)) > max_turn_deg:
+        return None
+    c, s = np.cos(turn), np.sin(turn)
+    X = np.eye(4)
+    X[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    X[:3, 3] = centre + t - X[:3, :3] @ centre
+    return X
 
 
 @dataclass
