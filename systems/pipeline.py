@@ -127,8 +127,9 @@ class PipelineConfig:
         exclusion: which grasps count as the failed ones again.
         keep_out_margin: the arm's free-space moves (to a touch, to a pre-grasp) keep out of the
             estimate's box grown by this (m), no deeper than where they end
-            (`MotionPlanner.path_keeps_out`); None: they keep clear of the table only (an arm
-            swinging past the object can knock it over: the baseball of the paper-kind lift runs).
+            (`MotionPlanner.path_keeps_out`); None: they keep clear of the table only, and an
+            arm swinging to or from a touch pushes the object (the 1.5 kg cereal box moved
+            4.5 cm, its contact then dropped; docs/results.md, "Closed-loop lift").
     """
 
     station: StationConfig = field(default_factory=StationConfig)
@@ -147,7 +148,7 @@ class PipelineConfig:
     attempts: int = 2
     felt_contact_tolerance: float = 0.02
     exclusion: GraspExclusion = field(default_factory=GraspExclusion)
-    keep_out_margin: float | None = None
+    keep_out_margin: float | None = 0.01
 
 
 @dataclass

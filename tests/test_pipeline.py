@@ -432,8 +432,9 @@ def test_the_run_figure_marks_the_best_hypotheses_by_their_ground_truth(can_run,
 
 
 def test_a_grasp_that_fails_is_retried_from_what_was_seen_and_felt_and_lifts(tmp_path):
-    """The object pushed 8 cm under the plan (after S7 chose, before the hand arrived): the first
-    grasp closes beside it and lifts nothing. The hand opens, the arm goes home, the camera
+    """The object pushed 8 cm sideways under the plan (after S7 chose, before the hand arrived):
+    the first grasp closes beside it and lifts nothing (pushed 8 cm along x instead, away from the
+    robot, it is lifted at the first grasp under the default keep-out box). The hand opens, the arm goes home, the camera
     looks again, the contacts the fingers felt are checked on the new view's estimate, S7
     passes over the failed grasp's neighbourhood, and the second grasp lifts the object."""
     from systems.pipeline import offset_object
@@ -442,7 +443,7 @@ def test_a_grasp_that_fails_is_retried_from_what_was_seen_and_felt_and_lifts(tmp
     pipeline = load_scenario(["configs/demo.yaml"]).pipeline
     assert pipeline.attempts == 2
     result = run_pipeline(pipeline, replay=tmp_path / "retry.html",
-                          disturb_after_selection=offset_object([0.08, 0.0, 0.0]))
+                          disturb_after_selection=offset_object([0.0, 0.08, 0.0]))
     report = result.report
     print(result.summary())
     assert result.lifted and result.attempts == 2, result.outcome
