@@ -377,10 +377,13 @@ def surface_motion(before: ObservedSurface, after: ObservedSurface, tolerance: f
     arm = before.points - centre
     turn, t = 0.0, (np.mean(after.points, axis=0) - centre) * [1.0, 1.0, 0.0]
 
-    def moved(turn, t):
+    def turned_about_vertical(turn):
         c, s = np.cos(turn), np.sin(turn)
-        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return centre + arm @ rotation.T + t, arm @ rotation.T
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def moved(turn, t):
+        turned = arm @ turned_about_vertical(turn).T
+        return centre + turned + t, turned
 
     def plane_gaps(turn, t):
         points, turned = moved(turn, t)
@@ -398,9 +401,8 @@ def surface_motion(before: ObservedSurface, after: ObservedSurface, tolerance: f
     _, _, gap = plane_gaps(turn, t)
     if float(np.percentile(np.abs(gap), 90)) > tolerance or abs(np.degrees(turn)) > max_turn_deg:
         return None
-    c, s = np.cos(turn), np.sin(turn)
     X = np.eye(4)
-    X[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    X[:3, :3] = turned_about_vertical(turn)
     X[:3, 3] = centre + t - X[:3, :3] @ centre
     return X
 
