@@ -16,6 +16,7 @@ __all__ = ["add_train_arguments", "train_config_from_arguments"]
 # The options that set a TrainConfig field: {option's dest: the field}.
 _SETTING_OF = {"epochs": "epochs", "batch_size": "batch_size", "lr": "learning_rate", "dropout": "dropout",
                "seed": "seed", "max_train_samples": "max_train_samples", "max_val_samples": "max_val_samples",
+               "max_train_scenes": "max_train_scenes",
                "class_weighting": "class_weighting", "device": "device", "cpu_threads": "cpu_threads",
                "init": "init_from", "ranking_weight": "ranking_weight", "ranking_margin": "ranking_margin",
                "keep_epochs": "keep_epochs", "loader_workers": "loader_workers"}
@@ -47,6 +48,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
                         help="per epoch (default: all)")
     parser.add_argument("--max-val-samples", type=counted_option(TrainConfig, "max_val_samples"),
                         default=defaults.max_val_samples)
+    parser.add_argument("--max-train-scenes", type=counted_option(TrainConfig, "max_train_scenes"), default=None,
+                        help="train on the first N scenes of --data only (a learning curve's smaller sets; "
+                             "default: all)")
     parser.add_argument("--class-weighting", choices=CLASS_WEIGHTING, default=defaults.class_weighting)
     parser.add_argument("--ranking-weight", type=float_in_range(0), default=defaults.ranking_weight,
                         help="add the within-scene pairwise ranking loss with this weight (default 0: BCE only)")

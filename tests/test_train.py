@@ -14,7 +14,7 @@ from vhgrasp.learning.features import FeatureConfig
 from vhgrasp.learning.scorer import load_checkpoint
 from vhgrasp.learning.train import positive_weight, train
 from vhgrasp.learning.train_config import TrainConfig
-from vhgrasp.learning.train_data import (FeatureWorkers, TrainingDataError, check_object_disjoint,
+from vhgrasp.learning.train_data import (FeatureWorkers, TrainingDataError, check_object_disjoint, load_tables,
                                          read_scenes, shard_paths, split_by_object)
 from vhgrasp.learning.train_metrics import bce_with_soft_targets, calibration, roc_auc
 
@@ -164,6 +164,18 @@ def test_folders_joined_by_commas_read_as_one_table_with_each_sample_on_its_scen
     (other / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(TrainingDataError, match="gpis_config"):
         read_scenes([train_dir, other])
+
+
+def test_max_train_scenes_keeps_the_first_scenes_with_their_samples(datasets):
+    train_dir, val_dir = datasets
+    full = read_scenes(train_dir)
+    train, _ = load_tables(train_dir, val_dir, TrainConfig(max_train_scenes=3), allow_overlap=False)
+    assert train.num_scenes == 3 and train.num_samples == int((full.sample_scene < 3).sum())
+    np.testing.assert_array_equal(train.scene_seed, full.scene_seed[:3])
+    np.testing.assert_array_equal(train.sample_pose, full.sample_pose[full.sample_scene < 3])
+    np.testing.assert_array_equal(train.surface_points[2], full.surface_points[2])
+    everything, _ = load_tables(train_dir, val_dir, TrainConfig(max_train_scenes=100), allow_overlap=False)
+    assert everything.num_scenes == full.num_scenes
 
 
 def test_trainer_overfits_a_tiny_dataset(datasets, tmp_path):

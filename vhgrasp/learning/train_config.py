@@ -39,6 +39,9 @@ class TrainConfig:
         max_train_samples: at most this many training samples per epoch (whole scenes in
             a seeded random order until the count is reached); None: all.
         max_val_samples: validation on a fixed seeded subset of this many samples; None: all.
+        max_train_scenes: train on the first this many scenes of the training data (in the
+            order of its shards; of the joined folders in order), e.g. the 100 k and 300 k
+            samples of a learning curve on one dataset; None: all of them.
         validation_fraction: share of objects for validation when one folder is split.
         seed: shuffling, the validation subset, the split and the initial weights.
         extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
@@ -76,6 +79,7 @@ class TrainConfig:
     class_weighting: str = "auto"
     max_train_samples: int | None = counted(None, 1, MAX_SAMPLES)
     max_val_samples: int | None = counted(4096, 1, MAX_SAMPLES)
+    max_train_scenes: int | None = counted(None, 1, MAX_SAMPLES)
     validation_fraction: float = 0.2
     seed: int = counted(0, *SEED_RANGE)
     extractor_cache: int = counted(8, 1, 100_000)

@@ -433,8 +433,11 @@ def load_tables(data: Path, val: Path | None, config: TrainConfig,
                 allow_overlap: bool) -> tuple[SceneTable, SceneTable]:
     """The (training, validation) tables: `data` split by object (`config.validation_fraction`,
     `config.seed`) when `val` is None, else `data` and `val`, refused when they share objects
-    unless `allow_overlap`."""
+    unless `allow_overlap`; the training scenes limited to the first `config.max_train_scenes`."""
     table = read_scenes(data)
+    if config.max_train_scenes is not None and config.max_train_scenes < table.num_scenes:
+        # Before the split by object: the same first scenes whether or not --val is given.
+        table = table.subset(np.arange(table.num_scenes) < config.max_train_scenes)
     if val is None:
         train, validation = split_by_object(table, config.validation_fraction, config.seed)
     else:
