@@ -23,11 +23,11 @@ sys.path.insert(0, str(ROOT))
 
 
 def run_trials(folder: Path):
-    from vhgrasp.evaluation.report import PARTIAL_TRIALS, read_trials
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS, read_trials, report_trials_file
 
-    for name in ("trials.csv", PARTIAL_TRIALS):
-        if (folder / name).is_file():
-            return read_trials(folder / name)
+    table = report_trials_file(folder)
+    if table is not None:
+        return read_trials(table)
     raise SystemExit(f"{folder} holds no trials.csv (nor {PARTIAL_TRIALS}): give the report folder of a run")
 
 

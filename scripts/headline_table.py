@@ -26,10 +26,9 @@ TITLES = {"dnn": "DNN", "dnn+check": "DNN + estimate check", "baseline": "baseli
 
 
 def report_trials(folder: Path):
-    from vhgrasp.evaluation.report import PARTIAL_TRIALS, read_trials
+    from vhgrasp.evaluation.report import read_trials, report_trials_file
 
-    whole = folder / "trials.csv"
-    return read_trials(whole if whole.is_file() else folder / PARTIAL_TRIALS)
+    return read_trials(report_trials_file(folder))
 
 
 def headline_row(label: str, trials, touches: int) -> str:
@@ -62,12 +61,14 @@ def main() -> int:
     parser.add_argument("--touches", type=int, default=1)
     parser.add_argument("--without", default="", help="comma-separated objects for a second row per report")
     args = parser.parse_args()
+    from vhgrasp.evaluation.report import report_trials_file
+
     lines = ["| evaluation | objects x poses | " + " | ".join(TITLES[s] for s in SCORERS) +
              " | DNN + check - baseline [points], paired |", "|---|---|" + "---|" * (len(SCORERS) + 1)]
     for item in args.reports:
         label, _, folder = item.partition("=")
         folder = Path(folder)
-        if not label or not ((folder / "trials.csv").is_file() or (folder / "trials.partial.csv").is_file()):
+        if not label or report_trials_file(folder) is None:
             print(f"headline_table: {item!r} is not LABEL=REPORT_DIR with a trials.csv; give e.g. "
                   "'paper kinds=out/table1_paper_kinds'", file=sys.stderr)
             return 2

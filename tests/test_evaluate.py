@@ -677,3 +677,13 @@ def test_aiming_the_touches_at_grasps_needs_a_network():
         EvaluationConfig(scorers=("baseline",), touch_rule="grasp_contacts")
     with pytest.raises(EvaluationError, match="touch_rule must be one of"):
         EvaluationConfig(touch_rule="best")
+
+
+def test_a_report_folders_trials_file_is_the_whole_table_before_the_partial_one(tmp_path):
+    from vhgrasp.evaluation.report import PARTIAL_TRIALS, report_trials_file
+
+    assert report_trials_file(tmp_path) is None
+    (tmp_path / PARTIAL_TRIALS).write_text("")
+    assert report_trials_file(tmp_path) == tmp_path / PARTIAL_TRIALS  # a run still going
+    (tmp_path / "trials.csv").write_text("")
+    assert report_trials_file(tmp_path) == tmp_path / "trials.csv"

@@ -586,6 +586,15 @@ def write_partial_trials(trials: Sequence[TrialResult], out_dir: Path, settings:
     atomic_write_csv(out / PARTIAL_TRIALS, TRIAL_COLUMNS, (dataclasses.asdict(t) for t in trials))
 
 
+def report_trials_file(folder: str | Path) -> Path | None:
+    """The trials table of a report folder: its ``trials.csv``, else the ``trials.partial.csv`` of
+    a run still going (or interrupted); None when it holds neither."""
+    for name in ("trials.csv", PARTIAL_TRIALS):
+        if (Path(folder) / name).is_file():
+            return Path(folder) / name
+    return None
+
+
 def read_trials(path: str | Path) -> list[TrialResult]:
     """The rows of a trials table (``trials.csv`` or ``trials.partial.csv``) typed as
     `TrialResult`; a table without the `CLASSIFICATION_COLUMNS` gives their defaults (not
