@@ -25,7 +25,14 @@ observations of a `vhgrasp generate` folder (`dataset.scene_observed_points`: on
   on the same observations alternately before and after the float32 one; `decision_dnn_score_bfloat16_ratio`
   the median of the per-observation ratios bfloat16 / float32, and `decision_dnn_bfloat16_p_g_difference`
   the largest |P_G| change (what it changes of the decisions: `scripts/compare_decisions.py run
-  --precision bfloat16`).
+  --precision bfloat16`);
+* with `--candidate CHECKPOINT` (another network, e.g. one of `scripts/network_study.sh`):
+  `decision_candidate_score` its S6, alternated with the shipped network's in the same way,
+  `decision_candidate_score_ratio` the median per-observation ratio candidate / shipped,
+  `decision_candidate_median` its whole decision (S3..S5, its S6, its S7) and
+  `decision_candidate_same_selection` the observations where both networks' S7 select the same
+  grasp (which of the two selects better is the fc evaluation's question: `vhgrasp evaluate
+  --checkpoint`).
 
 Built once outside the timing, as a running system holds them: the network (loaded checkpoint) and the
 arm's kinematics. Before the timing one decision runs untimed (numba compiles or loads its cache, lazy
@@ -65,7 +72,8 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
         return Gpis.fit(surface + shift, normals, contacts=contacts + shift, config=tables.gpis_config())
 
 
-def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None, dnn_bf16=None) -> dict:
+def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None, dnn_bf16=None,
+           candidate=None) -> dict:
     """One observation's decision with both scorers: seconds per stage, counts, selections."""
     from vhgrasp.grasping.decision import GraspDecision, baseline_scores_or_failure, plan_grasps_on
     from vhgrasp.evaluation.evaluate import evaluation_planning
@@ -84,16 +92,33 @@ def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None =
     mesh = timed("mesh", lambda: gpis.surface_mesh(config.mesh_resolution))
     planned = timed("plan", lambda: plan_grasps_on(gpis, evaluation_planning(config, seed), mesh=mesh))
     scoring = GraspDecision(planned, gpis, dnn=dnn)
-    low_precision = None
-    if dnn_bf16 is not None and planned.hypotheses and row % 2:  # bfloat16 first on odd rows
-        low_precision = timed("dnn_score_bfloat16", lambda: dnn_bf16.score_poses(gpis, planned.poses))
+    # The other S6 networks (bfloat16, a candidate), timed before the shipped one on odd rows
+    # and after it on even ones.
+    alternatives = {stage: network for stage, network in (("dnn_score_bfloat16", dnn_bf16), ("candidate_score", candidate))
+                    if network is not None and planned.hypotheses}
+    alternative_scores = {}
+
+    def score_alternatives():
+        for stage, network in alternatives.items():
+            alternative_scores[stage] = timed(stage, lambda: network.score_poses(gpis, planned.poses))
+
+    if row % 2:
+        score_alternatives()
     scores = {"dnn": timed("dnn_score", lambda: scoring.scores("dnn")),
               "baseline": timed("baseline_score", lambda: baseline_scores_or_failure(planned))
               if planned.hypotheses else np.zeros(0)}
-    if dnn_bf16 is not None and planned.hypotheses and low_precision is None:
-        low_precision = timed("dnn_score_bfloat16", lambda: dnn_bf16.score_poses(gpis, planned.poses))
+    if not row % 2:
+        score_alternatives()
+    low_precision = alternative_scores.get("dnn_score_bfloat16")
+    other = alternative_scores.get("candidate_score")
     difference = float(np.max(np.abs(low_precision - scores["dnn"]))) if low_precision is not None else 0.0
     selected, asked = {}, {}
+    if candidate is not None:
+        # Its S7 with the candidate's scores in the dnn slot (decide() knows the scorers by name).
+        decision = GraspDecision(planned, gpis, scores={**scores, "dnn": other if other is not None else np.zeros(0)},
+                                 eligible=ik_reachability(kinematics), max_examined=config.top_k_reachability)
+        decided = timed("select_candidate", lambda: decision.decide("dnn"))
+        selected["candidate"] = decided.selected
     for scorer in ("dnn", "baseline"):
         # Each scorer's S7 with IK answers of its own: its time is what it costs alone.
         decision = GraspDecision(planned, gpis, scores=scores, eligible=ik_reachability(kinematics),
@@ -109,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=Path("data/observations_val24"),
                         help="a `vhgrasp generate` folder of stored observations")
     parser.add_argument("--scenes", type=int, default=None, help="time the first N observations (default all)")
+    parser.add_argument("--candidate", type=Path, default=None,
+                        help="a scorer checkpoint whose decision is timed beside the shipped network's")
     args = parser.parse_args(argv)
     if not (args.data / "manifest.json").is_file():
         print(f"{args.data}: no stored observations; make them with\n  {GENERATE}", file=sys.stderr)
@@ -132,10 +159,19 @@ def main(argv: list[str] | None = None) -> int:
     config = EvaluationConfig()
     dnn = DnnScorer()
     dnn_bf16 = DnnScorer(precision="bfloat16")
+    candidate = None
+    if args.candidate is not None:
+        try:
+            candidate = DnnScorer(args.candidate)
+        except (OSError, ValueError) as error:
+            print(f"--candidate {args.candidate}: {error}", file=sys.stderr)
+            return 2
     kinematics = station_kinematics(StationConfig())
-    decide(tables, rows[0], dnn, kinematics, config, shift=WARM_UP_SHIFT, dnn_bf16=dnn_bf16)  # untimed warm-up
+    decide(tables, rows[0], dnn, kinematics, config, shift=WARM_UP_SHIFT, dnn_bf16=dnn_bf16,
+           candidate=candidate)  # untimed warm-up
 
-    results = [decide(tables, row, dnn, kinematics, config, dnn_bf16=dnn_bf16) for row in rows]
+    results = [decide(tables, row, dnn, kinematics, config, dnn_bf16=dnn_bf16, candidate=candidate)
+               for row in rows]
     objects = {str(tables.scene_object[row]) for row in rows}
     per_stage = {stage: [r["seconds"][stage] for r in results] for stage in STAGES}
     common = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan")) for r in results]
@@ -157,6 +193,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"decision_dnn_score_bfloat16_ratio: "
               f"{statistics.median(r['seconds']['dnn_score_bfloat16'] / r['seconds']['dnn_score'] for r in low):.2f} x")
         print(f"decision_dnn_bfloat16_p_g_difference: {max(r['bfloat16_difference'] for r in low):.5f} P_G")
+    timed_candidate = [r for r in results if "candidate_score" in r["seconds"]]
+    if timed_candidate:
+        print(f"decision_candidate: {args.candidate}")
+        print(f"decision_candidate_score: {statistics.median(r['seconds']['candidate_score'] for r in timed_candidate):.3f} s")
+        print(f"decision_candidate_score_ratio: "
+              f"{statistics.median(r['seconds']['candidate_score'] / r['seconds']['dnn_score'] for r in timed_candidate):.2f} x")
+        totals = [sum(r["seconds"][s] for s in ("gpis_fit", "mesh", "plan", "candidate_score", "select_candidate"))
+                  for r in timed_candidate]
+        print(f"decision_candidate_median: {statistics.median(totals):.3f} s "
+              f"(min {min(totals):.3f}, max {max(totals):.3f})")
+        # Indices into the same S5 list: the same index is the same grasp.
+        same = sum(r["selected"]["candidate"] == r["selected"]["dnn"] for r in results)
+        print(f"decision_candidate_same_selection: {same}/{len(results)} count")
     print(f"decision_hypotheses: {statistics.median(r['hypotheses'] for r in results):.0f} count (median, planned within S5's approach cone; "
           f"kept by S5: {statistics.median(r['kept'] for r in results):.0f})")
     print(f"decision_ik_asked: {statistics.median(r['ik_asked']['dnn'] for r in results):.0f} count (median, dnn; "

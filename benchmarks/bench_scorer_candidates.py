@@ -13,8 +13,13 @@ For each candidate (a `TrainConfig` YAML: its `network` on its `feature_config`'
 * `<name>_<form>_<precision>_<k>thread_ms_per_grasp`: milliseconds per grasp of a batch of `--batch`
   grids (random values: the cost does not depend on them) in eval mode under `torch.inference_mode`,
   with `torch.set_num_threads(k)` for k = 1 and 2; form `eager` (PyTorch as `score()` runs it,
-  channels_last_3d) or `compiled` (`torch.compile`, inductor's default mode); precision `float32`
-  or `bfloat16` (autocast, as `score(precision="bfloat16")`);
+  channels_last_3d), `compiled` (`torch.compile`, inductor's default mode), `onnxruntime` (the
+  network exported to ONNX, run by ONNX Runtime's CPU provider with k intra-op threads) or
+  `openvino` (`openvino.convert_model`, compiled for the CPU with k inference threads);
+  precision `float32` or `bfloat16` (autocast, as `score(precision="bfloat16")`; OpenVINO's
+  inference precision hint); the exported forms take contiguous (N, C, n, n, n) arrays, made
+  outside the timing (the features are written channel-last, so a decision would pay a copy);
+  they are timed where their package is installed (`pip install -e '.[runtimes]'`);
 * `<name>_<form>_<precision>_<k>thread_gflops`: the FLOP/s that reaches, to set against what the
   cores reach on a large matrix product (`matmul_<precision>_<k>thread_gflops`, 1024 x 1024 by
   1024 x 1024, in the same rounds) and against `cpu_peak_float32_per_core_assumed` (the vector FMA
@@ -25,7 +30,8 @@ For each candidate (a `TrainConfig` YAML: its `network` on its `feature_config`'
 * `<name>_<form>_<k>thread_bfloat16_speedup`, `<name>_<precision>_<k>thread_compiled_speedup`: what
   bfloat16 and compiling gain (float32 over bfloat16, eager over compiled; paired within a repeat;
   below 1: a loss);
-* `<name>_bfloat16_max_abs_diff`: the largest change of P_G that bfloat16 makes on the batch.
+* `<name>_bfloat16_max_abs_diff`: the largest change of P_G that bfloat16 makes on the batch;
+  `<name>_<form>_<precision>_max_abs_diff`: the same for each exported form against eager float32.
 
 The machine's two cores are shared with other jobs: the absolute times are noisy (each wall time
 includes waiting for them). The candidates, forms, precisions and thread counts therefore run
@@ -37,9 +43,12 @@ The first run compiles each candidate (about 5-20 s each; inductor caches it for
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import statistics
+import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +64,7 @@ NETWORKS = Path(__file__).resolve().parents[1] / "configs" / "networks"
 REFERENCE = "fig3"
 THREADS = (1, 2)
 PRECISIONS = ("float32", "bfloat16")
+EXPORTED_FORMS = {name: importlib.util.find_spec(name) is not None for name in ("onnxruntime", "openvino")}
 
 
 def cpu_flags() -> set[str]:
@@ -106,6 +116,57 @@ class Candidate:
                     compiled(self.grids, self.codes)  # compiles
                 self.compile_seconds[precision] = time.perf_counter() - started
                 self.forms[("compiled", precision)] = compiled
+        self.arrays = (np.ascontiguousarray(grids), np.ascontiguousarray(self.codes.numpy()))
+        self.exported: dict[tuple[str, str], object] = {}  # form -> a builder of a runner for k threads
+        self._runners: dict[tuple[str, str, int], object] = {}
+        self._onnx_path: Path | None = None  # the export, made by the first ONNX Runtime runner
+        self._openvino_model = None  # the conversion, made by the first OpenVINO runner
+        if EXPORTED_FORMS["onnxruntime"]:
+            self.exported[("onnxruntime", "float32")] = self._onnxruntime_runner
+        if EXPORTED_FORMS["openvino"]:
+            for precision in PRECISIONS:
+                self.exported[("openvino", precision)] = (
+                    lambda threads, precision=precision: self._openvino_runner(threads, precision))
+
+    def _onnxruntime_runner(self, threads: int):
+        import onnxruntime
+
+        if self._onnx_path is None:
+            self._onnx_path = Path(tempfile.mkdtemp()) / f"{self.name}.onnx"
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
+                torch.onnx.export(self.model, tuple(torch.from_numpy(a) for a in self.arrays), self._onnx_path,
+                                  input_names=["grids", "codes"], output_names=["logits"], dynamo=False)
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads, options.inter_op_num_threads = threads, 1
+        session = onnxruntime.InferenceSession(self._onnx_path, options, providers=["CPUExecutionProvider"])
+        grids, codes = self.arrays
+        return lambda: session.run(None, {"grids": grids, "codes": codes})[0]
+
+    def _openvino_runner(self, threads: int, precision: str):
+        import openvino
+
+        if self._openvino_model is None:
+            self._openvino_model = openvino.convert_model(
+                self.model, example_input=tuple(torch.from_numpy(a) for a in self.arrays))
+        hint = {"float32": "f32", "bfloat16": "bf16"}[precision]
+        compiled = openvino.Core().compile_model(self._openvino_model, "CPU", {
+            "INFERENCE_NUM_THREADS": threads, "INFERENCE_PRECISION_HINT": hint, "PERFORMANCE_HINT": "LATENCY"})
+        request = compiled.create_infer_request()
+        grids, codes = self.arrays
+        return lambda: next(iter(request.infer([grids, codes]).values()))
+
+    def exported_runner(self, form: tuple[str, str], threads: int):
+        key = (*form, threads)
+        if key not in self._runners:
+            self._runners[key] = self.exported[form](threads)
+        return self._runners[key]
+
+    def exported_max_abs_diff(self, form: tuple[str, str]) -> float:
+        with torch.inference_mode():
+            reference = torch.sigmoid(self.forms[("eager", "float32")](self.grids, self.codes).float()).numpy()
+        logits = np.asarray(self.exported_runner(form, THREADS[-1])(), np.float64).reshape(-1)
+        return float(np.abs(1.0 / (1.0 + np.exp(-logits)) - reference).max())
 
     def _forward(self, precision: str):
         model = self.model
@@ -127,7 +188,12 @@ class Candidate:
             p16 = torch.sigmoid(self.forms[("eager", "bfloat16")](self.grids, self.codes).float())
         return float((p32 - p16).abs().max())
 
-    def seconds(self, form: tuple[str, str]) -> float:
+    def seconds(self, form: tuple[str, str], threads: int) -> float:
+        if form in self.exported:
+            run = self.exported_runner(form, threads)
+            started = time.perf_counter()
+            run()
+            return time.perf_counter() - started
         function = self.forms[form]
         with torch.inference_mode():
             started = time.perf_counter()
@@ -170,7 +236,10 @@ def main() -> None:
             compile_forms = False
     torch.set_num_threads(THREADS[-1])
     candidates = [Candidate(NETWORKS / f"{name}.yaml", args.batch, compile_forms) for name in names]
-    forms = list(candidates[0].forms)
+    forms = list(candidates[0].forms) + list(candidates[0].exported)
+    for name, present in EXPORTED_FORMS.items():
+        if not present:
+            print(f"# {name} is not installed: its form is not timed (pip install -e '.[runtimes]')")
 
     flags = cpu_flags()
     peak = peak_float32_gflops_per_core(flags, cpu_mhz())
@@ -186,7 +255,7 @@ def main() -> None:
         torch.set_num_threads(threads)
         for candidate in candidates:
             for form in forms:
-                candidate.seconds(form)
+                candidate.seconds(form, threads)
         for precision in PRECISIONS:
             matmul_seconds(precision)
     times = {(c.name, form, threads): [] for c in candidates for form in forms for threads in THREADS}
@@ -196,7 +265,7 @@ def main() -> None:
             torch.set_num_threads(threads)
             for form in forms:
                 for candidate in candidates:
-                    times[(candidate.name, form, threads)].append(candidate.seconds(form))
+                    times[(candidate.name, form, threads)].append(candidate.seconds(form, threads))
             for precision in PRECISIONS:
                 matmul[(precision, threads)].append(matmul_seconds(precision))
     load = os.getloadavg()[0]
@@ -211,6 +280,8 @@ def main() -> None:
         print(f"{name}_grid_size: {candidate.scorer_config.grid_size} voxels")
         print(f"{name}_mflop_per_grasp: {mflop:.1f} MFLOP")
         print(f"{name}_bfloat16_max_abs_diff: {candidate.bfloat16_max_abs_diff():.4f} P_G")
+        for kind, precision in candidate.exported:
+            print(f"{name}_{kind}_{precision}_max_abs_diff: {candidate.exported_max_abs_diff((kind, precision)):.2e} P_G")
         for precision, seconds in candidate.compile_seconds.items():
             print(f"{name}_compile_{precision}_s: {seconds:.1f} s")
         for (kind, precision) in forms:
@@ -231,8 +302,14 @@ def main() -> None:
                 return statistics.median(a / b for a, b in pairs)
 
             for kind in sorted({kind for kind, _ in forms}):
-                print(f"{name}_{kind}_{threads}thread_bfloat16_speedup: "
-                      f"{paired((kind, 'float32'), (kind, 'bfloat16')):.2f} x")
+                if (kind, "bfloat16") in forms and (kind, "float32") in forms:
+                    print(f"{name}_{kind}_{threads}thread_bfloat16_speedup: "
+                          f"{paired((kind, 'float32'), (kind, 'bfloat16')):.2f} x")
+                if kind not in ("eager", "compiled"):
+                    for precision in PRECISIONS:
+                        if (kind, precision) in forms:
+                            print(f"{name}_{kind}_{precision}_{threads}thread_speedup_over_eager: "
+                                  f"{paired(('eager', precision), (kind, precision)):.2f} x")
             if ("compiled", "float32") in forms:
                 for precision in PRECISIONS:
                     print(f"{name}_{precision}_{threads}thread_compiled_speedup: "

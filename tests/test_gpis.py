@@ -49,6 +49,22 @@ def test_gradient_matches_finite_differences_of_mean(kernel):
     np.testing.assert_allclose(gpis.gradient(x), numeric, rtol=1e-5, atol=1e-4)
 
 
+def test_thin_plate_mean_near_and_beyond_the_support_matches_the_clamped_kernel(sphere_gpis):
+    """Queries within the kernel's support and beyond it in one chunk: the closed form for the
+    first, the clamped kernel for the others, each row the generic (clamped) value."""
+    R = sphere_gpis._kernel.R * sphere_gpis.scale  # the support in metres
+    rng = np.random.default_rng(4)
+    near = CENTRE + rng.normal(0, 0.03, (50, 3))
+    far = CENTRE + np.array([R, 0.0, 0.0]) + rng.normal(0, 0.01, (50, 3))
+    queries = np.concatenate([near, far])[rng.permutation(100)]
+    X = sphere_gpis._normalise_queries(queries)
+    squared_distance = ((X[:, None, :] - sphere_gpis._U[None, :, :]) ** 2).sum(axis=2)
+    beyond = squared_distance.max(axis=1) > sphere_gpis._kernel.R ** 2
+    assert beyond.any() and not beyond.all()  # the chunk mixes both kinds of rows
+    expected = sphere_gpis._mean_generic(X) + sphere_gpis.config.prior_mean
+    np.testing.assert_allclose(sphere_gpis.mean(queries), expected, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("kernel", ["thin_plate", "squared_exponential"])
 def test_joint_covariance_blocks_are_kernel_derivatives(kernel):
     """cov(f, grad f) and cov(grad f, grad f) equal finite differences of k(x, y)."""
