@@ -3,17 +3,20 @@
 # split and its procedural shapes, 0-5 touches, random stable pose, yaw and scale, the depth
 # noise on: the default station), the network the study chose (configs/networks/grid24.yaml,
 # docs/results.md "The network study"), and its learning curve: the first 520 scenes (~100 k
-# samples), the first 1,560 (~300 k) and all, each trained for the same three passes over its
-# data (epochs of 20,000 samples, batch 32), each judged on the study's 360 paper-kind
-# observations beside the shipped network.
+# samples), the first 1,560 (~300 k) and all, each trained for the same number of passes over
+# its data (PASSES, epochs of 20,000 samples, batch 32), each judged on the study's 360
+# paper-kind observations beside the shipped network.
 #
 #   scripts/paper_scale_training.sh             # all of it; re-running resumes every step
 #   STEPS="data" scripts/paper_scale_training.sh  # only some steps: data, curve
+#   POINTS="520 1560" STEPS=curve scripts/paper_scale_training.sh  # some points of the curve
 #
-# About 1 h 20 min for the data on 2 cores (Ray, a local instance over the machine's cores;
-# `--address` joins a cluster), then about 1 h 15 min for the three trainings and 10 min for the
-# evaluations. The data regenerate byte-identically from these seeds; an interrupted training
-# goes on with --resume from its last.pt.
+# About 1 h 30 min for the data on 2 cores (Ray, a local instance over the machine's cores;
+# `--address` joins a cluster); a point of the curve needs only its first scenes, so the smaller
+# ones can train while the rest is generated. Then about 30 min per pass over the three sets
+# (grid24 trains at ~850 samples/s) and 5 min per evaluation. The data regenerate
+# byte-identically from these seeds; an interrupted training goes on with --resume from its
+# last.pt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp
@@ -21,6 +24,8 @@ STEPS=${STEPS:-data curve}
 DATA=data/train_noise_1m
 VAL=data/val_noise_0to5
 OUT=${OUT:-out/paper_scale}
+PASSES=${PASSES:-1}
+POINTS=${POINTS:-520 1560 all}
 NETWORK=configs/networks/grid24.yaml
 TOUCHES='{generation: {touches: [0, 5]}}'
 EPOCH_SAMPLES=20000
@@ -35,11 +40,21 @@ fi
 if [[ " $STEPS " == *" curve "* ]]; then
   [ -f "$OUT/fc_shipped/results.csv" ] || $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 \
       --scorer dnn --cache cache/study_paper_kinds --workers 2 --no-progress --out "$OUT/fc_shipped"
-  samples=$(.venv/bin/python -c "import json; print(json.load(open('$DATA/manifest.json'))['samples'])")
-  # Three passes over each set: 15 and 45 epochs of 20,000 samples for the ~100 k and ~300 k
-  # sets (98,744 samples in the first 520 scenes), three times the whole set's samples for all.
-  for point in 520:15 1560:45 all:$(( (3 * samples + EPOCH_SAMPLES - 1) / EPOCH_SAMPLES )); do
-    scenes=${point%%:*} epochs=${point##*:}
+  for scenes in $POINTS; do
+    # PASSES times the set's samples (the first $scenes scenes' of the shards written so far).
+    epochs=$(.venv/bin/python - "$DATA" "$scenes" "$PASSES" $EPOCH_SAMPLES <<'EOF'
+import math, sys
+import numpy as np
+from vhgrasp.learning.train_data import read_scenes
+data, scenes, passes, epoch_samples = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+table = read_scenes(data)
+if scenes != "all":
+    if table.num_scenes < int(scenes):
+        sys.exit(f"{data} holds {table.num_scenes} scenes, fewer than {scenes}: generate them first (STEPS=data)")
+    table = table.subset(np.arange(table.num_scenes) < int(scenes))
+print(math.ceil(passes * table.num_samples / epoch_samples))
+EOF
+)
     name=grid24_$scenes
     [ -f "$OUT/fc_$name/results.csv" ] && continue
     limit=(); [ "$scenes" = all ] || limit=(--max-train-scenes "$scenes")
@@ -50,6 +65,7 @@ if [[ " $STEPS " == *" curve "* ]]; then
     $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer dnn \
         --checkpoint "$OUT/$name/best.pt" --cache cache/study_paper_kinds --workers 2 --no-progress --out "$OUT/fc_$name"
   done
+  [ "$POINTS" = "520 1560 all" ] || exit 0
   .venv/bin/python scripts/learning_curve.py "$OUT/grid24_520:$OUT/fc_grid24_520" \
       "$OUT/grid24_1560:$OUT/fc_grid24_1560" "$OUT/grid24_all:$OUT/fc_grid24_all" \
       --reference "shipped=$OUT/fc_shipped" --out "$OUT/learning_curve_samples.png"
