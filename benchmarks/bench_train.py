@@ -1,7 +1,7 @@
 """Training throughput (issue 5): samples per second of `vhgrasp.learning.train` on the CPU.
 
     .venv/bin/python benchmarks/bench_train.py [--scenes 40] [--samples 1024] [--epochs 3] [--threads 2] \
-        [--loader-workers 0,1]
+        [--loader-workers 0,1] [--config configs/networks/grid24.yaml]
 
 A training step is the feature grids of a batch (`train_data.SceneFeatures`: one
 FeatureExtractor per scene, its GPIS fitted and cached when the scene first comes up)
@@ -16,16 +16,20 @@ Prints `name: value unit` per loader setting (`TrainConfig.loader_workers`: 0 bu
 features between the steps, N > 0 in N worker processes ahead of the network); the rate is the
 median over runs of the second epoch's rate (the trainer's own `train_samples_per_second`,
 measured over the epoch's training part; the first epoch holds the start-up of the workers and
-the compiled kernels), the settings run alternately on the same data.
+the compiled kernels), the settings run alternately on the same data. `--config` (a TrainConfig YAML, as `vhgrasp train
+--config` takes: one of configs/networks/) times that network and its feature grid instead of the
+default one (Fig. 3's, `fig3.yaml`); `train_network` names it.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 from pathlib import Path
 
+from vhgrasp.config import load_config
 from vhgrasp.learning.dataset import generate_dataset, plan_scenes, read_dataset, synthetic_scene
 from vhgrasp.learning.train import train
 from vhgrasp.learning.train_config import TrainConfig
@@ -38,7 +42,10 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--loader-workers", default="0,1", help="loader worker counts to compare, comma-separated")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="a TrainConfig YAML whose network is timed (default: TrainConfig's, Fig. 3)")
     args = parser.parse_args()
+    base = TrainConfig() if args.config is None else load_config(TrainConfig, filename=args.config)
     loader_workers = [int(part) for part in args.loader_workers.split(",")]
 
     with tempfile.TemporaryDirectory() as folder:
@@ -53,9 +60,9 @@ def main() -> None:
         for epoch in range(args.epochs):  # one run per setting in turn: the same load on each
             for workers in loader_workers:
                 # Two epochs, the second timed: the first holds the workers' start-up (once per run).
-                config = TrainConfig(epochs=2, max_train_samples=args.samples, max_val_samples=256, device="cpu",
-                                     cpu_threads=args.threads, class_weighting="none", loader_workers=workers,
-                                     seed=epoch)
+                config = dataclasses.replace(
+                    base, epochs=2, max_train_samples=args.samples, max_val_samples=256, device="cpu",
+                    cpu_threads=args.threads, class_weighting="none", loader_workers=workers, seed=epoch)
                 result = train(train_dir, Path(folder) / f"out_{workers}_{epoch}", config, val=val_dir,
                                progress=False, log=lambda line: None)
                 record = result.history[1]
@@ -75,6 +82,7 @@ def main() -> None:
                       f"{statistics.median(rates[workers]) / statistics.median(rates[0]):.2f} x")
     print(f"train_samples_per_scene: {tables.num_samples / args.scenes:.0f} samples")
     print(f"train_threads: {args.threads} count")
+    print(f"train_network: {args.config or 'TrainConfig default (configs/networks/fig3.yaml)'}")
 
 
 if __name__ == "__main__":
