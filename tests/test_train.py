@@ -14,8 +14,8 @@ from vhgrasp.learning.features import FeatureConfig
 from vhgrasp.learning.scorer import load_checkpoint
 from vhgrasp.learning.train import positive_weight, train
 from vhgrasp.learning.train_config import TrainConfig
-from vhgrasp.learning.train_data import (FeatureWorkers, TrainingDataError, check_object_disjoint, load_tables,
-                                         read_scenes, shard_paths, split_by_object)
+from vhgrasp.learning.train_data import (FeatureWorkers, SceneFeatures, TrainingDataError, check_object_disjoint,
+                                         load_tables, read_scenes, shard_paths, split_by_object)
 from vhgrasp.learning.train_metrics import bce_with_soft_targets, calibration, roc_auc
 
 # Small grids keep the tests fast; the network adapts to the feature config.
@@ -232,6 +232,23 @@ def test_feature_workers_serve_the_batches_and_weights_of_training_without_them(
                                                                     rel=1e-6)
 
 
+def test_validation_features_are_built_once_when_the_cache_holds_every_scene(datasets):
+    # Validation reads its subset in scene order each epoch: an LRU smaller than the scenes it
+    # spans evicts each scene before its next use, so every epoch rebuilds all of them.
+    table = read_scenes(datasets[1])
+    samples = np.arange(table.num_samples)
+    kept, thrashing = (SceneFeatures(table, TINY_FEATURES, size) for size in (table.num_scenes, table.num_scenes - 1))
+    first = kept.features(samples)
+    for features in (kept, thrashing):
+        for _ in range(2):
+            grids, codes = features.features(samples)
+            np.testing.assert_array_equal(grids, first[0])
+            np.testing.assert_array_equal(codes, first[1])
+    assert kept.built == table.num_scenes
+    assert thrashing.built == 2 * table.num_scenes
+    assert TrainConfig().val_extractor_cache >= 150  # the paper-scale validation set's scenes
+
+
 def test_a_failing_feature_worker_is_raised_in_the_trainer(datasets):
     table = read_scenes(datasets[0])
     with FeatureWorkers(table, TINY_FEATURES, cache_size=2, workers=1) as workers:
@@ -248,6 +265,10 @@ def test_resume_refuses_other_settings_and_missing_state(datasets, tmp_path):
     other = TrainConfig(epochs=2, batch_size=16, feature_config=TINY_FEATURES, max_val_samples=8, cpu_threads=1)
     with pytest.raises(TrainingDataError, match="batch_size"):
         train(train_dir, tmp_path / "r", other, val=val_dir, resume=True, progress=False, log=lambda _: None)
+    # The caches change the speed, not what it learns: a resume may size them anew.
+    cached = dataclasses.replace(config, epochs=2, extractor_cache=3, val_extractor_cache=2)
+    resumed = train(train_dir, tmp_path / "r", cached, val=val_dir, resume=True, progress=False, log=lambda _: None)
+    assert len(resumed.history) == 2
 
 
 def test_kept_epochs_are_the_weights_of_each_epoch_and_average_into_one_scorer(datasets, tmp_path):

@@ -274,6 +274,10 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     # Feature workers (config.loader_workers) build the batches ahead while the network trains.
     workers = (FeatureWorkers(train_table, config.feature_config, config.extractor_cache, config.loader_workers)
                if config.loader_workers > 0 else None)
+    val_scenes = len(np.unique(val_table.sample_scene[_validation_subset(val_table, config)]))
+    if val_scenes > config.val_extractor_cache:
+        log(f"validation spans {val_scenes} scenes, more than val_extractor_cache {config.val_extractor_cache}: "
+            "each epoch refits their features (raise it to keep them)")
     with workers if workers is not None else contextlib.nullcontext():
         for epoch in range(start_epoch, config.epochs):
             started = time.perf_counter()
@@ -426,7 +430,8 @@ def read_train_state(path: Path, device: torch.device, config: TrainConfig) -> d
         raise TrainingDataError(f"--resume: {path} is a damaged training state (its best_loss or torch_rng); "
                                 f"{_NEW_RUN}")
     # Where and how long it runs may change on resume; what it learns may not.
-    free = ("epochs", "device", "cpu_threads", "keep_epochs", "loader_workers")
+    free = ("epochs", "device", "cpu_threads", "keep_epochs", "loader_workers", "extractor_cache",
+            "val_extractor_cache")
     saved = {k: v for k, v in {**TrainConfig().to_dict(), **state["train_config"]}.items() if k not in free}
     mine = {k: v for k, v in config.to_dict().items() if k not in free}
     if saved != mine:

@@ -45,7 +45,10 @@ class TrainConfig:
         validation_fraction: share of objects for validation when one folder is split.
         seed: shuffling, the validation subset, the split and the initial weights.
         extractor_cache: training-scene feature extractors kept (LRU; a few MB each).
-        val_extractor_cache: validation-scene extractors kept across epochs.
+        val_extractor_cache: validation-scene extractors kept across epochs. The validation
+            subset is read in scene order every epoch, so a cache smaller than the scenes it
+            spans keeps none of them to the next epoch (each refitted, ~0.15 s a scene); the
+            trainer says so in its log.
         calibration_bins: equal-width bins of the reliability table / ECE.
         feature_config: the features the network is trained on (their grid is the network's input).
         network: the network's layer sizes (default the paper's Fig. 3, the shipped network;
@@ -83,7 +86,7 @@ class TrainConfig:
     validation_fraction: float = 0.2
     seed: int = counted(0, *SEED_RANGE)
     extractor_cache: int = counted(8, 1, 100_000)
-    val_extractor_cache: int = counted(128, 1, 100_000)
+    val_extractor_cache: int = counted(512, 1, 100_000)
     calibration_bins: int = counted(10, 1, 1_000)
     feature_config: FeatureConfig = field(default_factory=FeatureConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)

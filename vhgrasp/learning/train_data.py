@@ -295,13 +295,16 @@ def check_object_disjoint(train: SceneTable, validation: SceneTable) -> None:
 
 
 class SceneFeatures:
-    """Feature grids of a table's samples, one cached FeatureExtractor per scene (LRU)."""
+    """Feature grids of a table's samples, one cached FeatureExtractor per scene (LRU).
+
+    `built` counts the extractors made (a scene evicted and asked for again is made again)."""
 
     def __init__(self, table: SceneTable, feature_config: FeatureConfig, cache_size: int = 8):
         self.table = table
         self.feature_config = feature_config
         self.cache_size = max(1, int(cache_size))
         self._extractors: OrderedDict[int, FeatureExtractor] = OrderedDict()
+        self.built = 0
 
     def extractor(self, scene: int) -> FeatureExtractor:
         if scene in self._extractors:
@@ -309,6 +312,7 @@ class SceneFeatures:
             return self._extractors[scene]
         extractor = scene_extractor(self.table.scene_gpis(scene), self.table.observed_points(scene),
                                     self.feature_config, object_centre=self.table.object_centre[scene])
+        self.built += 1
         self._extractors[scene] = extractor
         while len(self._extractors) > self.cache_size:
             self._extractors.popitem(last=False)
