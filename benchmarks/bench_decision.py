@@ -25,7 +25,9 @@ observations of a `vhgrasp generate` folder (`dataset.scene_observed_points`: on
   on the same observations alternately before and after the float32 one; `decision_dnn_score_bfloat16_ratio`
   the median of the per-observation ratios bfloat16 / float32, and `decision_dnn_bfloat16_p_g_difference`
   the largest |P_G| change (what it changes of the decisions: `scripts/compare_decisions.py run
-  --precision bfloat16`);
+  --precision bfloat16`); timed only where the CPU computes bfloat16 natively (oneDNN's check:
+  AVX512-BF16 or AMX); elsewhere it is emulated, about 19 x slower than float32 (AMD EPYC with
+  AVX2), and `decision_dnn_score_bfloat16: skipped` says so;
 * with `--candidate CHECKPOINT` (another network, e.g. one of `scripts/network_study.sh`):
   `decision_candidate_score` its S6, alternated with the shipped network's in the same way,
   `decision_candidate_score_ratio` the median per-observation ratio candidate / shipped,
@@ -70,6 +72,16 @@ def _fit_gpis(tables, row: int, shift: np.ndarray | None):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GpisDataWarning)  # as scene_gpis
         return Gpis.fit(surface + shift, normals, contacts=contacts + shift, config=tables.gpis_config())
+
+
+def native_bfloat16() -> bool:
+    """Whether oneDNN runs bfloat16 natively on this CPU (AVX512-BF16, AMX), not emulated."""
+    import torch
+
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
 
 
 def decide(tables, row: int, dnn, kinematics, config, shift: np.ndarray | None = None, dnn_bf16=None,
@@ -158,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: {len(rows)} observations (fewer than 10)", file=sys.stderr)
     config = EvaluationConfig()
     dnn = DnnScorer()
-    dnn_bf16 = DnnScorer(precision="bfloat16")
+    dnn_bf16 = DnnScorer(precision="bfloat16") if native_bfloat16() else None
     candidate = None
     if args.candidate is not None:
         try:
@@ -187,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     for stage in STAGES:
         print(f"decision_{stage}: {statistics.median(per_stage[stage]):.3f} s")
     low = [r for r in results if "dnn_score_bfloat16" in r["seconds"]]
+    if dnn_bf16 is None:
+        print("decision_dnn_score_bfloat16: skipped (this CPU has no native bfloat16: emulated, it is slower)")
     if low:
         low_seconds = [r["seconds"]["dnn_score_bfloat16"] for r in low]
         print(f"decision_dnn_score_bfloat16: {statistics.median(low_seconds):.3f} s")

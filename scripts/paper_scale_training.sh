@@ -11,12 +11,14 @@
 #   STEPS="data" scripts/paper_scale_training.sh  # only some steps: data, curve
 #   POINTS="520 1560" STEPS=curve scripts/paper_scale_training.sh  # some points of the curve
 #
-# About 1 h 30 min for the data on 2 cores (Ray, a local instance over the machine's cores;
-# `--address` joins a cluster); a point of the curve needs only its first scenes, so the smaller
-# ones can train while the rest is generated. Then about 30 min per pass over the three sets
-# (grid24 trains at ~850 samples/s) and 5 min per evaluation. The data regenerate
-# byte-identically from these seeds; an interrupted training goes on with --resume from its
-# last.pt.
+# On 2 cores with nothing beside it (docs/results.md, "grid24 at the paper's scale"): the data
+# 100-120 min (Ray, a local instance over the machine's cores; `--address` joins a cluster; its
+# workers run at nice 15, so any other job beside them slows them about tenfold); grid24 trains at
+# 290-850 samples/s depending on the machine, so one pass over the three sets takes 30-85 min,
+# the whole set alone 20-60 min of that; each evaluation 4 min (the first, which builds the
+# observation cache, 30-45 min). A point of the curve needs only its first scenes, so the smaller
+# ones can train once those are written. The data regenerate byte-identically from these seeds;
+# an interrupted training goes on with --resume from its last.pt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp
