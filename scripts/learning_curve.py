@@ -79,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     reference = None
     if args.reference:
         label, _, folder = args.reference.partition("=")
+        if not label or report_trials_file(Path(folder)) is None:
+            print(f"learning_curve: --reference {args.reference!r} is not LABEL=REPORT_DIR with a trials table; "
+                  "give e.g. shipped=out/paper_scale/fc_shipped", file=sys.stderr)
+            return 2
         reference = (label, report_outcomes(Path(folder), args.scorer, args.touches))
 
     largest = points[-1][2]

@@ -43,22 +43,22 @@ if [[ " $STEPS " == *" curve "* ]]; then
   [ -f "$OUT/fc_shipped/results.csv" ] || $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 \
       --scorer dnn --cache cache/study_paper_kinds --workers 2 --no-progress --out "$OUT/fc_shipped"
   for scenes in $POINTS; do
+    name=grid24_$scenes
+    [ -f "$OUT/fc_$name/results.csv" ] && continue
     # PASSES times the set's samples (the first $scenes scenes' of the shards written so far).
     epochs=$(.venv/bin/python - "$DATA" "$scenes" "$PASSES" $EPOCH_SAMPLES <<'EOF'
 import math, sys
-import numpy as np
 from vhgrasp.learning.train_data import read_scenes
 data, scenes, passes, epoch_samples = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
 table = read_scenes(data)
+samples = table.num_samples
 if scenes != "all":
     if table.num_scenes < int(scenes):
         sys.exit(f"{data} holds {table.num_scenes} scenes, fewer than {scenes}: generate them first (STEPS=data)")
-    table = table.subset(np.arange(table.num_scenes) < int(scenes))
-print(math.ceil(passes * table.num_samples / epoch_samples))
+    samples = int((table.sample_scene < int(scenes)).sum())
+print(math.ceil(passes * samples / epoch_samples))
 EOF
 )
-    name=grid24_$scenes
-    [ -f "$OUT/fc_$name/results.csv" ] && continue
     limit=(); [ "$scenes" = all ] || limit=(--max-train-scenes "$scenes")
     resume=(); [ -f "$OUT/$name/last.pt" ] && resume=(--resume)
     $V train --config $NETWORK --data $DATA --val $VAL "${limit[@]}" --epochs "$epochs" --batch-size 32 \

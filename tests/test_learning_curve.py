@@ -49,3 +49,10 @@ def test_the_curve_pairs_each_run_with_the_largest_and_draws_it(tmp_path):
 def test_a_folder_without_a_checkpoint_is_one_line_and_exit_code_2(tmp_path):
     result = subprocess.run([sys.executable, str(SCRIPT), f"{tmp_path}:{tmp_path}"], capture_output=True, text=True)
     assert result.returncode == 2 and len(result.stderr.splitlines()) == 1 and "RUN_DIR:REPORT_DIR" in result.stderr
+
+
+def test_a_reference_without_a_report_is_one_line_and_exit_code_2(tmp_path):
+    run = _run(tmp_path, "small", 100_000, 0.95, failures=6)
+    result = subprocess.run([sys.executable, str(SCRIPT), run, "--reference", f"ref={tmp_path / 'missing'}"],
+                            capture_output=True, text=True)
+    assert result.returncode == 2 and len(result.stderr.splitlines()) == 1 and "LABEL=REPORT_DIR" in result.stderr

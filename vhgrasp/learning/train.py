@@ -274,7 +274,8 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     # Feature workers (config.loader_workers) build the batches ahead while the network trains.
     workers = (FeatureWorkers(train_table, config.feature_config, config.extractor_cache, config.loader_workers)
                if config.loader_workers > 0 else None)
-    val_scenes = len(np.unique(val_table.sample_scene[_validation_subset(val_table, config)]))
+    val_samples = _validation_subset(val_table, config)  # fixed until a rescan changes the table
+    val_scenes = len(np.unique(val_table.sample_scene[val_samples]))
     if val_scenes > config.val_extractor_cache:
         log(f"validation spans {val_scenes} scenes, more than val_extractor_cache {config.val_extractor_cache}: "
             "each epoch refits their features (raise it to keep them)")
@@ -286,6 +287,7 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
                         val is not None and len(shard_paths(val)) != len(val_table.shards)):
                     old_val_shards = val_table.shards
                     train_table, val_table = load_tables(data, val, config, allow_object_overlap)
+                    val_samples = _validation_subset(val_table, config)
                     train_features = SceneFeatures(train_table, config.feature_config, config.extractor_cache)
                     if workers is not None:
                         workers.set_table(train_table)
@@ -328,7 +330,6 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
             train_seconds = time.perf_counter() - started
 
             shift = math.log(weight)
-            val_samples = _validation_subset(val_table, config)
             logits = predict_logits(model, val_features, val_samples, device, logit_shift=shift)
             labels = val_table.sample_label[val_samples]
             probabilities = 1.0 / (1.0 + np.exp(-logits))
