@@ -159,10 +159,7 @@ def _with_object_options(scenario, args):
 def _check_object(config) -> None:
     """Loads the station's object as the station will (its mesh checked: readable, finite, a
     volume, a size the hand and the table can take), before any simulation is built."""
-    from vhgrasp.scene.objects import ObjectLibrary
-
-    if config.object_name is not None:
-        ObjectLibrary(config.objects_dir).load(config.object_name, seed=config.object_seed)
+    config.load_object()
 
 
 def _check_network(checkpoint) -> None:

@@ -6,8 +6,9 @@ that it pickles for worker processes and Ray tasks and records its settings in t
 The settings (`SceneConfig`) and the station (camera and depth noise, plant, table, robot,
 friction) are the scenario's (`systems.scenario.Scenario`: `generation.scene` and `station`):
 
-1. the station with the object in a random stable pose, yaw and scale (`object_seed`),
-   resting within +-3 cm (`xy_jitter`) of the station's `object_xy`, turned by a random yaw;
+1. the station with the object in a random stable pose, yaw and scale (`object_seed`; or a
+   random 3D rotation and scale, held in place, where the station's `object_orientation` is
+   "any"), resting within +-3 cm (`xy_jitter`) of the station's `object_xy`, turned by a random yaw;
 2. `observe`: the head camera's view (S1), `spec.touches` touches against the true mesh
    (S2), the GPIS (S3);
 3. the GPIS is refitted from the float32-rounded observations that the record stores, so
@@ -43,7 +44,7 @@ from vhgrasp.perception.gpis import Gpis, GpisDataWarning
 from vhgrasp.grasping.ground_truth import grasp_quality_labels
 from vhgrasp.robot.hand import ClosingConfig, KinematicHand, default_hand
 from vhgrasp.grasping.sdf import MeshError, ObjectSdf
-from vhgrasp.scene.objects import ObjectLibrary, resting_pose
+from vhgrasp.scene.objects import ObjectLibrary, RandomizationConfig, resting_pose
 from vhgrasp.grasping.planners import SkeletonPlannerConfig, stack_poses
 
 PLANNER_CODES = {"surface": 0, "skeleton": 1}
@@ -98,7 +99,8 @@ def settled_object_pose(truth_W: trimesh.Trimesh, mesh_O: trimesh.Trimesh, name:
 
 
 def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
-                        rng: np.random.Generator, closing: ClosingConfig = ClosingConfig()) -> np.ndarray:
+                        rng: np.random.Generator, closing: ClosingConfig = ClosingConfig(),
+                        orientation: str = "stable") -> np.ndarray:
     """P_G of the poses on the true mesh, computed in the object's resting frame O.
 
     The distance field is built for the variant's mesh in O (`ObjectLibrary.load(name,
@@ -107,12 +109,13 @@ def ground_truth_labels(X_WG: np.ndarray, X_WO: np.ndarray, spec: SceneSpec,
     the table, so O's z = 0 is the table top (table_z = 0 holds in O too, to the fraction of
     a millimetre the object sinks or tilts while settling), and the pose perturbations of
     P_G are isotropic, so the labels mean the same in O as in W. `closing`: how the
-    kinematic hand closes (`SceneConfig.closing`).
+    kinematic hand closes (`SceneConfig.closing`); `orientation`, how the station turns its
+    variants (`StationConfig.object_orientation`).
     """
     if len(X_WG) == 0:
         return np.zeros(0)
     X_OG = np.linalg.inv(X_WO) @ np.asarray(X_WG, float)
-    return grasp_quality_labels(X_OG, _variant_sdf(spec), rng, hand=_hand(closing))
+    return grasp_quality_labels(X_OG, _variant_sdf(spec, orientation), rng, hand=_hand(closing))
 
 
 def _hand(closing: ClosingConfig) -> KinematicHand:
@@ -134,22 +137,23 @@ _closing_hand: dict = {}  # the last non-default hand of this process
 _last_variant: dict = {}
 
 
-def _variant(spec: SceneSpec) -> dict:
-    key = (spec.objects_dir, spec.object_name, int(spec.object_seed))
+def _variant(spec: SceneSpec, orientation: str = "stable") -> dict:
+    """`orientation`: how the station turns its variants (`StationConfig.object_orientation`)."""
+    key = (spec.objects_dir, spec.object_name, int(spec.object_seed), orientation)
     if key not in _last_variant:
         _last_variant.clear()
-        _last_variant[key] = {"object": ObjectLibrary(spec.objects_dir).load(spec.object_name,
-                                                                             seed=int(spec.object_seed))}
+        library = ObjectLibrary(spec.objects_dir, randomization=RandomizationConfig(orientation=orientation))
+        _last_variant[key] = {"object": library.load(spec.object_name, seed=int(spec.object_seed))}
     return _last_variant[key]
 
 
-def _variant_object(spec: SceneSpec):
+def _variant_object(spec: SceneSpec, orientation: str = "stable"):
     """The scene's object variant in its resting frame O (`ObjectLibrary.load(name, object_seed)`)."""
-    return _variant(spec)["object"]
+    return _variant(spec, orientation)["object"]
 
 
-def _variant_sdf(spec: SceneSpec) -> ObjectSdf:
-    variant = _variant(spec)
+def _variant_sdf(spec: SceneSpec, orientation: str = "stable") -> ObjectSdf:
+    variant = _variant(spec, orientation)
     if "sdf" not in variant:
         variant["sdf"] = ObjectSdf.from_mesh(variant["object"].mesh, cache=False)
     return variant["sdf"]
@@ -177,8 +181,9 @@ def generate_scene(spec: SceneSpec, settings: SceneConfig = DEFAULT_SETTINGS,
     observed = np.vstack([surface, contacts]).astype(float)
     object_centre = (observed.min(axis=0) + observed.max(axis=0)) / 2
 
-    X_WO = settled_object_pose(observation.truth, _variant_object(spec).mesh, spec.object_name)
-    samples = plan_and_label(gpis, X_WO, spec, rng, settings)
+    X_WO = settled_object_pose(observation.truth, _variant_object(spec, config.object_orientation).mesh,
+                               spec.object_name)
+    samples = plan_and_label(gpis, X_WO, spec, rng, settings, orientation=config.object_orientation)
     return {
         "object": spec.object_name,
         "seed": int(spec.seed),
@@ -209,8 +214,9 @@ class SceneGenerator:
 
 
 def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random.Generator,
-                   settings: SceneConfig = DEFAULT_SETTINGS) -> dict:
-    """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays."""
+                   settings: SceneConfig = DEFAULT_SETTINGS, orientation: str = "stable") -> dict:
+    """S4, the cheap S5 rules, the per-scene subset and the ground truth: the sample arrays
+    (`orientation`: `StationConfig.object_orientation`, how the labels' variant is turned)."""
     planning = PlanningConfig(surface=settings.surface_planner, skeleton=SkeletonPlannerConfig(),
                               filter=settings.filter, baseline=None, mesh_resolution=settings.mesh_resolution,
                               seed=int(rng.integers(2**31 - 1)))
@@ -219,7 +225,7 @@ def plan_and_label(gpis: Gpis, X_WO: np.ndarray, spec: SceneSpec, rng: np.random
         chosen = np.sort(rng.choice(len(kept), settings.max_samples_per_scene, replace=False))
         kept = [kept[i] for i in chosen]
     poses = stack_poses(kept) if kept else np.zeros((0, 4, 4))
-    labels = ground_truth_labels(poses, X_WO, spec, rng, settings.closing)
+    labels = ground_truth_labels(poses, X_WO, spec, rng, settings.closing, orientation)
     return {
         "pose": poses.astype(np.float32),
         "label": np.asarray(labels, np.float32),
@@ -299,17 +305,20 @@ class ReplanScene:
         rng = np.random.default_rng(spec.seed)
         config = scene_station_config(spec, rng, self.scene_settings, self.station)
         rng.integers(2**31 - 1)  # generate_scene's observation seed: the later draws stay the same
-        X_WO = resting_pose(_variant_object(spec), xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
+        orientation = config.object_orientation
+        X_WO = resting_pose(_variant_object(spec, orientation), xy=config.object_xy, yaw=config.object_yaw,
+                            clearance=0.0).GetAsMatrix4()
         surface, normals, contacts = scene_observed_points(tables, row)
         if self.relabel:
             stored = np.flatnonzero(tables.sample_scene == row)
             samples = {"pose": tables.sample_pose[stored], "planner": tables.sample_planner[stored],
                        "baseline": tables.sample_baseline[stored],
                        "label": np.asarray(ground_truth_labels(tables.sample_pose[stored].astype(float), X_WO,
-                                                               spec, rng, self.scene_settings.closing), np.float32)}
+                                                               spec, rng, self.scene_settings.closing, orientation),
+                                           np.float32)}
         else:
             if self.retouch:
-                truth_W = _variant_object(spec).mesh.copy().apply_transform(X_WO)
+                truth_W = _variant_object(spec, orientation).mesh.copy().apply_transform(X_WO)
                 contacts = _touch_contacts(surface, normals, tables.camera_position[row], spec.touches, truth_W,
                                            self.scene_settings).astype(np.float32)[:MAX_CONTACTS]
                 # Fitted on exactly the stored (float32) numbers, as generate_scene does.
@@ -319,7 +328,7 @@ class ReplanScene:
                                     config=self.scene_settings.gpis)
             else:
                 gpis = scene_gpis(tables, row)
-            samples = plan_and_label(gpis, X_WO, spec, rng, self.scene_settings)
+            samples = plan_and_label(gpis, X_WO, spec, rng, self.scene_settings, orientation)
         record = {
             "object": spec.object_name, "seed": int(spec.seed), "touches": int(spec.touches),
             "surface_points": surface.astype(np.float32), "surface_normals": normals.astype(np.float32),

@@ -488,7 +488,19 @@ class Pipeline:
     controller: ArmHandController
 
 
+def check_liftable(station: StationConfig) -> None:
+    """ConfigError where the station holds its object in place (object_orientation "any"): the
+    closed loop lifts the object, which a welded one cannot be."""
+    if station.holds_object:
+        from vhgrasp.config import ConfigError
+
+        raise ConfigError(f"'station.object_orientation' {station.object_orientation!r} holds the object in place, "
+                          "and the closed loop lifts it; use it with `vhgrasp evaluate --mode fc`, or the "
+                          "default \"stable\" here")
+
+
 def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
+    check_liftable(config.station)
     station = build_station(config.station, meshcat=meshcat)
     kinematics = station_kinematics(config.station)  # one arm, one table: the controller's and S5's
     builder = DiagramBuilder()

@@ -30,7 +30,7 @@ from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from systems.pipeline import PipelineConfig
+from systems.pipeline import PipelineConfig, check_liftable
 from vhgrasp.config import SEED_RANGE, ConfigError, check_count, check_ranges, check_yaml_input, counted, load_config
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.learning.generation_config import GenerationSettings
@@ -108,6 +108,8 @@ class Scenario:
         if csvs and len(self.objects) > 1:
             raise ConfigError(f"'objects' is either names or one CSV of names, got {abbreviate(list(self.objects))}; "
                               "give one of them")
+        if self.evaluation.mode == "lift":
+            check_liftable(self.station)
         object.__setattr__(self, "pipeline", dataclasses.replace(self.pipeline, station=self.station,
                                                                  checkpoint=self.checkpoint))
 

@@ -21,7 +21,8 @@ Exported ports:
              camera.point_cloud (world frame, not finite where no return; self-filtered: the
                                  pixels that see the robot itself count as no return,
                                  `RobotSelfFilter`),
-             object.state (13), plant.state, plant.body_poses, plant.contact_results,
+             object.state (13; empty where the station holds the object), plant.state,
+             plant.body_poses, plant.contact_results,
              scene_graph.query_object
 """
 
@@ -265,16 +266,21 @@ def build_station(config: StationConfig | None = None, meshcat=None, object_libr
     _set_hand_friction(plant, scene_graph, hand, friction.pad)
     _add_table(plant, config.table, friction.table)
 
-    # 2. The object, resting on the table.
+    # 2. The object, resting on the table (or held where it is put: object_orientation "any").
     object_body, X_WO = None, None
     if grasp_object is None and config.object_name is not None:
-        library = object_library or ObjectLibrary(config.objects_dir)
+        library = object_library or config.object_library()
         grasp_object = library.load(config.object_name, seed=config.object_seed)
     if grasp_object is not None:
         object_body = add_object_to_plant(plant, grasp_object, density=config.object_density, friction=friction.object,
                                           name="object")
-        X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw)
-        plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
+        if config.holds_object:
+            # Touching the table at its lowest vertex, not above it: a welded object does not settle.
+            X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw, clearance=0.0)
+            plant.WeldFrames(plant.world_frame(), object_body.body_frame(), X_WO)
+        else:
+            X_WO = resting_pose(grasp_object, xy=config.object_xy, yaw=config.object_yaw)
+            plant.SetDefaultFloatingBaseBodyPose(object_body, X_WO)
 
     # 3. Drives: PD inside the plant for every robot actuator, torque for the hand.
     for name in armar6.ARM_JOINT_NAMES + armar6.HELD_JOINT_NAMES:

@@ -235,6 +235,32 @@ def test_real_scene_record_rebuilds_its_gpis(tmp_path):
     assert np.all(approach_z <= -np.cos(np.deg2rad(65)) + 1e-4)
 
 
+def test_a_paper_view_scene_is_labelled_on_the_turned_object_the_station_showed():
+    """generate_scene in a station of object_orientation "any": the labels' variant is the
+    station's (the same turned mesh), the camera's points lie on it where the station held it,
+    and the hypotheses planned on that view hold it in a share of the samples."""
+    from apps import scenes
+    from systems.station import StationConfig, build_station
+
+    station = StationConfig(object_orientation="any")
+    spec = plan_scenes(["cylinder"], 1, seed=3)[0]
+    config = scenes.scene_station_config(spec, np.random.default_rng(spec.seed), station=station)
+    shown = build_station(config).grasp_object
+    labelled = scenes._variant_object(spec, "any")
+    assert shown.orientation == labelled.orientation == "any"
+    np.testing.assert_array_equal(shown.mesh.vertices, labelled.mesh.vertices)
+    assert not np.allclose(labelled.mesh.extents, scenes._variant_object(spec).mesh.extents)
+
+    record = scenes.generate_scene(spec, station=station)
+    X_WO = scenes.resting_pose(labelled, xy=config.object_xy, yaw=config.object_yaw, clearance=0.0).GetAsMatrix4()
+    truth = labelled.mesh.copy().apply_transform(X_WO)
+    points = record["surface_points"].astype(float)
+    points = points[np.isfinite(points).all(axis=1)]
+    assert np.median(np.abs(trimesh.proximity.signed_distance(truth, points))) < 0.005
+    labels = np.asarray(record["label"])
+    assert len(labels) > 20 and 0.05 < (labels >= 0.8).mean() < 0.95
+
+
 def test_a_longer_run_extends_a_shorter_one(tmp_path):
     make(tmp_path / "whole", n=20)
     make(tmp_path / "grown", n=14)  # its last shard holds scenes 12, 13 only: redone below

@@ -189,6 +189,35 @@ def test_seeded_scale_keeps_a_large_object_graspable(tmp_path):
         assert obj.extents.min() <= params.max_grasp_width_m + 1e-9
 
 
+def test_any_orientation_turns_variants_in_3d_and_keeps_the_stable_draws_apart():
+    """orientation "any": reproducible, a turn that leaves the vertical (the can's axis tilts,
+    which a yaw never does), on the table and of the drawn scale; the "stable" draws of the
+    same seeds are what they are without it."""
+    stable, turned = ObjectLibrary(), ObjectLibrary(randomization=RandomizationConfig(orientation="any"))
+    canonical = stable.load("cylinder")
+    tilts = []
+    for seed in range(12):
+        a, b = turned.load("cylinder", seed=seed), turned.load("cylinder", seed=seed)
+        np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+        assert a.orientation == "any" and a.yaw == 0.0
+        assert a.mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-12)
+        assert a.mesh.volume == pytest.approx(canonical.mesh.volume * a.scale**3, rel=1e-9)
+        # The turn itself: the rigid fit of the scaled canonical mesh onto the variant's.
+        X, _, cost = trimesh.registration.procrustes(canonical.mesh.vertices * a.scale, a.mesh.vertices,
+                                                     reflection=False, scale=False, return_cost=True)
+        assert cost < 1e-12
+        tilts.append(math.degrees(math.acos(np.clip(X[2, 2], -1.0, 1.0))))  # the can's axis off the vertical
+        assert stable.load("cylinder", seed=seed) == ObjectLibrary().load("cylinder", seed=seed)
+        assert stable.load("cylinder", seed=seed).orientation == "stable"
+    # Uniform in SO(3): the axis is within 20 degrees of either vertical with probability 6 %.
+    assert sum(20.0 < t < 160.0 for t in tilts) >= 10
+
+
+def test_an_unknown_orientation_is_refused():
+    with pytest.raises(ValueError, match="orientation must be one of stable, any"):
+        RandomizationConfig(orientation="upside-down")
+
+
 def test_bad_seed_is_refused(library):
     with pytest.raises(ObjectError, match="seed"):
         library.load("box", seed=1.5)

@@ -124,6 +124,31 @@ def test_with_depth_noise_the_camera_reads_as_the_sensor_and_without_the_renderi
     assert 0.0005 < np.std(read[both] - rendered[both]) < 0.01  # the noise is there, and of its size
 
 
+def test_a_held_object_stays_where_it_is_put_turned_as_its_variant():
+    """object_orientation "any": the turned variant welded at its spot (its lowest vertex on the
+    table top), unmoved after a second of simulation, the same mesh as `load_object` gives (and
+    so the labels and the judge), and seen by the camera."""
+    from apps.reconstruct import camera_view
+
+    config = StationConfig(object_name="drill", object_seed=5, object_orientation="any")
+    station, context, simulator = start(config)
+    X_WO = station.object_pose(context).GetAsMatrix4()
+    simulator.AdvanceTo(1.0)
+    np.testing.assert_array_equal(station.object_pose(context).GetAsMatrix4(), X_WO)
+    np.testing.assert_array_equal(station.grasp_object.mesh.vertices, config.load_object().mesh.vertices)
+    assert station.grasp_object.orientation == "any"
+    assert station.diagram.GetOutputPort("object.state").Eval(context).size == 0
+    assert station.object_mesh_in_world(context).vertices[:, 2].min() == pytest.approx(0.0, abs=1e-9)
+    cloud, _ = camera_view(station, context)
+    truth = station.object_mesh_in_world(context)
+    points = cloud.T[np.isfinite(cloud.T).all(axis=1)]
+    on_object = points[points[:, 2] > 0.005]
+    assert len(on_object) > 200
+    assert np.median(np.abs(trimesh.proximity.signed_distance(truth, on_object[::10]))) < 0.004
+    free = StationConfig(object_name="drill", object_seed=5)
+    assert free.observation_key() == repr(free) and config.observation_key() != repr(config)
+
+
 def test_every_robot_actuator_has_its_port(settled):
     station, _ = settled
     for name in ("arm.position_command", "hand.motor_command"):

@@ -34,7 +34,7 @@ def cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config:
     exploration = repr(ExplorationConfig(rule=config.touch_rule)) if touches else ""
     # The station (its camera and depth noise, table, robot) makes the observation too.
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
-                exploration, repr(station_config)))
+                exploration, station_config.observation_key()))
     digest = f"{zlib.crc32(key.encode()):08x}"
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
 

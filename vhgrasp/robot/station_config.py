@@ -26,6 +26,7 @@ from pydrake.systems.sensors import CameraConfig
 
 from vhgrasp.robot.armar6 import FINGERS
 from vhgrasp.config import SEED_RANGE, ConfigError, check_ranges, counted, positive
+from vhgrasp.messages import abbreviate
 from vhgrasp.perception.depth_noise import DepthNoiseConfig
 from vhgrasp.grasping.friction import FrictionConfig
 from vhgrasp.scene.objects import DEFAULT_OBJECT
@@ -200,7 +201,13 @@ class StationConfig(_ByValue):
             get the coefficients whose Drake combinations are these).
         object_name: an object of the library (procedural names, or names in `objects_dir`).
         objects_dir: a folder with index.csv (the format of shared/objects), or None.
-        object_seed: None for the canonical object; an int for a random stable pose, yaw and scale.
+        object_seed: None for the canonical object; an int for a random variant: a stable pose,
+            yaw and scale, or, with object_orientation "any", a random rotation and scale.
+        object_orientation: "stable" (default): a seeded variant rests on the table, a free
+            body. "any": it is turned uniformly at random in 3D, as the paper turns its objects
+            (`vhgrasp.scene.objects.RandomizationConfig`), and held where it is (welded to the
+            world: it would not rest so), for force-closure evaluations and training data; the
+            closed loop, which lifts the object, refuses it.
         object_xy, object_yaw: where the object rests on the table (m, rad).
         object_density: None (default): the object's real mass, `vhgrasp.scene.masses.object_mass`
             (the published mass of a YCB object, configs/object_masses.csv, else a density of its
@@ -222,6 +229,9 @@ class StationConfig(_ByValue):
     object_seed: int | None = counted(None, *SEED_RANGE)
     object_xy: tuple[float, float] = (0.66, -0.20)
     object_yaw: float = 0.0
+    # Out of the repr, which keys cached observations and runs (`observation_key`): the keys of
+    # stations with stable poses do not depend on this field.
+    object_orientation: str = field(default="stable", repr=False)
     object_density: float | None = None
     arm_kp: float = 4000.0
     arm_kd: float = 120.0
@@ -247,6 +257,11 @@ class StationConfig(_ByValue):
         for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
             positive(getattr(plant, name), f"plant.{name}")
         check_ranges(self)
+        from vhgrasp.scene.objects import ORIENTATIONS
+
+        if self.object_orientation not in ORIENTATIONS:
+            raise ConfigError(f"'object_orientation' must be one of {', '.join(ORIENTATIONS)}, got "
+                              f"{abbreviate(self.object_orientation)}; use one of them")
         if self.object_density is not None:
             positive(self.object_density, "object_density", "kg/m^3")
         for name in ("arm_kp", "arm_kd", "held_kp", "held_kd"):
@@ -256,3 +271,26 @@ class StationConfig(_ByValue):
         if not (abs(x - cx) < sx / 2 and abs(y - cy) < sy / 2):
             raise ConfigError(f"'object_xy' {[x, y]} is off the table top (x {cx - sx / 2:.2f}..{cx + sx / 2:.2f}, "
                               f"y {cy - sy / 2:.2f}..{cy + sy / 2:.2f} m); put the object on the table")
+
+    @property
+    def holds_object(self) -> bool:
+        """Whether the object is welded where it is put (object_orientation "any")."""
+        return self.object_orientation != "stable"
+
+    def observation_key(self) -> str:
+        """The station as cached observations and run fingerprints key it: its repr, with the
+        object's orientation where it is not the default."""
+        text = repr(self)
+        return text if not self.holds_object else f"{text} object_orientation={self.object_orientation!r}"
+
+    def object_library(self):
+        """The `ObjectLibrary` of `objects_dir` that turns seeded variants as this station does."""
+        from vhgrasp.scene.objects import ObjectLibrary, RandomizationConfig
+
+        return ObjectLibrary(self.objects_dir, randomization=RandomizationConfig(orientation=self.object_orientation))
+
+    def load_object(self):
+        """The station's object (`object_name` at `object_seed`), or None where it has none."""
+        if self.object_name is None:
+            return None
+        return self.object_library().load(self.object_name, seed=self.object_seed)

@@ -21,7 +21,9 @@ Two sources:
 
 `ObjectLibrary.load(name, seed)` gives the canonical object for `seed=None`, and for an
 integer seed a reproducible variant: a stable pose drawn among the likely ones (procedural
-objects only), a rotation about z, and a uniform scale (see `RandomizationConfig`).
+objects only), a rotation about z, and a uniform scale (see `RandomizationConfig`); or, with
+`RandomizationConfig(orientation="any")`, a uniformly random rotation in 3D and a scale (the
+paper's variation; such an object does not rest on the table by itself, so the station holds it).
 
 `resolve_objects` checks the objects a command is given (`--names`: names, or an object list
 such as configs/paper_kinds.csv, `names_from_csv`).
@@ -115,9 +117,11 @@ class GraspObject:
         source: "procedural" or the mesh file's path.
         seed: the seed of `ObjectLibrary.load` (None: canonical object).
         scale: uniform scale applied to the canonical mesh.
-        yaw: rotation about z applied to the canonical resting pose (rad).
+        yaw: rotation about z applied to the canonical resting pose (rad; 0 for "any").
         stable_pose_index: index into the object's stable poses, most probable first
-            (procedural objects; 0 for folder meshes, whose pose is given).
+            (procedural objects; 0 for folder meshes, whose pose is given, and for "any").
+        orientation: how the variant was turned (`RandomizationConfig.orientation`): "stable"
+            (it rests on the table as it is) or "any" (a random rotation; it must be held).
     """
 
     name: str
@@ -128,6 +132,7 @@ class GraspObject:
     scale: float = 1.0
     yaw: float = 0.0
     stable_pose_index: int = 0
+    orientation: str = "stable"
 
     @property
     def is_watertight(self) -> bool:
@@ -137,6 +142,10 @@ class GraspObject:
     def extents(self) -> np.ndarray:
         """Axis-aligned extents (x, y, z) of the mesh in O (m)."""
         return np.asarray(self.mesh.extents, dtype=float)
+
+
+# How a seeded variant is turned (`RandomizationConfig.orientation`).
+ORIENTATIONS = ("stable", "any")
 
 
 @dataclass(frozen=True)
@@ -153,14 +162,21 @@ class RandomizationConfig:
         pose_probability_ratio: procedural objects draw a stable pose among those whose
             probability is at least this fraction of the most probable one (weighted by
             probability); this keeps rolling poses (a can on its side) out.
+        orientation: "stable" (a stable pose as above, then a yaw) or "any" (a rotation drawn
+            uniformly from SO(3), as the paper turns its objects; the mesh's lowest vertex is
+            then put on the table top, a pose it need not rest in).
     """
 
     scale_range: tuple[float, float] = (0.8, 1.2)
     max_grasp_width_m: float = 0.10
     min_extent_m: float = 0.04
     pose_probability_ratio: float = 0.5
+    orientation: str = "stable"
 
     def __post_init__(self) -> None:
+        if self.orientation not in ORIENTATIONS:
+            raise ValueError(f"RandomizationConfig.orientation must be one of {', '.join(ORIENTATIONS)}, "
+                             f"got {self.orientation!r}")
         lo, hi = self.scale_range
         if not (0.0 < lo <= hi):
             raise ValueError(f"RandomizationConfig.scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
@@ -627,7 +643,9 @@ class ObjectLibrary:
         (procedural objects: among those with probability >= pose_probability_ratio x the
         most probable, weighted by probability), a yaw in [0, 2 pi), and a scale from
         scale_range, clamped so the smallest extent stays <= max_grasp_width_m and the
-        largest >= min_extent_m.
+        largest >= min_extent_m. With orientation "any" the draws are a rotation uniform in
+        SO(3) (`scipy.spatial.transform.Rotation.random`), applied to the canonical mesh, then
+        the scale, clamped likewise on the turned mesh's extents.
         """
         import trimesh
 
@@ -647,6 +665,20 @@ class ObjectLibrary:
             return GraspObject(name=name, mesh=mesh, category=category, source=source)
 
         rng = np.random.default_rng(int(seed))
+        label = source if source != "procedural" else f"object {name!r}"
+        if self.randomization.orientation == "any":
+            from scipy.spatial.transform import Rotation
+
+            mesh = self._canonical_mesh(name, 0)
+            turn = np.eye(4)
+            turn[:3, :3] = Rotation.random(rng=rng).as_matrix()
+            mesh.apply_transform(turn)
+            scale = self._clamped_scale(float(rng.uniform(*self.randomization.scale_range)), mesh)
+            mesh.apply_scale(scale)
+            _centre_on_table(mesh)
+            _check_size(mesh, f"{label} (seed {int(seed)}, any orientation, scale {scale:.3g})")
+            return GraspObject(name=name, mesh=mesh, category=category, source=source, seed=int(seed),
+                               scale=scale, orientation="any")
         pose_index = 0
         if name in _PROCEDURAL:
             _, poses = _procedural_base(name)
@@ -660,7 +692,6 @@ class ObjectLibrary:
         mesh.apply_transform(trimesh.transformations.rotation_matrix(yaw, [0, 0, 1]))
         mesh.apply_scale(scale)
         _centre_on_table(mesh)
-        label = source if source != "procedural" else f"object {name!r}"
         _check_size(mesh, f"{label} (seed {int(seed)}, scale {scale:.3g})")
         return GraspObject(name=name, mesh=mesh, category=category, source=source, seed=int(seed),
                            scale=scale, yaw=yaw, stable_pose_index=pose_index)
