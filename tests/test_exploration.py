@@ -11,6 +11,7 @@ from vhgrasp.perception.exploration import (
     plan_touches,
     simulate_touch,
     touch_candidates,
+    true_touch_contacts,
 )
 from vhgrasp.geometry import ellipsoid_mesh, visible_surface_samples
 from vhgrasp.perception.gpis import Gpis
@@ -292,6 +293,53 @@ def test_random_touches_are_feasible_reproducible_and_not_the_papers(object_on_t
     assert [t.expected_contact.tolist() for t in first] != [t.expected_contact.tolist() for t in paper]
     with pytest.raises(ValueError, match="exploration.rule must be one of"):
         ExplorationConfig(rule="best")
+
+
+def test_true_touch_contacts_are_simulate_touch_at_once():
+    """Hits, misses, a touch beyond max_travel and one from inside, as simulate_touch gives each."""
+    sphere = trimesh.creation.icosphere(3, radius=0.05)
+    starts = np.array([[0.2, 0, 0], [0.2, 0.2, 0], [0.3, 0, 0], [0.01, 0, 0], [0, 0.12, 0.01]])
+    directions = np.array([[-1.0, 0, 0], [-1, 0, 0], [-1, 0, 0], [-1, 0, 0], [0, -1, 0]])
+    contacts = true_touch_contacts(sphere, starts, directions, max_travel=0.2)
+    for start, direction, contact in zip(starts, directions, contacts):
+        one = simulate_touch(sphere, TouchCandidate(start, direction, np.zeros(3), 0.0), max_travel=0.2)
+        if one is None:
+            assert np.isnan(contact).all()
+        else:
+            np.testing.assert_allclose(contact, one, atol=1e-12)
+    assert np.isfinite(contacts[:, 0]).tolist() == [True, False, False, False, True]
+
+
+def test_the_oracle_touches_where_the_estimate_misses_the_true_object_most():
+    """Rule "oracle": the first touch meets the true box where the camera's estimate is farthest
+    from it (the largest |f| among the candidates that hit), every touch meets the box, three
+    such touches leave a closer estimate than the paper's rule's three (measured: 3.2 and
+    4.1 mm Chamfer from 7.8), and without the truth the rule is refused."""
+    from vhgrasp.geometry import chamfer_distance
+
+    truth, gpis = _flat_box_seen_by_the_camera((0.16, 0.09, 0.04), 0.5)
+    rule = ExplorationConfig(rule="oracle")
+    with pytest.raises(ValueError, match="'oracle' chooses with the true surface"):
+        plan_touches(gpis, CAMERA, 1, rule)
+    points, _, directions = touch_candidates(gpis, CAMERA, rule)
+    contacts = true_touch_contacts(truth, points - rule.standoff * directions, directions, rule.max_travel)
+    hits = np.isfinite(contacts[:, 0])
+    first = plan_touches(gpis, CAMERA, 1, rule, truth=truth)[0]
+    chosen = int(np.argmin(np.linalg.norm(points - first.expected_contact, axis=1)))
+    assert hits[chosen]
+    assert abs(gpis.mean(contacts[chosen:chosen + 1])[0]) == pytest.approx(np.abs(gpis.mean(contacts[hits])).max())
+
+    def after(touches):
+        model = gpis
+        for touch in touches:
+            contact = simulate_touch(truth, touch, max_travel=rule.max_travel)
+            assert contact is not None
+            model = model.add_contact(contact)
+        return chamfer_distance(model.surface_mesh(40), truth)
+
+    oracle = after(plan_touches(gpis, CAMERA, 3, rule, truth=truth))
+    paper = after(plan_touches(gpis, CAMERA, 3))
+    assert oracle < 0.9 * paper
 
 
 def test_the_exploration_system_aims_at_the_scored_hypotheses_with_the_rule_grasp_contacts(object_on_table):

@@ -41,7 +41,11 @@ contact there tells of f at `targets`, the points where the fingers of the best 
 the estimate (`vhgrasp.grasping.decision.grasp_contact_targets`): the mutual information
 sum_t -0.5 log(1 - rho_tc^2), rho_tc^2 = cov(t, c)^2 / (var(t) (var(c) + noise^2)), with the
 GPIS's posterior covariance (`Gpis.covariance`), minus the same motion cost; "random" takes the
-feasible candidates in a random order (the floor a rule has to beat).
+feasible candidates in a random order (the floor a rule has to beat); "oracle" looks at the true
+surface (`plan_touches`' `truth`, for evaluations only): it takes the candidate whose contact with
+the true object the current estimate is farthest from (the largest |GPIS mean| there; touches that
+would miss are never taken) and conditions on that true contact, the ceiling of a rule that
+touches where the estimate is wrong.
 """
 
 from __future__ import annotations
@@ -83,7 +87,8 @@ class ExplorationConfig:
         seed: sampling seed.
         rule: which candidate is touched next: "variance" (the paper's), "grasp_contacts"
             (aimed at the best grasps' finger contacts: `plan_touches`' `targets`; without
-            targets the paper's) or "random" (see the module docstring).
+            targets the paper's), "random" or "oracle" (with `plan_touches`' `truth`; see the
+            module docstring).
         fallback_pitches_deg: downward pitches [deg] of the touch tried, in order, for a
             candidate the arm cannot make (module docstring, 5); () for none. Asked only
             with `plan_touches`' `feasible`.
@@ -242,6 +247,7 @@ def plan_touches(
     home_position=None,
     feasible=None,
     targets=None,
+    truth: trimesh.Trimesh | None = None,
 ) -> list[TouchCandidate]:
     """The next `n` touches (0 <= n), chosen greedily by cost-aware information gain.
 
@@ -256,6 +262,7 @@ def plan_touches(
             this touch"); the best-scoring feasible candidate is taken each time.
         targets: (T, 3) points the rule "grasp_contacts" aims at (the best grasps' finger
             contacts on the estimate); None or empty: the paper's rule.
+        truth: the true surface (world frame), which the rule "oracle" alone looks at.
 
     Returns:
         Up to `n` touches: fewer (none at all on an object too low to touch above
@@ -263,10 +270,13 @@ def plan_touches(
         candidates run out; S3 then goes on with what the camera saw.
 
     Raises:
-        ValueError: n < 0.
+        ValueError: n < 0, or the rule "oracle" without `truth`.
     """
     if n < 0:
         raise ValueError(f"number of touches must be >= 0, got {n}")
+    if params.rule == "oracle" and truth is None:
+        raise ValueError("the touch rule 'oracle' chooses with the true surface: pass plan_touches(truth=...); "
+                         "it serves evaluations, where the truth is known")
     if n == 0:
         return []
     points, normals, directions, high = _candidates(gpis, camera_position, params)
@@ -288,6 +298,8 @@ def plan_touches(
     order = np.empty(len(points))
     draws = np.random.default_rng([int(params.seed), 23])
     order[high], order[~high] = draws.random(int(high.sum())), draws.random(int((~high).sum()))
+    # Rule "oracle": where each candidate's touch meets the true object (NaN: it misses).
+    true_contacts = true_touch_contacts(truth, starts, directions, params.max_travel) if rule == "oracle" else None
 
     touches: list[TouchCandidate] = []
     model = gpis
@@ -302,6 +314,15 @@ def plan_touches(
             cost = np.linalg.norm(starts - reference, axis=1)
             if rule == "random":
                 gain, weight = order, 0.0
+            elif rule == "oracle":
+                hits = np.isfinite(true_contacts[:, 0])
+                error = np.full(len(points), -np.inf)
+                if hits.any():
+                    error[hits] = np.abs(model.mean(true_contacts[hits]))
+                available &= hits
+                if not available.any():
+                    break
+                gain, weight = error, 0.0
             elif rule == "grasp_contacts":
                 gain, weight = target_information(model, points, targets, noise_var, variance), params.motion_cost_weight
             else:
@@ -327,7 +348,8 @@ def plan_touches(
                 continue
             touches.append(candidate)
             reference = candidate.start
-            model = model.add_contact(candidate.expected_contact)  # hypothetical contact
+            # The hypothetical contact where the estimate expects it; the oracle knows the true one.
+            model = model.add_contact(candidate.expected_contact if rule != "oracle" else true_contacts[best])
 
     # First the candidates as they are; then, when too few were feasible, the refused ones and
     # the low ones pitched from above: where the paper's touches can be made, they are.
@@ -372,6 +394,25 @@ def simulate_touch(
     return locations[nearest]
 
 
+def true_touch_contacts(mesh: trimesh.Trimesh, starts: np.ndarray, directions: np.ndarray,
+                        max_travel: float | None = None) -> np.ndarray:
+    """(C, 3) `simulate_touch` of C touches at once (from `starts` along unit `directions`): the
+    first point each meets `mesh`, NaN where it misses, goes beyond `max_travel` or starts inside."""
+    starts, directions = np.asarray(starts, float).reshape(-1, 3), np.asarray(directions, float).reshape(-1, 3)
+    contacts = np.full((len(starts), 3), np.nan)
+    if len(starts) == 0:
+        return contacts
+    locations, rays, _ = mesh.ray.intersects_location(starts, directions, multiple_hits=True)
+    distance = np.linalg.norm(locations - starts[rays], axis=1)
+    order = np.lexsort((distance, rays))  # by ray, nearest first
+    first = order[np.r_[True, rays[order][1:] != rays[order][:-1]]] if len(order) else order
+    keep = first if max_travel is None else first[distance[first] <= max_travel]
+    contacts[rays[keep]] = locations[keep]
+    if mesh.is_watertight:
+        contacts[mesh.contains(starts)] = np.nan
+    return contacts
+
+
 def touch_contacts(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
                    params: ExplorationConfig = ExplorationConfig()) -> tuple[list[TouchCandidate], np.ndarray]:
     """S2 against a known true surface: the `n` touches `plan_touches` chooses on `gpis` and the
@@ -391,7 +432,8 @@ def touch_outcomes(gpis: Gpis, camera_position, n: int, truth: trimesh.Trimesh,
     """`touch_contacts` touch by touch: the planned touches and, for each, its (3,) contact or
     None for a miss. The plan is greedy, so the first k of n touches are the k-touch plan: one
     sequence serves every touch count up to n. `targets`: `plan_touches`'."""
-    planned = plan_touches(gpis, camera_position, n, params, targets=targets)
+    planned = plan_touches(gpis, camera_position, n, params, targets=targets,
+                           truth=truth if params.rule == "oracle" else None)
     return planned, [simulate_touch(truth, t, max_travel=params.max_travel) for t in planned]
 
 
