@@ -197,6 +197,9 @@ def _add_live_arguments(parser: argparse.ArgumentParser) -> None:
 def _cmd_world(args) -> int:
     check_output_file(args.replay, "--replay")
     config = _with_object_options(_scenario(args), args).station
+    from systems.pipeline import check_liftable
+
+    check_liftable(config)  # the script lifts the object
     _check_object(config)
     from apps.world import WorldScriptConfig, run_world
 

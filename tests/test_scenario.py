@@ -195,16 +195,17 @@ def test_a_bad_key_is_one_line_and_exit_code_2(tmp_path, capsys, command):
 
 
 def test_the_paper_view_turns_and_holds_the_object_and_the_closed_loop_refuses_it(tmp_path, capsys):
-    """configs/paper_view.yaml sets the object's orientation alone; a lift evaluation, `run` and
-    `demo` with it (they lift the object, which it holds) and an unknown orientation are each
-    one line and exit code 2, before any simulation."""
+    """configs/paper_view.yaml sets the object's orientation alone; a lift evaluation, `run`,
+    `demo` and `world` with it (they lift the object, which it holds) and an unknown orientation
+    are each one line and exit code 2, before any simulation."""
     view = load_scenario([CONFIGS_DIR / "paper_view.yaml"])
     assert view.station == dataclasses.replace(StationConfig(), object_orientation="any")
     assert dataclasses.replace(view, station=StationConfig()) == Scenario()
     assert load_scenario([CONFIGS_DIR / "paper_kinds_evaluation.yaml", CONFIGS_DIR / "paper_view.yaml"]).station.holds_object
     refusals = [["evaluate", "--mode", "lift", "--scenario", "configs/paper_view.yaml", "--out", str(tmp_path / "e")],
                 ["run", "--scenario", "configs/paper_view.yaml", "--replay", str(tmp_path / "r.html")],
-                ["demo", "--scenario", "configs/paper_view.yaml", "--replay", str(tmp_path / "d.html")]]
+                ["demo", "--scenario", "configs/paper_view.yaml", "--replay", str(tmp_path / "d.html")],
+                ["world", "--scenario", "configs/paper_view.yaml", "--replay", str(tmp_path / "w.html")]]
     for argv in refusals:
         assert cli.main(argv) == 2, argv
         err = capsys.readouterr().err
@@ -213,7 +214,7 @@ def test_the_paper_view_turns_and_holds_the_object_and_the_closed_loop_refuses_i
                      "--out", str(tmp_path / "e")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'object_orientation' must be one of stable, any, got 'sideways'" in err, err
-    assert not any((tmp_path / name).exists() for name in ("e", "r.html", "d.html"))
+    assert not any((tmp_path / name).exists() for name in ("e", "r.html", "d.html", "w.html"))
 
 
 def test_the_loader_names_the_whole_setting_and_leaves_its_defaults_alone():
