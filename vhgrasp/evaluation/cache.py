@@ -34,9 +34,16 @@ def cache_path(cache_dir: Path, name: str, seed: int, touches: int, gpis_config:
     exploration = repr(ExplorationConfig(rule=config.touch_rule)) if touches else ""
     # The station (its camera and depth noise, table, robot) makes the observation too.
     key = repr((name, int(seed), int(touches), sorted(settings.items()), config.mesh_resolution, config.seed,
-                exploration, station_config.observation_key()))
+                exploration, station_key(station_config)))
     digest = f"{zlib.crc32(key.encode()):08x}"
     return cache_dir / f"{name}_{seed}_{touches}_{digest}.pkl"
+
+
+def station_key(station_config) -> str:
+    """What of the station keys an observation: `StationConfig.observation_key` (its repr and
+    the object's orientation), the repr of any other station description."""
+    key = getattr(station_config, "observation_key", None)
+    return key() if callable(key) else repr(station_config)
 
 
 def planning_key(filter_config=None) -> str:

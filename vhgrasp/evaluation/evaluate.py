@@ -751,7 +751,7 @@ def fc_settings(config: EvaluationConfig, station_config, checkpoint: str | Path
     from vhgrasp.perception.exploration import ExplorationConfig
 
     exploration = ExplorationConfig(rule=config.touch_rule)
-    return settings_fingerprint(config, checkpoint, station_config.observation_key(), repr(exploration),
+    return settings_fingerprint(config, checkpoint, evaluation_cache.station_key(station_config), repr(exploration),
                                 evaluation_cache.planning_key(config.filter), evaluation_cache.oracle_key(config))
 
 
