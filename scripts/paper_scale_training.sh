@@ -10,6 +10,7 @@
 #   scripts/paper_scale_training.sh             # all of it; re-running resumes every step
 #   STEPS="data" scripts/paper_scale_training.sh  # only some steps: data, curve
 #   POINTS="520 1560" STEPS=curve scripts/paper_scale_training.sh  # some points of the curve
+#   SCORERS=dnn,dnn+check,baseline,oracle POINTS=all scripts/paper_scale_training.sh  # judged by all four
 #
 # On 2 cores with nothing beside it (docs/results.md, "grid24 at the paper's scale"): the data
 # 100-120 min (Ray, a local instance over the machine's cores; `--address` joins a cluster; its
@@ -28,6 +29,7 @@ VAL=data/val_noise_0to5
 OUT=${OUT:-out/paper_scale}
 PASSES=${PASSES:-1}
 POINTS=${POINTS:-520 1560 all}
+SCORERS=${SCORERS:-dnn}  # the points' judgement; the curve and the comparison read the dnn rows
 NETWORK=configs/networks/grid24.yaml
 TOUCHES='{generation: {touches: [0, 5]}}'
 EPOCH_SAMPLES=20000
@@ -64,7 +66,7 @@ EOF
     $V train --config $NETWORK --data $DATA --val $VAL "${limit[@]}" --epochs "$epochs" --batch-size 32 \
         --max-train-samples $EPOCH_SAMPLES --max-val-samples 4000 --cpu-threads 2 --class-weighting none --seed 0 \
         --no-progress --out "$OUT/$name" "${resume[@]}"
-    $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer dnn \
+    $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer "$SCORERS" \
         --checkpoint "$OUT/$name/best.pt" --cache cache/study_paper_kinds --workers 2 --no-progress --out "$OUT/fc_$name"
   done
   [ "$POINTS" = "520 1560 all" ] || exit 0
