@@ -1,24 +1,36 @@
 #!/bin/bash
 # S2's touch rules side by side on the paper's kinds, depth noise on (the default): the paper's
-# rule (variance), the rule aimed at the network's best grasps (grasp_contacts) and random
-# touches (the floor), each at 0 and 1 touch on the same object poses (the 0-touch cells are the
-# same view in all three). Then each rule's 1-touch cells paired with the paper's rule's, and each
-# rule's 1 touch against its 0 (scripts/compare_runs.py). Run from anywhere; about 40 min per rule
-# with 2 workers on 2 cores at 25 poses (TRIALS=100: the Table I resolution, about 2.5 h per rule).
+# rule (variance), the rule aimed at the network's best grasps (grasp_contacts), random touches
+# (the floor) and the oracle touch (chosen with the true surface: where the estimate misses the
+# object most; the ceiling), each at the TOUCHES counts on the same object poses (the 0-touch
+# cells are the same view for every rule; the counts of one pose are one nested touch sequence).
+# Then each rule's 1-touch cells paired with the paper's rule's, and each rule's 1 touch against
+# its 0 (scripts/compare_runs.py). Run from anywhere.
+#
+#   scripts/touch_rules_study.sh                               # the default station, 0 and 1 touch, 25 poses
+#   VIEW=configs/paper_view.yaml TOUCHES=0..5 TRIALS=30 OUT=out/touch_rules_paper_view scripts/touch_rules_study.sh
+#
+# Without the oracle scorer (SCORERS=dnn,dnn+check,baseline), about 40 min per rule with 2 workers
+# on 2 cores at 25 poses and 0,1 touches (TRIALS=100: the Table I resolution, about 2.5 h per
+# rule); the oracle scorer labels every hypothesis with the ground truth and costs more.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp
 TRIALS=${TRIALS:-25}
-for rule in variance grasp_contacts random; do
-  $V evaluate --scenario configs/paper_kinds_evaluation.yaml --touches 0,1 --trials "$TRIALS" \
-      --scorer dnn,dnn+check,baseline --touch-rule $rule --workers 2 --no-progress \
-      --out out/touch_rules_$TRIALS/$rule
+TOUCHES=${TOUCHES:-0,1}
+RULES=${RULES:-variance grasp_contacts random oracle}
+SCORERS=${SCORERS:-dnn,dnn+check,baseline,oracle}
+OUT=${OUT:-out/touch_rules_$TRIALS}
+view=(); [ -n "${VIEW:-}" ] && view=(--scenario "$VIEW")  # a scenario over the paper-kind one
+for rule in $RULES; do
+  [ -f "$OUT/$rule/results.csv" ] && continue
+  $V evaluate --scenario configs/paper_kinds_evaluation.yaml "${view[@]}" --touches "$TOUCHES" --trials "$TRIALS" \
+      --scorer "$SCORERS" --touch-rule $rule --workers 2 --no-progress --out "$OUT/$rule"
 done
-for rule in grasp_contacts random; do
-  .venv/bin/python scripts/compare_runs.py "$rule=out/touch_rules_$TRIALS/$rule" \
-      "variance=out/touch_rules_$TRIALS/variance" --touches 1
+for rule in $RULES; do
+  [ "$rule" = variance ] || .venv/bin/python scripts/compare_runs.py "$rule=$OUT/$rule" "variance=$OUT/variance" --touches 1
 done
-for rule in variance grasp_contacts random; do
+for rule in $RULES; do
   echo "$rule: 1 touch against 0 (results.md, paired comparisons)"
-  grep -E "@ 1 \| .* @ 0 \|" "out/touch_rules_$TRIALS/$rule/results.md" || true
+  grep -E "@ 1 \| .* @ 0 \|" "$OUT/$rule/results.md" || true
 done
