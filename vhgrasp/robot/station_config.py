@@ -29,7 +29,7 @@ from vhgrasp.config import SEED_RANGE, ConfigError, check_ranges, counted, posit
 from vhgrasp.messages import abbreviate
 from vhgrasp.perception.depth_noise import DepthNoiseConfig
 from vhgrasp.grasping.friction import FrictionConfig
-from vhgrasp.scene.objects import DEFAULT_OBJECT
+from vhgrasp.scene.objects import DEFAULT_OBJECT, ORIENTATIONS, GraspObject, ObjectLibrary, RandomizationConfig
 from vhgrasp.robot.kinematics import RobotPlacement
 
 CONTACT_MODELS = ("point", "hydroelastic", "hydroelastic_with_fallback")
@@ -257,8 +257,6 @@ class StationConfig(_ByValue):
         for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
             positive(getattr(plant, name), f"plant.{name}")
         check_ranges(self)
-        from vhgrasp.scene.objects import ORIENTATIONS
-
         if self.object_orientation not in ORIENTATIONS:
             raise ConfigError(f"'object_orientation' must be one of {', '.join(ORIENTATIONS)}, got "
                               f"{abbreviate(self.object_orientation)}; use one of them")
@@ -283,13 +281,11 @@ class StationConfig(_ByValue):
         text = repr(self)
         return text if not self.holds_object else f"{text} object_orientation={self.object_orientation!r}"
 
-    def object_library(self):
+    def object_library(self) -> ObjectLibrary:
         """The `ObjectLibrary` of `objects_dir` that turns seeded variants as this station does."""
-        from vhgrasp.scene.objects import ObjectLibrary, RandomizationConfig
-
         return ObjectLibrary(self.objects_dir, randomization=RandomizationConfig(orientation=self.object_orientation))
 
-    def load_object(self):
+    def load_object(self) -> GraspObject | None:
         """The station's object (`object_name` at `object_seed`), or None where it has none."""
         if self.object_name is None:
             return None
