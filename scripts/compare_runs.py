@@ -9,7 +9,9 @@ side by side (`--touch-rule`), the network candidates, depth noise against perfe
 scorer and touch count found in both: the two success rates with their Wilson intervals and
 the paired difference A - B with Newcombe's interval and McNemar's exact p
 (`vhgrasp.evaluation.statistics.paired_comparison`), over the (object, trial) pairs both have.
-Prints a markdown table.
+With `--b-touches K` B's cells at K touches are paired with A's at every count: a touch rule's
+one touch against the 0-touch cells of another rule's run, which are the same view for every
+rule (`--touches 1 --b-touches 0`). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -31,14 +33,19 @@ def run_trials(folder: Path):
     raise SystemExit(f"{folder} holds no trials.csv (nor {PARTIAL_TRIALS}): give the report folder of a run")
 
 
-def comparison_rows(a, b, touches=None, scorers=None) -> list[dict]:
-    """The rows of the table: per (scorer, touch count) both runs have."""
+def comparison_rows(a, b, touches=None, scorers=None, b_touches=None) -> list[dict]:
+    """The rows of the table: per (scorer, touch count) both runs have; with `b_touches`, A's
+    cells at each count against B's at `b_touches`."""
     from vhgrasp.evaluation.statistics import paired_comparison, wilson_interval
 
     def outcomes(trials):
         return {(t.scorer, int(t.touches), t.object, int(t.trial)): bool(t.success) for t in trials}
 
     in_a, in_b = outcomes(a), outcomes(b)
+    if b_touches is not None:
+        counts_a = {key[1] for key in in_a}
+        in_b = {(scorer, count, obj, trial): ok for (scorer, k, obj, trial), ok in in_b.items()
+                if k == b_touches for count in counts_a}
     cells = sorted({key[:2] for key in in_a} & {key[:2] for key in in_b}, key=lambda cell: (cell[1], cell[0]))
     rows = []
     for scorer, count in cells:
@@ -59,15 +66,20 @@ def main(argv=None) -> int:
     parser.add_argument("runs", nargs=2, metavar="NAME=FOLDER")
     parser.add_argument("--touches", default=None, help="comma-separated touch counts (default: all both have)")
     parser.add_argument("--scorers", default=None, help="comma-separated scorers (default: all both have)")
+    parser.add_argument("--b-touches", type=int, default=None,
+                        help="pair B's cells at this touch count with A's at each of its counts")
     args = parser.parse_args(argv)
     (name_a, folder_a), (name_b, folder_b) = (run.split("=", 1) if "=" in run else (Path(run).name, run)
                                               for run in args.runs)
     rows = comparison_rows(run_trials(Path(folder_a)), run_trials(Path(folder_b)),
                            touches=None if args.touches is None else {int(t) for t in args.touches.split(",")},
-                           scorers=None if args.scorers is None else set(args.scorers.split(",")))
+                           scorers=None if args.scorers is None else set(args.scorers.split(",")),
+                           b_touches=args.b_touches)
     if not rows:
         print("the two runs share no (scorer, touch count) with common trials")
         return 1
+    if args.b_touches is not None:
+        name_b = f"{name_b} @ {args.b_touches}"
     print(f"| scorer | touches | pairs | {name_a} | {name_b} | {name_a} only | {name_b} only | "
           f"{name_a} - {name_b} [points] | p |")
     print("|---|---|---|---|---|---|---|---|---|")

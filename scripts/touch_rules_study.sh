@@ -3,9 +3,10 @@
 # rule (variance), the rule aimed at the network's best grasps (grasp_contacts), random touches
 # (the floor) and the oracle touch (chosen with the true surface: where the estimate misses the
 # object most; the ceiling), each at the TOUCHES counts on the same object poses (the 0-touch
-# cells are the same view for every rule; the counts of one pose are one nested touch sequence).
-# Then each rule's 1-touch cells paired with the paper's rule's, and each rule's 1 touch against
-# its 0 (scripts/compare_runs.py). Run from anywhere.
+# cells are the same view for every rule, so only the first rule of RULES makes them; the counts
+# of one pose are one nested touch sequence). Then each rule's 1-touch cells paired with the
+# first rule's, and each rule's touches against the 0-touch cells (scripts/compare_runs.py).
+# Run from anywhere.
 #
 #   scripts/touch_rules_study.sh                               # the default station, 0 and 1 touch, 25 poses
 #   VIEW=configs/paper_view.yaml TOUCHES=0..5 TRIALS=30 OUT=out/touch_rules_paper_view scripts/touch_rules_study.sh
@@ -22,15 +23,18 @@ RULES=${RULES:-variance grasp_contacts random oracle}
 SCORERS=${SCORERS:-dnn,dnn+check,baseline,oracle}
 OUT=${OUT:-out/touch_rules_$TRIALS}
 view=(); [ -n "${VIEW:-}" ] && view=(--scenario "$VIEW")  # a scenario over the paper-kind one
+first=${RULES%% *}
+with_touches=$(echo "$TOUCHES" | sed -E 's/^0\.\./1../; s/^0,//')  # TOUCHES less the 0-touch cells
 for rule in $RULES; do
   [ -f "$OUT/$rule/results.csv" ] && continue
-  $V evaluate --scenario configs/paper_kinds_evaluation.yaml "${view[@]}" --touches "$TOUCHES" --trials "$TRIALS" \
+  counts=$TOUCHES; [ "$rule" = "$first" ] || counts=$with_touches
+  $V evaluate --scenario configs/paper_kinds_evaluation.yaml "${view[@]}" --touches "$counts" --trials "$TRIALS" \
       --scorer "$SCORERS" --touch-rule $rule --workers 2 --no-progress --out "$OUT/$rule"
 done
 for rule in $RULES; do
-  [ "$rule" = variance ] || .venv/bin/python scripts/compare_runs.py "$rule=$OUT/$rule" "variance=$OUT/variance" --touches 1
+  [ "$rule" = "$first" ] || .venv/bin/python scripts/compare_runs.py "$rule=$OUT/$rule" "$first=$OUT/$first" --touches 1
 done
 for rule in $RULES; do
-  echo "$rule: 1 touch against 0 (results.md, paired comparisons)"
-  grep -E "@ 1 \| .* @ 0 \|" "$OUT/$rule/results.md" || true
+  echo "$rule: its touches against none (the 0-touch cells of $first)"
+  .venv/bin/python scripts/compare_runs.py "$rule=$OUT/$rule" "$first=$OUT/$first" --b-touches 0
 done

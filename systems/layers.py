@@ -4,7 +4,10 @@ it became known.
 Layers (each a folder of the Meshcat controls, so a user can toggle it):
 
 * `/vhgrasp/camera_points`: S1's object points and their normals (1 cm lines);
-* `/vhgrasp/touches`: S2's planned touch lines and the contact points the fingertip felt;
+* `/vhgrasp/touches`: S2's planned touch lines, the contact points the fingertip felt, and why
+  each touch went where it did: the touch rule's score of every candidate contact it was chosen
+  among (`touches/rule_score/k`, viridis: bright = high; the first touch's shown, the others
+  toggled on in the controls);
 * `/vhgrasp/estimate`: the GPIS 0-level surface coloured by its posterior standard deviation
   (viridis: dark = certain), one mesh per estimate (`estimate/0` the camera's alone,
   `estimate/1` with the touches), each visible while it is the current one;
@@ -58,6 +61,8 @@ class RunKnowledge:
     surface_normals: np.ndarray | None = None  # (N, 3)
     surface_time: float | None = None
     touch_lines: tuple = ()  # ((start (3,), end (3,)), ...) S2's planned touches
+    touch_scores: tuple = ()  # ((candidates (C, 3), the rule's scores (C,)), ...) per planned touch
+    touch_rule: str = ""  # S2's rule (`vhgrasp.perception.touch_rules`)
     touches_time: float | None = None
     contacts: np.ndarray | None = None  # (K, 3) felt contact points
     contacts_time: float | None = None
@@ -164,6 +169,24 @@ def draw_knowledge(meshcat, knowledge: RunKnowledge, animation=None) -> dict[str
             ends = np.array([line[1] for line in knowledge.touch_lines])
             meshcat.SetLineSegments(f"{path}/planned", _columns(starts), _columns(ends), 2.0, Rgba(0.1, 0.6, 1.0, 1.0))
             show_from(f"{path}/planned", knowledge.touches_time)
+        for k, (candidates, scores) in enumerate(knowledge.touch_scores):
+            candidates, scores = np.asarray(candidates, float).reshape(-1, 3), np.asarray(scores, float)
+            if not len(candidates):
+                continue
+            level, lo, hi = _normalised(scores)
+            cloud = PointCloud(len(candidates), Fields(BaseField.kXYZs | BaseField.kRGBs))
+            cloud.mutable_xyzs()[:] = candidates.T
+            cloud.mutable_rgbs()[:] = np.round(255 * _viridis(level)).astype(np.uint8).T
+            meshcat.SetObject(f"{path}/rule_score/{k}", cloud, point_size=0.006)
+            if k == 0:
+                show_from(f"{path}/rule_score/{k}", knowledge.touches_time, knowledge.contacts_time)
+                shown["touch_score_range"] = (lo, hi)
+            else:  # one field at a time: the later touches' are toggled on in the controls
+                meshcat.SetProperty(f"{path}/rule_score/{k}", "visible", False)
+                if animation is not None:
+                    animation.SetProperty(0, f"{path}/rule_score/{k}", "visible", False)
+        if knowledge.touch_scores:
+            shown["touch_rule"] = knowledge.touch_rule
         if knowledge.contacts is not None:
             for k, contact in enumerate(np.asarray(knowledge.contacts, float).reshape(-1, 3)):
                 meshcat.SetObject(f"{path}/contacts/{k}", Sphere(0.006), Rgba(0.0, 0.3, 1.0, 1.0))
@@ -249,6 +272,10 @@ def legend_html(shown: dict) -> str:
             "<span style='color:#ff8c00'>&#9679;</span> camera_points: what S1 saw",
             "<span style='color:#1a99ff'>&#9679;</span> touches: planned lines, felt contacts"]
     gradient = "display:inline-block;width:90px;height:10px;background:linear-gradient(to right,#440154,#21918c,#fde725)"
+    if "touch_score_range" in shown:
+        lo, hi = shown["touch_score_range"]
+        rows.append(f"touches: rule '{shown.get('touch_rule', '')}', its score of each candidate contact {lo:.2f} "
+                    f"<span style='{gradient}'></span> {hi:.2f} (first touch; the others: touches/rule_score)")
     if "std_range" in shown:
         lo, hi = shown["std_range"]
         rows.append(f"estimate: GPIS posterior std {lo:.2f} <span style='{gradient}'></span> {hi:.2f} (of f)")

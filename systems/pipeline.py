@@ -421,7 +421,8 @@ class PipelineSequencer(LeafSystem):
         max_travel = self.config.exploration.max_travel
         state.report.knowledge = state.report.knowledge.with_estimate(t, gpis).learned(
             touch_lines=tuple((tc.start, tc.start + max_travel * np.asarray(tc.direction)) for tc in touches),
-            touches_time=t)
+            touch_scores=tuple((tc.considered, tc.considered_scores) for tc in touches if tc.considered is not None),
+            touch_rule=self.config.exploration.rule, touches_time=t)
         note = f"{len(touches)} of {self.config.touches} touches reachable"
         refused = self._refused_in.Eval(context)
         led = [reason.removeprefix(LED_BY) for reason in refused if reason.startswith(LED_BY)]

@@ -30,3 +30,13 @@ def test_runs_are_paired_on_the_trials_both_have(tmp_path, capsys):
         write_partial_trials(run, tmp_path / name)
     assert main([f"rule={tmp_path / 'a'}", f"paper={tmp_path / 'b'}"]) == 0
     assert "| dnn | 1 | 4 | 75.0%" in capsys.readouterr().out
+
+
+def test_b_touches_pairs_a_touch_count_with_the_other_runs_zero_touch_cells():
+    a = trials([True, True, False, True], touches=1)
+    b = trials([True, False, False, False], touches=0) + trials([False, False, False, False], touches=1)
+    (row,) = comparison_rows(a, b, b_touches=0)
+    assert (row["touches"], row["pairs"], row["only_a"], row["only_b"]) == (1, 4, 2, 0)
+    assert row["rate_b"] == pytest.approx(0.25)
+    (same_count,) = comparison_rows(a, b)
+    assert same_count["rate_b"] == 0.0  # without it, B's own 1-touch cells

@@ -109,6 +109,19 @@ def test_simulate_touch_hits_the_true_surface_or_reports_a_miss():
     assert simulate_touch(sphere, inside) is None
 
 
+def test_each_touch_carries_the_rules_score_of_the_candidates_it_was_chosen_among(object_on_table):
+    _, gpis = object_on_table
+    first, second = plan_touches(gpis, CAMERA, 2)
+    points, _, _ = touch_candidates(gpis, CAMERA)
+    assert len(first.considered) == len(first.considered_scores) == len(points)
+    best = int(np.argmax(first.considered_scores))
+    assert first.considered_scores[best] == pytest.approx(first.score)
+    np.testing.assert_allclose(first.considered[best], first.expected_contact)
+    assert len(second.considered) == len(points) - 1  # the first touch's candidate is taken
+    assert not np.isclose(second.considered, first.expected_contact).all(axis=1).any()
+    assert np.all(np.isfinite(second.considered_scores))
+
+
 def test_infeasible_touches_are_passed_over(object_on_table):
     _, gpis = object_on_table
     free = plan_touches(gpis, CAMERA, 2)

@@ -27,6 +27,9 @@ def knowledge():
     return RunKnowledge(
         surface_points=points, surface_normals=normals, surface_time=0.5,
         touch_lines=((contact + [0.1, 0.0, 0.0], contact - [0.02, 0.0, 0.0]),), touches_time=0.55,
+        touch_scores=((CENTRE + 0.05 * directions[~seen], np.linspace(-1.0, 2.0, int((~seen).sum()))),
+                      (CENTRE + 0.05 * directions[~seen][:3], np.array([0.0, 0.5, 1.0]))),
+        touch_rule="variance",
         contacts=contact[None], contacts_time=8.0,
         estimates=((0.55, camera_only), (8.0, with_touch)),
         hypothesis_poses=poses, hypothesis_scores=np.linspace(0.1, 0.9, 6), score_name="dnn", hypotheses_time=8.1,
@@ -70,6 +73,20 @@ def test_the_animation_shows_each_layer_from_its_time_and_replaces_the_estimate(
     assert keys["/vhgrasp/estimate/1"] == [(0, False), (animation.frame(8.0), True)]
     assert keys["/vhgrasp/camera_points"] == [(0, False), (animation.frame(0.5), True)]
     assert keys["/vhgrasp/touches/contacts"] == [(0, False), (animation.frame(8.0), True)]
+    # The rule's scores of the first touch while it is planned; the second touch's toggled on by hand.
+    assert keys["/vhgrasp/touches/rule_score/0"] == [(0, False), (animation.frame(0.55), True),
+                                                     (animation.frame(8.0), False)]
+    assert keys["/vhgrasp/touches/rule_score/1"] == [(0, False)]
+
+
+def test_the_touch_rules_scores_are_drawn_and_named_in_the_legend(knowledge):
+    meshcat = make_meshcat()
+    shown = draw_knowledge(meshcat, knowledge)
+    assert meshcat.HasPath("/vhgrasp/touches/rule_score/0") and meshcat.HasPath("/vhgrasp/touches/rule_score/1")
+    assert shown["touch_score_range"] == pytest.approx((-1.0, 2.0))
+    legend = legend_html(shown)
+    assert "rule 'variance'" in legend and "-1.00" in legend and "2.00" in legend
+    assert "rule '" not in legend_html(draw_knowledge(make_meshcat(), RunKnowledge(touch_lines=knowledge.touch_lines)))
 
 
 def test_nothing_known_draws_nothing():

@@ -50,7 +50,7 @@ touches where the estimate is wrong.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import trimesh
@@ -131,6 +131,9 @@ class TouchCandidate:
     score: information gain minus weighted motion cost (higher is better).
     variance: GPIS variance at the expected contact when it was chosen.
     motion_cost: travel from the previous start [m].
+    considered: (C, 3) the expected contacts of the candidates it was chosen among (why it went
+        where it did, which the replay draws); None where it was not chosen by `plan_touches`.
+    considered_scores: (C,) the rule's score of each of them (the chosen one's is `score`).
     """
 
     start: np.ndarray
@@ -139,6 +142,8 @@ class TouchCandidate:
     score: float
     variance: float = float("nan")
     motion_cost: float = float("nan")
+    considered: np.ndarray | None = None
+    considered_scores: np.ndarray | None = None
 
 
 def touch_candidates(
@@ -329,6 +334,7 @@ def plan_touches(
                 gain, weight = 0.5 * np.log1p(variance / noise_var), params.motion_cost_weight
             score = np.where(available, gain - weight * cost, -np.inf)
             best = int(np.argmax(score))
+            among = available.copy()
             available[best] = False
             candidate = TouchCandidate(
                 start=starts[best].copy(),
@@ -337,10 +343,13 @@ def plan_touches(
                 score=float(score[best]),
                 variance=float(variance[best]),
                 motion_cost=float(cost[best]),
+                considered=points[among],
+                considered_scores=score[among],
             )
             if aims is not None:
-                candidate = next((touch for touch in (pitched_touch(model, candidate, pitch, aims, params)
-                                                      for pitch in params.fallback_pitches_deg)
+                candidate = next((replace(touch, considered=points[among], considered_scores=score[among])
+                                  for touch in (pitched_touch(model, candidate, pitch, aims, params)
+                                                for pitch in params.fallback_pitches_deg)
                                   if touch is not None and feasible(touch)), None)
             elif feasible is not None and not feasible(candidate):
                 refused[best], candidate = True, None
