@@ -2,11 +2,15 @@
 
     .venv/bin/python scripts/reconstruction_study.py [--names configs/paper_kinds.csv] [--seeds 3]
         [--objects ../shared/objects] [--touches 0,1] [--gpis-text '{floor_z: 0.0}'] [--csv out/rec.csv]
+        [--scenario configs/paper_view.yaml] [--touch-rule variance|random|oracle]
 
 For every object of the list and object seed 0..S-1 (the stable pose, yaw and scale of `vhgrasp
 evaluate`'s trials), `apps.reconstruct.observe` with the station's camera and N touches, the
 GPIS's 0-level mesh at the evaluation's resolution and its symmetric Chamfer distance to the
-true mesh (`geometry.chamfer_distance`). `--gpis-text` overrides GpisConfig fields (YAML flow
+true mesh (`geometry.chamfer_distance`). The station and S2's settings are the scenario's
+(`--scenario FILE`, repeatable as in `vhgrasp evaluate`: the paper view turns each object in
+3D; default: the default station, depth noise on), with `--touch-rule` over its rule ("grasp_contacts"
+needs the network's grasps, which this study does not plan: use `vhgrasp evaluate` for it). `--gpis-text` overrides GpisConfig fields (YAML flow
 mapping) to compare settings on the same scenes. Prints per object and touch count the mean
 over seeds, then `reconstruction_chamfer_<N>touch_mean: <mm> mm` (the mean over objects) and how
 many objects the touches made worse.
@@ -39,10 +43,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gpis-text", default="{}", help="GpisConfig fields as a YAML flow mapping")
     parser.add_argument("--mesh-resolution", type=int, default=None, help="default: EvaluationConfig's")
     parser.add_argument("--csv", type=Path, help="write the per-scene rows here")
+    parser.add_argument("--scenario", type=Path, action="append", default=[], metavar="FILE",
+                        help="a scenario YAML (its station and pipeline.exploration), e.g. configs/paper_view.yaml")
+    parser.add_argument("--touch-rule", choices=("variance", "random", "oracle"),
+                        help="S2's rule (default: the scenario's)")
     args = parser.parse_args(argv)
 
     from apps.reconstruct import observe
-    from systems.station import StationConfig
+    from systems.scenario import load_scenario
     from vhgrasp.atomic import atomic_write_csv
     from vhgrasp.config import load_config
     from vhgrasp.evaluation.evaluate import EvaluationConfig
@@ -53,16 +61,20 @@ def main(argv: list[str] | None = None) -> int:
     names = names_from_csv(args.names)
     touches = [int(t) for t in args.touches.split(",")]
     gpis_config = load_config(GpisConfig, data=args.gpis_text, where="--gpis-text")
+    scenario = load_scenario(args.scenario)
+    exploration = scenario.pipeline.exploration
+    if args.touch_rule:
+        exploration = dataclasses.replace(exploration, rule=args.touch_rule)
     resolution = args.mesh_resolution or EvaluationConfig().mesh_resolution
     rows = []
     started = time.perf_counter()
     for name in names:
         for seed in range(args.seeds):
-            config = dataclasses.replace(StationConfig(), object_name=name, objects_dir=str(args.objects),
+            config = dataclasses.replace(scenario.station, object_name=name, objects_dir=str(args.objects),
                                          object_seed=seed)
             for count in touches:
                 try:
-                    observation = observe(config, count, seed, gpis_config)
+                    observation = observe(config, count, seed, gpis_config, exploration)
                 except ValueError as error:  # e.g. no feasible touch on a flat object: left out, said
                     print(f"{name} seed {seed} touches {count}: {error}", flush=True)
                     continue

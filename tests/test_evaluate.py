@@ -687,3 +687,13 @@ def test_a_report_folders_trials_file_is_the_whole_table_before_the_partial_one(
     assert report_trials_file(tmp_path) == tmp_path / PARTIAL_TRIALS  # a run still going
     (tmp_path / "trials.csv").write_text("")
     assert report_trials_file(tmp_path) == tmp_path / "trials.csv"
+
+
+def test_the_settings_fingerprint_of_a_run_whose_touches_aim_at_the_networks_grasps():
+    """`vhgrasp evaluate --touch-rule grasp_contacts` fingerprints its settings (for --resume)
+    with the key's fields neutral, and that neutral form still holds a network scorer."""
+    from vhgrasp.evaluation.evaluate import fc_settings
+
+    aimed = fc_settings(EvaluationConfig(scorers=("dnn", "baseline"), touch_rule="grasp_contacts"), "station")
+    assert aimed == fc_settings(EvaluationConfig(scorers=("dnn+check",), touch_rule="grasp_contacts"), "station")
+    assert aimed != fc_settings(EvaluationConfig(scorers=("dnn", "baseline")), "station")

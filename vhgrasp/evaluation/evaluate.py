@@ -737,7 +737,9 @@ def settings_fingerprint(config: EvaluationConfig, checkpoint: str | Path | None
     (`vhgrasp evaluate --resume`), with more trials, objects, touch counts or scorers."""
     import hashlib
 
-    judged = dataclasses.replace(config, trials=1, touches=(0,), scorers=("baseline",))
+    # The key's fields neutral; a network scorer stays where the touch rule asks for one.
+    neutral_scorers = ("dnn",) if config.touch_rule == "grasp_contacts" else ("baseline",)
+    judged = dataclasses.replace(config, trials=1, touches=(0,), scorers=neutral_scorers)
     network = Path(checkpoint or DEFAULT_CHECKPOINT)
     weights = hashlib.sha256(network.read_bytes()).hexdigest() if network.is_file() else "missing"
     text = "\n".join((repr(judged), *made_by, f"weights {weights}"))
