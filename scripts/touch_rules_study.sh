@@ -11,9 +11,11 @@
 #   scripts/touch_rules_study.sh                               # the default station, 0 and 1 touch, 25 poses
 #   VIEW=configs/paper_view.yaml TOUCHES=0..5 TRIALS=30 OUT=out/touch_rules_paper_view scripts/touch_rules_study.sh
 #
-# Without the oracle scorer (SCORERS=dnn,dnn+check,baseline), about 40 min per rule with 2 workers
-# on 2 cores at 25 poses and 0,1 touches (TRIALS=100: the Table I resolution, about 2.5 h per
-# rule); the oracle scorer labels every hypothesis with the ground truth and costs more.
+# Without the oracle scorer (SCORERS=dnn,dnn+check,baseline), with 2 workers on 2 cores and other
+# jobs beside it, in the paper view: the first rule at 30 poses and 0,1 touches 53 min, a later
+# rule at 1 touch 40 min at 20 poses and 11 min at 10 (TRIALS=100, the Table I resolution, about
+# 3 h for the first rule); the oracle scorer labels every hypothesis with the ground truth and
+# costs more. Rules may run at fewer poses than the first: the pairs are the poses both have.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp

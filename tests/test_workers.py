@@ -121,3 +121,36 @@ def test_an_interrupt_ends_the_workers_at_once_after_their_jobs_cleanup(tmp_path
     assert interrupted and time.perf_counter() - interrupted[0] < 20  # the slow job had most of 120 s to go
     assert set(multiprocessing.active_children()) - others == set()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["quick"]  # no temporary file of "slow"
+
+
+def test_a_sigterm_that_finds_the_job_in_a_finalizer_is_raised_after_it(monkeypatch):
+    """An exception raised in `__del__` is printed as a traceback and dropped, so a worker's
+    SIGTERM that lands there must not raise in it: it is raised again once the finalizer returns,
+    and unwinds the job."""
+    import signal
+
+    from vhgrasp import workers
+
+    monkeypatch.setattr(workers, "_running_job", True)
+    monkeypatch.setattr(workers, "_ending", False)
+    previous = signal.getsignal(signal.SIGALRM)
+    raised_in_finalizer = []
+
+    class Handle:
+        def __del__(self):
+            try:
+                workers._end_worker(signal.SIGTERM, sys._getframe())
+            except BaseException as error:  # what Python would drop
+                raised_in_finalizer.append(error)
+
+    try:
+        with pytest.raises(workers._WorkerEnded):
+            Handle()  # freed at once: its __del__ meets the signal
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
+        assert raised_in_finalizer == []
+        assert workers._ending
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)

@@ -155,14 +155,35 @@ class _WorkerEnded(BaseException):
     Exception` does not take it for a failure and go on)."""
 
 
+# How long after a SIGTERM that found the worker in a finalizer it is raised again.
+FINALIZER_RETRY_SECONDS = 0.05
+
+
+def _in_finalizer(frame) -> bool:
+    """Whether `frame` runs inside an object's `__del__` (e.g. a library's handle being freed)."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _end_worker(signum, frame) -> None:
+    """A worker's SIGTERM (or the SIGALRM that retries it): unwinds the running job with
+    `_WorkerEnded`, or ends an idle worker at once."""
     global _ending
     if _ending:  # a second SIGTERM (the pool's own, after the command's) must not cut the cleanup short
+        return
+    if _running_job and _in_finalizer(frame):
+        # Python prints an exception raised in a finalizer as a traceback and drops it, so the
+        # job would run on: raised once the finalizer has returned.
+        signal.signal(signal.SIGALRM, _end_worker)
+        signal.setitimer(signal.ITIMER_REAL, FINALIZER_RETRY_SECONDS)
         return
     _ending = True
     if _running_job:
         raise _WorkerEnded
-    os._exit(128 + signum)
+    os._exit(128 + signal.SIGTERM)
 
 
 def _start_worker(initializer: Callable | None, initargs: tuple) -> None:
