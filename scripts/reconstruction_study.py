@@ -8,10 +8,11 @@ For every object of the list and object seed 0..S-1 (the stable pose, yaw and sc
 evaluate`'s trials), `apps.reconstruct.observe` with the station's camera and N touches, the
 GPIS's 0-level mesh at the evaluation's resolution and its symmetric Chamfer distance to the
 true mesh (`geometry.chamfer_distance`). The station and S2's settings are the scenario's
-(`--scenario FILE`, repeatable as in `vhgrasp evaluate`: the paper view turns each object in
-3D; default: the default station, depth noise on), with `--touch-rule` over its rule ("grasp_contacts"
-needs the network's grasps, which this study does not plan: use `vhgrasp evaluate` for it). `--gpis-text` overrides GpisConfig fields (YAML flow
-mapping) to compare settings on the same scenes. Prints per object and touch count the mean
+(`--scenario FILE`, repeatable as in `vhgrasp evaluate`: the paper view turns each object in 3D;
+default: the default station, depth noise on), with `--touch-rule` over its rule
+("grasp_contacts" needs the network's grasps, which this study does not plan: use `vhgrasp
+evaluate` for it). `--gpis-text` overrides GpisConfig fields (YAML flow mapping) to compare
+settings on the same scenes. Prints per object and touch count the mean
 over seeds, then `reconstruction_chamfer_<N>touch_mean: <mm> mm` (the mean over objects) and how
 many objects the touches made worse.
 """

@@ -177,6 +177,7 @@ def test_a_touch_the_arm_cannot_make_level_is_made_from_above_and_meets_the_obje
         contact = simulate_touch(box, touch)
         assert contact is not None and contact[2] > 0.005  # the box, not the table
         assert np.linalg.norm(contact - touch.expected_contact) < 0.03
+        assert len(touch.considered) == len(touch.considered_scores) > 0  # why it went there, for the replay
 
 
 def test_the_pitched_fallback_also_takes_candidates_too_low_for_a_level_touch():

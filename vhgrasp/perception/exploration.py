@@ -50,7 +50,7 @@ touches where the estimate is wrong.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -228,7 +228,8 @@ def pitched_touch(gpis: Gpis, candidate: TouchCandidate, pitch_deg: float, aims:
     if contact[2] <= params.table_z + params.min_contact_height or start[2] <= params.table_z + params.min_start_height:
         return None
     return TouchCandidate(start=start, direction=direction, expected_contact=contact, score=candidate.score,
-                          variance=float(gpis.variance(contact[None, :])[0]), motion_cost=candidate.motion_cost)
+                          variance=float(gpis.variance(contact[None, :])[0]), motion_cost=candidate.motion_cost,
+                          considered=candidate.considered, considered_scores=candidate.considered_scores)
 
 
 def _aim_behind_observed_points(gpis: Gpis, points, normals, params: ExplorationConfig) -> np.ndarray:
@@ -334,7 +335,7 @@ def plan_touches(
                 gain, weight = 0.5 * np.log1p(variance / noise_var), params.motion_cost_weight
             score = np.where(available, gain - weight * cost, -np.inf)
             best = int(np.argmax(score))
-            among = available.copy()
+            considered, considered_scores = points[available], score[available]
             available[best] = False
             candidate = TouchCandidate(
                 start=starts[best].copy(),
@@ -343,13 +344,12 @@ def plan_touches(
                 score=float(score[best]),
                 variance=float(variance[best]),
                 motion_cost=float(cost[best]),
-                considered=points[among],
-                considered_scores=score[among],
+                considered=considered,
+                considered_scores=considered_scores,
             )
             if aims is not None:
-                candidate = next((replace(touch, considered=points[among], considered_scores=score[among])
-                                  for touch in (pitched_touch(model, candidate, pitch, aims, params)
-                                                for pitch in params.fallback_pitches_deg)
+                candidate = next((touch for touch in (pitched_touch(model, candidate, pitch, aims, params)
+                                                      for pitch in params.fallback_pitches_deg)
                                   if touch is not None and feasible(touch)), None)
             elif feasible is not None and not feasible(candidate):
                 refused[best], candidate = True, None
