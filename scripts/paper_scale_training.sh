@@ -1,11 +1,13 @@
 #!/bin/bash
-# The scorer at the paper's scale: about 1.1 M noisy labelled samples (5,600 scenes of the train
-# split and its procedural shapes, 0-5 touches, random stable pose, yaw and scale, the depth
-# noise on: the default station), the network the study chose (configs/networks/grid24.yaml,
-# docs/results.md "The network study"), and its learning curve: the first 520 scenes (~100 k
-# samples), the first 1,560 (~300 k) and all, each trained for the same number of passes over
-# its data (PASSES, epochs of 20,000 samples, batch 32), each judged on the study's 360
-# paper-kind observations beside the shipped network.
+# The scorer at the paper's scale: about 1.05 M noisy labelled samples, the network the study
+# chose (configs/networks/grid24.yaml, docs/results.md "The network study"), and its learning
+# curve. The data: 4,500 scenes of the default station (the train split and its procedural
+# shapes, 0-5 touches, random stable pose, yaw and scale, the depth noise on) and 1,000 scenes of
+# the paper view (configs/paper_view.yaml: the same objects turned at random in 3D). The curve:
+# the first 520 default scenes (~100 k samples), the first 1,560 (~300 k) and all of both sets
+# (~1.05 M), each trained for the same number of passes over its data (PASSES, epochs of 20,000
+# samples, batch 32), each judged on the study's 360 paper-kind observations beside the shipped
+# network.
 #
 #   scripts/paper_scale_training.sh             # all of it; re-running resumes every step
 #   STEPS="data" scripts/paper_scale_training.sh  # only some steps: data, curve
@@ -13,19 +15,21 @@
 #   SCORERS=dnn,dnn+check,baseline,oracle POINTS=all scripts/paper_scale_training.sh  # judged by all four
 #
 # On 2 cores with nothing beside it (docs/results.md, "grid24 at the paper's scale"): the data
-# 100-120 min (Ray, a local instance over the machine's cores; `--address` joins a cluster; its
+# 95-110 min (Ray, a local instance over the machine's cores; `--address` joins a cluster; its
 # workers run at nice 15, so any other job beside them slows them about tenfold); grid24 trains at
-# 290-850 samples/s depending on the machine, so one pass over the three sets takes 30-85 min,
-# the whole set alone 20-60 min of that; each evaluation 4 min (the first, which builds the
-# observation cache, 30-45 min). A point of the curve needs only its first scenes, so the smaller
-# ones can train once those are written. The data regenerate byte-identically from these seeds;
-# an interrupted training goes on with --resume from its last.pt.
+# 290-850 samples/s depending on the machine, so one pass over the whole set takes 20-60 min; each
+# evaluation 4 min (the first, which builds the observation cache, 30-45 min). A point of the
+# curve needs only its first scenes, so the smaller ones can train once those are written. The
+# data regenerate byte-identically from these seeds; an interrupted training goes on with
+# --resume from its last.pt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp
 STEPS=${STEPS:-data curve}
 DATA=data/train_noise_1m
 VAL=data/val_noise_0to5
+VIEW_DATA=data/train_paper_view
+VIEW_VAL=data/val_paper_view
 OUT=${OUT:-out/paper_scale}
 PASSES=${PASSES:-1}
 POINTS=${POINTS:-520 1560 all}
@@ -35,10 +39,15 @@ TOUCHES='{generation: {touches: [0, 5]}}'
 EPOCH_SAMPLES=20000
 
 if [[ " $STEPS " == *" data "* ]]; then
-  $V generate --objects ../shared/objects --split train --scenes 5600 --seed 2 --scenario-text "$TOUCHES" \
-      --backend ray --scenes-per-shard 10 --no-progress --out $DATA
+  VIEW=(--scenario configs/paper_view.yaml)
+  $V generate --objects ../shared/objects --split train --scenes 1000 --seed 4 "${VIEW[@]}" --scenario-text "$TOUCHES" \
+      --backend ray --scenes-per-shard 10 --no-progress --out $VIEW_DATA
+  $V generate --objects ../shared/objects --split validation --scenes 40 --seed 5 "${VIEW[@]}" --scenario-text "$TOUCHES" \
+      --backend ray --scenes-per-shard 10 --no-progress --out $VIEW_VAL
   $V generate --objects ../shared/objects --split validation --scenes 150 --seed 3 --scenario-text "$TOUCHES" \
       --backend ray --scenes-per-shard 10 --no-progress --out $VAL
+  $V generate --objects ../shared/objects --split train --scenes 4500 --seed 2 --scenario-text "$TOUCHES" \
+      --backend ray --scenes-per-shard 10 --no-progress --out $DATA
 fi
 
 if [[ " $STEPS " == *" curve "* ]]; then
@@ -47,8 +56,10 @@ if [[ " $STEPS " == *" curve "* ]]; then
   for scenes in $POINTS; do
     name=grid24_$scenes
     [ -f "$OUT/fc_$name/results.csv" ] && continue
+    # The smaller points: the first scenes of the default station's set; all: both sets.
+    data=$DATA; val=$VAL; [ "$scenes" = all ] && { data=$DATA,$VIEW_DATA; val=$VAL,$VIEW_VAL; }
     # PASSES times the set's samples (the first $scenes scenes' of the shards written so far).
-    epochs=$(.venv/bin/python - "$DATA" "$scenes" "$PASSES" $EPOCH_SAMPLES <<'EOF'
+    epochs=$(.venv/bin/python - "$data" "$scenes" "$PASSES" $EPOCH_SAMPLES <<'EOF'
 import math, sys
 from vhgrasp.learning.train_data import read_scenes
 data, scenes, passes, epoch_samples = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
@@ -63,7 +74,7 @@ EOF
 )
     limit=(); [ "$scenes" = all ] || limit=(--max-train-scenes "$scenes")
     resume=(); [ -f "$OUT/$name/last.pt" ] && resume=(--resume)
-    $V train --config $NETWORK --data $DATA --val $VAL "${limit[@]}" --epochs "$epochs" --batch-size 32 \
+    $V train --config $NETWORK --data "$data" --val "$val" "${limit[@]}" --epochs "$epochs" --batch-size 32 \
         --max-train-samples $EPOCH_SAMPLES --max-val-samples 4000 --cpu-threads 2 --class-weighting none --seed 0 \
         --no-progress --out "$OUT/$name" "${resume[@]}"
     $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer "$SCORERS" \
