@@ -13,6 +13,7 @@
 #   STEPS="data" scripts/paper_scale_training.sh  # only some steps: data, curve
 #   POINTS="520 1560" STEPS=curve scripts/paper_scale_training.sh  # some points of the curve
 #   SCORERS=dnn,dnn+check,baseline,oracle POINTS=all scripts/paper_scale_training.sh  # judged by all four
+#   STEPS=view scripts/paper_scale_training.sh  # the whole-set network and the shipped one in the paper view
 #
 # On 2 cores with nothing beside it (docs/results.md, "grid24 at the paper's scale"): the data
 # 95-110 min (Ray, a local instance over the machine's cores; `--address` joins a cluster; its
@@ -21,7 +22,9 @@
 # evaluation 4 min (the first, which builds the observation cache, 30-45 min). A point of the
 # curve needs only its first scenes, so the smaller ones can train once those are written. The
 # data regenerate byte-identically from these seeds; an interrupted training goes on with
-# --resume from its last.pt.
+# --resume from its last.pt. The view step judges the whole-set network and the shipped one on the
+# paper view's first 20 poses per object at 0 and 1 touches (one observation cache for both; the
+# first run about 30 min, the second a few) and pairs them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 V=.venv/bin/vhgrasp
@@ -80,8 +83,19 @@ EOF
     $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer "$SCORERS" \
         --checkpoint "$OUT/$name/best.pt" --cache cache/study_paper_kinds --workers 2 --no-progress --out "$OUT/fc_$name"
   done
-  [ "$POINTS" = "520 1560 all" ] || exit 0
-  .venv/bin/python scripts/learning_curve.py "$OUT/grid24_520:$OUT/fc_grid24_520" \
-      "$OUT/grid24_1560:$OUT/fc_grid24_1560" "$OUT/grid24_all:$OUT/fc_grid24_all" \
-      --reference "shipped=$OUT/fc_shipped" --out "$OUT/learning_curve_samples.png"
+  if [ "$POINTS" = "520 1560 all" ]; then
+    .venv/bin/python scripts/learning_curve.py "$OUT/grid24_520:$OUT/fc_grid24_520" \
+        "$OUT/grid24_1560:$OUT/fc_grid24_1560" "$OUT/grid24_all:$OUT/fc_grid24_all" \
+        --reference "shipped=$OUT/fc_shipped" --out "$OUT/learning_curve_samples.png"
+  fi
+fi
+
+if [[ " $STEPS " == *" view "* ]]; then
+  [ -f "$OUT/grid24_all/best.pt" ] || { echo "$OUT/grid24_all/best.pt is missing: train it first (STEPS=curve POINTS=all)" >&2; exit 2; }
+  VIEW=(--scenario configs/paper_kinds_evaluation.yaml --scenario configs/paper_view.yaml --touches 0,1 --trials 20
+        --scorer dnn --cache cache/paper_view_kinds --workers 2 --no-progress)
+  [ -f "$OUT/view_grid24_all/results.csv" ] || $V evaluate "${VIEW[@]}" --checkpoint "$OUT/grid24_all/best.pt" \
+      --out "$OUT/view_grid24_all"
+  [ -f "$OUT/view_shipped/results.csv" ] || $V evaluate "${VIEW[@]}" --out "$OUT/view_shipped"
+  .venv/bin/python scripts/compare_runs.py grid24_all="$OUT/view_grid24_all" shipped="$OUT/view_shipped"
 fi
