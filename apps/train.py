@@ -28,8 +28,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True,
                         help="training dataset folder (vhgrasp generate), or several joined by commas "
                              "(e.g. the train split's and the training shapes')")
-    parser.add_argument("--val", type=path_argument, help="validation dataset folder with other objects "
-                        "(default: split --data by object)")
+    parser.add_argument("--val", type=path_argument, help="validation dataset folder with other objects, or several "
+                        "joined by commas (default: split --data by object)")
     parser.add_argument("--epochs", type=counted_option(TrainConfig, "epochs"), default=defaults.epochs)
     parser.add_argument("--batch-size", type=counted_option(TrainConfig, "batch_size"), default=defaults.batch_size)
     parser.add_argument("--out", type=path_argument, required=True, help="output folder (last.pt, best.pt, curves)")

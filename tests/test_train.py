@@ -394,3 +394,20 @@ def test_training_with_the_ranking_loss_records_it(datasets, tmp_path):
     assert record["train_ranking_loss"] > 0 and 0.0 <= record["val_scene_auc"] <= 1.0
     with pytest.raises(ValueError, match="ranking_weight"):
         TrainConfig(ranking_weight=-1.0)
+
+
+def test_validation_may_join_several_folders(datasets, tmp_path):
+    """--val a,b: both folders checked before any work and read as one validation table."""
+    from vhgrasp.config import ConfigError
+    from vhgrasp.learning.train_config import check_train_inputs
+
+    train_dir, val_dir = datasets
+    other_val = write_synthetic_dataset(tmp_path / "val_other", ["sphere_d"], seed=3)
+    joined = f"{val_dir},{other_val}"
+    check_train_inputs(data=str(train_dir), val=joined, out=tmp_path / "out")
+    absent = tmp_path / "absent"
+    with pytest.raises(ConfigError, match=f"--val {absent}: no such dataset folder"):
+        check_train_inputs(data=str(train_dir), val=f"{val_dir},{absent}", out=tmp_path / "out")
+    _, validation = load_tables(train_dir, Path(joined), TrainConfig(), allow_overlap=False)
+    assert validation.num_samples == read_scenes(val_dir).num_samples + read_scenes(other_val).num_samples
+    assert validation.num_scenes == read_scenes(val_dir).num_scenes + read_scenes(other_val).num_scenes

@@ -128,7 +128,7 @@ def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = N
                        init: str | Path | None = None, resume: bool = False) -> None:
     """What `vhgrasp train` can check before torch is imported: the output folder `out` (with
     `resume`, the training state in it), the dataset folders (`data`, comma-separated, and
-    `val`: a manifest.json of the dataset layout, `vhgrasp.learning.dataset.read_manifest`, and
+    `val`, comma-separated too: a manifest.json of the dataset layout, `vhgrasp.learning.dataset.read_manifest`, and
     no entry of a shard's name that is not a file) and the initial checkpoint's file `init`. The
     shards themselves are read (and each broken one named) by
     `vhgrasp.learning.train_data.read_scenes`, the training state and the checkpoint by
@@ -140,10 +140,13 @@ def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = N
     folders = [("--data", folder) for folder in str(data).split(",") if folder.strip()]
     if not folders:
         raise ConfigError(f"--data {data!r} names no dataset folder; give a folder of `vhgrasp generate`")
-    for option, folder in folders + [("--val", val)]:
-        if folder is None:
-            continue
-        folder = str(folder).strip()
+    if val is not None:
+        val_folders = [("--val", folder) for folder in str(val).split(",") if folder.strip()]
+        if not val_folders:
+            raise ConfigError(f"--val {val!r} names no dataset folder; give a folder of `vhgrasp generate`")
+        folders += val_folders
+    for option, folder in folders:
+        folder = folder.strip()
         if not Path(folder).is_dir():
             raise ConfigError(f"{option} {folder}: no such dataset folder; make one with `vhgrasp generate --out DIR`")
         read_manifest(folder)
