@@ -77,7 +77,9 @@ EOF
 )
     limit=(); [ "$scenes" = all ] || limit=(--max-train-scenes "$scenes")
     resume=(); [ -f "$OUT/$name/last.pt" ] && resume=(--resume)
-    $V train --config $NETWORK --data "$data" --val "$val" "${limit[@]}" --epochs "$epochs" --batch-size 32 \
+    done_epochs=$(.venv/bin/python -c "import json, sys; print(len(json.load(open(sys.argv[1]))))" \
+        "$OUT/$name/history.json" 2>/dev/null || echo 0)
+    [ "$done_epochs" -ge "$epochs" ] || $V train --config $NETWORK --data "$data" --val "$val" "${limit[@]}" --epochs "$epochs" --batch-size 32 \
         --max-train-samples $EPOCH_SAMPLES --max-val-samples 4000 --cpu-threads 2 --class-weighting none --seed 0 \
         --no-progress --out "$OUT/$name" "${resume[@]}"
     $V evaluate --scenario configs/paper_kinds_evaluation.yaml --trials 30 --scorer "$SCORERS" \
