@@ -94,10 +94,10 @@ fi
 
 if [[ " $STEPS " == *" view "* ]]; then
   [ -f "$OUT/grid24_all/best.pt" ] || { echo "$OUT/grid24_all/best.pt is missing: train it first (STEPS=curve POINTS=all)" >&2; exit 2; }
-  VIEW=(--scenario configs/paper_kinds_evaluation.yaml --scenario configs/paper_view.yaml --touches 0,1 --trials 20
-        --scorer dnn --cache cache/paper_view_kinds --workers 2 --no-progress)
-  [ -f "$OUT/view_grid24_all/results.csv" ] || $V evaluate "${VIEW[@]}" --checkpoint "$OUT/grid24_all/best.pt" \
+  VIEW_EVALUATION=(--scenario configs/paper_kinds_evaluation.yaml --scenario configs/paper_view.yaml --touches 0,1
+        --trials 20 --scorer dnn --cache cache/paper_view_kinds --workers 2 --no-progress)
+  [ -f "$OUT/view_grid24_all/results.csv" ] || $V evaluate "${VIEW_EVALUATION[@]}" --checkpoint "$OUT/grid24_all/best.pt" \
       --out "$OUT/view_grid24_all"
-  [ -f "$OUT/view_shipped/results.csv" ] || $V evaluate "${VIEW[@]}" --out "$OUT/view_shipped"
+  [ -f "$OUT/view_shipped/results.csv" ] || $V evaluate "${VIEW_EVALUATION[@]}" --out "$OUT/view_shipped"
   .venv/bin/python scripts/compare_runs.py grid24_all="$OUT/view_grid24_all" shipped="$OUT/view_shipped"
 fi

@@ -124,6 +124,14 @@ class TrainConfig:
         return data
 
 
+def _joined_folders(option: str, text) -> list[str]:
+    """The folders of `option`: one path or several joined by commas; ConfigError when none."""
+    folders = [folder.strip() for folder in str(text).split(",") if folder.strip()]
+    if not folders:
+        raise ConfigError(f"{option} {text!r} names no dataset folder; give a folder of `vhgrasp generate`")
+    return folders
+
+
 def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = None,
                        init: str | Path | None = None, resume: bool = False) -> None:
     """What `vhgrasp train` can check before torch is imported: the output folder `out` (with
@@ -137,16 +145,10 @@ def check_train_inputs(*, data: str, out: str | Path, val: str | Path | None = N
     from vhgrasp.learning.dataset import read_manifest, shard_files
 
     check_output_folder(out, "--out")
-    folders = [("--data", folder) for folder in str(data).split(",") if folder.strip()]
-    if not folders:
-        raise ConfigError(f"--data {data!r} names no dataset folder; give a folder of `vhgrasp generate`")
+    folders = [("--data", folder) for folder in _joined_folders("--data", data)]
     if val is not None:
-        val_folders = [("--val", folder) for folder in str(val).split(",") if folder.strip()]
-        if not val_folders:
-            raise ConfigError(f"--val {val!r} names no dataset folder; give a folder of `vhgrasp generate`")
-        folders += val_folders
+        folders += [("--val", folder) for folder in _joined_folders("--val", val)]
     for option, folder in folders:
-        folder = folder.strip()
         if not Path(folder).is_dir():
             raise ConfigError(f"{option} {folder}: no such dataset folder; make one with `vhgrasp generate --out DIR`")
         read_manifest(folder)
