@@ -70,7 +70,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--config", type=path_argument, action="append", default=[], metavar="FILE",
                         help="a YAML file of training settings (TrainConfig's fields), e.g. a network and its grid "
-                             "from configs/networks/ (fig3.yaml, the shipped one, is the default); several: each "
+                             "from configs/networks/ (fig3.yaml, the paper's, is the default; grid24.yaml the shipped one's); several: each "
                              "over the ones before, all over the scenario's training; the options over them all")
     # The defaults above are TrainConfig's. An option not given is None instead, so that a
     # --config file's value stands where no option overrides it.

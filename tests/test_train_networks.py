@@ -1,5 +1,5 @@
 """The network as a training setting (`TrainConfig.network`) and the candidates of configs/networks/:
-each loads and builds a network of the right input; the default is the shipped network; a run trains
+each loads and builds a network of the right input; the default is the paper's, the shipped one grid24; a run trains
 the candidate it is given, and resume / --init refuse a checkpoint of another network."""
 
 from __future__ import annotations
@@ -70,11 +70,19 @@ def test_the_candidates_are_what_their_names_say():
     assert scorer_config_for(strided).pooled_size == scorer_config_for(fig3).pooled_size == 6
 
 
-def test_the_default_network_is_the_shipped_checkpoints():
+def test_the_shipped_checkpoint_is_the_chosen_candidate_and_the_default_is_the_papers():
+    """models/scorer/scorer.pt is grid24 (the network study's choice, its card), trained with the
+    depth noise on a million samples; `vhgrasp train` without --config trains the paper's Fig. 3."""
     _, feature_config, meta = load_checkpoint(DEFAULT_CHECKPOINT)
-    assert scorer_config_for(TrainConfig()) == meta["scorer_config"]
-    assert NetworkConfig.of(meta["scorer_config"]) == TrainConfig().network == NetworkConfig()
-    assert feature_config == TrainConfig().feature_config
+    grid24 = candidate("grid24")
+    assert scorer_config_for(grid24) == meta["scorer_config"] != scorer_config_for(TrainConfig())
+    assert NetworkConfig.of(meta["scorer_config"]) == grid24.network
+    assert feature_config == grid24.feature_config != TrainConfig().feature_config
+    extra = meta["extra"]
+    assert extra["train_data"]["samples"] >= 1_000_000 and extra["train_config"]["init_from"] is None
+    assert extra["gpis_config"] is not None
+    joined = extra["dataset_manifest"]["joined_folders"]  # the default station's data and the paper view's
+    assert len(joined) == 2 and all(part["scene_settings"]["depth_noise"]["enabled"] for part in joined)
 
 
 def test_bad_network_settings_are_refused_naming_them(tmp_path):

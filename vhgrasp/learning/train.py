@@ -9,8 +9,9 @@ groups of ``scenes_per_group``: the samples of a group are shuffled together and
 batches, so one extractor (a few hundred ms of GPIS evaluation) serves all samples of its scene.
 
 Network: ``TrainConfig.network``'s layer sizes on the grid of ``TrainConfig.feature_config``
-(`scorer_config_for`); the default is the paper's Fig. 3, the shipped network, and
-configs/networks/ holds the candidates (``vhgrasp train --config configs/networks/narrow.yaml``).
+(`scorer_config_for`); the default is the paper's Fig. 3, and
+configs/networks/ holds the candidates (``vhgrasp train --config configs/networks/grid24.yaml``: the
+shipped network's, chosen by the network study of docs/results.md).
 
 Loss: ``BCEWithLogitsLoss`` with the ground-truth P_G as a soft target (the
 network predicts P_G, not only success). When the mean label lies outside

@@ -51,8 +51,8 @@ class TrainConfig:
             trainer says so in its log.
         calibration_bins: equal-width bins of the reliability table / ECE.
         feature_config: the features the network is trained on (their grid is the network's input).
-        network: the network's layer sizes (default the paper's Fig. 3, the shipped network;
-            configs/networks/ holds the candidates). A run's network is these layers on
+        network: the network's layer sizes (default the paper's Fig. 3; configs/networks/ holds
+            the candidates, grid24.yaml the shipped network's). A run's network is these layers on
             `feature_config`'s grid; `init_from` and a resumed run must have the same.
         device: "cuda", "cpu" or None (CUDA when present, else CPU).
         cpu_threads: torch threads on the CPU. On a machine shared with other busy
