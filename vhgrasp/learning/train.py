@@ -280,6 +280,10 @@ def _train(data, out_dir, config: TrainConfig, val, resume: bool, progress: bool
     if val_scenes > config.val_extractor_cache:
         log(f"validation spans {val_scenes} scenes, more than val_extractor_cache {config.val_extractor_cache}: "
             "each epoch refits their features (raise it to keep them)")
+    # The epochs' plots need matplotlib. Imported here, before the first epoch's state is on
+    # disk: a SIGTERM raised inside its C extension's initialisation (ft2font, a second under
+    # load) aborts the interpreter at exit instead of unwinding to the one-line interrupt.
+    _import_plotting()
     with workers if workers is not None else contextlib.nullcontext():
         for epoch in range(start_epoch, config.epochs):
             started = time.perf_counter()
@@ -491,12 +495,19 @@ def _checkpoint_extra(record: dict, config: TrainConfig, weight: float, train_ta
     return plain
 
 
-def plot_learning_curves(history: list[dict], path: Path) -> None:
-    """Training / validation loss and validation AUC per epoch as a PNG."""
+def _import_plotting():
+    """matplotlib.pyplot on the Agg backend (files only, no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_learning_curves(history: list[dict], path: Path) -> None:
+    """Training / validation loss and validation AUC per epoch as a PNG."""
+    plt = _import_plotting()
 
     epochs = [h["epoch"] + 1 for h in history]
     fig, (ax_loss, ax_auc) = plt.subplots(1, 2, figsize=(9, 3.5))
@@ -521,10 +532,7 @@ def plot_learning_curves(history: list[dict], path: Path) -> None:
 
 def plot_reliability(calibration_dict: dict, path: Path, title: str = "") -> None:
     """The reliability diagram (mean true P_G against mean predicted per bin)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _import_plotting()
 
     predicted = [np.nan if v is None else v for v in calibration_dict["mean_predicted"]]
     true = [np.nan if v is None else v for v in calibration_dict["mean_true"]]
