@@ -124,9 +124,15 @@ class TrainConfig:
         return data
 
 
+def joined_folder_names(text) -> list[str]:
+    """The folders of a `--data` or `--val` text: one path or several joined by commas (the one
+    rule of both the input check and `train_data.dataset_folders`)."""
+    return [folder.strip() for folder in str(text).split(",") if folder.strip()]
+
+
 def _joined_folders(option: str, text) -> list[str]:
-    """The folders of `option`: one path or several joined by commas; ConfigError when none."""
-    folders = [folder.strip() for folder in str(text).split(",") if folder.strip()]
+    """The folders of `option` (`joined_folder_names`); ConfigError when none."""
+    folders = joined_folder_names(text)
     if not folders:
         raise ConfigError(f"{option} {text!r} names no dataset folder; give a folder of `vhgrasp generate`")
     return folders

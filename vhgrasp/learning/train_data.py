@@ -36,7 +36,7 @@ from vhgrasp.learning.dataset import read_manifest, read_shard, shard_files
 from vhgrasp.learning.features import FeatureConfig, FeatureExtractor, scene_extractor
 from vhgrasp.perception.gpis import Gpis, GpisConfig
 from vhgrasp.grasping.success import SUCCESS_THRESHOLD
-from vhgrasp.learning.train_config import TrainConfig
+from vhgrasp.learning.train_config import TrainConfig, joined_folder_names
 from vhgrasp.workers import end_processes, exit_with_parent, ignore_interrupts, interrupts_blocked_for_children
 
 SHARD_PATTERN = "shard_*.npz"
@@ -135,7 +135,7 @@ def dataset_folders(data: str | os.PathLike | list) -> list[Path]:
     if isinstance(data, (list, tuple)):
         folders = [Path(item) for item in data]
     else:
-        folders = [Path(part.strip()) for part in str(data).split(",") if part.strip()]
+        folders = [Path(name) for name in joined_folder_names(data)]
     if not folders:
         raise TrainingDataError(f"--data {data!r} names no dataset folder; give a folder of `vhgrasp generate`")
     return folders
