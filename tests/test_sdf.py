@@ -102,3 +102,28 @@ def test_bad_meshes_are_named():
         ObjectSdf.from_mesh(trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]], [[0, 1, 2]], process=False))
     with pytest.raises(MeshError, match="watertight"):
         ObjectSdf.from_mesh(trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], [[0, 1, 2]], process=False))
+
+
+def test_the_narrow_surface_band_gives_the_same_level_surface_and_signs():
+    """`band_steps=SURFACE_BAND_STEPS` (the skeleton's remesh) keeps every value marching cubes
+    reads: the same vertices and faces, and the sign of every node, with fewer exact queries."""
+    from skimage.measure import marching_cubes
+
+    from vhgrasp.grasping.sdf import SURFACE_BAND_STEPS
+
+    parts = [trimesh.creation.icosphere(subdivisions=3, radius=0.035),
+             trimesh.creation.cylinder(radius=0.012, height=0.12,
+                                       transform=trimesh.transformations.rotation_matrix(0.7, (1, 0, 0)))]
+    mesh = trimesh.boolean.union(parts)
+    assert mesh.is_watertight
+    spacing = 0.005
+    wide = ObjectSdf.from_mesh(mesh, spacing=spacing, cache=False)
+    narrow = ObjectSdf.from_mesh(mesh, spacing=spacing, cache=False, band_steps=SURFACE_BAND_STEPS)
+    changed = wide.values != narrow.values
+    assert changed.any()  # the far nodes are the band's width or more, not the wide band's exact values
+    assert np.all(np.abs(wide.values[changed]) > SURFACE_BAND_STEPS * spacing)
+    assert np.array_equal(np.sign(wide.values), np.sign(narrow.values))
+    for a, b in zip(marching_cubes(wide.values, 0.0)[:2], marching_cubes(narrow.values, 0.0)[:2]):
+        assert np.array_equal(a, b)
+    with pytest.raises(MeshError, match="band_steps"):
+        ObjectSdf.from_mesh(mesh, spacing=spacing, cache=False, band_steps=1)

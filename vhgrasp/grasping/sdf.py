@@ -14,7 +14,7 @@ How the grid is built (`_build`), by measurement (BUILD.md, "Distance fields"):
    gives the bound (the ball of radius |d(c)| about c holds no surface, so x, inside it,
    lies on c's side) and the trilinear interpolation of the corners' |d|;
 3. nodes whose bound is within `BAND_STEPS` grid steps of the surface (where contacts
-   are decided) get their exact signed distance and closest surface point from the tree;
+   are decided; `band_steps` narrows it where only the level-0 surface is wanted) get their exact signed distance and closest surface point from the tree;
 4. every other node gets the interpolation of step 2, clamped between the lower bound and
    an upper one, the distance to the closest surface point of its nearest band node
    (`scipy.ndimage.distance_transform_edt`'s indices), and at least the band's width.
@@ -38,10 +38,13 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "distance_at"]
+__all__ = ["MeshError", "ObjectSdf", "BAND_STEPS", "SURFACE_BAND_STEPS", "distance_at"]
 
 BAND_STEPS = 5
 """Nodes within this many grid steps of the surface hold exact distances."""
+
+SURFACE_BAND_STEPS = 2
+"""The narrowest band `ObjectSdf.from_mesh` builds: enough for the grid's level-0 surface."""
 
 _COARSE_FACTOR = 3  # exact values on every third node: bounds and interpolation for the others
 
@@ -85,7 +88,7 @@ class ObjectSdf:
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, spacing: float = 0.002, margin: float = 0.015,
-                  cache: bool = True) -> "ObjectSdf":
+                  cache: bool = True, band_steps: int = BAND_STEPS) -> "ObjectSdf":
         """The signed distance grid of a watertight mesh (its own frame, metres).
 
         Args:
@@ -95,8 +98,12 @@ class ObjectSdf:
             margin: how far beyond the mesh's bounding box the grid extends [m]
                 (default 15 mm; beyond it the distance to the bounding box is used).
             cache: reuse the grid of an identical mesh built before in this process.
+            band_steps: the exact band's half-width in grid steps (default `BAND_STEPS`). 2 is
+                enough for marching cubes at level 0 (`SURFACE_BAND_STEPS`): every corner of a
+                cell the surface crosses lies within sqrt(3) steps of it, so those cells see
+                the same values, and every node has its exact sign.
 
-        Within `BAND_STEPS` grid steps of the surface the node values are exact signed
+        Within `band_steps` grid steps of the surface the node values are exact signed
         point-mesh distances; farther out they are lower bounds (see the module docstring).
 
         Raises:
@@ -111,11 +118,14 @@ class ObjectSdf:
             raise MeshError(f"spacing must be a positive length [m], got {spacing}")
         if not (np.isfinite(margin) and margin >= 2 * spacing):
             raise MeshError(f"margin must be >= 2 * spacing ({2 * spacing:g} m), got {margin}")
+        if not (isinstance(band_steps, (int, np.integer)) and band_steps >= SURFACE_BAND_STEPS):
+            raise MeshError(f"band_steps must be an integer >= {SURFACE_BAND_STEPS}, got {band_steps!r}")
         vertices = np.asarray(mesh.vertices, dtype=float)
         faces = np.asarray(mesh.faces, dtype=np.int64)
         if not np.all(np.isfinite(vertices)):
             raise MeshError("the mesh has NaN or infinite vertices")
-        key = (hashlib.sha1(vertices.tobytes() + faces.tobytes()).hexdigest(), float(spacing), float(margin))
+        key = (hashlib.sha1(vertices.tobytes() + faces.tobytes()).hexdigest(), float(spacing), float(margin),
+               int(band_steps))
         if cache and key in _SDF_CACHE:
             _SDF_CACHE.move_to_end(key)
             return _SDF_CACHE[key]
@@ -128,7 +138,7 @@ class ObjectSdf:
             raise MeshError(f"the mesh encloses no volume ({mesh.volume:.3g} m^3)")
         if mesh.volume < 0:
             faces = faces[:, ::-1]  # inward-facing winding: the sign needs outward normals
-        sdf = cls._build(vertices, faces, float(spacing), float(margin))
+        sdf = cls._build(vertices, faces, float(spacing), float(margin), int(band_steps))
         if cache:
             _SDF_CACHE[key] = sdf
             while len(_SDF_CACHE) > 1 and (len(_SDF_CACHE) > _SDF_CACHE_SIZE or sum(
@@ -137,7 +147,8 @@ class ObjectSdf:
         return sdf
 
     @classmethod
-    def _build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float, margin: float) -> "ObjectSdf":
+    def _build(cls, vertices: np.ndarray, faces: np.ndarray, spacing: float, margin: float,
+               band_steps: int = BAND_STEPS) -> "ObjectSdf":
         bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)])
         origin = bounds[0] - margin
         shape = np.ceil((bounds[1] + margin - origin) / spacing).astype(int) + 1
@@ -155,7 +166,7 @@ class ObjectSdf:
         bound, sign, interpolated = _coarse_estimates(coarse, k, shape, spacing)
 
         # 3. Exact values and closest surface points in the band (where contacts are decided).
-        band_width = BAND_STEPS * spacing
+        band_width = band_steps * spacing
         in_band = bound <= band_width
         band = np.flatnonzero(in_band)
         values = np.empty(shape)

@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from vhgrasp.grasping.quality import as_rigid_transform, as_rigid_transforms
-from vhgrasp.grasping.sdf import MeshError, ObjectSdf, distance_at
+from vhgrasp.grasping.sdf import BAND_STEPS, MeshError, ObjectSdf, distance_at
 
 __all__ = [
     "GraspHypothesis",
@@ -223,18 +223,20 @@ def _default_open_hand(spacing: float) -> OpenHandGeometry:
     return OpenHandGeometry.from_hand(palm_spacing=spacing)
 
 
-def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004):
+def object_distance_field(mesh: trimesh.Trimesh, resolution: float = 0.004, band_steps: int = BAND_STEPS):
     """The signed distance grid (`vhgrasp.grasping.sdf.ObjectSdf`, cached per mesh) the planners use.
 
-    One distance for planners, baseline score and closing hand (exact within five grid
-    steps of the surface, see `vhgrasp.grasping.sdf`). Outside the grid (15 mm beyond the mesh bounds) it returns the distance to the bounding
-    box, a lower bound: far hand points count as free, as they are.
+    One distance for planners, baseline score and closing hand (exact within `band_steps`, by
+    default five, grid steps of the surface, see `vhgrasp.grasping.sdf`). Outside the grid
+    (15 mm beyond the mesh bounds) it returns the distance to the bounding box, a lower bound:
+    far hand points count as free, as they are.
     """
     mesh = validate_mesh(mesh)
     if not (np.isfinite(resolution) and resolution > 0):
         raise PlannerInputError(f"distance resolution must be > 0 [m], got {resolution}")
     try:
-        return ObjectSdf.from_mesh(mesh, spacing=float(resolution), margin=max(0.015, 2 * float(resolution)))
+        return ObjectSdf.from_mesh(mesh, spacing=float(resolution), margin=max(0.015, 2 * float(resolution)),
+                                   band_steps=band_steps)
     except MeshError as error:
         raise PlannerInputError(str(error)) from None
 

@@ -67,6 +67,7 @@ from vhgrasp.grasping.planners.common import (
     validate_mesh,
     within_approach_cone,
 )
+from vhgrasp.grasping.sdf import SURFACE_BAND_STEPS
 
 __all__ = ["SkeletonConfig", "Skeleton", "SkeletonPlannerConfig", "curve_skeleton", "contract_mesh",
            "cotangent_laplacian", "plan_skeleton_grasps"]
@@ -221,7 +222,8 @@ def contract_mesh(vertices: np.ndarray, faces: np.ndarray, config: SkeletonConfi
 def _isotropic_remesh(mesh: trimesh.Trimesh, pitch: float) -> trimesh.Trimesh:
     from skimage.measure import marching_cubes
 
-    field_ = object_distance_field(mesh, pitch)
+    # Only the level-0 surface is wanted: the narrowest exact band gives the same triangles.
+    field_ = object_distance_field(mesh, pitch, band_steps=SURFACE_BAND_STEPS)
     verts, faces, _, _ = marching_cubes(field_.values, level=0.0, spacing=(pitch,) * 3)
     remeshed = trimesh.Trimesh(verts + field_.origin, faces[:, ::-1], process=True)
     # Marching cubes on a field that is > 0 outside gives faces whose winding points inward
