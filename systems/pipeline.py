@@ -111,6 +111,11 @@ class PipelineConfig:
         select_top_k: how many of the best-scored grasps S7 checks for execution by the arm
             (20: since the check also keeps the forearm off the table it refuses more of them;
             at 10, 1 of 48 lift runs had found none).
+        select_deeper_top_k: where none of the best `select_top_k` can be executed, S7 checks on
+            down to this many before the run gives up (the best-scored grasps can all lie on a
+            side the arm cannot reach: 4 of 120 lift runs on the paper's kinds found none among
+            20, with 353-698 grasps left). A run that finds one among the best `select_top_k`
+            is the same with it.
         planning: S4 planners, S5 filter and the baseline score.
         moved_tolerance: after the touches the camera looks again; when the seen surface moved
             more than this (m), a touch pushed the object: the new view replaces the old one,
@@ -143,6 +148,7 @@ class PipelineConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     seed: int = 0
     select_top_k: int = 20
+    select_deeper_top_k: int = 100
     planning: PlanningConfig = field(default_factory=PlanningConfig)
     moved_tolerance: float = 0.01
     attempts: int = 2
@@ -522,7 +528,7 @@ def build_pipeline(config: PipelineConfig, meshcat=None) -> Pipeline:
     # S7 selects only a grasp the controller can execute, and dnn+check compares only those.
     scoring = builder.AddSystem(ScoringSystem(
         scorer=config.scorer, checkpoint=config.checkpoint or DEFAULT_CHECKPOINT,
-        eligible=arm.can_grasp, max_examined=config.select_top_k,
+        eligible=arm.can_grasp, max_examined=config.select_top_k, deeper_examined=config.select_deeper_top_k,
         admissible=planning.admissible, exclusion=config.exclusion, eligible_on_estimate=True))
     sequencer = builder.AddSystem(PipelineSequencer(config, arm))
 

@@ -44,7 +44,8 @@ __all__ = ["DERIVED_SEEDS", "Scenario", "derive_seeds", "load_scenario"]
 MAX_PIPELINE_TOUCHES = 5
 # The pipeline's counts (its dataclass is systems/pipeline.py's; the evaluation's and the
 # station's declare theirs on their fields, `vhgrasp.config.counted`).
-PIPELINE_RANGES = {"touches": (0, MAX_PIPELINE_TOUCHES), "seed": SEED_RANGE, "select_top_k": (1, 1_000)}
+PIPELINE_RANGES = {"touches": (0, MAX_PIPELINE_TOUCHES), "seed": SEED_RANGE, "select_top_k": (1, 1_000),
+                   "select_deeper_top_k": (1, 1_000)}
 
 # Settings a scenario document may not set: they are the scenario's own, set once.
 REFUSED = {

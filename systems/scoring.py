@@ -74,7 +74,9 @@ class ScoringSystem(LeafSystem):
             the check compares the grasps S7 can choose. None: every input hypothesis is
             eligible (they passed S5's reachability).
         max_examined: ask `eligible` about at most this many, best first (None: all); S7
-            selects none when all of them are refused.
+            selects none when all of them are refused (and `deeper_examined` finds none).
+        deeper_examined: where all of the best `max_examined` are refused, ask on down to this
+            many (`GraspDecision`'s; None: stop at `max_examined`).
         admissible: S5's lazy reachability of an X_WG (`PlanningSystem.admissible`); None:
             the input hypotheses passed S5 whole.
         exclusion: the neighbourhood of an `excluded_grasps` grasp that S7 passes over.
@@ -85,7 +87,8 @@ class ScoringSystem(LeafSystem):
     def __init__(self, scorer: str = "dnn", checkpoint: str | Path = DEFAULT_CHECKPOINT, device: str | None = None,
                  check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
                  max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None,
-                 exclusion: GraspExclusion = GraspExclusion(), eligible_on_estimate: bool = False):
+                 exclusion: GraspExclusion = GraspExclusion(), eligible_on_estimate: bool = False,
+                 deeper_examined: int | None = None):
         super().__init__()
         if scorer not in SCORERS:
             raise ValueError(f"scorer must be one of {', '.join(SCORERS)}, got {scorer!r}")
@@ -94,6 +97,7 @@ class ScoringSystem(LeafSystem):
         self._check = check
         self._eligible = eligible
         self._max_examined = max_examined
+        self._deeper_examined = deeper_examined
         self._admissible = admissible
         self._exclusion = exclusion
         self._eligible_on_estimate = eligible_on_estimate
@@ -134,7 +138,7 @@ class ScoringSystem(LeafSystem):
                 return ask(X_WG, gpis)
         decision = GraspDecision(planned, gpis, dnn=self._dnn, check=self._check,
                                  eligible=eligible, max_examined=self._max_examined,
-                                 admissible=admissible).decide(self._scorer)
+                                 deeper_examined=self._deeper_examined, admissible=admissible).decide(self._scorer)
         if decision.error is not None:
             raise decision.error
         value.set_value(decision.scored_and_selection())

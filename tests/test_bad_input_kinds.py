@@ -513,6 +513,7 @@ KIND_4 = [
           ("touches-negative", "{pipeline: {touches: -1}}", "'pipeline.touches' is -1"),
           ("seed-negative", "{pipeline: {seed: -1}}", "'pipeline.seed' is -1"),
           ("select-top-k-zero", "{pipeline: {select_top_k: 0}}", "'pipeline.select_top_k' is 0"),
+          ("select-deeper-top-k-zero", "{pipeline: {select_deeper_top_k: 0}}", "'pipeline.select_deeper_top_k' is 0"),
           ("object-seed-huge", "{station: {object_seed: 99999999999}}", "'station.object_seed' is 99999999999"))],
     ("world-scenario-object-seed", ["world", "--scenario-text", "{station: {object_seed: -3}}", "--replay", "{out}"],
      "'station.object_seed' is -3"),

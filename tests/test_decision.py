@@ -152,6 +152,37 @@ def test_the_selection_is_select_best_on_the_scores():
             assert decided.grasp is hypotheses[decided.selected] and decided.reason == ""
 
 
+def test_a_deeper_look_only_where_the_best_are_all_refused(gpis):
+    """`deeper_examined`: where every one of the best `max_examined` is refused, S7 asks on down
+    the list; where one of them is eligible the decision is the one without it, dnn+check's
+    check included (it compares the same eligible grasps)."""
+    count = 10
+    hypotheses = hypotheses_above(count=count)
+    index_of = pose_index(hypotheses)
+    scores = np.linspace(0.95, 0.05, count)  # hypothesis i is the (i+1)-th best
+    planned = PlannedGrasps(gpis.surface_mesh(32), hypotheses)
+    check = EstimateCheck(top_k=2, perturbations=10)
+
+    def decide(scorer, eligible_indices, deeper):
+        return GraspDecision(planned, gpis, scores={"dnn": scores, "oracle": scores}, check=check,
+                             eligible=lambda X: index_of(X) in eligible_indices, max_examined=3,
+                             deeper_examined=deeper, eligible_means="reachable").decide(scorer)
+
+    for scorer in ("oracle", "dnn", "dnn+check"):
+        stopped = decide(scorer, {6, 8}, None)
+        assert stopped.selected is None and stopped.examined == 3
+        assert stopped.reason == "none of the best 3 candidates is reachable"
+        deeper = decide(scorer, {6, 8}, 8)
+        assert deeper.selected == 6 and deeper.refused[:6] == (0, 1, 2, 3, 4, 5)
+        if scorer == "dnn+check":  # the check looks for its two eligible down to the 8th best
+            assert set(np.flatnonzero(np.isfinite(deeper.estimate_p_g))) == {6} and deeper.refused[6:] == (7,)
+        assert decide(scorer, {6, 8}, 5).selected is None  # not deep enough: none within the best 5
+        for eligible in ({1, 6}, {2}):
+            plain, looked = decide(scorer, eligible, None), decide(scorer, eligible, 8)
+            assert plain.selected == looked.selected == min(eligible) and plain.examined == looked.examined
+            np.testing.assert_array_equal(plain.selection_values, looked.selection_values)
+
+
 def test_the_reasons_of_what_was_refused():
     report = FilterReport(total=10, removed_table=4, kept=6)
     hypotheses = hypotheses_above()

@@ -264,6 +264,9 @@ class GraspDecision:
         check: how "dnn+check" checks the network's best on `planned.mesh`.
         eligible: which grasps (X_WG) may be executed (None: all).
         max_examined: ask `eligible` about at most this many, best first (None: all).
+        deeper_examined: where `eligible` refuses every one of the best `max_examined`, ask on
+            down to this many before selecting none (None: stop at `max_examined`). A decision
+            that finds an eligible grasp among the best `max_examined` is the same with it.
         admissible: S5's lazy reachability of an X_WG (None: the hypotheses passed S5 whole).
         eligible_means: what `eligible` checks, in the reason of a decision that selects none
             ("none of the best 40 candidates is reachable").
@@ -276,7 +279,7 @@ class GraspDecision:
                  scores: Mapping[str, np.ndarray | Sequence[float] | str] | None = None,
                  check: EstimateCheck = EstimateCheck(), eligible: Callable[[np.ndarray], bool] | None = None,
                  max_examined: int | None = None, admissible: Callable[[np.ndarray], bool] | None = None,
-                 eligible_means: str = "eligible"):
+                 eligible_means: str = "eligible", deeper_examined: int | None = None):
         hypotheses = list(planned.hypotheses)
         for index, hypothesis in enumerate(hypotheses):
             if not isinstance(hypothesis, GraspHypothesis):
@@ -287,6 +290,7 @@ class GraspDecision:
         self.dnn = dnn
         self.check = check
         self.max_examined = max_examined
+        self.deeper_examined = deeper_examined
         self.eligible_means = eligible_means
         self._given = {}
         for name, given in (scores or {}).items():
@@ -328,19 +332,26 @@ class GraspDecision:
         asked: dict[str, dict[int, bool]] = {"eligible": {}, "admissible": {}}
         eligible, admissible = (self._asking(name, asked[name]) for name in ("eligible", "admissible"))
         count = len(self.poses)
-        on_estimate = np.full(count, np.nan)
-        try:
-            scores = self.scores(scorer)
-            values = scores
-            if scorer == DNN_CHECKED and count:
-                values, on_estimate = checked_selection_values(scores, self.poses, self.planned.mesh, self.check,
-                                                               eligible, self.max_examined, admissible)
-        except ValueError as error:
-            text = str(error) if isinstance(error, _GivenFailure) else failure_text(error)
-            return Decision(scorer, tuple(self.planned.hypotheses), np.zeros(0), np.zeros(0), np.zeros(0), None, 0,
-                            reason=text, failure=text, error=None if isinstance(error, _GivenFailure) else error,
-                            filter_report=self.planned.report, **self._answered(asked))
-        selected, examined = select_best(values, eligible, top_k=self.max_examined, admissible=admissible)
+        limits = [self.max_examined]
+        if (self.deeper_examined is not None and self.max_examined is not None
+                and self.deeper_examined > self.max_examined):
+            limits.append(self.deeper_examined)
+        for limit in limits:
+            on_estimate = np.full(count, np.nan)
+            try:
+                scores = self.scores(scorer)
+                values = scores
+                if scorer == DNN_CHECKED and count:
+                    values, on_estimate = checked_selection_values(scores, self.poses, self.planned.mesh, self.check,
+                                                                   eligible, limit, admissible)
+            except ValueError as error:
+                text = str(error) if isinstance(error, _GivenFailure) else failure_text(error)
+                return Decision(scorer, tuple(self.planned.hypotheses), np.zeros(0), np.zeros(0), np.zeros(0), None,
+                                0, reason=text, failure=text, error=None if isinstance(error, _GivenFailure) else error,
+                                filter_report=self.planned.report, **self._answered(asked))
+            selected, examined = select_best(values, eligible, top_k=limit, admissible=admissible)
+            if selected is not None or limit is None or examined < limit:
+                break  # found one, or the list ended before the limit: looking deeper finds nothing more
         reason = ""
         if selected is None:
             reason = ("no hypothesis passed S5" if count == 0 else
