@@ -332,26 +332,28 @@ class GraspDecision:
         asked: dict[str, dict[int, bool]] = {"eligible": {}, "admissible": {}}
         eligible, admissible = (self._asking(name, asked[name]) for name in ("eligible", "admissible"))
         count = len(self.poses)
-        limits = [self.max_examined]
-        if (self.deeper_examined is not None and self.max_examined is not None
-                and self.deeper_examined > self.max_examined):
-            limits.append(self.deeper_examined)
-        for limit in limits:
-            on_estimate = np.full(count, np.nan)
+
+        def values_for(scores, limit):
+            """The selection values with at most `limit` examined, and the estimate's P_G."""
+            if scorer == DNN_CHECKED and count:
+                return checked_selection_values(scores, self.poses, self.planned.mesh, self.check, eligible, limit,
+                                                admissible)
+            return scores, np.full(count, np.nan)
+
+        try:
+            scores = self.scores(scorer)
+            values, on_estimate = values_for(scores, self.max_examined)
+        except ValueError as error:
+            return self._failed(scorer, error, asked)
+        selected, examined = select_best(values, eligible, top_k=self.max_examined, admissible=admissible)
+        # Every one of the best max_examined refused (not the list ended before them): look deeper.
+        if (selected is None and self.max_examined is not None and examined == self.max_examined
+                and self.deeper_examined is not None and self.deeper_examined > self.max_examined):
             try:
-                scores = self.scores(scorer)
-                values = scores
-                if scorer == DNN_CHECKED and count:
-                    values, on_estimate = checked_selection_values(scores, self.poses, self.planned.mesh, self.check,
-                                                                   eligible, limit, admissible)
-            except ValueError as error:
-                text = str(error) if isinstance(error, _GivenFailure) else failure_text(error)
-                return Decision(scorer, tuple(self.planned.hypotheses), np.zeros(0), np.zeros(0), np.zeros(0), None,
-                                0, reason=text, failure=text, error=None if isinstance(error, _GivenFailure) else error,
-                                filter_report=self.planned.report, **self._answered(asked))
-            selected, examined = select_best(values, eligible, top_k=limit, admissible=admissible)
-            if selected is not None or limit is None or examined < limit:
-                break  # found one, or the list ended before the limit: looking deeper finds nothing more
+                values, on_estimate = values_for(scores, self.deeper_examined)
+            except ValueError as error:  # the check on grasps first found down there
+                return self._failed(scorer, error, asked)
+            selected, examined = select_best(values, eligible, top_k=self.deeper_examined, admissible=admissible)
         reason = ""
         if selected is None:
             reason = ("no hypothesis passed S5" if count == 0 else
@@ -361,6 +363,13 @@ class GraspDecision:
                         **self._answered(asked))
 
     # -- internals ---------------------------------------------------------------------
+
+    def _failed(self, scorer: str, error: ValueError, asked: dict[str, dict[int, bool]]) -> Decision:
+        """The decision of a scorer that failed on this observation (its scores or the check)."""
+        text = str(error) if isinstance(error, _GivenFailure) else failure_text(error)
+        return Decision(scorer, tuple(self.planned.hypotheses), np.zeros(0), np.zeros(0), np.zeros(0), None, 0,
+                        reason=text, failure=text, error=None if isinstance(error, _GivenFailure) else error,
+                        filter_report=self.planned.report, **self._answered(asked))
 
     def _check_can_score(self, scorer: str) -> None:
         """The errors of a decision that is wired wrong (raised, not a scorer's failure)."""

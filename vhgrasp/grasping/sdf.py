@@ -14,7 +14,8 @@ How the grid is built (`_build`), by measurement (BUILD.md, "Distance fields"):
    gives the bound (the ball of radius |d(c)| about c holds no surface, so x, inside it,
    lies on c's side) and the trilinear interpolation of the corners' |d|;
 3. nodes whose bound is within `BAND_STEPS` grid steps of the surface (where contacts
-   are decided; `band_steps` narrows it where only the level-0 surface is wanted) get their exact signed distance and closest surface point from the tree;
+   are decided; `band_steps` narrows it where only the level-0 surface is wanted) get
+   their exact signed distance and closest surface point from the tree;
 4. every other node gets the interpolation of step 2, clamped between the lower bound and
    an upper one, the distance to the closest surface point of its nearest band node
    (`scipy.ndimage.distance_transform_edt`'s indices), and at least the band's width.
