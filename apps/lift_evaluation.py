@@ -57,7 +57,7 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
     report = result.report
     row = TrialResult(
         mode="lift", object=name, trial=trial, object_seed=seed, touches=touches, scorer=scorer,
-        contacts=len(report.contacts), after_filter=report.hypotheses,
+        contacts=len(report.contacts), after_filter=report.hypotheses, ik_checked=report.examined,
         success=result.lifted, reason=result.outcome, touch_outcome=touch_outcome(report),
         attempts=result.attempts,
         first_failure=report.failed_attempts[0].failure if report.failed_attempts else "",

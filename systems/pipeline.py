@@ -188,6 +188,7 @@ class PipelineReport:
     contacts: list[np.ndarray] = field(default_factory=list)
     hypotheses: int = 0
     selected: object = None  # the GraspHypothesis chosen by S7 (of the last attempt)
+    examined: int = 0  # the grasps S7 asked the arm about for that selection (`Selection.examined`)
     failed_attempts: list[FailedAttempt] = field(default_factory=list)  # the grasps before the last
     grasps: int = 0  # grasps handed to the controller (attempts made)
     failure: str | None = None
@@ -463,6 +464,7 @@ class PipelineSequencer(LeafSystem):
         if not scored:
             self._fail(state, t, "no grasp hypothesis survived the filter")
             return
+        state.report.examined = selection.examined
         state.report.stages[-1].note += (f"; {len(scored)} hypotheses after filtering, "
                                          f"{selection.examined} checked for execution")
         if selection.grasp is None:

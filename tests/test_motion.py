@@ -180,6 +180,18 @@ def test_a_grasp_is_reached_from_above_then_approached_closed_lifted_and_checked
     assert planner.can_execute(GraspTask(X_WG))
 
 
+def test_the_approach_goes_the_configured_extra_travel_past_the_plan_and_no_more(planner):
+    X_WG = top_down_grasp_of_the_can()
+    for extra in (0.0, 0.01):
+        exact = MotionPlanner(planner.kinematics, dataclasses.replace(ControllerConfig(), approach_extra_travel=extra))
+        approach = next(s for s in exact.expand(GraspTask(X_WG), 0, exact.home) if s.phase == Phase.APPROACH)
+        # The planned pose is required; only the travel past it is optional (a joint limit may end it).
+        assert approach.distance == pytest.approx(0.15 + extra) and approach.required_distance == pytest.approx(0.15)
+    for bad in (-0.001, 0.06):
+        with pytest.raises(ValueError, match="approach_extra_travel must be in"):
+            ControllerConfig(approach_extra_travel=bad)
+
+
 def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start(planner):
     """can_execute checks the straight approach and the lift with the loop's differential IK."""
     X_WG = top_down_grasp_of_the_can()

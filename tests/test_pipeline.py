@@ -166,6 +166,7 @@ def test_lift_evaluation_writes_the_results_table(tmp_path):
     for t in result.trials:  # the selected grasp is recorded with its static ground truth
         if t.selected_planner:
             assert len(t.selected_pose.split()) == 12 and 0.0 <= t.p_g <= 1.0 and np.isfinite(t.selected_score)
+            assert t.ik_checked >= 1  # S7 asked the arm about the selected grasp at least
     files = write_report(result, dataclasses.replace(config, mode="lift"), tmp_path)
     assert (tmp_path / "results.csv").read_text().splitlines()[0] == \
         "mode,object,scorer,touches,trials,successes,success_rate,ci_low,ci_high"

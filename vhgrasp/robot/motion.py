@@ -57,6 +57,10 @@ class Phase(enum.IntEnum):
     RECOVER = 10  # after a failed grasp: the hand opens, rises and the arm goes home
 
 
+# Beyond this the fingers would close on the far side of a small object, not on the one planned.
+MAX_APPROACH_EXTRA_TRAVEL = 0.05
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Speeds, thresholds and timing of the controller's motions.
@@ -71,6 +75,8 @@ class ControllerConfig:
         touch_speed, touch_force_threshold: fingertip speed (m/s) and the force rise (N) that
             ends a touch. Slow and light so the object is not knocked away.
         approach_speed, approach_force_threshold: the same for the grasp approach.
+        approach_extra_travel: how far (m) past the planned grasp pose the approach may go
+            when no force has stopped it, before the hand closes.
         close_time: time the motors get to close (the driver closes in 0.8 s).
         lift_height, lift_speed: how far (m) and fast (m/s) the hand rises after closing.
         hold_time: how long the object is held in the air (s).
@@ -99,6 +105,7 @@ class ControllerConfig:
     touch_force_threshold: float = 1.5
     approach_speed: float = 0.04
     approach_force_threshold: float = 3.0
+    approach_extra_travel: float = 0.02
     close_time: float = 1.2
     lift_height: float = 0.15
     lift_speed: float = 0.1
@@ -109,6 +116,11 @@ class ControllerConfig:
     touch_max_tilt: float = 0.9
     via_height: float = 0.2
     touch_rise: float = 0.1
+
+    def __post_init__(self):
+        if not 0.0 <= self.approach_extra_travel <= MAX_APPROACH_EXTRA_TRAVEL:
+            raise ValueError(f"controller.approach_extra_travel must be in [0, {MAX_APPROACH_EXTRA_TRAVEL}] m, got "
+                             f"{self.approach_extra_travel}; set it in that range (0: close at the planned pose)")
 
 
 @dataclass
@@ -126,13 +138,13 @@ class TouchTask:
 @dataclass
 class GraspTask:
     """A power grasp at X_WG (grasp frame G: z = approach). The hand starts `pregrasp_distance`
-    back along the approach and may go `extra_travel` past the planned pose before closing.
+    back along the approach and may go `ControllerConfig.approach_extra_travel` past the
+    planned pose before closing.
     With `recover`, a grasp that fails once the arm has moved ends with the hand open and the
     arm home (`MotionPlanner.recovery`), ready for another attempt; without, where it failed."""
 
     X_WG: np.ndarray
     pregrasp_distance: float = 0.15
-    extra_travel: float = 0.02
     recover: bool = False
     keep_out: ObstacleBox | None = None  # as a TouchTask's
 
@@ -445,7 +457,7 @@ class MotionPlanner:
         # The straight approach and the lift are differential IK in the loop: check they do
         # not run into a joint limit from where the moves end (else the grasp would fail
         # "unreachable" halfway, after the object was already touched).
-        approach_distance = task.pregrasp_distance + task.extra_travel
+        approach_distance = task.pregrasp_distance + c.approach_extra_travel
         lift_velocity = np.array([0.0, 0.0, c.lift_speed])
         # The extra travel past the planned pose is optional: where a joint limit ends it,
         # the hand closes there (`Segment.required_distance`) and lifts from there.
