@@ -11,7 +11,9 @@ the paired difference A - B with Newcombe's interval and McNemar's exact p
 (`vhgrasp.evaluation.statistics.paired_comparison`), over the (object, trial) pairs both have.
 With `--b-touches K` B's cells at K touches are paired with A's at every count: a touch rule's
 one touch against the 0-touch cells of another rule's run, which are the same view for every
-rule (`--touches 1 --b-touches 0`). Prints a markdown table.
+rule (`--touches 1 --b-touches 0`). With `--first-attempt` (lift runs) a trial counts as a success
+only where the first grasp lifted (`TrialResult.attempts` 1), not a later attempt: a controller
+setting set against another on what it does first. Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -33,13 +35,14 @@ def run_trials(folder: Path):
     raise SystemExit(f"{folder} holds no trials.csv (nor {PARTIAL_TRIALS}): give the report folder of a run")
 
 
-def comparison_rows(a, b, touches=None, scorers=None, b_touches=None) -> list[dict]:
+def comparison_rows(a, b, touches=None, scorers=None, b_touches=None, first_attempt: bool = False) -> list[dict]:
     """The rows of the table: per (scorer, touch count) both runs have; with `b_touches`, A's
-    cells at each count against B's at `b_touches`."""
+    cells at each count against B's at `b_touches`; with `first_attempt`, lifted by the first grasp."""
     from vhgrasp.evaluation.statistics import paired_comparison, wilson_interval
 
     def outcomes(trials):
-        return {(t.scorer, int(t.touches), t.object, int(t.trial)): bool(t.success) for t in trials}
+        return {(t.scorer, int(t.touches), t.object, int(t.trial)):
+                bool(t.success) and (not first_attempt or int(t.attempts) == 1) for t in trials}
 
     in_a, in_b = outcomes(a), outcomes(b)
     if b_touches is not None:
@@ -68,13 +71,15 @@ def main(argv=None) -> int:
     parser.add_argument("--scorers", default=None, help="comma-separated scorers (default: all both have)")
     parser.add_argument("--b-touches", type=int, default=None,
                         help="pair B's cells at this touch count with A's at each of its counts")
+    parser.add_argument("--first-attempt", action="store_true",
+                        help="lift runs: a success is a lift by the first grasp (default: by any attempt)")
     args = parser.parse_args(argv)
     (name_a, folder_a), (name_b, folder_b) = (run.split("=", 1) if "=" in run else (Path(run).name, run)
                                               for run in args.runs)
     rows = comparison_rows(run_trials(Path(folder_a)), run_trials(Path(folder_b)),
                            touches=None if args.touches is None else {int(t) for t in args.touches.split(",")},
                            scorers=None if args.scorers is None else set(args.scorers.split(",")),
-                           b_touches=args.b_touches)
+                           b_touches=args.b_touches, first_attempt=args.first_attempt)
     if not rows:
         print("the two runs share no (scorer, touch count) with common trials")
         return 1

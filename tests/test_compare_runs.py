@@ -40,3 +40,16 @@ def test_b_touches_pairs_a_touch_count_with_the_other_runs_zero_touch_cells():
     assert row["rate_b"] == pytest.approx(0.25)
     (same_count,) = comparison_rows(a, b)
     assert same_count["rate_b"] == 0.0  # without it, B's own 1-touch cells
+
+
+def test_first_attempt_counts_only_the_lifts_of_the_first_grasp():
+    def lift(attempts):  # (success, attempts) per trial
+        return [TrialResult("lift", "can", trial, trial, 1, "dnn+check", success=ok, attempts=n)
+                for trial, (ok, n) in enumerate(attempts)]
+
+    a = lift([(True, 1), (True, 2), (False, 2), (True, 1)])
+    b = lift([(True, 1), (True, 1), (True, 2), (True, 1)])
+    (within,) = comparison_rows(a, b)
+    assert (within["rate_a"], within["rate_b"], within["only_a"], within["only_b"]) == (0.75, 1.0, 0, 1)
+    (first,) = comparison_rows(a, b, first_attempt=True)
+    assert (first["rate_a"], first["rate_b"], first["only_a"], first["only_b"]) == (0.5, 0.75, 0, 1)
