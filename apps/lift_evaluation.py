@@ -62,7 +62,9 @@ def lift_trial(name: str, trial: int, touches: int, scorer: str, config: Evaluat
         attempts=result.attempts,
         first_failure=report.failed_attempts[0].failure if report.failed_attempts else "",
         felt_kept=(f"{report.failed_attempts[0].kept}/{len(report.failed_attempts[0].felt)}"
-                   if report.failed_attempts else ""))
+                   if report.failed_attempts else ""),
+        hold_load_drift=(float("nan") if report.controller is None or report.controller.hold_load_drift is None
+                         else report.controller.hold_load_drift))
     with_classification(row, classify_lift(result.lift_evidence()))
     selected = report.selected
     if selected is not None:

@@ -51,6 +51,9 @@ from vhgrasp.robot.kinematics import ArmKinematics
 __all__ = ["ArmHandController", "ControllerConfig", "ControllerEvent", "ControllerReport", "GraspTask", "Phase",
            "TaskPlan", "TouchTask", "build_closed_loop", "run_until_finished"]
 
+# The end of the hold over which `ControllerReport.hold_load_drift` is measured (s).
+HOLD_DRIFT_WINDOW = 1.0
+
 
 @dataclass
 class TaskPlan:
@@ -80,6 +83,10 @@ class ControllerReport:
     failure: str | None = None
     grasp_contact_time: float | None = None
     held_load: float | None = None  # N along gravity, object weight seen at the wrist
+    # How much that load still changed over the hold's last `HOLD_DRIFT_WINDOW` s (N, max - min):
+    # a held object's is flat to hundredths of a newton, one that pivots on the table on an
+    # edge still creeps by tenths (a diagnostic beside the load check; it decides nothing).
+    hold_load_drift: float | None = None
     # The grasp frame (4 x 4, world, from the measured joints) when the fingers start closing:
     # the grasp as executed, against the one planned (`vhgrasp.evaluation.lift_failures`).
     grasp_pose_at_close: np.ndarray | None = None
@@ -104,6 +111,7 @@ class _State:
     travelled: float = 0.0
     tare_W: np.ndarray | None = None  # wrist force in the world at the last tare
     tare_samples: list = field(default_factory=list)  # wrist forces (world) of the tared wait so far
+    hold_loads: list = field(default_factory=list)  # the hold's tared loads along gravity so far (N)
     grasp_tare_W: np.ndarray | None = None
     contact_position: np.ndarray | None = None
     touch_travel: float = 0.0  # how far the last touch went: its retract goes back as far
@@ -145,6 +153,7 @@ class ArmHandController(LeafSystem):
         self.motion = MotionPlanner(kinematics, config)
         self.kinematics = kinematics
         self._tare_window = max(2, int(round(config.tare_window / config.period)))
+        self._hold_drift_window = max(2, int(round(HOLD_DRIFT_WINDOW / config.period)))
         self._arm_port = self.DeclareVectorInputPort("arm.position_measured", 8)
         self._wrist_port = self.DeclareVectorInputPort("wrist.force_torque", 6)
         self._hand_port = self.DeclareVectorInputPort("hand.joint_positions", len(armar6.HAND_JOINT_NAMES))
@@ -195,6 +204,10 @@ class ArmHandController(LeafSystem):
     def _wrist_force_W(self, context, q_measured) -> np.ndarray:
         R_WP = self.kinematics.frame_pose(q_measured, "palm").rotation().matrix()
         return R_WP @ self._wrist_port.Eval(context)[3:]
+
+    def _load(self, state: _State, context, q_measured) -> float:
+        """The wrist's load along gravity above the grasp's tare (N): the carried weight."""
+        return float(-(self._wrist_force_W(context, q_measured) - state.grasp_tare_W)[2])
 
     def _log(self, state: _State, t: float, phase: Phase, note: str = ""):
         if state.report.phase != phase or note:
@@ -268,6 +281,7 @@ class ArmHandController(LeafSystem):
                 if state.report.recovered:  # another attempt: what the report says of a grasp is of this one
                     report = state.report
                     report.failure, report.recovered, report.held_load = None, False, None
+                    report.hold_load_drift = None
                     report.grasp_contact_time, report.grasp_pose_at_close = None, None
                     report.felt_contacts = np.zeros((0, 3))
                     state.grasp_tare_W, state.contact_position, state.current_task = None, None, -1
@@ -333,6 +347,9 @@ class ArmHandController(LeafSystem):
             if s >= 1.0:
                 self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "dwell":
+            if seg.phase == Phase.HOLD and state.grasp_tare_W is not None:
+                state.hold_loads.append(self._load(state, context, q_measured))
+                del state.hold_loads[:-self._hold_drift_window]
             if seg.tare:
                 state.tare_samples.append(self._wrist_force_W(context, q_measured))
                 del state.tare_samples[:-self._tare_window]
@@ -352,8 +369,11 @@ class ArmHandController(LeafSystem):
                 self._felt(state, context, q_measured)
                 self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "check_load":
-            load = float(-(self._wrist_force_W(context, q_measured) - state.grasp_tare_W)[2])
+            load = self._load(state, context, q_measured)
             state.report.held_load = load
+            if state.hold_loads:
+                state.report.hold_load_drift = float(np.ptp(state.hold_loads))
+            state.hold_loads = []
             if load < p.min_held_load:
                 self._fail(state, t, "object slipped")
                 return

@@ -80,6 +80,9 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
     # hundredths of a newton (one ringing sample as the tare was off by up to a newton).
     print(f"held load {report.held_load:.4f} N, can weight {can_weight:.4f} N")
     assert report.held_load == pytest.approx(can_weight, abs=0.05)
+    # Held, the load is flat over the hold's last second (a pivoting object's creeps by tenths).
+    print(f"hold load drift {report.hold_load_drift:.4f} N")
+    assert report.hold_load_drift is not None and 0.0 <= report.hold_load_drift < 0.05
 
 
 def test_the_closed_fingers_felt_the_can_where_it_stands(good_grasp):

@@ -12,8 +12,8 @@ from vhgrasp.evaluation import lift_failures as lf
 from vhgrasp.evaluation.evaluate import EvaluationConfig
 from vhgrasp.evaluation.lift_failures import LiftEvidence, classify_lift, grasp_error
 from vhgrasp.evaluation.report import (
-    CLOSED_LOOP_COLUMNS, CLASSIFICATION_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report, read_partial_trials,
-    read_trials, summarise, write_partial_trials, write_report,
+    CLOSED_LOOP_COLUMNS, CLASSIFICATION_COLUMNS, HOLD_COLUMNS, TRIAL_COLUMNS, TrialResult, markdown_report,
+    read_partial_trials, read_trials, summarise, write_partial_trials, write_report,
 )
 from vhgrasp.robot.motion import Phase
 
@@ -224,7 +224,7 @@ def test_partial_trials_without_the_classification_columns_are_read_as_not_class
     outcome, with no class (the report counts them as not classified); the rest are classified."""
     from vhgrasp.atomic import atomic_write_csv
 
-    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS + CLOSED_LOOP_COLUMNS]
+    old = [c for c in TRIAL_COLUMNS if c not in CLASSIFICATION_COLUMNS + CLOSED_LOOP_COLUMNS + HOLD_COLUMNS]
     made = lift_trials()[:2]
     atomic_write_csv(tmp_path / "trials.partial.csv", old,
                      ({k: v for k, v in dataclasses.asdict(t).items() if k in old} for t in made))
@@ -304,3 +304,20 @@ def test_a_runs_touch_outcome_is_read_from_its_pipeline_report():
     moved = touched[:2] + [("plan", "1 contacts; the object moved 1.2 cm during the touches: seen again, "
                                     "contacts moved with it")]
     assert touch_outcome(report(moved, touches=[object()], results=["contact"])) == "contact; moved"
+
+
+def test_a_trials_table_without_the_hold_drift_is_read_with_nan(tmp_path):
+    """The tables written before the hold's load drift was recorded (every other column there)
+    are read, and resumed, with it NaN; written again they carry it."""
+    from vhgrasp.atomic import atomic_write_csv
+
+    without = [c for c in TRIAL_COLUMNS if c not in HOLD_COLUMNS]
+    made = lift_trials()[:2]
+    made[0].hold_load_drift = 0.004
+    atomic_write_csv(tmp_path / "trials.csv", without,
+                     ({k: v for k, v in dataclasses.asdict(t).items() if k in without} for t in made))
+    again = read_trials(tmp_path / "trials.csv")
+    assert [t.failure_class for t in again] == [t.failure_class for t in made]
+    assert all(np.isnan(t.hold_load_drift) for t in again)
+    atomic_write_csv(tmp_path / "new.csv", TRIAL_COLUMNS, (dataclasses.asdict(t) for t in made))
+    assert read_trials(tmp_path / "new.csv")[0].hold_load_drift == pytest.approx(0.004)

@@ -86,6 +86,9 @@ class TrialResult:
     attempts: int = 0
     first_failure: str = ""
     felt_kept: str = ""  # of the first failed grasp: "kept/felt" contacts (joined the GPIS / felt)
+    # Lift mode: how much the wrist's load changed over the last grasp's hold's last second (N,
+    # `ControllerReport.hold_load_drift`); NaN without a hold.
+    hold_load_drift: float = float("nan")
 
 
 @dataclass
@@ -108,10 +111,12 @@ CLASSIFICATION_COLUMNS = ("failure_class", "failure_note", "grasp_position_error
 # The lift trials' touch outcome and attempts; a table without them is read as one attempt per
 # selected grasp and no touch outcome.
 CLOSED_LOOP_COLUMNS = ("touch_outcome", "attempts", "first_failure", "felt_kept")
+# The hold's load drift; a table without it is read with NaN.
+HOLD_COLUMNS = ("hold_load_drift",)
 TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", "contacts", "hypotheses",
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
-                 *CLOSED_LOOP_COLUMNS)
+                 *CLOSED_LOOP_COLUMNS, *HOLD_COLUMNS)
 PARTIAL_TRIALS = "trials.partial.csv"
 PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
@@ -608,8 +613,9 @@ def read_trials(path: str | Path) -> list[TrialResult]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
         columns = tuple(reader.fieldnames or ())
-        without_closed_loop = tuple(c for c in TRIAL_COLUMNS if c not in CLOSED_LOOP_COLUMNS)
-        if columns not in (TRIAL_COLUMNS, without_closed_loop,
+        without_hold = tuple(c for c in TRIAL_COLUMNS if c not in HOLD_COLUMNS)
+        without_closed_loop = tuple(c for c in without_hold if c not in CLOSED_LOOP_COLUMNS)
+        if columns not in (TRIAL_COLUMNS, without_hold, without_closed_loop,
                            tuple(c for c in without_closed_loop if c not in CLASSIFICATION_COLUMNS)):
             raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
