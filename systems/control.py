@@ -280,8 +280,8 @@ class ArmHandController(LeafSystem):
                 state.report.plan_id = plan.plan_id
                 if state.report.recovered:  # another attempt: what the report says of a grasp is of this one
                     report = state.report
-                    report.failure, report.recovered, report.held_load = None, False, None
-                    report.hold_load_drift = None
+                    report.failure, report.recovered = None, False
+                    report.held_load, report.hold_load_drift = None, None
                     report.grasp_contact_time, report.grasp_pose_at_close = None, None
                     report.felt_contacts = np.zeros((0, 3))
                     state.grasp_tare_W, state.contact_position, state.current_task = None, None, -1

@@ -117,6 +117,12 @@ TRIAL_COLUMNS = ("mode", "object", "trial", "object_seed", "touches", "scorer", 
                  "after_filter", "ik_checked", "selected_planner", "selected_score", "estimate_p_g", "p_g",
                  "free_share", "success", "reason", *CLASSIFICATION_COLUMNS, "seconds", "selected_pose",
                  *CLOSED_LOOP_COLUMNS, *HOLD_COLUMNS)
+# The column groups in the order the trials table gained them: a table written before the last
+# k of them were recorded lacks exactly those and is read with their defaults.
+LATER_COLUMN_GROUPS = (CLASSIFICATION_COLUMNS, CLOSED_LOOP_COLUMNS, HOLD_COLUMNS)
+READABLE_TRIAL_COLUMNS = tuple(
+    tuple(c for c in TRIAL_COLUMNS if not any(c in group for group in LATER_COLUMN_GROUPS[k:]))
+    for k in range(len(LATER_COLUMN_GROUPS), -1, -1))
 PARTIAL_TRIALS = "trials.partial.csv"
 PARTIAL_SETTINGS = "trials.partial.settings"  # what made the partial trials (lift mode)
 
@@ -613,10 +619,7 @@ def read_trials(path: str | Path) -> list[TrialResult]:
     with open(path, newline="", encoding="utf-8") as handle:
         reader = csv.DictReader(handle)
         columns = tuple(reader.fieldnames or ())
-        without_hold = tuple(c for c in TRIAL_COLUMNS if c not in HOLD_COLUMNS)
-        without_closed_loop = tuple(c for c in without_hold if c not in CLOSED_LOOP_COLUMNS)
-        if columns not in (TRIAL_COLUMNS, without_hold, without_closed_loop,
-                           tuple(c for c in without_closed_loop if c not in CLASSIFICATION_COLUMNS)):
+        if columns not in READABLE_TRIAL_COLUMNS:
             raise ValueError(f"{path} has columns {reader.fieldnames}, not a trials table's {list(TRIAL_COLUMNS)}")
         for line, row in enumerate(reader, start=2):
             try:
