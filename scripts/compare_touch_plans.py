@@ -11,10 +11,13 @@
 as the pipeline's ExplorationSystem does: the GPIS of the camera's points alone
 (`dataset.scene_gpis` without the stored contacts), `exploration.plan_touches(..., n=1)` with the
 run's seed (`PipelineConfig().exploration`, seed = the scene's seed) and, as its feasibility
-check, the controller's `MotionPlanner.can_execute` on each candidate's `TouchTask` (the arm of
-`systems.station.station_kinematics(StationConfig())`). Per scene it records every candidate
-asked about (its start, direction, the answer and the seconds the answer took) and the accepted
-touch with the joint targets of its plan (`MotionPlanner.expand`).
+check, the pipeline's own: `ArmQueries.touch_refusal` (the controller's motion planning on the
+arm of `systems.station.station_kinematics(StationConfig())`, the estimate's keep-out box, the
+leading-link check) where TREE has `vhgrasp.robot.arm_queries`, else the controller's
+`MotionPlanner.can_execute` on each candidate's `TouchTask`, as such a tree's pipeline asked.
+Per scene it records every candidate asked about (its start, direction, the answer, the
+refusal's reason and the seconds the answer took) and the accepted touch with the joint targets
+of its plan (`MotionPlanner.expand`).
 
 `compare OLD NEW` prints per scene whether the same candidates got the same answers, whether the
 same touch was accepted with the same plan, and the totals and the seconds spent on the answers.
@@ -58,7 +61,7 @@ def _child(args: argparse.Namespace) -> int:
         return 3
     import dataclasses
 
-    from systems.pipeline import PipelineConfig, touch_task
+    from systems.pipeline import PipelineConfig
     from systems.station import StationConfig, station_kinematics
     from vhgrasp.learning.dataset import read_dataset, scene_observed_points
     from vhgrasp.perception.exploration import plan_touches
@@ -67,7 +70,26 @@ def _child(args: argparse.Namespace) -> int:
 
     tables = read_dataset(args.data)
     config = PipelineConfig()
-    planner = MotionPlanner(station_kinematics(StationConfig()))
+    try:
+        from vhgrasp.robot.arm_queries import ArmQueries, touch_task
+    except ImportError:  # a tree whose S2 asked the controller's can_execute alone
+        from systems.pipeline import touch_task
+
+        planner = MotionPlanner(station_kinematics(StationConfig()))
+
+        def refusal_of(candidate, gpis):
+            return None if planner.can_execute(touch_task(candidate, config)) else "unreachable"
+
+        def task_of(candidate, gpis):
+            return touch_task(candidate, config)
+    else:
+        planner = MotionPlanner(station_kinematics(StationConfig()), config.controller)
+        arm = ArmQueries(planner, config.exploration.max_travel, config.exploration.mesh_resolution,
+                         keep_out_margin=config.keep_out_margin)
+        refusal_of = arm.touch_refusal
+
+        def task_of(candidate, gpis):
+            return touch_task(candidate, config.exploration.max_travel, arm.keep_out(gpis))
     scenes = []
     for s in range(min(args.scenes, tables.num_scenes)):
         surface, normals, _ = scene_observed_points(tables, s)
@@ -76,17 +98,18 @@ def _child(args: argparse.Namespace) -> int:
 
         def feasible(candidate):
             started = time.perf_counter()
-            answer = planner.can_execute(touch_task(candidate, config))
+            refusal = refusal_of(candidate, gpis)
             asked.append({"start": candidate.start.tolist(), "direction": candidate.direction.tolist(),
-                          "feasible": bool(answer), "seconds": time.perf_counter() - started})
-            return answer
+                          "feasible": refusal is None, "refusal": refusal,
+                          "seconds": time.perf_counter() - started})
+            return refusal is None
 
         exploration = dataclasses.replace(config.exploration, seed=int(tables.scene_seed[s]))
         camera = np.asarray(tables.camera_position[s], float)
         touches = plan_touches(gpis, camera, 1, exploration, feasible=feasible)
         plan = None
         if touches:
-            segments = planner.expand(touch_task(touches[0], config), 0, planner.home)
+            segments = planner.expand(task_of(touches[0], gpis), 0, planner.home)
             plan = [None if seg.q_target is None else np.asarray(seg.q_target).tolist() for seg in segments]
         scenes.append({"object": str(tables.scene_object[s]), "asked": asked,
                        "accepted": touches[0].start.tolist() if touches else None, "plan": plan})
