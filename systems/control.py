@@ -27,7 +27,8 @@ wrist wrench; it never reads the object's pose.
 
 Phases (output `controller.phase`, the numeric value of `Phase`): idle, move,
 touch, retract, approach, close, lift, hold, done, failed, recover. Failures are named
-in the report: "unreachable", "no contact", "object slipped", "timeout".
+in the report: "unreachable", "no contact", "object slipped", "object moving in the hand"
+(`vhgrasp.robot.motion.hold_failure`), "timeout".
 """
 
 from __future__ import annotations
@@ -43,16 +44,14 @@ from pydrake.systems.framework import LeafSystem
 from vhgrasp.robot import armar6
 from vhgrasp.robot.felt_contacts import felt_finger_contacts
 from vhgrasp.robot.hand import KinematicHand
-from vhgrasp.robot.motion import ControllerConfig, GraspTask, MotionPlanner, Phase, Segment, TouchTask
+from vhgrasp.robot.motion import (HOLD_DRIFT_WINDOW, ControllerConfig, GraspTask, MotionPlanner, Phase, Segment,
+                                  TouchTask, hold_failure)
 from vhgrasp.robot.kinematics import ArmKinematics
 
 # The task types and the controller's settings are the motion planner's; they are named here
 # too because the controller's users (the pipeline, the world script, tests) build them.
 __all__ = ["ArmHandController", "ControllerConfig", "ControllerEvent", "ControllerReport", "GraspTask", "Phase",
            "TaskPlan", "TouchTask", "build_closed_loop", "run_until_finished"]
-
-# The end of the hold over which `ControllerReport.hold_load_drift` is measured (s).
-HOLD_DRIFT_WINDOW = 1.0
 
 
 @dataclass
@@ -85,7 +84,7 @@ class ControllerReport:
     held_load: float | None = None  # N along gravity, object weight seen at the wrist
     # How much that load still changed over the hold's last `HOLD_DRIFT_WINDOW` s (N, max - min):
     # a held object's is flat to hundredths of a newton, one that pivots on the table on an
-    # edge still creeps by tenths (a diagnostic beside the load check; it decides nothing).
+    # edge still creeps by tenths (`ControllerConfig.max_hold_load_drift` fails such a grasp).
     hold_load_drift: float | None = None
     # The grasp frame (4 x 4, world, from the measured joints) when the fingers start closing:
     # the grasp as executed, against the one planned (`vhgrasp.evaluation.lift_failures`).
@@ -374,8 +373,9 @@ class ArmHandController(LeafSystem):
             if state.hold_loads:
                 state.report.hold_load_drift = float(np.ptp(state.hold_loads))
             state.hold_loads = []
-            if load < p.min_held_load:
-                self._fail(state, t, "object slipped")
+            failure = hold_failure(load, state.report.hold_load_drift, p)
+            if failure is not None:
+                self._fail(state, t, failure)
                 return
             self._finish_segment(state, context, t, q_measured)
         elif seg.kind == "cartesian":

@@ -516,6 +516,8 @@ KIND_4 = [
           ("select-deeper-top-k-zero", "{pipeline: {select_deeper_top_k: 0}}", "'pipeline.select_deeper_top_k' is 0"),
           ("approach-extra-travel-negative", "{pipeline: {controller: {approach_extra_travel: -0.01}}}",
            "approach_extra_travel must be in [0, 0.05] m, got -0.01"),
+          ("max-hold-load-drift-zero", "{pipeline: {controller: {max_hold_load_drift: 0.0}}}",
+           "max_hold_load_drift must be a positive load (N) or null, got 0.0"),
           ("object-seed-huge", "{station: {object_seed: 99999999999}}", "'station.object_seed' is 99999999999"))],
     ("world-scenario-object-seed", ["world", "--scenario-text", "{station: {object_seed: -3}}", "--replay", "{out}"],
      "'station.object_seed' is -3"),

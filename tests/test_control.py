@@ -14,7 +14,11 @@ from systems.pipeline import GraspWitness, grasp_evidence
 from systems.station import StationConfig, build_station
 from vhgrasp.evaluation import lift_failures
 from vhgrasp.robot.kinematics import ObstacleBox
+from vhgrasp.robot.motion import hold_failure
 
+# The largest load drift (N) over the hold's last second of an object held still: the drill that
+# turned in the hand on an edge drifted 0.27 N, held ones 0.00 N.
+HELD_DRIFT_LIMIT = 0.05
 
 def object_box(station) -> ObstacleBox:
     lo, hi = station.object_mesh_in_world(station.diagram.CreateDefaultContext()).bounds
@@ -42,10 +46,11 @@ def hand_touches_object(station, context) -> bool:
 
 @pytest.fixture(scope="module")
 def good_grasp():
-    """The top-down can grasp run by the controller, sampled every 10 ms."""
+    """The top-down can grasp run by the controller, sampled every 10 ms, the hold's drift
+    checked (`max_hold_load_drift`)."""
     station = build_station(StationConfig())
     X_WG = top_down_grasp(station, 0.6, 0.0)
-    params = ControllerConfig()
+    params = ControllerConfig(max_hold_load_drift=HELD_DRIFT_LIMIT)
     diagram, controller = build_closed_loop(station, [GraspTask(X_WG.GetAsMatrix4())], params,
                                             keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
@@ -80,9 +85,21 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
     # hundredths of a newton (one ringing sample as the tare was off by up to a newton).
     print(f"held load {report.held_load:.4f} N, can weight {can_weight:.4f} N")
     assert report.held_load == pytest.approx(can_weight, abs=0.05)
-    # Held, the load is flat over the hold's last second (a pivoting object's creeps by tenths).
-    print(f"hold load drift {report.hold_load_drift:.4f} N")
-    assert report.hold_load_drift is not None and 0.0 <= report.hold_load_drift < 0.05
+    # Held, the load is flat over the hold's last second (a pivoting object's creeps by tenths),
+    # so the drift check passes it.
+    print(f"hold load drift {report.hold_load_drift:.6f} N")
+    assert report.hold_load_drift is not None and 0.0 <= report.hold_load_drift < HELD_DRIFT_LIMIT
+
+
+def test_the_hold_fails_an_object_whose_load_still_drifts_and_not_one_held_still():
+    config = ControllerConfig(max_hold_load_drift=0.1)
+    assert hold_failure(9.06, 0.27, config) == "object moving in the hand"  # the drill pivoting on an edge
+    assert hold_failure(9.06, 0.004, config) is None  # held still
+    assert hold_failure(9.06, None, config) is None  # no hold measured: the load decides alone
+    assert hold_failure(0.02, 0.0, config) == "object slipped"  # an empty hand, whatever its drift
+    assert hold_failure(9.06, 0.27, ControllerConfig()) is None  # unchecked by default
+    with pytest.raises(ValueError, match="max_hold_load_drift must be a positive load"):
+        ControllerConfig(max_hold_load_drift=0.0)
 
 
 def test_the_closed_fingers_felt_the_can_where_it_stands(good_grasp):
@@ -188,6 +205,23 @@ def test_a_failed_grasp_with_recovery_ends_open_and_home_ready_for_another():
     assert np.all(controller.GetOutputPort("hand.motor_command").Eval(controller_context) == 0.0)
     q = station.diagram.GetOutputPort("arm.position_measured").Eval(station.diagram.GetMyContextFromRoot(context))
     assert np.abs(q - controller.motion.home).max() < 0.02
+
+
+def test_a_hold_whose_load_drifts_beyond_the_limit_fails_and_recovers_for_another_attempt():
+    """The drift check in the loop: the held can's load varies by about 1e-6 N over the hold's
+    last second, so a limit below that fails the grasp as one moving in the hand would be, and
+    the recovery opens the hand and goes home, as after a slip."""
+    station = build_station(StationConfig())
+    X_WG = top_down_grasp(station, 0.6, 0.0)
+    diagram, controller = build_closed_loop(station, [GraspTask(X_WG.GetAsMatrix4(), recover=True)],
+                                            ControllerConfig(max_hold_load_drift=1e-9),
+                                            keep_out=(object_box(station),))
+    context = diagram.CreateDefaultContext()
+    report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
+    assert report.phase == Phase.FAILED and report.failure == "object moving in the hand" and report.recovered
+    assert report.held_load > 2.0 and report.hold_load_drift > 1e-9  # the can was in the hand, its load steady
+    phases = [e.phase for e in report.events]
+    assert phases.index(Phase.RECOVER) > phases.index(Phase.HOLD)
 
 
 @pytest.mark.parametrize("start, direction", [((0.66, -0.30, 0.05), (0.0, 1.0, 0.0)),

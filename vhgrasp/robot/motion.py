@@ -36,7 +36,8 @@ from pydrake.math import RigidTransform
 from vhgrasp.robot import armar6
 from vhgrasp.robot.kinematics import ArmKinematics, IkResult, ObstacleBox
 
-__all__ = ["ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask"]
+__all__ = ["HOLD_DRIFT_WINDOW", "ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask",
+           "hold_failure"]
 
 TOUCH_POSITION_TOLERANCE = 1e-3  # m, per axis: the fingertip's start pose in the touch's IK
 
@@ -59,6 +60,9 @@ class Phase(enum.IntEnum):
 
 # Beyond this the fingers would close on the far side of a small object, not on the one planned.
 MAX_APPROACH_EXTRA_TRAVEL = 0.05
+# The end of the hold over which the held load's drift is measured (s): the load check's
+# `ControllerReport.hold_load_drift`, and `ControllerConfig.max_hold_load_drift`'s window.
+HOLD_DRIFT_WINDOW = 1.0
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,12 @@ class ControllerConfig:
         min_held_load: wrist load (N, along gravity, above the tare) below which the object
             counts as slipped out of the hand: an empty closed hand reads its tare within
             0.02 N, so 0.1 N (a 10 g object) tells them apart.
+        max_hold_load_drift: the held load's largest change (N, max - min) over the hold's last
+            `HOLD_DRIFT_WINDOW` s for the object to count as held; beyond it the grasp fails
+            "object moving in the hand". Why: an object turned in the hand about an edge still
+            on the table puts its weight on the wrist and passes the load check, but its load
+            still creeps by tenths of a newton at the end of the hold, where a held one's is
+            flat to hundredths. None: not checked (the drift is recorded either way).
         cartesian_joint_speed: joint speed limit of the differential IK (rad/s).
         ik_restarts: random restarts of the inverse kinematics of a task's start pose.
         touch_max_tilt: largest angle (rad) between the finger and the touch direction. The
@@ -111,6 +121,7 @@ class ControllerConfig:
     lift_speed: float = 0.1
     hold_time: float = 2.0
     min_held_load: float = 0.1
+    max_hold_load_drift: float | None = None
     cartesian_joint_speed: float = 1.0
     ik_restarts: int = 10
     touch_max_tilt: float = 0.9
@@ -121,6 +132,22 @@ class ControllerConfig:
         if not 0.0 <= self.approach_extra_travel <= MAX_APPROACH_EXTRA_TRAVEL:
             raise ValueError(f"controller.approach_extra_travel must be in [0, {MAX_APPROACH_EXTRA_TRAVEL}] m, got "
                              f"{self.approach_extra_travel}; set it in that range (0: close at the planned pose)")
+        if self.max_hold_load_drift is not None and not self.max_hold_load_drift > 0.0:
+            raise ValueError(f"controller.max_hold_load_drift must be a positive load (N) or null, got "
+                             f"{self.max_hold_load_drift}; set it above 0, or null to leave the drift unchecked")
+
+
+def hold_failure(held_load: float, load_drift: float | None, config: ControllerConfig) -> str | None:
+    """Why the load check after the hold fails the grasp ("object slipped": less load than
+    `min_held_load`; "object moving in the hand": it still drifts by more than
+    `max_hold_load_drift`), or None when the object counts as held. `load_drift`: the load's
+    max - min over the hold's last `HOLD_DRIFT_WINDOW` s (None: not measured)."""
+    if held_load < config.min_held_load:
+        return "object slipped"
+    if (config.max_hold_load_drift is not None and load_drift is not None
+            and load_drift > config.max_hold_load_drift):
+        return "object moving in the hand"
+    return None
 
 
 @dataclass
