@@ -27,7 +27,7 @@ wrist wrench; it never reads the object's pose.
 
 Phases (output `controller.phase`, the numeric value of `Phase`): idle, move,
 touch, retract, approach, close, lift, hold, done, failed, recover. Failures are named
-in the report: "unreachable", "no contact", "object slipped", "object moving in the hand"
+in the report: "unreachable", "no contact", "object slipped", "object moving in the hand: ..."
 (`vhgrasp.robot.motion.hold_failure`), "timeout".
 """
 

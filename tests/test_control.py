@@ -14,7 +14,7 @@ from systems.pipeline import GraspWitness, grasp_evidence
 from systems.station import StationConfig, build_station
 from vhgrasp.evaluation import lift_failures
 from vhgrasp.robot.kinematics import ObstacleBox
-from vhgrasp.robot.motion import hold_failure
+from vhgrasp.robot.motion import MOVING_IN_HAND, hold_failure
 
 # The largest load drift (N) over the hold's last second of an object held still: the drill that
 # turned in the hand on an edge drifted 0.27 N, held ones 0.00 N.
@@ -93,7 +93,9 @@ def test_good_grasp_lifts_and_holds_the_can(good_grasp):
 
 def test_the_hold_fails_an_object_whose_load_still_drifts_and_not_one_held_still():
     config = ControllerConfig(max_hold_load_drift=0.1)
-    assert hold_failure(9.06, 0.27, config) == "object moving in the hand"  # the drill pivoting on an edge
+    # The drill pivoting on an edge: the reason says by how much.
+    assert hold_failure(9.06, 0.27, config) == (f"{MOVING_IN_HAND}: its load drifted 0.270 N in the hold's last 1 s "
+                                                f"(held: at most 0.1 N)")
     assert hold_failure(9.06, 0.004, config) is None  # held still
     assert hold_failure(9.06, None, config) is None  # no hold measured: the load decides alone
     assert hold_failure(0.02, 0.0, config) == "object slipped"  # an empty hand, whatever its drift
@@ -218,7 +220,7 @@ def test_a_hold_whose_load_drifts_beyond_the_limit_fails_and_recovers_for_anothe
                                             keep_out=(object_box(station),))
     context = diagram.CreateDefaultContext()
     report = run_until_finished(diagram, context, Simulator(diagram, context), timeout=40.0)
-    assert report.phase == Phase.FAILED and report.failure == "object moving in the hand" and report.recovered
+    assert report.phase == Phase.FAILED and report.failure.startswith(MOVING_IN_HAND) and report.recovered
     assert report.held_load > 2.0 and report.hold_load_drift > 1e-9  # the can was in the hand, its load steady
     phases = [e.phase for e in report.events]
     assert phases.index(Phase.RECOVER) > phases.index(Phase.HOLD)

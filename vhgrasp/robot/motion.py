@@ -36,7 +36,7 @@ from pydrake.math import RigidTransform
 from vhgrasp.robot import armar6
 from vhgrasp.robot.kinematics import ArmKinematics, IkResult, ObstacleBox
 
-__all__ = ["HOLD_DRIFT_WINDOW", "ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask",
+__all__ = ["HOLD_DRIFT_WINDOW", "MOVING_IN_HAND", "ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask",
            "hold_failure"]
 
 TOUCH_POSITION_TOLERANCE = 1e-3  # m, per axis: the fingertip's start pose in the touch's IK
@@ -63,6 +63,7 @@ MAX_APPROACH_EXTRA_TRAVEL = 0.05
 # The end of the hold over which the held load's drift is measured (s): the load check's
 # `ControllerReport.hold_load_drift`, and `ControllerConfig.max_hold_load_drift`'s window.
 HOLD_DRIFT_WINDOW = 1.0
+MOVING_IN_HAND = "object moving in the hand"  # the start of `hold_failure`'s reason for a drifting load
 
 
 @dataclass(frozen=True)
@@ -139,14 +140,15 @@ class ControllerConfig:
 
 def hold_failure(held_load: float, load_drift: float | None, config: ControllerConfig) -> str | None:
     """Why the load check after the hold fails the grasp ("object slipped": less load than
-    `min_held_load`; "object moving in the hand": it still drifts by more than
+    `min_held_load`; `MOVING_IN_HAND` and the drift: it still drifts by more than
     `max_hold_load_drift`), or None when the object counts as held. `load_drift`: the load's
     max - min over the hold's last `HOLD_DRIFT_WINDOW` s (None: not measured)."""
     if held_load < config.min_held_load:
         return "object slipped"
     if (config.max_hold_load_drift is not None and load_drift is not None
             and load_drift > config.max_hold_load_drift):
-        return "object moving in the hand"
+        return (f"{MOVING_IN_HAND}: its load drifted {load_drift:.3f} N in the hold's last {HOLD_DRIFT_WINDOW:g} s "
+                f"(held: at most {config.max_hold_load_drift:g} N)")
     return None
 
 
