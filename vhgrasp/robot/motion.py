@@ -36,8 +36,8 @@ from pydrake.math import RigidTransform
 from vhgrasp.robot import armar6
 from vhgrasp.robot.kinematics import ArmKinematics, IkResult, ObstacleBox
 
-__all__ = ["HOLD_DRIFT_WINDOW", "MOVING_IN_HAND", "ControllerConfig", "GraspTask", "MotionPlanner", "Phase", "Segment", "TouchTask",
-           "hold_failure"]
+__all__ = ["HOLD_DRIFT_WINDOW", "MOVING_IN_HAND", "ControllerConfig", "GraspTask", "MotionPlanner", "Phase",
+           "Segment", "TouchTask", "hold_failure"]
 
 TOUCH_POSITION_TOLERANCE = 1e-3  # m, per axis: the fingertip's start pose in the touch's IK
 
