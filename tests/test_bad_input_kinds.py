@@ -518,6 +518,8 @@ KIND_4 = [
            "approach_extra_travel must be in [0, 0.05] m, got -0.01"),
           ("max-hold-load-drift-zero", "{pipeline: {controller: {max_hold_load_drift: 0.0}}}",
            "max_hold_load_drift must be a positive load (N) or null, got 0.0"),
+          ("touch-ik-restarts-negative", "{pipeline: {controller: {touch_ik_restarts: -1}}}",
+           "controller.touch_ik_restarts must be in 0..100, got -1"),
           ("object-seed-huge", "{station: {object_seed: 99999999999}}", "'station.object_seed' is 99999999999"))],
     ("world-scenario-object-seed", ["world", "--scenario-text", "{station: {object_seed: -3}}", "--replay", "{out}"],
      "'station.object_seed' is -3"),

@@ -192,6 +192,28 @@ def test_the_approach_goes_the_configured_extra_travel_past_the_plan_and_no_more
             ControllerConfig(approach_extra_travel=bad)
 
 
+def test_a_touch_is_solved_with_the_touch_restarts_and_a_grasp_with_the_grasp_restarts(planner, monkeypatch):
+    asked = []
+
+    def recording(name):
+        solve = getattr(planner.kinematics, name)
+        return lambda *args, **kwargs: asked.append((name, kwargs["restarts"])) or solve(*args, **kwargs)
+
+    for name in ("solve", "solve_pointing"):
+        monkeypatch.setattr(planner.kinematics, name, recording(name))
+    config = ControllerConfig(ik_restarts=3, touch_ik_restarts=1)
+    custom = MotionPlanner(planner.kinematics, config)
+    assert not isinstance(custom.expand(TouchTask(np.array([0.66, -0.30, 0.05]), np.array([0.0, 1.0, 0.0])), 0,
+                                        custom.home), str)
+    assert asked and set(asked) == {("solve_pointing", 1)}
+    asked.clear()
+    assert not isinstance(custom.expand(GraspTask(top_down_grasp_of_the_can()), 0, custom.home), str)
+    assert asked and set(asked) == {("solve", 3)}
+    for bad in (dict(touch_ik_restarts=-1), dict(ik_restarts=101)):
+        with pytest.raises(ValueError, match="restarts must be in 0..100"):
+            ControllerConfig(**bad)
+
+
 def test_a_grasp_whose_lift_runs_into_the_arm_limits_cannot_start(planner):
     """can_execute checks the straight approach and the lift with the loop's differential IK."""
     X_WG = top_down_grasp_of_the_can()

@@ -60,6 +60,8 @@ class Phase(enum.IntEnum):
 
 # Beyond this the fingers would close on the far side of a small object, not on the one planned.
 MAX_APPROACH_EXTRA_TRAVEL = 0.05
+# Every restart is a solve (6 ms to 1 s) for each task asked about: more would stall S2 and S7.
+MAX_IK_RESTARTS = 100
 # The end of the hold over which the held load's drift is measured (s): the load check's
 # `ControllerReport.hold_load_drift`, and `ControllerConfig.max_hold_load_drift`'s window.
 HOLD_DRIFT_WINDOW = 1.0
@@ -95,7 +97,12 @@ class ControllerConfig:
             still creeps by tenths of a newton at the end of the hold, where a held one's is
             flat to hundredths. None: not checked (the drift is recorded either way).
         cartesian_joint_speed: joint speed limit of the differential IK (rad/s).
-        ik_restarts: random restarts of the inverse kinematics of a task's start pose.
+        ik_restarts: random restarts of the inverse kinematics of a grasp's start pose.
+        touch_ik_restarts: the same for a touch's. Fewer, because S2 asks the arm about some 25
+            candidates for each touch and most are out of reach, each costing every restart
+            (75 % of the touch planning's IK time is spent on answers that come out "no"). 4
+            gave the same answers, touches and plans as 10 on 16 stored observations
+            (`scripts/compare_touch_plans.py`), in 19 % less time.
         touch_max_tilt: largest angle (rad) between the finger and the touch direction. The
             fingertip is a hemisphere, so a tilted finger still leads with its tip; the contact
             is taken as the tip centre plus its radius along the direction. Straight-on touches
@@ -125,6 +132,7 @@ class ControllerConfig:
     max_hold_load_drift: float | None = None
     cartesian_joint_speed: float = 1.0
     ik_restarts: int = 10
+    touch_ik_restarts: int = 4
     touch_max_tilt: float = 0.9
     via_height: float = 0.2
     touch_rise: float = 0.1
@@ -133,6 +141,10 @@ class ControllerConfig:
         if not 0.0 <= self.approach_extra_travel <= MAX_APPROACH_EXTRA_TRAVEL:
             raise ValueError(f"controller.approach_extra_travel must be in [0, {MAX_APPROACH_EXTRA_TRAVEL}] m, got "
                              f"{self.approach_extra_travel}; set it in that range (0: close at the planned pose)")
+        for name in ("ik_restarts", "touch_ik_restarts"):
+            if not 0 <= getattr(self, name) <= MAX_IK_RESTARTS:
+                raise ValueError(f"controller.{name} must be in 0..{MAX_IK_RESTARTS}, got {getattr(self, name)}; "
+                                 f"set it in that range")
         if self.max_hold_load_drift is not None and not self.max_hold_load_drift > 0.0:
             raise ValueError(f"controller.max_hold_load_drift must be a positive load (N) or null, got "
                              f"{self.max_hold_load_drift}; set it above 0, or null to leave the drift unchecked")
@@ -426,7 +438,7 @@ class MotionPlanner:
         def reach_within(tilt):
             def solve(offset, seed):
                 return self.kinematics.solve_pointing(tip_start + offset, direction, q_seed=seed,
-                                                      restarts=c.ik_restarts, angle_tolerance=tilt,
+                                                      restarts=c.touch_ik_restarts, angle_tolerance=tilt,
                                                       position_tolerance=TOUCH_POSITION_TOLERANCE)
             return self.reach(solve, q_from, task_index, task.keep_out)
 
