@@ -13,7 +13,9 @@ With `--b-touches K` B's cells at K touches are paired with A's at every count: 
 one touch against the 0-touch cells of another rule's run, which are the same view for every
 rule (`--touches 1 --b-touches 0`). With `--first-attempt` (lift runs) a trial counts as a success
 only where the first grasp lifted (`TrialResult.attempts` 1), not a later attempt: a controller
-setting set against another on what it does first. Prints a markdown table.
+setting set against another on what it does first. With `--without OBJECTS` those objects'
+trials are left out of both (the figures without an object the station cannot take). Prints a
+markdown table.
 """
 
 from __future__ import annotations
@@ -35,14 +37,17 @@ def run_trials(folder: Path):
     raise SystemExit(f"{folder} holds no trials.csv (nor {PARTIAL_TRIALS}): give the report folder of a run")
 
 
-def comparison_rows(a, b, touches=None, scorers=None, b_touches=None, first_attempt: bool = False) -> list[dict]:
+def comparison_rows(a, b, touches=None, scorers=None, b_touches=None, first_attempt: bool = False,
+                    without=frozenset()) -> list[dict]:
     """The rows of the table: per (scorer, touch count) both runs have; with `b_touches`, A's
-    cells at each count against B's at `b_touches`; with `first_attempt`, lifted by the first grasp."""
+    cells at each count against B's at `b_touches`; with `first_attempt`, lifted by the first
+    grasp; the trials of the objects in `without` left out."""
     from vhgrasp.evaluation.statistics import paired_comparison, wilson_interval
 
     def outcomes(trials):
         return {(t.scorer, int(t.touches), t.object, int(t.trial)):
-                bool(t.success) and (not first_attempt or int(t.attempts) == 1) for t in trials}
+                bool(t.success) and (not first_attempt or int(t.attempts) == 1) for t in trials
+                if t.object not in without}
 
     in_a, in_b = outcomes(a), outcomes(b)
     if b_touches is not None:
@@ -73,13 +78,15 @@ def main(argv=None) -> int:
                         help="pair B's cells at this touch count with A's at each of its counts")
     parser.add_argument("--first-attempt", action="store_true",
                         help="lift runs: a success is a lift by the first grasp (default: by any attempt)")
+    parser.add_argument("--without", default="", help="comma-separated objects whose trials are left out")
     args = parser.parse_args(argv)
     (name_a, folder_a), (name_b, folder_b) = (run.split("=", 1) if "=" in run else (Path(run).name, run)
                                               for run in args.runs)
     rows = comparison_rows(run_trials(Path(folder_a)), run_trials(Path(folder_b)),
                            touches=None if args.touches is None else {int(t) for t in args.touches.split(",")},
                            scorers=None if args.scorers is None else set(args.scorers.split(",")),
-                           b_touches=args.b_touches, first_attempt=args.first_attempt)
+                           b_touches=args.b_touches, first_attempt=args.first_attempt,
+                           without=frozenset(filter(None, args.without.split(","))))
     if not rows:
         print("the two runs share no (scorer, touch count) with common trials")
         return 1

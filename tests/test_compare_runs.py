@@ -53,3 +53,14 @@ def test_first_attempt_counts_only_the_lifts_of_the_first_grasp():
     assert (within["rate_a"], within["rate_b"], within["only_a"], within["only_b"]) == (0.75, 1.0, 0, 1)
     (first,) = comparison_rows(a, b, first_attempt=True)
     assert (first["rate_a"], first["rate_b"], first["only_a"], first["only_b"]) == (0.5, 0.75, 0, 1)
+
+
+def test_without_leaves_the_named_objects_out_of_both_runs():
+    def of(name, outcomes):
+        return [TrialResult("fc", name, trial, trial, 1, "dnn", success=ok) for trial, ok in enumerate(outcomes)]
+
+    a, b = of("can", [True, True]) + of("box", [False, False]), of("can", [True, False]) + of("box", [True, True])
+    (both,) = comparison_rows(a, b)
+    assert (both["pairs"], both["only_a"], both["only_b"]) == (4, 1, 2)
+    (cans,) = comparison_rows(a, b, without={"box"})
+    assert (cans["pairs"], cans["rate_a"], cans["rate_b"]) == (2, 1.0, 0.5)
