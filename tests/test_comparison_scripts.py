@@ -56,6 +56,6 @@ def test_the_touch_plans_of_a_tree_compared_with_itself_are_the_same(balls, tmp_
 
 def test_the_decisions_of_a_tree_compared_with_itself_are_the_same(balls, tmp_path):
     stdout = _run_twice_and_compare("compare_decisions.py", balls, tmp_path)
-    assert "same_selection" in stdout
     totals = {line.split(":")[0]: line.split(":", 1)[1].strip() for line in stdout.splitlines() if ":" in line}
-    assert totals["same_selection"].startswith(tuple(f"{n}/{n}" for n in range(1, 9))), stdout[-2000:]
+    same, total = totals["same_selection"].split()[0].split("/")
+    assert same == total and int(total) >= 2, stdout[-2000:]  # every scene's selection, each scorer

@@ -20,6 +20,7 @@ from vhgrasp.robot.motion import MOVING_IN_HAND, hold_failure
 # turned in the hand on an edge drifted 0.27 N, held ones 0.00 N.
 HELD_DRIFT_LIMIT = 0.05
 
+
 def object_box(station) -> ObstacleBox:
     lo, hi = station.object_mesh_in_world(station.diagram.CreateDefaultContext()).bounds
     return ObstacleBox(tuple(hi - lo + 0.01), tuple((hi + lo) / 2))
